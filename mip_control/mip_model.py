@@ -1,0 +1,176 @@
+"""Document 000: the voltage-driven MIP, Newtonian model (4.38)-(4.40) (no rclpy).
+
+Sign mapping, done here and nowhere else. The document measures the body angle
+``theta_P`` from the hanging position in the opposite rotational sense to the wheels
+(its body centre of mass is at ``x + L sin(theta_P)``, upright is ``theta_P = pi``), and
+counts yaw from ``v_L - v_R``. With REP-103 pitch ``phi`` (rotation about +y, 0 upright)
+and yaw ``delta`` (counter-clockwise):
+
+    theta_P = pi - phi,    delta_doc = -delta.
+
+In state coordinates the document's linearisations map with
+``T = diag(1, 1, -1, -1, -1, -1)``: ``A = T A_doc T``, ``B = T B_doc``.
+
+The equations are implemented as printed, including two features a reader should know
+(``mip model`` reports both):
+
+* the motor reaction enters the body equation (4.27) as ``-(C_WL + C_WR)`` in the
+  document's angle, which in a consistent frame is ``+C`` on a body that the wheels'
+  torque should push the other way (document 003, eq. 16, has the physical sign);
+* the yaw equation (4.40) divides by ``r^2`` where (4.31) implies ``r`` (a force times
+  ``D/2`` is a torque). The printed ``B6 = 30.19`` needs the ``r^2``.
+"""
+from __future__ import annotations
+
+import math
+from typing import Any, Mapping
+
+import numpy as np
+
+from .model import PlantModel
+from .motor import motor_constants
+
+__all__ = ['MipModel', 'document_linearization', 'REP103_FROM_DOC', 'PRINTED']
+
+REP103_FROM_DOC = np.diag([1.0, 1.0, -1.0, -1.0, -1.0, -1.0])
+
+# Printed results, document 000, in the document's own coordinates.
+PRINTED = {
+    'upright': {  # eq. (4.46)
+        'A': [[0, 1, 0, 0, 0, 0], [0, -9.67, 1.95, 0, 0, 0], [0, 0, 0, 1, 0, 0],
+              [0, -0.33, 20.63, 0, 0, 0], [0, 0, 0, 0, 0, 1], [0, 0, 0, 0, 0, 0]],
+        'B': [[0, 0], [0.59, 0.59], [0, 0], [0.02, 0.02], [0, 0], [30.19, -30.19]],
+        'eigenvalues': [0.0, -9.6769, 4.5371, -4.5284],
+    },
+    'hanging': {  # eq. (4.52)
+        'A': [[0, 1, 0, 0, 0, 0], [0, -13.44, 1.95, 0, 0, 0], [0, 0, 0, 1, 0, 0],
+              [0, 40.21, -20.63, 0, 0, 0], [0, 0, 0, 0, 0, 1], [0, 0, 0, 0, 0, 0]],
+        'B': [[0, 0], [0.82, 0.82], [0, 0], [-2.44, -2.44], [0, 0], [30.19, -30.19]],
+        'eigenvalues': [0.0, -13.0259, complex(-0.2060, 3.9014), complex(-0.2060, -3.9014)],
+    },
+}
+
+
+def _constants(p: Mapping[str, Any]):
+    m = motor_constants(p)
+    r, M_W, M_P, L = p['pendulum.r'], p['pendulum.M_W'], p['pendulum.M_P'], p['pendulum.L']
+    beta = 2 * M_W + 2 * m.J_eq / r ** 2 + M_P                    # below (4.44)
+    alpha = p['pendulum.J_P'] * beta + 2 * M_P * L ** 2 * (M_W + m.J_eq / r ** 2)
+    return m, beta, alpha
+
+
+def document_linearization(p: Mapping[str, Any], point: str = 'upright'):
+    """The general formulas (4.45) (upright) or (4.51) (hanging), as printed.
+
+    Returns ``(A, B)`` in the document's coordinates ``[x, x', phi_P, phi_P', delta,
+    delta']`` and inputs ``[V_aL, V_aR]``; :data:`REP103_FROM_DOC` maps them to ours.
+    """
+    m, beta, alpha = _constants(p)
+    r, M_P, L, g = p['pendulum.r'], p['pendulum.M_P'], p['pendulum.L'], p['pendulum.g']
+    J_P, D, J_Pd = p['pendulum.J_P'], p['pendulum.D'], p['pendulum.J_P_delta']
+    kt, kb = m.torque_per_volt, m.damping   # eta_g eta_m K_m K_g / R_a, ... K_g^2 K_e / R_a
+    ML = M_P * L
+    A = np.zeros((6, 6))
+    B = np.zeros((6, 2))
+    A[0, 1] = A[2, 3] = A[4, 5] = 1.0
+    A[1, 2] = ML ** 2 * g / alpha
+    if point == 'upright':                       # (4.45)
+        A[1, 1] = 2 * kb * (ML * r - J_P - M_P * L ** 2) / (r ** 2 * alpha)
+        A[3, 1] = 2 * kb * (r * beta - ML) / (r ** 2 * alpha)
+        A[3, 2] = M_P * g * L * beta / alpha
+        B[1, :] = kt * (-ML * r + J_P + M_P * L ** 2) / (r * alpha)
+        B[3, :] = kt * (ML - r * beta) / (r * alpha)
+    elif point == 'hanging':                     # (4.51)
+        A[1, 1] = -2 * kb * (ML * r + J_P + M_P * L ** 2) / (r ** 2 * alpha)
+        A[3, 1] = 2 * kb * (r * beta + ML) / (r ** 2 * alpha)
+        A[3, 2] = -M_P * g * L * beta / alpha
+        B[1, :] = kt * (ML * r + J_P + M_P * L ** 2) / (r * alpha)
+        B[3, :] = -kt * (ML + r * beta) / (r * alpha)
+    else:
+        raise ValueError(f"point must be 'upright' or 'hanging', got {point!r}")
+    B[5, :] = np.array([1.0, -1.0]) * kt * D / (2 * J_Pd * r ** 2)
+    return A, B
+
+
+class MipModel(PlantModel):
+    """Nonlinear MIP of document 000, eqs. (4.38)-(4.40), in REP-103 coordinates.
+
+    Parameters
+    ----------
+    params : mapping
+        Validated parameters (:func:`mip_control.params.validate`), Tables 4.1-4.3.
+    back_emf : bool
+        ``False`` drops the back-emf braking term (for energy-conservation checks).
+    """
+
+    name = 'mip'
+    input_unit = 'V'
+
+    def __init__(self, params: Mapping[str, Any], *, back_emf: bool = True):
+        self.params = dict(params)
+        p = self.params
+        self.motor, self.beta, self.alpha = _constants(p)
+        self.wheel_radius = p['pendulum.r']
+        self.track = p['pendulum.D']
+        self.gravity = p['pendulum.g']
+        self.input_limit = p['actuator.limit']
+        r, M_P, L = p['pendulum.r'], p['pendulum.M_P'], p['pendulum.L']
+        self._r = r
+        self._ML = M_P * L                                   # M_P L
+        self._MgL = M_P * p['pendulum.g'] * L                # M_P g L
+        self._Mx = self.beta                                 # 2 M_W + 2 J_eq / r^2 + M_P
+        self._Jp = p['pendulum.J_P'] + M_P * L ** 2          # J_P + M_P L^2
+        self._kt = self.motor.torque_per_volt
+        self._kb = self.motor.damping if back_emf else 0.0
+        # (4.40): delta_doc'' = kt D / (2 J_Pdelta r^2) (V_L - V_R)
+        self._kyaw = self._kt * p['pendulum.D'] / (2 * p['pendulum.J_P_delta'] * r ** 2)
+
+    def wheel_torque_sum(self, x_dot, u_sum):
+        """``C_WL + C_WR`` of eq. (4.33): ``kt (V_L + V_R) - 2 kb x' / r`` (N m)."""
+        return self._kt * u_sum - 2 * self._kb * x_dot / self._r
+
+    def derivative(self, state, u):
+        state = np.asarray(state, float)
+        u = np.asarray(u, float)
+        x_dot, phi, phi_dot, delta_dot = (state[..., 1], state[..., 2], state[..., 3],
+                                          state[..., 5])
+        u_l, u_r = u[..., 0], u[..., 1]
+        s, c = np.sin(phi), np.cos(phi)
+        C = self.wheel_torque_sum(x_dot, u_l + u_r)
+        # (4.39): Mx x'' + M_P L cos(theta) theta'' = C/r + M_P L theta'^2 sin(theta)
+        # (4.38): (J_P + M_P L^2) theta'' + M_P L cos(theta) x'' = -M_P g L sin(theta) - C
+        # with theta = pi - phi: cos(theta) = -cos(phi), sin(theta) = sin(phi), theta'' = -phi''
+        m12 = self._ML * c
+        f1 = C / self._r + self._ML * phi_dot ** 2 * s
+        f2 = self._MgL * s + C
+        det = self._Mx * self._Jp - m12 * m12
+        x_dd = (self._Jp * f1 - m12 * f2) / det
+        phi_dd = (self._Mx * f2 - m12 * f1) / det
+        delta_dd = self._kyaw * (u_r - u_l)           # (4.40) with delta = -delta_doc
+        return np.stack([x_dot, x_dd, phi_dot, phi_dd, delta_dot, delta_dd], axis=-1)
+
+    def mechanical_linearization(self, phi0: float):
+        c = math.cos(phi0)
+        m12 = self._ML * c
+        M = np.array([[self._Mx, m12, 0.0], [m12, self._Jp, 0.0], [0.0, 0.0, 1.0]])
+        dfdq = np.zeros((3, 3))
+        dfdq[1, 1] = self._MgL * c
+        dfdv = np.zeros((3, 3))
+        dfdv[0, 0] = -2 * self._kb / self._r ** 2
+        dfdv[1, 0] = -2 * self._kb / self._r
+        G = np.array([[self._kt / self._r] * 2, [self._kt] * 2,
+                      [-self._kyaw, self._kyaw]])
+        return M, dfdq, dfdv, G
+
+    def energy(self, state):
+        state = np.asarray(state, float)
+        x_dot, phi, phi_dot, delta_dot = (state[..., 1], state[..., 2], state[..., 3],
+                                          state[..., 5])
+        T = (0.5 * self._Mx * x_dot ** 2 + self._ML * np.cos(phi) * x_dot * phi_dot
+             + 0.5 * self._Jp * phi_dot ** 2
+             + 0.5 * self.params['pendulum.J_P_delta'] * delta_dot ** 2)
+        return T + self._MgL * np.cos(phi)
+
+    def document_matrices(self, point: str = 'upright'):
+        """Document-coordinate ``(A, B)`` of (4.45)/(4.51) for these parameters."""
+        return document_linearization(self.params, point)

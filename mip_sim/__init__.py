@@ -1,0 +1,1 @@
+"""Plant simulation for mip_balance."""

@@ -1,0 +1,65 @@
+from glob import glob
+
+from setuptools import setup
+
+package_name = 'mip_balance'
+
+setup(
+    name=package_name,
+    version='0.1.0',
+    packages=['mip_control', 'mip_sim'],
+    data_files=[
+        ('share/ament_index/resource_index/packages',
+            ['resource/' + package_name]),
+        ('share/' + package_name, ['package.xml']),
+        ('share/' + package_name + '/config', glob('config/*.yaml')),
+    ],
+    # Only what a ROS 2 install does not provide through rosdep is listed here
+    # as a hard requirement. The ROS 2 wheels (rclpy and the messages) live in
+    # the 'venv' extra, so `pip install` never puts a second rclpy over a real
+    # ROS 2 install; `./dev.sh setup` asks for `.[venv,test]`.
+    install_requires=[
+        'setuptools',
+        'numpy',
+        'scipy',
+        'control',
+        'rosbags',
+        'PyYAML',
+        'matplotlib',
+    ],
+    extras_require={
+        'venv': [
+            'ros-jazzy-rclpy[fastrtps]',
+            'ros-jazzy-sensor-msgs',
+            'ros-jazzy-geometry-msgs',
+            'ros-jazzy-nav-msgs',
+            'ros-jazzy-std-srvs',
+            'ros-jazzy-diagnostic-msgs',
+            'ros-jazzy-rosgraph-msgs',
+        ],
+        'test': [
+            'pytest',
+            'colcon-core',
+            'colcon-ros',
+            'ros-jazzy-ament-package',
+        ],
+    },
+    zip_safe=False,
+    maintainer='mip_balance maintainers',
+    maintainer_email='maintainers@users.noreply.mipbalance.example',
+    keywords=['ROS', 'ROS 2', 'inverted pendulum', 'balancing robot'],
+    description=(
+        'Simulation and control of two-wheeled self-balancing robots.'
+    ),
+    license='Apache-2.0',
+    tests_require=['pytest'],
+    entry_points={
+        'console_scripts': [
+            'plant_sim = mip_sim.plant_sim:main',
+            'state_estimator = mip_control.state_estimator_node:main',
+            'balance_controller = mip_control.balance_controller_node:main',
+            'steering_controller = mip_control.steering_controller_node:main',
+            'mip = mip_control.cli:main',
+        ],
+    },
+)

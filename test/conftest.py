@@ -1,0 +1,75 @@
+"""Shared pytest fixtures: an isolated ROS 2 graph per test, and the repository root."""
+
+from __future__ import annotations
+
+import itertools
+import os
+from pathlib import Path
+
+import pytest
+
+# Never talk to other machines, whatever the caller's environment says.
+os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+# A per-process default domain (20..90), so two test runs on one machine
+# do not hear each other; ./dev.sh sets the same way.
+os.environ.setdefault('ROS_DOMAIN_ID', str(20 + os.getpid() % 71))
+
+_DOMAIN_MIN, _DOMAIN_MAX = 1, 101
+
+
+def pytest_configure(config):
+    config.addinivalue_line(
+        'markers',
+        'slow: takes seconds (builds or runs whole nodes); still in the default run')
+
+
+def _process_domain_id() -> int | None:
+    try:
+        return int(os.environ['ROS_DOMAIN_ID'])
+    except (KeyError, ValueError):
+        return None
+
+
+def _domain_ids():
+    """Cycle through 1..101 from a pid-derived start, skipping the process default."""
+    span = _DOMAIN_MAX - _DOMAIN_MIN + 1
+    start = os.getpid() % span
+    default = _process_domain_id()
+    for k in itertools.count():
+        candidate = _DOMAIN_MIN + (start + k) % span
+        if candidate != default:
+            yield candidate
+
+
+_DOMAIN_ID_SOURCE = _domain_ids()
+
+
+@pytest.fixture
+def domain_id() -> int:
+    """Return a ROS domain id (1..101) not used by any other test of this run so far."""
+    return next(_DOMAIN_ID_SOURCE)
+
+
+@pytest.fixture
+def ros_context(domain_id):
+    """Yield a private, initialised ``rclpy.context.Context`` on a fresh domain id.
+
+    Create nodes and executors with ``context=ros_context``; the context is
+    shut down after the test. rclpy is imported here so that tests of the
+    pure maths modules do not need it.
+    """
+    import rclpy
+    from rclpy.context import Context
+
+    ctx = Context()
+    rclpy.init(context=ctx, domain_id=domain_id)
+    try:
+        yield ctx
+    finally:
+        rclpy.try_shutdown(context=ctx)
+
+
+@pytest.fixture
+def repo_root() -> Path:
+    """Return the root of the source tree (where setup.py is)."""
+    return Path(__file__).resolve().parents[1]
