@@ -37,4 +37,59 @@
       psi: 0.000418101         # psi, viscous friction at the motor, N m s/rad. FITTED to (27)
     actuator:
       limit: 15.0              # ASSUMED: peak motor torque per wheel, N m (84 N m at the wheel)
-    control_rate: 200.0        # ASSUMED: Hz, sensor and control rate (SPEC default)
+    use_sim_time: true         # every node runs on /clock from plant_sim (plant_sim overrides)
+    sensor_rate: 200.0         # ASSUMED: Hz, sensor and control rate (SPEC default)
+    sensors:                   # ASSUMED: none of the sensor values are in the document
+      imu_height: 0.10         # m, IMU above the wheel axis along body z (in the platform,
+                               #   just above the axle)
+      gyro_noise_std: 0.002    # rad/s per sample, every axis (MEMS class, ~0.005 deg/s/sqrt(Hz)
+                               #   over 100 Hz is 0.001; doubled for vibration)
+      accel_noise_std: 0.04    # m/s^2 per sample (MEMS class, 400 ug/sqrt(Hz) over 100 Hz)
+      gyro_bias: [0.002, 0.005, -0.003]  # rad/s per body axis, constant (uncalibrated MEMS:
+                               #   a few 0.1 deg/s); the estimator has to estimate it
+      accel_bias: [0.0, 0.0, 0.0]        # m/s^2 per body axis (0: calibrated)
+      gyro_bias_random_walk: 0.0         # rad/s/sqrt(s); 0 = constant bias
+      encoder_ticks_per_rev: 4096.0      # counts per WHEEL revolution (quadrature, at the wheel)
+      latency: 0.0             # s, measurement delay (rounded to whole sample periods)
+plant_sim:                     # the simulated plant (mip_sim/plant_sim.py); ASSUMED values
+  ros__parameters:
+    physics_rate: 1000.0       # Hz, fixed-step RK4 (an integer multiple of sensor_rate)
+    real_time_factor: 1.0      # sim s per wall s; 0 = as fast as possible
+    lockstep: false            # advance one period only after the wheel_cmd of the last stamp
+    lockstep_timeout: 1.0      # wall s to wait for that wheel_cmd, then hold and warn
+    command_timeout: 0.1       # sim s; an older wheel_cmd becomes zero input (0 V / 0 N m)
+    seed: 0                    # sensor noise seed
+    ground_pitch_limit: 1.55   # rad, the body rests on the ground here (just under pi/2)
+    fall_pitch_limit: 0.9      # rad, diagnostics say 'fallen' beyond this
+    auto_reset_after_fall: false
+    auto_reset_delay: 2.0      # sim s on the ground before an automatic reset
+    disturbance_duration: 0.1  # sim s a disturbance wrench is applied
+    initial_state:             # state after start-up and plant_sim/reset (REP-103, SI)
+      x: 0.0
+      x_dot: 0.0
+      phi: 0.0
+      phi_dot: 0.0
+      delta: 0.0
+      delta_dot: 0.0
+      X: 0.0
+      Y: 0.0
+
+balance_controller:
+  ros__parameters:
+    balance:
+      Q: [10.0, 50.0, 100.0, 1.0]   # LQR weights on [x error, speed error, pitch, pitch rate]
+      R: 0.01                     # LQR weight on u_theta = u_L + u_R
+    max_position_error: 0.1    # m: position-error clamp (limits catch-up overshoot)
+    max_speed: 1.0             # m/s
+    max_accel: 1.0             # m/s^2
+    cmd_vel_timeout: 0.5       # s (0 disables)
+    tip_over_angle: 0.85       # rad: disarm beyond this pitch
+
+steering_controller:
+  ros__parameters:
+    steering:
+      Q: [1.0, 1.0]               # LQR weights on [yaw-rate error, its integral]
+      R: 0.01                     # LQR weight on u_delta = u_R - u_L
+    max_yaw_rate: 1.5          # rad/s
+    max_yaw_accel: 3.0         # rad/s^2
+    cmd_vel_timeout: 0.5       # s (0 disables)

@@ -1,0 +1,146 @@
+"""Controller design on the decoupled subsystems: discrete LQR with python-control (no rclpy).
+
+Balance: state ``[x, x_dot, phi, phi_dot]``, input ``u_theta = u_L + u_R``; a reference
+speed ``v`` is tracked with the steady-state feed-forward of the model (the pitch and
+input that hold ``x_dot = v`` with zero accelerations), not a hand-tuned pitch offset.
+Steering: state ``[delta_dot, integral of (delta_dot - r_ref)]``, input ``u_delta = u_R -
+u_L``, i.e. yaw-rate tracking with integral action.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import control as ct
+import numpy as np
+
+from .model import PlantModel, Subsystem
+
+__all__ = ['DesignError', 'BalanceDesign', 'SteeringDesign', 'design_balance',
+           'design_steering', 'zoh']
+
+
+class DesignError(ValueError):
+    """The requested design is not possible or not stabilising."""
+
+
+def zoh(A: np.ndarray, B: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """Zero-order-hold discretisation of ``x' = A x + B u`` with period ``dt``."""
+    n, m = A.shape[0], B.shape[1]
+    sysd = ct.sample_system(ct.ss(A, B, np.eye(n), np.zeros((n, m))), dt, method='zoh')
+    return np.asarray(sysd.A), np.asarray(sysd.B)
+
+
+def _dlqr(Ad, Bd, Q, R, what):
+    Q = np.atleast_2d(np.asarray(Q, float))
+    R = np.atleast_2d(np.asarray(R, float))
+    if Q.shape == (1, Ad.shape[0]) or Q.ndim == 1:
+        Q = np.diag(np.ravel(Q))
+    if np.any(np.linalg.eigvalsh((Q + Q.T) / 2) < -1e-12) or np.any(np.linalg.eigvalsh(R) <= 0):
+        raise DesignError(f'{what}: Q must be positive semi-definite and R positive definite')
+    try:
+        K, _, E = ct.dlqr(Ad, Bd, Q, R)
+    except Exception as exc:          # python-control raises several types for this
+        raise DesignError(f'{what}: discrete LQR failed ({exc})') from None
+    K = np.asarray(K)
+    rho = float(np.max(np.abs(np.linalg.eigvals(Ad - Bd @ K))))
+    if not rho < 1.0:
+        raise DesignError(f'{what}: closed loop not stable (spectral radius {rho:.4f})')
+    return K, np.asarray(E), rho
+
+
+@dataclass(frozen=True)
+class BalanceDesign:
+    """Balance gains and feed-forward.
+
+    Attributes
+    ----------
+    K : (4,) array
+        ``u_theta = -K (x - x_ref) + u_ff``.
+    speed_to_pitch, speed_to_input : float
+        Steady state per unit speed: ``phi_ss = speed_to_pitch v``,
+        ``u_ss = speed_to_input v``.
+    closed_loop_poles : array
+        Discrete closed-loop eigenvalues.
+    spectral_radius : float
+    dt : float
+    """
+
+    K: np.ndarray
+    speed_to_pitch: float
+    speed_to_input: float
+    closed_loop_poles: np.ndarray
+    spectral_radius: float
+    dt: float
+
+    def command(self, state4: np.ndarray, x_ref: float, v_ref: float) -> float:
+        """Common-mode command ``u_theta`` for the balance state and a reference."""
+        ref = np.array([x_ref, v_ref, self.speed_to_pitch * v_ref, 0.0])
+        return float(-self.K @ (np.asarray(state4, float) - ref)
+                     + self.speed_to_input * v_ref)
+
+
+@dataclass(frozen=True)
+class SteeringDesign:
+    """Yaw-rate gains: ``u_delta = -K [delta_dot - r, z] + ff r``, ``z' = delta_dot - r``."""
+
+    K: np.ndarray
+    feedforward: float
+    closed_loop_poles: np.ndarray
+    spectral_radius: float
+    dt: float
+
+
+def steady_state_speed(sub: Subsystem) -> tuple[float, float]:
+    """Pitch and input per unit speed that make ``x'' = phi'' = 0`` at ``phi' = 0``.
+
+    Solves rows ``x''`` and ``phi''`` of the balance subsystem for ``phi`` and ``u``
+    with ``x_dot = 1``.
+    """
+    A, B = sub.A, sub.B[:, 0]
+    M = np.array([[A[1, 2], B[1]], [A[3, 2], B[3]]])
+    rhs = -np.array([A[1, 1], A[3, 1]])
+    if abs(np.linalg.det(M)) < 1e-12:
+        raise DesignError('balance subsystem: no steady state for a constant speed')
+    phi, u = np.linalg.solve(M, rhs)
+    return float(phi), float(u)
+
+
+def design_balance(model: PlantModel, Q, R, dt: float) -> BalanceDesign:
+    """Discrete LQR for the balance subsystem at the upright point.
+
+    Parameters
+    ----------
+    model : PlantModel
+    Q : array_like
+        4 weights (diagonal) or a 4x4 matrix on ``[x, x_dot, phi, phi_dot]``.
+    R : float
+        Weight on ``u_theta``.
+    dt : float
+        Control period (s).
+    """
+    balance, _, _ = model.subsystems('upright')
+    Ad, Bd = zoh(balance.A, balance.B, dt)
+    K, E, rho = _dlqr(Ad, Bd, Q, R, 'balance design')
+    phi_v, u_v = steady_state_speed(balance)
+    return BalanceDesign(K.ravel(), phi_v, u_v, E, rho, dt)
+
+
+def design_steering(model: PlantModel, Q, R, dt: float) -> SteeringDesign:
+    """Discrete LQR with integral action for the yaw-rate loop.
+
+    Parameters
+    ----------
+    Q : array_like
+        2 weights on ``[delta_dot error, integral of the error]``.
+    R : float
+        Weight on ``u_delta``.
+    """
+    _, steering, _ = model.subsystems('upright')
+    a, b = steering.A[1, 1], steering.B[1, 0]
+    if b == 0:
+        raise DesignError('steering design: the yaw is not actuated')
+    A = np.array([[a, 0.0], [1.0, 0.0]])
+    B = np.array([[b], [0.0]])
+    Ad, Bd = zoh(A, B, dt)
+    K, E, rho = _dlqr(Ad, Bd, Q, R, 'steering design')
+    return SteeringDesign(K.ravel(), -a / b, E, rho, dt)

@@ -1,0 +1,99 @@
+"""Closed-loop metrics from logged time series (no rclpy); shared by ``mip run``/``analyze``."""
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ['settling_time', 'tracking_rms', 'wrap_angle', 'matched_rms', 'summary',
+           'format_summary']
+
+
+def wrap_angle(a):
+    """Wrap angles to (-pi, pi]."""
+    return (np.asarray(a) + np.pi) % (2 * np.pi) - np.pi
+
+
+def settling_time(t, y, band: float) -> float:
+    """Time from ``t[0]`` after which ``|y|`` stays below ``band`` (``nan`` if never)."""
+    t, y = np.asarray(t), np.asarray(y)
+    outside = np.nonzero(np.abs(y) >= band)[0]
+    if outside.size == 0:
+        return 0.0
+    if outside[-1] == len(y) - 1:
+        return float('nan')
+    return float(t[outside[-1] + 1] - t[0])
+
+
+def tracking_rms(t, y, t_ref, ref, grace: float = 1.0) -> float:
+    """RMS of ``y - ref`` (ref zero-order held) leaving out ``grace`` s after each change."""
+    t, y, t_ref, ref = map(np.asarray, (t, y, t_ref, ref))
+    if t.size == 0 or t_ref.size == 0:
+        return float('nan')
+    idx = np.clip(np.searchsorted(t_ref, t, side='right') - 1, 0, len(t_ref) - 1)
+    r = ref[idx]
+    changes = t_ref[1:][np.diff(ref) != 0]
+    keep = np.ones(t.shape, bool)
+    for c in changes:
+        keep &= ~((t >= c) & (t < c + grace))
+    keep &= t >= t_ref[0]
+    if not keep.any():
+        return float('nan')
+    return float(np.sqrt(np.mean((y[keep] - r[keep]) ** 2)))
+
+
+def matched_rms(t_a, a, t_b, b, angle: bool = False) -> float:
+    """RMS of ``a - b`` over the samples whose stamps appear in both series."""
+    t_a, a, t_b, b = map(np.asarray, (t_a, a, t_b, b))
+    common, ia, ib = np.intersect1d(t_a, t_b, return_indices=True)
+    if common.size == 0:
+        return float('nan')
+    d = a[ia] - b[ib]
+    if angle:
+        d = wrap_angle(d)
+    return float(np.sqrt(np.mean(d ** 2)))
+
+
+def summary(truth: dict, estimate: dict | None, command: dict | None, wheel: dict | None,
+            limit: float, settle_band: float = 0.01, wall_time: float | None = None) -> dict:
+    """The table printed at the end of ``mip run`` and by ``mip analyze``.
+
+    Each argument is a dict of equal-length arrays: ``truth``/``estimate`` with ``t, v,
+    phi, delta, yaw_rate`` (stamps in s), ``command`` with ``t, v, w`` (cmd_vel),
+    ``wheel`` with ``t, left, right``.
+    """
+    out = {}
+    t = np.asarray(truth['t'])
+    out['duration_s'] = float(t[-1] - t[0]) if t.size else 0.0
+    out['max_abs_pitch_rad'] = float(np.max(np.abs(truth['phi']))) if t.size else float('nan')
+    out['settling_time_s'] = settling_time(t, truth['phi'], settle_band) if t.size else float('nan')
+    if command is not None and len(command['t']):
+        out['speed_rms_mps'] = tracking_rms(t, truth['v'], command['t'], command['v'])
+        out['yaw_rate_rms_radps'] = tracking_rms(t, truth['yaw_rate'], command['t'], command['w'])
+    if estimate is not None and len(estimate['t']):
+        out['est_pitch_rms_rad'] = matched_rms(estimate['t'], estimate['phi'], t, truth['phi'])
+        out['est_yaw_rms_rad'] = matched_rms(estimate['t'], estimate['delta'], t,
+                                             truth['delta'], angle=True)
+        out['est_speed_rms_mps'] = matched_rms(estimate['t'], estimate['v'], t, truth['v'])
+    if wheel is not None and len(wheel['t']):
+        u = np.abs(np.stack([wheel['left'], wheel['right']]))
+        out['saturation_share'] = float(np.mean(np.any(u >= 0.999 * limit, axis=0)))
+    if wall_time:
+        out['real_time_factor'] = out['duration_s'] / wall_time
+    return out
+
+
+_LABELS = [
+    ('max_abs_pitch_rad', 'max |pitch|', 'rad'), ('settling_time_s', 'settling (|pitch|<0.01)', 's'),
+    ('speed_rms_mps', 'speed tracking RMS', 'm/s'), ('yaw_rate_rms_radps', 'yaw-rate tracking RMS',
+                                                     'rad/s'),
+    ('est_pitch_rms_rad', 'estimator pitch RMS', 'rad'), ('est_yaw_rms_rad', 'estimator yaw RMS',
+                                                         'rad'),
+    ('est_speed_rms_mps', 'estimator speed RMS', 'm/s'), ('saturation_share', 'saturated samples',
+                                                          'fraction'),
+    ('real_time_factor', 'real-time factor', 'x'), ('duration_s', 'sim time', 's'),
+]
+
+
+def format_summary(m: dict) -> str:
+    """Aligned two-column text table of :func:`summary`."""
+    rows = [f'  {label:<26} {m[key]:>10.4f} {unit}' for key, label, unit in _LABELS if key in m]
+    return '\n'.join(rows)

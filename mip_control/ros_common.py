@@ -1,0 +1,212 @@
+"""rclpy glue shared by the nodes: parameter declaration, diagnostics, ``main()``.
+
+This is the only module of mip_control besides the ``*_node`` modules that imports rclpy.
+"""
+from __future__ import annotations
+
+import math
+import sys
+from typing import Any, Callable, Iterable, Sequence
+
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
+from rclpy.exceptions import (InvalidParameterTypeException, ParameterUninitializedException)
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import QoSProfile, ReliabilityPolicy, HistoryPolicy, qos_profile_sensor_data
+
+from .model import PlantModel, make_model
+from .params import ParameterError, ParamSpec, model_schema, validate
+
+__all__ = [
+    'SENSOR_QOS', 'COMMAND_QOS', 'WHEEL_JOINTS', 'declare', 'declare_model', 'model_params',
+    'diagnostic_array', 'run_node', 'make_executor', 'stamp_to_ns',
+]
+
+SENSOR_QOS = qos_profile_sensor_data          # imu, joint_states, ground_truth/odom
+COMMAND_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
+                         history=HistoryPolicy.KEEP_LAST)   # odom, *_cmd, cmd_vel
+WHEEL_JOINTS = ['left_wheel_joint', 'right_wheel_joint']
+_BIG = 1e12
+
+
+def stamp_to_ns(stamp) -> int:
+    """``builtin_interfaces/Time`` to integer nanoseconds."""
+    return stamp.sec * 1_000_000_000 + stamp.nanosec
+
+
+def _descriptor(description: str, low: float | None, high: float | None,
+                read_only: bool = False) -> ParameterDescriptor:
+    d = ParameterDescriptor(description=description, read_only=read_only)
+    if low is not None or high is not None:
+        lo = -_BIG if low is None or not math.isfinite(low) else float(low)
+        hi = _BIG if high is None or not math.isfinite(high) else float(high)
+        d.floating_point_range = [FloatingPointRange(from_value=lo, to_value=hi, step=0.0)]
+    return d
+
+
+def declare(node: Node, name: str, default: Any, description: str,
+            low: float | None = None, high: float | None = None,
+            read_only: bool = False) -> Any:
+    """Declare one parameter with a descriptor and return its value.
+
+    A wrong type in the params file becomes a :class:`ParameterError` naming it.
+    """
+    try:
+        node.declare_parameter(name, default, _descriptor(description, low, high, read_only))
+    except InvalidParameterTypeException as exc:
+        raise ParameterError(f"parameter '{name}': wrong type ({exc}); expected "
+                             f'{type(default).__name__} like {default!r}') from None
+    except rclpy.exceptions.InvalidParameterValueException as exc:
+        raise ParameterError(f"parameter '{name}': {exc}") from None
+    return node.get_parameter(name).value
+
+
+def _declare_spec(node: Node, spec: ParamSpec):
+    if spec.kind is str:
+        ptype = Parameter.Type.STRING
+        desc = ParameterDescriptor(description=spec.description)
+    else:
+        ptype = Parameter.Type.DOUBLE
+        desc = _descriptor(spec.description, spec.low, spec.high)
+    try:
+        node.declare_parameter(spec.name, spec.default if spec.default is not None else ptype,
+                               desc)
+        return node.get_parameter(spec.name).value
+    except InvalidParameterTypeException as exc:
+        raise ParameterError(f"parameter '{spec.name}' must be a "
+                             f"{'string' if spec.kind is str else 'floating-point number'} "
+                             f'(write 23.0, not 23): {exc}') from None
+    except rclpy.exceptions.InvalidParameterValueException as exc:
+        raise ParameterError(f"parameter '{spec.name}' is out of range: {exc}") from None
+    except ParameterUninitializedException:
+        return None
+
+
+def model_params(node: Node) -> dict[str, Any]:
+    """Declare ``model`` and the selected model's physical parameters; return them raw."""
+    model = declare(node, 'model', 'mip', "dynamic model: 'mip' (document 000) or "
+                    "'twsbt' (document 003)", read_only=True)
+    schema = model_schema(model, 'parameters')
+    values = {'model': model}
+    for spec in schema:
+        if spec.name == 'model':
+            continue
+        value = _declare_spec(node, spec)
+        if value is not None:
+            values[spec.name] = value
+    return values
+
+
+def declare_model(node: Node) -> PlantModel:
+    """Declare, validate and build the node's model; raises :class:`ParameterError`."""
+    raw = model_params(node)
+    return make_model(raw, 'parameters')
+
+
+def physical_update_check(node: Node, params: Sequence[Parameter]) -> SetParametersResult:
+    """On-set check: refuse a change that would make the model invalid."""
+    names = {p.name for p in params}
+    if 'model' in names:
+        return SetParametersResult(successful=False,
+                                   reason="'model' is read-only; restart the node")
+    current = {n: node.get_parameter(n).value for n in node._parameters}
+    for p in params:
+        current[p.name] = p.value
+    try:
+        validate(current, 'parameter update')
+    except ParameterError as exc:
+        return SetParametersResult(successful=False, reason=str(exc))
+    return SetParametersResult(successful=True)
+
+
+def diagnostic_array(node: Node, level: int, message: str,
+                     values: dict[str, Any] | Iterable[tuple[str, Any]] = ()
+                     ) -> DiagnosticArray:
+    """One-status ``DiagnosticArray`` named ``mip_balance/<node>``, stamped now."""
+    status = DiagnosticStatus(level=bytes([level]) if isinstance(level, int) else level,
+                              name=f'mip_balance/{node.get_name()}', message=message,
+                              hardware_id=node.get_fully_qualified_name())
+    items = values.items() if isinstance(values, dict) else values
+    status.values = [KeyValue(key=str(k), value=str(v)) for k, v in items]
+    arr = DiagnosticArray(status=[status])
+    arr.header.stamp = node.get_clock().now().to_msg()
+    return arr
+
+
+def make_executor(kind: str = 'events', context=None):
+    """Executor by name: 'events' (rclpy.experimental.EventsExecutor) or 'single'."""
+    if kind == 'events':
+        from rclpy.experimental import EventsExecutor
+        return EventsExecutor(context=context)
+    if kind == 'single':
+        return SingleThreadedExecutor(context=context)
+    raise ValueError(f"executor must be 'events' or 'single', got {kind!r}")
+
+
+def run_node(factory: Callable[..., Node], args: list[str] | None = None) -> int:
+    """The ``main()`` of every node: init, build, spin, clean shutdown.
+
+    A :class:`ParameterError` while building stops the node with one readable line on
+    stderr and exit status 2.
+    """
+    rclpy.init(args=args)
+    node = None
+    code = 0
+    try:
+        node = factory()
+        executor = make_executor('events')
+        executor.add_node(node)
+        executor.spin()
+    except ParameterError as exc:
+        print(f'error: {exc}', file=sys.stderr)
+        code = 2
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code
+
+
+def subscribe_cmd_vel(node: Node, stamped: bool, callback: Callable[[Any], None]):
+    """Subscribe ``cmd_vel`` as Twist, or TwistStamped when ``stamped``; ``callback(twist)``."""
+    from geometry_msgs.msg import Twist, TwistStamped
+    if stamped:
+        return node.create_subscription(TwistStamped, 'cmd_vel',
+                                        lambda m: callback(m.twist), COMMAND_QOS)
+    return node.create_subscription(Twist, 'cmd_vel', callback, COMMAND_QOS)
+
+
+def odom_state(msg) -> tuple[float, float, float, float, float]:
+    """``(v, phi, phi_dot, delta, delta_dot)`` from an Odometry following the SPEC layout."""
+    q = msg.pose.pose.orientation
+    # q = q_z(delta) q_y(phi): recover yaw and pitch (ZYX Euler, no roll)
+    delta = math.atan2(2 * (q.w * q.z + q.x * q.y), 1 - 2 * (q.y * q.y + q.z * q.z))
+    phi = math.asin(max(-1.0, min(1.0, 2 * (q.w * q.y - q.z * q.x))))
+    t = msg.twist.twist
+    return t.linear.x, phi, t.angular.y, delta, t.angular.z
+
+
+def quaternion_yaw_pitch(delta: float, phi: float) -> tuple[float, float, float, float]:
+    """``(x, y, z, w)`` of ``q_z(delta) * q_y(phi)``."""
+    cz, sz = math.cos(delta / 2), math.sin(delta / 2)
+    cy, sy = math.cos(phi / 2), math.sin(phi / 2)
+    return (-sz * sy, cz * sy, sz * cy, cz * cy)
+
+
+class ThrottledWarning:
+    """Count dropped messages and warn at most once per ``period`` seconds of node time."""
+
+    def __init__(self, node: Node, period: float = 5.0):
+        self.node = node
+        self.period = period
+        self.count = 0
+
+    def __call__(self, text: str):
+        self.count += 1
+        self.node.get_logger().warning(f'{text} (dropped {self.count} so far)',
+                                       throttle_duration_sec=self.period)

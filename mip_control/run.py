@@ -1,0 +1,269 @@
+"""``mip run``: the whole closed loop in one command, with a scripted teleop and a summary."""
+from __future__ import annotations
+
+import os
+import random
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ['run_main', 'build_nodes', 'NODE_NAMES']
+
+NODE_NAMES = ('plant_sim', 'state_estimator', 'steering_controller', 'balance_controller')
+
+
+def _ros_env():
+    os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    os.environ.setdefault('ROS_DOMAIN_ID', str(random.randint(20, 90)))
+
+
+def _director_class():
+    from geometry_msgs.msg import Twist, WrenchStamped
+    from nav_msgs.msg import Odometry
+    from rclpy.node import Node
+    from rclpy.parameter import Parameter
+    from sensor_msgs.msg import JointState
+    from std_srvs.srv import SetBool
+
+    from .ros_common import COMMAND_QOS, SENSOR_QOS, odom_state, stamp_to_ns
+
+    class Director(Node):
+        """Scripted teleop (cmd_vel, arm, pushes) and in-memory logger of the run."""
+
+        def __init__(self, scenario, cmd_rate: float = 20.0, **kwargs):
+            kwargs.setdefault('parameter_overrides', [Parameter('use_sim_time', value=True)])
+            super().__init__('mip_run', **kwargs)
+            self.scenario = scenario
+            self.cmd_pub = self.create_publisher(Twist, 'cmd_vel', COMMAND_QOS)
+            self.push_pub = self.create_publisher(WrenchStamped, 'disturbance', 10)
+            self.arm_client = self.create_client(SetBool, 'balance_controller/arm')
+            self.events = list(scenario.events())
+            self.log = {k: [] for k in ('truth', 'estimate', 'command', 'wheel')}
+            self.arm_result = None
+            self._arm_future = None
+            self.create_subscription(Odometry, 'ground_truth/odom', self._on_truth, SENSOR_QOS)
+            self.create_subscription(Odometry, 'odom', self._on_estimate, COMMAND_QOS)
+            self.create_subscription(JointState, 'wheel_cmd', self._on_wheel, COMMAND_QOS)
+            self.create_timer(1.0 / cmd_rate, self._tick)
+            self.sim_time = 0.0
+
+        def _odom_row(self, msg):
+            v, phi, _, delta, yaw_rate = odom_state(msg)
+            return (stamp_to_ns(msg.header.stamp) * 1e-9, v, phi, delta, yaw_rate,
+                    msg.pose.pose.position.x, msg.pose.pose.position.y)
+
+        def _on_truth(self, msg):
+            row = self._odom_row(msg)
+            self.sim_time = row[0]
+            self.log['truth'].append(row)
+
+        def _on_estimate(self, msg):
+            self.log['estimate'].append(self._odom_row(msg))
+
+        def _on_wheel(self, msg):
+            eff = dict(zip(msg.name, msg.effort))
+            self.log['wheel'].append((stamp_to_ns(msg.header.stamp) * 1e-9,
+                                      eff.get('left_wheel_joint', np.nan),
+                                      eff.get('right_wheel_joint', np.nan)))
+
+        def _tick(self):
+            t = self.get_clock().now().nanoseconds * 1e-9
+            while self.events and self.events[0].start <= t:
+                ev = self.events[0]
+                if ev.arm is not None:
+                    if not self._request_arm(ev.arm):
+                        break
+                if ev.push is not None:
+                    w = WrenchStamped()
+                    w.header.stamp = self.get_clock().now().to_msg()
+                    w.header.frame_id = 'base_link'
+                    w.wrench.force.x, w.wrench.torque.y, w.wrench.torque.z = ev.push
+                    self.push_pub.publish(w)
+                self.events.pop(0)
+            v, w = self.scenario.command(t)
+            msg = Twist()
+            msg.linear.x, msg.angular.z = v, w
+            self.cmd_pub.publish(msg)
+            self.log['command'].append((t, v, w))
+
+        def _request_arm(self, arm: bool) -> bool:
+            """Send the arm request once the service exists; True when it succeeded."""
+            if self._arm_future is None:
+                if not self.arm_client.service_is_ready():
+                    return False
+                self._arm_future = self.arm_client.call_async(SetBool.Request(data=arm))
+                return False
+            if not self._arm_future.done():
+                return False
+            res = self._arm_future.result()
+            self._arm_future = None
+            self.arm_result = res
+            if not res.success:
+                self.get_logger().warning(f'arm refused: {res.message}; retrying')
+                return False
+            return True
+
+        def arrays(self):
+            """The logs as dicts of numpy arrays (keys as :func:`metrics.summary`)."""
+            def cols(rows, names):
+                a = np.asarray(rows, float).reshape(-1, len(names))
+                return {n: a[:, i] for i, n in enumerate(names)}
+            odom = ('t', 'v', 'phi', 'delta', 'yaw_rate', 'X', 'Y')
+            return (cols(self.log['truth'], odom), cols(self.log['estimate'], odom),
+                    cols(self.log['command'], ('t', 'v', 'w')),
+                    cols(self.log['wheel'], ('t', 'left', 'right')))
+
+    return Director
+
+
+def plant_overrides(lockstep: bool, rtf: float, seed: int, extra=()):
+    """Parameter overrides for plant_sim in a run."""
+    from rclpy.parameter import Parameter
+    return [Parameter('lockstep', value=lockstep), Parameter('real_time_factor', value=rtf),
+            Parameter('seed', value=seed), Parameter('use_sim_time', value=False), *extra]
+
+
+def build_nodes(config: str, *, context=None, lockstep=True, rtf=0.0, seed=0,
+                overrides=(), plant_extra=(), node_extra=None):
+    """Construct the four nodes in this process, reading ``config`` like ``--params-file``.
+
+    ``overrides`` go to every node (e.g. physical ``--set`` values), ``plant_extra`` to
+    plant_sim only, ``node_extra[name]`` to that node only.
+    """
+    from rclpy.parameter import Parameter
+
+    from mip_sim.plant_sim import PlantSim
+
+    from .balance_controller_node import BalanceController
+    from .state_estimator_node import StateEstimator
+    from .steering_controller_node import SteeringController
+
+    node_extra = node_extra or {}
+    cli = ['--ros-args', '--params-file', str(config)]
+    common = list(overrides)
+    sim_time = [Parameter('use_sim_time', value=True)]
+    kw = {} if context is None else {'context': context}
+    plant = PlantSim(cli_args=cli, parameter_overrides=common + plant_overrides(
+        lockstep, rtf, seed, plant_extra) + list(node_extra.get('plant_sim', ())), **kw)
+    nodes = [plant]
+    for cls, name in ((StateEstimator, 'state_estimator'),
+                      (SteeringController, 'steering_controller'),
+                      (BalanceController, 'balance_controller')):
+        nodes.append(cls(cli_args=cli, parameter_overrides=common + sim_time + list(
+            node_extra.get(name, ())), **kw))
+    return nodes
+
+
+def _parse_overrides(items):
+    from rclpy.parameter import Parameter
+
+    from .params import apply_overrides
+    return [Parameter(k, value=float(v) if isinstance(v, int) and not isinstance(v, bool)
+                      else v) for k, v in apply_overrides({}, items or []).items()]
+
+
+def _spawn_processes(config, lockstep, rtf, seed, sets):
+    procs = []
+    for exe in NODE_NAMES:
+        path = shutil.which(exe) or str(Path(sys.executable).parent / exe)
+        cmd = [path, '--ros-args', '--params-file', str(config)]
+        if exe == 'plant_sim':
+            cmd += ['-p', f'lockstep:={str(lockstep).lower()}', '-p', f'real_time_factor:={rtf}',
+                    '-p', f'seed:={seed}', '-p', 'use_sim_time:=false']
+        for item in sets or []:
+            cmd += ['-p', item.replace('=', ':=', 1)]
+        procs.append(subprocess.Popen(cmd, start_new_session=True))
+    return procs
+
+
+def _stop_processes(procs):
+    for p in procs:
+        if p.poll() is None:
+            os.killpg(p.pid, signal.SIGINT)
+    for p in procs:
+        try:
+            p.wait(5)
+        except subprocess.TimeoutExpired:
+            os.killpg(p.pid, signal.SIGKILL)
+
+
+def run_main(args) -> int:
+    """Handler of ``mip run`` (see ``mip run --help``)."""
+    _ros_env()
+    import rclpy
+
+    from .metrics import format_summary, summary
+    from .model import make_model
+    from .params import ParameterError, apply_overrides, read_params_file
+    from .ros_common import make_executor
+    from .scenario import load_scenario
+
+    config = str(args.config)
+    try:
+        params = apply_overrides(read_params_file(config), args.set or [])
+        model = make_model(params, config)
+        scenario = load_scenario(args.scenario)
+    except (ParameterError, ValueError) as exc:
+        print(f'mip run: error: {exc}', file=sys.stderr)
+        return 2
+    duration = args.duration if args.duration else scenario.duration
+    rtf = 0.0 if args.rtf is None else args.rtf
+    rclpy.init()
+    procs = []
+    nodes = []
+    try:
+        executor = make_executor(args.executor)
+        if args.processes:
+            procs = _spawn_processes(config, args.lockstep, rtf, args.seed, args.set)
+        else:
+            nodes = build_nodes(config, lockstep=args.lockstep, rtf=rtf, seed=args.seed,
+                                overrides=_parse_overrides(args.set))
+        director = _director_class()(scenario)
+        for n in nodes + [director]:
+            executor.add_node(n)
+        print(f'mip run: model {model.name} ({config}), {duration:.1f} s sim time, '
+              f"{'lockstep' if args.lockstep else 'free-running'}, rtf "
+              f"{'max' if rtf == 0 else rtf}, "
+              f"{'one process per node' if args.processes else 'one process'}, "
+              f'{args.executor} executor')
+        wall0 = time.monotonic()
+        next_print = wall0 + 1.0
+        first_sim = None
+        while rclpy.ok() and director.sim_time < duration:
+            executor.spin_once(timeout_sec=0.05)
+            now = time.monotonic()
+            if first_sim is None and director.log['truth']:
+                first_sim = (now, director.sim_time)
+            if now >= next_print:
+                next_print = now + 1.0
+                tr = director.log['truth'][-1] if director.log['truth'] else None
+                if tr:
+                    rtf_now = ((director.sim_time - first_sim[1]) / max(now - first_sim[0], 1e-9))
+                    print(f'  t = {tr[0]:6.2f} s  rtf {rtf_now:5.2f}  pitch {tr[2]:+.3f} rad  '
+                          f'speed {tr[1]:+.3f} m/s  yaw rate {tr[4]:+.3f} rad/s', flush=True)
+                else:
+                    print('  waiting for plant_sim ...', flush=True)
+            for p in procs:
+                if p.poll() is not None:
+                    raise RuntimeError(f'{p.args[0]} exited with code {p.returncode}')
+        wall = time.monotonic() - (first_sim[0] if first_sim else wall0)
+        truth, est, cmd, wheel = director.arrays()
+        m = summary(truth, est, cmd, wheel, model.input_limit, wall_time=wall)
+        print('summary:')
+        print(format_summary(m))
+        args.result = {'metrics': m, 'truth': truth, 'estimate': est, 'command': cmd,
+                       'wheel': wheel}
+    except KeyboardInterrupt:
+        print('mip run: interrupted', file=sys.stderr)
+        return 130
+    finally:
+        _stop_processes(procs)
+        for n in nodes:
+            n.destroy_node()
+        rclpy.try_shutdown()
+    return 0
