@@ -79,7 +79,10 @@ case "$cmd" in
         setup
         ros_env
         rc=0
-        "$VENV/bin/python" -m pytest test "$@" || rc=$?
+        # the whole suite unless a test path is given
+        paths=(test)
+        for a in "$@"; do [[ "$a" == test* ]] && paths=(); done
+        "$VENV/bin/python" -m pytest "${paths[@]}" "$@" || rc=$?
         if [[ $rc -eq 5 ]]; then
             echo "no tests ran" >&2
             exit 1

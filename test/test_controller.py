@@ -1,0 +1,182 @@
+"""Control design and control-law maths, against independent oracles (no rclpy)."""
+import math
+
+import numpy as np
+import pytest
+import scipy.linalg
+
+from mip_control.controller import (BalanceLaw, CommandFilter, SafetyMonitor, SafetyState,
+                                    SteeringLaw, mix)
+from mip_control.design import (DesignError, design_balance, design_steering,
+                                steady_state_speed, zoh)
+from mip_control.model import make_model
+from mip_control.params import read_params_file
+
+DT = 0.005
+
+
+@pytest.fixture(params=['mip.yaml', 'twsbt.yaml'])
+def model(request, repo_root):
+    return make_model(read_params_file(repo_root / 'config' / request.param))
+
+
+def test_zoh_matches_matrix_exponential(model):
+    bal, _, _ = model.subsystems()
+    Ad, Bd = zoh(bal.A, bal.B, DT)
+    n = bal.A.shape[0]
+    big = np.zeros((n + 1, n + 1))
+    big[:n, :n], big[:n, n:] = bal.A, bal.B
+    E = scipy.linalg.expm(big * DT)
+    np.testing.assert_allclose(Ad, E[:n, :n], rtol=1e-10, atol=1e-12)
+    np.testing.assert_allclose(Bd, E[:n, n:], rtol=1e-10, atol=1e-14)
+
+
+def test_balance_gain_is_the_riccati_solution(model):
+    """K from python-control equals (R + B'PB)^-1 B'PA with scipy's DARE solution."""
+    Q, R = np.diag([10.0, 20.0, 10.0, 1.0]), np.array([[0.5]])
+    d = design_balance(model, np.diag(Q), R[0, 0], DT)
+    bal, _, _ = model.subsystems()
+    Ad, Bd = zoh(bal.A, bal.B, DT)
+    P = scipy.linalg.solve_discrete_are(Ad, Bd, Q, R)
+    K = np.linalg.solve(R + Bd.T @ P @ Bd, Bd.T @ P @ Ad).ravel()
+    np.testing.assert_allclose(d.K, K, rtol=1e-6)
+    assert d.spectral_radius < 1.0
+    np.testing.assert_allclose(np.max(np.abs(np.linalg.eigvals(Ad - Bd @ K[None]))),
+                               d.spectral_radius, rtol=1e-9)
+
+
+def test_scalar_lqr_closed_form():
+    """Scalar discrete LQR: P solves b^2 P^2 + (r (1 - a^2) - q b^2) P - q r = 0."""
+    from mip_control.design import _dlqr
+    a, b, q, r = 1.02, 0.3, 2.0, 0.5
+    c = r * (1 - a * a) - q * b * b
+    P = (-c + math.sqrt(c * c + 4 * b * b * q * r)) / (2 * b * b)
+    K_expected = a * b * P / (r + b * b * P)
+    K, _, rho = _dlqr(np.array([[a]]), np.array([[b]]), [q], r, 'scalar')
+    assert K[0, 0] == pytest.approx(K_expected, rel=1e-9)
+    assert rho == pytest.approx(abs(a - b * K_expected), rel=1e-9)
+
+
+def test_undetectable_integrator_is_refused(repo_root):
+    """Zero weight on the yaw integral of the undamped yaw (4.40): no stabilising DARE."""
+    m = make_model(read_params_file(repo_root / 'config' / 'mip.yaml'))
+    with pytest.raises(DesignError, match='steering design'):
+        design_steering(m, [1.0, 0.0], 0.1, DT)
+    assert design_steering(m, [1.0, 1.0], 0.1, DT).feedforward == 0.0
+
+
+def test_steady_state_speed_holds_constant_velocity(model):
+    bal, _, _ = model.subsystems()
+    phi_v, u_v = steady_state_speed(bal)
+    x = np.array([0.0, 1.0, phi_v, 0.0])
+    xdot = bal.A @ x + bal.B[:, 0] * u_v
+    np.testing.assert_allclose(xdot, [1.0, 0.0, 0.0, 0.0], atol=1e-9)
+
+
+def test_mip_speed_needs_back_emf_voltage(repo_root):
+    """Document 000: a constant speed costs the back-emf voltage, 2 K_g K_e / r per m/s."""
+    m = make_model(read_params_file(repo_root / 'config' / 'mip.yaml'))
+    bal, _, _ = m.subsystems()
+    _, u_v = steady_state_speed(bal)
+    p = m.params
+    # x'' = 0 and phi'' = 0 with phi = 0 need C_sum = 0: kt u = 2 kb v / r
+    expected = 2 * m.motor.damping / (m.motor.torque_per_volt * p['pendulum.r'])
+    assert u_v == pytest.approx(expected, rel=1e-9)
+    assert u_v == pytest.approx(16.471, abs=1e-3)
+
+
+def test_bad_weights_are_refused(model):
+    with pytest.raises(DesignError, match='positive'):
+        design_balance(model, [1.0, 1.0, -5.0, 1.0], 1.0, DT)
+    with pytest.raises(DesignError, match='positive'):
+        design_steering(model, [1.0, 1.0], 0.0, DT)
+
+
+def test_closed_loop_linear_balance_converges(model):
+    d = design_balance(model, [10.0, 20.0, 10.0, 1.0], 1.0 if model.name == 'mip' else 0.01,
+                       DT)
+    law = BalanceLaw(d)
+    bal, _, _ = model.subsystems()
+    Ad, Bd = zoh(bal.A, bal.B, DT)
+    x = np.array([0.0, 0.0, 0.05, 0.0])
+    for _ in range(int(20 / DT)):
+        u = law.command(x[1], x[2], x[3], 0.0, DT)
+        x = Ad @ x + Bd[:, 0] * u
+    # the slowest closed-loop mode (spectral radius ~0.999 per step) sets the 20 s horizon
+    assert abs(x[2]) < 1e-4 and abs(x[1]) < 5e-4 and abs(law.position_error) < 2e-3
+
+
+def test_steering_integral_removes_constant_disturbance(model):
+    d = design_steering(model, [1.0, 1.0], 0.1 if model.name == 'mip' else 0.01, DT)
+    law = SteeringLaw(d, integral_limit=10.0)
+    _, st, _ = model.subsystems()
+    A = np.array([[st.A[1, 1]]])
+    B = st.B[1:, :]
+    Ad, Bd = zoh(A, B, DT)
+    r, w = 0.0, 0.0
+    disturbance = 0.3 * model.input_limit      # a constant yaw torque/voltage bias
+    for _ in range(int(20 / DT)):
+        u = law.command(w, 1.0, DT)
+        w = float(Ad[0, 0] * w + Bd[0, 0] * (u + disturbance))
+    assert w == pytest.approx(1.0, abs=1e-3)
+
+
+def test_mix_balance_priority():
+    m = mix(10.0, 4.0, 12.0)                      # no saturation
+    assert (m.left, m.right) == (3.0, 7.0)
+    m = mix(20.0, 8.0, 12.0)                      # steering shrinks first
+    assert (m.left, m.right) == (8.0, 12.0) and m.steering_limited and not m.balance_saturated
+    m = mix(30.0, 8.0, 12.0)                      # balance saturates, no room for steering
+    assert (m.left, m.right) == (12.0, 12.0) and m.balance_saturated
+    m = mix(-4.0, -30.0, 12.0)
+    assert (m.left, m.right) == (8.0, -12.0)
+
+
+def test_command_filter_limits_ramp_timeout_and_nan():
+    f = CommandFilter(max_value=1.0, max_rate=2.0, timeout=0.5)
+    assert f.set_target(5.0, 0.0) and f.target == 1.0
+    vals = [f.step(0.01 * k, 0.01) for k in range(1, 51)]
+    assert vals[24] == pytest.approx(0.5) and vals[49] == pytest.approx(1.0)
+    assert not f.set_target(math.nan, 0.4) and not f.set_target(math.inf, 0.4)
+    assert f.target == 1.0
+    # 0.5 s after the last good command the reference ramps down at max_rate
+    v = [f.step(0.5 + 0.01 * k, 0.01) for k in range(1, 80)]
+    assert f.timed_out
+    assert v[0] == pytest.approx(0.98) and v[-1] == 0.0
+
+
+def test_command_filter_timeout_disabled_holds_single_message():
+    f = CommandFilter(max_value=1.0, max_rate=10.0, timeout=0.0)
+    f.set_target(0.3, 0.0)
+    assert [f.step(t, 0.1) for t in (1.0, 60.0)][-1] == pytest.approx(0.3)
+
+
+def test_safety_monitor():
+    s = SafetyMonitor(auto_arm=False)
+    assert s.state is SafetyState.DISARMED and s.limit_scale(0.0) == 0.0
+    ok, msg = s.request_arm(True, 0.6, 0.0)
+    assert not ok and 'arm_max_angle' in msg
+    assert s.request_arm(True, 0.2, 1.0)[0]
+    assert s.limit_scale(1.35) == pytest.approx(0.5)          # soft start 0.7 s
+    assert s.limit_scale(2.0) == 1.0
+    s.report_saturation(True, 2.0)
+    s.report_saturation(True, 2.39)
+    assert s.state is SafetyState.ARMED
+    s.report_saturation(True, 2.41)
+    assert s.state is SafetyState.DISARMED and 'saturated' in s.reason
+    s.request_arm(True, 0.0, 3.0)
+    assert s.update(0.86, 3.1, False) is SafetyState.TIPPED
+    s.request_arm(True, 0.0, 4.0)
+    assert s.update(0.0, 4.1, True) is SafetyState.DISARMED and 'stale' in s.reason
+
+
+def test_safety_auto_arm_after_hold():
+    s = SafetyMonitor(auto_arm=True, arm_hold_angle=0.05, arm_hold_time=1.0)
+    s.update(0.01, 0.0, False)
+    assert s.update(0.01, 0.99, False) is SafetyState.DISARMED
+    assert s.update(0.01, 1.0, False) is SafetyState.ARMED
+    s2 = SafetyMonitor(auto_arm=True)
+    s2.update(0.01, 0.0, False)
+    s2.update(0.2, 0.5, False)             # left the band: the hold restarts
+    s2.update(0.01, 0.6, False)
+    assert s2.update(0.01, 1.5, False) is SafetyState.DISARMED
