@@ -9,6 +9,9 @@
 /**:
   ros__parameters:
     model: mip                 # document 000: voltage-driven, eqs. (4.38)-(4.40)
+    reaction_torque: document  # 'document': the motor reaction on the body as printed in (4.27),
+                               #   -(C_WL + C_WR) in theta_P; 'physical': the opposite sign, as a
+                               #   body-fixed stator requires (see `mip model`). Not a table value.
     pendulum:                  # Table 4.1: pendulum's variables
       g: 9.81                  # g, gravity constant, m/s^2
       r: 0.093                 # r, radius of the wheels, m
@@ -90,3 +93,21 @@ steering_controller:
     max_yaw_rate: 1.5          # rad/s
     max_yaw_accel: 3.0         # rad/s^2
     cmd_vel_timeout: 0.5       # s (0 disables)
+
+state_estimator:               # mip_control/state_estimator_node.py; sensor noise from sensors.*
+  ros__parameters:
+    stale_timeout: 0.1         # s of node (sim) time without an imu+joint_states pair -> stale
+    max_gap: 0.5               # s between pairs beyond which the filters re-initialise
+    buffer_size: 20            # unpaired messages kept per topic
+    diagnostics_period: 1.0    # s
+    filter:                    # ASSUMPTION: tuning, checked by test/test_estimator.py
+      initial_bias_std: 0.05   # rad/s, prior std of each gyro bias (a few deg/s)
+      bias_random_walk: 1.0e-6 # rad^2/s^3, lets the bias estimate keep adapting
+      pitch_process_noise: 1.0e-6  # rad^2/s, extra pitch/yaw random walk (gyro scale error)
+      accel_floor: 0.2         # m/s^2, unmodelled accelerometer error (vibration, lag of the
+                               #   removed base acceleration)
+      accel_model_error: 0.3   # fraction of the removed IMU acceleration counted as error
+      adaptive_gain: 3.0       # x | |f| - |f_expected| | (m/s^2) added to the accel noise
+      jerk_noise: 1.0          # (m/s^3)^2 s, white jerk of the wheel-travel filter
+      yaw_encoder_std: 0.002   # rad, encoder-yaw noise for wheel slip (plus quantisation)
+      pitch_accel_filter: 0.02 # s, low-pass on the differenced pitch rate (phi'')

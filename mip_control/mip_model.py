@@ -15,8 +15,15 @@ The equations are implemented as printed, including two features a reader should
 (``mip model`` reports both):
 
 * the motor reaction enters the body equation (4.27) as ``-(C_WL + C_WR)`` in the
-  document's angle, which in a consistent frame is ``+C`` on a body that the wheels'
-  torque should push the other way (document 003, eq. 16, has the physical sign);
+  document's angle ``theta_P``, which turns the opposite way to the wheel angle
+  (``x = r theta_W`` but the body's centre of mass is at ``x + L sin(theta_P)``); the
+  stator's reaction on the body is ``-C`` in the wheels' sense, i.e. ``+C`` in
+  ``theta_P``'s. As printed, a forward voltage therefore pitches the body forward
+  (``B4 > 0`` in REP-103 pitch) and the robot leans back to accelerate. Parameter
+  ``reaction_torque: physical`` flips that sign and, so that the motor can only
+  dissipate energy, takes the back-emf on the wheel speed relative to the body,
+  ``x'/r - phi'`` (document 003, eqs. 6 and 16, does both); the default ``document``
+  keeps the equations as printed (back-emf on ``x'/r``, section 4.3);
 * the yaw equation (4.40) divides by ``r^2`` where (4.31) implies ``r`` (a force times
   ``D/2`` is a torque). The printed ``B6 = 30.19`` needs the ``r^2``.
 """
@@ -122,12 +129,19 @@ class MipModel(PlantModel):
         self._Jp = p['pendulum.J_P'] + M_P * L ** 2          # J_P + M_P L^2
         self._kt = self.motor.torque_per_volt
         self._kb = self.motor.damping if back_emf else 0.0
+        # +1: -(C_WL + C_WR) in theta_P as printed (4.27); -1: the physical reaction
+        physical = p.get('reaction_torque', 'document') == 'physical'
+        self._reaction = -1.0 if physical else 1.0
+        self._emf_pitch = 1.0 if physical else 0.0    # back-emf on x'/r - phi' if physical
         # (4.40): delta_doc'' = kt D / (2 J_Pdelta r^2) (V_L - V_R)
         self._kyaw = self._kt * p['pendulum.D'] / (2 * p['pendulum.J_P_delta'] * r ** 2)
 
-    def wheel_torque_sum(self, x_dot, u_sum):
-        """``C_WL + C_WR`` of eq. (4.33): ``kt (V_L + V_R) - 2 kb x' / r`` (N m)."""
-        return self._kt * u_sum - 2 * self._kb * x_dot / self._r
+    def wheel_torque_sum(self, x_dot, phi_dot, u_sum):
+        """``C_WL + C_WR`` of eq. (4.33): ``kt (V_L + V_R) - 2 kb x' / r`` (N m).
+
+        With ``reaction_torque: physical`` the back-emf acts on ``x'/r - phi'``.
+        """
+        return self._kt * u_sum - 2 * self._kb * (x_dot / self._r - self._emf_pitch * phi_dot)
 
     def derivative(self, state, u):
         state = np.asarray(state, float)
@@ -136,13 +150,13 @@ class MipModel(PlantModel):
                                           state[..., 5])
         u_l, u_r = u[..., 0], u[..., 1]
         s, c = np.sin(phi), np.cos(phi)
-        C = self.wheel_torque_sum(x_dot, u_l + u_r)
+        C = self.wheel_torque_sum(x_dot, phi_dot, u_l + u_r)
         # (4.39): Mx x'' + M_P L cos(theta) theta'' = C/r + M_P L theta'^2 sin(theta)
         # (4.38): (J_P + M_P L^2) theta'' + M_P L cos(theta) x'' = -M_P g L sin(theta) - C
         # with theta = pi - phi: cos(theta) = -cos(phi), sin(theta) = sin(phi), theta'' = -phi''
         m12 = self._ML * c
         f1 = C / self._r + self._ML * phi_dot ** 2 * s
-        f2 = self._MgL * s + C
+        f2 = self._MgL * s + self._reaction * C
         det = self._Mx * self._Jp - m12 * m12
         x_dd = (self._Jp * f1 - m12 * f2) / det
         phi_dd = (self._Mx * f2 - m12 * f1) / det
@@ -156,9 +170,10 @@ class MipModel(PlantModel):
         dfdq = np.zeros((3, 3))
         dfdq[1, 1] = self._MgL * c
         dfdv = np.zeros((3, 3))
-        dfdv[0, 0] = -2 * self._kb / self._r ** 2
-        dfdv[1, 0] = -2 * self._kb / self._r
-        G = np.array([[self._kt / self._r] * 2, [self._kt] * 2,
+        dC = np.array([-2 * self._kb / self._r, 2 * self._kb * self._emf_pitch])  # dC/d[x', phi']
+        dfdv[0, :2] = dC / self._r
+        dfdv[1, :2] = self._reaction * dC
+        G = np.array([[self._kt / self._r] * 2, [self._reaction * self._kt] * 2,
                       [-self._kyaw, self._kyaw]])
         return M, dfdq, dfdv, G
 

@@ -50,6 +50,7 @@ class ParamSpec:
     positive: bool = False
     kind: type = float
     default: Any = None
+    choices: tuple[str, ...] = ()
 
 
 def _pos(name, description, high=math.inf, default=None):
@@ -89,6 +90,10 @@ MIP_SCHEMA = COMMON_SCHEMA + (
               'not in the tables (assumption)', 0.0, math.inf, default=0.0),
     _frac('gear.eta_g', 'eta_g, gearbox efficiency, Table 4.3'),
     _pos('gear.K_g', 'K_g, gear ratio n2/n1, Table 4.3'),
+    ParamSpec('reaction_torque', "sign of the motor reaction on the body: 'document' applies "
+              "-(C_WL + C_WR) in the document's angle as printed in (4.27); 'physical' the "
+              'opposite, as a stator fixed to the body requires (document 003, eq. 16)',
+              kind=str, default='document', choices=('document', 'physical')),
 )
 
 TWSBT_SCHEMA = COMMON_SCHEMA + (
@@ -180,6 +185,8 @@ def _check(spec: ParamSpec, value: Any, source: str) -> Any:
     if spec.kind is str:
         if not isinstance(value, str):
             raise ParameterError(f'{where} must be a string, got {value!r}')
+        if spec.choices and value not in spec.choices:
+            raise ParameterError(f"{where} = {value!r} is not one of {', '.join(spec.choices)}")
         return value
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise ParameterError(f'{where} must be a number, got {value!r} '
