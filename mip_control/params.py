@@ -117,7 +117,7 @@ SCHEMAS = {'mip': MIP_SCHEMA, 'twsbt': TWSBT_SCHEMA}
 
 def model_schema(model: str, source: str = 'parameters') -> tuple[ParamSpec, ...]:
     """Return the schema of ``model``; raise :class:`ParameterError` for an unknown name."""
-    if model not in SCHEMAS:
+    if not isinstance(model, str) or model not in SCHEMAS:
         raise ParameterError(
             f"{source}: parameter 'model' = {model!r} is not a known model "
             f"(choose one of {', '.join(MODEL_NAMES)})")

@@ -1,0 +1,185 @@
+"""The ``mip`` command line: one entry point, one subcommand per task.
+
+``mip model`` prints the model report (:mod:`mip_control.report`); ``mip run`` runs the
+closed loop (:mod:`mip_control.run`, imported only when asked for). Every subcommand
+takes ``--config PATH`` (default the packaged ``config/mip.yaml``) and repeatable
+``--set KEY=VALUE`` overrides. A bad parameter prints one line ``mip: error: ...`` and
+the exit status is 2.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import Any, Callable, Sequence
+
+from .params import SCHEMAS, ParameterError, apply_overrides, read_params_file
+from .paths import config_path
+
+__all__ = ['main', 'build_parser', 'load_config', 'SUBCOMMANDS', 'CONTROLLER_SECTIONS']
+
+PROG = 'mip'
+DEFAULT_CONFIG = 'mip.yaml'
+# Node sections of the params file whose prefixed keys the CLI tools read too.
+CONTROLLER_SECTIONS = {'balance_controller': 'balance.', 'steering_controller': 'steering.'}
+_CONTROLLER_KEYS = ('balance.Q', 'balance.R', 'steering.Q', 'steering.R')
+
+
+def resolve_config(config: str | None) -> Path:
+    """The params file for ``--config`` (a path, or a name under the packaged config/)."""
+    try:
+        return config_path(config or DEFAULT_CONFIG)
+    except FileNotFoundError as exc:
+        if config is None:
+            raise ParameterError(str(exc)) from None
+        return Path(config)              # read_params_file names it in its error
+
+
+def load_config(config: str | None, overrides: Sequence[str] = (), *,
+                strict: bool = True) -> tuple[dict[str, Any], str]:
+    """Read the params file and apply ``--set`` overrides.
+
+    Parameters
+    ----------
+    config : str or None
+        ``--config`` value; ``None`` is the packaged ``config/mip.yaml``.
+    overrides : sequence of str
+        ``KEY=VALUE`` items (values parsed as YAML scalars).
+    strict : bool
+        Refuse an override key that is neither in the file nor a known parameter
+        (a typo would otherwise be silently ignored).
+
+    Returns
+    -------
+    params : dict
+        Flat ``/**`` parameters plus the ``balance.*`` / ``steering.*`` keys of the
+        ``balance_controller`` / ``steering_controller`` sections, then the overrides.
+    source : str
+        The file name, and the overridden keys, for messages.
+
+    Raises
+    ------
+    ParameterError
+    """
+    path = resolve_config(config)
+    params = read_params_file(path)
+    for node, prefix in CONTROLLER_SECTIONS.items():
+        section = read_params_file(path, node)
+        params.update({k: v for k, v in section.items() if k.startswith(prefix)})
+    if overrides:
+        known = set(params) | set(_CONTROLLER_KEYS) | {'sensor_rate'}
+        for schema in SCHEMAS.values():
+            known |= {spec.name for spec in schema}
+        params = apply_overrides(params, list(overrides), source='--set')
+        keys = list(dict.fromkeys(item.partition('=')[0].strip() for item in overrides))
+        if strict:
+            for key in keys:
+                if key not in known:
+                    raise ParameterError(
+                        f"--set: unknown parameter '{key}' (not in {path} and not a "
+                        f"parameter of any model)")
+        source = f"{path} with --set {' '.join(overrides)}"
+    else:
+        source = str(path)
+    return params, source
+
+
+# --------------------------------------------------------------------------- subcommands
+
+def _add_common(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument('--config', metavar='PATH', default=None,
+                        help='ROS 2 params file, or a name under the packaged config/ '
+                             '(default: the packaged config/mip.yaml)')
+    parser.add_argument('--set', metavar='KEY=VALUE', action='append', default=[],
+                        help='override one parameter, e.g. --set pendulum.J_P=0.61 '
+                             '(repeatable; VALUE is parsed as YAML)')
+
+
+def _model_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument('--json', action='store_true',
+                        help='machine-readable output (layout in SPEC.md)')
+
+
+def _model(args: argparse.Namespace) -> int:
+    from .report import format_report, model_report
+    params, source = load_config(args.config, args.set)
+    report = model_report(params, source)
+    if args.json:
+        print(json.dumps(report, indent=2))
+    else:
+        sys.stdout.write(format_report(report))
+    return 0
+
+
+def _run_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument('--duration', type=float, default=None, metavar='SECONDS',
+                        help='simulated time to run (default: the scenario length)')
+    parser.add_argument('--scenario', default=None, metavar='FILE',
+                        help='teleop scenario file (default: hold, drive forward, turn, '
+                             'stop)')
+    parser.add_argument('--lockstep', action=argparse.BooleanOptionalAction, default=True,
+                        help='advance the plant only after the wheel command of the '
+                             'current stamp arrived (default: lockstep)')
+    parser.add_argument('--rtf', type=float, default=None, metavar='FACTOR',
+                        help='real-time factor for pacing (default: as fast as possible)')
+    parser.add_argument('--processes', action='store_true',
+                        help='one process per node instead of all nodes in one process')
+    parser.add_argument('--executor', choices=('events', 'single'), default='events',
+                        help='rclpy executor for the in-process run (default: events)')
+    parser.add_argument('--out', default=None, metavar='DIR',
+                        help='output directory for the bag and the summary')
+    parser.add_argument('--no-record', action='store_true',
+                        help='do not record a bag')
+    parser.add_argument('--seed', type=int, default=0,
+                        help='random seed of the sensor noise (default: 0)')
+
+
+def _run(args: argparse.Namespace) -> int:
+    from .run import run_main
+    args.config = str(resolve_config(args.config))     # run_main wants a path
+    return run_main(args)
+
+
+# name -> (help, add_arguments, handler). record/analyze/teleop/identify go here.
+SUBCOMMANDS: dict[str, tuple[str, Callable[[argparse.ArgumentParser], None],
+                             Callable[[argparse.Namespace], int]]] = {
+    'model': ('model report: linearisations, eigenvalues, controllability, gains, and the '
+              "documents' printed numbers side by side", _model_arguments, _model),
+    'run': ('run the closed loop (plant, estimator, controllers, scripted teleop) and '
+            'summarise it', _run_arguments, _run),
+}
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The ``mip`` argument parser, one subparser per entry of :data:`SUBCOMMANDS`."""
+    parser = argparse.ArgumentParser(
+        prog=PROG, description='Simulation and control of two-wheeled self-balancing '
+                               'robots (mip_balance).')
+    sub = parser.add_subparsers(dest='command', metavar='COMMAND')
+    sub.required = True
+    for name, (help_text, add_arguments, handler) in SUBCOMMANDS.items():
+        p = sub.add_parser(name, help=help_text, description=help_text)
+        _add_common(p)
+        add_arguments(p)
+        p.set_defaults(handler=handler)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``mip`` console script; returns the exit status.
+
+    0 on success, 2 for a bad parameter (one line ``mip: error: <message>`` on stderr)
+    or a bad command line (argparse exits itself).
+    """
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args.handler(args) or 0)
+    except ParameterError as exc:
+        message = ' '.join(str(exc).split())          # one line, whatever the message
+        print(f'{PROG}: error: {message}', file=sys.stderr)
+        return 2
+
+
+if __name__ == '__main__':
+    sys.exit(main())
