@@ -141,6 +141,16 @@ def _run(args: argparse.Namespace) -> int:
     return run_main(args)
 
 
+def _teleop_arguments(parser: argparse.ArgumentParser) -> None:
+    from .teleop_node import add_teleop_arguments
+    add_teleop_arguments(parser)
+
+
+def _teleop(args: argparse.Namespace) -> int:
+    from .teleop_node import teleop_main
+    return teleop_main(args)
+
+
 # name -> (help, add_arguments, handler). record/analyze/teleop/identify go here.
 SUBCOMMANDS: dict[str, tuple[str, Callable[[argparse.ArgumentParser], None],
                              Callable[[argparse.Namespace], int]]] = {
@@ -148,6 +158,8 @@ SUBCOMMANDS: dict[str, tuple[str, Callable[[argparse.ArgumentParser], None],
               "documents' printed numbers side by side", _model_arguments, _model),
     'run': ('run the closed loop (plant, estimator, controllers, scripted teleop) and '
             'summarise it', _run_arguments, _run),
+    'teleop': ('keyboard teleop of cmd_vel in the terminal, or a scripted drive (--script)',
+               _teleop_arguments, _teleop),
 }
 
 

@@ -1,0 +1,420 @@
+"""State estimation from the IMU and the wheel encoders (no rclpy).
+
+The estimator turns one synchronised sample ``k`` of
+
+- the gyro ``omega`` (body frame ``base_link``, rad/s),
+- the accelerometer ``f`` (specific force at the IMU mount, body frame, m/s^2; upright at
+  rest ``(0, 0, +g)``),
+- the two wheel angles relative to the chassis ``[theta_L, theta_R]`` (rad),
+
+into the state of SPEC.md ``[x, x_dot, phi, phi_dot, delta, delta_dot]`` plus the world
+position ``(X, Y)`` and covariances for ``nav_msgs/Odometry``. Two small Kalman filters:
+
+1. pitch/travel, an extended Kalman filter on ``[phi, b_y, w, p]``: the gyro y minus its
+   bias ``b_y`` drives the pitch ``phi``; the accelerometer, rotated by ``phi`` into the
+   heading frame with gravity removed, drives the forward velocity ``w`` and position
+   ``p`` of the IMU mount; the encoders measure ``p`` through
+   ``r mean(theta) = p - r phi - h sin(phi)`` (document 003, eqs. 1-2: ground wheel angle
+   = pitch + encoder angle). A pitch error ``e`` makes the integrated velocity drift at
+   ``g e``, which the encoders see: the base acceleration never has to be differentiated
+   out of the encoders, and the accelerometer is not an inclinometer that a base
+   acceleration fools. Its noise is inflated when ``| |f| - g |`` is large.
+2. yaw ``[delta, b_z]``: the gyro z (``delta_dot cos(phi)`` for a pitched body) drives
+   ``delta``; the encoder yaw ``r (theta_R - theta_L) / D`` measures it (REP-103 sign of
+   document 003's eq. 2).
+
+World position integrates the travel increment along the heading (document 003, eq. 4).
+
+Conventions (REP-103): orientation ``R = R_z(delta) R_y(phi)``; positive ``phi`` leans
+forward; positive ``delta`` is counter-clockwise. Body angular velocity
+``omega_x = -delta_dot sin(phi)``, ``omega_y = phi_dot``, ``omega_z = delta_dot cos(phi)``.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+__all__ = ['EstimatorConfig', 'Estimate', 'StateEstimator', 'imu_kinematics',
+           'accel_pitch']
+
+
+@dataclass(frozen=True)
+class EstimatorConfig:
+    """Geometry and noise levels of the estimator (SI units).
+
+    Attributes
+    ----------
+    wheel_radius : float
+        ``r`` (m).
+    track : float
+        ``D``, distance between the wheels (m).
+    imu_height : float
+        ``h``, IMU above the wheel axis along body z (m).
+    gravity : float
+        ``g`` (m/s^2).
+    gyro_noise_std : float
+        White noise of one gyro sample (rad/s).
+    accel_noise_std : float
+        White noise of one accelerometer sample (m/s^2).
+    encoder_resolution : float
+        One encoder tick (rad); ``2 pi / ticks_per_rev``.
+    pitch_process_noise : float
+        Extra pitch and yaw random walk (rad^2/s): gyro scale error, latency.
+    bias_random_walk : float
+        Gyro bias random walk (rad^2/s^3).
+    initial_bias_std : float
+        Prior standard deviation of each gyro bias (rad/s).
+    initial_pitch_std : float
+        Prior standard deviation of the first, accelerometer-only pitch (rad).
+    initial_speed_std : float
+        Prior standard deviation of the speed at (re-)initialisation (m/s).
+    accel_floor : float
+        Unmodelled accelerometer error per sample (m/s^2): vibration, scale, bias.
+    adaptive_gain : float
+        Extra accelerometer noise per unit ``| |f| - g |`` (dimensionless): violent
+        motion (impacts, bumps) lowers the weight of the accelerometer.
+    yaw_encoder_std : float
+        Extra yaw measurement noise (rad) for wheel slip on top of quantisation.
+    travel_encoder_std : float
+        Extra travel measurement noise (m) for wheel slip on top of quantisation.
+    """
+
+    wheel_radius: float
+    track: float
+    imu_height: float
+    gravity: float = 9.81
+    gyro_noise_std: float = 0.002
+    accel_noise_std: float = 0.05
+    encoder_resolution: float = 2 * math.pi / 4096
+    pitch_process_noise: float = 1e-6
+    bias_random_walk: float = 1e-6
+    initial_bias_std: float = 0.02
+    initial_pitch_std: float = 0.01
+    initial_speed_std: float = 0.1
+    accel_floor: float = 0.3
+    adaptive_gain: float = 0.5
+    yaw_encoder_std: float = 0.002
+    travel_encoder_std: float = 1e-4
+
+    def __post_init__(self):
+        for name in ('wheel_radius', 'track', 'gravity'):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f'{name} must be positive and finite, got {value!r}')
+        for name in ('imu_height', 'gyro_noise_std', 'accel_noise_std', 'encoder_resolution',
+                     'pitch_process_noise', 'bias_random_walk', 'initial_bias_std',
+                     'initial_pitch_std', 'initial_speed_std', 'accel_floor',
+                     'adaptive_gain', 'yaw_encoder_std', 'travel_encoder_std'):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0):
+                raise ValueError(f'{name} must be >= 0 and finite, got {value!r}')
+
+
+@dataclass
+class Estimate:
+    """One estimate at sample ``k`` (SI units, SPEC.md state and Odometry layout).
+
+    ``pose_covariance`` and ``twist_covariance`` are 6x6 in the ``nav_msgs/Odometry``
+    order ``(x, y, z, rot_x, rot_y, rot_z)`` and ``(v_x, v_y, v_z, w_x, w_y, w_z)``.
+    """
+
+    x: float
+    X: float
+    Y: float
+    phi: float
+    delta: float
+    x_dot: float
+    phi_dot: float
+    delta_dot: float
+    x_ddot: float
+    gyro_bias: tuple[float, float]          # (b_y, b_z) rad/s
+    travel_innovation: float                # encoder minus predicted wheel travel (m)
+    pose_covariance: np.ndarray = field(repr=False)
+    twist_covariance: np.ndarray = field(repr=False)
+
+    @property
+    def state(self) -> np.ndarray:
+        """``[x, x_dot, phi, phi_dot, delta, delta_dot]``."""
+        return np.array([self.x, self.x_dot, self.phi, self.phi_dot, self.delta,
+                         self.delta_dot])
+
+
+def imu_kinematics(phi, phi_dot, phi_ddot, x_ddot, x_dot, delta_dot, delta_ddot,
+                   imu_height, gravity):
+    """Ideal specific force at the IMU (body frame) for the planar robot.
+
+    The IMU sits at ``h`` along body z above the axle midpoint. In the heading frame
+    (forward, left, up; rotating at ``delta_dot``) its acceleration is
+
+    ``a_f = x'' + h (cos(phi) phi'' - sin(phi) phi'^2) - h sin(phi) delta'^2``,
+    ``a_l = x' delta' + 2 h cos(phi) phi' delta' + h sin(phi) delta''``,
+    ``a_v = -h (sin(phi) phi'' + cos(phi) phi'^2)``,
+
+    and the body-frame specific force is ``R_y(phi)^T (a_f, a_l, a_v + g)``:
+    ``f_x = cos(phi) a_f - sin(phi) (a_v + g)``, ``f_y = a_l``,
+    ``f_z = sin(phi) a_f + cos(phi) (a_v + g)``.
+
+    Parameters are scalars or broadcastable arrays (SI units). Returns ``(f_x, f_y, f_z)``.
+    """
+    s, c = np.sin(phi), np.cos(phi)
+    h = imu_height
+    a_f = x_ddot + h * (c * phi_ddot - s * phi_dot ** 2) - h * s * delta_dot ** 2
+    a_l = x_dot * delta_dot + 2 * h * c * phi_dot * delta_dot + h * s * delta_ddot
+    G = -h * (s * phi_ddot + c * phi_dot ** 2) + gravity
+    return c * a_f - s * G, a_l, s * a_f + c * G
+
+
+def accel_pitch(f_x: float, f_z: float, a_f: float = 0.0, G: float = 9.81) -> float:
+    """Pitch from the accelerometer once the IMU's own acceleration is known.
+
+    From :func:`imu_kinematics`, ``(f_x, f_z)`` is ``(a_f, G)`` rotated by ``+phi`` in
+    the x-z plane, so ``phi = atan2(f_z, f_x) - atan2(G, a_f)`` (wrapped to (-pi, pi]).
+    At rest (``a_f = 0``, ``G = g``) this is ``atan2(-f_x, f_z)``: leaning forward the
+    accelerometer's x axis points partly down and reads ``f_x = -g sin(phi)``.
+    """
+    return _wrap(math.atan2(f_z, f_x) - math.atan2(G, a_f))
+
+
+def _wrap(angle: float) -> float:
+    return (angle + math.pi) % (2 * math.pi) - math.pi
+
+
+class StateEstimator:
+    """Pitch/travel and yaw Kalman filters fed one synchronised sample at a time.
+
+    Parameters
+    ----------
+    config : EstimatorConfig
+
+    Examples
+    --------
+    >>> est = StateEstimator(EstimatorConfig(wheel_radius=0.093, track=0.35, imu_height=0.1))
+    >>> e = est.update([0, 0, 0], [0, 0, 9.81], [0, 0], dt=None)
+    >>> round(e.phi, 6)
+    0.0
+    """
+
+    def __init__(self, config: EstimatorConfig):
+        self.config = config
+        self.reset()
+
+    # ------------------------------------------------------------------ state
+    def reset(self) -> None:
+        """Forget everything; the next :meth:`update` initialises the filters."""
+        self.initialised = False
+        self.count = 0
+        self._z = np.zeros(4)                  # [phi, b_y, w, p] (module docstring)
+        self._P = np.zeros((4, 4))
+        self._yaw = np.zeros(2)                # [delta, b_z]
+        self._yaw_P = np.zeros((2, 2))
+        self._XY = np.zeros(2)
+        self._XY_P = np.zeros((2, 2))
+        self._x = 0.0
+        self._prev_gyro = np.zeros(3)
+        self._prev_af = 0.0
+        self._prev_phi_dot = 0.0
+        self._last: Estimate | None = None
+
+    @property
+    def last(self) -> Estimate | None:
+        """The most recent estimate (``None`` before the first update)."""
+        return self._last
+
+    # ----------------------------------------------------------------- update
+    def update(self, gyro, accel, wheel_angles, dt: float | None) -> Estimate:
+        """Process sample ``k``; ``dt = t_k - t_{k-1}`` (s), ``None`` for the first.
+
+        Parameters
+        ----------
+        gyro : sequence of 3 floats
+            Body angular velocity (rad/s).
+        accel : sequence of 3 floats
+            Body specific force at the IMU (m/s^2).
+        wheel_angles : sequence of 2 floats
+            ``[theta_L, theta_R]`` relative to the chassis (rad), positive rolling forward.
+        dt : float or None
+            Time since the previous sample (s); ``None`` or ``<= 0`` re-initialises the
+            filters from this sample (pitch from the accelerometer as if at rest, travel
+            and yaw from the encoders); the world position ``X, Y`` is kept.
+
+        Returns
+        -------
+        Estimate
+
+        Raises
+        ------
+        ValueError
+            Wrong lengths or a non-finite value (the filters are left untouched).
+        """
+        gyro = np.asarray(gyro, float).reshape(-1)
+        accel = np.asarray(accel, float).reshape(-1)
+        wheels = np.asarray(wheel_angles, float).reshape(-1)
+        if gyro.size != 3 or accel.size != 3 or wheels.size != 2:
+            raise ValueError('expected gyro (3), accel (3), wheel_angles (2); got '
+                             f'{gyro.size}, {accel.size}, {wheels.size}')
+        if not (np.all(np.isfinite(gyro)) and np.all(np.isfinite(accel))
+                and np.all(np.isfinite(wheels))):
+            raise ValueError('non-finite sensor value')
+        if dt is not None and not math.isfinite(dt):
+            raise ValueError(f'dt must be finite, got {dt!r}')
+        if not self.initialised or dt is None or dt <= 0:
+            est = self._initialise(gyro, accel, wheels)
+        else:
+            est = self._step(gyro, accel, wheels, float(dt))
+        self.count += 1
+        self._last = est
+        return est
+
+    def _initialise(self, gyro, accel, wheels) -> Estimate:
+        cfg = self.config
+        r, D, h = cfg.wheel_radius, cfg.track, cfg.imu_height
+        phi0 = accel_pitch(accel[0], accel[2], 0.0, cfg.gravity)
+        s0 = r * 0.5 * (wheels[0] + wheels[1])
+        self._z = np.array([phi0, 0.0, 0.0, s0 + r * phi0 + h * math.sin(phi0)])
+        sp = (r + h) * cfg.initial_pitch_std
+        self._P = np.diag([cfg.initial_pitch_std ** 2, cfg.initial_bias_std ** 2,
+                           cfg.initial_speed_std ** 2, sp * sp])
+        self._P[0, 3] = self._P[3, 0] = (r + h * math.cos(phi0)) * cfg.initial_pitch_std ** 2
+        self._x = s0 + r * phi0
+        self._yaw = np.array([r * (wheels[1] - wheels[0]) / D, 0.0])
+        self._yaw_P = np.diag([self._yaw_R(), cfg.initial_bias_std ** 2])
+        # X, Y (and their covariance) survive a re-initialisation: only reset() clears them
+        self._prev_gyro = gyro.copy()
+        self._prev_phi_dot = gyro[1]
+        c, s = math.cos(phi0), math.sin(phi0)
+        self._prev_af = c * accel[0] + s * accel[2]
+        self.initialised = True
+        return self._estimate(gyro, 0.0, 0.0)
+
+    def _yaw_R(self) -> float:
+        cfg = self.config
+        # two independent quantisation errors (q^2 / 12 each) scaled by r / D, plus slip
+        q = cfg.encoder_resolution
+        return (cfg.wheel_radius / cfg.track) ** 2 * 2 * q * q / 12 + cfg.yaw_encoder_std ** 2
+
+    def _step(self, gyro, accel, wheels, dt) -> Estimate:
+        cfg = self.config
+        r, D, h, g = cfg.wheel_radius, cfg.track, cfg.imu_height, cfg.gravity
+        sg2 = cfg.gyro_noise_std ** 2
+        gyro_mid = 0.5 * (gyro + self._prev_gyro)     # trapezoidal rate over (t_{k-1}, t_k]
+        phi0, b_y, w0, p0 = self._z
+
+        # --- pitch/travel predict. phi' = omega_y - b_y;
+        # w' = a_f + h sin(phi) delta'^2 with (a_f, a_v + g) = R(-phi) (f_x, f_z)
+        # (the forward velocity of the IMU in the heading frame, see imu_kinematics);
+        # p' = w.
+        phi = phi0 + (gyro_mid[1] - b_y) * dt
+        c, s = math.cos(phi), math.sin(phi)
+        c_safe = max(c, 0.1)
+
+        # --- yaw first (its rate enters the centripetal term): omega_z = delta' cos(phi)
+        Fy = np.array([[1.0, -dt / c_safe], [0.0, 1.0]])
+        self._yaw = Fy @ self._yaw + np.array([gyro_mid[2] * dt / c_safe, 0.0])
+        Qy = np.diag([0.5 * sg2 * dt * dt / c_safe ** 2 + cfg.pitch_process_noise * dt,
+                      cfg.bias_random_walk * dt])
+        self._yaw_P = Fy @ self._yaw_P @ Fy.T + Qy
+        delta_meas = r * (wheels[1] - wheels[0]) / D
+        innov = _wrap(delta_meas - self._yaw[0])
+        self._yaw, self._yaw_P = _kf_update(self._yaw, self._yaw_P, np.array([1.0, 0.0]),
+                                            self._yaw[0] + innov, self._yaw_R())
+        self._yaw[0] = _wrap(self._yaw[0])
+        delta_dot = (gyro[2] - self._yaw[1]) / c_safe
+
+        a_f = c * accel[0] + s * accel[2]
+        G_k = -s * accel[0] + c * accel[2]              # d a_f / d phi
+        centripetal = h * s * delta_dot ** 2
+        w = w0 + (0.5 * (self._prev_af + a_f) + centripetal) * dt
+        p = p0 + 0.5 * (w0 + w) * dt
+        self._z = np.array([phi, b_y, w, p])
+        F = np.eye(4)
+        F[0, 1] = -dt
+        F[2, 0] = 0.5 * dt * G_k
+        F[2, 1] = -0.5 * dt * dt * G_k
+        F[3, 0] = 0.5 * dt * F[2, 0]
+        F[3, 1] = 0.5 * dt * F[2, 1]
+        F[3, 2] = dt
+        excess = abs(float(np.linalg.norm(accel)) - g)
+        var_a = (cfg.accel_noise_std ** 2 + cfg.accel_floor ** 2
+                 + (cfg.adaptive_gain * excess) ** 2)
+        gyro_col = np.array([dt, 0.0, 0.0, 0.0])
+        accel_col = np.array([0.0, 0.0, dt, 0.5 * dt * dt])
+        Q = (0.5 * sg2 * np.outer(gyro_col, gyro_col) + var_a * np.outer(accel_col, accel_col)
+             + np.diag([cfg.pitch_process_noise * dt, cfg.bias_random_walk * dt, 0.0, 0.0]))
+        self._P = F @ self._P @ F.T + Q
+
+        # --- encoder travel: r mean(theta) = p - r phi - h sin(phi)  (document 003, eq. 1)
+        s_meas = r * 0.5 * (wheels[0] + wheels[1])
+        s_pred = p - r * phi - h * s
+        H = np.array([-(r + h * c), 0.0, 0.0, 1.0])
+        q = cfg.encoder_resolution
+        R_s = r * r * q * q / 24 + cfg.travel_encoder_std ** 2
+        innov_s = s_meas - s_pred
+        self._z, self._P = _kf_update(self._z, self._P, H, float(H @ self._z) + innov_s, R_s)
+        self._z[0] = _wrap(self._z[0])
+        phi = self._z[0]
+        c, s = math.cos(phi), math.sin(phi)
+        self._prev_af = c * accel[0] + s * accel[2]
+
+        # --- world position: dX = dx cos(delta), dY = dx sin(delta)  (document 003, eq. 4)
+        x_new = self._z[3] - h * s
+        dx = x_new - self._x
+        self._x = x_new
+        delta_mid = self._yaw[0] - 0.5 * delta_dot * dt
+        cd, sd = math.cos(delta_mid), math.sin(delta_mid)
+        self._XY += dx * np.array([cd, sd])
+        J = np.array([[cd, -dx * sd], [sd, dx * cd]])
+        var_dx = self._P[2, 2] * dt * dt
+        self._XY_P = self._XY_P + J @ np.diag([var_dx, self._yaw_P[0, 0]]) @ J.T
+
+        self._prev_gyro = gyro.copy()
+        est = self._estimate(gyro, innov_s, dt)
+        self._prev_phi_dot = est.phi_dot
+        return est
+
+    def _estimate(self, gyro, innovation: float, dt: float) -> Estimate:
+        cfg = self.config
+        sg2 = cfg.gyro_noise_std ** 2
+        h = cfg.imu_height
+        phi, b_y, w, _ = self._z
+        delta, b_z = self._yaw
+        c, s = math.cos(phi), math.sin(phi)
+        c_safe = max(c, 0.1)
+        phi_dot = gyro[1] - b_y
+        delta_dot = (gyro[2] - b_z) / c_safe
+        # axle speed: the IMU moves at w = x' + h cos(phi) phi'
+        x_dot = w - h * c * phi_dot
+        phi_ddot = (phi_dot - self._prev_phi_dot) / dt if dt > 0 else 0.0
+        x_ddot = (self._prev_af + h * s * delta_dot ** 2
+                  - h * (c * phi_ddot - s * phi_dot ** 2))
+        var_rate = sg2 + self._P[1, 1]
+        pose = np.zeros((6, 6))
+        pose[:2, :2] = self._XY_P + 1e-12 * np.eye(2)
+        pose[2, 2] = 1e-9                       # z: planar robot, the axle stays at 0
+        pose[3, 3] = 1e-9                       # roll: planar model, none
+        pose[4, 4] = self._P[0, 0]
+        pose[5, 5] = self._yaw_P[0, 0]
+        twist = np.zeros((6, 6))
+        twist[0, 0] = self._P[2, 2] + (h * c) ** 2 * var_rate
+        twist[1, 1] = 1e-9                      # no side slip (nonholonomic)
+        twist[2, 2] = 1e-9
+        twist[3, 3] = sg2 + self._yaw_P[1, 1]   # roll rate: from the gyro x, not estimated
+        twist[4, 4] = var_rate
+        twist[5, 5] = (sg2 + self._yaw_P[1, 1]) / (c_safe * c_safe)
+        return Estimate(
+            x=float(self._x), X=float(self._XY[0]), Y=float(self._XY[1]),
+            phi=float(phi), delta=float(delta), x_dot=float(x_dot),
+            phi_dot=float(phi_dot), delta_dot=float(delta_dot), x_ddot=float(x_ddot),
+            gyro_bias=(float(b_y), float(b_z)), travel_innovation=float(innovation),
+            pose_covariance=pose, twist_covariance=twist)
+
+
+def _kf_update(x: np.ndarray, P: np.ndarray, H: np.ndarray, z: float, R: float):
+    """Scalar-measurement Kalman update in Joseph form."""
+    S = float(H @ P @ H) + R
+    K = P @ H / S
+    x = x + K * (z - float(H @ x))
+    IKH = np.eye(x.size) - np.outer(K, H)
+    P = IKH @ P @ IKH.T + R * np.outer(K, K)
+    return x, 0.5 * (P + P.T)

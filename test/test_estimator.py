@@ -1,0 +1,189 @@
+"""Tests of mip_control.estimator against synthetic sensors from a known trajectory (no rclpy)."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from mip_control.estimator import (EstimatorConfig, StateEstimator, accel_pitch,
+                                   imu_kinematics)
+
+G = 9.81
+R_WHEEL, TRACK, H_IMU = 0.093, 0.35, 0.1          # the MIP of config/mip.yaml
+TICKS = 4096
+RATE = 200.0
+BIAS = (0.004, -0.02, 0.015)                        # gyro bias x, y, z (rad/s)
+
+
+def _bump(t, t0, width):
+    """sin^2 bump on [t0, t0 + width] with unit integral."""
+    u = np.clip((t - t0) / width, 0.0, 1.0)
+    return np.where((t > t0) & (t < t0 + width), np.sin(np.pi * u) ** 2, 0.0) * 2 / width
+
+
+def trajectory(duration=9.0, fine=0.0005, wobble=0.01):
+    """The lead's scenario as kinematics: hold 2 s, 0.5 m/s, turn 1 rad/s, stop.
+
+    The pitch leans into the base acceleration (phi ~ x''/g, as a balancing robot must)
+    plus a balance wobble whose base motion keeps the accelerometer x axis almost level:
+    without acceleration compensation the accelerometer would say 'upright'.
+    """
+    t = np.arange(0.0, duration + fine / 2, fine)
+    phi_w = wobble * np.sin(2 * np.pi * 1.5 * t) + 0.3 * wobble * np.sin(2 * np.pi * 5 * t + 1)
+    a = 0.5 * (_bump(t, 2.0, 0.6) - _bump(t, 7.0, 0.6)) + G * phi_w
+    v = np.concatenate([[0.0], np.cumsum(0.5 * (a[1:] + a[:-1]) * fine)])
+    x = np.concatenate([[0.0], np.cumsum(0.5 * (v[1:] + v[:-1]) * fine)])
+    phi = 0.02 + np.arctan(a / G) * 0.9
+    yaw_rate = 1.0 * (_cum(_bump(t, 5.0, 0.3), fine) - _cum(_bump(t, 7.0, 0.3), fine))
+    delta = _cum(yaw_rate, fine)
+    d = lambda y: np.gradient(y, fine, edge_order=2)      # noqa: E731
+    phi_dot = d(phi)
+    return dict(t=t, x=x, v=v, a=a, phi=phi, phi_dot=phi_dot, phi_ddot=d(phi_dot),
+                delta=delta, delta_dot=yaw_rate, delta_ddot=d(yaw_rate))
+
+
+def _cum(y, dt):
+    return np.concatenate([[0.0], np.cumsum(0.5 * (y[1:] + y[:-1]) * dt)])
+
+
+def sensors(traj, rate=RATE, seed=1, gyro_std=0.002, accel_std=0.05, bias=BIAS):
+    """Sample the trajectory at ``rate``: gyro, accelerometer, quantised encoders."""
+    fine = traj['t'][1] - traj['t'][0]
+    step = int(round(1.0 / (rate * fine)))
+    k = slice(0, None, step)
+    s = {name: val[k] for name, val in traj.items()}
+    rng = np.random.default_rng(seed)
+    n = s['t'].size
+    phi = s['phi']
+    gyro = np.stack([-np.sin(phi) * s['delta_dot'], s['phi_dot'],
+                     np.cos(phi) * s['delta_dot']], axis=1)
+    gyro += np.asarray(bias) + gyro_std * rng.standard_normal((n, 3))
+    fx, fy, fz = imu_kinematics(phi, s['phi_dot'], s['phi_ddot'], s['a'], s['v'],
+                                s['delta_dot'], s['delta_ddot'], H_IMU, G)
+    accel = np.stack([fx, fy, fz], axis=1) + accel_std * rng.standard_normal((n, 3))
+    # document 003 eq. (1): chassis-relative = ground-referenced wheel angle - pitch
+    ground_L = (s['x'] - 0.5 * TRACK * s['delta']) / R_WHEEL
+    ground_R = (s['x'] + 0.5 * TRACK * s['delta']) / R_WHEEL
+    q = 2 * np.pi / TICKS
+    wheels = np.floor(np.stack([ground_L - phi, ground_R - phi], axis=1) / q) * q
+    s.update(gyro=gyro, accel=accel, wheels=wheels)
+    return s
+
+
+def run(s, **overrides):
+    kwargs = dict(wheel_radius=R_WHEEL, track=TRACK, imu_height=H_IMU, gravity=G)
+    kwargs.update(overrides)
+    cfg = EstimatorConfig(**kwargs)
+    est = StateEstimator(cfg)
+    out = []
+    for k in range(s['t'].size):
+        dt = None if k == 0 else s['t'][k] - s['t'][k - 1]
+        out.append(est.update(s['gyro'][k], s['accel'][k], s['wheels'][k], dt))
+    return out
+
+
+@pytest.fixture(scope='module')
+def drive():
+    s = sensors(trajectory())
+    return s, run(s)
+
+
+def _rms(e):
+    return float(np.sqrt(np.mean(np.square(e))))
+
+
+def test_accel_pitch_sign_rep103():
+    # leaning forward (rotation about +y) tilts the accelerometer's x axis down
+    phi = 0.3
+    fx, _, fz = imu_kinematics(phi, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.1, G)
+    assert fx == pytest.approx(-G * math.sin(phi))
+    assert accel_pitch(fx, fz, 0.0, G) == pytest.approx(phi)
+    # a known base acceleration is removed: lean atan(a/g) reads level uncompensated
+    a = 2.0
+    phi = math.atan(a / G)
+    fx, _, fz = imu_kinematics(phi, 0.0, 0.0, a, 0.0, 0.0, 0.0, 0.1, G)
+    assert accel_pitch(fx, fz, 0.0, G) == pytest.approx(0.0, abs=1e-12)
+    assert accel_pitch(fx, fz, a, G) == pytest.approx(phi)
+
+
+def test_pitch_and_bias(drive):
+    s, out = drive
+    phi = np.array([e.phi for e in out])
+    err = phi - s['phi']
+    assert _rms(err) < 0.005
+    assert _rms(err[s['t'] > 2.0]) < 0.0015
+    b_y = np.array([e.gyro_bias[0] for e in out])
+    assert abs(b_y[-1] - BIAS[1]) < 0.003
+    # the pitch rate is the bias-corrected gyro
+    rate_err = np.array([e.phi_dot for e in out]) - s['phi_dot']
+    assert _rms(rate_err[s['t'] > 2.0]) < 0.006
+
+
+def test_compensation_matters(drive):
+    # the accelerometer as a plain inclinometer is fooled by the base acceleration, and
+    # a wrong IMU mount height (tangential/centripetal terms) costs accuracy: the filter
+    # must model both to reach its accuracy
+    s, out = drive
+    good = _rms(np.array([e.phi for e in out[400:]]) - s['phi'][400:])
+    inclinometer = np.array([accel_pitch(a[0], a[2], 0.0, G) for a in s['accel']])
+    assert good < 0.05 * _rms(inclinometer - s['phi'])
+    for h in (0.0, 2 * H_IMU):
+        wrong = run(s, imu_height=h)
+        assert good < 0.3 * _rms(np.array([e.phi for e in wrong[400:]]) - s['phi'][400:])
+
+
+def test_yaw_and_yaw_rate(drive):
+    s, out = drive
+    delta = np.array([e.delta for e in out])
+    assert _rms(delta - s['delta']) < 0.02
+    assert abs(delta[-1] - 2.0) < 0.02                # 1 rad/s for 2 s
+    b_z = out[-1].gyro_bias[1]
+    assert abs(b_z - BIAS[2]) < 0.005
+    rate_err = np.array([e.delta_dot for e in out]) - s['delta_dot']
+    assert _rms(rate_err) < 0.01
+
+
+def test_travel_and_world_position(drive):
+    s, out = drive
+    x = np.array([e.x for e in out])
+    v = np.array([e.x_dot for e in out])
+    assert _rms(x - s['x']) < 0.002
+    assert _rms(v - s['v']) < 0.02
+    assert x[-1] == pytest.approx(s['x'][-1], abs=0.003)
+    # integrate the truth along the true heading (document 003, eq. 4)
+    fine = trajectory()
+    X = _cum(fine['v'] * np.cos(fine['delta']), fine['t'][1])
+    Y = _cum(fine['v'] * np.sin(fine['delta']), fine['t'][1])
+    assert out[-1].X == pytest.approx(X[-1], abs=0.01)
+    assert out[-1].Y == pytest.approx(Y[-1], abs=0.01)
+    assert Y[-1] > 0.3                                # a left (CCW) turn moves to +Y
+
+
+def test_covariances(drive):
+    s, out = drive
+    for e in (out[0], out[len(out) // 2], out[-1]):
+        for cov in (e.pose_covariance, e.twist_covariance):
+            assert cov.shape == (6, 6)
+            assert np.all(np.linalg.eigvalsh(cov) > 0)
+    # the pitch and bias variances shrink from their priors; dead-reckoned X, Y grow
+    assert out[-1].pose_covariance[4, 4] < 0.25 * out[0].pose_covariance[4, 4]
+    assert out[-1].twist_covariance[4, 4] < 0.1 * out[0].twist_covariance[4, 4]
+    assert out[-1].pose_covariance[0, 0] > out[10].pose_covariance[0, 0]
+    # the pitch variance is of the right order, on the safe side (the tuning inflates
+    # the accelerometer noise for unmodelled effects the synthetic data do not have)
+    err = np.array([e.phi for e in out[400:]]) - s['phi'][400:]
+    std = np.sqrt([e.pose_covariance[4, 4] for e in out[400:]])
+    assert 0.05 < _rms(err) / _rms(std) < 1.5
+
+
+def test_bad_input_leaves_filter_untouched():
+    est = StateEstimator(EstimatorConfig(wheel_radius=R_WHEEL, track=TRACK, imu_height=H_IMU))
+    e0 = est.update([0, 0, 0], [0, 0, G], [0, 0], None)
+    with pytest.raises(ValueError, match='non-finite'):
+        est.update([0, math.nan, 0], [0, 0, G], [0, 0], 0.005)
+    with pytest.raises(ValueError, match='expected'):
+        est.update([0, 0], [0, 0, G], [0, 0], 0.005)
+    assert est.count == 1 and est.last is e0
+    with pytest.raises(ValueError, match='wheel_radius'):
+        EstimatorConfig(wheel_radius=0.0, track=TRACK, imu_height=H_IMU)
