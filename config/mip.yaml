@@ -101,13 +101,12 @@ state_estimator:               # mip_control/state_estimator_node.py; sensor noi
     buffer_size: 20            # unpaired messages kept per topic
     diagnostics_period: 1.0    # s
     filter:                    # ASSUMPTION: tuning, checked by test/test_estimator.py
-      initial_bias_std: 0.05   # rad/s, prior std of each gyro bias (a few deg/s)
+      initial_bias_std: 0.02   # rad/s, prior std of each gyro bias (~1 deg/s)
+      initial_pitch_std: 0.01  # rad, prior std of the first (accelerometer-only) pitch
+      initial_speed_std: 0.1   # m/s, prior std of the speed at (re-)initialisation
       bias_random_walk: 1.0e-6 # rad^2/s^3, lets the bias estimate keep adapting
       pitch_process_noise: 1.0e-6  # rad^2/s, extra pitch/yaw random walk (gyro scale error)
-      accel_floor: 0.2         # m/s^2, unmodelled accelerometer error (vibration, lag of the
-                               #   removed base acceleration)
-      accel_model_error: 0.3   # fraction of the removed IMU acceleration counted as error
-      adaptive_gain: 3.0       # x | |f| - |f_expected| | (m/s^2) added to the accel noise
-      jerk_noise: 1.0          # (m/s^3)^2 s, white jerk of the wheel-travel filter
+      accel_floor: 0.3         # m/s^2 per sample, unmodelled accelerometer error (vibration)
+      adaptive_gain: 0.5       # extra accel noise per m/s^2 of | |f| - g | (violent motion)
       yaw_encoder_std: 0.002   # rad, encoder-yaw noise for wheel slip (plus quantisation)
-      pitch_accel_filter: 0.02 # s, low-pass on the differenced pitch rate (phi'')
+      travel_encoder_std: 1.0e-4   # m, encoder-travel noise for slip (plus quantisation)

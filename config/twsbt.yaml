@@ -77,7 +77,7 @@ plant_sim:                     # the simulated plant (mip_sim/plant_sim.py); ASS
 balance_controller:
   ros__parameters:
     balance:
-      Q: [10.0, 50.0, 100.0, 1.0]   # LQR weights on [x error, speed error, pitch, pitch rate]
+      Q: [1.0, 50.0, 100.0, 1.0]    # LQR weights on [x error, speed error, pitch, pitch rate]
       R: 0.01                     # LQR weight on u_theta = u_L + u_R
     max_position_error: 0.1    # m: position-error clamp (limits catch-up overshoot)
     max_speed: 1.0             # m/s
@@ -93,3 +93,20 @@ steering_controller:
     max_yaw_rate: 1.5          # rad/s
     max_yaw_accel: 3.0         # rad/s^2
     cmd_vel_timeout: 0.5       # s (0 disables)
+
+state_estimator:               # mip_control/state_estimator_node.py; sensor noise from sensors.*
+  ros__parameters:
+    stale_timeout: 0.1         # s of node (sim) time without an imu+joint_states pair -> stale
+    max_gap: 0.5               # s between pairs beyond which the filters re-initialise
+    buffer_size: 20            # unpaired messages kept per topic
+    diagnostics_period: 1.0    # s
+    filter:                    # ASSUMED: tuning, checked by test/test_estimator.py
+      initial_bias_std: 0.02   # rad/s, prior std of each gyro bias (~1 deg/s)
+      initial_pitch_std: 0.01  # rad, prior std of the first (accelerometer-only) pitch
+      initial_speed_std: 0.1   # m/s, prior std of the speed at (re-)initialisation
+      bias_random_walk: 1.0e-6 # rad^2/s^3, lets the bias estimate keep adapting
+      pitch_process_noise: 1.0e-6  # rad^2/s, extra pitch/yaw random walk (gyro scale error)
+      accel_floor: 0.3         # m/s^2 per sample, unmodelled accelerometer error (vibration)
+      adaptive_gain: 0.5       # extra accel noise per m/s^2 of | |f| - g | (violent motion)
+      yaw_encoder_std: 0.002   # rad, encoder-yaw noise for wheel slip (plus quantisation)
+      travel_encoder_std: 1.0e-4   # m, encoder-travel noise for slip (plus quantisation)

@@ -198,7 +198,7 @@ class BalanceController(Node):
         if state is SafetyState.ARMED:
             if before is not SafetyState.ARMED:
                 self.law.reset()
-            limit = self.model.input_limit * self.safety.limit_scale(now)
+            limit = self.model.input_limit * self.safety.limit_scale(now, phi)
             u_theta = self.law.command(v, phi, phi_dot, v_ref, dt)
             m = mix(u_theta, u_delta, limit)
             full = mix(u_theta, u_delta, self.model.input_limit)

@@ -80,7 +80,9 @@ class SafetyMonitor:
     automatically when held within ``arm_hold_angle`` of upright for ``arm_hold_time``
     (``auto_arm``). Disarms when ``|phi| > tip_over_angle`` (state TIPPED), when the
     balance command stays saturated for ``saturation_timeout`` or when the estimate is
-    stale. After arming, the output limit ramps from 0 to full over ``soft_start_time``.
+    stale. After arming, the output limit ramps from 0 to full over ``soft_start_time``
+    while the body is within ``arm_hold_angle`` of upright; further out the full limit is
+    given at once (limiting a robot that is already falling would only drop it).
     """
 
     tip_over_angle: float = 0.85
@@ -139,11 +141,11 @@ class SafetyMonitor:
                 self._upright_since = None
         return self.state
 
-    def limit_scale(self, now: float) -> float:
+    def limit_scale(self, now: float, phi: float = 0.0) -> float:
         """Fraction of the actuator limit available (soft start), 0 when not armed."""
         if self.state is not SafetyState.ARMED:
             return 0.0
-        if self.soft_start_time <= 0:
+        if self.soft_start_time <= 0 or abs(phi) > self.arm_hold_angle:
             return 1.0
         return min(1.0, max(0.0, (now - self.armed_at) / self.soft_start_time))
 

@@ -11,8 +11,17 @@ import time
 from pathlib import Path
 
 import numpy as np
+import rclpy
+from geometry_msgs.msg import Twist, WrenchStamped
+from nav_msgs.msg import Odometry
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import JointState
+from std_srvs.srv import SetBool
 
-__all__ = ['run_main', 'build_nodes', 'NODE_NAMES']
+from .ros_common import COMMAND_QOS, SENSOR_QOS, odom_state, stamp_to_ns
+
+__all__ = ['run_main', 'build_nodes', 'spin_run', 'Director', 'NODE_NAMES']
 
 NODE_NAMES = ('plant_sim', 'state_estimator', 'steering_controller', 'balance_controller')
 
@@ -22,108 +31,100 @@ def _ros_env():
     os.environ.setdefault('ROS_DOMAIN_ID', str(random.randint(20, 90)))
 
 
-def _director_class():
-    from geometry_msgs.msg import Twist, WrenchStamped
-    from nav_msgs.msg import Odometry
-    from rclpy.node import Node
-    from rclpy.parameter import Parameter
-    from sensor_msgs.msg import JointState
-    from std_srvs.srv import SetBool
+class Director(Node):
+    """Scripted teleop (cmd_vel, arm, pushes) and in-memory logger of the run."""
 
-    from .ros_common import COMMAND_QOS, SENSOR_QOS, odom_state, stamp_to_ns
+    def __init__(self, scenario, cmd_rate: float = 20.0, cmd_until: float = float('inf'),
+                 **kwargs):
+        kwargs.setdefault('parameter_overrides', [Parameter('use_sim_time', value=True)])
+        super().__init__('mip_run', **kwargs)
+        self.scenario = scenario
+        self.cmd_until = cmd_until          # stop publishing cmd_vel after this sim time
+        self.cmd_pub = self.create_publisher(Twist, 'cmd_vel', COMMAND_QOS)
+        self.push_pub = self.create_publisher(WrenchStamped, 'disturbance', 10)
+        self.arm_client = self.create_client(SetBool, 'balance_controller/arm')
+        self.events = list(scenario.events())
+        self.log = {k: [] for k in ('truth', 'estimate', 'command', 'wheel')}
+        self.arm_result = None
+        self._arm_future = None
+        self.create_subscription(Odometry, 'ground_truth/odom', self._on_truth, SENSOR_QOS)
+        self.create_subscription(Odometry, 'odom', self._on_estimate, COMMAND_QOS)
+        self.create_subscription(JointState, 'wheel_cmd', self._on_wheel, COMMAND_QOS)
+        self.create_timer(1.0 / cmd_rate, self._tick)
+        self.sim_time = 0.0
 
-    class Director(Node):
-        """Scripted teleop (cmd_vel, arm, pushes) and in-memory logger of the run."""
+    def _odom_row(self, msg):
+        v, phi, _, delta, yaw_rate = odom_state(msg)
+        return (stamp_to_ns(msg.header.stamp) * 1e-9, v, phi, delta, yaw_rate,
+                msg.pose.pose.position.x, msg.pose.pose.position.y)
 
-        def __init__(self, scenario, cmd_rate: float = 20.0, **kwargs):
-            kwargs.setdefault('parameter_overrides', [Parameter('use_sim_time', value=True)])
-            super().__init__('mip_run', **kwargs)
-            self.scenario = scenario
-            self.cmd_pub = self.create_publisher(Twist, 'cmd_vel', COMMAND_QOS)
-            self.push_pub = self.create_publisher(WrenchStamped, 'disturbance', 10)
-            self.arm_client = self.create_client(SetBool, 'balance_controller/arm')
-            self.events = list(scenario.events())
-            self.log = {k: [] for k in ('truth', 'estimate', 'command', 'wheel')}
-            self.arm_result = None
-            self._arm_future = None
-            self.create_subscription(Odometry, 'ground_truth/odom', self._on_truth, SENSOR_QOS)
-            self.create_subscription(Odometry, 'odom', self._on_estimate, COMMAND_QOS)
-            self.create_subscription(JointState, 'wheel_cmd', self._on_wheel, COMMAND_QOS)
-            self.create_timer(1.0 / cmd_rate, self._tick)
-            self.sim_time = 0.0
+    def _on_truth(self, msg):
+        row = self._odom_row(msg)
+        self.sim_time = row[0]
+        self.log['truth'].append(row)
 
-        def _odom_row(self, msg):
-            v, phi, _, delta, yaw_rate = odom_state(msg)
-            return (stamp_to_ns(msg.header.stamp) * 1e-9, v, phi, delta, yaw_rate,
-                    msg.pose.pose.position.x, msg.pose.pose.position.y)
+    def _on_estimate(self, msg):
+        self.log['estimate'].append(self._odom_row(msg))
 
-        def _on_truth(self, msg):
-            row = self._odom_row(msg)
-            self.sim_time = row[0]
-            self.log['truth'].append(row)
+    def _on_wheel(self, msg):
+        eff = dict(zip(msg.name, msg.effort))
+        self.log['wheel'].append((stamp_to_ns(msg.header.stamp) * 1e-9,
+                                  eff.get('left_wheel_joint', np.nan),
+                                  eff.get('right_wheel_joint', np.nan)))
 
-        def _on_estimate(self, msg):
-            self.log['estimate'].append(self._odom_row(msg))
+    def _tick(self):
+        t = self.get_clock().now().nanoseconds * 1e-9
+        while self.events and self.events[0].start <= t:
+            ev = self.events[0]
+            if ev.arm is not None:
+                if not self._request_arm(ev.arm):
+                    break
+            if ev.push is not None:
+                w = WrenchStamped()
+                w.header.stamp = self.get_clock().now().to_msg()
+                w.header.frame_id = 'base_link'
+                w.wrench.force.x, w.wrench.torque.y, w.wrench.torque.z = ev.push
+                self.push_pub.publish(w)
+            self.events.pop(0)
+        if t >= self.cmd_until:
+            return
+        v, w = self.scenario.command(t)
+        msg = Twist()
+        msg.linear.x, msg.angular.z = v, w
+        self.cmd_pub.publish(msg)
+        self.log['command'].append((t, v, w))
 
-        def _on_wheel(self, msg):
-            eff = dict(zip(msg.name, msg.effort))
-            self.log['wheel'].append((stamp_to_ns(msg.header.stamp) * 1e-9,
-                                      eff.get('left_wheel_joint', np.nan),
-                                      eff.get('right_wheel_joint', np.nan)))
-
-        def _tick(self):
-            t = self.get_clock().now().nanoseconds * 1e-9
-            while self.events and self.events[0].start <= t:
-                ev = self.events[0]
-                if ev.arm is not None:
-                    if not self._request_arm(ev.arm):
-                        break
-                if ev.push is not None:
-                    w = WrenchStamped()
-                    w.header.stamp = self.get_clock().now().to_msg()
-                    w.header.frame_id = 'base_link'
-                    w.wrench.force.x, w.wrench.torque.y, w.wrench.torque.z = ev.push
-                    self.push_pub.publish(w)
-                self.events.pop(0)
-            v, w = self.scenario.command(t)
-            msg = Twist()
-            msg.linear.x, msg.angular.z = v, w
-            self.cmd_pub.publish(msg)
-            self.log['command'].append((t, v, w))
-
-        def _request_arm(self, arm: bool) -> bool:
-            """Send the arm request once the service exists; True when it succeeded."""
-            if self._arm_future is None:
-                if not self.arm_client.service_is_ready():
-                    return False
-                self._arm_future = self.arm_client.call_async(SetBool.Request(data=arm))
+    def _request_arm(self, arm: bool) -> bool:
+        """Send the arm request once the service exists; True when it succeeded."""
+        if self._arm_future is None:
+            if not self.arm_client.service_is_ready():
                 return False
-            if not self._arm_future.done():
-                return False
-            res = self._arm_future.result()
-            self._arm_future = None
-            self.arm_result = res
-            if not res.success:
-                self.get_logger().warning(f'arm refused: {res.message}; retrying')
-                return False
-            return True
+            self._arm_future = self.arm_client.call_async(SetBool.Request(data=arm))
+            return False
+        if not self._arm_future.done():
+            return False
+        res = self._arm_future.result()
+        self._arm_future = None
+        self.arm_result = res
+        if not res.success:
+            self.get_logger().warning(f'arm refused: {res.message}; retrying')
+            return False
+        return True
 
-        def arrays(self):
-            """The logs as dicts of numpy arrays (keys as :func:`metrics.summary`)."""
-            def cols(rows, names):
-                a = np.asarray(rows, float).reshape(-1, len(names))
-                return {n: a[:, i] for i, n in enumerate(names)}
-            odom = ('t', 'v', 'phi', 'delta', 'yaw_rate', 'X', 'Y')
-            return (cols(self.log['truth'], odom), cols(self.log['estimate'], odom),
-                    cols(self.log['command'], ('t', 'v', 'w')),
-                    cols(self.log['wheel'], ('t', 'left', 'right')))
+    def arrays(self):
+        """The logs as dicts of numpy arrays (keys as :func:`metrics.summary`)."""
+        def cols(rows, names):
+            a = np.asarray(rows, float).reshape(-1, len(names))
+            return {n: a[:, i] for i, n in enumerate(names)}
+        odom = ('t', 'v', 'phi', 'delta', 'yaw_rate', 'X', 'Y')
+        return (cols(self.log['truth'], odom), cols(self.log['estimate'], odom),
+                cols(self.log['command'], ('t', 'v', 'w')),
+                cols(self.log['wheel'], ('t', 'left', 'right')))
 
-    return Director
 
 
 def plant_overrides(lockstep: bool, rtf: float, seed: int, extra=()):
     """Parameter overrides for plant_sim in a run."""
-    from rclpy.parameter import Parameter
     return [Parameter('lockstep', value=lockstep), Parameter('real_time_factor', value=rtf),
             Parameter('seed', value=seed), Parameter('use_sim_time', value=False), *extra]
 
@@ -135,8 +136,6 @@ def build_nodes(config: str, *, context=None, lockstep=True, rtf=0.0, seed=0,
     ``overrides`` go to every node (e.g. physical ``--set`` values), ``plant_extra`` to
     plant_sim only, ``node_extra[name]`` to that node only.
     """
-    from rclpy.parameter import Parameter
-
     from mip_sim.plant_sim import PlantSim
 
     from .balance_controller_node import BalanceController
@@ -160,8 +159,6 @@ def build_nodes(config: str, *, context=None, lockstep=True, rtf=0.0, seed=0,
 
 
 def _parse_overrides(items):
-    from rclpy.parameter import Parameter
-
     from .params import apply_overrides
     return [Parameter(k, value=float(v) if isinstance(v, int) and not isinstance(v, bool)
                       else v) for k, v in apply_overrides({}, items or []).items()]
@@ -192,11 +189,42 @@ def _stop_processes(procs):
             os.killpg(p.pid, signal.SIGKILL)
 
 
+def spin_run(executor, director: Director, duration: float, *, procs=(),
+             wall_timeout: float | None = None, progress=None) -> float:
+    """Spin until ``director`` has seen ``duration`` s of sim time; return the wall time.
+
+    ``progress`` (e.g. ``print``) gets one line per wall second. Raises ``TimeoutError``
+    after ``wall_timeout`` wall seconds and ``RuntimeError`` if a node process died.
+    """
+    wall0 = time.monotonic()
+    next_print = wall0 + 1.0
+    first = None
+    while director.sim_time < duration:
+        executor.spin_once(timeout_sec=0.05)
+        now = time.monotonic()
+        if first is None and director.log['truth']:
+            first = (now, director.sim_time)
+        if wall_timeout is not None and now - wall0 > wall_timeout:
+            raise TimeoutError(f'sim time {director.sim_time:.3f} s of {duration} s after '
+                               f'{wall_timeout} s wall time')
+        for p in procs:
+            if p.poll() is not None:
+                raise RuntimeError(f'{p.args[0]} exited with code {p.returncode}')
+        if progress is not None and now >= next_print:
+            next_print = now + 1.0
+            if director.log['truth']:
+                t, v, phi, _, yaw_rate, _, _ = director.log['truth'][-1]
+                rtf = (director.sim_time - first[1]) / max(now - first[0], 1e-9)
+                progress(f'  t = {t:6.2f} s  rtf {rtf:5.2f}  pitch {phi:+.3f} rad  '
+                         f'speed {v:+.3f} m/s  yaw rate {yaw_rate:+.3f} rad/s', flush=True)
+            else:
+                progress('  waiting for plant_sim ...', flush=True)
+    return time.monotonic() - (first[0] if first else wall0)
+
+
 def run_main(args) -> int:
     """Handler of ``mip run`` (see ``mip run --help``)."""
     _ros_env()
-    import rclpy
-
     from .metrics import format_summary, summary
     from .model import make_model
     from .params import ParameterError, apply_overrides, read_params_file
@@ -223,7 +251,7 @@ def run_main(args) -> int:
         else:
             nodes = build_nodes(config, lockstep=args.lockstep, rtf=rtf, seed=args.seed,
                                 overrides=_parse_overrides(args.set))
-        director = _director_class()(scenario)
+        director = Director(scenario)
         for n in nodes + [director]:
             executor.add_node(n)
         print(f'mip run: model {model.name} ({config}), {duration:.1f} s sim time, '
@@ -231,27 +259,7 @@ def run_main(args) -> int:
               f"{'max' if rtf == 0 else rtf}, "
               f"{'one process per node' if args.processes else 'one process'}, "
               f'{args.executor} executor')
-        wall0 = time.monotonic()
-        next_print = wall0 + 1.0
-        first_sim = None
-        while rclpy.ok() and director.sim_time < duration:
-            executor.spin_once(timeout_sec=0.05)
-            now = time.monotonic()
-            if first_sim is None and director.log['truth']:
-                first_sim = (now, director.sim_time)
-            if now >= next_print:
-                next_print = now + 1.0
-                tr = director.log['truth'][-1] if director.log['truth'] else None
-                if tr:
-                    rtf_now = ((director.sim_time - first_sim[1]) / max(now - first_sim[0], 1e-9))
-                    print(f'  t = {tr[0]:6.2f} s  rtf {rtf_now:5.2f}  pitch {tr[2]:+.3f} rad  '
-                          f'speed {tr[1]:+.3f} m/s  yaw rate {tr[4]:+.3f} rad/s', flush=True)
-                else:
-                    print('  waiting for plant_sim ...', flush=True)
-            for p in procs:
-                if p.poll() is not None:
-                    raise RuntimeError(f'{p.args[0]} exited with code {p.returncode}')
-        wall = time.monotonic() - (first_sim[0] if first_sim else wall0)
+        wall = spin_run(executor, director, duration, procs=procs, progress=print)
         truth, est, cmd, wheel = director.arrays()
         m = summary(truth, est, cmd, wheel, model.input_limit, wall_time=wall)
         print('summary:')

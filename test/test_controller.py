@@ -159,6 +159,7 @@ def test_safety_monitor():
     assert s.request_arm(True, 0.2, 1.0)[0]
     assert s.limit_scale(1.35) == pytest.approx(0.5)          # soft start 0.7 s
     assert s.limit_scale(2.0) == 1.0
+    assert s.limit_scale(1.35, phi=0.2) == 1.0                # falling: no soft start
     s.report_saturation(True, 2.0)
     s.report_saturation(True, 2.39)
     assert s.state is SafetyState.ARMED
