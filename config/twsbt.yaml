@@ -77,9 +77,9 @@ plant_sim:                     # the simulated plant (mip_sim/plant_sim.py); ASS
 balance_controller:
   ros__parameters:
     balance:
-      Q: [1.0, 50.0, 100.0, 1.0]    # LQR weights on [x error, speed error, pitch, pitch rate]
-      R: 0.01                     # LQR weight on u_theta = u_L + u_R
-    max_position_error: 0.1    # m: position-error clamp (limits catch-up overshoot)
+      Q: [10.0, 500.0, 100.0, 1.0]  # LQR weights on [x error, speed error, pitch, pitch rate]
+      R: 0.1                      # LQR weight on u_theta = u_L + u_R
+    max_position_error: 0.03   # m: position-error clamp (limits catch-up overshoot)
     max_speed: 1.0             # m/s
     max_accel: 1.0             # m/s^2
     cmd_vel_timeout: 0.5       # s (0 disables)

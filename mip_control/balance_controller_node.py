@@ -1,6 +1,7 @@
 """balance_controller: balance LQR, speed tracking, mixing with steering, arming/safety."""
 from __future__ import annotations
 
+import dataclasses
 import sys
 
 import numpy as np
@@ -12,7 +13,7 @@ from sensor_msgs.msg import JointState
 from std_srvs.srv import SetBool
 
 from .controller import BalanceLaw, CommandFilter, SafetyMonitor, SafetyState, mix
-from .design import DesignError, design_balance, zoh
+from .design import DesignError, design_balance
 from .ros_common import (COMMAND_QOS, WHEEL_JOINTS, ThrottledWarning, declare, declare_model,
                          diagnostic_array, odom_state, run_node, stamp_to_ns,
                          subscribe_cmd_vel)
@@ -68,6 +69,7 @@ class BalanceController(Node):
         self._pending: Odometry | None = None     # odom waiting for its steering_cmd
         self._steering: dict[int, float] = {}     # stamp ns -> u_delta
         self._last_stamp: int | None = None
+        self._last_msg: JointState | None = None
         self._last_odom_time = None
         self._phi: float | None = None
         self._last_cmd = (0.0, 0.0)
@@ -90,14 +92,12 @@ class BalanceController(Node):
         if K.shape != (4,) or not np.all(np.isfinite(K)):
             raise DesignError('balance.K must be 4 finite numbers')
         base = design_balance(self.model, [1.0, 1.0, 1.0, 1.0], 1.0, self.dt)
-        bal, _, _ = self.model.subsystems()
-        Ad, Bd = zoh(bal.A, bal.B, self.dt)
-        poles = np.linalg.eigvals(Ad - Bd @ K[None, :])
+        poles = np.linalg.eigvals(base.Ad - base.Bd @ K[None, :])
         rho = float(np.max(np.abs(poles)))
         if not rho < 1.0:
             raise DesignError(f'balance.K does not stabilise the model (closed-loop spectral '
                               f'radius {rho:.4f} >= 1)')
-        return type(base)(K, base.speed_to_pitch, base.speed_to_input, poles, rho, self.dt)
+        return dataclasses.replace(base, K=K, closed_loop_poles=poles, spectral_radius=rho)
 
     def _check_params(self, params):
         changes = {p.name: p.value for p in params if p.name in _GAIN_PARAMS}
@@ -181,7 +181,10 @@ class BalanceController(Node):
     # -- the control step --------------------------------------------------------------
     def _control(self, odom: Odometry, u_delta: float):
         stamp = stamp_to_ns(odom.header.stamp)
-        if self._last_stamp is not None and stamp <= self._last_stamp:
+        if stamp == self._last_stamp and self._last_msg is not None:
+            self.pub.publish(self._last_msg)      # lockstep re-send: answer again
+            return
+        if self._last_stamp is not None and stamp < self._last_stamp:
             return
         dt = self.dt if self._last_stamp is None else (stamp - self._last_stamp) * 1e-9
         self._last_stamp = stamp
@@ -214,6 +217,7 @@ class BalanceController(Node):
         out.header.stamp = odom.header.stamp
         out.header.frame_id = 'base_link'
         self.pub.publish(out)
+        self._last_msg = out
         self._n += 1
 
     def _check_stale(self):

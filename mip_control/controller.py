@@ -189,7 +189,8 @@ class BalanceLaw:
     """Reference-tracking LQR for the balance subsystem (see :class:`BalanceDesign`).
 
     The position error is the integral of the speed error, clamped to
-    ``max_position_error`` so that a long saturation does not wind up.
+    ``max_position_error`` so that a long saturation -- or the roll-back a balancing robot
+    needs before it can lean into a speed step -- is not caught up as a large overshoot.
     """
 
     def __init__(self, design: BalanceDesign, max_position_error: float = 0.1):

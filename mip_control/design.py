@@ -63,6 +63,9 @@ class BalanceDesign:
         Discrete closed-loop eigenvalues.
     spectral_radius : float
     dt : float
+    Ad, Bd : arrays
+        The ZOH model the gains were designed on (4x4, 4x1), for the reference model
+        of :class:`mip_control.controller.BalanceLaw`.
     """
 
     K: np.ndarray
@@ -71,6 +74,8 @@ class BalanceDesign:
     closed_loop_poles: np.ndarray
     spectral_radius: float
     dt: float
+    Ad: np.ndarray
+    Bd: np.ndarray
 
     def command(self, state4: np.ndarray, x_ref: float, v_ref: float) -> float:
         """Common-mode command ``u_theta`` for the balance state and a reference."""
@@ -122,7 +127,7 @@ def design_balance(model: PlantModel, Q, R, dt: float) -> BalanceDesign:
     Ad, Bd = zoh(balance.A, balance.B, dt)
     K, E, rho = _dlqr(Ad, Bd, Q, R, 'balance design')
     phi_v, u_v = steady_state_speed(balance)
-    return BalanceDesign(K.ravel(), phi_v, u_v, E, rho, dt)
+    return BalanceDesign(K.ravel(), phi_v, u_v, E, rho, dt, Ad, Bd)
 
 
 def design_steering(model: PlantModel, Q, R, dt: float) -> SteeringDesign:

@@ -5,6 +5,7 @@ This is the only module of mip_control besides the ``*_node`` modules that impor
 from __future__ import annotations
 
 import math
+import re
 import sys
 from typing import Any, Callable, Iterable, Sequence
 
@@ -80,7 +81,11 @@ def _declare_spec(node: Node, spec: ParamSpec):
                              f"{'string' if spec.kind is str else 'floating-point number'} "
                              f'(write 23.0, not 23): {exc}') from None
     except rclpy.exceptions.InvalidParameterValueException as exc:
-        raise ParameterError(f"parameter '{spec.name}' is out of range: {exc}") from None
+        got = re.search(r'value: (.*?): ' + re.escape(spec.name), str(exc))
+        raise ParameterError(
+            f"parameter '{spec.name}' = {got.group(1) if got else '?'} is out of range "
+            f"[{spec.low:g}, {spec.high:g}]{' (must be > 0)' if spec.positive else ''}: "
+            f'{spec.description}') from None
     except ParameterUninitializedException:
         return None
 
@@ -159,7 +164,10 @@ def run_node(factory: Callable[..., Node], args: list[str] | None = None) -> int
         node = factory()
         executor = make_executor('events')
         executor.add_node(node)
-        executor.spin()
+        # EventsExecutor.spin() of rclpy 7.1 does not return when a signal shuts the
+        # context down (measured: SIGINT and SIGTERM both ignored); spin_once does.
+        while rclpy.ok():
+            executor.spin_once(timeout_sec=0.1)
     except ParameterError as exc:
         print(f'error: {exc}', file=sys.stderr)
         code = 2

@@ -170,8 +170,10 @@ def _spawn_processes(config, lockstep, rtf, seed, sets):
         path = shutil.which(exe) or str(Path(sys.executable).parent / exe)
         cmd = [path, '--ros-args', '--params-file', str(config)]
         if exe == 'plant_sim':
-            cmd += ['-p', f'lockstep:={str(lockstep).lower()}', '-p', f'real_time_factor:={rtf}',
-                    '-p', f'seed:={seed}', '-p', 'use_sim_time:=false']
+            # node-qualified: a plain -p loses against the file's plant_sim: section
+            cmd += ['-p', f'plant_sim:lockstep:={str(lockstep).lower()}',
+                    '-p', f'plant_sim:real_time_factor:={rtf}', '-p', f'plant_sim:seed:={seed}',
+                    '-p', 'plant_sim:use_sim_time:=false']
         for item in sets or []:
             cmd += ['-p', item.replace('=', ':=', 1)]
         procs.append(subprocess.Popen(cmd, start_new_session=True))

@@ -80,6 +80,7 @@ class StateEstimator(Node):
         self._imu: dict[int, tuple] = {}           # stamp ns -> (gyro, accel)
         self._wheels: dict[int, tuple] = {}        # stamp ns -> (theta_L, theta_R)
         self._last_stamp: int | None = None
+        self._last_odom: Odometry | None = None
         self._last_pair_time = None                # node-clock time of the last odom
         self._stale = True
         self.updates = 0
@@ -118,7 +119,14 @@ class StateEstimator(Node):
 
     def _store(self, buffer: dict, stamp: int, value):
         last = self._last_stamp
-        if last is not None and stamp <= last:
+        if stamp == last and buffer is self._imu and self._last_odom is not None:
+            # the lockstep plant re-sends a sample nobody answered (e.g. before discovery
+            # completed): answer again with the same estimate, do not filter it twice
+            self.odom_pub.publish(self._last_odom)
+            return
+        if stamp == last:
+            return
+        if last is not None and stamp < last:
             if last - stamp > self.max_gap * 1e9:
                 # time went back (simulation restarted): start over
                 self.get_logger().warning('sensor time jumped back: estimator reset')
@@ -137,6 +145,7 @@ class StateEstimator(Node):
         self._imu.clear()
         self._wheels.clear()
         self._last_stamp = None
+        self._last_odom = None
 
     # ------------------------------------------------------------ update
     def _update(self, stamp: int):
@@ -151,7 +160,8 @@ class StateEstimator(Node):
         est = self.filter.update(gyro, accel, wheels, dt)
         self._last_stamp = stamp
         self.updates += 1
-        self.odom_pub.publish(self._odometry(est, stamp))
+        self._last_odom = self._odometry(est, stamp)
+        self.odom_pub.publish(self._last_odom)
         self._last_pair_time = self.get_clock().now()
         if self._stale:
             self._stale = False

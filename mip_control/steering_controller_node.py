@@ -49,6 +49,7 @@ class SteeringController(Node):
         self.add_post_set_parameters_callback(self._apply_params)
         self.warn = ThrottledWarning(self)
         self._last_stamp = None
+        self._last_msg = None
         self._last = (0.0, 0.0, 0.0)    # yaw rate, reference, command
         self.create_timer(1.0, self._publish_diagnostics)
 
@@ -85,7 +86,10 @@ class SteeringController(Node):
 
     def _on_odom(self, msg: Odometry):
         stamp = stamp_to_ns(msg.header.stamp)
-        if self._last_stamp is not None and stamp <= self._last_stamp:
+        if stamp == self._last_stamp and self._last_msg is not None:
+            self.pub.publish(self._last_msg)      # lockstep re-send: answer again
+            return
+        if self._last_stamp is not None and stamp < self._last_stamp:
             return
         dt = self.dt if self._last_stamp is None else (stamp - self._last_stamp) * 1e-9
         self._last_stamp = stamp
@@ -100,6 +104,7 @@ class SteeringController(Node):
         out.header.stamp = msg.header.stamp
         out.header.frame_id = 'base_link'
         self.pub.publish(out)
+        self._last_msg = out
 
     def _publish_diagnostics(self):
         yaw_rate, ref, u = self._last

@@ -84,7 +84,7 @@ def test_tracks_speed_and_yaw_rate_with_rep103_signs(loop, config):
     assert np.abs(w - 1.0).max() < 0.05 * 1.0
     # REP-103: +linear.x moves +x in odom, +angular.z turns counter-clockwise
     at5 = np.searchsorted(est['t'], 5.0)
-    assert est['X'][at5] > 0.9 and abs(est['Y'][at5]) < 0.05
+    assert est['X'][at5] > 0.75 and abs(est['Y'][at5]) < 0.05
     assert est['delta'][-1] > 1.5 and truth['delta'][-1] > 1.5
     assert abs(est['delta'][-1] - truth['delta'][-1]) < 0.02
 
