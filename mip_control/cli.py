@@ -14,8 +14,10 @@ import sys
 from pathlib import Path
 from typing import Any, Callable, Sequence
 
+from .analyze import add_analyze_arguments
 from .params import SCHEMAS, ParameterError, apply_overrides, read_params_file
 from .paths import config_path
+from .recorder import add_record_arguments
 
 __all__ = ['main', 'build_parser', 'load_config', 'SUBCOMMANDS', 'CONTROLLER_SECTIONS']
 
@@ -151,6 +153,16 @@ def _teleop(args: argparse.Namespace) -> int:
     return teleop_main(args)
 
 
+def _record(args: argparse.Namespace) -> int:
+    from .recorder import record_main
+    return record_main(args)
+
+
+def _analyze(args: argparse.Namespace) -> int:
+    from .analyze import analyze_main
+    return analyze_main(args)
+
+
 # name -> (help, add_arguments, handler). record/analyze/teleop/identify go here.
 SUBCOMMANDS: dict[str, tuple[str, Callable[[argparse.ArgumentParser], None],
                              Callable[[argparse.Namespace], int]]] = {
@@ -158,6 +170,10 @@ SUBCOMMANDS: dict[str, tuple[str, Callable[[argparse.ArgumentParser], None],
               "documents' printed numbers side by side", _model_arguments, _model),
     'run': ('run the closed loop (plant, estimator, controllers, scripted teleop) and '
             'summarise it', _run_arguments, _run),
+    'record': ("record the project's topics to a rosbag2 bag (MCAP or sqlite3) until "
+               'Ctrl-C, SIGTERM or --duration', add_record_arguments, _record),
+    'analyze': ('metrics and plots of a recorded bag; --validate reproduces document 000 '
+                'section 4.5', add_analyze_arguments, _analyze),
     'teleop': ('keyboard teleop of cmd_vel in the terminal, or a scripted drive (--script)',
                _teleop_arguments, _teleop),
 }

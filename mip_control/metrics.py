@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 
 __all__ = ['settling_time', 'tracking_rms', 'wrap_angle', 'matched_rms', 'summary',
-           'format_summary']
+           'format_summary', 'step_overshoot', 'percentiles']
 
 
 def wrap_angle(a):
@@ -97,3 +97,35 @@ def format_summary(m: dict) -> str:
     """Aligned two-column text table of :func:`summary`."""
     rows = [f'  {label:<26} {m[key]:>10.4f} {unit}' for key, label, unit in _LABELS if key in m]
     return '\n'.join(rows)
+
+
+def step_overshoot(t, y, t_ref, ref, min_step: float = 1e-3) -> float:
+    """Largest overshoot of ``y`` after a step of ``ref`` (zero-order held), as a fraction.
+
+    For each change of ``ref`` by at least ``min_step`` at ``t_ref[i]``, the overshoot is the
+    furthest ``y`` goes beyond the new value in the step's direction, until the next change,
+    divided by the step size (0 if it never passes it). ``nan`` if there is no step.
+    """
+    t, y, t_ref, ref = map(np.asarray, (t, y, t_ref, ref))
+    if t.size == 0 or t_ref.size < 2:
+        return float('nan')
+    steps = np.nonzero(np.abs(np.diff(ref)) >= min_step)[0] + 1
+    found = []
+    for j, i in enumerate(steps):
+        end = t_ref[steps[j + 1]] if j + 1 < len(steps) else np.inf
+        size = ref[i] - ref[i - 1]
+        seg = y[(t >= t_ref[i]) & (t < end)]
+        if seg.size == 0:
+            continue
+        found.append(max(0.0, float(np.max((seg - ref[i]) * np.sign(size)))) / abs(size))
+    return max(found) if found else float('nan')
+
+
+def percentiles(x, qs=(50, 90, 99)) -> dict:
+    """``{'count', 'mean', 'p50', ..., 'max'}`` of the finite values of ``x`` (empty: count 0)."""
+    x = np.asarray(x, float)
+    x = x[np.isfinite(x)]
+    if x.size == 0:
+        return {'count': 0}
+    return {'count': int(x.size), 'mean': float(x.mean()),
+            **{f'p{q}': float(np.percentile(x, q)) for q in qs}, 'max': float(x.max())}

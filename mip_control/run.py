@@ -254,6 +254,15 @@ def run_main(args) -> int:
             nodes = build_nodes(config, lockstep=args.lockstep, rtf=rtf, seed=args.seed,
                                 overrides=_parse_overrides(args.set))
         director = Director(scenario)
+        recorder = None
+        if not args.no_record:
+            from .bag import unique_bag_path
+            from .recorder import BagRecorder
+            bag_path = unique_bag_path(args.out or 'runs', f'mip_run_{model.name}_'
+                                       + time.strftime('%Y%m%d_%H%M%S'))
+            recorder = BagRecorder(bag_path, storage='mcap', parameter_overrides=[
+                Parameter('use_sim_time', value=True)])
+            nodes.append(recorder)
         for n in nodes + [director]:
             executor.add_node(n)
         print(f'mip run: model {model.name} ({config}), {duration:.1f} s sim time, '
@@ -266,6 +275,15 @@ def run_main(args) -> int:
         m = summary(truth, est, cmd, wheel, model.input_limit, wall_time=wall)
         print('summary:')
         print(format_summary(m))
+        if recorder is not None:
+            from .plotting import plot_run
+            recorder.close()
+            png = plot_run(bag_path.with_name(bag_path.name + '.png'), truth, est, cmd, wheel,
+                           limit=model.input_limit, unit=model.input_unit,
+                           title=f'mip run: {model.name}, {Path(config).name}')
+            print(f'bag:  {bag_path} ({recorder.message_count} messages, MCAP)\n'
+                  f'plot: {png}\n'
+                  f'again from the bag: mip analyze {bag_path} --plot {png}')
         args.result = {'metrics': m, 'truth': truth, 'estimate': est, 'command': cmd,
                        'wheel': wheel}
     except KeyboardInterrupt:

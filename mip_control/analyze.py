@@ -1,0 +1,222 @@
+"""``mip analyze BAG``: closed-loop metrics of a recorded run (no rclpy).
+
+Reads any rosbag2 bag (``mip record``, ``mip run``, ``ros2 bag record``) with rosbags and
+reports the :func:`mip_control.metrics.summary` table (computed on ``ground_truth/odom``
+when the bag has it, else on ``odom``), the speed-step overshoot, the estimator error
+(``odom`` vs ``ground_truth/odom`` at equal stamps), the share of saturated wheel commands
+and the loop latency.
+
+Loop latency: each ``wheel_cmd`` carries the stamp of the ``odom`` (hence of the sensor
+samples) it was computed from (SPEC.md). Its bag timestamp (arrival at the recorder, on the
+recorder's clock) minus that stamp is the time from sensing to the command reaching the
+recorder, i.e. the plant side. On sim time under lockstep this is 0 by construction (the
+plant does not advance until the command arrives); in a free-running simulation it is
+the delay in sim seconds. The wall-clock latency, measured by ``mip record`` as arrival of
+the first ``imu``/``joint_states`` of a stamp to arrival of its ``wheel_cmd``, is read
+from the bag's ``custom_data`` when present.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from . import bag as B
+from .metrics import format_summary, percentiles, step_overshoot, summary
+
+__all__ = ['ANALYZE_TOPICS', 'add_analyze_arguments', 'load_run', 'analyze_run',
+           'format_analysis', 'analyze_main']
+
+ANALYZE_TOPICS = ('ground_truth/odom', 'odom', 'cmd_vel', 'wheel_cmd')
+_SAME_CLOCK_S = 60.0     # |receive - stamp| below this: bag time and stamps share a clock
+
+
+def add_analyze_arguments(parser: argparse.ArgumentParser) -> None:
+    """Options of ``mip analyze`` (``--config``/``--set`` come from the CLI's common options)."""
+    parser.add_argument('bag', nargs='?', default=None, metavar='BAG',
+                        help='rosbag2 directory (optional with --validate)')
+    parser.add_argument('--json', action='store_true', help='machine-readable output')
+    parser.add_argument('--plot', default=None, metavar='OUT.png',
+                        help='write a figure of the run (pitch, speed, yaw rate with '
+                             'references, wheel commands with the limit, estimate vs truth); '
+                             'without BAG, the --validate figure')
+    parser.add_argument('--validate', action='store_true',
+                        help="document 000 section 4.5: zero-input responses about the "
+                             "hanging point, nonlinear vs linear (figure: OUT_validation.png "
+                             "next to --plot, or --plot itself without BAG)")
+    parser.add_argument('--limit', type=float, default=None, metavar='U',
+                        help='actuator limit for the saturation share (default: '
+                             'actuator.limit of the params file)')
+    parser.add_argument('--namespace', default='', metavar='NS',
+                        help='robot namespace the topics were recorded under')
+    parser.add_argument('--settle-band', type=float, default=0.01, metavar='RAD',
+                        help='|pitch| band for the settling time (default 0.01 rad)')
+
+
+def _clock_kind(meta: dict, stamped: dict | None) -> str:
+    custom = meta.get('custom_data') or {}
+    if 'mip_record.clock' in custom:
+        return custom['mip_record.clock']
+    if stamped is not None and len(stamped['t']):
+        same = np.median(np.abs(stamped['t_rx'] - stamped['t'])) < _SAME_CLOCK_S
+        return 'same as stamps' if same else 'different from stamps'
+    return 'unknown'
+
+
+def load_run(bag_path: str | Path, namespace: str = '') -> dict:
+    """The bag's series as dicts of arrays: ``truth``, ``estimate``, ``command``, ``wheel``
+    (``None`` when the topic is absent), plus ``counts``, ``metadata`` and ``clock``.
+
+    Unstamped ``cmd_vel`` times are the bag times; when the bag clock differs from the
+    message stamps (e.g. a wall-clock bag of a sim-time run), they are mapped onto the
+    stamps through the receive times of ``odom``/``ground_truth/odom``.
+    """
+    data = B.read_topics(bag_path, ANALYZE_TOPICS, namespace)
+    meta = B.read_metadata(bag_path)
+
+    def conv(topic, fn):
+        return fn(data[topic]) if data.get(topic) else None
+
+    truth = conv('ground_truth/odom', B.odometry_arrays)
+    estimate = conv('odom', B.odometry_arrays)
+    command = conv('cmd_vel', B.twist_arrays)
+    wheel = conv('wheel_cmd', B.wheel_command_arrays)
+    ref = truth if truth is not None else estimate
+    clock = _clock_kind(meta, ref if ref is not None else wheel)
+    if (command is not None and ref is not None and len(ref['t']) > 1
+            and np.median(np.abs(ref['t_rx'] - ref['t'])) >= _SAME_CLOCK_S):
+        command['t'] = np.interp(command['t_rx'], ref['t_rx'], ref['t'])
+    return {'truth': truth, 'estimate': estimate, 'command': command, 'wheel': wheel,
+            'counts': {t: len(v) for t, v in data.items()}, 'metadata': meta, 'clock': clock}
+
+
+def analyze_run(run: dict, limit: float, settle_band: float = 0.01) -> dict:
+    """Metrics of :func:`load_run`'s result (JSON-ready, NaN as ``None``)."""
+    truth, estimate = run['truth'], run['estimate']
+    primary = truth if truth is not None else estimate
+    out = {'topics': run['counts'], 'clock': run['clock'], 'limit': limit,
+           'metrics_from': 'ground_truth/odom' if truth is not None else
+           ('odom' if estimate is not None else None)}
+    m = {}
+    if primary is not None and len(primary['t']):
+        m = summary(primary, estimate if truth is not None else None, run['command'],
+                    run['wheel'], limit, settle_band=settle_band)
+        if run['command'] is not None:
+            m['speed_overshoot'] = step_overshoot(primary['t'], primary['v'],
+                                                  run['command']['t'], run['command']['v'])
+    elif run['wheel'] is not None:
+        m = summary({'t': np.zeros(0)}, None, None, run['wheel'], limit)
+    out['metrics'] = m
+    lat = {'bag_clock': None, 'wall': None}
+    wheel = run['wheel']
+    if wheel is not None and len(wheel['t']):
+        d = wheel['t_rx'] - wheel['t']
+        if np.median(np.abs(d)) < _SAME_CLOCK_S:
+            lat['bag_clock'] = percentiles(d * 1e3)
+    custom = run['metadata'].get('custom_data') or {}
+    if 'mip_record.loop_latency_wall' in custom:
+        lat['wall'] = json.loads(custom['mip_record.loop_latency_wall'])
+    out['loop_latency_ms'] = lat
+    return _clean(out)
+
+
+def _clean(x):
+    if isinstance(x, dict):
+        return {k: _clean(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_clean(v) for v in x]
+    if isinstance(x, (float, np.floating)):
+        return None if not math.isfinite(x) else float(x)
+    if isinstance(x, np.integer):
+        return int(x)
+    return x
+
+
+def _fmt_lat(d: dict | None) -> str:
+    if not d or not d.get('count'):
+        return 'n/a'
+    return (f"p50 {d['p50']:.3f}  p90 {d['p90']:.3f}  p99 {d['p99']:.3f}  max {d['max']:.3f} "
+            f"ms ({d['count']} commands)")
+
+
+def format_analysis(result: dict) -> str:
+    """Text report of :func:`analyze_run`."""
+    m = {k: (math.nan if v is None else v) for k, v in result['metrics'].items()}
+    lines = [f"  topics: {', '.join(f'{t} {n}' for t, n in result['topics'].items())}",
+             f"  metrics from {result['metrics_from']}; bag clock: {result['clock']}; "
+             f"actuator limit {result['limit']:g}"]
+    lines.append(format_summary(m))
+    if 'speed_overshoot' in m:
+        lines.append(f"  {'speed step overshoot':<26} {m['speed_overshoot']:>10.4f} fraction")
+    lat = result['loop_latency_ms']
+    lines.append('  loop latency, stamp -> wheel_cmd on the bag clock: '
+                 + _fmt_lat(lat['bag_clock']))
+    lines.append('  loop latency, sensor -> wheel_cmd arrival, wall:  ' + _fmt_lat(lat['wall']))
+    return '\n'.join(lines)
+
+
+def _params(args):
+    from .params import apply_overrides, read_params_file
+    from .paths import config_path
+    path = config_path(getattr(args, 'config', None) or 'mip.yaml')
+    return apply_overrides(read_params_file(path), getattr(args, 'set', None) or []), path
+
+
+def analyze_main(args: argparse.Namespace) -> int:
+    """Handler of ``mip analyze``; returns the exit status (2: unreadable bag or no BAG)."""
+    from .params import ParameterError
+    if args.bag is None and not args.validate:
+        print('mip analyze: error: give a BAG (or --validate)', file=sys.stderr)
+        return 2
+    params, cfg = _params(args)
+    result = {}
+    if args.bag is not None:
+        limit = args.limit if args.limit is not None else params.get('actuator.limit')
+        if limit is None:
+            raise ParameterError(f'{cfg}: no actuator.limit; give --limit')
+        try:
+            run = load_run(args.bag, args.namespace)
+        except Exception as exc:          # rosbags raises several types for a bad bag
+            print(f'mip analyze: error: cannot read {args.bag}: {exc}', file=sys.stderr)
+            return 2
+        result = {'bag': str(args.bag), **analyze_run(run, float(limit), args.settle_band)}
+        if args.plot:
+            from .plotting import plot_run
+            unit = 'N m' if params.get('model') == 'twsbt' else 'V'
+            plot_run(args.plot, run['truth'], run['estimate'], run['command'], run['wheel'],
+                     float(limit), unit, title=str(args.bag))
+            result['plot'] = str(args.plot)
+    if args.validate:
+        from .validate import format_validation, validation_report
+        if params.get('model') != 'mip':
+            params, cfg = _params(argparse.Namespace(config='mip.yaml', set=[]))
+        report = validation_report(params)
+        plot = None
+        if args.plot:
+            p = Path(args.plot)
+            plot = p if args.bag is None else p.with_name(f'{p.stem}_validation{p.suffix}')
+            from .plotting import plot_validation
+            plot_validation(plot, report)
+        result['validation'] = _clean({
+            'config': str(cfg), 'plot': None if plot is None else str(plot),
+            'sets': {k: {kk: vv for kk, vv in s.items() if kk != 'curves'}
+                     | {'curves': [{kk: vv for kk, vv in c.items() if kk not in ('t', 'theta')}
+                                   for c in s['curves']]} for k, s in report['sets'].items()}})
+        text_validation = format_validation(report)
+    if args.json:
+        print(json.dumps(result, indent=2))
+        return 0
+    if args.bag is not None:
+        print(f'mip analyze: {args.bag}')
+        print(format_analysis(result))
+        if args.plot:
+            print(f'  figure: {args.plot}')
+    if args.validate:
+        sys.stdout.write(text_validation)
+        if result['validation']['plot']:
+            print(f"  figure: {result['validation']['plot']}")
+    return 0

@@ -1,0 +1,142 @@
+"""mip analyze on a synthetic bag with known signals (no ROS graph)."""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+
+import numpy as np
+import pytest
+from geometry_msgs.msg import Twist
+from nav_msgs.msg import Odometry
+from sensor_msgs.msg import JointState
+
+from mip_control import bag as B
+from mip_control.analyze import add_analyze_arguments, analyze_main, analyze_run, load_run
+
+RATE = 200
+N = 10 * RATE                                   # 10 s of sim time
+T = np.arange(N) / RATE
+REF_V = np.where(T >= 2.0, 0.5, 0.0)            # cmd_vel steps at t = 2 s and t = 5 s
+REF_W = np.where(T >= 5.0, 1.0, 0.0)
+NOISE = np.where(np.arange(N) % 2 == 0, 0.03, -0.03)   # speed error: RMS exactly 0.03
+PHI = 0.2 * np.exp(-T)                          # settles below 0.01 at ln(20) s
+
+
+def _stamp(msg, t_ns):
+    msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(int(t_ns), 1_000_000_000)
+
+
+def _odom(t_ns, phi, delta, v, w):
+    m = Odometry()
+    _stamp(m, t_ns)
+    q = m.pose.pose.orientation
+    cz, sz, cy, sy = math.cos(delta / 2), math.sin(delta / 2), math.cos(phi / 2), math.sin(phi / 2)
+    q.x, q.y, q.z, q.w = -sz * sy, cz * sy, sz * cy, cz * cy
+    m.twist.twist.linear.x, m.twist.twist.angular.z = float(v), float(w)
+    return m
+
+
+def write_bag(path, offset_ns=0, storage='mcap', custom=None):
+    """The synthetic run; bag times = stamps + ``offset_ns`` (a different bag clock)."""
+    v = REF_V + NOISE
+    v[int(2.5 * RATE)] = 0.6                    # overshoot 0.2 of the step, in the grace s
+    with B.BagWriter(path, storage) as bag:
+        for topic, typ in (('/ground_truth/odom', 'nav_msgs/msg/Odometry'),
+                           ('/odom', 'nav_msgs/msg/Odometry'),
+                           ('/wheel_cmd', 'sensor_msgs/msg/JointState'),
+                           ('/cmd_vel', 'geometry_msgs/msg/Twist')):
+            bag.add_topic(topic, typ)
+        for k in range(N):
+            t = k * 1_000_000_000 // RATE
+            if k % 10 == 0:                      # cmd_vel at 20 Hz, no stamp
+                c = Twist()
+                c.linear.x, c.angular.z = float(REF_V[k]), float(REF_W[k])
+                bag.write('/cmd_vel', t + offset_ns, B.serialize(c))
+            bag.write('/ground_truth/odom', t + offset_ns,
+                      B.serialize(_odom(t, PHI[k], math.pi - 0.001, v[k], REF_W[k] + 0.02)))
+            bag.write('/odom', t + offset_ns, B.serialize(
+                _odom(t, PHI[k] + 0.001, -math.pi + 0.002, v[k] + 0.002, REF_W[k] + 0.02)))
+            w = JointState()
+            _stamp(w, t)
+            w.name = list(B.WHEEL_JOINTS)
+            w.effort = [12.0 if k % 10 == 0 else 1.0, -1.0]
+            bag.write('/wheel_cmd', t + offset_ns + 1_000_000 * (k % 4), B.serialize(w))
+        for key, value in (custom or {}).items():
+            bag.set_custom_data(key, value)
+    return path
+
+
+@pytest.fixture(scope='module')
+def synthetic(tmp_path_factory):
+    return write_bag(tmp_path_factory.mktemp('an') / 'run')
+
+
+def _check(m):
+    assert m['max_abs_pitch_rad'] == pytest.approx(0.2)
+    assert m['settling_time_s'] == pytest.approx(math.log(20), abs=1.0 / RATE)
+    assert m['speed_rms_mps'] == pytest.approx(0.03, rel=1e-9)
+    assert m['yaw_rate_rms_radps'] == pytest.approx(0.02, rel=1e-9)
+    assert m['speed_overshoot'] == pytest.approx(0.2, rel=1e-9)
+    assert m['est_pitch_rms_rad'] == pytest.approx(0.001, rel=1e-6)
+    assert m['est_yaw_rms_rad'] == pytest.approx(0.003, rel=1e-6)     # across +-pi
+    assert m['est_speed_rms_mps'] == pytest.approx(0.002, rel=1e-6)
+    assert m['saturation_share'] == pytest.approx(0.1)
+
+
+def test_metrics_are_the_known_values(synthetic):
+    res = analyze_run(load_run(synthetic), limit=12.0)
+    assert res['metrics_from'] == 'ground_truth/odom'
+    assert res['topics'] == {'ground_truth/odom': N, 'odom': N, 'cmd_vel': N // 10,
+                             'wheel_cmd': N}
+    _check(res['metrics'])
+    lat = res['loop_latency_ms']['bag_clock']          # 0, 1, 2, 3 ms in equal shares
+    assert lat['count'] == N and lat['p50'] == pytest.approx(1.5)
+    assert lat['max'] == pytest.approx(3.0)
+    assert res['loop_latency_ms']['wall'] is None
+
+
+def test_wall_clock_bag_and_recorded_wall_latency(tmp_path):
+    wall = {'count': 7, 'mean': 0.5, 'p50': 0.4, 'p90': 0.9, 'p99': 1.0, 'max': 1.2}
+    path = write_bag(tmp_path / 'wall', offset_ns=1_700_000_000 * 10**9, storage='sqlite3',
+                     custom={'mip_record.clock': 'wall',
+                             'mip_record.loop_latency_wall': json.dumps(wall)})
+    res = analyze_run(load_run(path), limit=12.0)
+    _check(res['metrics'])          # cmd_vel times mapped onto the stamps through odom
+    assert res['clock'] == 'wall'
+    assert res['loop_latency_ms']['bag_clock'] is None   # stamps and bag times not comparable
+    assert res['loop_latency_ms']['wall'] == wall
+
+
+def _args(*argv):
+    p = argparse.ArgumentParser()
+    p.add_argument('--config', default=None)
+    p.add_argument('--set', action='append', default=[])
+    add_analyze_arguments(p)
+    return p.parse_args(argv)
+
+
+def test_json_output_and_limit(synthetic, capsys):
+    assert analyze_main(_args(str(synthetic), '--json')) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out['limit'] == 12.0                 # actuator.limit of the packaged mip.yaml
+    _check(out['metrics'])
+    assert analyze_main(_args(str(synthetic), '--json', '--limit', '1.0')) == 0
+    assert json.loads(capsys.readouterr().out)['metrics']['saturation_share'] == 1.0
+    assert analyze_main(_args(str(synthetic), '--json', '--set', 'actuator.limit=13.0')) == 0
+    assert json.loads(capsys.readouterr().out)['metrics']['saturation_share'] == 0.0
+
+
+def test_text_and_plot(synthetic, tmp_path, capsys):
+    png = tmp_path / 'run.png'
+    assert analyze_main(_args(str(synthetic), '--plot', str(png))) == 0
+    text = capsys.readouterr().out
+    assert 'speed tracking RMS' in text and '0.0300' in text
+    assert 'p50 1.500' in text
+    assert png.read_bytes()[:8] == b'\x89PNG\r\n\x1a\n' and png.stat().st_size > 20_000
+
+
+def test_bad_bag(tmp_path, capsys):
+    assert analyze_main(_args(str(tmp_path / 'missing'))) == 2
+    assert 'cannot read' in capsys.readouterr().err
+    assert analyze_main(_args()) == 2

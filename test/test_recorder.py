@@ -1,0 +1,223 @@
+"""mip_control.recorder: raw recording in one executor, and clean stop on SIGINT/SIGTERM."""
+from __future__ import annotations
+
+import json
+import os
+import re
+import selectors
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+from mip_control import bag as B
+
+pytestmark = pytest.mark.slow
+WHEELS = list(B.WHEEL_JOINTS)
+
+
+def _spin_until(executor, cond, timeout=10.0):
+    deadline = time.monotonic() + timeout
+    while not cond() and time.monotonic() < deadline:
+        executor.spin_once(timeout_sec=0.02)
+    return cond()
+
+
+class Publisher:
+    """imu (sensor QoS), odom and wheel_cmd (reliable), cmd_vel, clock, with known stamps."""
+
+    def __init__(self, context, topics=('imu', 'odom', 'wheel_cmd'), depth=10):
+        from geometry_msgs.msg import Twist
+        from nav_msgs.msg import Odometry
+        from rclpy.node import Node
+        from rosgraph_msgs.msg import Clock
+        from sensor_msgs.msg import Imu, JointState
+
+        from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+        from mip_control.ros_common import SENSOR_QOS
+        COMMAND_QOS = QoSProfile(depth=depth, reliability=ReliabilityPolicy.RELIABLE)
+        self.node = Node('test_publisher', context=context)
+        types = {'imu': (Imu, SENSOR_QOS), 'odom': (Odometry, COMMAND_QOS),
+                 'wheel_cmd': (JointState, COMMAND_QOS), 'cmd_vel': (Twist, COMMAND_QOS),
+                 'clock': (Clock, COMMAND_QOS)}
+        self.pubs = {t: self.node.create_publisher(types[t][0], t, types[t][1]) for t in topics}
+        self.types = {t: types[t][0] for t in topics}
+
+    def matched(self):
+        return all(p.get_subscription_count() > 0 for p in self.pubs.values())
+
+    def publish(self, topic, k):
+        """Message number ``k``: stamp k * 5 ms, payload k."""
+        m = self.types[topic]()
+        stamp = m.clock if topic == 'clock' else m.header.stamp if hasattr(m, 'header') else None
+        if stamp is not None:
+            stamp.sec, stamp.nanosec = divmod(5_000_000 * k, 1_000_000_000)
+        if topic == 'imu':
+            m.angular_velocity.y = float(k)
+        elif topic == 'odom':
+            m.twist.twist.linear.x = float(k)
+        elif topic == 'wheel_cmd':
+            m.name, m.effort = WHEELS, [float(k), -float(k)]
+        elif topic == 'cmd_vel':
+            m.linear.x = float(k)
+        self.pubs[topic].publish(m)
+
+
+@pytest.mark.parametrize('kind', ['single', 'events'])
+def test_records_in_one_executor_with_sim_time(ros_context, tmp_path, kind):
+    from rclpy.parameter import Parameter
+
+    from mip_control.recorder import BagRecorder
+    from mip_control.ros_common import make_executor
+    topics = ('imu', 'odom', 'wheel_cmd', 'cmd_vel', 'clock')
+    pub = Publisher(ros_context, topics)
+    rec = BagRecorder(tmp_path / 'bag', topics=list(topics), context=ros_context,
+                      parameter_overrides=[Parameter('use_sim_time', value=True)])
+    ex = make_executor(kind, ros_context)
+    ex.add_node(pub.node)
+    ex.add_node(rec)
+    assert _spin_until(ex, pub.matched)
+    n = 30
+    for k in range(1, n + 1):
+        pub.publish('clock', k)                     # the recorder's clock is now k * 5 ms
+        assert _spin_until(ex, lambda: rec.get_clock().now().nanoseconds == 5_000_000 * k)
+        for t in topics[:-1]:
+            pub.publish(t, k)
+        assert _spin_until(ex, lambda: rec.message_count == 5 * k), rec.counts()
+    rec.close()
+    ex.shutdown()
+    rec.destroy_node()
+    pub.node.destroy_node()
+
+    meta = B.read_metadata(tmp_path / 'bag')
+    assert meta['custom_data']['mip_record.clock'] == 'sim'
+    lat = json.loads(meta['custom_data']['mip_record.loop_latency_wall'])
+    assert lat['count'] == n and 0 <= lat['p50'] < 1000
+    qos = {t['topic_metadata']['name']: t['topic_metadata']['offered_qos_profiles'][0]
+           for t in meta['topics_with_message_count']}
+    assert qos['/imu']['reliability'] == 'best_effort'        # what the publisher offers
+    assert qos['/odom']['reliability'] == 'reliable'
+
+    data = B.read_topics(tmp_path / 'bag')
+    assert {t: len(v) for t, v in data.items()} == {t: n for t in topics}
+    imu = B.imu_arrays(data['imu'])
+    assert list(imu['gyro'][:, 1]) == list(range(1, n + 1))
+    # bag time = the recorder's node clock = sim time of the last /clock
+    assert [round(x * 1e3) for x in imu['t_rx']] == [5 * k for k in range(1, n + 1)]
+    wc = B.wheel_command_arrays(data['wheel_cmd'])
+    assert list(wc['right']) == [-float(k) for k in range(1, n + 1)]
+    assert list(B.twist_arrays(data['cmd_vel'])['v']) == [float(k) for k in range(1, n + 1)]
+
+
+def _read_until(proc, sel, pattern, timeout):
+    """Read the recorder's stdout until a line matches; returns the match."""
+    deadline = time.monotonic() + timeout
+    lines = []
+    while time.monotonic() < deadline:
+        if not sel.select(timeout=max(0.0, deadline - time.monotonic())):
+            break
+        line = proc.stdout.readline()
+        if not line:
+            break
+        lines.append(line)
+        m = re.search(pattern, line)
+        if m:
+            return m
+    raise AssertionError(f'no {pattern!r} in recorder output: {lines}')
+
+
+@pytest.mark.parametrize('sig, storage', [(signal.SIGINT, 'mcap'), (signal.SIGTERM, 'sqlite3')])
+def test_signal_keeps_every_message(ros_context, domain_id, tmp_path, sig, storage):
+    from rclpy.duration import Duration
+
+    from mip_control.ros_common import make_executor
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
+               PYTHONUNBUFFERED='1')
+    proc = subprocess.Popen(
+        [sys.executable, '-m', 'mip_control.recorder', '--out', str(tmp_path), '--storage',
+         storage, '--topics', 'imu,odom,wheel_cmd', '--no-use-sim-time'],
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)
+    sel = selectors.DefaultSelector()
+    sel.register(proc.stdout, selectors.EVENT_READ)
+    try:
+        bag_path = _read_until(proc, sel, r'-> (\S+) \(', 30).group(1)
+        pub = Publisher(ros_context, depth=1000)     # keeps a burst until acknowledged
+        ex = make_executor('single', ros_context)
+        ex.add_node(pub.node)
+        assert _spin_until(ex, pub.matched, 20)
+        # phase 1: K rounds on all three topics, until the recorder's log says it has them
+        k1 = 20
+        for k in range(k1):
+            for t in ('imu', 'odom', 'wheel_cmd'):
+                pub.publish(t, k)
+        _read_until(proc, sel, rf'recorded {3 * k1} messages', 20)
+        # phase 2: reliable topics, acknowledged by the recorder's readers, then the signal
+        # at once: these are received but (mostly) not yet taken by the callbacks.
+        k2 = 400
+        for k in range(k1, k1 + k2):
+            pub.publish('odom', k)
+            pub.publish('wheel_cmd', k)
+        for t in ('odom', 'wheel_cmd'):
+            assert pub.pubs[t].wait_for_all_acked(Duration(seconds=10))
+        proc.send_signal(sig)
+        out, _ = proc.communicate(timeout=30)
+        assert proc.returncode == 0, out
+        assert f'stopped by {sig.name}' in out
+        ex.shutdown()
+        pub.node.destroy_node()
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+
+    data = B.read_topics(bag_path)
+    assert len(data['imu']) == k1
+    for t, field in (('odom', 'v'), ('wheel_cmd', 'left')):
+        arr = (B.odometry_arrays if t == 'odom' else B.wheel_command_arrays)(data[t])
+        assert list(arr[field]) == [float(k) for k in range(k1 + k2)], t
+    assert B.read_metadata(bag_path)['message_count'] == k1 + 2 * (k1 + k2)
+
+
+@pytest.mark.parametrize('kind', ['events', 'single'])
+def test_drain_takes_what_is_queued(ros_context, domain_id, tmp_path, kind):
+    """What a signal handler leaves in the DDS queues is taken by the final drain."""
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.duration import Duration
+
+    from mip_control.recorder import BagRecorder, _drain
+    from mip_control.ros_common import make_executor
+    other = Context()
+    rclpy.init(context=other, domain_id=domain_id)
+    try:
+        pub = Publisher(other, ('odom', 'wheel_cmd'), depth=1000)
+        pub_ex = make_executor('single', other)
+        pub_ex.add_node(pub.node)
+        rec = BagRecorder(tmp_path / 'bag', topics=['odom', 'wheel_cmd'], context=ros_context)
+        ex = make_executor(kind, ros_context)
+        ex.add_node(rec)
+        deadline = time.monotonic() + 20
+        while not pub.matched() and time.monotonic() < deadline:
+            pub_ex.spin_once(timeout_sec=0.02)
+            ex.spin_once(timeout_sec=0.02)
+        assert pub.matched()
+        n = 300
+        for k in range(n):
+            pub.publish('odom', k)
+            pub.publish('wheel_cmd', k)
+        for p in pub.pubs.values():
+            assert p.wait_for_all_acked(Duration(seconds=10))
+        assert rec.message_count == 0            # received by DDS, not taken: never spun
+        _drain(ex, rec, bound_s=30.0)
+        rec.destroy_node()
+        ex.shutdown()
+        pub_ex.shutdown()
+        pub.node.destroy_node()
+    finally:
+        rclpy.try_shutdown(context=other)
+    data = B.read_topics(tmp_path / 'bag')
+    assert list(B.odometry_arrays(data['odom'])['v']) == [float(k) for k in range(n)]
+    assert len(data['wheel_cmd']) == n
