@@ -51,7 +51,7 @@
       gyro_bias_random_walk: 0.0         # rad/s/sqrt(s); 0 = constant bias
       encoder_ticks_per_rev: 4096.0      # counts per WHEEL revolution (quadrature, at the wheel)
       latency: 0.0             # s, measurement delay (rounded to whole sample periods)
-plant_sim:                     # the simulated plant (mip_sim/plant_sim.py); ASSUMPTION values
+/**/plant_sim:                     # the simulated plant (mip_sim/plant_sim.py); ASSUMPTION values
   ros__parameters:
     physics_rate: 1000.0       # Hz, fixed-step RK4 (an integer multiple of sensor_rate)
     real_time_factor: 1.0      # sim s per wall s; 0 = as fast as possible
@@ -74,7 +74,7 @@ plant_sim:                     # the simulated plant (mip_sim/plant_sim.py); ASS
       X: 0.0
       Y: 0.0
 
-balance_controller:
+/**/balance_controller:
   ros__parameters:
     balance:
       Q: [10.0, 20.0, 10.0, 1.0]   # LQR weights on [x error, speed error, pitch, pitch rate]
@@ -85,7 +85,7 @@ balance_controller:
     cmd_vel_timeout: 0.5       # s (0 disables)
     tip_over_angle: 0.85       # rad: disarm beyond this pitch
 
-steering_controller:
+/**/steering_controller:
   ros__parameters:
     steering:
       Q: [1.0, 1.0]               # LQR weights on [yaw-rate error, its integral]
@@ -94,7 +94,7 @@ steering_controller:
     max_yaw_accel: 3.0         # rad/s^2
     cmd_vel_timeout: 0.5       # s (0 disables)
 
-state_estimator:               # mip_control/state_estimator_node.py; sensor noise from sensors.*
+/**/state_estimator:               # mip_control/state_estimator_node.py; sensor noise from sensors.*
   ros__parameters:
     stale_timeout: 0.1         # s of node (sim) time without an imu+joint_states pair -> stale
     max_gap: 0.5               # s between pairs beyond which the filters re-initialise

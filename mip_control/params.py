@@ -143,7 +143,8 @@ def read_params_file(path: str | Path, node: str | None = None) -> dict[str, Any
     path : str or Path
         ROS 2 params file (``/**:`` and ``<node>:`` sections with ``ros__parameters``).
     node : str, optional
-        Node name whose section is merged over ``/**``. ``None`` merges only ``/**``.
+        Node name whose section (``node``, ``/node`` or ``/**/node``) is merged over
+        ``/**``. ``None`` merges only ``/**``.
 
     Returns
     -------
@@ -158,8 +159,11 @@ def read_params_file(path: str | Path, node: str | None = None) -> dict[str, Any
     if not isinstance(doc, Mapping):
         raise ParameterError(f'{path}: not a ROS 2 params file (top level is not a mapping)')
     flat: dict[str, Any] = {}
-    for section in ('/**', node):
-        if section is None or section not in doc:
+    # '/**' first, then the node's own section however it is written ('/**/node' also
+    # matches the node under any namespace, as rcl does)
+    sections = ['/**'] + ([] if node is None else [node, f'/{node}', f'/**/{node}'])
+    for section in sections:
+        if section not in doc:
             continue
         body = doc[section]
         if not isinstance(body, Mapping) or 'ros__parameters' not in body:
