@@ -1,0 +1,344 @@
+"""Fixed-step RK4 integration of the nonlinear plant, disturbances, ground contact (no rclpy).
+
+Plant state, 8 wide (SPEC.md state order plus the world position of document 003,
+eq. 4)::
+
+    [x, x_dot, phi, phi_dot, delta, delta_dot, X, Y]
+
+The equations of motion are the model's own :meth:`PlantModel.derivative` (one copy of
+the equations; this module only adds the world position, external wrenches and the
+ground contact). Every function takes leading batch dimensions: a batch of ``N`` robots
+is ``state`` of shape ``(N, 8)``; one robot is the ``N = 1`` case (or shape ``(8,)``).
+
+External wrench (``disturbance`` topic): a force ``F = (F_x, F_y, F_z)`` at the centre of
+mass and a torque ``tau = (tau_x, tau_y, tau_z)``, both in ``base_link``. With the
+centre of mass at ``(x + L sin phi, L cos phi)`` in the vertical plane of the heading and
+the body rates ``omega_b = (-delta' sin phi, phi', delta' cos phi)``, the virtual work
+gives the generalised forces on ``q = [x, phi, delta]``::
+
+    Q_x     = F_x cos phi + F_z sin phi
+    Q_phi   = L F_x + tau_y
+    Q_delta = tau_z cos phi - tau_x sin phi
+
+(``F_y`` does no work in this planar-plus-yaw model and is ignored). The extra
+accelerations are ``M(phi)^-1 Q`` with the model's mass matrix ``M(phi)`` (from
+:meth:`PlantModel.mechanical_linearization`).
+
+Ground contact: at ``|phi| >= ground_pitch_limit`` with the pitch acceleration pushing
+further, the body rests on the ground. The pitch is then held (``phi' = phi'' = 0``) by a
+constraint force on the pitch coordinate only, so the wheels keep rolling freely:
+``x'' = x''_free + M_12 / M_11 phi''_free``. After each step ``phi`` is clamped to the
+limit and an outward ``phi'`` is zeroed (an inelastic contact).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Optional
+
+import numpy as np
+
+from mip_control.model import PlantModel
+
+__all__ = ['STATE8_NAMES', 'com_height', 'MassMatrix', 'Wrench', 'generalized_wrench',
+           'derivative8', 'rk4_step', 'ground_clamp', 'Plant']
+
+STATE8_NAMES = ('x', 'x_dot', 'phi', 'phi_dot', 'delta', 'delta_dot', 'X', 'Y')
+
+
+def com_height(model: PlantModel) -> float:
+    """Distance ``L`` from the wheel axis to the body's centre of mass (m).
+
+    ``pendulum.L`` for document 000; half the rider height for document 003 (eq. 9).
+    """
+    if model.name == 'mip':
+        return float(model.params['pendulum.L'])
+    if model.name == 'twsbt':
+        return float(model.params['rider.height']) / 2.0
+    raise ValueError(f'unknown model {model.name!r}: no centre-of-mass height')
+
+
+class MassMatrix:
+    """Vectorised ``M(phi)`` of ``M q'' = f`` for ``q = [x, phi, delta]``.
+
+    Both models have ``M_11``, ``M_22`` constant, ``M_12 = a cos phi + b`` and a yaw
+    inertia ``J(phi) = J(0) cos^2 phi + J(pi/2) sin^2 phi``; the coefficients are read
+    from :meth:`PlantModel.mechanical_linearization` at 0, pi/2 and pi and checked against
+    it at another pitch, so the model stays the only source of the equations. Document
+    000 writes its yaw equation (4.40) already divided by ``J_Pdelta`` (its yaw row of
+    ``M`` is 1), so there the yaw inertia is ``pendulum.J_P_delta``.
+    """
+
+    def __init__(self, model: PlantModel):
+        M0 = model.mechanical_linearization(0.0)[0]
+        Mh = model.mechanical_linearization(math.pi / 2)[0]
+        Mpi = model.mechanical_linearization(math.pi)[0]
+        self.m11 = float(M0[0, 0])
+        self.m22 = float(M0[1, 1])
+        self.a = 0.5 * (M0[0, 1] - Mpi[0, 1])
+        self.b = 0.5 * (M0[0, 1] + Mpi[0, 1])
+        scale = float(model.params['pendulum.J_P_delta']) if model.name == 'mip' else 1.0
+        self.j0 = float(M0[2, 2]) * scale
+        self.jh = float(Mh[2, 2]) * scale
+        test = 0.7
+        Mt = model.mechanical_linearization(test)[0]
+        m12, jy = self.m12(test), self.yaw(test) / scale
+        if not (np.isclose(Mt[0, 1], m12, rtol=1e-9, atol=1e-12)
+                and np.isclose(Mt[2, 2], jy, rtol=1e-9, atol=1e-12)
+                and np.isclose(Mt[0, 0], self.m11) and np.isclose(Mt[1, 1], self.m22)):
+            raise ValueError(f'model {model.name!r}: mass matrix is not of the form '
+                             'M_12 = a cos(phi) + b, J = J0 cos^2 + J1 sin^2')
+
+    def m12(self, phi):
+        """Coupling term ``M_12(phi)``."""
+        return self.a * np.cos(phi) + self.b
+
+    def yaw(self, phi):
+        """Yaw inertia ``J(phi)`` (kg m^2)."""
+        c = np.cos(phi)
+        return self.j0 * c * c + self.jh * (1.0 - c * c)
+
+
+@dataclass
+class Wrench:
+    """Force (N) at the centre of mass and torque (N m), ``base_link`` frame."""
+
+    force: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    torque: np.ndarray = field(default_factory=lambda: np.zeros(3))
+
+    def is_zero(self) -> bool:
+        """True when the wrench does nothing."""
+        return not (np.any(self.force) or np.any(self.torque))
+
+
+def generalized_wrench(phi, wrench: Wrench, L: float):
+    """Generalised forces ``(Q_x, Q_phi, Q_delta)`` of a body-frame wrench (module doc)."""
+    F = np.asarray(wrench.force, float)
+    T = np.asarray(wrench.torque, float)
+    s, c = np.sin(phi), np.cos(phi)
+    Fx, Fz = F[..., 0], F[..., 2]
+    return (Fx * c + Fz * s, L * Fx + T[..., 1], T[..., 2] * c - T[..., 0] * s)
+
+
+def derivative8(model: PlantModel, state, u, wrench: Optional[Wrench] = None,
+                mass: Optional[MassMatrix] = None, L: Optional[float] = None,
+                ground_pitch_limit: Optional[float] = None):
+    """Derivative of the 8-wide plant state, shape ``(..., 8)``.
+
+    Parameters
+    ----------
+    model : PlantModel
+        Supplies the equations of motion (``derivative``) and ``M(phi)``.
+    state : (..., 8) array
+    u : (..., 2) array
+        Per-wheel actuator input (already saturated).
+    wrench : Wrench, optional
+        External wrench (broadcast against the batch).
+    mass, L : optional
+        Cached :class:`MassMatrix` and :func:`com_height` (computed when missing).
+    ground_pitch_limit : float, optional
+        Apply the ground contact constraint at this ``|phi|`` (rad).
+    """
+    state = np.asarray(state, float)
+    d = np.empty(state.shape)
+    d[..., :6] = model.derivative(state[..., :6], u)
+    v, delta = state[..., 1], state[..., 4]
+    d[..., 6] = v * np.cos(delta)                    # document 003, eq. (4)
+    d[..., 7] = v * np.sin(delta)
+    phi = state[..., 2]
+    has_wrench = wrench is not None and not wrench.is_zero()
+    if mass is None and (has_wrench or ground_pitch_limit is not None):
+        mass = MassMatrix(model)
+    if has_wrench:
+        if L is None:
+            L = com_height(model)
+        qx, qp, qd = generalized_wrench(phi, wrench, L)
+        m12 = mass.m12(phi)
+        det = mass.m11 * mass.m22 - m12 * m12
+        d[..., 1] += (mass.m22 * qx - m12 * qp) / det
+        d[..., 3] += (mass.m11 * qp - m12 * qx) / det
+        d[..., 5] += qd / mass.yaw(phi)
+    if ground_pitch_limit is not None and (
+            abs(float(phi)) >= ground_pitch_limit if phi.ndim == 0
+            else np.max(np.abs(phi)) >= ground_pitch_limit):
+        contact = (np.abs(phi) >= ground_pitch_limit) & (np.sign(phi) * d[..., 3] >= 0) \
+            & (np.sign(phi) * state[..., 3] >= 0)
+        if np.any(contact):
+            m12 = mass.m12(phi)
+            d[..., 1] = np.where(contact, d[..., 1] + m12 / mass.m11 * d[..., 3], d[..., 1])
+            d[..., 2] = np.where(contact, 0.0, d[..., 2])
+            d[..., 3] = np.where(contact, 0.0, d[..., 3])
+    return d
+
+
+def ground_clamp(state, ground_pitch_limit: float):
+    """Clamp ``phi`` to ``+-ground_pitch_limit`` and zero an outward ``phi_dot`` (in place).
+
+    Returns a boolean array: which robots rest on the ground.
+    """
+    phi = state[..., 2]
+    if phi.ndim == 0 and abs(float(phi)) < ground_pitch_limit:
+        return False
+    out = np.abs(phi) >= ground_pitch_limit
+    if np.any(out):
+        sgn = np.sign(phi)
+        state[..., 2] = np.where(out, sgn * ground_pitch_limit, phi)
+        state[..., 3] = np.where(out & (sgn * state[..., 3] > 0), 0.0, state[..., 3])
+    return out
+
+
+def rk4_step(model: PlantModel, state, u, dt: float, wrench: Optional[Wrench] = None,
+             ground_pitch_limit: Optional[float] = None, mass: Optional[MassMatrix] = None,
+             L: Optional[float] = None):
+    """One classical fixed-step Runge-Kutta (RK4) step of :func:`derivative8`.
+
+    Parameters
+    ----------
+    model : PlantModel
+    state : (..., 8) array
+    u : (..., 2) array
+        Held constant over the step (zero-order hold).
+    dt : float
+        Step (s).
+    wrench : Wrench, optional
+        Held constant over the step.
+    ground_pitch_limit : float, optional
+        Ground contact (rad); ``None`` integrates the equations without it.
+
+    Returns
+    -------
+    (..., 8) array
+        The new state (a new array; ``state`` is not modified).
+    """
+    state = np.asarray(state, float)
+    u = np.asarray(u, float)
+    if mass is None and (ground_pitch_limit is not None
+                         or (wrench is not None and not wrench.is_zero())):
+        mass = MassMatrix(model)
+    kw = dict(wrench=wrench, mass=mass, L=L, ground_pitch_limit=ground_pitch_limit)
+    k1 = derivative8(model, state, u, **kw)
+    k2 = derivative8(model, state + (0.5 * dt) * k1, u, **kw)
+    k3 = derivative8(model, state + (0.5 * dt) * k2, u, **kw)
+    k4 = derivative8(model, state + dt * k3, u, **kw)
+    new = state + (dt / 6.0) * (k1 + 2.0 * (k2 + k3) + k4)
+    if ground_pitch_limit is not None:
+        ground_clamp(new, ground_pitch_limit)
+    return new
+
+
+class Plant:
+    """One simulated robot (or a batch): state, sim time, command hold and timeout.
+
+    Time is kept in integer nanoseconds so that sensor stamps are exact multiples of the
+    sensor period.
+
+    Parameters
+    ----------
+    model : PlantModel
+    physics_rate, sensor_rate : float
+        RK4 rate and control/sensor rate (Hz); ``physics_rate / sensor_rate`` is rounded
+        to an integer number of substeps (at least 1).
+    command_timeout : float
+        A command older than this (sim s) is replaced by zero input (0 V for the
+        voltage-driven model: the back-emf still brakes). 0 disables the timeout.
+    ground_pitch_limit : float
+        Pitch (rad) at which the body meets the ground; ``>= pi`` (or ``None``) turns the
+        ground off (a free pendulum, e.g. document 000's hanging experiments).
+    disturbance_duration : float
+        How long (sim s) a disturbance wrench is applied.
+    initial_state : array of 8 (or (N, 8))
+    """
+
+    def __init__(self, model: PlantModel, physics_rate: float = 1000.0,
+                 sensor_rate: float = 200.0, command_timeout: float = 0.1,
+                 ground_pitch_limit: float = 1.55, disturbance_duration: float = 0.1,
+                 initial_state=None):
+        self.model = model
+        self.mass = MassMatrix(model)
+        self.L = com_height(model)
+        self.period_ns = int(round(1e9 / sensor_rate))
+        self.substeps = max(1, int(round(physics_rate / sensor_rate)))
+        self.dt = self.period_ns * 1e-9 / self.substeps
+        self.command_timeout_ns = int(round(command_timeout * 1e9))
+        self.ground_pitch_limit = (None if ground_pitch_limit is None
+                                   or ground_pitch_limit >= math.pi
+                                   else float(ground_pitch_limit))
+        self.disturbance_duration_ns = int(round(disturbance_duration * 1e9))
+        self.t_ns = 0
+        self.command_timeouts = 0       # transitions fresh -> timed out
+        self.saturated = False
+        self.reset(np.zeros(8) if initial_state is None else initial_state)
+
+    @property
+    def t(self) -> float:
+        """Sim time (s)."""
+        return self.t_ns * 1e-9
+
+    def reset(self, initial_state) -> None:
+        """State back to ``initial_state``; clears command and disturbance (time runs on)."""
+        self.state = np.array(initial_state, float)
+        if self.state.shape[-1] != 8:
+            raise ValueError(f'initial state must be 8 wide, got shape {self.state.shape}')
+        self.u_cmd = None
+        self.cmd_time_ns = None
+        self.timed_out = False
+        self.wrench = Wrench()
+        self.wrench_end_ns = -1
+        self.u_applied = np.zeros(self.state.shape[:-1] + (2,))
+        self.accel = self.model.derivative(self.state[..., :6], self.u_applied)
+
+    def set_command(self, u) -> None:
+        """New actuator command (model units), received at the current sim time."""
+        self.u_cmd = np.array(u, float)
+        self.cmd_time_ns = self.t_ns
+
+    def apply_disturbance(self, force, torque) -> None:
+        """Apply a body-frame wrench from now for ``disturbance_duration``."""
+        self.wrench = Wrench(np.array(force, float), np.array(torque, float))
+        self.wrench_end_ns = self.t_ns + self.disturbance_duration_ns
+
+    def current_input(self) -> np.ndarray:
+        """Saturated input applied now (zero when missing or timed out)."""
+        stale = (self.u_cmd is None or (self.command_timeout_ns > 0
+                 and self.t_ns - self.cmd_time_ns > self.command_timeout_ns))
+        if stale:
+            if not self.timed_out and self.u_cmd is not None:
+                self.command_timeouts += 1
+            self.timed_out = True
+            u = np.zeros(self.state.shape[:-1] + (2,))
+            self.saturated = False
+            return u
+        self.timed_out = False
+        u = np.broadcast_to(self.u_cmd, self.state.shape[:-1] + (2,))
+        lim = self.model.input_limit
+        self.saturated = bool(np.any(np.abs(u) > lim))
+        return np.clip(u, -lim, lim)
+
+    def active_wrench(self, t_ns: int) -> Optional[Wrench]:
+        """The wrench acting at ``t_ns`` (``None`` when none)."""
+        if t_ns < self.wrench_end_ns and not self.wrench.is_zero():
+            return self.wrench
+        return None
+
+    def step_control_period(self) -> None:
+        """Advance one sensor period: ``substeps`` RK4 steps with the held input."""
+        u = self.current_input()
+        self.u_applied = u
+        t0 = self.t_ns
+        step_ns = self.period_ns // self.substeps
+        for i in range(self.substeps):
+            w = self.active_wrench(t0 + i * step_ns)
+            self.state = rk4_step(self.model, self.state, u, self.dt, wrench=w,
+                                  ground_pitch_limit=self.ground_pitch_limit,
+                                  mass=self.mass, L=self.L)
+        self.t_ns = t0 + self.period_ns
+        # accelerations at the new sample, for the accelerometer
+        self.accel = derivative8(self.model, self.state, u, wrench=self.active_wrench(self.t_ns),
+                                 mass=self.mass, L=self.L,
+                                 ground_pitch_limit=self.ground_pitch_limit)[..., :6]
+
+    def on_ground(self):
+        """True where the body rests on the ground."""
+        if self.ground_pitch_limit is None:
+            return np.zeros(self.state.shape[:-1], bool)
+        return np.abs(self.state[..., 2]) >= self.ground_pitch_limit - 1e-12

@@ -1,0 +1,197 @@
+"""Sensor models: gyro, accelerometer at the IMU mount, wheel encoders (no rclpy).
+
+Frames (REP-103): ``base_link`` x forward, y left, z up along the body; the body
+orientation is ``R = R_z(delta) R_y(phi)``. Let ``H`` be the heading frame (yawed by
+``delta``, not pitched), ``s, c = sin phi, cos phi`` and ``h`` the IMU height above the
+wheel axis along body z (``sensors.imu_height``).
+
+Gyro: body angular velocity ``R^T omega``::
+
+    omega_b = (-delta' s, phi', delta' c)
+
+Accelerometer (specific force ``f = a - g_vec``, ``g_vec = (0, 0, -g)``). The IMU sits at
+``r = h (s, 0, c)`` in ``H``; ``H`` turns at ``delta'`` and its origin (the axle) moves
+at ``x'`` along its x axis, so the IMU acceleration in ``H`` is
+``a_axle + alpha x r + omega x (omega x r) + 2 omega x v_rel + a_rel``::
+
+    a_1 = x''  + h phi'' c - h phi'^2 s - h delta'^2 s
+    a_2 = x' delta' + h delta'' s + 2 h delta' phi' c
+    a_3 =      - h phi'' s - h phi'^2 c
+
+and ``f_b = R_y(phi)^T (a + (0, 0, g))``: ``f_x = c a_1 - s (a_3 + g)``, ``f_y = a_2``,
+``f_z = s a_1 + c (a_3 + g)``. At rest upright ``f_b = (0, 0, g)``; at rest pitched
+forward by ``phi``, ``f_b = (-g sin phi, 0, g cos phi)``.
+
+Encoders (document 003, eq. 1, yaw sign of REP-103): ground-referenced wheel angles
+``alpha = (x - D delta / 2) / r`` (left), ``beta = (x + D delta / 2) / r`` (right); the
+encoder reads the angle relative to the chassis, ``alpha - phi``, quantised to
+``ticks_per_rev``; the velocity is the quantised difference over the sample period.
+
+Latency: measurements are delayed by ``round(latency / period)`` samples (a ring buffer);
+the consumer receives them stamped with the delivery time, unaware of the delay.
+"""
+from __future__ import annotations
+
+import collections
+import math
+from dataclasses import dataclass
+from typing import Optional, Sequence
+
+import numpy as np
+
+__all__ = ['SensorConfig', 'Measurement', 'body_rates', 'specific_force',
+           'chassis_wheel_angles', 'chassis_wheel_rates', 'quantise', 'Sensors']
+
+
+@dataclass
+class SensorConfig:
+    """Sensor settings (the ``sensors.*`` parameter group).
+
+    Attributes
+    ----------
+    imu_height : float
+        IMU height above the wheel axis along body z (m).
+    gyro_noise_std, accel_noise_std : float
+        White noise standard deviation per sample (rad/s, m/s^2), every axis.
+    gyro_bias, accel_bias : sequence of 3 floats
+        Constant bias per body axis (rad/s, m/s^2).
+    gyro_bias_random_walk : float
+        Bias random walk (rad/s per sqrt(s)); 0 keeps the bias constant.
+    encoder_ticks_per_rev : float
+        Encoder resolution at the wheel (counts per wheel revolution); 0 = no quantisation.
+    latency : float
+        Measurement delay (s), rounded to whole sample periods.
+    """
+
+    imu_height: float = 0.1
+    gyro_noise_std: float = 0.002
+    accel_noise_std: float = 0.03
+    gyro_bias: Sequence[float] = (0.0, 0.0, 0.0)
+    accel_bias: Sequence[float] = (0.0, 0.0, 0.0)
+    gyro_bias_random_walk: float = 0.0
+    encoder_ticks_per_rev: float = 4096.0
+    latency: float = 0.0
+
+
+@dataclass
+class Measurement:
+    """One sample: gyro (3), accel (3), chassis-relative wheel angle and rate (2 each)."""
+
+    t_ns: int
+    gyro: np.ndarray
+    accel: np.ndarray
+    wheel_pos: np.ndarray
+    wheel_vel: np.ndarray
+
+
+def body_rates(state) -> np.ndarray:
+    """Body-frame angular velocity ``(-delta' sin phi, phi', delta' cos phi)``, (..., 3)."""
+    state = np.asarray(state, float)
+    phi, phi_dot, delta_dot = state[..., 2], state[..., 3], state[..., 5]
+    return np.stack([-delta_dot * np.sin(phi), phi_dot, delta_dot * np.cos(phi)], axis=-1)
+
+
+def specific_force(state, accel, h: float, g: float) -> np.ndarray:
+    """Specific force at the IMU, body frame (module docstring), shape (..., 3).
+
+    Parameters
+    ----------
+    state : (..., >=6) array
+        ``[x, x', phi, phi', delta, delta', ...]``.
+    accel : (..., 6) array
+        State derivative (``x''`` at index 1, ``phi''`` at 3, ``delta''`` at 5).
+    h : float
+        IMU height above the wheel axis (m).
+    g : float
+        Gravity (m/s^2).
+    """
+    state = np.asarray(state, float)
+    accel = np.asarray(accel, float)
+    x_dot, phi, phi_dot, delta_dot = state[..., 1], state[..., 2], state[..., 3], state[..., 5]
+    x_dd, phi_dd, delta_dd = accel[..., 1], accel[..., 3], accel[..., 5]
+    s, c = np.sin(phi), np.cos(phi)
+    a1 = x_dd + h * phi_dd * c - h * phi_dot ** 2 * s - h * delta_dot ** 2 * s
+    a2 = x_dot * delta_dot + h * delta_dd * s + 2 * h * delta_dot * phi_dot * c
+    a3 = -h * phi_dd * s - h * phi_dot ** 2 * c + g
+    return np.stack([c * a1 - s * a3, a2, s * a1 + c * a3], axis=-1)
+
+
+def chassis_wheel_angles(state, r: float, D: float) -> np.ndarray:
+    """Encoder angles ``[left, right]`` (rad): ground wheel angle minus pitch, (..., 2)."""
+    state = np.asarray(state, float)
+    x, phi, delta = state[..., 0], state[..., 2], state[..., 4]
+    return np.stack([(x - 0.5 * D * delta) / r - phi, (x + 0.5 * D * delta) / r - phi],
+                    axis=-1)
+
+
+def chassis_wheel_rates(state, r: float, D: float) -> np.ndarray:
+    """Time derivative of :func:`chassis_wheel_angles`, (..., 2)."""
+    state = np.asarray(state, float)
+    v, phi_dot, w = state[..., 1], state[..., 3], state[..., 5]
+    return np.stack([(v - 0.5 * D * w) / r - phi_dot, (v + 0.5 * D * w) / r - phi_dot],
+                    axis=-1)
+
+
+def quantise(angle, ticks_per_rev: float) -> np.ndarray:
+    """Angle as an incremental encoder counts it (floor to whole ticks); 0 = exact."""
+    angle = np.asarray(angle, float)
+    if ticks_per_rev <= 0:
+        return angle
+    step = 2 * math.pi / ticks_per_rev
+    return np.floor(angle / step + 1e-9) * step
+
+
+class Sensors:
+    """Seeded sensor suite of one robot.
+
+    Parameters
+    ----------
+    config : SensorConfig
+    wheel_radius, track, gravity : float
+        From the model (``model.wheel_radius``, ``model.track``, ``model.gravity``).
+    period : float
+        Sample period (s).
+    seed : int
+        Seed of the ``numpy.random.Generator`` (same seed, same noise).
+    """
+
+    def __init__(self, config: SensorConfig, wheel_radius: float, track: float,
+                 gravity: float, period: float, seed: int = 0):
+        self.config = config
+        self.r, self.D, self.g = float(wheel_radius), float(track), float(gravity)
+        self.period = float(period)
+        self.rng = np.random.default_rng(seed)
+        self.gyro_bias = np.array(config.gyro_bias, float).reshape(3)
+        self.accel_bias = np.array(config.accel_bias, float).reshape(3)
+        self.delay = max(0, int(round(config.latency / self.period)))
+        self.reset_history()
+
+    def reset_history(self) -> None:
+        """Forget the encoder history and the latency buffer (after a plant reset)."""
+        self._prev_pos: Optional[np.ndarray] = None
+        self._buffer: collections.deque = collections.deque(maxlen=self.delay + 1)
+
+    def sample(self, t_ns: int, state, accel) -> Measurement:
+        """Measure the true ``state``/``accel`` at ``t_ns``; return the delivered sample.
+
+        The delivered sample is the one measured ``delay`` samples ago (the oldest
+        available while the buffer fills), with ``t_ns`` set to the delivery time.
+        """
+        cfg = self.config
+        state = np.asarray(state, float)
+        if cfg.gyro_bias_random_walk > 0:
+            self.gyro_bias = self.gyro_bias + cfg.gyro_bias_random_walk * math.sqrt(
+                self.period) * self.rng.standard_normal(3)
+        gyro = body_rates(state) + self.gyro_bias + cfg.gyro_noise_std * \
+            self.rng.standard_normal(3)
+        acc = specific_force(state, accel, cfg.imu_height, self.g) + self.accel_bias + \
+            cfg.accel_noise_std * self.rng.standard_normal(3)
+        pos = quantise(chassis_wheel_angles(state, self.r, self.D), cfg.encoder_ticks_per_rev)
+        if self._prev_pos is None:
+            vel = chassis_wheel_rates(state, self.r, self.D)
+        else:
+            vel = (pos - self._prev_pos) / self.period
+        self._prev_pos = pos
+        self._buffer.append((gyro, acc, pos, vel))
+        gyro, acc, pos, vel = self._buffer[0]
+        return Measurement(t_ns, gyro, acc, pos, vel)
