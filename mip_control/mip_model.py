@@ -35,7 +35,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from .model import PlantModel
-from .motor import motor_constants
+from .motor import motor_constants, motor_state_space
 
 __all__ = ['MipModel', 'document_linearization', 'REP103_FROM_DOC', 'PRINTED']
 
@@ -185,6 +185,11 @@ class MipModel(PlantModel):
              + 0.5 * self._Jp * phi_dot ** 2
              + 0.5 * self.params['pendulum.J_P_delta'] * delta_dot ** 2)
         return T + self._MgL * np.cos(phi)
+
+    def held_wheel_dynamics(self):
+        """Motor model (4.14) with the wheel as load: ``(a, b)`` of ``theta'' = a theta' + b V``."""
+        A, B = motor_state_space(self.motor)
+        return float(A[1, 1]), float(B[1, 0])
 
     def document_matrices(self, point: str = 'upright'):
         """Document-coordinate ``(A, B)`` of (4.45)/(4.51) for these parameters."""

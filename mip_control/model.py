@@ -165,6 +165,30 @@ class PlantModel(abc.ABC):
     def energy(self, state: np.ndarray) -> np.ndarray:
         """Mechanical energy (J) with the potential zero at the wheel axis height."""
 
+    def held_wheel_dynamics(self) -> tuple[float, float]:
+        """``(a, b)`` of one wheel spinning free with the body held: ``theta'' = a theta' + b u``.
+
+        For document 000 this is the motor model (4.14) with the wheel as load.
+        """
+        raise NotImplementedError
+
+    def held_derivative(self, state: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """Derivative with the body held upright in the air and the wheels spinning free.
+
+        ``x`` and ``delta`` then carry the wheel angles (``x = r (theta_L + theta_R)/2``,
+        ``delta = r (theta_R - theta_L)/D``), each wheel following
+        :meth:`held_wheel_dynamics`; the pitch stays at rest. Shape ``(..., 6)``.
+        """
+        a, b = self.held_wheel_dynamics()
+        state = np.asarray(state, float)
+        u = np.asarray(u, float)
+        r, D = self.wheel_radius, self.track
+        x_dot, delta_dot = state[..., 1], state[..., 5]
+        zero = np.zeros_like(x_dot)
+        x_dd = a * x_dot + b * r * (u[..., 0] + u[..., 1]) / 2
+        delta_dd = a * delta_dot + b * r * (u[..., 1] - u[..., 0]) / D
+        return np.stack([x_dot, x_dd, zero, zero, delta_dot, delta_dd], axis=-1)
+
     def linearize(self, point: str | float = 'upright') -> tuple[np.ndarray, np.ndarray]:
         """Analytic linearisation at rest, ``point`` = 'upright', 'hanging' or a pitch.
 

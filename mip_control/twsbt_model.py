@@ -156,6 +156,11 @@ class TwsbtModel(PlantModel):
                     - dJy * phi_dot * delta_dot) / J_yaw
         return np.stack([x_dot, x_dd, phi_dot, phi_dd, delta_dot, delta_dd], axis=-1)
 
+    def held_wheel_dynamics(self):
+        """Lifted wheel: ``(J_w + J_m/rho^2) alpha'' = tau/rho - psi/rho^2 alpha'`` (eqs. 6, 12)."""
+        J = self.q['J_w'] + self._Jr
+        return -self._c / J, 1.0 / (self.q['rho'] * J)
+
     def mechanical_linearization(self, phi0: float):
         q = self.q
         r, D, rho = q['r'], q['D'], q['rho']

@@ -122,7 +122,7 @@ def generalized_wrench(phi, wrench: Wrench, L: float):
 
 def derivative8(model: PlantModel, state, u, wrench: Optional[Wrench] = None,
                 mass: Optional[MassMatrix] = None, L: Optional[float] = None,
-                ground_pitch_limit: Optional[float] = None):
+                ground_pitch_limit: Optional[float] = None, held: bool = False):
     """Derivative of the 8-wide plant state, shape ``(..., 8)``.
 
     Parameters
@@ -138,9 +138,16 @@ def derivative8(model: PlantModel, state, u, wrench: Optional[Wrench] = None,
         Cached :class:`MassMatrix` and :func:`com_height` (computed when missing).
     ground_pitch_limit : float, optional
         Apply the ground contact constraint at this ``|phi|`` (rad).
+    held : bool
+        Body held in the air, wheels free (:meth:`PlantModel.held_derivative`); the base
+        does not move, so ``X, Y`` stay and wrench and ground do not apply.
     """
     state = np.asarray(state, float)
     d = np.empty(state.shape)
+    if held:
+        d[..., :6] = model.held_derivative(state[..., :6], u)
+        d[..., 6:] = 0.0
+        return d
     d[..., :6] = model.derivative(state[..., :6], u)
     v, delta = state[..., 1], state[..., 4]
     d[..., 6] = v * np.cos(delta)                    # document 003, eq. (4)
@@ -189,7 +196,7 @@ def ground_clamp(state, ground_pitch_limit: float):
 
 def rk4_step(model: PlantModel, state, u, dt: float, wrench: Optional[Wrench] = None,
              ground_pitch_limit: Optional[float] = None, mass: Optional[MassMatrix] = None,
-             L: Optional[float] = None):
+             L: Optional[float] = None, held: bool = False):
     """One classical fixed-step Runge-Kutta (RK4) step of :func:`derivative8`.
 
     Parameters
@@ -215,7 +222,9 @@ def rk4_step(model: PlantModel, state, u, dt: float, wrench: Optional[Wrench] = 
     if mass is None and (ground_pitch_limit is not None
                          or (wrench is not None and not wrench.is_zero())):
         mass = MassMatrix(model)
-    kw = dict(wrench=wrench, mass=mass, L=L, ground_pitch_limit=ground_pitch_limit)
+    if held:
+        wrench, ground_pitch_limit = None, None
+    kw = dict(wrench=wrench, mass=mass, L=L, ground_pitch_limit=ground_pitch_limit, held=held)
     k1 = derivative8(model, state, u, **kw)
     k2 = derivative8(model, state + (0.5 * dt) * k1, u, **kw)
     k3 = derivative8(model, state + (0.5 * dt) * k2, u, **kw)
@@ -247,13 +256,18 @@ class Plant:
     disturbance_duration : float
         How long (sim s) a disturbance wrench is applied.
     initial_state : array of 8 (or (N, 8))
+    held : bool
+        The body is held upright in the air and the wheels spin free (a motor
+        identification experiment, document 000 section 4.2); ``x`` and ``delta`` then
+        carry the wheel angles (:meth:`PlantModel.held_derivative`).
     """
 
     def __init__(self, model: PlantModel, physics_rate: float = 1000.0,
                  sensor_rate: float = 200.0, command_timeout: float = 0.1,
                  ground_pitch_limit: float = 1.55, disturbance_duration: float = 0.1,
-                 initial_state=None):
+                 initial_state=None, held: bool = False):
         self.model = model
+        self.held = held
         self.mass = MassMatrix(model)
         self.L = com_height(model)
         self.period_ns = int(round(1e9 / sensor_rate))
@@ -330,8 +344,11 @@ class Plant:
             w = self.active_wrench(t0 + i * step_ns)
             self.state = rk4_step(self.model, self.state, u, self.dt, wrench=w,
                                   ground_pitch_limit=self.ground_pitch_limit,
-                                  mass=self.mass, L=self.L)
+                                  mass=self.mass, L=self.L, held=self.held)
         self.t_ns = t0 + self.period_ns
+        if self.held:                     # the body does not move: the IMU reads rest
+            self.accel = np.zeros(self.state.shape[:-1] + (6,))
+            return
         # accelerations at the new sample, for the accelerometer
         self.accel = derivative8(self.model, self.state, u, wrench=self.active_wrench(self.t_ns),
                                  mass=self.mass, L=self.L,

@@ -127,8 +127,11 @@ class PlantSim(Node):
             raise ParameterError(f"parameter 'physics_rate' ({physics_rate:g} Hz) must be an "
                                  f"integer multiple of 'sensor_rate' ({sensor_rate:g} Hz)")
 
+        held = declare(self, 'held', False, 'body held upright in the air, wheels spinning '
+                       'free (motor identification, document 000 section 4.2)',
+                       read_only=True)
         self.plant = Plant(self.model, physics_rate, sensor_rate, command_timeout, ground,
-                           duration, self._initial_state())
+                           duration, self._initial_state(), held=held)
         self.period = self.plant.period_ns * 1e-9
         self.sensors = Sensors(self.sensor_config, self.model.wheel_radius, self.model.track,
                                self.model.gravity, self.period, seed)
@@ -323,7 +326,11 @@ class PlantSim(Node):
         stamp = Time(nanoseconds=p.t_ns).to_msg()
         self._published_wall = self._wall()
         if not resend or self._last_msgs is None:
-            m = self.sensors.sample(p.t_ns, p.state, p.accel)
+            body = None
+            if p.held:                    # x, delta carry the wheel angles; the body rests
+                body = p.state.copy()
+                body[..., [1, 3, 5]] = 0.0
+            m = self.sensors.sample(p.t_ns, p.state, p.accel, imu_state=body)
             self._last_msgs = (self._imu_msg(stamp, m), self._joint_msg(stamp, m),
                                self._odom_msg(stamp))
         clock = ClockMsg()

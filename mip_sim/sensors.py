@@ -171,20 +171,23 @@ class Sensors:
         self._prev_pos: Optional[np.ndarray] = None
         self._buffer: collections.deque = collections.deque(maxlen=self.delay + 1)
 
-    def sample(self, t_ns: int, state, accel) -> Measurement:
+    def sample(self, t_ns: int, state, accel, imu_state=None) -> Measurement:
         """Measure the true ``state``/``accel`` at ``t_ns``; return the delivered sample.
 
         The delivered sample is the one measured ``delay`` samples ago (the oldest
         available while the buffer fills), with ``t_ns`` set to the delivery time.
+        ``imu_state`` (default ``state``) is the body motion the IMU sees, when it differs
+        from the wheels' (a held body).
         """
         cfg = self.config
         state = np.asarray(state, float)
+        body = state if imu_state is None else np.asarray(imu_state, float)
         if cfg.gyro_bias_random_walk > 0:
             self.gyro_bias = self.gyro_bias + cfg.gyro_bias_random_walk * math.sqrt(
                 self.period) * self.rng.standard_normal(3)
-        gyro = body_rates(state) + self.gyro_bias + cfg.gyro_noise_std * \
+        gyro = body_rates(body) + self.gyro_bias + cfg.gyro_noise_std * \
             self.rng.standard_normal(3)
-        acc = specific_force(state, accel, cfg.imu_height, self.g) + self.accel_bias + \
+        acc = specific_force(body, accel, cfg.imu_height, self.g) + self.accel_bias + \
             cfg.accel_noise_std * self.rng.standard_normal(3)
         pos = quantise(chassis_wheel_angles(state, self.r, self.D), cfg.encoder_ticks_per_rev)
         if self._prev_pos is None:
