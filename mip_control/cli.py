@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Any, Callable, Sequence
 
 from .analyze import add_analyze_arguments
+from .identify import add_identify_arguments
 from .params import SCHEMAS, ParameterError, apply_overrides, read_params_file
 from .paths import config_path
 from .recorder import add_record_arguments
@@ -163,6 +164,11 @@ def _analyze(args: argparse.Namespace) -> int:
     return analyze_main(args)
 
 
+def _identify(args: argparse.Namespace) -> int:
+    from .identify import identify_main
+    return identify_main(args)
+
+
 # name -> (help, add_arguments, handler). record/analyze/teleop/identify go here.
 SUBCOMMANDS: dict[str, tuple[str, Callable[[argparse.ArgumentParser], None],
                              Callable[[argparse.Namespace], int]]] = {
@@ -174,6 +180,9 @@ SUBCOMMANDS: dict[str, tuple[str, Callable[[argparse.ArgumentParser], None],
                'Ctrl-C, SIGTERM or --duration', add_record_arguments, _record),
     'analyze': ('metrics and plots of a recorded bag; --validate reproduces document 000 '
                 'section 4.5', add_analyze_arguments, _analyze),
+    'identify': ("identify the motor model theta'' = a theta' + b V (document 000 section "
+                 '4.2) from a PRBS bag, or record one with --experiment',
+                 add_identify_arguments, _identify),
     'teleop': ('keyboard teleop of cmd_vel in the terminal, or a scripted drive (--script)',
                _teleop_arguments, _teleop),
 }
