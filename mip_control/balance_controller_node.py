@@ -15,7 +15,8 @@ from std_srvs.srv import SetBool
 from .controller import BalanceLaw, CommandFilter, SafetyMonitor, SafetyState, mix
 from .design import DesignError, design_balance
 from .ros_common import (COMMAND_QOS, WHEEL_JOINTS, ThrottledWarning, declare, declare_model,
-                         diagnostic_array, odom_state, run_node, stamp_to_ns,
+                         StampGate, diagnostic_array, odom_state, run_node,
+                         stamp_to_ns,
                          subscribe_cmd_vel)
 
 _GAIN_PARAMS = ('balance.Q', 'balance.R', 'balance.gain_mode', 'balance.K')
@@ -68,8 +69,7 @@ class BalanceController(Node):
 
         self._pending: Odometry | None = None     # odom waiting for its steering_cmd
         self._steering: dict[int, float] = {}     # stamp ns -> u_delta
-        self._last_stamp: int | None = None
-        self._last_msg: JointState | None = None
+        self.gate = StampGate(self.pub, self.dt)
         self._last_odom_time = None
         self._phi: float | None = None
         self._last_cmd = (0.0, 0.0)
@@ -181,13 +181,9 @@ class BalanceController(Node):
     # -- the control step --------------------------------------------------------------
     def _control(self, odom: Odometry, u_delta: float):
         stamp = stamp_to_ns(odom.header.stamp)
-        if stamp == self._last_stamp and self._last_msg is not None:
-            self.pub.publish(self._last_msg)      # lockstep re-send: answer again
+        dt = self.gate.accept(stamp)
+        if dt is None:
             return
-        if self._last_stamp is not None and stamp < self._last_stamp:
-            return
-        dt = self.dt if self._last_stamp is None else (stamp - self._last_stamp) * 1e-9
-        self._last_stamp = stamp
         v, phi, phi_dot, _, _ = odom_state(odom)
         if not all(np.isfinite([v, phi, phi_dot])):
             self.warn('odom not finite: ignored')
@@ -216,8 +212,7 @@ class BalanceController(Node):
         out = JointState(name=list(WHEEL_JOINTS), effort=[float(cmd[0]), float(cmd[1])])
         out.header.stamp = odom.header.stamp
         out.header.frame_id = 'base_link'
-        self.pub.publish(out)
-        self._last_msg = out
+        self.gate.sent(out)
         self._n += 1
 
     def _check_stale(self):

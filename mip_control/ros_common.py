@@ -206,6 +206,47 @@ def quaternion_yaw_pitch(delta: float, phi: float) -> tuple[float, float, float,
     return (-sz * sy, cz * sy, sz * cy, cz * cy)
 
 
+def push_message(node: Node, push) -> 'WrenchStamped':
+    """``disturbance`` message for a scenario push ``(force_x N, torque_y, torque_z N m)``."""
+    from geometry_msgs.msg import WrenchStamped
+    w = WrenchStamped()
+    w.header.stamp = node.get_clock().now().to_msg()
+    w.header.frame_id = 'base_link'
+    w.wrench.force.x, w.wrench.torque.y, w.wrench.torque.z = (float(v) for v in push)
+    return w
+
+
+class StampGate:
+    """Per-stamp bookkeeping of a lockstep stage (odom in, one command out).
+
+    :meth:`accept` returns the period since the previous stamp for a new stamp, and
+    ``None`` for an older one or for a repeat -- a repeat (the plant re-sending a sample
+    nobody answered) is answered again with the last message given to :meth:`sent`.
+    """
+
+    def __init__(self, publisher, default_dt: float):
+        self.publisher = publisher
+        self.default_dt = default_dt
+        self.last_stamp: int | None = None
+        self.last_msg = None
+
+    def accept(self, stamp: int) -> float | None:
+        if stamp == self.last_stamp:
+            if self.last_msg is not None:
+                self.publisher.publish(self.last_msg)
+            return None
+        if self.last_stamp is not None and stamp < self.last_stamp:
+            return None
+        dt = self.default_dt if self.last_stamp is None else (stamp - self.last_stamp) * 1e-9
+        self.last_stamp = stamp
+        return dt
+
+    def sent(self, msg):
+        """Publish the answer to the accepted stamp and keep it for repeats."""
+        self.last_msg = msg
+        self.publisher.publish(msg)
+
+
 class ThrottledWarning:
     """Count dropped messages and warn at most once per ``period`` seconds of node time."""
 

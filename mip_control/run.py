@@ -19,7 +19,7 @@ from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 from std_srvs.srv import SetBool
 
-from .ros_common import COMMAND_QOS, SENSOR_QOS, odom_state, stamp_to_ns
+from .ros_common import COMMAND_QOS, SENSOR_QOS, odom_state, push_message, stamp_to_ns
 
 __all__ = ['run_main', 'build_nodes', 'spin_run', 'Director', 'NODE_NAMES']
 
@@ -80,11 +80,7 @@ class Director(Node):
                 if not self._request_arm(ev.arm):
                     break
             if ev.push is not None:
-                w = WrenchStamped()
-                w.header.stamp = self.get_clock().now().to_msg()
-                w.header.frame_id = 'base_link'
-                w.wrench.force.x, w.wrench.torque.y, w.wrench.torque.z = ev.push
-                self.push_pub.publish(w)
+                self.push_pub.publish(push_message(self, ev.push))
             self.events.pop(0)
         if t >= self.cmd_until:
             return

@@ -13,7 +13,8 @@ from sensor_msgs.msg import JointState
 from .controller import CommandFilter, SteeringLaw
 from .design import DesignError, design_steering
 from .ros_common import (COMMAND_QOS, WHEEL_JOINTS, ThrottledWarning, declare, declare_model,
-                         diagnostic_array, odom_state, run_node, stamp_to_ns,
+                         StampGate, diagnostic_array, odom_state, run_node,
+                         stamp_to_ns,
                          subscribe_cmd_vel)
 
 _GAIN_PARAMS = ('steering.Q', 'steering.R')
@@ -48,8 +49,7 @@ class SteeringController(Node):
         self.add_on_set_parameters_callback(self._check_params)
         self.add_post_set_parameters_callback(self._apply_params)
         self.warn = ThrottledWarning(self)
-        self._last_stamp = None
-        self._last_msg = None
+        self.gate = StampGate(self.pub, self.dt)
         self._last = (0.0, 0.0, 0.0)    # yaw rate, reference, command
         self.create_timer(1.0, self._publish_diagnostics)
 
@@ -86,13 +86,9 @@ class SteeringController(Node):
 
     def _on_odom(self, msg: Odometry):
         stamp = stamp_to_ns(msg.header.stamp)
-        if stamp == self._last_stamp and self._last_msg is not None:
-            self.pub.publish(self._last_msg)      # lockstep re-send: answer again
+        dt = self.gate.accept(stamp)
+        if dt is None:
             return
-        if self._last_stamp is not None and stamp < self._last_stamp:
-            return
-        dt = self.dt if self._last_stamp is None else (stamp - self._last_stamp) * 1e-9
-        self._last_stamp = stamp
         _, phi, _, _, yaw_rate = odom_state(msg)
         if not np.isfinite(yaw_rate):
             self.warn('odom yaw rate not finite: ignored')
@@ -103,8 +99,7 @@ class SteeringController(Node):
         out = JointState(name=list(WHEEL_JOINTS), effort=[-u / 2, u / 2])
         out.header.stamp = msg.header.stamp
         out.header.frame_id = 'base_link'
-        self.pub.publish(out)
-        self._last_msg = out
+        self.gate.sent(out)
 
     def _publish_diagnostics(self):
         yaw_rate, ref, u = self._last

@@ -70,7 +70,7 @@ def _teleop_class():
     from rclpy.node import Node
     from std_srvs.srv import SetBool
 
-    from .ros_common import COMMAND_QOS, declare
+    from .ros_common import COMMAND_QOS, declare, push_message
 
     class Teleop(Node):
         """cmd_vel publisher driven by the keyboard (``key_fd``) or a scenario."""
@@ -179,11 +179,7 @@ def _teleop_class():
                 if ev.arm is not None and not self._request_arm(ev.arm):
                     break
                 if ev.push is not None:
-                    w = WrenchStamped()
-                    w.header.stamp = self.get_clock().now().to_msg()
-                    w.header.frame_id = 'base_link'
-                    w.wrench.force.x, w.wrench.torque.y, w.wrench.torque.z = ev.push
-                    self.push_pub.publish(w)
+                    self.push_pub.publish(push_message(self, ev.push))
                     self._write(f'[{elapsed:7.2f} s] push {list(ev.push)}\n')
                 self.events.pop(0)
             if elapsed >= self.scenario.duration:

@@ -32,19 +32,17 @@ INITIAL_ANGLES = (0.5, 0.95)
 
 
 def rk4_zero_input(model: PlantModel, x0, dt: float, n: int) -> np.ndarray:
-    """``n`` fixed RK4 steps of ``model.derivative`` with ``u = 0``; shape ``(n + 1, 6)``."""
+    """``n`` fixed RK4 steps (the plant's :func:`mip_sim.integrator.rk4_step`, no ground)
+    with ``u = 0``; shape ``(n + 1, 6)``."""
+    from mip_sim.integrator import rk4_step
     u = np.zeros(2)
-    f = model.derivative
-    x = np.asarray(x0, float)
-    out = np.empty((n + 1, x.size))
-    out[0] = x
+    x = np.zeros(8)
+    x[:6] = x0
+    out = np.empty((n + 1, 6))
+    out[0] = x[:6]
     for i in range(n):
-        k1 = f(x, u)
-        k2 = f(x + 0.5 * dt * k1, u)
-        k3 = f(x + 0.5 * dt * k2, u)
-        k4 = f(x + dt * k3, u)
-        x = x + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
-        out[i + 1] = x
+        x = rk4_step(model, x, u, dt)
+        out[i + 1] = x[:6]
     return out
 
 
