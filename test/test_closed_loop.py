@@ -90,9 +90,10 @@ def test_tracks_speed_and_yaw_rate_with_rep103_signs(loop, config):
 
 
 # Push: 0.1 s horizontal force at the centre of mass, half the largest one each model
-# recovers from (see the note in README "Measured"): 40 N for the MIP (9.6 kg body),
-# 300 N for the transporter (80 kg rider).
-@pytest.mark.parametrize('config,force', [('mip.yaml', 40.0), ('twsbt.yaml', 300.0)])
+# recovered from (settled within 3 s) in a scan of this set-up (README, "Measured"):
+# 200 N for the MIP (9.6 kg body; 220 N tips it), 2200 N for the transporter (80 kg rider;
+# 2300 N still balances but needs longer than 3 s).
+@pytest.mark.parametrize('config,force', [('mip.yaml', 100.0), ('twsbt.yaml', 1100.0)])
 def test_recovers_from_a_push(loop, config, force):
     lp = loop(config, [{'arm': True}, {'duration': 2.0}, {'push': [force, 0.0, 0.0]},
                        {'duration': 4.0}])
