@@ -715,7 +715,7 @@ def format_identification(result: dict) -> str:
              f"  {result['samples']} samples, Ts = {result['sample_time'] * 1e3:.3f} ms, "
              f"{result['duration']:.2f} s, input {result['input_range'][0]:+.2f} .. "
              f"{result['input_range'][1]:+.2f} V ({result['input']})",
-             f"  model theta'' = a theta' + b V (4.14); "
+             "  model theta'' = a theta' + b V (4.14); "
              + ('output-error prediction error method (zero Kalman gain: white output '
                 'noise)' if result['method'] == 'pem' else 'ARX (equation error) only'),
              '',

@@ -206,7 +206,7 @@ def quaternion_yaw_pitch(delta: float, phi: float) -> tuple[float, float, float,
     return (-sz * sy, cz * sy, sz * cy, cz * cy)
 
 
-def push_message(node: Node, push) -> 'WrenchStamped':
+def push_message(node: Node, push):
     """``disturbance`` message for a scenario push ``(force_x N, torque_y, torque_z N m)``."""
     from geometry_msgs.msg import WrenchStamped
     w = WrenchStamped()
@@ -214,6 +214,44 @@ def push_message(node: Node, push) -> 'WrenchStamped':
     w.header.frame_id = 'base_link'
     w.wrench.force.x, w.wrench.torque.y, w.wrench.torque.z = (float(v) for v in push)
     return w
+
+
+class ArmRequest:
+    """Non-blocking, retried call of ``balance_controller/arm`` from a timer callback.
+
+    Call :meth:`poll` every tick until it returns True: it sends the request once the
+    service is there, waits for the answer without blocking, and sends again after a
+    refusal. ``result`` keeps the last answer.
+    """
+
+    def __init__(self, node: Node, service: str = 'balance_controller/arm'):
+        from std_srvs.srv import SetBool
+        self._request = SetBool.Request
+        self.node = node
+        self.client = node.create_client(SetBool, service)
+        self.future = None
+        self.result = None
+
+    def poll(self, arm: bool) -> bool:
+        """Advance the request; True once the controller accepted it."""
+        if self.future is None:
+            if not self.client.service_is_ready():
+                self.node.get_logger().info(f'waiting for {self.client.srv_name}',
+                                            throttle_duration_sec=2.0)
+                return False
+            self.future = self.client.call_async(self._request(data=arm))
+            return False
+        if not self.future.done():
+            return False
+        self.result = self.future.result()
+        self.future = None
+        if self.result is None or not self.result.success:
+            self.node.get_logger().warning(
+                f"{'arm' if arm else 'disarm'} refused: "
+                f"{self.result.message if self.result else 'no response'}; retrying",
+                throttle_duration_sec=1.0)
+            return False
+        return True
 
 
 class StampGate:

@@ -17,9 +17,9 @@ from nav_msgs.msg import Odometry
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
-from std_srvs.srv import SetBool
 
-from .ros_common import COMMAND_QOS, SENSOR_QOS, odom_state, push_message, stamp_to_ns
+from .ros_common import (COMMAND_QOS, SENSOR_QOS, ArmRequest, odom_state, push_message,
+                         stamp_to_ns)
 
 __all__ = ['run_main', 'build_nodes', 'spin_run', 'Director', 'NODE_NAMES']
 
@@ -42,11 +42,9 @@ class Director(Node):
         self.cmd_until = cmd_until          # stop publishing cmd_vel after this sim time
         self.cmd_pub = self.create_publisher(Twist, 'cmd_vel', COMMAND_QOS)
         self.push_pub = self.create_publisher(WrenchStamped, 'disturbance', 10)
-        self.arm_client = self.create_client(SetBool, 'balance_controller/arm')
+        self.arm = ArmRequest(self)
         self.events = list(scenario.events())
         self.log = {k: [] for k in ('truth', 'estimate', 'command', 'wheel')}
-        self.arm_result = None
-        self._arm_future = None
         self.create_subscription(Odometry, 'ground_truth/odom', self._on_truth, SENSOR_QOS)
         self.create_subscription(Odometry, 'odom', self._on_estimate, COMMAND_QOS)
         self.create_subscription(JointState, 'wheel_cmd', self._on_wheel, COMMAND_QOS)
@@ -77,7 +75,7 @@ class Director(Node):
         while self.events and self.events[0].start <= t:
             ev = self.events[0]
             if ev.arm is not None:
-                if not self._request_arm(ev.arm):
+                if not self.arm.poll(ev.arm):
                     break
             if ev.push is not None:
                 self.push_pub.publish(push_message(self, ev.push))
@@ -89,23 +87,6 @@ class Director(Node):
         msg.linear.x, msg.angular.z = v, w
         self.cmd_pub.publish(msg)
         self.log['command'].append((t, v, w))
-
-    def _request_arm(self, arm: bool) -> bool:
-        """Send the arm request once the service exists; True when it succeeded."""
-        if self._arm_future is None:
-            if not self.arm_client.service_is_ready():
-                return False
-            self._arm_future = self.arm_client.call_async(SetBool.Request(data=arm))
-            return False
-        if not self._arm_future.done():
-            return False
-        res = self._arm_future.result()
-        self._arm_future = None
-        self.arm_result = res
-        if not res.success:
-            self.get_logger().warning(f'arm refused: {res.message}; retrying')
-            return False
-        return True
 
     def arrays(self):
         """The logs as dicts of numpy arrays (keys as :func:`metrics.summary`)."""

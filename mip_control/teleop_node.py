@@ -68,9 +68,8 @@ def _teleop_class():
     from rclpy.clock import Clock, ClockType
     from rclpy.duration import Duration
     from rclpy.node import Node
-    from std_srvs.srv import SetBool
 
-    from .ros_common import COMMAND_QOS, declare, push_message
+    from .ros_common import COMMAND_QOS, ArmRequest, declare, push_message
 
     class Teleop(Node):
         """cmd_vel publisher driven by the keyboard (``key_fd``) or a scenario."""
@@ -98,9 +97,8 @@ def _teleop_class():
                 self.create_timer(period, self._key_tick, clock=wall)
             else:
                 self.push_pub = self.create_publisher(WrenchStamped, 'disturbance', 10)
-                self.arm_client = self.create_client(SetBool, 'balance_controller/arm')
+                self.arm = ArmRequest(self)
                 self.events = list(scenario.events())
-                self._arm_future = None
                 self._t0 = None
                 self._step = None
                 self.create_timer(period, self._script_tick)
@@ -202,25 +200,9 @@ def _teleop_class():
             self.publish(v, w)
 
         def _request_arm(self, arm: bool) -> bool:
-            """Non-blocking arm request; True once it succeeded."""
-            if self._arm_future is None:
-                if not self.arm_client.service_is_ready():
-                    self.get_logger().info('waiting for balance_controller/arm',
-                                           throttle_duration_sec=2.0)
-                    return False
-                self._arm_future = self.arm_client.call_async(SetBool.Request(data=arm))
+            if not self.arm.poll(arm):
                 return False
-            if not self._arm_future.done():
-                return False
-            res = self._arm_future.result()
-            self._arm_future = None
-            if res is None or not res.success:
-                self.get_logger().warning(
-                    f"{'arm' if arm else 'disarm'} refused: "
-                    f"{res.message if res else 'no response'}; retrying",
-                    throttle_duration_sec=1.0)
-                return False
-            self._write(f"{'armed' if arm else 'disarmed'}: {res.message}\n")
+            self._write(f"{'armed' if arm else 'disarmed'}: {self.arm.result.message}\n")
             return True
 
     return Teleop

@@ -142,7 +142,7 @@ def test_tip_over_disarms_and_stops_wheels(loop):
               node_extra=extra)
     truth, est, _, wheel = lp.run(3.0)
     assert lp.balance.safety.state is SafetyState.TIPPED
-    assert lp.director.arm_result.success
+    assert lp.director.arm.result.success
     t_arm = wheel['t'][np.argmax(wheel['left'] != 0.0)]         # first command when armed
     over = (est['t'] >= t_arm) & (np.abs(est['phi']) > 0.85)   # what the controller sees
     tipped = est['t'][np.argmax(over)]

@@ -113,7 +113,7 @@ def test_steering_integral_removes_constant_disturbance(model):
     A = np.array([[st.A[1, 1]]])
     B = st.B[1:, :]
     Ad, Bd = zoh(A, B, DT)
-    r, w = 0.0, 0.0
+    w = 0.0
     disturbance = 0.3 * model.input_limit      # a constant yaw torque/voltage bias
     for _ in range(int(20 / DT)):
         u = law.command(w, 1.0, DT)

@@ -4,7 +4,6 @@ teleop_twist_keyboard, which publishes one plain Twist per key event."""
 from __future__ import annotations
 
 import argparse
-import io
 import math
 import termios
 
