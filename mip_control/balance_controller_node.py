@@ -14,6 +14,7 @@ from std_srvs.srv import SetBool
 
 from .controller import BalanceLaw, CommandFilter, SafetyMonitor, SafetyState, mix
 from .design import DesignError, design_balance
+from .params import ParameterError
 from .ros_common import (COMMAND_QOS, WHEEL_JOINTS, ThrottledWarning, declare, declare_model,
                          StampGate, diagnostic_array, odom_state, run_node,
                          stamp_to_ns,
@@ -30,7 +31,8 @@ class BalanceController(Node):
     def __init__(self, **kwargs):
         super().__init__('balance_controller', **kwargs)
         self.model = declare_model(self)
-        rate = declare(self, 'sensor_rate', 200.0, 'control rate (Hz) = sensor rate', 1.0, 1e4)
+        rate = declare(self, 'sensor_rate', 200.0, 'control rate (Hz) = sensor rate', 1.0, 1e4,
+                       read_only=True)
         self.dt = 1.0 / rate
         declare(self, 'balance.Q', [10.0, 20.0, 10.0, 1.0],
                 'LQR state weights on [x error, speed error, pitch, pitch rate]')
@@ -45,16 +47,20 @@ class BalanceController(Node):
                             0.0, None)
         timeout = declare(self, 'cmd_vel_timeout', 0.5, 'cmd_vel older than this (s) ramps '
                           'to zero; 0 disables', 0.0, None)
-        stamped = declare(self, 'cmd_vel_stamped', False, 'cmd_vel is TwistStamped')
+        stamped = declare(self, 'cmd_vel_stamped', False, 'cmd_vel is TwistStamped',
+                          read_only=True)
         self.stale_timeout = declare(self, 'stale_timeout', 0.1, 'odom older than this (s) '
-                                     'is stale: disarm', 0.0, None)
+                                     'is stale: disarm', 0.0, None, read_only=True)
         defaults = SafetyMonitor()
         safety = {name: declare(self, name, getattr(defaults, name), f'safety: {name}',
                                 *((None, None) if name == 'auto_arm' else (0.0, None)))
                   for name in _SAFETY}
         self.safety = SafetyMonitor(**safety)
-        self.law = BalanceLaw(self._design(self._gain_values({})),
-                              self.get_parameter('max_position_error').value)
+        try:
+            design = self._design(self._gain_values({}))
+        except DesignError as exc:               # a bad gain in the params file
+            raise ParameterError(str(exc)) from None
+        self.law = BalanceLaw(design, self.get_parameter('max_position_error').value)
         self.speed = CommandFilter(max_speed, max_accel, timeout)
 
         self.pub = self.create_publisher(JointState, 'wheel_cmd', COMMAND_QOS)
@@ -70,6 +76,7 @@ class BalanceController(Node):
         self._pending: Odometry | None = None     # odom waiting for its steering_cmd
         self._steering: dict[int, float] = {}     # stamp ns -> u_delta
         self.gate = StampGate(self.pub, self.dt)
+        self._stamp_time: float | None = None     # last odom stamp (s)
         self._last_odom_time = None
         self._phi: float | None = None
         self._last_cmd = (0.0, 0.0)
@@ -106,11 +113,6 @@ class BalanceController(Node):
                 self._next_design = self._design(self._gain_values(changes))
             except DesignError as exc:
                 return SetParametersResult(successful=False, reason=str(exc))
-        for p in params:
-            if p.name in ('model', 'sensor_rate') or p.name.split('.')[0] in (
-                    'pendulum', 'motor', 'gear', 'rider', 'wheel', 'drive'):
-                return SetParametersResult(successful=False, reason=(
-                    f"'{p.name}' is fixed at start-up; restart the node to change the model"))
         return SetParametersResult(successful=True)
 
     def _apply_params(self, params):
@@ -134,13 +136,17 @@ class BalanceController(Node):
     def _now(self) -> float:
         return self.get_clock().now().nanoseconds * 1e-9
 
+    def _control_time(self) -> float:
+        """Time base of the control laws: the last odom stamp (node clock before any)."""
+        return self._now() if self._stamp_time is None else self._stamp_time
+
     def _on_cmd_vel(self, twist):
-        if not self.speed.set_target(twist.linear.x, self._now()):
+        if not self.speed.set_target(twist.linear.x, self._control_time()):
             self.warn(f'cmd_vel.linear.x = {twist.linear.x} is not finite: ignored')
 
     def _on_arm(self, request, response):
         response.success, response.message = self.safety.request_arm(
-            request.data, self._phi, self._now())
+            request.data, self._phi, self._control_time())
         if response.success and request.data:
             self.law.reset()
         return response
@@ -171,8 +177,9 @@ class BalanceController(Node):
         elif self.count_publishers('steering_cmd') == 0:
             self._control(msg, 0.0)
         else:
-            if self._pending is not None:       # its steering_cmd never came: go on
-                self._control(self._pending, self._latest_steering())
+            pending = self._pending
+            if pending is not None and stamp_to_ns(pending.header.stamp) != stamp:
+                self._control(pending, self._latest_steering())   # its steering never came
             self._pending = msg
 
     def _latest_steering(self) -> float:
@@ -185,10 +192,12 @@ class BalanceController(Node):
         if dt is None:
             return
         v, phi, phi_dot, _, _ = odom_state(odom)
-        if not all(np.isfinite([v, phi, phi_dot])):
-            self.warn('odom not finite: ignored')
-            return
         now = stamp * 1e-9
+        self._stamp_time = now
+        if not all(np.isfinite([v, phi, phi_dot])):
+            self.warn('odom not finite: answered with zero effort')
+            self._publish_command(odom, (0.0, 0.0))
+            return
         self._phi = phi
         self._last_odom_time = self._now()
         before = self.safety.state
@@ -208,6 +217,9 @@ class BalanceController(Node):
             self.speed.reset()
             cmd = (0.0, 0.0)
             self._saturated = False
+        self._publish_command(odom, cmd)
+
+    def _publish_command(self, odom: Odometry, cmd):
         self._last_cmd = cmd
         out = JointState(name=list(WHEEL_JOINTS), effort=[float(cmd[0]), float(cmd[1])])
         out.header.stamp = odom.header.stamp

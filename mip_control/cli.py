@@ -212,7 +212,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return int(args.handler(args) or 0)
-    except ParameterError as exc:
+    except (ParameterError, FileNotFoundError) as exc:
         message = ' '.join(str(exc).split())          # one line, whatever the message
         print(f'{PROG}: error: {message}', file=sys.stderr)
         return 2

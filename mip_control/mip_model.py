@@ -107,7 +107,7 @@ class MipModel(PlantModel):
     params : mapping
         Validated parameters (:func:`mip_control.params.validate`), Tables 4.1-4.3.
     back_emf : bool
-        ``False`` drops the back-emf braking term (for energy-conservation checks).
+        ``False`` drops the back-emf braking and ``B_eq`` (for energy-conservation checks).
     """
 
     name = 'mip'
@@ -128,7 +128,8 @@ class MipModel(PlantModel):
         self._Mx = self.beta                                 # 2 M_W + 2 J_eq / r^2 + M_P
         self._Jp = p['pendulum.J_P'] + M_P * L ** 2          # J_P + M_P L^2
         self._kt = self.motor.torque_per_volt
-        self._kb = self.motor.damping if back_emf else 0.0
+        # back-emf braking plus the output's viscous damping B_eq of (4.13) (0 in the tables)
+        self._kb = self.motor.damping + self.motor.B_eq if back_emf else 0.0
         # +1: -(C_WL + C_WR) in theta_P as printed (4.27); -1: the physical reaction
         physical = p.get('reaction_torque', 'document') == 'physical'
         self._reaction = -1.0 if physical else 1.0

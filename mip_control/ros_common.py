@@ -19,11 +19,11 @@ from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy, HistoryPolicy, qos_profile_sensor_data
 
 from .model import PlantModel, make_model
-from .params import ParameterError, ParamSpec, model_schema, validate
+from .params import ParameterError, ParamSpec, model_schema
 
 __all__ = [
     'SENSOR_QOS', 'COMMAND_QOS', 'WHEEL_JOINTS', 'declare', 'declare_model', 'model_params',
-    'diagnostic_array', 'run_node', 'make_executor', 'stamp_to_ns',
+    'diagnostic_array', 'run_node', 'make_executor', 'stamp_to_ns', 'refuse_runtime_changes',
 ]
 
 SENSOR_QOS = qos_profile_sensor_data          # imu, joint_states, ground_truth/odom
@@ -66,12 +66,13 @@ def declare(node: Node, name: str, default: Any, description: str,
 
 
 def _declare_spec(node: Node, spec: ParamSpec):
+    # read-only: the model and every design made from it are built at start-up
     if spec.kind is str:
         ptype = Parameter.Type.STRING
-        desc = ParameterDescriptor(description=spec.description)
+        desc = ParameterDescriptor(description=spec.description, read_only=True)
     else:
         ptype = Parameter.Type.DOUBLE
-        desc = _descriptor(spec.description, spec.low, spec.high)
+        desc = _descriptor(spec.description, spec.low, spec.high, read_only=True)
     try:
         node.declare_parameter(spec.name, spec.default if spec.default is not None else ptype,
                                desc)
@@ -111,20 +112,15 @@ def declare_model(node: Node) -> PlantModel:
     return make_model(raw, 'parameters')
 
 
-def physical_update_check(node: Node, params: Sequence[Parameter]) -> SetParametersResult:
-    """On-set check: refuse a change that would make the model invalid."""
-    names = {p.name for p in params}
-    if 'model' in names:
-        return SetParametersResult(successful=False,
-                                   reason="'model' is read-only; restart the node")
-    current = {n: node.get_parameter(n).value for n in node._parameters}
-    for p in params:
-        current[p.name] = p.value
-    try:
-        validate(current, 'parameter update')
-    except ParameterError as exc:
-        return SetParametersResult(successful=False, reason=str(exc))
-    return SetParametersResult(successful=True)
+def refuse_runtime_changes(node: Node, allowed=('use_sim_time',)):
+    """On-set callback for a node whose parameters only take effect at start-up."""
+    def check(params):
+        fixed = [p.name for p in params if p.name not in allowed]
+        if fixed:
+            return SetParametersResult(successful=False, reason=(
+                f"{', '.join(fixed)}: read at start-up only; restart the node to change"))
+        return SetParametersResult(successful=True)
+    node.add_on_set_parameters_callback(check)
 
 
 def diagnostic_array(node: Node, level: int, message: str,
@@ -167,7 +163,14 @@ def run_node(factory: Callable[..., Node], args: list[str] | None = None) -> int
         # EventsExecutor.spin() of rclpy 7.1 does not return when a signal shuts the
         # context down (measured: SIGINT and SIGTERM both ignored); spin_once does.
         while rclpy.ok():
-            executor.spin_once(timeout_sec=0.1)
+            try:
+                executor.spin_once(timeout_sec=0.1)
+            except Exception:
+                # a callback that was running when a signal shut the context down fails
+                # inside rclpy (seen: a pybind11 conversion error on publish); that is
+                # the shutdown, not an error of the node
+                if rclpy.ok():
+                    raise
     except ParameterError as exc:
         print(f'error: {exc}', file=sys.stderr)
         code = 2

@@ -151,8 +151,9 @@ def _spawn_processes(config, lockstep, rtf, seed, sets):
             cmd += ['-p', f'plant_sim:lockstep:={str(lockstep).lower()}',
                     '-p', f'plant_sim:real_time_factor:={rtf}', '-p', f'plant_sim:seed:={seed}',
                     '-p', 'plant_sim:use_sim_time:=false']
-        for item in sets or []:
-            cmd += ['-p', item.replace('=', ':=', 1)]
+        for p in _parse_overrides(sets):          # node-qualified, floats as in-process
+            value = repr(p.value) if isinstance(p.value, (float, str)) else str(p.value)
+            cmd += ['-p', f'{exe}:{p.name}:={value}']
         procs.append(subprocess.Popen(cmd, start_new_session=True))
     return procs
 
@@ -219,7 +220,9 @@ def run_main(args) -> int:
         print(f'mip run: error: {exc}', file=sys.stderr)
         return 2
     duration = args.duration if args.duration else scenario.duration
-    rtf = 0.0 if args.rtf is None else args.rtf
+    # lockstep: as fast as the loop allows; free-running: real time (as fast as possible
+    # without lockstep would leave the controllers behind the plant)
+    rtf = (0.0 if args.lockstep else 1.0) if args.rtf is None else args.rtf
     rclpy.init()
     procs = []
     nodes = []

@@ -20,8 +20,8 @@ from sensor_msgs.msg import Imu, JointState
 from .estimator import EstimatorConfig, StateEstimator as Filter
 from .params import ParameterError
 from .ros_common import (COMMAND_QOS, SENSOR_QOS, WHEEL_JOINTS, ThrottledWarning, declare,
-                         declare_model, diagnostic_array, quaternion_yaw_pitch, run_node,
-                         stamp_to_ns)
+                         declare_model, diagnostic_array, quaternion_yaw_pitch,
+                         refuse_runtime_changes, run_node, stamp_to_ns)
 
 # filter tuning: parameter name (under state_estimator) -> (EstimatorConfig field, help)
 _TUNING = {
@@ -85,6 +85,7 @@ class StateEstimator(Node):
         self._stale = True
         self.updates = 0
         self.warn = ThrottledWarning(self)
+        refuse_runtime_changes(self)      # filters are built from the parameters once
 
         self.odom_pub = self.create_publisher(Odometry, 'odom', COMMAND_QOS)
         self.diag_pub = self.create_publisher(DiagnosticArray, 'diagnostics', 10)

@@ -12,6 +12,7 @@ from sensor_msgs.msg import JointState
 
 from .controller import CommandFilter, SteeringLaw
 from .design import DesignError, design_steering
+from .params import ParameterError
 from .ros_common import (COMMAND_QOS, WHEEL_JOINTS, ThrottledWarning, declare, declare_model,
                          StampGate, diagnostic_array, odom_state, run_node,
                          stamp_to_ns,
@@ -26,7 +27,8 @@ class SteeringController(Node):
     def __init__(self, **kwargs):
         super().__init__('steering_controller', **kwargs)
         self.model = declare_model(self)
-        rate = declare(self, 'sensor_rate', 200.0, 'control rate (Hz) = sensor rate', 1.0, 1e4)
+        rate = declare(self, 'sensor_rate', 200.0, 'control rate (Hz) = sensor rate', 1.0, 1e4,
+                       read_only=True)
         self.dt = 1.0 / rate
         declare(self, 'steering.Q', [1.0, 1.0],
                 'LQR weights on [yaw-rate error, integral of the yaw-rate error]')
@@ -39,8 +41,13 @@ class SteeringController(Node):
                           0.0, None)
         timeout = declare(self, 'cmd_vel_timeout', 0.5, 'cmd_vel older than this (s) ramps '
                           'to zero; 0 disables', 0.0, None)
-        stamped = declare(self, 'cmd_vel_stamped', False, 'cmd_vel is TwistStamped')
-        self.law = SteeringLaw(self._design({}), limit)
+        stamped = declare(self, 'cmd_vel_stamped', False, 'cmd_vel is TwistStamped',
+                          read_only=True)
+        try:
+            design = self._design({})
+        except DesignError as exc:               # a bad gain in the params file
+            raise ParameterError(str(exc)) from None
+        self.law = SteeringLaw(design, limit)
         self.rate_ref = CommandFilter(max_rate, max_acc, timeout)
         self.pub = self.create_publisher(JointState, 'steering_cmd', COMMAND_QOS)
         self.diag_pub = self.create_publisher(DiagnosticArray, 'diagnostics', 10)
@@ -50,6 +57,7 @@ class SteeringController(Node):
         self.add_post_set_parameters_callback(self._apply_params)
         self.warn = ThrottledWarning(self)
         self.gate = StampGate(self.pub, self.dt)
+        self._stamp_time: float | None = None
         self._last = (0.0, 0.0, 0.0)    # yaw rate, reference, command
         self.create_timer(1.0, self._publish_diagnostics)
 
@@ -80,7 +88,9 @@ class SteeringController(Node):
                 self.rate_ref.timeout = p.value
 
     def _on_cmd_vel(self, twist):
-        now = self.get_clock().now().nanoseconds * 1e-9
+        # the time base of the ramp: the last odom stamp (node clock before any)
+        now = (self.get_clock().now().nanoseconds * 1e-9 if self._stamp_time is None
+               else self._stamp_time)
         if not self.rate_ref.set_target(twist.angular.z, now):
             self.warn(f'cmd_vel.angular.z = {twist.angular.z} is not finite: ignored')
 
@@ -90,11 +100,13 @@ class SteeringController(Node):
         if dt is None:
             return
         _, phi, _, _, yaw_rate = odom_state(msg)
-        if not np.isfinite(yaw_rate):
-            self.warn('odom yaw rate not finite: ignored')
-            return
-        r_ref = self.rate_ref.step(stamp * 1e-9, dt)
-        u = self.law.command(yaw_rate, r_ref, dt)
+        self._stamp_time = stamp * 1e-9
+        if np.isfinite(yaw_rate):
+            r_ref = self.rate_ref.step(stamp * 1e-9, dt)
+            u = self.law.command(yaw_rate, r_ref, dt)
+        else:
+            self.warn('odom yaw rate not finite: answered with zero effort')
+            r_ref, u = 0.0, 0.0
         self._last = (yaw_rate, r_ref, u)
         out = JointState(name=list(WHEEL_JOINTS), effort=[-u / 2, u / 2])
         out.header.stamp = msg.header.stamp

@@ -232,7 +232,12 @@ class PlantSim(Node):
             if self.ready:
                 self._try_advance()
             elif wall - self._published_wall > self._lockstep_timeout * 1e9:
-                if self.chain_started:
+                if self.chain_started and self._resent_ns != self.plant.t_ns:
+                    # a lost sample (best-effort QoS) or answer: send it once more first,
+                    # so one lost message costs a wait, not the determinism of the run
+                    self._resent_ns = self.plant.t_ns
+                    self._publish_sample(resend=True)
+                elif self.chain_started:
                     self.lockstep_timeouts += 1
                     self.get_logger().warning(
                         f'lockstep: no wheel_cmd for t = {self.plant.t:.3f} s within '
@@ -344,6 +349,7 @@ class PlantSim(Node):
             self._publish_diagnostics(stamp)
 
     _last_msgs = None
+    _resent_ns = None
 
     def _imu_msg(self, stamp, m) -> Imu:
         msg = Imu()
