@@ -176,3 +176,11 @@ def test_run_calls_run_main_with_resolved_config(monkeypatch):
     assert main(['run', '--duration', '1', '--seed', '3']) == 7
     assert seen['args'].config == str(config_path('mip.yaml'))
     assert seen['args'].duration == 1.0 and seen['args'].seed == 3
+
+
+def test_missing_config_is_one_line_error(capsys):
+    from mip_control.cli import main
+    for cmd in (['model'], ['analyze', 'no_such_bag']):
+        assert main(cmd + ['--config', 'no_such_config.yaml']) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and 'no_such_config.yaml' in err[0]

@@ -88,3 +88,21 @@ def test_bad_parameter_stops_node_with_one_message(tmp_path, repo_root, domain_i
         errors = [ln for ln in res.stderr.splitlines() if ln.startswith('error:')]
         assert len(errors) == 1 and "'pendulum.M_P' = -9.6" in errors[0], (exe, res.stderr)
         assert 'Traceback' not in res.stderr
+
+
+@pytest.mark.parametrize('exe,text,expect', [
+    ('balance_controller', ("Q: [10.0, 20.0, 10.0, 1.0]", "Q: [10.0, 20.0, -10.0, 1.0]"),
+     'balance design'),
+    ('steering_controller', ("Q: [1.0, 1.0] ", "Q: [1.0, 0.0] "), 'steering design')])
+def test_bad_gain_stops_controller_with_one_message(tmp_path, repo_root, domain_id, exe, text,
+                                                    expect):
+    bad = tmp_path / 'bad.yaml'
+    source = (repo_root / 'config' / 'mip.yaml').read_text()
+    assert text[0] in source
+    bad.write_text(source.replace(text[0], text[1]))
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id))
+    res = subprocess.run([_exe(exe), '--ros-args', '--params-file', str(bad)], env=env,
+                         capture_output=True, text=True, timeout=60)
+    assert res.returncode == 2, res.stderr
+    errors = [ln for ln in res.stderr.splitlines() if ln.startswith('error:')]
+    assert len(errors) == 1 and expect in errors[0] and 'Traceback' not in res.stderr
