@@ -311,6 +311,13 @@ def yaw_pitch(qx, qy, qz, qw):
     return delta, phi
 
 
+def quaternion_yaw_pitch(delta: float, phi: float) -> tuple[float, float, float, float]:
+    """``(x, y, z, w)`` of ``q_z(delta) * q_y(phi)``: the inverse of :func:`yaw_pitch`."""
+    cz, sz = math.cos(delta / 2), math.sin(delta / 2)
+    cy, sy = math.cos(phi / 2), math.sin(phi / 2)
+    return (-sz * sy, cz * sy, sz * cy, cz * cy)
+
+
 def odom_state(msg) -> tuple[float, float, float, float, float]:
     """``(v, phi, phi_dot, delta, delta_dot)`` of one Odometry (SPEC.md layout)."""
     q = msg.pose.pose.orientation

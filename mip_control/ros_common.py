@@ -7,7 +7,7 @@ from __future__ import annotations
 import math
 import re
 import sys
-from typing import Any, Callable, Iterable, Sequence
+from typing import Any, Callable, Iterable
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -18,24 +18,24 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy, HistoryPolicy, qos_profile_sensor_data
 
+from .bag import WHEEL_JOINTS as _WHEEL_JOINTS
+from .bag import odom_state, quaternion_yaw_pitch
+from .bag import stamp_ns as stamp_to_ns
 from .model import PlantModel, make_model
 from .params import ParameterError, ParamSpec, model_schema
 
 __all__ = [
     'SENSOR_QOS', 'COMMAND_QOS', 'WHEEL_JOINTS', 'declare', 'declare_model', 'model_params',
     'diagnostic_array', 'run_node', 'make_executor', 'stamp_to_ns', 'refuse_runtime_changes',
+    'odom_state', 'quaternion_yaw_pitch', 'push_message', 'ArmRequest', 'StampGate',
+    'subscribe_cmd_vel', 'ThrottledWarning',
 ]
 
 SENSOR_QOS = qos_profile_sensor_data          # imu, joint_states, ground_truth/odom
 COMMAND_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
                          history=HistoryPolicy.KEEP_LAST)   # odom, *_cmd, cmd_vel
-WHEEL_JOINTS = ['left_wheel_joint', 'right_wheel_joint']
+WHEEL_JOINTS = list(_WHEEL_JOINTS)
 _BIG = 1e12
-
-
-def stamp_to_ns(stamp) -> int:
-    """``builtin_interfaces/Time`` to integer nanoseconds."""
-    return stamp.sec * 1_000_000_000 + stamp.nanosec
 
 
 def _descriptor(description: str, low: float | None, high: float | None,
@@ -190,23 +190,6 @@ def subscribe_cmd_vel(node: Node, stamped: bool, callback: Callable[[Any], None]
         return node.create_subscription(TwistStamped, 'cmd_vel',
                                         lambda m: callback(m.twist), COMMAND_QOS)
     return node.create_subscription(Twist, 'cmd_vel', callback, COMMAND_QOS)
-
-
-def odom_state(msg) -> tuple[float, float, float, float, float]:
-    """``(v, phi, phi_dot, delta, delta_dot)`` from an Odometry following the SPEC layout."""
-    q = msg.pose.pose.orientation
-    # q = q_z(delta) q_y(phi): recover yaw and pitch (ZYX Euler, no roll)
-    delta = math.atan2(2 * (q.w * q.z + q.x * q.y), 1 - 2 * (q.y * q.y + q.z * q.z))
-    phi = math.asin(max(-1.0, min(1.0, 2 * (q.w * q.y - q.z * q.x))))
-    t = msg.twist.twist
-    return t.linear.x, phi, t.angular.y, delta, t.angular.z
-
-
-def quaternion_yaw_pitch(delta: float, phi: float) -> tuple[float, float, float, float]:
-    """``(x, y, z, w)`` of ``q_z(delta) * q_y(phi)``."""
-    cz, sz = math.cos(delta / 2), math.sin(delta / 2)
-    cy, sy = math.cos(phi / 2), math.sin(phi / 2)
-    return (-sz * sy, cz * sy, sz * cy, cz * cy)
 
 
 def push_message(node: Node, push):

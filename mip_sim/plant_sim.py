@@ -34,8 +34,8 @@ from std_srvs.srv import Trigger
 
 from mip_control.params import ParameterError, model_schema
 from mip_control.ros_common import (COMMAND_QOS, SENSOR_QOS, WHEEL_JOINTS, declare,
-                                    declare_model, diagnostic_array, run_node,
-                                    stamp_to_ns)
+                                    declare_model, diagnostic_array, quaternion_yaw_pitch,
+                                    run_node, stamp_to_ns)
 from mip_sim.integrator import STATE8_NAMES, Plant
 from mip_sim.sensors import SensorConfig, Sensors
 
@@ -72,13 +72,6 @@ def declare_sensor_config(node: Node) -> SensorConfig:
                                  f'{list(value)}')
     return SensorConfig(imu_height, gyro_std, acc_std, tuple(gyro_bias), tuple(acc_bias),
                         rw, ticks, latency)
-
-
-def _quaternion(delta: float, phi: float):
-    """``q_z(delta) * q_y(phi)`` as (x, y, z, w)."""
-    sz, cz = math.sin(delta / 2), math.cos(delta / 2)
-    sy, cy = math.sin(phi / 2), math.cos(phi / 2)
-    return -sz * sy, cz * sy, sz * cy, cz * cy
 
 
 class PlantSim(Node):
@@ -385,7 +378,7 @@ class PlantSim(Node):
         msg.pose.pose.position.x = X
         msg.pose.pose.position.y = Y
         o = msg.pose.pose.orientation
-        o.x, o.y, o.z, o.w = _quaternion(delta, phi)
+        o.x, o.y, o.z, o.w = quaternion_yaw_pitch(delta, phi)
         msg.twist.twist.linear.x = x_dot
         msg.twist.twist.angular.y = phi_dot
         msg.twist.twist.angular.z = delta_dot
