@@ -131,7 +131,7 @@ def _run_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--executor', choices=('events', 'single'), default='events',
                         help='rclpy executor for the in-process run (default: events)')
     parser.add_argument('--out', default=None, metavar='DIR',
-                        help='output directory for the bag and the summary')
+                        help='output directory for the bag and its plot (default runs/)')
     parser.add_argument('--no-record', action='store_true',
                         help='do not record a bag')
     parser.add_argument('--seed', type=int, default=0,
@@ -140,6 +140,7 @@ def _run_arguments(parser: argparse.ArgumentParser) -> None:
 
 def _run(args: argparse.Namespace) -> int:
     from .run import run_main
+    load_config(args.config, args.set)                  # refuses a misspelled --set key
     args.config = str(resolve_config(args.config))     # run_main wants a path
     return run_main(args)
 

@@ -22,13 +22,13 @@ from .bag import WHEEL_JOINTS as _WHEEL_JOINTS
 from .bag import odom_state, quaternion_yaw_pitch
 from .bag import stamp_ns as stamp_to_ns
 from .model import PlantModel, make_model
-from .params import ParameterError, ParamSpec, model_schema
+from .params import ParameterError, ParamSpec, SensorConfig, model_schema
 
 __all__ = [
     'SENSOR_QOS', 'COMMAND_QOS', 'WHEEL_JOINTS', 'declare', 'declare_model', 'model_params',
     'diagnostic_array', 'run_node', 'make_executor', 'stamp_to_ns', 'refuse_runtime_changes',
     'odom_state', 'quaternion_yaw_pitch', 'push_message', 'ArmRequest', 'StampGate',
-    'subscribe_cmd_vel', 'ThrottledWarning',
+    'subscribe_cmd_vel', 'ThrottledWarning', 'declare_sensor_config',
 ]
 
 SENSOR_QOS = qos_profile_sensor_data          # imu, joint_states, ground_truth/odom
@@ -104,6 +104,34 @@ def model_params(node: Node) -> dict[str, Any]:
         if value is not None:
             values[spec.name] = value
     return values
+
+
+def declare_sensor_config(node: Node) -> SensorConfig:
+    """Declare the ``sensors.*`` group (from ``/**`` of the params file); return it."""
+    d = SensorConfig()
+    imu_height = declare(node, 'sensors.imu_height', d.imu_height,
+                         'IMU height above the wheel axis along body z (m)', -10.0, 10.0)
+    gyro_std = declare(node, 'sensors.gyro_noise_std', d.gyro_noise_std,
+                       'gyro white noise std per sample, each axis (rad/s)', 0.0, 100.0)
+    acc_std = declare(node, 'sensors.accel_noise_std', d.accel_noise_std,
+                      'accelerometer white noise std per sample, each axis (m/s^2)',
+                      0.0, 1000.0)
+    gyro_bias = declare(node, 'sensors.gyro_bias', list(d.gyro_bias),
+                        'constant gyro bias per body axis [x, y, z] (rad/s)')
+    acc_bias = declare(node, 'sensors.accel_bias', list(d.accel_bias),
+                       'constant accelerometer bias per body axis [x, y, z] (m/s^2)')
+    rw = declare(node, 'sensors.gyro_bias_random_walk', d.gyro_bias_random_walk,
+                 'gyro bias random walk (rad/s per sqrt(s)); 0 = constant', 0.0, 100.0)
+    ticks = declare(node, 'sensors.encoder_ticks_per_rev', d.encoder_ticks_per_rev,
+                    'encoder counts per wheel revolution (0 = no quantisation)', 0.0, 1e9)
+    latency = declare(node, 'sensors.latency', d.latency,
+                      'measurement delay (s), rounded to whole sample periods', 0.0, 10.0)
+    for name, value in (('sensors.gyro_bias', gyro_bias), ('sensors.accel_bias', acc_bias)):
+        if len(value) != 3 or not all(math.isfinite(v) for v in value):
+            raise ParameterError(f"parameter '{name}' must be 3 finite numbers, got "
+                                 f'{list(value)}')
+    return SensorConfig(imu_height, gyro_std, acc_std, tuple(gyro_bias), tuple(acc_bias),
+                        rw, ticks, latency)
 
 
 def declare_model(node: Node) -> PlantModel:

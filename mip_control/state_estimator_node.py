@@ -20,7 +20,8 @@ from sensor_msgs.msg import Imu, JointState
 from .estimator import EstimatorConfig, StateEstimator as Filter
 from .params import ParameterError
 from .ros_common import (COMMAND_QOS, SENSOR_QOS, WHEEL_JOINTS, ThrottledWarning, declare,
-                         declare_model, diagnostic_array, quaternion_yaw_pitch,
+                         declare_model, declare_sensor_config, diagnostic_array,
+                         quaternion_yaw_pitch,
                          refuse_runtime_changes, run_node, stamp_to_ns)
 
 # filter tuning: parameter name (under state_estimator) -> (EstimatorConfig field, help)
@@ -45,15 +46,11 @@ class StateEstimator(Node):
     def __init__(self, **kwargs):
         super().__init__('state_estimator', **kwargs)
         model = declare_model(self)
-        imu_height_default = 0.3 if model.name == 'twsbt' else 0.1
-        imu_height = declare(self, 'sensors.imu_height', imu_height_default,
-                             'IMU height above the wheel axis along body z (m)', 0.0, None)
-        gyro_std = declare(self, 'sensors.gyro_noise_std', 0.002,
-                           'gyro white noise per sample (rad/s)', 0.0, None)
-        accel_std = declare(self, 'sensors.accel_noise_std', 0.05,
-                            'accelerometer white noise per sample (m/s^2)', 0.0, None)
-        ticks = declare(self, 'sensors.encoder_ticks_per_rev', 4096.0,
-                        'encoder counts per wheel revolution (0 = exact)', 0.0, None)
+        # the same sensors.* group as plant_sim (one declaration): the filter uses the
+        # geometry, the noise levels and the resolution; biases it estimates itself
+        sensors = declare_sensor_config(self)
+        imu_height, gyro_std = sensors.imu_height, sensors.gyro_noise_std
+        accel_std, ticks = sensors.accel_noise_std, sensors.encoder_ticks_per_rev
         self.stale_timeout = declare(self, 'stale_timeout', 0.1, 'no imu+joint_states pair '
                                      'for this long (s, node clock) -> stale', 1e-3, None)
         self.max_gap = declare(self, 'max_gap', 0.5, 'a pair further than this (s) from '

@@ -34,10 +34,11 @@ from std_srvs.srv import Trigger
 
 from mip_control.params import ParameterError, model_schema
 from mip_control.ros_common import (COMMAND_QOS, SENSOR_QOS, WHEEL_JOINTS, declare,
+                                    declare_sensor_config,
                                     declare_model, diagnostic_array, quaternion_yaw_pitch,
                                     run_node, stamp_to_ns)
 from mip_sim.integrator import STATE8_NAMES, Plant
-from mip_sim.sensors import SensorConfig, Sensors
+from mip_sim.sensors import Sensors
 
 __all__ = ['PlantSim', 'declare_sensor_config', 'main']
 
@@ -45,33 +46,6 @@ CLOCK_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
                        history=HistoryPolicy.KEEP_LAST)
 _READ_ONLY = {'physics_rate', 'sensor_rate', 'seed'}
 
-
-def declare_sensor_config(node: Node) -> SensorConfig:
-    """Declare the ``sensors.*`` group (from ``/**`` of the params file); return it."""
-    d = SensorConfig()
-    imu_height = declare(node, 'sensors.imu_height', d.imu_height,
-                         'IMU height above the wheel axis along body z (m)', -10.0, 10.0)
-    gyro_std = declare(node, 'sensors.gyro_noise_std', d.gyro_noise_std,
-                       'gyro white noise std per sample, each axis (rad/s)', 0.0, 100.0)
-    acc_std = declare(node, 'sensors.accel_noise_std', d.accel_noise_std,
-                      'accelerometer white noise std per sample, each axis (m/s^2)',
-                      0.0, 1000.0)
-    gyro_bias = declare(node, 'sensors.gyro_bias', list(d.gyro_bias),
-                        'constant gyro bias per body axis [x, y, z] (rad/s)')
-    acc_bias = declare(node, 'sensors.accel_bias', list(d.accel_bias),
-                       'constant accelerometer bias per body axis [x, y, z] (m/s^2)')
-    rw = declare(node, 'sensors.gyro_bias_random_walk', d.gyro_bias_random_walk,
-                 'gyro bias random walk (rad/s per sqrt(s)); 0 = constant', 0.0, 100.0)
-    ticks = declare(node, 'sensors.encoder_ticks_per_rev', d.encoder_ticks_per_rev,
-                    'encoder counts per wheel revolution (0 = no quantisation)', 0.0, 1e9)
-    latency = declare(node, 'sensors.latency', d.latency,
-                      'measurement delay (s), rounded to whole sample periods', 0.0, 10.0)
-    for name, value in (('sensors.gyro_bias', gyro_bias), ('sensors.accel_bias', acc_bias)):
-        if len(value) != 3 or not all(math.isfinite(v) for v in value):
-            raise ParameterError(f"parameter '{name}' must be 3 finite numbers, got "
-                                 f'{list(value)}')
-    return SensorConfig(imu_height, gyro_std, acc_std, tuple(gyro_bias), tuple(acc_bias),
-                        rw, ticks, latency)
 
 
 class PlantSim(Node):

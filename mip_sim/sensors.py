@@ -35,42 +35,14 @@ from __future__ import annotations
 import collections
 import math
 from dataclasses import dataclass
-from typing import Optional, Sequence
+from typing import Optional
 
 import numpy as np
 
+from mip_control.params import SensorConfig
+
 __all__ = ['SensorConfig', 'Measurement', 'body_rates', 'specific_force',
            'chassis_wheel_angles', 'chassis_wheel_rates', 'quantise', 'Sensors']
-
-
-@dataclass
-class SensorConfig:
-    """Sensor settings (the ``sensors.*`` parameter group).
-
-    Attributes
-    ----------
-    imu_height : float
-        IMU height above the wheel axis along body z (m).
-    gyro_noise_std, accel_noise_std : float
-        White noise standard deviation per sample (rad/s, m/s^2), every axis.
-    gyro_bias, accel_bias : sequence of 3 floats
-        Constant bias per body axis (rad/s, m/s^2).
-    gyro_bias_random_walk : float
-        Bias random walk (rad/s per sqrt(s)); 0 keeps the bias constant.
-    encoder_ticks_per_rev : float
-        Encoder resolution at the wheel (counts per wheel revolution); 0 = no quantisation.
-    latency : float
-        Measurement delay (s), rounded to whole sample periods.
-    """
-
-    imu_height: float = 0.1
-    gyro_noise_std: float = 0.002
-    accel_noise_std: float = 0.03
-    gyro_bias: Sequence[float] = (0.0, 0.0, 0.0)
-    accel_bias: Sequence[float] = (0.0, 0.0, 0.0)
-    gyro_bias_random_walk: float = 0.0
-    encoder_ticks_per_rev: float = 4096.0
-    latency: float = 0.0
 
 
 @dataclass
