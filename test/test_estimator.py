@@ -6,6 +6,8 @@ import math
 import numpy as np
 import pytest
 
+from mip_sim.sensors import specific_force
+
 from mip_control.estimator import (EstimatorConfig, StateEstimator, accel_pitch,
                                    imu_kinematics)
 
@@ -59,9 +61,12 @@ def sensors(traj, rate=RATE, seed=1, gyro_std=0.002, accel_std=0.05, bias=BIAS):
     gyro = np.stack([-np.sin(phi) * s['delta_dot'], s['phi_dot'],
                      np.cos(phi) * s['delta_dot']], axis=1)
     gyro += np.asarray(bias) + gyro_std * rng.standard_normal((n, 3))
-    fx, fy, fz = imu_kinematics(phi, s['phi_dot'], s['phi_ddot'], s['a'], s['v'],
-                                s['delta_dot'], s['delta_ddot'], H_IMU, G)
-    accel = np.stack([fx, fy, fz], axis=1) + accel_std * rng.standard_normal((n, 3))
+    # the plant's accelerometer model (checked against finite differences of a 3-D
+    # trajectory in test_sim_maths.py), not the estimator's own compensation formula
+    state = np.stack([s['x'], s['v'], phi, s['phi_dot'], s['delta'], s['delta_dot']], axis=1)
+    deriv = np.stack([s['v'], s['a'], s['phi_dot'], s['phi_ddot'], s['delta_dot'],
+                      s['delta_ddot']], axis=1)
+    accel = specific_force(state, deriv, H_IMU, G) + accel_std * rng.standard_normal((n, 3))
     # document 003 eq. (1): chassis-relative = ground-referenced wheel angle - pitch
     ground_L = (s['x'] - 0.5 * TRACK * s['delta']) / R_WHEEL
     ground_R = (s['x'] + 0.5 * TRACK * s['delta']) / R_WHEEL
@@ -187,3 +192,14 @@ def test_bad_input_leaves_filter_untouched():
     assert est.count == 1 and est.last is e0
     with pytest.raises(ValueError, match='wheel_radius'):
         EstimatorConfig(wheel_radius=0.0, track=TRACK, imu_height=H_IMU)
+
+
+def test_compensation_formula_matches_the_plants_accelerometer():
+    """The estimator's base-acceleration compensation is the plant's IMU model."""
+    rng = np.random.default_rng(7)
+    state = rng.normal(size=(200, 6))
+    deriv = rng.normal(size=(200, 6))
+    fx, fy, fz = imu_kinematics(state[:, 2], state[:, 3], deriv[:, 3], deriv[:, 1],
+                                state[:, 1], state[:, 5], deriv[:, 5], H_IMU, G)
+    np.testing.assert_allclose(np.stack([fx, fy, fz], axis=1),
+                               specific_force(state, deriv, H_IMU, G), rtol=1e-12, atol=1e-12)
