@@ -14,6 +14,7 @@ import numpy as np
 import rclpy
 from geometry_msgs.msg import Twist, WrenchStamped
 from nav_msgs.msg import Odometry
+from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
@@ -180,7 +181,16 @@ def spin_run(executor, director: Director, duration: float, *, procs=(),
     next_print = wall0 + 1.0
     first = None
     while director.sim_time < duration:
-        executor.spin_once(timeout_sec=0.05)
+        try:
+            executor.spin_once(timeout_sec=0.05)
+        except ExternalShutdownException:
+            raise
+        except Exception:
+            # a callback caught by a signal's shutdown fails inside rclpy (seen: publish on
+            # an invalid context); that is the interruption, not an error
+            if director.context.ok():
+                raise
+            raise ExternalShutdownException() from None
         now = time.monotonic()
         if first is None and director.log['truth']:
             first = (now, director.sim_time)
@@ -226,6 +236,7 @@ def run_main(args) -> int:
     rclpy.init()
     procs = []
     nodes = []
+    recorder = None
     try:
         executor = make_executor(args.executor)
         if args.processes:
@@ -234,7 +245,6 @@ def run_main(args) -> int:
             nodes = build_nodes(config, lockstep=args.lockstep, rtf=rtf, seed=args.seed,
                                 overrides=_parse_overrides(args.set))
         director = Director(scenario)
-        recorder = None
         if not args.no_record:
             from .bag import unique_bag_path
             from .recorder import BagRecorder
@@ -266,8 +276,9 @@ def run_main(args) -> int:
                   f'again from the bag: mip analyze {bag_path} --plot {png}')
         args.result = {'metrics': m, 'truth': truth, 'estimate': est, 'command': cmd,
                        'wheel': wheel}
-    except KeyboardInterrupt:
-        print('mip run: interrupted', file=sys.stderr)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        where = f'; the bag {bag_path} is closed with what arrived' if recorder else ''
+        print(f'mip run: interrupted{where}', file=sys.stderr)
         return 130
     finally:
         _stop_processes(procs)

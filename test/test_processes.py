@@ -106,3 +106,25 @@ def test_bad_gain_stops_controller_with_one_message(tmp_path, repo_root, domain_
     assert res.returncode == 2, res.stderr
     errors = [ln for ln in res.stderr.splitlines() if ln.startswith('error:')]
     assert len(errors) == 1 and expect in errors[0] and 'Traceback' not in res.stderr
+
+
+def test_mip_run_interrupted_keeps_its_bag(tmp_path, domain_id):
+    """Ctrl-C during ``mip run``: exit 130, one line, and a readable bag."""
+    from mip_control.bag import read_topics
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id))
+    proc = subprocess.Popen([_exe('mip'), 'run', '--rtf', '1.0', '--out', str(tmp_path)],
+                            env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        for line in proc.stdout:                 # the first progress line with a sim time
+            if line.strip().startswith('t ='):
+                break
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 130, err
+    assert 'Traceback' not in err and 'interrupted' in err
+    (bag,) = [p for p in tmp_path.iterdir() if p.is_dir()]
+    msgs = read_topics(bag, ['ground_truth/odom', 'wheel_cmd'])
+    assert len(msgs['ground_truth/odom']) > 50 and len(msgs['wheel_cmd']) > 50
