@@ -12,13 +12,12 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_srvs.srv import SetBool
 
-from .controller import BalanceLaw, CommandFilter, SafetyMonitor, SafetyState, mix
+from .controller import BalanceLaw, SafetyMonitor, SafetyState, mix
 from .design import DesignError, design_balance
 from .params import ParameterError
-from .ros_common import (COMMAND_QOS, WHEEL_JOINTS, ThrottledWarning, declare, declare_model,
-                         StampGate, diagnostic_array, odom_state, run_node,
-                         stamp_to_ns,
-                         subscribe_cmd_vel)
+from .ros_common import (COMMAND_QOS, WHEEL_JOINTS, CmdVelInput, StampGate, ThrottledWarning,
+                         declare, declare_model, diagnostic_array, odom_state, run_node,
+                         stamp_to_ns)
 
 _GAIN_PARAMS = ('balance.Q', 'balance.R', 'balance.gain_mode', 'balance.K')
 _SAFETY = ('tip_over_angle', 'arm_max_angle', 'auto_arm', 'arm_hold_angle', 'arm_hold_time',
@@ -42,13 +41,6 @@ class BalanceController(Node):
         declare(self, 'balance.K', [0.0, 0.0, 0.0, 0.0],
                 "manual gains, u_theta = -K [x_err, v_err, phi_err, phi_dot], gain_mode 'manual'")
         declare(self, 'max_position_error', 0.1, 'clamp of the position error (m)', 0.0, None)
-        max_speed = declare(self, 'max_speed', 1.0, 'cmd_vel.linear.x limit (m/s)', 0.0, None)
-        max_accel = declare(self, 'max_accel', 1.0, 'reference acceleration limit (m/s^2)',
-                            0.0, None)
-        timeout = declare(self, 'cmd_vel_timeout', 0.5, 'cmd_vel older than this (s) ramps '
-                          'to zero; 0 disables', 0.0, None)
-        stamped = declare(self, 'cmd_vel_stamped', False, 'cmd_vel is TwistStamped',
-                          read_only=True)
         self.stale_timeout = declare(self, 'stale_timeout', 0.1, 'odom older than this (s) '
                                      'is stale: disarm', 0.0, None, read_only=True)
         defaults = SafetyMonitor()
@@ -61,22 +53,23 @@ class BalanceController(Node):
         except DesignError as exc:               # a bad gain in the params file
             raise ParameterError(str(exc)) from None
         self.law = BalanceLaw(design, self.get_parameter('max_position_error').value)
-        self.speed = CommandFilter(max_speed, max_accel, timeout)
 
         self.pub = self.create_publisher(JointState, 'wheel_cmd', COMMAND_QOS)
         self.diag_pub = self.create_publisher(DiagnosticArray, 'diagnostics', 10)
         self.create_subscription(Odometry, 'odom', self._on_odom, COMMAND_QOS)
         self.create_subscription(JointState, 'steering_cmd', self._on_steering, COMMAND_QOS)
-        subscribe_cmd_vel(self, stamped, self._on_cmd_vel)
         self.create_service(SetBool, '~/arm', self._on_arm)
+        self.warn = ThrottledWarning(self)
+        self.cmd = CmdVelInput(self, 'linear.x', ('max_speed', 1.0, 'm/s'),
+                               ('max_accel', 1.0, 'm/s^2'), self.warn)
+        self.speed = self.cmd.filter
+        # after every declaration: the callbacks use what they declare
         self.add_on_set_parameters_callback(self._check_params)
         self.add_post_set_parameters_callback(self._apply_params)
-        self.warn = ThrottledWarning(self)
 
         self._pending: Odometry | None = None     # odom waiting for its steering_cmd
         self._steering: dict[int, float] = {}     # stamp ns -> u_delta
         self.gate = StampGate(self.pub, self.dt)
-        self._stamp_time: float | None = None     # last odom stamp (s)
         self._last_odom_time = None
         self._phi: float | None = None
         self._last_cmd = (0.0, 0.0)
@@ -116,6 +109,7 @@ class BalanceController(Node):
         return SetParametersResult(successful=True)
 
     def _apply_params(self, params):
+        self.cmd.apply(params)
         names = {p.name for p in params}
         if names & set(_GAIN_PARAMS):
             self.law.design = self._next_design
@@ -123,12 +117,6 @@ class BalanceController(Node):
         for p in params:
             if p.name in _SAFETY:
                 setattr(self.safety, p.name, p.value)
-            elif p.name == 'max_speed':
-                self.speed.max_value = p.value
-            elif p.name == 'max_accel':
-                self.speed.max_rate = p.value
-            elif p.name == 'cmd_vel_timeout':
-                self.speed.timeout = p.value
             elif p.name == 'max_position_error':
                 self.law.max_position_error = p.value
 
@@ -136,17 +124,9 @@ class BalanceController(Node):
     def _now(self) -> float:
         return self.get_clock().now().nanoseconds * 1e-9
 
-    def _control_time(self) -> float:
-        """Time base of the control laws: the last odom stamp (node clock before any)."""
-        return self._now() if self._stamp_time is None else self._stamp_time
-
-    def _on_cmd_vel(self, twist):
-        if not self.speed.set_target(twist.linear.x, self._control_time()):
-            self.warn(f'cmd_vel.linear.x = {twist.linear.x} is not finite: ignored')
-
     def _on_arm(self, request, response):
         response.success, response.message = self.safety.request_arm(
-            request.data, self._phi, self._control_time())
+            request.data, self._phi, self.cmd.now())
         if response.success and request.data:
             self.law.reset()
         return response
@@ -193,7 +173,7 @@ class BalanceController(Node):
             return
         v, phi, phi_dot, _, _ = odom_state(odom)
         now = stamp * 1e-9
-        self._stamp_time = now
+        self.cmd.time = now
         if not all(np.isfinite([v, phi, phi_dot])):
             self.warn('odom not finite: answered with zero effort')
             self._publish_command(odom, (0.0, 0.0))
@@ -202,7 +182,7 @@ class BalanceController(Node):
         self._last_odom_time = self._now()
         before = self.safety.state
         state = self.safety.update(phi, now, stale=False)
-        v_ref = self.speed.step(now, dt)
+        v_ref = self.cmd.step(now, dt)
         if state is SafetyState.ARMED:
             if before is not SafetyState.ARMED:
                 self.law.reset()

@@ -28,7 +28,7 @@ __all__ = [
     'SENSOR_QOS', 'COMMAND_QOS', 'WHEEL_JOINTS', 'declare', 'declare_model', 'model_params',
     'diagnostic_array', 'run_node', 'make_executor', 'stamp_to_ns', 'refuse_runtime_changes',
     'odom_state', 'quaternion_yaw_pitch', 'push_message', 'ArmRequest', 'StampGate',
-    'subscribe_cmd_vel', 'ThrottledWarning', 'declare_sensor_config',
+    'subscribe_cmd_vel', 'ThrottledWarning', 'declare_sensor_config', 'CmdVelInput',
 ]
 
 SENSOR_QOS = qos_profile_sensor_data          # imu, joint_states, ground_truth/odom
@@ -297,6 +297,71 @@ class StampGate:
         """Publish the answer to the accepted stamp and keep it for repeats."""
         self.last_msg = msg
         self.publisher.publish(msg)
+
+
+class CmdVelInput:
+    """One ``cmd_vel`` component of a controller, declared, subscribed and shaped.
+
+    Declares ``<limit_name>``, ``<rate_name>``, ``cmd_vel_timeout`` and ``cmd_vel_stamped``,
+    subscribes ``cmd_vel`` (Twist, or TwistStamped), drops NaN/inf with a throttled warning
+    and keeps a :class:`~mip_control.controller.CommandFilter` (:attr:`filter`). Its time
+    base is the controller's: the last odom stamp given to :meth:`step` (the node clock
+    before any), so the timeout and the ramp run on one clock.
+
+    Parameters
+    ----------
+    node : Node
+    component : str
+        ``'linear.x'`` or ``'angular.z'``.
+    limit, rate : (name, default, unit)
+        The magnitude limit and the slope limit of the reference.
+    warn : callable
+        Throttled warning (:class:`ThrottledWarning`).
+    """
+
+    def __init__(self, node: Node, component: str, limit: tuple, rate: tuple, warn):
+        from .controller import CommandFilter
+        (limit_name, limit_default, unit), (rate_name, rate_default, rate_unit) = limit, rate
+        max_value = declare(node, limit_name, limit_default,
+                            f'cmd_vel.{component} limit ({unit})', 0.0, None)
+        max_rate = declare(node, rate_name, rate_default,
+                           f'reference slope limit ({rate_unit})', 0.0, None)
+        timeout = declare(node, 'cmd_vel_timeout', 0.5, 'cmd_vel older than this (s) ramps '
+                          'to zero; 0 disables', 0.0, None)
+        stamped = declare(node, 'cmd_vel_stamped', False, 'cmd_vel is TwistStamped',
+                          read_only=True)
+        self.node = node
+        self.component = component
+        self.filter = CommandFilter(max_value, max_rate, timeout)
+        self.time: float | None = None
+        self._attributes = {limit_name: 'max_value', rate_name: 'max_rate',
+                            'cmd_vel_timeout': 'timeout'}
+        self._warn = warn
+        group, axis = component.split('.')
+        self._read = lambda twist: getattr(getattr(twist, group), axis)
+        subscribe_cmd_vel(node, stamped, self._on_twist)
+
+    def now(self) -> float:
+        """The controller's time base (s)."""
+        if self.time is None:
+            return self.node.get_clock().now().nanoseconds * 1e-9
+        return self.time
+
+    def _on_twist(self, twist):
+        value = self._read(twist)
+        if not self.filter.set_target(value, self.now()):
+            self._warn(f'cmd_vel.{self.component} = {value} is not finite: ignored')
+
+    def step(self, stamp: float, dt: float) -> float:
+        """Shaped reference for the odom sample stamped ``stamp`` (s)."""
+        self.time = stamp
+        return self.filter.step(stamp, dt)
+
+    def apply(self, params):
+        """Post-set: take this input's parameter changes."""
+        for p in params:
+            if p.name in self._attributes:
+                setattr(self.filter, self._attributes[p.name], p.value)
 
 
 class ThrottledWarning:

@@ -10,13 +10,12 @@ from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
-from .controller import CommandFilter, SteeringLaw
+from .controller import SteeringLaw
 from .design import DesignError, design_steering
 from .params import ParameterError
-from .ros_common import (COMMAND_QOS, WHEEL_JOINTS, ThrottledWarning, declare, declare_model,
-                         StampGate, diagnostic_array, odom_state, run_node,
-                         stamp_to_ns,
-                         subscribe_cmd_vel)
+from .ros_common import (COMMAND_QOS, WHEEL_JOINTS, CmdVelInput, StampGate, ThrottledWarning,
+                         declare, declare_model, diagnostic_array, odom_state, run_node,
+                         stamp_to_ns)
 
 _GAIN_PARAMS = ('steering.Q', 'steering.R')
 
@@ -35,29 +34,22 @@ class SteeringController(Node):
         declare(self, 'steering.R', 0.1, 'LQR weight on u_delta = u_R - u_L', 0.0, None)
         limit = declare(self, 'integral_limit', 0.5, 'clamp of the yaw error integral (rad)',
                         0.0, None)
-        max_rate = declare(self, 'max_yaw_rate', 1.5, 'cmd_vel.angular.z limit (rad/s)',
-                           0.0, None)
-        max_acc = declare(self, 'max_yaw_accel', 3.0, 'yaw-rate reference slope (rad/s^2)',
-                          0.0, None)
-        timeout = declare(self, 'cmd_vel_timeout', 0.5, 'cmd_vel older than this (s) ramps '
-                          'to zero; 0 disables', 0.0, None)
-        stamped = declare(self, 'cmd_vel_stamped', False, 'cmd_vel is TwistStamped',
-                          read_only=True)
         try:
             design = self._design({})
         except DesignError as exc:               # a bad gain in the params file
             raise ParameterError(str(exc)) from None
         self.law = SteeringLaw(design, limit)
-        self.rate_ref = CommandFilter(max_rate, max_acc, timeout)
         self.pub = self.create_publisher(JointState, 'steering_cmd', COMMAND_QOS)
         self.diag_pub = self.create_publisher(DiagnosticArray, 'diagnostics', 10)
         self.create_subscription(Odometry, 'odom', self._on_odom, COMMAND_QOS)
-        subscribe_cmd_vel(self, stamped, self._on_cmd_vel)
+        self.warn = ThrottledWarning(self)
+        self.cmd = CmdVelInput(self, 'angular.z', ('max_yaw_rate', 1.5, 'rad/s'),
+                               ('max_yaw_accel', 3.0, 'rad/s^2'), self.warn)
+        self.rate_ref = self.cmd.filter
+        # after every declaration: the callbacks use what they declare
         self.add_on_set_parameters_callback(self._check_params)
         self.add_post_set_parameters_callback(self._apply_params)
-        self.warn = ThrottledWarning(self)
         self.gate = StampGate(self.pub, self.dt)
-        self._stamp_time: float | None = None
         self._last = (0.0, 0.0, 0.0)    # yaw rate, reference, command
         self.create_timer(1.0, self._publish_diagnostics)
 
@@ -75,24 +67,12 @@ class SteeringController(Node):
         return SetParametersResult(successful=True)
 
     def _apply_params(self, params):
+        self.cmd.apply(params)
         for p in params:
             if p.name in _GAIN_PARAMS:
                 self.law.design = self._next_design
             elif p.name == 'integral_limit':
                 self.law.integral_limit = p.value
-            elif p.name == 'max_yaw_rate':
-                self.rate_ref.max_value = p.value
-            elif p.name == 'max_yaw_accel':
-                self.rate_ref.max_rate = p.value
-            elif p.name == 'cmd_vel_timeout':
-                self.rate_ref.timeout = p.value
-
-    def _on_cmd_vel(self, twist):
-        # the time base of the ramp: the last odom stamp (node clock before any)
-        now = (self.get_clock().now().nanoseconds * 1e-9 if self._stamp_time is None
-               else self._stamp_time)
-        if not self.rate_ref.set_target(twist.angular.z, now):
-            self.warn(f'cmd_vel.angular.z = {twist.angular.z} is not finite: ignored')
 
     def _on_odom(self, msg: Odometry):
         stamp = stamp_to_ns(msg.header.stamp)
@@ -100,9 +80,9 @@ class SteeringController(Node):
         if dt is None:
             return
         _, phi, _, _, yaw_rate = odom_state(msg)
-        self._stamp_time = stamp * 1e-9
+        self.cmd.time = stamp * 1e-9
         if np.isfinite(yaw_rate):
-            r_ref = self.rate_ref.step(stamp * 1e-9, dt)
+            r_ref = self.cmd.step(stamp * 1e-9, dt)
             u = self.law.command(yaw_rate, r_ref, dt)
         else:
             self.warn('odom yaw rate not finite: answered with zero effort')

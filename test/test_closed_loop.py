@@ -178,6 +178,12 @@ def test_gain_change_through_parameter_service(loop):
     assert not res[0].successful
     assert 'does not stabilise' in res[0].reason
     np.testing.assert_array_equal(lp.balance.law.design.K, before)
+    # command shaping follows run-time changes too
+    (res,) = set_params([Parameter('max_speed', value=0.7), Parameter('cmd_vel_timeout',
+                                                                       value=0.0)],
+                        atomic=True)
+    assert res.successful
+    assert (lp.balance.speed.max_value, lp.balance.speed.timeout) == (0.7, 0.0)
     lp.director.scenario = Scenario([{'duration': 30.0}])
     truth, *_ = lp.run(2.5)
     assert np.abs(truth['phi'][truth['t'] > 2.0]).max() < 0.01    # still balancing
