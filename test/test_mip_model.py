@@ -12,6 +12,8 @@ from mip_control.motor import IDENTIFIED_4_2, motor_constants, motor_state_space
 from mip_control.params import read_params_file, validate
 from mip_control.paths import config_path
 
+from oracle import rk4
+
 T = REP103_FROM_DOC
 
 
@@ -28,20 +30,6 @@ def print_params(tables):
     p['pendulum.J_P'] = 0.61
     p['motor.J_m'] = 7.195e-6
     return p
-
-
-def rk4(f, x, dt, steps, u):
-    """Classic fixed-step RK4 of ``x' = f(x, u)``; returns the trajectory (steps + 1, n)."""
-    out = np.empty((steps + 1, x.size))
-    out[0] = x
-    for k in range(steps):
-        k1 = f(x, u)
-        k2 = f(x + 0.5 * dt * k1, u)
-        k3 = f(x + 0.5 * dt * k2, u)
-        k4 = f(x + dt * k3, u)
-        x = x + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
-        out[k + 1] = x
-    return out
 
 
 def sig3(z: complex) -> tuple[float, float]:

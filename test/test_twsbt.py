@@ -13,6 +13,8 @@ from mip_control.paths import config_path
 from mip_control.twsbt_fit import fit_twsbt
 from mip_control.twsbt_model import PRINTED, TwsbtModel, document_decoupling
 
+from oracle import rk4
+
 ASSUMED = ('g', 'rider.m_P', 'rider.height', 'wheel.r', 'wheel.m_w', 'wheel.J_w', 'wheel.D')
 FITTED = ('rider.J_theta_P', 'rider.J_delta_P', 'drive.J_m', 'drive.psi', 'drive.rho')
 
@@ -25,19 +27,6 @@ def params():
 @pytest.fixture(scope='module')
 def model(params):
     return TwsbtModel(params)
-
-
-def rk4(f, x, dt, steps, u):
-    out = np.empty((steps + 1, x.size))
-    out[0] = x
-    for k in range(steps):
-        k1 = f(x, u)
-        k2 = f(x + 0.5 * dt * k1, u)
-        k3 = f(x + 0.5 * dt * k2, u)
-        k4 = f(x + dt * k3, u)
-        x = x + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
-        out[k + 1] = x
-    return out
 
 
 # --------------------------------------------------------------------------- (27), (28)
