@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import math
 import re
+import signal
 import sys
 from typing import Any, Callable, Iterable
 
@@ -16,6 +17,7 @@ from rclpy.exceptions import (InvalidParameterTypeException, ParameterUninitiali
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.signals import SignalHandlerOptions
 from rclpy.qos import QoSProfile, ReliabilityPolicy, HistoryPolicy, qos_profile_sensor_data
 
 from .bag import WHEEL_JOINTS as _WHEEL_JOINTS
@@ -178,36 +180,37 @@ def make_executor(kind: str = 'events', context=None):
 def run_node(factory: Callable[..., Node], args: list[str] | None = None) -> int:
     """The ``main()`` of every node: init, build, spin, clean shutdown.
 
-    A :class:`ParameterError` while building stops the node with one readable line on
-    stderr and exit status 2.
+    SIGINT and SIGTERM only set a flag: the spin loop ends between callbacks, then the
+    node is destroyed and the context shut down, so no callback ever runs into a context
+    that is going away (with rclpy's own handlers a publish in flight failed inside
+    rclpy now and then, exit status 1). A :class:`ParameterError` while building stops
+    the node with one readable line on stderr and exit status 2.
     """
-    rclpy.init(args=args)
+    stop: list[int] = []
+    previous = {sig: signal.signal(sig, lambda signum, frame: stop.append(signum))
+                for sig in (signal.SIGINT, signal.SIGTERM)}
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     node = None
     code = 0
     try:
         node = factory()
         executor = make_executor('events')
         executor.add_node(node)
-        # EventsExecutor.spin() of rclpy 7.1 does not return when a signal shuts the
-        # context down (measured: SIGINT and SIGTERM both ignored); spin_once does.
-        while rclpy.ok():
-            try:
-                executor.spin_once(timeout_sec=0.1)
-            except Exception:
-                # a callback that was running when a signal shut the context down fails
-                # inside rclpy (seen: a pybind11 conversion error on publish); that is
-                # the shutdown, not an error of the node
-                if rclpy.ok():
-                    raise
+        # EventsExecutor.spin() of rclpy 7.1 fires no timers and never returns on a
+        # signal (measured); spin_once in a loop does both
+        while rclpy.ok() and not stop:
+            executor.spin_once(timeout_sec=0.1)
     except ParameterError as exc:
         print(f'error: {exc}', file=sys.stderr)
         code = 2
-    except (KeyboardInterrupt, ExternalShutdownException):
+    except ExternalShutdownException:
         pass
     finally:
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
     return code
 
 

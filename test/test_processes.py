@@ -50,7 +50,9 @@ def processes(domain_id, repo_root):
             os.killpg(p.pid, signal.SIGKILL)
             p.wait()
     for p in procs:          # a node that died or did not stop cleanly fails the test
-        assert p.returncode == 0, (p.args[0], p.returncode, p.stdout.read().decode()[-2000:])
+        if p.returncode != 0:
+            print(p.stdout.read().decode()[-4000:])
+        assert p.returncode == 0, (p.args[0], p.returncode)
 
 
 @pytest.mark.parametrize('config', ['mip.yaml', 'twsbt.yaml'])
