@@ -1,13 +1,13 @@
 from glob import glob
 
-from setuptools import setup
+from setuptools import find_packages, setup
 
 package_name = 'mip_balance'
 
 setup(
     name=package_name,
     version='0.1.0',
-    packages=['mip_control', 'mip_sim'],
+    packages=find_packages(include=['mip_control', 'mip_control.*', 'mip_sim', 'mip_sim.*']),
     data_files=[
         ('share/ament_index/resource_index/packages',
             ['resource/' + package_name]),
@@ -56,10 +56,10 @@ setup(
     entry_points={
         'console_scripts': [
             'plant_sim = mip_sim.plant_sim:main',
-            'state_estimator = mip_control.state_estimator_node:main',
-            'balance_controller = mip_control.balance_controller_node:main',
-            'steering_controller = mip_control.steering_controller_node:main',
-            'mip = mip_control.cli:main',
+            'state_estimator = mip_control.ros.state_estimator_node:main',
+            'balance_controller = mip_control.ros.balance_controller_node:main',
+            'steering_controller = mip_control.ros.steering_controller_node:main',
+            'mip = mip_control.tools.cli:main',
         ],
     },
 )

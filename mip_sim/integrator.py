@@ -38,7 +38,7 @@ from typing import Optional
 
 import numpy as np
 
-from mip_control.model import PlantModel
+from mip_control.models.base import PlantModel
 
 __all__ = ['STATE8_NAMES', 'com_height', 'MassMatrix', 'Wrench', 'generalized_wrench',
            'derivative8', 'rk4_step', 'ground_clamp', 'Plant']

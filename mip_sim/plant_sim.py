@@ -32,8 +32,8 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import Imu, JointState
 from std_srvs.srv import Trigger
 
-from mip_control.params import ParameterError, model_schema
-from mip_control.ros_common import (COMMAND_QOS, SENSOR_QOS, WHEEL_JOINTS, declare,
+from mip_control.parameters.spec import ParameterError, model_schema
+from mip_control.ros.common import (COMMAND_QOS, SENSOR_QOS, WHEEL_JOINTS, declare,
                                     declare_sensor_config,
                                     declare_model, diagnostic_array, quaternion_yaw_pitch,
                                     run_node, stamp_to_ns)

@@ -11,8 +11,8 @@ from geometry_msgs.msg import Twist
 from nav_msgs.msg import Odometry
 from sensor_msgs.msg import JointState
 
-from mip_control import bag as B
-from mip_control.analyze import add_analyze_arguments, analyze_main, analyze_run, load_run
+from mip_control.tools import bag as B
+from mip_control.tools.analyze import add_analyze_arguments, analyze_main, analyze_run, load_run
 
 RATE = 200
 N = 10 * RATE                                   # 10 s of sim time

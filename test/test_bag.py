@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from mip_control import bag as B
+from mip_control.tools import bag as B
 
 
 def _odom(t_ns, delta, phi, v=0.0, w=0.0, x=0.0, y=0.0):

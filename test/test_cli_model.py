@@ -6,9 +6,9 @@ import json
 import numpy as np
 import pytest
 
-import mip_control.run
-from mip_control.cli import build_parser, main
-from mip_control.paths import config_path
+import mip_control.tools.run
+from mip_control.tools.cli import build_parser, main
+from mip_control.parameters.paths import config_path
 
 PRINT_SET = ['--set', 'pendulum.J_P=0.61', '--set', 'motor.J_m=7.195e-6']
 
@@ -172,14 +172,14 @@ def test_run_calls_run_main_with_resolved_config(monkeypatch):
         seen['args'] = args
         return 7
 
-    monkeypatch.setattr(mip_control.run, 'run_main', fake)
+    monkeypatch.setattr(mip_control.tools.run, 'run_main', fake)
     assert main(['run', '--duration', '1', '--seed', '3']) == 7
     assert seen['args'].config == str(config_path('mip.yaml'))
     assert seen['args'].duration == 1.0 and seen['args'].seed == 3
 
 
 def test_missing_config_is_one_line_error(capsys):
-    from mip_control.cli import main
+    from mip_control.tools.cli import main
     for cmd in (['model'], ['analyze', 'no_such_bag']):
         assert main(cmd + ['--config', 'no_such_config.yaml']) == 2
         err = capsys.readouterr().err.strip().splitlines()

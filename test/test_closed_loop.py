@@ -10,12 +10,12 @@ import numpy as np
 import pytest
 from rclpy.parameter import Parameter
 
-from mip_control.controller import SafetyState
-from mip_control.design import design_balance
-from mip_control.metrics import settling_time
-from mip_control.ros_common import make_executor
-from mip_control.run import Director, build_nodes, spin_run
-from mip_control.scenario import DEFAULT_SCENARIO, Scenario
+from mip_control.control.laws import SafetyState
+from mip_control.control.design import design_balance
+from mip_control.tools.metrics import settling_time
+from mip_control.ros.common import make_executor
+from mip_control.tools.run import Director, build_nodes, spin_run
+from mip_control.tools.scenario import DEFAULT_SCENARIO, Scenario
 
 pytestmark = pytest.mark.slow
 CONFIGS = ['mip.yaml', 'twsbt.yaml']

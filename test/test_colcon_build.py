@@ -18,10 +18,10 @@ PACKAGE = 'mip_balance'
 # executable -> entry point, as in setup.py (and SPEC.md, "Executables")
 EXECUTABLES = {
     'plant_sim': 'mip_sim.plant_sim:main',
-    'state_estimator': 'mip_control.state_estimator_node:main',
-    'balance_controller': 'mip_control.balance_controller_node:main',
-    'steering_controller': 'mip_control.steering_controller_node:main',
-    'mip': 'mip_control.cli:main',
+    'state_estimator': 'mip_control.ros.state_estimator_node:main',
+    'balance_controller': 'mip_control.ros.balance_controller_node:main',
+    'steering_controller': 'mip_control.ros.steering_controller_node:main',
+    'mip': 'mip_control.tools.cli:main',
 }
 
 # What colcon and setuptools could leave in a source tree.
@@ -158,7 +158,7 @@ def test_config_path_resolves_installed_copy(colcon_build):
     env['PYTHONPATH'] = str(_site_packages(prefix))
     env['AMENT_PREFIX_PATH'] = str(prefix)
     code = (
-        'import json, mip_control.paths as p; '
+        'import json, mip_control.parameters.paths as p; '
         "print(json.dumps({'module': p.__file__, "
         "'config': str(p.config_path('mip.yaml'))}))"
     )

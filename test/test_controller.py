@@ -5,12 +5,12 @@ import numpy as np
 import pytest
 import scipy.linalg
 
-from mip_control.controller import (BalanceLaw, CommandFilter, SafetyMonitor, SafetyState,
+from mip_control.control.laws import (BalanceLaw, CommandFilter, SafetyMonitor, SafetyState,
                                     SteeringLaw, mix)
-from mip_control.design import (DesignError, design_balance, design_steering,
+from mip_control.control.design import (DesignError, design_balance, design_steering,
                                 steady_state_speed, zoh)
-from mip_control.model import make_model
-from mip_control.params import read_params_file
+from mip_control.models.base import make_model
+from mip_control.parameters.spec import read_params_file
 
 DT = 0.005
 
@@ -47,7 +47,7 @@ def test_balance_gain_is_the_riccati_solution(model):
 
 def test_scalar_lqr_closed_form():
     """Scalar discrete LQR: P solves b^2 P^2 + (r (1 - a^2) - q b^2) P - q r = 0."""
-    from mip_control.design import _dlqr
+    from mip_control.control.design import _dlqr
     a, b, q, r = 1.02, 0.3, 2.0, 0.5
     c = r * (1 - a * a) - q * b * b
     P = (-c + math.sqrt(c * c + 4 * b * b * q * r)) / (2 * b * b)

@@ -8,7 +8,7 @@ import pytest
 
 from mip_sim.sensors import specific_force
 
-from mip_control.estimator import (EstimatorConfig, StateEstimator, accel_pitch,
+from mip_control.control.estimator import (EstimatorConfig, StateEstimator, accel_pitch,
                                    imu_kinematics)
 
 G = 9.81

@@ -16,11 +16,11 @@ import numpy as np
 import pytest
 from scipy.linalg import expm
 
-from mip_control import bag as B
-from mip_control import identify as I
-from mip_control.motor import IDENTIFIED_4_2, motor_constants, motor_state_space
-from mip_control.params import read_params_file, validate
-from mip_control.paths import config_path
+from mip_control.tools import bag as B
+from mip_control.tools import identify as I
+from mip_control.models.motor import IDENTIFIED_4_2, motor_constants, motor_state_space
+from mip_control.parameters.spec import read_params_file, validate
+from mip_control.parameters.paths import config_path
 
 TICKS = 4096
 STEP = 2 * math.pi / TICKS
@@ -333,7 +333,7 @@ def test_cli_errors(tmp_path, capsys):
 
 
 def test_mip_cli_registration(tmp_path, capsys):
-    from mip_control import cli
+    from mip_control.tools import cli
     if 'identify' not in cli.SUBCOMMANDS:
         pytest.skip('mip identify is not registered in mip_control.cli yet')
     _write_experiment_bag(tmp_path / 'bag')
@@ -356,8 +356,8 @@ def test_prbs_node_lockstep_answers_each_sample(ros_context):
     from rclpy.parameter import Parameter
     from sensor_msgs.msg import JointState
 
-    from mip_control.prbs_node import PrbsNode
-    from mip_control.ros_common import COMMAND_QOS, SENSOR_QOS, make_executor
+    from mip_control.ros.prbs_node import PrbsNode
+    from mip_control.ros.common import COMMAND_QOS, SENSOR_QOS, make_executor
     node = PrbsNode(context=ros_context, parameter_overrides=[
         Parameter('lockstep', value=True), Parameter('seed', value=4),
         Parameter('amplitude', value=2.5), Parameter('sample_time', value=0.04)])
@@ -395,8 +395,8 @@ def test_prbs_node_timer_on_sim_time(ros_context):
     from rosgraph_msgs.msg import Clock
     from sensor_msgs.msg import JointState
 
-    from mip_control.prbs_node import PrbsNode
-    from mip_control.ros_common import COMMAND_QOS, make_executor
+    from mip_control.ros.prbs_node import PrbsNode
+    from mip_control.ros.common import COMMAND_QOS, make_executor
     node = PrbsNode(context=ros_context, parameter_overrides=[
         Parameter('use_sim_time', value=True), Parameter('seed', value=1)])
     probe = Node('probe', context=ros_context)

@@ -6,11 +6,11 @@ import math
 import numpy as np
 import pytest
 
-from mip_control.mip_model import PRINTED, REP103_FROM_DOC, MipModel, document_linearization
-from mip_control.model import make_model, numerical_jacobian
-from mip_control.motor import IDENTIFIED_4_2, motor_constants, motor_state_space
-from mip_control.params import read_params_file, validate
-from mip_control.paths import config_path
+from mip_control.models.mip import PRINTED, REP103_FROM_DOC, MipModel, document_linearization
+from mip_control.models.base import make_model, numerical_jacobian
+from mip_control.models.motor import IDENTIFIED_4_2, motor_constants, motor_state_space
+from mip_control.parameters.spec import read_params_file, validate
+from mip_control.parameters.paths import config_path
 
 from oracle import rk4
 

@@ -9,10 +9,10 @@ from pathlib import Path
 import pytest
 import yaml
 
-from mip_control.model import make_model
-from mip_control.params import (MODEL_NAMES, SCHEMAS, ParameterError, apply_overrides,
+from mip_control.models.base import make_model
+from mip_control.parameters.spec import (MODEL_NAMES, SCHEMAS, ParameterError, apply_overrides,
                                 read_params_file, validate)
-from mip_control.paths import config_path
+from mip_control.parameters.paths import config_path
 
 _DELETE = object()
 

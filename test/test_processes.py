@@ -13,9 +13,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from mip_control.ros_common import make_executor
-from mip_control.run import NODE_NAMES, Director, spin_run
-from mip_control.scenario import DEFAULT_SCENARIO, Scenario
+from mip_control.ros.common import make_executor
+from mip_control.tools.run import NODE_NAMES, Director, spin_run
+from mip_control.tools.scenario import DEFAULT_SCENARIO, Scenario
 
 pytestmark = pytest.mark.slow
 
@@ -112,7 +112,7 @@ def test_bad_gain_stops_controller_with_one_message(tmp_path, repo_root, domain_
 
 def test_mip_run_interrupted_keeps_its_bag(tmp_path, domain_id):
     """Ctrl-C during ``mip run``: exit 130, one line, and a readable bag."""
-    from mip_control.bag import read_topics
+    from mip_control.tools.bag import read_topics
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id))
     proc = subprocess.Popen([_exe('mip'), 'run', '--rtf', '1.0', '--out', str(tmp_path)],
                             env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)

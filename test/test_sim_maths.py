@@ -8,8 +8,8 @@ import pytest
 import scipy.linalg
 from scipy.integrate import solve_ivp
 
-from mip_control.model import PlantModel, make_model
-from mip_control.params import read_params_file
+from mip_control.models.base import PlantModel, make_model
+from mip_control.parameters.spec import read_params_file
 from mip_sim.integrator import (MassMatrix, Plant, Wrench, com_height, derivative8,
                                 rk4_step)
 from mip_sim.sensors import (SensorConfig, Sensors, body_rates, chassis_wheel_angles,
@@ -192,7 +192,7 @@ def test_command_timeout_and_clamp(mip):
     e1 = mip.energy(plant.state[:6]) - mip.energy(mip.operating_point('hanging'))
     assert e1 < 0.4 * e0, (e0, e1)             # 38 J -> 10 J in 1 s
     # the same with the back-emf term removed conserves the energy: the loss is braking
-    from mip_control.mip_model import MipModel
+    from mip_control.models.mip import MipModel
     free = Plant(MipModel(mip.params, back_emf=False), ground_pitch_limit=math.pi,
                  initial_state=[0, 1.0, math.pi, 0, 0, 0, 0, 0])
     for _ in range(200):

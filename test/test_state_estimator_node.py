@@ -16,10 +16,10 @@ from rclpy.parameter import Parameter  # noqa: E402
 from rosgraph_msgs.msg import Clock  # noqa: E402
 from sensor_msgs.msg import Imu, JointState  # noqa: E402
 
-from mip_control.params import ParameterError  # noqa: E402
-from mip_control.ros_common import (COMMAND_QOS, SENSOR_QOS, WHEEL_JOINTS,  # noqa: E402
+from mip_control.parameters.spec import ParameterError  # noqa: E402
+from mip_control.ros.common import (COMMAND_QOS, SENSOR_QOS, WHEEL_JOINTS,  # noqa: E402
                                     odom_state, stamp_to_ns)
-from mip_control.state_estimator_node import StateEstimator  # noqa: E402
+from mip_control.ros.state_estimator_node import StateEstimator  # noqa: E402
 
 G = 9.81
 CONFIG = Path(__file__).resolve().parents[1] / 'config'

@@ -7,11 +7,11 @@ import control as ct
 import numpy as np
 import pytest
 
-from mip_control.model import make_model, numerical_jacobian
-from mip_control.params import read_params_file, validate
-from mip_control.paths import config_path
-from mip_control.twsbt_fit import fit_twsbt
-from mip_control.twsbt_model import PRINTED, TwsbtModel, document_decoupling
+from mip_control.models.base import make_model, numerical_jacobian
+from mip_control.parameters.spec import read_params_file, validate
+from mip_control.parameters.paths import config_path
+from mip_control.models.twsbt_fit import fit_twsbt
+from mip_control.models.twsbt import PRINTED, TwsbtModel, document_decoupling
 
 from oracle import rk4
 

@@ -22,8 +22,8 @@ import sys
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
-from .identify import LfsrBits
-from .ros_common import COMMAND_QOS, SENSOR_QOS, WHEEL_JOINTS, declare, run_node, stamp_to_ns
+from mip_control.tools.identify import LfsrBits
+from mip_control.ros.common import COMMAND_QOS, SENSOR_QOS, WHEEL_JOINTS, declare, run_node, stamp_to_ns
 
 __all__ = ['PrbsNode', 'main']
 

@@ -31,7 +31,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from .model import PlantModel
+from mip_control.models.base import PlantModel
 
 __all__ = ['TwsbtModel', 'document_matrices_mck', 'document_linearization',
            'document_decoupling', 'PRINTED']

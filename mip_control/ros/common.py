@@ -20,11 +20,11 @@ from rclpy.parameter import Parameter
 from rclpy.signals import SignalHandlerOptions
 from rclpy.qos import QoSProfile, ReliabilityPolicy, HistoryPolicy, qos_profile_sensor_data
 
-from .bag import WHEEL_JOINTS as _WHEEL_JOINTS
-from .bag import odom_state, quaternion_yaw_pitch
-from .bag import stamp_ns as stamp_to_ns
-from .model import PlantModel, make_model
-from .params import ParameterError, ParamSpec, SensorConfig, model_schema
+from mip_control.tools.bag import WHEEL_JOINTS as _WHEEL_JOINTS
+from mip_control.tools.bag import odom_state, quaternion_yaw_pitch
+from mip_control.tools.bag import stamp_ns as stamp_to_ns
+from mip_control.models.base import PlantModel, make_model
+from mip_control.parameters.spec import ParameterError, ParamSpec, SensorConfig, model_schema
 
 __all__ = [
     'SENSOR_QOS', 'COMMAND_QOS', 'WHEEL_JOINTS', 'declare', 'declare_model', 'model_params',
@@ -323,7 +323,7 @@ class CmdVelInput:
     """
 
     def __init__(self, node: Node, component: str, limit: tuple, rate: tuple, warn):
-        from .controller import CommandFilter
+        from mip_control.control.laws import CommandFilter
         (limit_name, limit_default, unit), (rate_name, rate_default, rate_unit) = limit, rate
         max_value = declare(node, limit_name, limit_default,
                             f'cmd_vel.{component} limit ({unit})', 0.0, None)

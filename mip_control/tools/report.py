@@ -18,9 +18,9 @@ from typing import Any, Mapping, Sequence
 import control as ct
 import numpy as np
 
-from .design import DesignError, design_balance, design_steering
-from .model import STATE_NAMES, make_model
-from .params import ParameterError
+from mip_control.control.design import DesignError, design_balance, design_steering
+from mip_control.models.base import STATE_NAMES, make_model
+from mip_control.parameters.spec import ParameterError
 
 __all__ = [
     'model_report', 'format_report', 'controller_weights', 'DEFAULT_WEIGHTS',
@@ -215,7 +215,7 @@ def _gains(model, params, source) -> dict:
 # --------------------------------------------------------------------------- document 000
 
 def _mip_document(model) -> dict:
-    from .mip_model import PRINTED, REP103_FROM_DOC, document_linearization
+    from mip_control.models.mip import PRINTED, REP103_FROM_DOC, document_linearization
     p = model.params
     doc = {
         'coordinates': "document 000: [x, x', phi_P, phi_P', delta_doc, delta_doc'], inputs "
@@ -295,7 +295,7 @@ def _pitch_hold(A, B, limit) -> float:
 
 
 def _mip_motor(model) -> dict:
-    from .motor import IDENTIFIED_4_2, motor_state_space
+    from mip_control.models.motor import IDENTIFIED_4_2, motor_state_space
     c = model.motor
     Am, Bm = motor_state_space(c)
     a, b = float(Am[1, 1]), float(Bm[1, 0])
@@ -357,7 +357,7 @@ def _mip_findings(model) -> list[dict]:
 # --------------------------------------------------------------------------- document 003
 
 def _twsbt_document(model, balance, steering) -> dict:
-    from .twsbt_model import PRINTED, document_decoupling
+    from mip_control.models.twsbt import PRINTED, document_decoupling
     p = model.params
     states = ['X_b', 'theta_P', "X_b'", "theta_P'", 'delta_doc', "delta_doc'"]
     doc = {'coordinates': 'document 003, eq. (25): [X_b, theta_P, X_b\', theta_P\', '
@@ -393,7 +393,7 @@ def _twsbt_document(model, balance, steering) -> dict:
 
 
 def _twsbt_fit(params) -> dict:
-    from .twsbt_fit import fit_twsbt
+    from mip_control.models.twsbt_fit import fit_twsbt
     assumed = {k: params[k] for k in TWSBT_ASSUMED_KEYS}
     out = {'method': 'closed form, mip_control.twsbt_fit.fit_twsbt: the balance '
                      'characteristic polynomial (27) gives J_theta_P, J_m/rho^2 and psi/rho^2; '

@@ -12,10 +12,10 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_srvs.srv import SetBool
 
-from .controller import BalanceLaw, SafetyMonitor, SafetyState, mix
-from .design import DesignError, design_balance
-from .params import ParameterError
-from .ros_common import (COMMAND_QOS, WHEEL_JOINTS, CmdVelInput, StampGate, ThrottledWarning,
+from mip_control.control.laws import BalanceLaw, SafetyMonitor, SafetyState, mix
+from mip_control.control.design import DesignError, design_balance
+from mip_control.parameters.spec import ParameterError
+from mip_control.ros.common import (COMMAND_QOS, WHEEL_JOINTS, CmdVelInput, StampGate, ThrottledWarning,
                          declare, declare_model, diagnostic_array, odom_state, run_node,
                          stamp_to_ns)
 

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import control as ct
 import numpy as np
 
-from .model import PlantModel, Subsystem
+from mip_control.models.base import PlantModel, Subsystem
 
 __all__ = ['DesignError', 'BalanceDesign', 'SteeringDesign', 'design_balance',
            'design_steering', 'zoh']

@@ -34,8 +34,8 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from .model import PlantModel
-from .motor import motor_constants, motor_state_space
+from mip_control.models.base import PlantModel
+from mip_control.models.motor import motor_constants, motor_state_space
 
 __all__ = ['MipModel', 'document_linearization', 'REP103_FROM_DOC', 'PRINTED']
 

@@ -17,9 +17,9 @@ from nav_msgs.msg import Odometry
 from rclpy.node import Node
 from sensor_msgs.msg import Imu, JointState
 
-from .estimator import EstimatorConfig, StateEstimator as Filter
-from .params import ParameterError
-from .ros_common import (COMMAND_QOS, SENSOR_QOS, WHEEL_JOINTS, ThrottledWarning, declare,
+from mip_control.control.estimator import EstimatorConfig, StateEstimator as Filter
+from mip_control.parameters.spec import ParameterError
+from mip_control.ros.common import (COMMAND_QOS, SENSOR_QOS, WHEEL_JOINTS, ThrottledWarning, declare,
                          declare_model, declare_sensor_config, diagnostic_array,
                          quaternion_yaw_pitch,
                          refuse_runtime_changes, run_node, stamp_to_ns)

@@ -598,7 +598,7 @@ def load_experiment(bag_path: str | Path, *, namespace: str = '', input: str = '
         ``joint_states`` stamps (s, duplicates dropped) and, at each, the input held from
         that stamp to the next one and the wheel angles (rad).
     """
-    from . import bag as B
+    from mip_control.tools import bag as B
     data = B.read_topics(bag_path, ('wheel_cmd', 'joint_states'), namespace)
     if not data['joint_states']:
         raise ValueError(f'{bag_path}: no joint_states messages')
@@ -641,10 +641,10 @@ def load_experiment(bag_path: str | Path, *, namespace: str = '', input: str = '
 
 def reference_models(params: dict) -> dict:
     """The (4.14) model from the tables (``J_l = J_W``) and §4.2's identified one."""
-    from .motor import IDENTIFIED_4_2, motor_constants, motor_state_space
+    from mip_control.models.motor import IDENTIFIED_4_2, motor_constants, motor_state_space
     out = {}
     if params.get('model') == 'mip':
-        from .params import validate
+        from mip_control.parameters.spec import validate
         p = validate(params, 'parameters')
         A, Bm = motor_state_space(motor_constants(p))
         out['tables_4_14'] = {'a': float(A[1, 1]), 'b': float(Bm[1, 0]),
@@ -841,10 +841,10 @@ def run_experiment(config: str | Path, *, duration: float = 60.0, out: str | Pat
 
     from mip_sim.plant_sim import PlantSim
 
-    from .bag import unique_bag_path
-    from .prbs_node import PrbsNode
-    from .recorder import BagRecorder
-    from .ros_common import make_executor
+    from mip_control.tools.bag import unique_bag_path
+    from mip_control.ros.prbs_node import PrbsNode
+    from mip_control.tools.record import BagRecorder
+    from mip_control.ros.common import make_executor
 
     own = context is None
     if own:
@@ -953,8 +953,8 @@ def add_identify_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _load_params(args) -> tuple[dict, Path]:
-    from .params import apply_overrides, read_params_file
-    from .paths import config_path
+    from mip_control.parameters.spec import apply_overrides, read_params_file
+    from mip_control.parameters.paths import config_path
     path = config_path(getattr(args, 'config', None) or 'mip.yaml')
     return apply_overrides(read_params_file(path), list(getattr(args, 'set', None) or [])), path
 
@@ -962,7 +962,7 @@ def _load_params(args) -> tuple[dict, Path]:
 def _parameter_overrides(items):
     from rclpy.parameter import Parameter
 
-    from .params import apply_overrides
+    from mip_control.parameters.spec import apply_overrides
     return [Parameter(k, value=float(v) if isinstance(v, int) and not isinstance(v, bool)
                       else v) for k, v in apply_overrides({}, list(items or [])).items()]
 

@@ -26,7 +26,7 @@ import termios
 import time
 from typing import TextIO
 
-from .teleop import (DEFAULT_RATE, DEFAULT_RELEASE_TIMEOUT, DEFAULT_SPEED, DEFAULT_TURN,
+from mip_control.tools.teleop_keys import (DEFAULT_RATE, DEFAULT_RELEASE_TIMEOUT, DEFAULT_SPEED, DEFAULT_TURN,
                      KeyTeleop, help_text, raw_attributes, status_line)
 
 __all__ = ['add_teleop_arguments', 'teleop_main', 'main']
@@ -69,7 +69,7 @@ def _teleop_class():
     from rclpy.duration import Duration
     from rclpy.node import Node
 
-    from .ros_common import COMMAND_QOS, ArmRequest, declare, push_message
+    from mip_control.ros.common import COMMAND_QOS, ArmRequest, declare, push_message
 
     class Teleop(Node):
         """cmd_vel publisher driven by the keyboard (``key_fd``) or a scenario."""
@@ -221,7 +221,7 @@ def teleop_main(args: argparse.Namespace) -> int:
     error = _check(args)
     scenario = None
     if error is None and args.script:
-        from .scenario import load_scenario
+        from mip_control.tools.scenario import load_scenario
         try:
             scenario = load_scenario(args.script)
         except ValueError as exc:
@@ -238,7 +238,7 @@ def teleop_main(args: argparse.Namespace) -> int:
     from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
     from rclpy.parameter import Parameter
 
-    from .params import ParameterError
+    from mip_control.parameters.spec import ParameterError
 
     context = Context()
     rclpy.init(args=[NODE_NAME, '--ros-args', *(args.ros_args or [])], context=context)

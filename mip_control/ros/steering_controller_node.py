@@ -10,10 +10,10 @@ from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
-from .controller import SteeringLaw
-from .design import DesignError, design_steering
-from .params import ParameterError
-from .ros_common import (COMMAND_QOS, WHEEL_JOINTS, CmdVelInput, StampGate, ThrottledWarning,
+from mip_control.control.laws import SteeringLaw
+from mip_control.control.design import DesignError, design_steering
+from mip_control.parameters.spec import ParameterError
+from mip_control.ros.common import (COMMAND_QOS, WHEEL_JOINTS, CmdVelInput, StampGate, ThrottledWarning,
                          declare, declare_model, diagnostic_array, odom_state, run_node,
                          stamp_to_ns)
 

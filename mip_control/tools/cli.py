@@ -14,11 +14,11 @@ import sys
 from pathlib import Path
 from typing import Any, Callable, Sequence
 
-from .analyze import add_analyze_arguments
-from .identify import add_identify_arguments
-from .params import SCHEMAS, ParameterError, apply_overrides, read_params_file
-from .paths import config_path
-from .recorder import add_record_arguments
+from mip_control.tools.analyze import add_analyze_arguments
+from mip_control.tools.identify import add_identify_arguments
+from mip_control.parameters.spec import SCHEMAS, ParameterError, apply_overrides, read_params_file
+from mip_control.parameters.paths import config_path
+from mip_control.tools.record import add_record_arguments
 
 __all__ = ['main', 'build_parser', 'load_config', 'SUBCOMMANDS', 'CONTROLLER_SECTIONS']
 
@@ -105,7 +105,7 @@ def _model_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _model(args: argparse.Namespace) -> int:
-    from .report import format_report, model_report
+    from mip_control.tools.report import format_report, model_report
     params, source = load_config(args.config, args.set)
     report = model_report(params, source)
     if args.json:
@@ -139,34 +139,34 @@ def _run_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from .run import run_main
+    from mip_control.tools.run import run_main
     load_config(args.config, args.set)                  # refuses a misspelled --set key
     args.config = str(resolve_config(args.config))     # run_main wants a path
     return run_main(args)
 
 
 def _teleop_arguments(parser: argparse.ArgumentParser) -> None:
-    from .teleop_node import add_teleop_arguments
+    from mip_control.tools.teleop_node import add_teleop_arguments
     add_teleop_arguments(parser)
 
 
 def _teleop(args: argparse.Namespace) -> int:
-    from .teleop_node import teleop_main
+    from mip_control.tools.teleop_node import teleop_main
     return teleop_main(args)
 
 
 def _record(args: argparse.Namespace) -> int:
-    from .recorder import record_main
+    from mip_control.tools.record import record_main
     return record_main(args)
 
 
 def _analyze(args: argparse.Namespace) -> int:
-    from .analyze import analyze_main
+    from mip_control.tools.analyze import analyze_main
     return analyze_main(args)
 
 
 def _identify(args: argparse.Namespace) -> int:
-    from .identify import identify_main
+    from mip_control.tools.identify import identify_main
     return identify_main(args)
 
 

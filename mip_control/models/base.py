@@ -19,7 +19,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from .params import validate
+from mip_control.parameters.spec import validate
 
 __all__ = [
     'STATE_NAMES', 'BALANCE_IDX', 'STEERING_IDX', 'COMMON_DIFF', 'PlantModel',
@@ -223,7 +223,7 @@ def make_model(params: Mapping[str, Any], source: str = 'parameters') -> PlantMo
     """
     checked = validate(params, source)
     if params['model'] == 'mip':
-        from .mip_model import MipModel
+        from mip_control.models.mip import MipModel
         return MipModel(checked)
-    from .twsbt_model import TwsbtModel
+    from mip_control.models.twsbt import TwsbtModel
     return TwsbtModel(checked)

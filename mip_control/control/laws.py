@@ -11,7 +11,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .design import BalanceDesign, SteeringDesign
+from mip_control.control.design import BalanceDesign, SteeringDesign
 
 __all__ = ['CommandFilter', 'SafetyState', 'SafetyMonitor', 'BalanceLaw', 'SteeringLaw',
            'mix', 'Mixed']

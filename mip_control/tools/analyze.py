@@ -25,8 +25,8 @@ from pathlib import Path
 
 import numpy as np
 
-from . import bag as B
-from .metrics import format_summary, percentiles, step_overshoot, summary
+from mip_control.tools import bag as B
+from mip_control.tools.metrics import format_summary, percentiles, step_overshoot, summary
 
 __all__ = ['ANALYZE_TOPICS', 'add_analyze_arguments', 'load_run', 'analyze_run',
            'format_analysis', 'analyze_main']
@@ -160,15 +160,15 @@ def format_analysis(result: dict) -> str:
 
 
 def _params(args):
-    from .params import apply_overrides, read_params_file
-    from .paths import config_path
+    from mip_control.parameters.spec import apply_overrides, read_params_file
+    from mip_control.parameters.paths import config_path
     path = config_path(getattr(args, 'config', None) or 'mip.yaml')
     return apply_overrides(read_params_file(path), getattr(args, 'set', None) or []), path
 
 
 def analyze_main(args: argparse.Namespace) -> int:
     """Handler of ``mip analyze``; returns the exit status (2: unreadable bag or no BAG)."""
-    from .params import ParameterError
+    from mip_control.parameters.spec import ParameterError
     if args.bag is None and not args.validate:
         print('mip analyze: error: give a BAG (or --validate)', file=sys.stderr)
         return 2
@@ -185,13 +185,13 @@ def analyze_main(args: argparse.Namespace) -> int:
             return 2
         result = {'bag': str(args.bag), **analyze_run(run, float(limit), args.settle_band)}
         if args.plot:
-            from .plotting import plot_run
+            from mip_control.tools.plotting import plot_run
             unit = 'N m' if params.get('model') == 'twsbt' else 'V'
             plot_run(args.plot, run['truth'], run['estimate'], run['command'], run['wheel'],
                      float(limit), unit, title=str(args.bag))
             result['plot'] = str(args.plot)
     if args.validate:
-        from .validate import format_validation, validation_report
+        from mip_control.tools.validate import format_validation, validation_report
         if params.get('model') != 'mip':
             params, cfg = _params(argparse.Namespace(config='mip.yaml', set=[]))
         report = validation_report(params)
@@ -199,7 +199,7 @@ def analyze_main(args: argparse.Namespace) -> int:
         if args.plot:
             p = Path(args.plot)
             plot = p if args.bag is None else p.with_name(f'{p.stem}_validation{p.suffix}')
-            from .plotting import plot_validation
+            from mip_control.tools.plotting import plot_validation
             plot_validation(plot, report)
         result['validation'] = _clean({
             'config': str(cfg), 'plot': None if plot is None else str(plot),

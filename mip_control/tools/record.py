@@ -32,8 +32,8 @@ from typing import Sequence
 
 import numpy as np
 
-from .metrics import percentiles
-from .bag import STORAGES, TOPIC_TYPES, BagWriter, header_stamp_ns, unique_bag_path
+from mip_control.tools.metrics import percentiles
+from mip_control.tools.bag import STORAGES, TOPIC_TYPES, BagWriter, header_stamp_ns, unique_bag_path
 
 __all__ = ['BagRecorder', 'DEFAULT_TOPICS', 'add_record_arguments', 'record_main', 'main',
            'qos_to_dict']
@@ -249,8 +249,8 @@ def record_main(args: argparse.Namespace) -> int:
     from rclpy.parameter import Parameter
     from rclpy.signals import SignalHandlerOptions
 
-    from .paths import config_path
-    from .ros_common import make_executor
+    from mip_control.parameters.paths import config_path
+    from mip_control.ros.common import make_executor
 
     config = getattr(args, 'config', None)
     cli = ['--ros-args', '--params-file', str(config_path(config or 'mip.yaml'))]

@@ -51,7 +51,7 @@ def config_path(name: str = 'mip.yaml') -> Path:
         if prefix:
             candidates.append(
                 Path(prefix) / 'share' / PACKAGE_NAME / 'config' / name)
-    candidates.append(Path(__file__).resolve().parents[1] / 'config' / name)
+    candidates.append(Path(__file__).resolve().parents[2] / 'config' / name)
     for candidate in candidates[1:]:
         if candidate.is_file():
             return candidate

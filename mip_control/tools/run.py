@@ -19,7 +19,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 
-from .ros_common import (COMMAND_QOS, SENSOR_QOS, ArmRequest, odom_state, push_message,
+from mip_control.ros.common import (COMMAND_QOS, SENSOR_QOS, ArmRequest, odom_state, push_message,
                          stamp_to_ns)
 
 __all__ = ['run_main', 'build_nodes', 'spin_run', 'Director', 'NODE_NAMES']
@@ -116,9 +116,9 @@ def build_nodes(config: str, *, context=None, lockstep=True, rtf=0.0, seed=0,
     """
     from mip_sim.plant_sim import PlantSim
 
-    from .balance_controller_node import BalanceController
-    from .state_estimator_node import StateEstimator
-    from .steering_controller_node import SteeringController
+    from mip_control.ros.balance_controller_node import BalanceController
+    from mip_control.ros.state_estimator_node import StateEstimator
+    from mip_control.ros.steering_controller_node import SteeringController
 
     node_extra = node_extra or {}
     cli = ['--ros-args', '--params-file', str(config)]
@@ -137,7 +137,7 @@ def build_nodes(config: str, *, context=None, lockstep=True, rtf=0.0, seed=0,
 
 
 def _parse_overrides(items):
-    from .params import apply_overrides
+    from mip_control.parameters.spec import apply_overrides
     return [Parameter(k, value=float(v) if isinstance(v, int) and not isinstance(v, bool)
                       else v) for k, v in apply_overrides({}, items or []).items()]
 
@@ -215,11 +215,11 @@ def spin_run(executor, director: Director, duration: float, *, procs=(),
 def run_main(args) -> int:
     """Handler of ``mip run`` (see ``mip run --help``)."""
     _ros_env()
-    from .metrics import format_summary, summary
-    from .model import make_model
-    from .params import ParameterError, apply_overrides, read_params_file
-    from .ros_common import make_executor
-    from .scenario import load_scenario
+    from mip_control.tools.metrics import format_summary, summary
+    from mip_control.models.base import make_model
+    from mip_control.parameters.spec import ParameterError, apply_overrides, read_params_file
+    from mip_control.ros.common import make_executor
+    from mip_control.tools.scenario import load_scenario
 
     config = str(args.config)
     try:
@@ -246,8 +246,8 @@ def run_main(args) -> int:
                                 overrides=_parse_overrides(args.set))
         director = Director(scenario)
         if not args.no_record:
-            from .bag import unique_bag_path
-            from .recorder import BagRecorder
+            from mip_control.tools.bag import unique_bag_path
+            from mip_control.tools.record import BagRecorder
             bag_path = unique_bag_path(args.out or 'runs', f'mip_run_{model.name}_'
                                        + time.strftime('%Y%m%d_%H%M%S'))
             recorder = BagRecorder(bag_path, storage='mcap', parameter_overrides=[
@@ -266,7 +266,7 @@ def run_main(args) -> int:
         print('summary:')
         print(format_summary(m))
         if recorder is not None:
-            from .plotting import plot_run
+            from mip_control.tools.plotting import plot_run
             recorder.close()
             png = plot_run(bag_path.with_name(bag_path.name + '.png'), truth, est, cmd, wheel,
                            limit=model.input_limit, unit=model.input_unit,
