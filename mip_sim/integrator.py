@@ -39,23 +39,11 @@ from typing import Optional
 import numpy as np
 
 from mip_control.models.base import PlantModel
+from mip_control.parameters.tables import STATE8_NAMES
 
-__all__ = ['STATE8_NAMES', 'com_height', 'MassMatrix', 'Wrench', 'generalized_wrench',
+__all__ = ['STATE8_NAMES', 'MassMatrix', 'Wrench', 'generalized_wrench',
            'derivative8', 'rk4_step', 'ground_clamp', 'Plant']
 
-STATE8_NAMES = ('x', 'x_dot', 'phi', 'phi_dot', 'delta', 'delta_dot', 'X', 'Y')
-
-
-def com_height(model: PlantModel) -> float:
-    """Distance ``L`` from the wheel axis to the body's centre of mass (m).
-
-    ``pendulum.L`` for document 000; half the rider height for document 003 (eq. 9).
-    """
-    if model.name == 'mip':
-        return float(model.params['pendulum.L'])
-    if model.name == 'twsbt':
-        return float(model.params['rider.height']) / 2.0
-    raise ValueError(f'unknown model {model.name!r}: no centre-of-mass height')
 
 
 class MassMatrix:
@@ -63,26 +51,23 @@ class MassMatrix:
 
     Both models have ``M_11``, ``M_22`` constant, ``M_12 = a cos phi + b`` and a yaw
     inertia ``J(phi) = J(0) cos^2 phi + J(pi/2) sin^2 phi``; the coefficients are read
-    from :meth:`PlantModel.mechanical_linearization` at 0, pi/2 and pi and checked against
-    it at another pitch, so the model stays the only source of the equations. Document
-    000 writes its yaw equation (4.40) already divided by ``J_Pdelta`` (its yaw row of
-    ``M`` is 1), so there the yaw inertia is ``pendulum.J_P_delta``.
+    from :meth:`PlantModel.generalized_mass` at 0, pi/2 and pi and checked against it at
+    another pitch, so the model stays the only source of the equations.
     """
 
     def __init__(self, model: PlantModel):
-        M0 = model.mechanical_linearization(0.0)[0]
-        Mh = model.mechanical_linearization(math.pi / 2)[0]
-        Mpi = model.mechanical_linearization(math.pi)[0]
+        M0 = model.generalized_mass(0.0)
+        Mh = model.generalized_mass(math.pi / 2)
+        Mpi = model.generalized_mass(math.pi)
         self.m11 = float(M0[0, 0])
         self.m22 = float(M0[1, 1])
         self.a = 0.5 * (M0[0, 1] - Mpi[0, 1])
         self.b = 0.5 * (M0[0, 1] + Mpi[0, 1])
-        scale = float(model.params['pendulum.J_P_delta']) if model.name == 'mip' else 1.0
-        self.j0 = float(M0[2, 2]) * scale
-        self.jh = float(Mh[2, 2]) * scale
+        self.j0 = float(M0[2, 2])
+        self.jh = float(Mh[2, 2])
         test = 0.7
-        Mt = model.mechanical_linearization(test)[0]
-        m12, jy = self.m12(test), self.yaw(test) / scale
+        Mt = model.generalized_mass(test)
+        m12, jy = self.m12(test), self.yaw(test)
         if not (np.isclose(Mt[0, 1], m12, rtol=1e-9, atol=1e-12)
                 and np.isclose(Mt[2, 2], jy, rtol=1e-9, atol=1e-12)
                 and np.isclose(Mt[0, 0], self.m11) and np.isclose(Mt[1, 1], self.m22)):
@@ -135,7 +120,7 @@ def derivative8(model: PlantModel, state, u, wrench: Optional[Wrench] = None,
     wrench : Wrench, optional
         External wrench (broadcast against the batch).
     mass, L : optional
-        Cached :class:`MassMatrix` and :func:`com_height` (computed when missing).
+        Cached :class:`MassMatrix` and centre-of-mass height (computed when missing).
     ground_pitch_limit : float, optional
         Apply the ground contact constraint at this ``|phi|`` (rad).
     held : bool
@@ -158,7 +143,7 @@ def derivative8(model: PlantModel, state, u, wrench: Optional[Wrench] = None,
         mass = MassMatrix(model)
     if has_wrench:
         if L is None:
-            L = com_height(model)
+            L = model.center_of_mass_height
         qx, qp, qd = generalized_wrench(phi, wrench, L)
         m12 = mass.m12(phi)
         det = mass.m11 * mass.m22 - m12 * m12
@@ -269,7 +254,7 @@ class Plant:
         self.model = model
         self.held = held
         self.mass = MassMatrix(model)
-        self.L = com_height(model)
+        self.L = model.center_of_mass_height
         self.period_ns = int(round(1e9 / sensor_rate))
         self.substeps = max(1, int(round(physics_rate / sensor_rate)))
         self.dt = self.period_ns * 1e-9 / self.substeps

@@ -3,7 +3,8 @@
 Integrates the nonlinear model (mip_sim.integrator.Plant, RK4 at ``physics_rate``),
 samples the sensors (mip_sim.sensors) at ``sensor_rate``, publishes ``clock``, ``imu``,
 ``joint_states``, ``ground_truth/odom`` and ``diagnostics``; takes ``wheel_cmd`` and
-``disturbance``; serves ``plant_sim/reset``.
+``disturbance``; serves ``plant_sim/reset``. Parameters: the plant_sim table
+(:data:`mip_control.parameters.tables.PLANT_SIM`).
 
 The plant is the time source: its own node clock is the wall clock (``use_sim_time`` is
 forced off), it stamps every message with the simulated time and paces itself on a
@@ -19,36 +20,49 @@ import math
 import sys
 
 import numpy as np
-from diagnostic_msgs.msg import DiagnosticStatus
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import WrenchStamped
 from nav_msgs.msg import Odometry
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.qos import QoSProfile, ReliabilityPolicy, HistoryPolicy
 from rclpy.time import Time
-from rcl_interfaces.msg import SetParametersResult
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import Imu, JointState
 from std_srvs.srv import Trigger
 
-from mip_control.parameters.spec import ParameterError, model_schema
-from mip_control.ros.common import (COMMAND_QOS, SENSOR_QOS, WHEEL_JOINTS, declare,
-                                    declare_sensor_config,
-                                    declare_model, diagnostic_array, quaternion_yaw_pitch,
-                                    run_node, stamp_to_ns)
-from mip_sim.integrator import STATE8_NAMES, Plant
+from mip_control.conventions import WHEEL_JOINTS, stamp_ns
+from mip_control.models.registry import make_model
+from mip_control.models.sensors import SensorConfig
+from mip_control.parameters.spec import ParameterError
+from mip_control.parameters.tables import PLANT_SIM, STATE8_NAMES
+from mip_control.ros.diagnostics import diagnostic_array
+from mip_control.ros.lifecycle import run_node
+from mip_control.ros.messages import odometry
+from mip_control.ros.parameters import ParameterTable
+from mip_control.ros.qos import CLOCK_QOS, COMMAND_QOS, DIAGNOSTICS_DEPTH, SENSOR_QOS
+from mip_sim.integrator import Plant
 from mip_sim.sensors import Sensors
 
-__all__ = ['PlantSim', 'declare_sensor_config', 'main']
-
-CLOCK_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
-                       history=HistoryPolicy.KEEP_LAST)
-_READ_ONLY = {'physics_rate', 'sensor_rate', 'seed'}
+__all__ = ['PlantSimNode', 'initial_state', 'main']
 
 
+def initial_state(params) -> np.ndarray:
+    """The 8-wide plant state of the ``initial_state.*`` parameters."""
+    return np.array([params[f'initial_state.{n}'] for n in STATE8_NAMES], float)
 
-class PlantSim(Node):
+
+def _check(snapshot):
+    ratio = snapshot['physics_rate'] / snapshot['sensor_rate']
+    if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
+        raise ParameterError(f"parameter 'physics_rate' ({snapshot['physics_rate']:g} Hz) must "
+                             f"be an integer multiple of 'sensor_rate' "
+                             f"({snapshot['sensor_rate']:g} Hz)")
+    return snapshot
+
+
+class PlantSimNode(Node):
     """The plant simulation node (see the module docstring)."""
 
     def __init__(self, **kwargs):
@@ -57,59 +71,23 @@ class PlantSim(Node):
         if self.get_parameter('use_sim_time').value:
             self.get_logger().info('plant_sim is the time source: use_sim_time forced off')
             self.set_parameters([Parameter('use_sim_time', Parameter.Type.BOOL, False)])
-        self.model = declare_model(self)
-        self._model_names = {s.name for s in model_schema(self.model.name)} | {'model'}
-        physics_rate = declare(self, 'physics_rate', 1000.0, 'RK4 rate (Hz), an integer '
-                               'multiple of sensor_rate', 1.0, 1e6, read_only=True)
-        sensor_rate = declare(self, 'sensor_rate', 200.0, 'sensor and control rate (Hz)',
-                              1.0, 1e4, read_only=True)
-        declare(self, 'real_time_factor', 1.0, 'sim seconds per wall second; 0 = as fast '
-                'as possible', 0.0, 1000.0)
-        declare(self, 'lockstep', False, 'advance only after the wheel_cmd stamped with '
-                'the last sensor stamp (or lockstep_timeout)')
-        declare(self, 'lockstep_timeout', 1.0, 'wall seconds to wait for the lockstep '
-                'wheel_cmd before holding the last command', 1e-3, 3600.0)
-        command_timeout = declare(self, 'command_timeout', 0.1, 'sim seconds after which a '
-                                  'wheel_cmd is stale and the input is zero (0 = never)',
-                                  0.0, 3600.0, read_only=True)
-        seed = declare(self, 'seed', 0, 'sensor noise seed', read_only=True)
-        for name in STATE8_NAMES:
-            declare(self, f'initial_state.{name}', 0.0,
-                    f'initial {name} (SI, REP-103), used at start and by plant_sim/reset')
-        ground = declare(self, 'ground_pitch_limit', 1.55, '|pitch| (rad) where the body '
-                         'rests on the ground; >= pi: no ground (free pendulum, for the '
-                         "document's hanging experiments)", 0.01, 10.0, read_only=True)
-        declare(self, 'fall_pitch_limit', 0.9, "|pitch| (rad) beyond which diagnostics say "
-                "'fallen'", 0.0, math.pi)
-        declare(self, 'auto_reset_after_fall', False, 'reset automatically after a fall')
-        declare(self, 'auto_reset_delay', 2.0, 'sim seconds fallen before the automatic '
-                'reset', 0.0, 3600.0)
-        duration = declare(self, 'disturbance_duration', 0.1, 'sim seconds a disturbance '
-                           'wrench is applied', 0.0, 3600.0, read_only=True)
-        self.sensor_config = declare_sensor_config(self)
-        if not (isinstance(seed, int) and seed >= 0):
-            raise ParameterError(f"parameter 'seed' must be a non-negative integer, got {seed!r}")
-        ratio = physics_rate / sensor_rate
-        if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
-            raise ParameterError(f"parameter 'physics_rate' ({physics_rate:g} Hz) must be an "
-                                 f"integer multiple of 'sensor_rate' ({sensor_rate:g} Hz)")
-
-        held = declare(self, 'held', False, 'body held upright in the air, wheels spinning '
-                       'free (motor identification, document 000 section 4.2)',
-                       read_only=True)
-        self.plant = Plant(self.model, physics_rate, sensor_rate, command_timeout, ground,
-                           duration, self._initial_state(), held=held)
+        self.params = ParameterTable(self, PLANT_SIM, _check, self._apply)
+        self.add_on_set_parameters_callback(self._refuse_sim_time)
+        s = self.settings = self.params.values
+        self.model = make_model(s)
+        self.sensor_config = SensorConfig.from_params(s)
+        self.plant = Plant(self.model, s['physics_rate'], s['sensor_rate'],
+                           s['command_timeout'], s['ground_pitch_limit'],
+                           s['disturbance_duration'], initial_state(s), held=s['held'])
         self.period = self.plant.period_ns * 1e-9
         self.sensors = Sensors(self.sensor_config, self.model.wheel_radius, self.model.track,
-                               self.model.gravity, self.period, seed)
-        self.add_on_set_parameters_callback(self._on_set_parameters)
+                               self.model.gravity, self.period, s['seed'])
 
         self.pub_clock = self.create_publisher(ClockMsg, 'clock', CLOCK_QOS)
         self.pub_imu = self.create_publisher(Imu, 'imu', SENSOR_QOS)
         self.pub_joints = self.create_publisher(JointState, 'joint_states', SENSOR_QOS)
         self.pub_truth = self.create_publisher(Odometry, 'ground_truth/odom', SENSOR_QOS)
-        from diagnostic_msgs.msg import DiagnosticArray
-        self.pub_diag = self.create_publisher(DiagnosticArray, 'diagnostics', 10)
+        self.pub_diag = self.create_publisher(DiagnosticArray, 'diagnostics', DIAGNOSTICS_DEPTH)
         self.create_subscription(JointState, 'wheel_cmd', self._on_wheel_cmd, COMMAND_QOS)
         self.create_subscription(WrenchStamped, 'disturbance', self._on_disturbance, 10)
         self.create_service(Trigger, 'plant_sim/reset', self._on_reset)
@@ -121,52 +99,44 @@ class PlantSim(Node):
         self.fallen_since_ns = None
         self.chain_started = False     # a matching lockstep wheel_cmd has arrived once
         self.ready = False             # the wheel_cmd for the current stamp has arrived
-        self._diag_every = max(1, int(round(sensor_rate)))
+        self._diag_every = max(1, int(round(s['sensor_rate'])))
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
-        self._mode = None
         self._timer = None
-        self._rebase()
-        self._read_mode()
+        self._last_msgs = None
+        self._resent_ns = None
+        self._configure_pacing()
         self._publish_sample()          # the first sample, t = 0
 
     # --- parameters ---------------------------------------------------------------
-    def _initial_state(self) -> np.ndarray:
-        return np.array([self.get_parameter(f'initial_state.{n}').value
-                         for n in STATE8_NAMES], float)
-
-    def _on_set_parameters(self, params):
-        for p in params:
-            if p.name in self._model_names:
-                return SetParametersResult(successful=False, reason=f"'{p.name}': the plant's "
-                                           'physical parameters are fixed; restart plant_sim')
-            if p.name == 'use_sim_time' and p.value:
-                return SetParametersResult(successful=False,
-                                           reason='plant_sim is the time source')
-            if p.name.startswith('initial_state.') and p.type_ == Parameter.Type.DOUBLE \
-                    and not math.isfinite(p.value):
-                return SetParametersResult(successful=False, reason=f"'{p.name}' not finite")
+    @staticmethod
+    def _refuse_sim_time(params):
+        if any(p.name == 'use_sim_time' and p.value for p in params):
+            return SetParametersResult(successful=False, reason='plant_sim is the time source')
         return SetParametersResult(successful=True)
 
-    def _read_mode(self) -> None:
-        rtf = self.get_parameter('real_time_factor').value
-        lockstep = self.get_parameter('lockstep').value
-        self._lockstep_timeout = self.get_parameter('lockstep_timeout').value
-        timeout = self._lockstep_timeout
-        if (rtf, lockstep, timeout) != self._mode:
-            self._mode = (rtf, lockstep, timeout)
-            self._rtf, self._lockstep = rtf, lockstep
-            self._rebase()
-            # wall-clock (steady) pacing timer: one sensor period / rtf; as fast as
-            # possible: 1 ms slices, or only the lockstep timeout checks
-            if rtf > 0:
-                tick = self.period / rtf
-            else:
-                tick = timeout / 4 if lockstep else 1e-3
-            if lockstep:
-                tick = min(tick, timeout / 4)
-            if self._timer is not None:
-                self.destroy_timer(self._timer)
-            self._timer = self.create_timer(tick, self._on_timer, clock=self._steady)
+    def _apply(self, snapshot) -> None:
+        pacing = ('real_time_factor', 'lockstep', 'lockstep_timeout')
+        changed = any(snapshot[k] != self.settings[k] for k in pacing)
+        self.settings = snapshot
+        if changed:
+            self._configure_pacing()
+
+    def _configure_pacing(self) -> None:
+        s = self.settings
+        self._rtf, self._lockstep = s['real_time_factor'], s['lockstep']
+        self._lockstep_timeout = timeout = s['lockstep_timeout']
+        self._rebase()
+        # wall-clock (steady) pacing timer: one sensor period / rtf; as fast as
+        # possible: 1 ms slices, or only the lockstep timeout checks
+        if self._rtf > 0:
+            tick = self.period / self._rtf
+        else:
+            tick = timeout / 4 if self._lockstep else 1e-3
+        if self._lockstep:
+            tick = min(tick, timeout / 4)
+        if self._timer is not None:
+            self.destroy_timer(self._timer)
+        self._timer = self.create_timer(tick, self._on_timer, clock=self._steady)
 
     def _wall(self) -> int:
         return self._steady.now().nanoseconds
@@ -193,7 +163,6 @@ class PlantSim(Node):
         self._publish_sample()
 
     def _on_timer(self) -> None:
-        self._read_mode()
         wall = self._wall()
         if self._lockstep:
             if self.ready:
@@ -238,20 +207,20 @@ class PlantSim(Node):
         self._advance()
 
     def _check_fall(self) -> None:
-        fallen = abs(self.plant.state[2]) > self.get_parameter('fall_pitch_limit').value
+        s = self.settings
+        fallen = abs(self.plant.state[2]) > s['fall_pitch_limit']
         if not fallen:
             self.fallen_since_ns = None
             return
         if self.fallen_since_ns is None:
             self.fallen_since_ns = self.plant.t_ns
-        if (self.get_parameter('auto_reset_after_fall').value
-                and self.plant.t_ns - self.fallen_since_ns
-                >= self.get_parameter('auto_reset_delay').value * 1e9):
+        if (s['auto_reset_after_fall']
+                and self.plant.t_ns - self.fallen_since_ns >= s['auto_reset_delay'] * 1e9):
             self.get_logger().info(f'fallen at t = {self.plant.t:.2f} s: automatic reset')
             self._reset_state()
 
     def _reset_state(self) -> None:
-        self.plant.reset(self._initial_state())
+        self.plant.reset(initial_state(self.settings))
         self.sensors.reset_history()
         self.fallen_since_ns = None
 
@@ -266,7 +235,7 @@ class PlantSim(Node):
         if names:
             effort = [effort[names.index(j)] for j in WHEEL_JOINTS]
         self.plant.set_command(effort)
-        if self._lockstep and stamp_to_ns(msg.header.stamp) == self.plant.t_ns:
+        if self._lockstep and stamp_ns(msg.header.stamp) == self.plant.t_ns:
             self.chain_started = True
             self.ready = True
             self._try_advance()
@@ -315,9 +284,6 @@ class PlantSim(Node):
         if self.steps % self._diag_every == 0 or resend:
             self._publish_diagnostics(stamp)
 
-    _last_msgs = None
-    _resent_ns = None
-
     def _imu_msg(self, stamp, m) -> Imu:
         msg = Imu()
         msg.header.stamp = stamp
@@ -345,21 +311,9 @@ class PlantSim(Node):
 
     def _odom_msg(self, stamp) -> Odometry:
         x, x_dot, phi, phi_dot, delta, delta_dot, X, Y = (float(v) for v in self.plant.state)
-        msg = Odometry()
-        msg.header.stamp = stamp
-        msg.header.frame_id = 'odom'
-        msg.child_frame_id = 'base_link'
-        msg.pose.pose.position.x = X
-        msg.pose.pose.position.y = Y
-        o = msg.pose.pose.orientation
-        o.x, o.y, o.z, o.w = quaternion_yaw_pitch(delta, phi)
-        msg.twist.twist.linear.x = x_dot
-        msg.twist.twist.angular.y = phi_dot
-        msg.twist.twist.angular.z = delta_dot
-        for i in range(6):                  # ground truth: exact, tiny covariance
-            msg.pose.covariance[7 * i] = 1e-12
-            msg.twist.covariance[7 * i] = 1e-12
-        return msg
+        tiny = np.eye(6) * 1e-12                       # ground truth: exact
+        return odometry(self.plant.t_ns, X, Y, delta, phi, x_dot, phi_dot, delta_dot,
+                        tiny, tiny)
 
     def _publish_diagnostics(self, stamp) -> None:
         wall = self._wall()
@@ -392,14 +346,12 @@ class PlantSim(Node):
             'dropped_messages': self.dropped_commands,
             'steps': self.steps,
         }
-        arr = diagnostic_array(self, level, message, values)
-        arr.header.stamp = stamp
-        self.pub_diag.publish(arr)
+        self.pub_diag.publish(diagnostic_array(self, level, message, values, stamp=stamp))
 
 
 def main(args=None):
     """Console script ``plant_sim``."""
-    sys.exit(run_node(PlantSim, args))
+    sys.exit(run_node(PlantSimNode, args))
 
 
 if __name__ == '__main__':

@@ -39,7 +39,7 @@ from typing import Optional
 
 import numpy as np
 
-from mip_control.parameters.spec import SensorConfig
+from mip_control.models.sensors import SensorConfig
 
 __all__ = ['SensorConfig', 'Measurement', 'body_rates', 'specific_force',
            'chassis_wheel_angles', 'chassis_wheel_rates', 'quantise', 'Sensors']

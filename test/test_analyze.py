@@ -11,6 +11,7 @@ from geometry_msgs.msg import Twist
 from nav_msgs.msg import Odometry
 from sensor_msgs.msg import JointState
 
+from mip_control.conventions import WHEEL_JOINTS
 from mip_control.tools import bag as B
 from mip_control.tools.analyze import add_analyze_arguments, analyze_main, analyze_run, load_run
 
@@ -59,7 +60,7 @@ def write_bag(path, offset_ns=0, storage='mcap', custom=None):
                 _odom(t, PHI[k] + 0.001, -math.pi + 0.002, v[k] + 0.002, REF_W[k] + 0.02)))
             w = JointState()
             _stamp(w, t)
-            w.name = list(B.WHEEL_JOINTS)
+            w.name = list(WHEEL_JOINTS)
             w.effort = [12.0 if k % 10 == 0 else 1.0, -1.0]
             bag.write('/wheel_cmd', t + offset_ns + 1_000_000 * (k % 4), B.serialize(w))
         for key, value in (custom or {}).items():

@@ -6,6 +6,7 @@ import math
 import numpy as np
 import pytest
 
+from mip_control.conventions import WHEEL_JOINTS, odom_state
 from mip_control.tools import bag as B
 
 
@@ -27,7 +28,7 @@ def _wheel(t_ns, left, right, reverse=False):
     from sensor_msgs.msg import JointState
     m = JointState()
     m.header.stamp.sec, m.header.stamp.nanosec = divmod(t_ns, 1_000_000_000)
-    m.name = list(B.WHEEL_JOINTS)
+    m.name = list(WHEEL_JOINTS)
     m.effort = [left, right]
     if reverse:
         m.name, m.effort = m.name[::-1], m.effort[::-1]
@@ -118,7 +119,7 @@ def test_header_stamp_from_cdr():
 
 
 def test_odom_state_matches_layout():
-    v, phi, phi_dot, delta, delta_dot = B.odom_state(_odom(0, 2.5, -0.4, v=0.3, w=-1.0))
+    v, phi, phi_dot, delta, delta_dot = odom_state(_odom(0, 2.5, -0.4, v=0.3, w=-1.0))
     assert (v, delta_dot) == (0.3, -1.0)
     assert phi == pytest.approx(-0.4, abs=1e-12) and delta == pytest.approx(2.5, abs=1e-12)
     assert phi_dot == pytest.approx(-0.2)

@@ -8,7 +8,7 @@ import pytest
 
 import mip_control.tools.run
 from mip_control.tools.cli import build_parser, main
-from mip_control.parameters.paths import config_path
+from mip_control.parameters.files import config_path
 
 PRINT_SET = ['--set', 'pendulum.J_P=0.61', '--set', 'motor.J_m=7.195e-6']
 
@@ -137,10 +137,15 @@ def test_bad_parameter_exits_2_with_one_line(capsys, argv, names):
     assert lines[0].startswith('mip: error: ') and names in lines[0]
 
 
-def test_bad_value_names_the_file(capsys):
+def test_bad_value_names_where_it_came_from(capsys, tmp_path):
     assert main(['model', '--set', 'pendulum.M_P=-1']) == 2
     err = capsys.readouterr().err
-    assert str(config_path('mip.yaml')) in err and 'must be > 0, got -1' in err
+    assert "--set pendulum.M_P: parameter 'pendulum.M_P' must be > 0, got -1" in err
+    bad = tmp_path / 'bad.yaml'
+    bad.write_text(config_path('mip.yaml').read_text().replace('M_P: 9.6 ', 'M_P: -9.6 '))
+    assert main(['model', '--config', str(bad)]) == 2
+    err = capsys.readouterr().err
+    assert f"{bad}: parameter 'pendulum.M_P' must be > 0, got -9.6" in err
 
 
 # --------------------------------------------------------------------------- run
@@ -168,13 +173,13 @@ def test_run_rejects_unknown_executor(capsys):
 def test_run_calls_run_main_with_resolved_config(monkeypatch):
     seen = {}
 
-    def fake(args):
-        seen['args'] = args
+    def fake(args, config):
+        seen['args'], seen['config'] = args, config
         return 7
 
     monkeypatch.setattr(mip_control.tools.run, 'run_main', fake)
     assert main(['run', '--duration', '1', '--seed', '3']) == 7
-    assert seen['args'].config == str(config_path('mip.yaml'))
+    assert seen['config'].path == config_path('mip.yaml')
     assert seen['args'].duration == 1.0 and seen['args'].seed == 3
 
 

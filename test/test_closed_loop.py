@@ -10,11 +10,12 @@ import numpy as np
 import pytest
 from rclpy.parameter import Parameter
 
-from mip_control.control.laws import SafetyState
 from mip_control.control.design import design_balance
+from mip_control.control.safety import SafetyState
+from mip_control.ros.director import Director
+from mip_control.ros.lifecycle import RosSession
 from mip_control.tools.metrics import settling_time
-from mip_control.ros.common import make_executor
-from mip_control.tools.run import Director, build_nodes, spin_run
+from mip_control.tools.run import build_nodes, run_loop
 from mip_control.tools.scenario import DEFAULT_SCENARIO, Scenario
 
 pytestmark = pytest.mark.slow
@@ -25,23 +26,23 @@ class Loop:
     """The closed loop of one test, stepped by :meth:`run`."""
 
     def __init__(self, ctx, config, steps, plant=(), node_extra=None, cmd_until=math.inf):
-        initial = [Parameter(f'initial_state.{k}', value=float(v)) for k, v in plant]
+        extra = {k: dict(v) for k, v in (node_extra or {}).items()}
+        extra.setdefault('plant_sim', {}).update(
+            {f'initial_state.{k}': float(v) for k, v in plant})
+        self.ros = RosSession(context=ctx, signals=False).__enter__()
         self.nodes = build_nodes(config, context=ctx, lockstep=True, rtf=0.0, seed=0,
-                                 plant_extra=initial, node_extra=node_extra)
+                                 node_extra=extra)
         self.director = Director(Scenario(steps), context=ctx, cmd_until=cmd_until)
-        self.executor = make_executor('events', context=ctx)
-        for n in self.nodes + [self.director]:
-            self.executor.add_node(n)
+        self.ros.add(*self.nodes, self.director)
+        self.executor = self.ros.executor
         self.plant, self.estimator, self.steering, self.balance = self.nodes
 
     def run(self, duration):
-        spin_run(self.executor, self.director, duration, wall_timeout=120)
+        run_loop(self.ros, self.director, duration, wall_timeout=120)
         return self.director.arrays()
 
     def close(self):
-        self.executor.shutdown()
-        for n in self.nodes + [self.director]:
-            n.destroy_node()
+        self.ros.__exit__(None, None, None)
 
 
 @pytest.fixture
@@ -70,7 +71,7 @@ def test_balances_from_initial_pitch_and_settles(loop, config):
     ts = settling_time(truth['t'], truth['phi'], 0.01)
     assert ts < 3.0, f'settled only after {ts:.2f} s'
     assert np.abs(truth['phi'][truth['t'] > 3.0]).max() < 0.01
-    assert lp.balance.safety.state is SafetyState.ARMED
+    assert lp.balance.ctrl.safety.state is SafetyState.ARMED
 
 
 @pytest.mark.parametrize('config', CONFIGS)
@@ -102,7 +103,7 @@ def test_recovers_from_a_push(loop, config, force):
     assert np.abs(truth['phi'][after]).max() > 0.02            # the push was felt
     assert np.abs(truth['phi'][truth['t'] > 5.0]).max() < 0.01
     assert abs(truth['v'][-1]) < 0.05
-    assert lp.balance.safety.state is SafetyState.ARMED
+    assert lp.balance.ctrl.safety.state is SafetyState.ARMED
 
 
 def test_cmd_vel_timeout_brings_robot_to_rest(loop):
@@ -111,7 +112,7 @@ def test_cmd_vel_timeout_brings_robot_to_rest(loop):
     truth, *_ = lp.run(6.0)
     assert truth['v'][np.searchsorted(truth['t'], 2.5)] > 0.3      # it was driving
     assert np.abs(truth['v'][truth['t'] > 5.0]).max() < 0.02       # and stopped
-    assert lp.balance.speed.timed_out
+    assert lp.balance.ctrl.speed.timed_out
 
 
 def test_nan_cmd_vel_changes_nothing(ros_context, repo_root):
@@ -137,11 +138,11 @@ def test_nan_cmd_vel_changes_nothing(ros_context, repo_root):
 
 def test_tip_over_disarms_and_stops_wheels(loop):
     # armed at 0.84 rad (arm_max_angle raised for the test): beyond recovery at 12 V
-    extra = {'balance_controller': [Parameter('arm_max_angle', value=1.0)]}
+    extra = {'balance_controller': {'arm_max_angle': 1.0}}
     lp = loop('mip.yaml', [{'arm': True}, {'duration': 3.0}], plant=[('phi', 0.84)],
               node_extra=extra)
     truth, est, _, wheel = lp.run(3.0)
-    assert lp.balance.safety.state is SafetyState.TIPPED
+    assert lp.balance.ctrl.safety.state is SafetyState.TIPPED
     assert lp.director.arm.result.success
     t_arm = wheel['t'][np.argmax(wheel['left'] != 0.0)]         # first command when armed
     over = (est['t'] >= t_arm) & (np.abs(est['phi']) > 0.85)   # what the controller sees
@@ -170,20 +171,20 @@ def test_gain_change_through_parameter_service(loop):
     (res,) = set_params([Parameter('balance.Q', value=Q)])
     assert res.successful
     expected = design_balance(lp.balance.model, Q, 1.0, 0.005).K
-    np.testing.assert_allclose(lp.balance.law.design.K, expected, rtol=1e-9)
+    np.testing.assert_allclose(lp.balance.ctrl.law.design.K, expected, rtol=1e-9)
     # a destabilising manual gain (pitch feedback of the wrong sign) is refused
-    before = lp.balance.law.design.K.copy()
+    before = lp.balance.ctrl.law.design.K.copy()
     res = set_params([Parameter('balance.gain_mode', value='manual'),
                       Parameter('balance.K', value=[0.0, 0.0, -10.0, 0.0])], atomic=True)
     assert not res[0].successful
     assert 'does not stabilise' in res[0].reason
-    np.testing.assert_array_equal(lp.balance.law.design.K, before)
+    np.testing.assert_array_equal(lp.balance.ctrl.law.design.K, before)
     # command shaping follows run-time changes too
     (res,) = set_params([Parameter('max_speed', value=0.7), Parameter('cmd_vel_timeout',
                                                                        value=0.0)],
                         atomic=True)
     assert res.successful
-    assert (lp.balance.speed.max_value, lp.balance.speed.timeout) == (0.7, 0.0)
+    assert (lp.balance.ctrl.speed.max_value, lp.balance.ctrl.speed.timeout) == (0.7, 0.0)
     lp.director.scenario = Scenario([{'duration': 30.0}])
     truth, *_ = lp.run(2.5)
     assert np.abs(truth['phi'][truth['t'] > 2.0]).max() < 0.01    # still balancing

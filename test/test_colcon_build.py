@@ -158,7 +158,7 @@ def test_config_path_resolves_installed_copy(colcon_build):
     env['PYTHONPATH'] = str(_site_packages(prefix))
     env['AMENT_PREFIX_PATH'] = str(prefix)
     code = (
-        'import json, mip_control.parameters.paths as p; '
+        'import json, mip_control.parameters.files as p; '
         "print(json.dumps({'module': p.__file__, "
         "'config': str(p.config_path('mip.yaml'))}))"
     )

@@ -5,12 +5,12 @@ import numpy as np
 import pytest
 import scipy.linalg
 
-from mip_control.control.laws import (BalanceLaw, CommandFilter, SafetyMonitor, SafetyState,
-                                    SteeringLaw, mix)
 from mip_control.control.design import (DesignError, design_balance, design_steering,
-                                steady_state_speed, zoh)
-from mip_control.models.base import make_model
-from mip_control.parameters.spec import read_params_file
+                                        steady_state_speed, zoh)
+from mip_control.control.laws import BalanceLaw, CommandFilter, SteeringLaw, mix
+from mip_control.control.safety import SafetyMonitor, SafetyState
+from mip_control.models.registry import make_model
+from mip_control.parameters.files import read_params_file
 
 DT = 0.005
 

@@ -8,8 +8,7 @@ import pytest
 
 from mip_sim.sensors import specific_force
 
-from mip_control.control.estimator import (EstimatorConfig, StateEstimator, accel_pitch,
-                                   imu_kinematics)
+from mip_control.control.estimator import EstimatorConfig, StateEstimator, accel_pitch
 
 G = 9.81
 R_WHEEL, TRACK, H_IMU = 0.093, 0.35, 0.1          # the MIP of config/mip.yaml
@@ -98,16 +97,23 @@ def _rms(e):
     return float(np.sqrt(np.mean(np.square(e))))
 
 
+def _imu(phi, x_ddot=0.0):
+    """Specific force of the plant's accelerometer model at rest pitched by ``phi``."""
+    state = np.array([0.0, 0.0, phi, 0.0, 0.0, 0.0])
+    accel = np.array([0.0, x_ddot, 0.0, 0.0, 0.0, 0.0])
+    return specific_force(state, accel, 0.1, G)
+
+
 def test_accel_pitch_sign_rep103():
     # leaning forward (rotation about +y) tilts the accelerometer's x axis down
     phi = 0.3
-    fx, _, fz = imu_kinematics(phi, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.1, G)
+    fx, _, fz = _imu(phi)
     assert fx == pytest.approx(-G * math.sin(phi))
     assert accel_pitch(fx, fz, 0.0, G) == pytest.approx(phi)
     # a known base acceleration is removed: lean atan(a/g) reads level uncompensated
     a = 2.0
     phi = math.atan(a / G)
-    fx, _, fz = imu_kinematics(phi, 0.0, 0.0, a, 0.0, 0.0, 0.0, 0.1, G)
+    fx, _, fz = _imu(phi, a)
     assert accel_pitch(fx, fz, 0.0, G) == pytest.approx(0.0, abs=1e-12)
     assert accel_pitch(fx, fz, a, G) == pytest.approx(phi)
 
@@ -195,11 +201,17 @@ def test_bad_input_leaves_filter_untouched():
 
 
 def test_compensation_formula_matches_the_plants_accelerometer():
-    """The estimator's base-acceleration compensation is the plant's IMU model."""
+    """The estimator's compensation inverts the plant's IMU model: with the IMU's own
+    forward acceleration a_f and G = g - its vertical acceleration, accel_pitch recovers
+    the pitch from the plant's specific force."""
     rng = np.random.default_rng(7)
     state = rng.normal(size=(200, 6))
+    state[:, 2] = rng.uniform(-1.2, 1.2, 200)
     deriv = rng.normal(size=(200, 6))
-    fx, fy, fz = imu_kinematics(state[:, 2], state[:, 3], deriv[:, 3], deriv[:, 1],
-                                state[:, 1], state[:, 5], deriv[:, 5], H_IMU, G)
-    np.testing.assert_allclose(np.stack([fx, fy, fz], axis=1),
-                               specific_force(state, deriv, H_IMU, G), rtol=1e-12, atol=1e-12)
+    f = specific_force(state, deriv, H_IMU, G)
+    phi, phi_dot, delta_dot = state[:, 2], state[:, 3], state[:, 5]
+    s, c = np.sin(phi), np.cos(phi)
+    a_f = deriv[:, 1] + H_IMU * (c * deriv[:, 3] - s * phi_dot ** 2) - H_IMU * s * delta_dot ** 2
+    G_k = G - H_IMU * (s * deriv[:, 3] + c * phi_dot ** 2)
+    got = [accel_pitch(f[i, 0], f[i, 2], a_f[i], G_k[i]) for i in range(len(phi))]
+    np.testing.assert_allclose(got, phi, rtol=0, atol=1e-12)

@@ -16,11 +16,19 @@ import numpy as np
 import pytest
 from scipy.linalg import expm
 
+from mip_control.conventions import WHEEL_JOINTS, stamp_ns
 from mip_control.tools import bag as B
-from mip_control.tools import identify as I
+from mip_control.tools.identify.command import add_identify_arguments, identify_main
+from mip_control.tools.identify.data import load_experiment
+from mip_control.tools.identify.experiment import run_experiment
+from mip_control.tools.identify.fit import (arx_motor, discretize_motor, fit_motor, nrmse_fit,
+                                            simulate_motor)
+from mip_control.tools.identify.prbs import LfsrBits, prbs
+from mip_control.tools.identify.report import identify_bag
 from mip_control.models.motor import IDENTIFIED_4_2, motor_constants, motor_state_space
-from mip_control.parameters.spec import read_params_file, validate
-from mip_control.parameters.paths import config_path
+from mip_control.models.registry import validate
+from mip_control.parameters.files import read_params_file
+from mip_control.parameters.files import config_path
 
 TICKS = 4096
 STEP = 2 * math.pi / TICKS
@@ -31,8 +39,8 @@ A_42, B_42 = IDENTIFIED_4_2['a'], IDENTIFIED_4_2['b']
 def _experiment(a, b, Ts, duration, seed, *, bit_time=0.04, amplitude=6.0, noise=1e-3,
                 theta0=0.3, omega0=0.0):
     n = int(round(duration / Ts))
-    u = I.prbs(n, seed=seed, amplitude=amplitude, hold=max(1, int(round(bit_time / Ts))))
-    theta, _ = I.simulate_motor(a, b, u, Ts, theta0, omega0)
+    u = prbs(n, seed=seed, amplitude=amplitude, hold=max(1, int(round(bit_time / Ts))))
+    theta, _ = simulate_motor(a, b, u, Ts, theta0, omega0)
     rng = np.random.default_rng(1000 + seed)
     y = np.floor(theta / STEP) * STEP + noise * rng.standard_normal(n)
     return np.arange(n) * Ts, u, y
@@ -42,7 +50,7 @@ def _experiment(a, b, Ts, duration, seed, *, bit_time=0.04, amplitude=6.0, noise
 
 def test_prbs_is_maximum_length_balanced_and_held():
     for m in range(2, 13):
-        g = I.LfsrBits(m, seed=5)
+        g = LfsrBits(m, seed=5)
         s0, n = g.state, 0
         while True:
             g.next()
@@ -50,25 +58,25 @@ def test_prbs_is_maximum_length_balanced_and_held():
             if g.state == s0 or n > 1 << m:
                 break
         assert n == 2 ** m - 1, f'order {m}: period {n}'
-    x = I.prbs(2047, seed=0, amplitude=6.0, order=11)
+    x = prbs(2047, seed=0, amplitude=6.0, order=11)
     assert set(np.unique(x)) == {-6.0, 6.0}
     assert x.sum() == pytest.approx(6.0)                 # 1024 ones, 1023 zeros
-    held = I.prbs(30, seed=3, amplitude=2.0, hold=3)
+    held = prbs(30, seed=3, amplitude=2.0, hold=3)
     assert np.all(held.reshape(10, 3) == held[::3, None])
-    assert np.array_equal(held[::3], I.prbs(10, seed=3, amplitude=2.0, order=5))
-    assert not np.array_equal(I.prbs(100, seed=1), I.prbs(100, seed=2))
-    assert np.array_equal(I.prbs(100, seed=7), I.prbs(100, seed=7))
+    assert np.array_equal(held[::3], prbs(10, seed=3, amplitude=2.0, order=5))
+    assert not np.array_equal(prbs(100, seed=1), prbs(100, seed=2))
+    assert np.array_equal(prbs(100, seed=7), prbs(100, seed=7))
     # the default order covers the experiment: 1500 bits need m = 11 (m = 10 repeats)
-    y = I.prbs(1500, seed=0)
-    assert np.array_equal(y, I.prbs(1500, seed=0, order=11))
-    short = I.prbs(1500, seed=0, order=10)
+    y = prbs(1500, seed=0)
+    assert np.array_equal(y, prbs(1500, seed=0, order=11))
+    short = prbs(1500, seed=0, order=10)
     assert np.array_equal(short[1023:], short[:1500 - 1023])
 
 
 def test_discretization_is_the_matrix_exponential():
     for a, b, Ts in ((A_TAB, B_TAB, 0.005), (A_42, B_42, 0.04), (1e-9, 2.0, 0.1),
                      (0.5, -1.0, 0.2)):
-        Ad, Bd = I.discretize_motor(a, b, Ts)
+        Ad, Bd = discretize_motor(a, b, Ts)
         M = np.zeros((3, 3))
         M[:2, :2] = [[0, 1], [0, a]]
         M[1, 2] = b
@@ -80,7 +88,7 @@ def test_discretization_is_the_matrix_exponential():
 def test_simulate_motor_step_response_is_exact():
     a, b, Ts, V = A_TAB, B_TAB, 0.01, 5.0
     u = np.full(300, V)
-    th, om = I.simulate_motor(a, b, u, Ts, theta0=0.2, omega0=-1.0)
+    th, om = simulate_motor(a, b, u, Ts, theta0=0.2, omega0=-1.0)
     t = np.arange(300) * Ts
     w_ss = -b / a * V
     om_exact = w_ss + (-1.0 - w_ss) * np.exp(a * t)
@@ -88,15 +96,15 @@ def test_simulate_motor_step_response_is_exact():
     np.testing.assert_allclose(om, om_exact, rtol=1e-11, atol=1e-12)
     np.testing.assert_allclose(th, th_exact, rtol=1e-11, atol=1e-12)
     # a -> 0: a pure double integrator
-    th0, _ = I.simulate_motor(0.0, 2.0, np.ones(11), 0.1)
+    th0, _ = simulate_motor(0.0, 2.0, np.ones(11), 0.1)
     np.testing.assert_allclose(th0, 0.5 * 2.0 * (0.1 * np.arange(11)) ** 2, atol=1e-14)
 
 
 def test_fit_percent_is_matlab_compare_nrmse():
     y = np.array([0.0, 1.0, 2.0, 3.0])
-    assert I.nrmse_fit(y, y) == pytest.approx(100.0)
-    assert I.nrmse_fit(y, np.full(4, y.mean())) == pytest.approx(0.0)
-    assert I.nrmse_fit(y, y + 0.5) == pytest.approx(100 * (1 - 1.0 / math.sqrt(5.0)))
+    assert nrmse_fit(y, y) == pytest.approx(100.0)
+    assert nrmse_fit(y, np.full(4, y.mean())) == pytest.approx(0.0)
+    assert nrmse_fit(y, y + 0.5) == pytest.approx(100 * (1 - 1.0 / math.sqrt(5.0)))
 
 
 def test_tables_motor_is_4_14():
@@ -110,9 +118,9 @@ def test_tables_motor_is_4_14():
                                       (A_42, B_42, 0.001)])
 def test_arx_start_is_exact_without_noise(a, b, Ts):
     n = 2000
-    u = I.prbs(n, seed=1, amplitude=6.0, hold=max(1, int(round(0.04 / Ts))))
-    th, _ = I.simulate_motor(a, b, u, Ts, 0.1, 0.5)
-    a0, b0 = I.arx_motor(th, u, Ts)
+    u = prbs(n, seed=1, amplitude=6.0, hold=max(1, int(round(0.04 / Ts))))
+    th, _ = simulate_motor(a, b, u, Ts, 0.1, 0.5)
+    a0, b0 = arx_motor(th, u, Ts)
     assert a0 == pytest.approx(a, rel=1e-5)
     assert b0 == pytest.approx(b, rel=1e-5)
 
@@ -124,7 +132,7 @@ def _coverage_run(a, b, Ts, duration, seeds=20):
     worst = 0.0
     for seed in range(seeds):
         t, u, y = _experiment(a, b, Ts, duration, seed)
-        fit = I.fit_motor(t, u, y)
+        fit = fit_motor(t, u, y)
         assert fit.success, fit.message
         worst = max(worst, abs(fit.a / a - 1), abs(fit.b / b - 1))
         inside_a += fit.ci_a[0] <= a <= fit.ci_a[1]
@@ -159,9 +167,9 @@ def test_4_2_motor_at_the_documents_0_04s_is_poorly_determined():
     through the first-interval share of the step response, so its interval is far wider
     (relative) than the gain's, and far wider than when sampled at 1 ms."""
     t, u, y = _experiment(A_42, B_42, 0.04, 60.0, seed=0)
-    slow = I.fit_motor(t, u, y)
+    slow = fit_motor(t, u, y)
     t, u, y = _experiment(A_42, B_42, 0.001, 60.0, seed=0)
-    fast = I.fit_motor(t, u, y)
+    fast = fit_motor(t, u, y)
     assert slow.se_a / abs(slow.a) > 5 * fast.se_a / abs(fast.a)
     assert slow.se_gain / slow.gain < 0.2 * slow.se_a / abs(slow.a)
     assert slow.a == pytest.approx(A_42, rel=0.05)
@@ -170,8 +178,8 @@ def test_4_2_motor_at_the_documents_0_04s_is_poorly_determined():
 def test_pooled_wheels_share_a_b_and_shrink_the_interval():
     t, uL, yL = _experiment(A_TAB, B_TAB, 0.005, 20.0, seed=3, theta0=0.1)
     _, uR, yR = _experiment(A_TAB, B_TAB, 0.005, 20.0, seed=4, theta0=-2.0, omega0=1.5)
-    left = I.fit_motor(t, uL, yL)
-    both = I.fit_motor(t, np.column_stack([uL, uR]), np.column_stack([yL, yR]))
+    left = fit_motor(t, uL, yL)
+    both = fit_motor(t, np.column_stack([uL, uR]), np.column_stack([yL, yR]))
     assert both.a == pytest.approx(A_TAB, rel=1e-3)
     assert both.b == pytest.approx(B_TAB, rel=1e-3)
     np.testing.assert_allclose(both.theta0, [0.1, -2.0], atol=2e-3)
@@ -184,14 +192,14 @@ def test_fit_tolerates_lost_samples_and_refuses_irregular_time():
     t, u, y = _experiment(A_TAB, B_TAB, 0.005, 10.0, seed=2)
     keep = np.ones(t.size, bool)
     keep[[100, 101, 555, 1500]] = False
-    fit = I.fit_motor(t[keep], u[keep], y[keep])
+    fit = fit_motor(t[keep], u[keep], y[keep])
     assert fit.n == keep.sum()
     assert fit.a == pytest.approx(A_TAB, rel=5e-3)
     assert np.isnan(fit.theta[100, 0]) and np.isfinite(fit.theta_hat[100, 0])
     t_bad = t.copy()
     t_bad[50:] += 0.002
     with pytest.raises(ValueError, match='uniform grid'):
-        I.fit_motor(t_bad, u, y)
+        fit_motor(t_bad, u, y)
 
 
 # --------------------------------------------------------------------------- bags and CLI
@@ -200,7 +208,7 @@ def _js(t_ns, position=(), effort=()):
     from sensor_msgs.msg import JointState
     m = JointState()
     m.header.stamp.sec, m.header.stamp.nanosec = divmod(int(t_ns), 1_000_000_000)
-    m.name = list(B.WHEEL_JOINTS)
+    m.name = list(WHEEL_JOINTS)
     m.position = [float(v) for v in position]
     m.effort = [float(v) for v in effort]
     return m
@@ -211,11 +219,11 @@ def _write_experiment_bag(path, *, a=A_TAB, b=B_TAB, duration=20.0, Ts=0.005, bi
     """plant_sim-like bag: joint_states at 200 Hz, a PRBS wheel_cmd every 0.04 s."""
     n = int(round(duration / Ts))
     hold = int(round(bit / Ts))
-    uL = I.prbs(n, seed=seed, amplitude=6.0, hold=hold)
+    uL = prbs(n, seed=seed, amplitude=6.0, hold=hold)
     uR = -uL
     rng = np.random.default_rng(seed)
-    thL, _ = I.simulate_motor(a, b, uL, Ts, 0.0, 0.0)
-    thR, _ = I.simulate_motor(a, b, uR, Ts, 1.0, 0.0)
+    thL, _ = simulate_motor(a, b, uL, Ts, 0.0, 0.0)
+    thR, _ = simulate_motor(a, b, uR, Ts, 1.0, 0.0)
     yL = np.floor(thL / STEP) * STEP + 5e-4 * rng.standard_normal(n)
     yR = np.floor(thR / STEP) * STEP + 5e-4 * rng.standard_normal(n)
     stamps = int(t0 * 1e9) + np.arange(n) * int(round(Ts * 1e9))
@@ -239,13 +247,13 @@ def _write_experiment_bag(path, *, a=A_TAB, b=B_TAB, duration=20.0, Ts=0.005, bi
 
 def test_load_experiment_aligns_the_held_command(tmp_path):
     uL, uR = _write_experiment_bag(tmp_path / 'bag')
-    t, ul, ur, thl, thr = I.load_experiment(tmp_path / 'bag')
+    t, ul, ur, thl, thr = load_experiment(tmp_path / 'bag')
     assert t.size == uL.size - 1                       # duplicate dropped, one lost
     assert t[0] == pytest.approx(3.0) and np.all(np.diff(t) > 0)
     full = np.delete(np.arange(uL.size), 777)
     np.testing.assert_array_equal(ul, uL[full])
     np.testing.assert_array_equal(ur, uR[full])
-    ta, al, ar, _, _ = I.load_experiment(tmp_path / 'bag', input='applied')
+    ta, al, ar, _, _ = load_experiment(tmp_path / 'bag', input='applied')
     np.testing.assert_array_equal(ta, t)
     # effort of sample k+1 is the input of [t_k, t_k+1): equal to the command except
     # around the lost sample (the shift skips it) and at the end
@@ -259,7 +267,7 @@ def test_load_experiment_aligns_the_held_command(tmp_path):
 def test_bag_round_trip_fit(tmp_path, storage):
     _write_experiment_bag(tmp_path / 'bag', storage=storage)
     params = read_params_file(config_path('mip.yaml'))
-    result = I.identify_bag(tmp_path / 'bag', params)
+    result = identify_bag(tmp_path / 'bag', params)
     assert set(result['fits']) == {'left', 'right', 'both'}
     for fit in result['fits'].values():
         assert fit.a == pytest.approx(A_TAB, rel=0.02)
@@ -276,16 +284,16 @@ def _parser():
     p = argparse.ArgumentParser()
     p.add_argument('--config', default=None)
     p.add_argument('--set', action='append', default=[])
-    I.add_identify_arguments(p)
+    add_identify_arguments(p)
     return p
 
 
 def test_cli_handler_prints_fit_beside_4_14_and_4_2(tmp_path, capsys):
     _write_experiment_bag(tmp_path / 'bag')
     args = _parser().parse_args([str(tmp_path / 'bag')])
-    assert I.identify_main(args) == 0
+    assert identify_main(args) == 0
     out = capsys.readouterr().out
-    fit = I.fit_motor(*_cols(tmp_path / 'bag'))
+    fit = fit_motor(*_cols(tmp_path / 'bag'))
     assert f'{fit.a:.4f}' in out and f'{fit.b:.4f}' in out
     assert '-2.2991' in out and '3.0019' in out                 # (4.14) from the tables
     assert '-368.9291' in out and '180.4475' in out             # section 4.2
@@ -293,7 +301,7 @@ def test_cli_handler_prints_fit_beside_4_14_and_4_2(tmp_path, capsys):
 
 
 def _cols(path):
-    t, ul, ur, thl, thr = I.load_experiment(path)
+    t, ul, ur, thl, thr = load_experiment(path)
     return t, np.column_stack([ul, ur]), np.column_stack([thl, thr])
 
 
@@ -302,7 +310,7 @@ def test_cli_json_keys_plot_and_overrides(tmp_path, capsys):
     png = tmp_path / 'fig' / 'identify.png'
     args = _parser().parse_args([str(tmp_path / 'bag'), '--json', '--wheel', 'left',
                                  '--plot', str(png), '--set', 'pendulum.J_W=0.2'])
-    assert I.identify_main(args) == 0
+    assert identify_main(args) == 0
     doc = json.loads(capsys.readouterr().out)
     assert {'bag', 'samples', 'sample_time', 'duration', 'method', 'fits', 'reference',
             'plot'} <= set(doc)
@@ -323,12 +331,12 @@ def test_cli_json_keys_plot_and_overrides(tmp_path, capsys):
 
 
 def test_cli_errors(tmp_path, capsys):
-    assert I.identify_main(_parser().parse_args([])) == 2
+    assert identify_main(_parser().parse_args([])) == 2
     assert 'give a BAG' in capsys.readouterr().err
     with B.BagWriter(tmp_path / 'empty') as bag:
         bag.add_topic('/wheel_cmd', 'sensor_msgs/msg/JointState')
         bag.write('/wheel_cmd', 1, B.serialize(_js(1, effort=(1.0, 1.0))))
-    assert I.identify_main(_parser().parse_args([str(tmp_path / 'empty')])) == 2
+    assert identify_main(_parser().parse_args([str(tmp_path / 'empty')])) == 2
     assert 'no joint_states' in capsys.readouterr().err
 
 
@@ -357,7 +365,8 @@ def test_prbs_node_lockstep_answers_each_sample(ros_context):
     from sensor_msgs.msg import JointState
 
     from mip_control.ros.prbs_node import PrbsNode
-    from mip_control.ros.common import COMMAND_QOS, SENSOR_QOS, make_executor
+    from mip_control.ros.lifecycle import make_executor
+    from mip_control.ros.qos import COMMAND_QOS, SENSOR_QOS
     node = PrbsNode(context=ros_context, parameter_overrides=[
         Parameter('lockstep', value=True), Parameter('seed', value=4),
         Parameter('amplitude', value=2.5), Parameter('sample_time', value=0.04)])
@@ -376,12 +385,12 @@ def test_prbs_node_lockstep_answers_each_sample(ros_context):
         for k in range(40):                           # 40 samples at 5 ms = 25 bits
             pub.publish(_js(t0 + 5_000_000 * k, position=(0.0, 0.0)))
             assert _spin_until(ex, lambda: len(got) == k + 1), k
-        stamps = [B.stamp_ns(m.header.stamp) for m in got]
+        stamps = [stamp_ns(m.header.stamp) for m in got]
         assert stamps == [t0 + 5_000_000 * k for k in range(40)]
         levels = np.array([m.effort[0] for m in got])
         assert all(list(m.effort)[0] == list(m.effort)[1] for m in got)
         assert list(got[0].name) == ['left_wheel_joint', 'right_wheel_joint']
-        expected = I.prbs(40, seed=4, amplitude=2.5, hold=8, order=11)
+        expected = prbs(40, seed=4, amplitude=2.5, hold=8, order=11)
         np.testing.assert_array_equal(levels, expected)
     finally:
         ex.shutdown()
@@ -396,7 +405,8 @@ def test_prbs_node_timer_on_sim_time(ros_context):
     from sensor_msgs.msg import JointState
 
     from mip_control.ros.prbs_node import PrbsNode
-    from mip_control.ros.common import COMMAND_QOS, make_executor
+    from mip_control.ros.lifecycle import make_executor
+    from mip_control.ros.qos import COMMAND_QOS
     node = PrbsNode(context=ros_context, parameter_overrides=[
         Parameter('use_sim_time', value=True), Parameter('seed', value=1)])
     probe = Node('probe', context=ros_context)
@@ -418,11 +428,11 @@ def test_prbs_node_timer_on_sim_time(ros_context):
             ex.spin_once(timeout_sec=0.01)
         _spin_until(ex, lambda: False, bound_s=0.2)
         assert 20 <= len(got) <= 26                  # one per 0.04 s of sim time
-        stamps = np.array([B.stamp_ns(m.header.stamp) for m in got]) * 1e-9
+        stamps = np.array([stamp_ns(m.header.stamp) for m in got]) * 1e-9
         assert np.all((stamps > 0.9) & (stamps <= 2.0 + 1e-9))
         assert np.median(np.diff(stamps)) == pytest.approx(0.04, abs=0.006)
         levels = [m.effort[0] for m in got]
-        np.testing.assert_array_equal(levels, I.prbs(len(levels), seed=1, amplitude=6.0,
+        np.testing.assert_array_equal(levels, prbs(len(levels), seed=1, amplitude=6.0,
                                                      order=11))
     finally:
         ex.shutdown()
@@ -433,7 +443,7 @@ def test_prbs_node_timer_on_sim_time(ros_context):
 def _plant_has_held(ctx) -> bool:
     from rclpy.parameter import Parameter
 
-    from mip_sim.plant_sim import PlantSim
+    from mip_sim.plant_sim import PlantSimNode as PlantSim
     plant = PlantSim(context=ctx, cli_args=['--ros-args', '--params-file',
                                             str(config_path('mip.yaml'))],
                      parameter_overrides=[Parameter('held', value=True),
@@ -448,10 +458,10 @@ def _plant_has_held(ctx) -> bool:
 def test_experiment_with_held_plant_recovers_4_14(ros_context, tmp_path):
     if not _plant_has_held(ros_context):
         pytest.skip("plant_sim has no 'held' mode yet")
-    bag = I.run_experiment(config_path('mip.yaml'), duration=20.0, out=tmp_path,
+    bag = run_experiment(config_path('mip.yaml'), duration=20.0, out=tmp_path,
                            context=ros_context, wall_timeout=120.0)
     params = read_params_file(config_path('mip.yaml'))
-    result = I.identify_bag(bag, params)
+    result = identify_bag(bag, params)
     assert result['duration'] >= 19.9
     for name, fit in result['fits'].items():
         assert fit.a == pytest.approx(A_TAB, rel=0.02), name

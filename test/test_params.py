@@ -9,10 +9,10 @@ from pathlib import Path
 import pytest
 import yaml
 
-from mip_control.models.base import make_model
-from mip_control.parameters.spec import (MODEL_NAMES, SCHEMAS, ParameterError, apply_overrides,
-                                read_params_file, validate)
-from mip_control.parameters.paths import config_path
+from mip_control.models.registry import make_model, model_class, model_names, validate
+from mip_control.parameters.files import config_path, read_params_file
+from mip_control.parameters.spec import ParameterError
+from mip_control.tools.config import load_config
 
 _DELETE = object()
 
@@ -51,10 +51,11 @@ def test_shipped_configs_validate(name, model):
     flat = read_params_file(config_path(name))
     checked = validate(flat, name)
     assert flat['model'] == model
-    assert {s.name for s in SCHEMAS[model]} == set(checked)
-    kinds = {spec.name: spec.kind for spec in SCHEMAS[model]}
-    assert all(isinstance(checked[k], kind) for k, kind in kinds.items())
-    assert sum(kind is float for kind in kinds.values()) >= 12
+    schema = model_class(model).PARAMETERS
+    assert {s.name for s in schema} | {'model'} == set(checked)
+    kinds = {'double': float, 'string': str}
+    assert all(isinstance(checked[s.name], kinds[s.kind]) for s in schema)
+    assert sum(s.kind == 'double' for s in schema) >= 12
     assert make_model(flat, name).name == model
 
 
@@ -164,7 +165,7 @@ def test_efficiency_one_is_allowed(tmp_path):
 
 def test_negative_friction_twsbt(tmp_path):
     path = write_config(tmp_path, {'drive.psi': -1e-4}, base='twsbt.yaml')
-    with pytest.raises(ParameterError, match=names(path, 'drive.psi', r'outside \[0, inf\]')):
+    with pytest.raises(ParameterError, match=names(path, 'drive.psi', r'must be >= 0, got')):
         load(path)
 
 
@@ -174,7 +175,7 @@ def test_unknown_model_name(tmp_path):
                                              r"'segway' is not a known model \(choose one "
                                              r"of mip, twsbt\)"):
         load(path)
-    assert MODEL_NAMES == ('mip', 'twsbt')
+    assert model_names() == ('mip', 'twsbt')
 
 
 def test_reaction_torque_choice(tmp_path):
@@ -246,14 +247,16 @@ def test_node_section_merges_over_common(tmp_path):
 # --------------------------------------------------------------------------- overrides
 
 def test_overrides_parse_yaml_and_validate():
-    flat = read_params_file(config_path('mip.yaml'))
-    out = apply_overrides(flat, ['pendulum.J_P=0.61', 'motor.J_m=7.195e-6'])
-    assert (out['pendulum.J_P'], out['motor.J_m']) == (0.61, 7.195e-6)
-    assert flat['pendulum.J_P'] == 0.36                    # the input is not modified
-    with pytest.raises(ParameterError, match=r"--set: parameter 'pendulum\.M_P' must be > 0"):
-        validate(apply_overrides(flat, ['pendulum.M_P=-1']), '--set')
+    cfg = load_config('mip.yaml', ['pendulum.J_P=0.61', 'motor.J_m=7.195e-6'])
+    for node in ('plant_sim', 'balance_controller'):
+        p = cfg.node_params(node)
+        assert (p['pendulum.J_P'], p['motor.J_m']) == (0.61, 7.195e-6)
+    assert load_config('mip.yaml').node_params('plant_sim')['pendulum.J_P'] == 0.36
+    with pytest.raises(ParameterError, match=r"--set pendulum\.M_P: parameter 'pendulum\.M_P' "
+                                             r'must be > 0'):
+        load_config('mip.yaml', ['pendulum.M_P=-1'])
 
 
 def test_override_without_equals():
     with pytest.raises(ParameterError, match=r"--set: 'pendulum\.J_P' is not KEY=VALUE"):
-        apply_overrides({}, ['pendulum.J_P'])
+        load_config('mip.yaml', ['pendulum.J_P'])

@@ -22,8 +22,10 @@ def world(ros_context, repo_root):
     from rosgraph_msgs.msg import Clock
     from nav_msgs.msg import Odometry
     from sensor_msgs.msg import JointState, Imu
-    from mip_control.ros.common import COMMAND_QOS, SENSOR_QOS, WHEEL_JOINTS, make_executor
-    from mip_sim.plant_sim import PlantSim
+    from mip_control.conventions import WHEEL_JOINTS
+    from mip_control.ros.lifecycle import make_executor
+    from mip_control.ros.qos import COMMAND_QOS, SENSOR_QOS
+    from mip_sim.plant_sim import PlantSimNode as PlantSim
 
     params = str(repo_root / 'config' / 'mip.yaml')
     plant = PlantSim(context=ros_context,
@@ -194,8 +196,8 @@ def test_bad_wheel_cmd_dropped(world):
 def test_free_running_real_time(ros_context, repo_root):
     """Non-lockstep at rtf 1: sim time follows wall time, zero input without wheel_cmd."""
     from rclpy.parameter import Parameter
-    from mip_control.ros.common import make_executor
-    from mip_sim.plant_sim import PlantSim
+    from mip_control.ros.lifecycle import make_executor
+    from mip_sim.plant_sim import PlantSimNode as PlantSim
     plant = PlantSim(context=ros_context, cli_args=[
         '--ros-args', '--params-file', str(repo_root / 'config' / 'twsbt.yaml')],
         parameter_overrides=[Parameter('real_time_factor', value=2.0)])

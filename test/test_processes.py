@@ -13,8 +13,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from mip_control.ros.common import make_executor
-from mip_control.tools.run import NODE_NAMES, Director, spin_run
+from mip_control.parameters.tables import NODE_NAMES
+from mip_control.ros.director import Director
+from mip_control.ros.lifecycle import RosSession
+from mip_control.tools.run import run_loop
 from mip_control.tools.scenario import DEFAULT_SCENARIO, Scenario
 
 pytestmark = pytest.mark.slow
@@ -58,15 +60,11 @@ def processes(domain_id, repo_root):
 @pytest.mark.parametrize('config', ['mip.yaml', 'twsbt.yaml'])
 def test_separate_processes_balance_and_track(processes, ros_context, config):
     procs = processes(config, ['-p', 'plant_sim:initial_state.phi:=0.2'])
-    director = Director(Scenario(DEFAULT_SCENARIO), context=ros_context)
-    ex = make_executor('events', context=ros_context)
-    ex.add_node(director)
-    try:
-        wall = spin_run(ex, director, 7.0, procs=procs, wall_timeout=120)
-    finally:
-        ex.shutdown()
-        director.destroy_node()
-    truth, est, _, _ = director.arrays()
+    with RosSession(context=ros_context, signals=False) as ros:
+        director = Director(Scenario(DEFAULT_SCENARIO), context=ros_context)
+        ros.add(director)
+        wall = run_loop(ros, director, 7.0, procs=procs, wall_timeout=120)
+        truth, est, _, _ = director.arrays()
     assert truth['phi'][0] == pytest.approx(0.2, abs=1e-3)
     sel = (truth['t'] > 1.5) & (truth['t'] < 2.0)
     assert np.abs(truth['phi'][sel]).max() < 0.03          # caught and levelled
@@ -88,13 +86,16 @@ def test_bad_parameter_stops_node_with_one_message(tmp_path, repo_root, domain_i
                              capture_output=True, text=True, timeout=60)
         assert res.returncode == 2, (exe, res.stdout, res.stderr)
         errors = [ln for ln in res.stderr.splitlines() if ln.startswith('error:')]
-        assert len(errors) == 1 and "'pendulum.M_P' = -9.6" in errors[0], (exe, res.stderr)
+        assert len(errors) == 1 and f"error: {exe}: parameter 'pendulum.M_P' must be > 0, " \
+            'got -9.6' in errors[0], (exe, res.stderr)
         assert 'Traceback' not in res.stderr
 
 
 @pytest.mark.parametrize('exe,text,expect', [
-    ('balance_controller', ("Q: [10.0, 20.0, 10.0, 1.0]", "Q: [10.0, 20.0, -10.0, 1.0]"),
+    ('balance_controller', ("Q: [10.0, 20.0, 10.0, 1.0]", "Q: [0.0, 20.0, 10.0, 1.0]"),
      'balance design'),
+    ('balance_controller', ("Q: [10.0, 20.0, 10.0, 1.0]", "Q: [10.0, 20.0, -10.0, 1.0]"),
+     "parameter 'balance.Q' entry 2 must be >= 0, got -10"),
     ('steering_controller', ("Q: [1.0, 1.0] ", "Q: [1.0, 0.0] "), 'steering design')])
 def test_bad_gain_stops_controller_with_one_message(tmp_path, repo_root, domain_id, exe, text,
                                                     expect):
@@ -117,8 +118,8 @@ def test_mip_run_interrupted_keeps_its_bag(tmp_path, domain_id):
     proc = subprocess.Popen([_exe('mip'), 'run', '--rtf', '1.0', '--out', str(tmp_path)],
                             env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
-        for line in proc.stdout:                 # the first progress line with a sim time
-            if line.strip().startswith('t ='):
+        for line in proc.stdout:       # the first progress line past 0.5 s of sim time
+            if line.strip().startswith('t =') and float(line.split()[2]) >= 0.5:
                 break
         proc.send_signal(signal.SIGINT)
         _, err = proc.communicate(timeout=30)

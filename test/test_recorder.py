@@ -12,10 +12,11 @@ import time
 
 import pytest
 
+from mip_control.conventions import WHEEL_JOINTS
 from mip_control.tools import bag as B
 
 pytestmark = pytest.mark.slow
-WHEELS = list(B.WHEEL_JOINTS)
+WHEELS = list(WHEEL_JOINTS)
 
 
 def _spin_until(executor, cond, timeout=10.0):
@@ -37,7 +38,7 @@ class Publisher:
 
         from rclpy.qos import QoSProfile, ReliabilityPolicy
 
-        from mip_control.ros.common import SENSOR_QOS
+        from mip_control.ros.qos import SENSOR_QOS
         COMMAND_QOS = QoSProfile(depth=depth, reliability=ReliabilityPolicy.RELIABLE)
         self.node = Node('test_publisher', context=context)
         types = {'imu': (Imu, SENSOR_QOS), 'odom': (Odometry, COMMAND_QOS),
@@ -70,8 +71,8 @@ class Publisher:
 def test_records_in_one_executor_with_sim_time(ros_context, tmp_path, kind):
     from rclpy.parameter import Parameter
 
-    from mip_control.tools.record import BagRecorder
-    from mip_control.ros.common import make_executor
+    from mip_control.ros.recorder import BagRecorder
+    from mip_control.ros.lifecycle import make_executor
     topics = ('imu', 'odom', 'wheel_cmd', 'cmd_vel', 'clock')
     pub = Publisher(ros_context, topics)
     rec = BagRecorder(tmp_path / 'bag', topics=list(topics), context=ros_context,
@@ -133,11 +134,11 @@ def _read_until(proc, sel, pattern, timeout):
 def test_signal_keeps_every_message(ros_context, domain_id, tmp_path, sig, storage):
     from rclpy.duration import Duration
 
-    from mip_control.ros.common import make_executor
+    from mip_control.ros.lifecycle import make_executor
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
                PYTHONUNBUFFERED='1')
     proc = subprocess.Popen(
-        [sys.executable, '-m', 'mip_control.tools.record', '--out', str(tmp_path), '--storage',
+        [sys.executable, '-m', 'mip_control.tools.cli', 'record', '--out', str(tmp_path), '--storage',
          storage, '--topics', 'imu,odom,wheel_cmd', '--no-use-sim-time'],
         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)
     sel = selectors.DefaultSelector()
@@ -188,8 +189,8 @@ def test_drain_takes_what_is_queued(ros_context, domain_id, tmp_path, kind):
     from rclpy.context import Context
     from rclpy.duration import Duration
 
-    from mip_control.tools.record import BagRecorder, _drain
-    from mip_control.ros.common import make_executor
+    from mip_control.ros.recorder import BagRecorder
+    from mip_control.ros.lifecycle import make_executor
     other = Context()
     rclpy.init(context=other, domain_id=domain_id)
     try:
@@ -211,7 +212,7 @@ def test_drain_takes_what_is_queued(ros_context, domain_id, tmp_path, kind):
         for p in pub.pubs.values():
             assert p.wait_for_all_acked(Duration(seconds=10))
         assert rec.message_count == 0            # received by DDS, not taken: never spun
-        _drain(ex, rec, bound_s=30.0)
+        rec.drain(ex, bound=30.0)
         rec.destroy_node()
         ex.shutdown()
         pub_ex.shutdown()

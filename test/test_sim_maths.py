@@ -8,9 +8,10 @@ import pytest
 import scipy.linalg
 from scipy.integrate import solve_ivp
 
-from mip_control.models.base import PlantModel, make_model
-from mip_control.parameters.spec import read_params_file
-from mip_sim.integrator import (MassMatrix, Plant, Wrench, com_height, derivative8,
+from mip_control.models.base import PlantModel
+from mip_control.models.registry import make_model
+from mip_control.parameters.files import read_params_file
+from mip_sim.integrator import (MassMatrix, Plant, Wrench, derivative8,
                                 rk4_step)
 from mip_sim.sensors import (SensorConfig, Sensors, body_rates, chassis_wheel_angles,
                              quantise, specific_force)
@@ -125,7 +126,7 @@ def test_wrench_generalised_forces(model):
     d = derivative8(model, state, u, wrench=Wrench(F, T))
     d0 = model.derivative(state[:6], u)
     M = model.mechanical_linearization(phi)[0]
-    L = com_height(model)
+    L = model.center_of_mass_height
     s, c = math.sin(phi), math.cos(phi)
     Q = np.array([F[0] * c + F[2] * s, L * F[0] + T[1], T[2] * c - T[0] * s])
     if model.name == 'mip':               # yaw row of (4.40) is per unit J_Pdelta

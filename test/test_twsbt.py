@@ -7,9 +7,11 @@ import control as ct
 import numpy as np
 import pytest
 
-from mip_control.models.base import make_model, numerical_jacobian
-from mip_control.parameters.spec import read_params_file, validate
-from mip_control.parameters.paths import config_path
+from mip_control.models.base import numerical_jacobian
+from mip_control.models.registry import make_model
+from mip_control.models.registry import validate
+from mip_control.parameters.files import read_params_file
+from mip_control.parameters.files import config_path
 from mip_control.models.twsbt_fit import fit_twsbt
 from mip_control.models.twsbt import PRINTED, TwsbtModel, document_decoupling
 

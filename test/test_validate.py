@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 
 from mip_control.tools.analyze import add_analyze_arguments, analyze_main
-from mip_control.models.base import make_model
-from mip_control.parameters.spec import read_params_file
-from mip_control.parameters.paths import config_path
+from mip_control.models.registry import make_model
+from mip_control.parameters.files import read_params_file
+from mip_control.parameters.files import config_path
 from mip_control.tools.validate import (PRINTED_OVERRIDES, oscillation, pendulum_period_ratio,
                                   validation_report, zero_input_response)
 
@@ -72,7 +72,7 @@ def test_large_swing_is_slower_like_a_pendulum(report, name, tol):
 def test_zero_input_keeps_back_emf_braking(params):
     """0 V is not an open circuit: the back-emf drains the swing's energy."""
     from mip_control.models.mip import MipModel
-    from mip_control.parameters.spec import validate
+    from mip_control.models.registry import validate
     model = make_model(params)
     t, theta, states = zero_input_response(model, 0.5, t_end=4.0)
     assert theta[0] == 0.5 and states[0, 2] == pytest.approx(math.pi - 0.5)

@@ -8,6 +8,7 @@ u_L``, i.e. yaw-rate tracking with integral action.
 """
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import control as ct
@@ -16,7 +17,7 @@ import numpy as np
 from mip_control.models.base import PlantModel, Subsystem
 
 __all__ = ['DesignError', 'BalanceDesign', 'SteeringDesign', 'design_balance',
-           'design_steering', 'zoh']
+           'manual_balance', 'design_steering', 'zoh']
 
 
 class DesignError(ValueError):
@@ -128,6 +129,29 @@ def design_balance(model: PlantModel, Q, R, dt: float) -> BalanceDesign:
     K, E, rho = _dlqr(Ad, Bd, Q, R, 'balance design')
     phi_v, u_v = steady_state_speed(balance)
     return BalanceDesign(K.ravel(), phi_v, u_v, E, rho, dt, Ad, Bd)
+
+
+def manual_balance(model: PlantModel, K, dt: float) -> BalanceDesign:
+    """A balance design with given gains ``K`` (``balance.gain_mode: manual``).
+
+    The feed-forward and the ZOH model are those of :func:`design_balance`; ``K`` must
+    stabilise that model.
+
+    Raises
+    ------
+    DesignError
+        ``K`` is not 4 finite numbers, or the closed loop is not stable.
+    """
+    K = np.asarray(K, float)
+    if K.shape != (4,) or not np.all(np.isfinite(K)):
+        raise DesignError('balance.K must be 4 finite numbers')
+    base = design_balance(model, [1.0, 1.0, 1.0, 1.0], 1.0, dt)
+    poles = np.linalg.eigvals(base.Ad - base.Bd @ K[None, :])
+    rho = float(np.max(np.abs(poles)))
+    if not rho < 1.0:
+        raise DesignError(f'balance.K does not stabilise the model (closed-loop spectral '
+                          f'radius {rho:.4f} >= 1)')
+    return dataclasses.replace(base, K=K, closed_loop_poles=poles, spectral_radius=rho)
 
 
 def design_steering(model: PlantModel, Q, R, dt: float) -> SteeringDesign:

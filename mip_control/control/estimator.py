@@ -36,8 +36,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ['EstimatorConfig', 'Estimate', 'StateEstimator', 'imu_kinematics',
-           'accel_pitch']
+from mip_control.models.sensors import SensorConfig
+from mip_control.parameters.spec import defaults
+from mip_control.parameters.tables import STATE_ESTIMATOR
+
+__all__ = ['EstimatorConfig', 'Estimate', 'StateEstimator', 'estimator_config', 'accel_pitch']
+
+_D = defaults(STATE_ESTIMATOR)
 
 
 @dataclass(frozen=True)
@@ -85,18 +90,18 @@ class EstimatorConfig:
     track: float
     imu_height: float
     gravity: float = 9.81
-    gyro_noise_std: float = 0.002
-    accel_noise_std: float = 0.05
-    encoder_resolution: float = 2 * math.pi / 4096
-    pitch_process_noise: float = 1e-6
-    bias_random_walk: float = 1e-6
-    initial_bias_std: float = 0.02
-    initial_pitch_std: float = 0.01
-    initial_speed_std: float = 0.1
-    accel_floor: float = 0.3
-    adaptive_gain: float = 0.5
-    yaw_encoder_std: float = 0.002
-    travel_encoder_std: float = 1e-4
+    gyro_noise_std: float = _D['sensors.gyro_noise_std']
+    accel_noise_std: float = _D['sensors.accel_noise_std']
+    encoder_resolution: float = 2 * math.pi / _D['sensors.encoder_ticks_per_rev']
+    pitch_process_noise: float = _D['filter.pitch_process_noise']
+    bias_random_walk: float = _D['filter.bias_random_walk']
+    initial_bias_std: float = _D['filter.initial_bias_std']
+    initial_pitch_std: float = _D['filter.initial_pitch_std']
+    initial_speed_std: float = _D['filter.initial_speed_std']
+    accel_floor: float = _D['filter.accel_floor']
+    adaptive_gain: float = _D['filter.adaptive_gain']
+    yaw_encoder_std: float = _D['filter.yaw_encoder_std']
+    travel_encoder_std: float = _D['filter.travel_encoder_std']
 
     def __post_init__(self):
         for name in ('wheel_radius', 'track', 'gravity'):
@@ -110,6 +115,20 @@ class EstimatorConfig:
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0):
                 raise ValueError(f'{name} must be >= 0 and finite, got {value!r}')
+
+
+def estimator_config(model, params) -> EstimatorConfig:
+    """The filter's configuration from the robot (``model``) and a state_estimator
+    parameter snapshot (``sensors.*`` for geometry and noise, ``filter.*`` for tuning)."""
+    sensors = SensorConfig.from_params(params)
+    ticks = sensors.encoder_ticks_per_rev
+    tuning = {k.removeprefix('filter.'): v for k, v in params.items()
+              if k.startswith('filter.')}
+    return EstimatorConfig(
+        wheel_radius=model.wheel_radius, track=model.track, imu_height=sensors.imu_height,
+        gravity=model.gravity, gyro_noise_std=sensors.gyro_noise_std,
+        accel_noise_std=sensors.accel_noise_std,
+        encoder_resolution=2 * math.pi / ticks if ticks > 0 else 0.0, **tuning)
 
 
 @dataclass
@@ -141,36 +160,12 @@ class Estimate:
                          self.delta_dot])
 
 
-def imu_kinematics(phi, phi_dot, phi_ddot, x_ddot, x_dot, delta_dot, delta_ddot,
-                   imu_height, gravity):
-    """Ideal specific force at the IMU (body frame) for the planar robot.
-
-    The IMU sits at ``h`` along body z above the axle midpoint. In the heading frame
-    (forward, left, up; rotating at ``delta_dot``) its acceleration is
-
-    ``a_f = x'' + h (cos(phi) phi'' - sin(phi) phi'^2) - h sin(phi) delta'^2``,
-    ``a_l = x' delta' + 2 h cos(phi) phi' delta' + h sin(phi) delta''``,
-    ``a_v = -h (sin(phi) phi'' + cos(phi) phi'^2)``,
-
-    and the body-frame specific force is ``R_y(phi)^T (a_f, a_l, a_v + g)``:
-    ``f_x = cos(phi) a_f - sin(phi) (a_v + g)``, ``f_y = a_l``,
-    ``f_z = sin(phi) a_f + cos(phi) (a_v + g)``.
-
-    Parameters are scalars or broadcastable arrays (SI units). Returns ``(f_x, f_y, f_z)``.
-    """
-    s, c = np.sin(phi), np.cos(phi)
-    h = imu_height
-    a_f = x_ddot + h * (c * phi_ddot - s * phi_dot ** 2) - h * s * delta_dot ** 2
-    a_l = x_dot * delta_dot + 2 * h * c * phi_dot * delta_dot + h * s * delta_ddot
-    G = -h * (s * phi_ddot + c * phi_dot ** 2) + gravity
-    return c * a_f - s * G, a_l, s * a_f + c * G
-
-
 def accel_pitch(f_x: float, f_z: float, a_f: float = 0.0, G: float = 9.81) -> float:
     """Pitch from the accelerometer once the IMU's own acceleration is known.
 
-    From :func:`imu_kinematics`, ``(f_x, f_z)`` is ``(a_f, G)`` rotated by ``+phi`` in
-    the x-z plane, so ``phi = atan2(f_z, f_x) - atan2(G, a_f)`` (wrapped to (-pi, pi]).
+    The specific force at the IMU (:func:`mip_sim.sensors.specific_force`) is ``(a_f,
+    G)`` -- the IMU's forward acceleration and ``g`` minus its vertical acceleration, in
+    the heading frame -- rotated by ``+phi`` in the x-z plane, so ``(f_x, f_z)``, so ``phi = atan2(f_z, f_x) - atan2(G, a_f)`` (wrapped to (-pi, pi]).
     At rest (``a_f = 0``, ``G = g``) this is ``atan2(-f_x, f_z)``: leaning forward the
     accelerometer's x axis points partly down and reads ``f_x = -g sin(phi)``.
     """
@@ -196,8 +191,9 @@ class StateEstimator:
     0.0
     """
 
-    def __init__(self, config: EstimatorConfig):
+    def __init__(self, config: EstimatorConfig, max_gap: float = _D['max_gap']):
         self.config = config
+        self.max_gap = max_gap
         self.reset()
 
     # ------------------------------------------------------------------ state
@@ -216,6 +212,7 @@ class StateEstimator:
         self._prev_af = 0.0
         self._prev_phi_dot = 0.0
         self._last: Estimate | None = None
+        self.last_stamp: int | None = None
 
     @property
     def last(self) -> Estimate | None:
@@ -223,6 +220,19 @@ class StateEstimator:
         return self._last
 
     # ----------------------------------------------------------------- update
+    def update_at(self, stamp_ns: int, gyro, accel, wheel_angles) -> Estimate:
+        """Process the sample stamped ``stamp_ns``: ``dt`` from the previous stamp.
+
+        A gap of more than ``max_gap`` seconds (or a first sample) re-initialises the
+        filters from this sample (:meth:`update` with ``dt = None``).
+        """
+        dt = None if self.last_stamp is None else (stamp_ns - self.last_stamp) * 1e-9
+        if dt is not None and dt > self.max_gap:
+            dt = None
+        est = self.update(gyro, accel, wheel_angles, dt)
+        self.last_stamp = stamp_ns
+        return est
+
     def update(self, gyro, accel, wheel_angles, dt: float | None) -> Estimate:
         """Process sample ``k``; ``dt = t_k - t_{k-1}`` (s), ``None`` for the first.
 

@@ -1,20 +1,19 @@
-"""Control laws, command shaping, mixing and the safety state machine (no rclpy).
+"""Control laws, command shaping and mixing (no rclpy).
 
-The nodes call these once per control period; every method takes the time explicitly
-(node clock, seconds) so the same code runs under sim time, bag replay and tests.
+The controllers (:mod:`mip_control.control.balance`, :mod:`mip_control.control.steering`)
+call these once per control period; every method takes the time explicitly (node clock,
+seconds) so the same code runs under sim time, bag replay and tests.
 """
 from __future__ import annotations
 
-import enum
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
 from mip_control.control.design import BalanceDesign, SteeringDesign
 
-__all__ = ['CommandFilter', 'SafetyState', 'SafetyMonitor', 'BalanceLaw', 'SteeringLaw',
-           'mix', 'Mixed']
+__all__ = ['CommandFilter', 'BalanceLaw', 'SteeringLaw', 'mix', 'Mixed']
 
 
 class CommandFilter:
@@ -62,103 +61,6 @@ class CommandFilter:
     def reset(self):
         """Drop the target and the ramp state."""
         self.target, self.target_time, self.value = 0.0, None, 0.0
-
-
-class SafetyState(enum.Enum):
-    """Arming state of the balance controller."""
-
-    DISARMED = 'disarmed'
-    ARMED = 'armed'
-    TIPPED = 'tipped'
-
-
-@dataclass
-class SafetyMonitor:
-    """Arming, tip-over, saturation and staleness supervision with a soft start.
-
-    Disarmed at start. Arms on :meth:`request_arm` (if ``|phi| < arm_max_angle``) or
-    automatically when held within ``arm_hold_angle`` of upright for ``arm_hold_time``
-    (``auto_arm``). Disarms when ``|phi| > tip_over_angle`` (state TIPPED), when the
-    balance command stays saturated for ``saturation_timeout`` or when the estimate is
-    stale. After arming, the output limit ramps from 0 to full over ``soft_start_time``
-    while the body is within ``arm_hold_angle`` of upright; further out the full limit is
-    given at once (limiting a robot that is already falling would only drop it).
-    """
-
-    tip_over_angle: float = 0.85
-    arm_max_angle: float = 0.5
-    auto_arm: bool = True
-    arm_hold_angle: float = 0.05
-    arm_hold_time: float = 1.0
-    saturation_timeout: float = 0.4
-    soft_start_time: float = 0.7
-    state: SafetyState = SafetyState.DISARMED
-    reason: str = 'start-up'
-    armed_at: float | None = None
-    _upright_since: float | None = field(default=None, repr=False)
-    _saturated_since: float | None = field(default=None, repr=False)
-
-    def request_arm(self, arm: bool, phi: float | None, now: float) -> tuple[bool, str]:
-        """Service request; returns ``(success, message)``."""
-        if not arm:
-            self._disarm(SafetyState.DISARMED, 'disarm requested')
-            return True, 'disarmed'
-        if phi is None:
-            return False, 'no state estimate yet'
-        if abs(phi) >= self.arm_max_angle:
-            return False, (f'pitch {phi:.3f} rad is beyond arm_max_angle '
-                           f'{self.arm_max_angle:.3f} rad')
-        self._arm(now)
-        return True, 'armed'
-
-    def _arm(self, now):
-        self.state = SafetyState.ARMED
-        self.reason = 'armed'
-        self.armed_at = now
-        self._saturated_since = None
-
-    def _disarm(self, state, reason):
-        self.state = state
-        self.reason = reason
-        self.armed_at = None
-        self._upright_since = None
-        self._saturated_since = None
-
-    def update(self, phi: float, now: float, stale: bool) -> SafetyState:
-        """Supervise one period given the pitch estimate."""
-        if self.state is SafetyState.ARMED:
-            if abs(phi) > self.tip_over_angle:
-                self._disarm(SafetyState.TIPPED, f'tipped over (|pitch| {abs(phi):.2f} rad)')
-            elif stale:
-                self._disarm(SafetyState.DISARMED, 'state estimate stale')
-        elif self.auto_arm and not stale:
-            if abs(phi) < self.arm_hold_angle:
-                if self._upright_since is None:
-                    self._upright_since = now
-                elif now - self._upright_since >= self.arm_hold_time:
-                    self._arm(now)
-            else:
-                self._upright_since = None
-        return self.state
-
-    def limit_scale(self, now: float, phi: float = 0.0) -> float:
-        """Fraction of the actuator limit available (soft start), 0 when not armed."""
-        if self.state is not SafetyState.ARMED:
-            return 0.0
-        if self.soft_start_time <= 0 or abs(phi) > self.arm_hold_angle:
-            return 1.0
-        return min(1.0, max(0.0, (now - self.armed_at) / self.soft_start_time))
-
-    def report_saturation(self, saturated: bool, now: float):
-        """Disarm after ``saturation_timeout`` of continuous balance saturation."""
-        if self.state is not SafetyState.ARMED or not saturated:
-            self._saturated_since = None
-            return
-        if self._saturated_since is None:
-            self._saturated_since = now
-        elif now - self._saturated_since > self.saturation_timeout:
-            self._disarm(SafetyState.DISARMED,
-                         f'saturated for more than {self.saturation_timeout:.2f} s')
 
 
 @dataclass(frozen=True)

@@ -19,11 +19,10 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from mip_control.parameters.spec import validate
 
 __all__ = [
     'STATE_NAMES', 'BALANCE_IDX', 'STEERING_IDX', 'COMMON_DIFF', 'PlantModel',
-    'Subsystem', 'make_model', 'numerical_jacobian', 'world_rates',
+    'Subsystem', 'numerical_jacobian', 'world_rates',
     'mechanical_to_state', 'decouple',
 ]
 
@@ -138,19 +137,28 @@ def world_rates(state: np.ndarray) -> np.ndarray:
 
 
 class PlantModel(abc.ABC):
-    """Common interface of the two robots' nonlinear models.
+    """Common interface of the robots' nonlinear models.
 
-    Subclasses set :attr:`name`, :attr:`input_unit`, :attr:`input_limit`,
-    :attr:`wheel_radius`, :attr:`track` and implement :meth:`derivative`,
-    :meth:`mechanical_linearization` and :meth:`energy`.
+    A model is one module in :mod:`mip_control.models` with a subclass of this class;
+    :mod:`mip_control.models.registry` finds it by its :attr:`name` (the ``model``
+    parameter). Subclasses set the class attributes :attr:`name`, :attr:`document`,
+    :attr:`input_unit` and :attr:`PARAMETERS` (the physical parameters, validated before
+    the constructor sees them), set :attr:`input_limit`, :attr:`wheel_radius`,
+    :attr:`track`, :attr:`gravity` and :attr:`center_of_mass_height` in ``__init__``,
+    and implement :meth:`derivative`, :meth:`mechanical_linearization` and
+    :meth:`energy`. :meth:`document_report` and :meth:`format_document` are the hooks
+    of ``mip model`` for the comparison with the source document.
     """
 
     name: str
+    document: str = ''
     input_unit: str
+    PARAMETERS: tuple = ()
     input_limit: float
     wheel_radius: float
     track: float
     gravity: float
+    center_of_mass_height: float
     params: dict[str, Any]
 
     @abc.abstractmethod
@@ -201,6 +209,24 @@ class PlantModel(abc.ABC):
         """Balance and steering subsystems of :meth:`linearize` (see :func:`decouple`)."""
         return decouple(*self.linearize(point))
 
+    def generalized_mass(self, phi0: float) -> np.ndarray:
+        """Mass matrix ``M(phi)`` of ``q = [x, phi, delta]`` in physical units (kg, kg m,
+        kg m^2), to turn external generalised forces into accelerations.
+
+        Default: the ``M`` of :meth:`mechanical_linearization`, for models whose equations
+        are written as ``M q'' = f`` with forces and torques on the right.
+        """
+        return self.mechanical_linearization(phi0)[0]
+
+    def document_report(self, balance: Subsystem, steering: Subsystem) -> dict:
+        """Model-specific part of the ``mip model`` report (JSON-ready); none by default."""
+        return {}
+
+    @staticmethod
+    def format_document(report: Mapping[str, Any]) -> list[str]:
+        """Text lines of the model-specific report (see :meth:`document_report`)."""
+        return []
+
     def clamp(self, u: np.ndarray) -> np.ndarray:
         """Saturate a per-wheel command at the actuator limit."""
         return np.clip(u, -self.input_limit, self.input_limit)
@@ -211,19 +237,3 @@ class PlantModel(abc.ABC):
         x = np.zeros(6)
         x[2] = float(phi0)
         return x
-
-
-def make_model(params: Mapping[str, Any], source: str = 'parameters') -> PlantModel:
-    """Validate ``params`` and build the model named by ``params['model']``.
-
-    Raises
-    ------
-    ParameterError
-        A missing or bad parameter, or an unknown model name, naming ``source``.
-    """
-    checked = validate(params, source)
-    if params['model'] == 'mip':
-        from mip_control.models.mip import MipModel
-        return MipModel(checked)
-    from mip_control.models.twsbt import TwsbtModel
-    return TwsbtModel(checked)

@@ -36,8 +36,50 @@ import numpy as np
 
 from mip_control.models.base import PlantModel
 from mip_control.models.motor import motor_constants, motor_state_space
+from mip_control.parameters.spec import REQUIRED, ParamSpec
 
-__all__ = ['MipModel', 'document_linearization', 'REP103_FROM_DOC', 'PRINTED']
+__all__ = ['MipModel', 'PARAMETERS', 'document_linearization', 'REP103_FROM_DOC', 'PRINTED']
+
+
+def _pos(name, description, unit):
+    return ParamSpec(name, REQUIRED, description, unit, 0.0, None, low_open=True,
+                     kind='double', read_only=True)
+
+
+def _frac(name, description):
+    return ParamSpec(name, REQUIRED, description + ' (fraction, 0 < eta <= 1)', '', 0.0, 1.0,
+                     low_open=True, kind='double', read_only=True)
+
+
+#: Physical parameters: Tables 4.1-4.3 (config/mip.yaml), the actuator and two choices.
+PARAMETERS = (
+    _pos('actuator.limit', 'actuator saturation per wheel: supply voltage', 'V'),
+    _pos('pendulum.g', 'g, gravity constant, Table 4.1', 'm/s^2'),
+    _pos('pendulum.r', 'r, wheel radius, Table 4.1', 'm'),
+    _pos('pendulum.M_W', 'M_W, mass of one wheel, Table 4.1', 'kg'),
+    _pos('pendulum.M_P', 'M_P, mass of the pendulum (body), Table 4.1', 'kg'),
+    _pos('pendulum.J_W', 'J_W, wheel moment of inertia, Table 4.1', 'kg m^2'),
+    _pos('pendulum.J_P', 'J_P, body moment of inertia about the pitch axis, Table 4.1',
+         'kg m^2'),
+    _pos('pendulum.J_P_delta', 'J_Pdelta, body moment of inertia about the yaw axis, '
+         'Table 4.1', 'kg m^2'),
+    _pos('pendulum.L', 'L, wheel axis to centre of gravity, Table 4.1', 'm'),
+    _pos('pendulum.D', 'D, lateral distance between the wheel contact patches, Table 4.1',
+         'm'),
+    _pos('motor.K_m', 'K_m, motor torque constant, Table 4.2', 'N m/A'),
+    _pos('motor.K_e', 'K_e, back-emf constant, Table 4.2', 'V s/rad'),
+    _pos('motor.R_a', 'R_a, armature resistance, Table 4.2', 'ohm'),
+    _frac('motor.eta_m', 'eta_m, motor efficiency, Table 4.2'),
+    _pos('motor.J_m', 'J_m, motor rotor moment of inertia, Table 4.2', 'kg m^2'),
+    ParamSpec('motor.B_eq', 0.0, 'B_eq, viscous damping at the output, eq. (4.13); not in '
+              'the tables (assumption)', 'N m s/rad', 0.0, None, read_only=True),
+    _frac('gear.eta_g', 'eta_g, gearbox efficiency, Table 4.3'),
+    _pos('gear.K_g', 'K_g, gear ratio n2/n1, Table 4.3', ''),
+    ParamSpec('reaction_torque', 'document', "sign of the motor reaction on the body: "
+              "'document' applies -(C_WL + C_WR) in the document's angle as printed in "
+              "(4.27); 'physical' the opposite, as a stator fixed to the body requires "
+              '(document 003, eq. 16)', choices=('document', 'physical'), read_only=True),
+)
 
 REP103_FROM_DOC = np.diag([1.0, 1.0, -1.0, -1.0, -1.0, -1.0])
 
@@ -105,13 +147,15 @@ class MipModel(PlantModel):
     Parameters
     ----------
     params : mapping
-        Validated parameters (:func:`mip_control.params.validate`), Tables 4.1-4.3.
+        Validated parameters (:func:`mip_control.models.registry.validate`), Tables 4.1-4.3.
     back_emf : bool
         ``False`` drops the back-emf braking and ``B_eq`` (for energy-conservation checks).
     """
 
     name = 'mip'
+    document = 'document 000'
     input_unit = 'V'
+    PARAMETERS = PARAMETERS
 
     def __init__(self, params: Mapping[str, Any], *, back_emf: bool = True):
         self.params = dict(params)
@@ -121,6 +165,7 @@ class MipModel(PlantModel):
         self.track = p['pendulum.D']
         self.gravity = p['pendulum.g']
         self.input_limit = p['actuator.limit']
+        self.center_of_mass_height = p['pendulum.L']
         r, M_P, L = p['pendulum.r'], p['pendulum.M_P'], p['pendulum.L']
         self._r = r
         self._ML = M_P * L                                   # M_P L
@@ -177,6 +222,22 @@ class MipModel(PlantModel):
         G = np.array([[self._kt / self._r] * 2, [self._reaction * self._kt] * 2,
                       [-self._kyaw, self._kyaw]])
         return M, dfdq, dfdv, G
+
+    def generalized_mass(self, phi0: float) -> np.ndarray:
+        """``M(phi)`` in physical units: (4.40) is written divided by ``J_Pdelta``."""
+        M = self.mechanical_linearization(phi0)[0].copy()
+        M[2, 2] = self.params['pendulum.J_P_delta']
+        return M
+
+    def document_report(self, balance, steering) -> dict:
+        """Document 000 beside this model (:mod:`mip_control.models.mip_document`)."""
+        from mip_control.models import mip_document
+        return mip_document.report(self)
+
+    @staticmethod
+    def format_document(report) -> list[str]:
+        from mip_control.models import mip_document
+        return mip_document.format_lines(report)
 
     def energy(self, state):
         state = np.asarray(state, float)

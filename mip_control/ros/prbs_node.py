@@ -1,7 +1,7 @@
 """Node ``mip_prbs``: a PRBS voltage on both wheels for motor identification (document 000, §4.2).
 
 Publishes ``wheel_cmd`` (sensor_msgs/JointState, names ``WHEEL_JOINTS``, ``effort = [V, V]``)
-holding each level of a maximum-length PRBS (:class:`mip_control.identify.LfsrBits`,
+holding each level of a maximum-length PRBS (:class:`mip_control.tools.identify.prbs.LfsrBits`,
 levels ``+-amplitude``) for ``sample_time`` seconds (0.04 s as in §4.2), on the node clock
 (``use_sim_time``: the plant's sim time).
 
@@ -22,8 +22,13 @@ import sys
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
-from mip_control.tools.identify import LfsrBits
-from mip_control.ros.common import COMMAND_QOS, SENSOR_QOS, WHEEL_JOINTS, declare, run_node, stamp_to_ns
+from mip_control.conventions import stamp_ns
+from mip_control.parameters.tables import PRBS
+from mip_control.ros.lifecycle import run_node
+from mip_control.ros.messages import wheel_message
+from mip_control.ros.parameters import declare_table
+from mip_control.ros.qos import COMMAND_QOS, SENSOR_QOS
+from mip_control.tools.identify.prbs import LfsrBits
 
 __all__ = ['PrbsNode', 'main']
 
@@ -33,15 +38,10 @@ class PrbsNode(Node):
 
     def __init__(self, **kwargs):
         super().__init__('mip_prbs', **kwargs)
-        self.sample_time = declare(self, 'sample_time', 0.04, 'PRBS bit time (s)',
-                                   1e-4, 3600.0, read_only=True)
-        self.amplitude = declare(self, 'amplitude', 6.0, 'PRBS levels +-amplitude (V)',
-                                 0.0, 1000.0, read_only=True)
-        seed = declare(self, 'seed', 0, 'PRBS seed (phase of the sequence)', read_only=True)
-        order = declare(self, 'order', 11, 'LFSR length m: period 2^m - 1 bits (2..32)',
-                        read_only=True)
-        self.lockstep = declare(self, 'lockstep', False, 'answer each joint_states sample '
-                                '(stamped like it) instead of a timer', read_only=True)
+        p, _ = declare_table(self, PRBS)
+        self.sample_time, self.amplitude, self.lockstep = (p['sample_time'], p['amplitude'],
+                                                           p['lockstep'])
+        seed, order = p['seed'], p['order']
         self._bits = LfsrBits(int(order), int(seed))
         self._levels: list[float] = []
         self.published = 0
@@ -60,11 +60,7 @@ class PrbsNode(Node):
         return self._levels[k]
 
     def _publish(self, stamp, volts: float) -> None:
-        msg = JointState()
-        msg.header.stamp = stamp
-        msg.name = list(WHEEL_JOINTS)
-        msg.effort = [float(volts), float(volts)]
-        self._pub.publish(msg)
+        self._pub.publish(wheel_message(stamp, volts, volts))
         self.published += 1
 
     def _on_timer(self) -> None:
@@ -72,7 +68,7 @@ class PrbsNode(Node):
         self._k += 1
 
     def _on_sample(self, msg: JointState) -> None:
-        t = stamp_to_ns(msg.header.stamp)
+        t = stamp_ns(msg.header.stamp)
         if self._t0_ns is None:
             self._t0_ns = t
         k = max(0, int(math.floor((t - self._t0_ns) * 1e-9 / self.sample_time + 1e-9)))

@@ -159,20 +159,20 @@ def format_analysis(result: dict) -> str:
     return '\n'.join(lines)
 
 
-def _params(args):
-    from mip_control.parameters.spec import apply_overrides, read_params_file
-    from mip_control.parameters.paths import config_path
-    path = config_path(getattr(args, 'config', None) or 'mip.yaml')
-    return apply_overrides(read_params_file(path), getattr(args, 'set', None) or []), path
+def _params(config, sets=()):
+    from mip_control.tools.config import load_config
+    cfg = load_config(config, sets)
+    return cfg.node_params('plant_sim'), cfg.path
 
 
 def analyze_main(args: argparse.Namespace) -> int:
     """Handler of ``mip analyze``; returns the exit status (2: unreadable bag or no BAG)."""
+    from mip_control.models.registry import model_class
     from mip_control.parameters.spec import ParameterError
     if args.bag is None and not args.validate:
         print('mip analyze: error: give a BAG (or --validate)', file=sys.stderr)
         return 2
-    params, cfg = _params(args)
+    params, cfg = _params(getattr(args, 'config', None), getattr(args, 'set', None) or ())
     result = {}
     if args.bag is not None:
         limit = args.limit if args.limit is not None else params.get('actuator.limit')
@@ -186,14 +186,14 @@ def analyze_main(args: argparse.Namespace) -> int:
         result = {'bag': str(args.bag), **analyze_run(run, float(limit), args.settle_band)}
         if args.plot:
             from mip_control.tools.plotting import plot_run
-            unit = 'N m' if params.get('model') == 'twsbt' else 'V'
+            unit = model_class(params['model']).input_unit
             plot_run(args.plot, run['truth'], run['estimate'], run['command'], run['wheel'],
                      float(limit), unit, title=str(args.bag))
             result['plot'] = str(args.plot)
     if args.validate:
         from mip_control.tools.validate import format_validation, validation_report
         if params.get('model') != 'mip':
-            params, cfg = _params(argparse.Namespace(config='mip.yaml', set=[]))
+            params, cfg = _params('mip.yaml')
         report = validation_report(params)
         plot = None
         if args.plot:

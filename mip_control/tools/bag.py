@@ -15,21 +15,23 @@ from __future__ import annotations
 
 import functools
 import math
+import os
+import time
 from pathlib import Path
 from typing import Any, Iterable, Mapping, Sequence
 
 import numpy as np
 import yaml
 
+from mip_control.conventions import WHEEL_JOINTS, stamp_ns, yaw_pitch
+
 __all__ = [
-    'STORAGES', 'TOPIC_TYPES', 'WHEEL_JOINTS', 'unique_bag_path', 'make_qos', 'BagWriter',
-    'read_topics', 'read_metadata', 'stamp_ns', 'header_stamp_ns', 'yaw_pitch', 'odom_state',
-    'odometry_arrays', 'joint_state_arrays', 'wheel_command_arrays', 'twist_arrays',
-    'imu_arrays', 'serialize',
+    'STORAGES', 'TOPIC_TYPES', 'unique_bag_path', 'new_bag_path', 'make_qos', 'BagWriter', 'read_topics',
+    'read_metadata', 'header_stamp_ns', 'odometry_arrays', 'joint_state_arrays',
+    'wheel_command_arrays', 'twist_arrays', 'imu_arrays', 'serialize',
 ]
 
 STORAGES = ('mcap', 'sqlite3')
-WHEEL_JOINTS = ('left_wheel_joint', 'right_wheel_joint')
 # The project's topics (SPEC.md) and their types; cmd_vel may be TwistStamped instead.
 TOPIC_TYPES = {
     'cmd_vel': 'geometry_msgs/msg/Twist',
@@ -66,6 +68,12 @@ def unique_bag_path(base_dir: str | Path, stem: str) -> Path:
         k += 1
         candidate = base / f'{stem}_{k}'
     return candidate
+
+
+def new_bag_path(base_dir: str | Path, prefix: str) -> Path:
+    """``base_dir/<prefix>_<date>_<time>_<pid>``: unique even for two processes started in
+    the same second (:func:`unique_bag_path` adds ``_N`` within one process)."""
+    return unique_bag_path(base_dir, f"{prefix}_{time.strftime('%Y%m%d_%H%M%S')}_{os.getpid()}")
 
 
 def _qos_time(value) -> Any:
@@ -281,11 +289,6 @@ def serialize(msg) -> bytes:
 
 # --------------------------------------------------------------------------- converters
 
-def stamp_ns(stamp) -> int:
-    """``builtin_interfaces/Time`` (any object with ``sec``, ``nanosec``) to nanoseconds."""
-    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
-
-
 def header_stamp_ns(data: bytes | memoryview) -> int | None:
     """Header stamp of a serialized message whose first field is ``std_msgs/Header``.
 
@@ -298,33 +301,6 @@ def header_stamp_ns(data: bytes | memoryview) -> int | None:
     sec = int.from_bytes(bytes(data[4:8]), order, signed=True)
     nsec = int.from_bytes(bytes(data[8:12]), order)
     return sec * 1_000_000_000 + nsec
-
-
-def yaw_pitch(qx, qy, qz, qw):
-    """``(delta, phi)`` of ``q = q_z(delta) q_y(phi)`` (ZYX Euler angles without roll).
-
-    Vectorised; the inverse of the orientation layout of ``odom`` in SPEC.md.
-    """
-    qx, qy, qz, qw = (np.asarray(a, float) for a in (qx, qy, qz, qw))
-    delta = np.arctan2(2 * (qw * qz + qx * qy), 1 - 2 * (qy * qy + qz * qz))
-    phi = np.arcsin(np.clip(2 * (qw * qy - qz * qx), -1.0, 1.0))
-    return delta, phi
-
-
-def quaternion_yaw_pitch(delta: float, phi: float) -> tuple[float, float, float, float]:
-    """``(x, y, z, w)`` of ``q_z(delta) * q_y(phi)``: the inverse of :func:`yaw_pitch`."""
-    cz, sz = math.cos(delta / 2), math.sin(delta / 2)
-    cy, sy = math.cos(phi / 2), math.sin(phi / 2)
-    return (-sz * sy, cz * sy, sz * cy, cz * cy)
-
-
-def odom_state(msg) -> tuple[float, float, float, float, float]:
-    """``(v, phi, phi_dot, delta, delta_dot)`` of one Odometry (SPEC.md layout)."""
-    q = msg.pose.pose.orientation
-    delta, phi = yaw_pitch(q.x, q.y, q.z, q.w)
-    tw = msg.twist.twist
-    return (float(tw.linear.x), float(phi), float(tw.angular.y), float(delta),
-            float(tw.angular.z))
 
 
 def _times(msgs):

@@ -1,91 +1,27 @@
 """The ``mip`` command line: one entry point, one subcommand per task.
 
-``mip model`` prints the model report (:mod:`mip_control.report`); ``mip run`` runs the
-closed loop (:mod:`mip_control.run`, imported only when asked for). Every subcommand
-takes ``--config PATH`` (default the packaged ``config/mip.yaml``) and repeatable
-``--set KEY=VALUE`` overrides. A bad parameter prints one line ``mip: error: ...`` and
-the exit status is 2.
+``mip model`` prints the model report (:mod:`mip_control.tools.report`); ``mip run`` runs
+the closed loop (:mod:`mip_control.tools.run`, imported only when asked for). Every
+subcommand takes ``--config PATH`` (default the packaged ``config/mip.yaml``) and
+repeatable ``--set KEY=VALUE`` overrides (:mod:`mip_control.tools.config`). A bad
+parameter prints one line ``mip: error: ...`` and the exit status is 2.
 """
 from __future__ import annotations
 
 import argparse
 import json
 import sys
-from pathlib import Path
-from typing import Any, Callable, Sequence
+from typing import Callable, Sequence
 
+from mip_control.parameters.spec import ParameterError
 from mip_control.tools.analyze import add_analyze_arguments
-from mip_control.tools.identify import add_identify_arguments
-from mip_control.parameters.spec import SCHEMAS, ParameterError, apply_overrides, read_params_file
-from mip_control.parameters.paths import config_path
+from mip_control.tools.config import load_config
+from mip_control.tools.identify.command import add_identify_arguments
 from mip_control.tools.record import add_record_arguments
 
-__all__ = ['main', 'build_parser', 'load_config', 'SUBCOMMANDS', 'CONTROLLER_SECTIONS']
+__all__ = ['main', 'build_parser', 'SUBCOMMANDS']
 
 PROG = 'mip'
-DEFAULT_CONFIG = 'mip.yaml'
-# Node sections of the params file whose prefixed keys the CLI tools read too.
-CONTROLLER_SECTIONS = {'balance_controller': 'balance.', 'steering_controller': 'steering.'}
-_CONTROLLER_KEYS = ('balance.Q', 'balance.R', 'steering.Q', 'steering.R')
-
-
-def resolve_config(config: str | None) -> Path:
-    """The params file for ``--config`` (a path, or a name under the packaged config/)."""
-    try:
-        return config_path(config or DEFAULT_CONFIG)
-    except FileNotFoundError as exc:
-        if config is None:
-            raise ParameterError(str(exc)) from None
-        return Path(config)              # read_params_file names it in its error
-
-
-def load_config(config: str | None, overrides: Sequence[str] = (), *,
-                strict: bool = True) -> tuple[dict[str, Any], str]:
-    """Read the params file and apply ``--set`` overrides.
-
-    Parameters
-    ----------
-    config : str or None
-        ``--config`` value; ``None`` is the packaged ``config/mip.yaml``.
-    overrides : sequence of str
-        ``KEY=VALUE`` items (values parsed as YAML scalars).
-    strict : bool
-        Refuse an override key that is neither in the file nor a known parameter
-        (a typo would otherwise be silently ignored).
-
-    Returns
-    -------
-    params : dict
-        Flat ``/**`` parameters plus the ``balance.*`` / ``steering.*`` keys of the
-        ``balance_controller`` / ``steering_controller`` sections, then the overrides.
-    source : str
-        The file name, and the overridden keys, for messages.
-
-    Raises
-    ------
-    ParameterError
-    """
-    path = resolve_config(config)
-    params = read_params_file(path)
-    for node, prefix in CONTROLLER_SECTIONS.items():
-        section = read_params_file(path, node)
-        params.update({k: v for k, v in section.items() if k.startswith(prefix)})
-    if overrides:
-        known = set(params) | set(_CONTROLLER_KEYS) | {'sensor_rate'}
-        for schema in SCHEMAS.values():
-            known |= {spec.name for spec in schema}
-        params = apply_overrides(params, list(overrides), source='--set')
-        keys = list(dict.fromkeys(item.partition('=')[0].strip() for item in overrides))
-        if strict:
-            for key in keys:
-                if key not in known:
-                    raise ParameterError(
-                        f"--set: unknown parameter '{key}' (not in {path} and not a "
-                        f"parameter of any model)")
-        source = f"{path} with --set {' '.join(overrides)}"
-    else:
-        source = str(path)
-    return params, source
 
 
 # --------------------------------------------------------------------------- subcommands
@@ -106,8 +42,7 @@ def _model_arguments(parser: argparse.ArgumentParser) -> None:
 
 def _model(args: argparse.Namespace) -> int:
     from mip_control.tools.report import format_report, model_report
-    params, source = load_config(args.config, args.set)
-    report = model_report(params, source)
+    report = model_report(load_config(args.config, args.set))
     if args.json:
         print(json.dumps(report, indent=2))
     else:
@@ -140,18 +75,16 @@ def _run_arguments(parser: argparse.ArgumentParser) -> None:
 
 def _run(args: argparse.Namespace) -> int:
     from mip_control.tools.run import run_main
-    load_config(args.config, args.set)                  # refuses a misspelled --set key
-    args.config = str(resolve_config(args.config))     # run_main wants a path
-    return run_main(args)
+    return run_main(args, load_config(args.config, args.set))
 
 
 def _teleop_arguments(parser: argparse.ArgumentParser) -> None:
-    from mip_control.tools.teleop_node import add_teleop_arguments
+    from mip_control.tools.teleop import add_teleop_arguments
     add_teleop_arguments(parser)
 
 
 def _teleop(args: argparse.Namespace) -> int:
-    from mip_control.tools.teleop_node import teleop_main
+    from mip_control.tools.teleop import teleop_main
     return teleop_main(args)
 
 
@@ -166,7 +99,7 @@ def _analyze(args: argparse.Namespace) -> int:
 
 
 def _identify(args: argparse.Namespace) -> int:
-    from mip_control.tools.identify import identify_main
+    from mip_control.tools.identify.command import identify_main
     return identify_main(args)
 
 

@@ -21,7 +21,8 @@ import numpy as np
 from scipy.linalg import expm
 from scipy.special import ellipk
 
-from mip_control.models.base import PlantModel, make_model
+from mip_control.models.base import PlantModel
+from mip_control.models.registry import make_model
 
 __all__ = ['PRINTED_OVERRIDES', 'INITIAL_ANGLES', 'rk4_zero_input', 'zero_input_response',
            'peaks', 'oscillation', 'pendulum_period_ratio', 'validation_report',

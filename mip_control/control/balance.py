@@ -1,0 +1,170 @@
+"""The balance controller without ROS: safety, soft start, law, mixing, saturation.
+
+:class:`BalanceController` is what the ``balance_controller`` node runs once per odom
+sample (the node only converts messages) and what the ROS-free closed loop of
+:mod:`mip_sim.closed_loop` runs; both get their settings from the node's parameter
+table (:data:`mip_control.parameters.tables.BALANCE_CONTROLLER`). Settings and state are
+apart: :func:`balance_config` turns a parameter snapshot into an immutable
+:class:`BalanceConfig` (validating it: a gain that does not stabilise the model is an
+error), :meth:`BalanceController.apply` swaps it in at run time and keeps the state
+(armed or not, integrator, reference ramp). No rclpy.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any, Mapping
+
+from mip_control.control.design import BalanceDesign, design_balance, manual_balance
+from mip_control.control.laws import BalanceLaw, CommandFilter, mix
+from mip_control.control.safety import SafetyMonitor, SafetyState
+from mip_control.models.base import PlantModel
+
+__all__ = ['BalanceConfig', 'balance_config', 'BalanceOutput', 'BalanceController']
+
+
+@dataclass(frozen=True)
+class BalanceConfig:
+    """Settings of the balance controller built from one parameter snapshot."""
+
+    design: BalanceDesign
+    dt: float
+    max_position_error: float
+    params: Mapping[str, Any]
+
+
+def balance_config(model: PlantModel, params: Mapping[str, Any]) -> BalanceConfig:
+    """Validate a balance_controller parameter snapshot and design the gains.
+
+    Raises
+    ------
+    DesignError
+        The weights or manual gains give no stabilising controller (the reason says why).
+    """
+    dt = 1.0 / params['sensor_rate']
+    if params['balance.gain_mode'] == 'manual':
+        design = manual_balance(model, params['balance.K'], dt)
+    else:
+        design = design_balance(model, params['balance.Q'], params['balance.R'], dt)
+    return BalanceConfig(design, dt, params['max_position_error'], dict(params))
+
+
+@dataclass(frozen=True)
+class BalanceOutput:
+    """One period's command and what happened.
+
+    Attributes
+    ----------
+    left, right : float
+        Per-wheel actuator command (model units: V or N m).
+    saturated : bool
+        The balance share hit the actuator limit.
+    state : SafetyState
+    valid : bool
+        False when the estimate was not finite (the command is then zero).
+    """
+
+    left: float
+    right: float
+    saturated: bool
+    state: SafetyState
+    valid: bool = True
+
+
+class BalanceController:
+    """Reference-tracking balance LQR with speed command, steering mix and safety.
+
+    Parameters
+    ----------
+    model : PlantModel
+        The design model.
+    params : mapping
+        A balance_controller parameter snapshot (every key of its table).
+    """
+
+    def __init__(self, model: PlantModel, params: Mapping[str, Any]):
+        self.model = model
+        self.config = balance_config(model, params)
+        self.law = BalanceLaw(self.config.design, self.config.max_position_error)
+        self.safety = SafetyMonitor()
+        self.speed = CommandFilter(params['max_speed'], params['max_accel'],
+                                   params['cmd_vel_timeout'])
+        self.apply(self.config)
+        self.time: float | None = None     # stamp (s) of the last odom: the time base
+        self.phi: float | None = None      # last finite pitch estimate
+        self.last_command = (0.0, 0.0)
+        self.saturated = False
+        self.commands = 0
+
+    @property
+    def dt(self) -> float:
+        """Control period (s)."""
+        return self.config.dt
+
+    def apply(self, config: BalanceConfig) -> None:
+        """Take new settings; the state (armed, integrator, ramp) is kept."""
+        p = config.params
+        self.config = config
+        self.law.design = config.design
+        self.law.max_position_error = config.max_position_error
+        self.safety.configure(p)
+        self.speed.max_value = p['max_speed']
+        self.speed.max_rate = p['max_accel']
+        self.speed.timeout = p['cmd_vel_timeout']
+
+    # -- inputs between periods --------------------------------------------------------
+    def now(self, fallback: float) -> float:
+        """The controller's time base: the last odom stamp, ``fallback`` before any."""
+        return fallback if self.time is None else self.time
+
+    def set_speed_target(self, value: float, now: float) -> bool:
+        """A ``cmd_vel.linear.x``; False (ignored) when not finite."""
+        return self.speed.set_target(value, now)
+
+    def request_arm(self, arm: bool, now: float) -> tuple[bool, str]:
+        """The ``arm`` service: ``(success, message)``."""
+        ok, message = self.safety.request_arm(arm, self.phi, now)
+        if ok and arm:
+            self.law.reset()
+        return ok, message
+
+    def mark_stale(self, now: float) -> None:
+        """No odom for too long: disarm (if armed)."""
+        if self.safety.state is SafetyState.ARMED:
+            self.safety.update(self.phi or 0.0, now, stale=True)
+
+    # -- one period --------------------------------------------------------------------
+    def step(self, stamp: float, dt: float, v: float, phi: float, phi_dot: float,
+             u_delta: float) -> BalanceOutput:
+        """The command for the odom sample stamped ``stamp`` (s), ``dt`` after the last.
+
+        ``v, phi, phi_dot`` as read from ``odom``; ``u_delta = u_R - u_L`` from the
+        steering controller. Arming, tip-over and saturation are supervised; the soft
+        start limits the output after arming; steering gets what balance leaves.
+        """
+        self.time = stamp
+        if not (math.isfinite(v) and math.isfinite(phi) and math.isfinite(phi_dot)):
+            return self._out(0.0, 0.0, False, valid=False)
+        self.phi = phi
+        before = self.safety.state
+        state = self.safety.update(phi, stamp, stale=False)
+        v_ref = self.speed.step(stamp, dt)
+        if state is not SafetyState.ARMED:
+            self.speed.reset()
+            return self._out(0.0, 0.0, False)
+        if before is not SafetyState.ARMED:
+            self.law.reset()
+        limit = self.model.input_limit * self.safety.limit_scale(stamp, phi)
+        u_theta = self.law.command(v, phi, phi_dot, v_ref, dt)
+        m = mix(u_theta, u_delta, limit)
+        full = mix(u_theta, u_delta, self.model.input_limit)
+        self.safety.report_saturation(full.balance_saturated, stamp)
+        if self.safety.state is not SafetyState.ARMED:
+            return self._out(0.0, 0.0, full.balance_saturated)
+        return self._out(m.left, m.right, full.balance_saturated)
+
+    def _out(self, left, right, saturated, valid=True) -> BalanceOutput:
+        self.last_command = (left, right)
+        self.saturated = saturated
+        self.commands += 1
+        return BalanceOutput(left, right, saturated, self.safety.state, valid)

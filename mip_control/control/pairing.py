@@ -1,0 +1,106 @@
+"""Exact-stamp pairing of message streams, as a lockstep stage needs it (no rclpy).
+
+A stage of the loop computes one output per sample stamp from inputs that arrive on
+separate topics: the estimator pairs ``imu`` with ``joint_states``, the balance
+controller ``odom`` with ``steering_cmd``, the steering controller takes ``odom`` alone
+(a pairer of one stream). :class:`StampPairer` keeps the unmatched halves per stream,
+hands out a complete set once every stream has delivered the same ``header.stamp``, and
+says what an out-of-order message is:
+
+- ``'paired'``: the set for a new stamp is complete (``values`` holds it);
+- ``'repeat'``: the stamp of the last set again (a lockstep plant re-sending a sample
+  nobody answered): the caller answers again with its last output;
+- ``'old'``: older than the last set: too late to matter, dropped;
+- ``'stored'``: waiting for the other streams.
+
+A stamp further back than ``jump_back_ns`` behind the last set is a restart of the time
+source (a simulation restarted at 0): the pairer forgets everything, reports
+``restarted = True`` and takes the message as the first of a new time line.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+__all__ = ['Pairing', 'StampPairer']
+
+
+@dataclass(frozen=True)
+class Pairing:
+    """What :meth:`StampPairer.add` made of one message.
+
+    Attributes
+    ----------
+    kind : {'paired', 'repeat', 'old', 'stored'}
+    stamp : int
+        The message's stamp (ns).
+    values : dict
+        For ``'paired'``: ``{stream: value}`` of the complete set.
+    previous : int or None
+        For ``'paired'``: the stamp of the set before (``None`` for the first).
+    restarted : bool
+        The stamp jumped back past ``jump_back_ns``: everything before was forgotten.
+    """
+
+    kind: str
+    stamp: int
+    values: dict[str, Any] = field(default_factory=dict)
+    previous: int | None = None
+    restarted: bool = False
+
+
+class StampPairer:
+    """Pair messages of ``streams`` by exact stamp (module docstring).
+
+    Parameters
+    ----------
+    streams : sequence of str
+        Names of the input streams (a single one pairs every message at once).
+    capacity : int
+        Unmatched messages kept per stream; the oldest is dropped beyond it.
+    jump_back_ns : int, optional
+        A stamp this far (ns) or more behind the last set restarts the pairer; ``None``:
+        never (every older stamp is ``'old'``).
+    """
+
+    def __init__(self, streams, capacity: int = 20, jump_back_ns: int | None = None):
+        self.streams = tuple(streams)
+        if not self.streams:
+            raise ValueError('a pairer needs at least one stream')
+        self.capacity = max(1, int(capacity))
+        self.jump_back_ns = jump_back_ns
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the unmatched messages and the last stamp."""
+        self._waiting: dict[str, dict[int, Any]] = {s: {} for s in self.streams}
+        self.last_stamp: int | None = None
+
+    def waiting(self, stream: str) -> dict[int, Any]:
+        """The unmatched messages of ``stream`` (stamp -> value); do not modify."""
+        return self._waiting[stream]
+
+    def add(self, stream: str, stamp: int, value: Any) -> Pairing:
+        """Take one message of ``stream`` stamped ``stamp`` (ns)."""
+        last = self.last_stamp
+        restarted = False
+        if last is not None and stamp <= last:
+            if stamp == last:
+                return Pairing('repeat', stamp)
+            if self.jump_back_ns is None or last - stamp < self.jump_back_ns:
+                return Pairing('old', stamp)
+            self.reset()
+            restarted, last = True, None
+        buffer = self._waiting[stream]
+        buffer[stamp] = value
+        while len(buffer) > self.capacity:
+            del buffer[min(buffer)]
+        if not all(stamp in self._waiting[s] for s in self.streams):
+            return Pairing('stored', stamp, restarted=restarted)
+        values = {s: self._waiting[s].pop(stamp) for s in self.streams}
+        for s in self.streams:                       # older halves can never pair now
+            w = self._waiting[s]
+            for old in [t for t in w if t < stamp]:
+                del w[old]
+        self.last_stamp = stamp
+        return Pairing('paired', stamp, values, last, restarted)

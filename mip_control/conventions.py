@@ -1,0 +1,65 @@
+"""The message conventions of SPEC.md in one place (REP-103/REP-105; no rclpy).
+
+- Wheel joints ``left_wheel_joint``, ``right_wheel_joint``.
+- ``odom`` orientation: the quaternion of ``R = R_z(delta) R_y(phi)`` (yaw, then pitch;
+  no roll), :func:`quaternion_yaw_pitch` and its inverse :func:`yaw_pitch`.
+- Stamps: ``builtin_interfaces/Time`` <-> integer nanoseconds.
+
+Every function works on rclpy messages and rosbags' deserialised messages alike (they
+only read attributes), so the nodes, the bag tools and the ROS-free closed loop share
+them.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+__all__ = ['WHEEL_JOINTS', 'stamp_ns', 'yaw_pitch', 'quaternion_yaw_pitch', 'odom_state',
+           'odom_readback']
+
+WHEEL_JOINTS = ('left_wheel_joint', 'right_wheel_joint')
+
+
+def stamp_ns(stamp) -> int:
+    """``builtin_interfaces/Time`` (any object with ``sec``, ``nanosec``) to nanoseconds."""
+    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+
+
+def yaw_pitch(qx, qy, qz, qw):
+    """``(delta, phi)`` of ``q = q_z(delta) q_y(phi)`` (ZYX Euler angles without roll).
+
+    Vectorised; the inverse of :func:`quaternion_yaw_pitch`.
+    """
+    qx, qy, qz, qw = (np.asarray(a, float) for a in (qx, qy, qz, qw))
+    delta = np.arctan2(2 * (qw * qz + qx * qy), 1 - 2 * (qy * qy + qz * qz))
+    phi = np.arcsin(np.clip(2 * (qw * qy - qz * qx), -1.0, 1.0))
+    return delta, phi
+
+
+def quaternion_yaw_pitch(delta: float, phi: float) -> tuple[float, float, float, float]:
+    """``(x, y, z, w)`` of ``q_z(delta) * q_y(phi)``: the inverse of :func:`yaw_pitch`."""
+    cz, sz = math.cos(delta / 2), math.sin(delta / 2)
+    cy, sy = math.cos(phi / 2), math.sin(phi / 2)
+    return (-sz * sy, cz * sy, sz * cy, cz * cy)
+
+
+def odom_state(msg) -> tuple[float, float, float, float, float]:
+    """``(v, phi, phi_dot, delta, delta_dot)`` of one ``nav_msgs/Odometry`` (SPEC.md)."""
+    q = msg.pose.pose.orientation
+    delta, phi = yaw_pitch(q.x, q.y, q.z, q.w)
+    tw = msg.twist.twist
+    return (float(tw.linear.x), float(phi), float(tw.angular.y), float(delta),
+            float(tw.angular.z))
+
+
+def odom_readback(x_dot: float, phi: float, phi_dot: float, delta: float,
+                  delta_dot: float) -> tuple[float, float, float, float, float]:
+    """What a controller reads from an ``odom`` built from these values.
+
+    The pitch and yaw go through the orientation quaternion and back (a rounding of
+    order 1e-16), exactly as :func:`odom_state` of the message would give them; the
+    ROS-free closed loop uses this so that it reproduces the graph bit for bit.
+    """
+    d, p = yaw_pitch(*quaternion_yaw_pitch(delta, phi))
+    return float(x_dot), float(p), float(phi_dot), float(d), float(delta_dot)

@@ -1,0 +1,221 @@
+"""The parameters of the four nodes: one table per node, the one source of their defaults.
+
+Each node declares its table in a loop (:func:`mip_control.ros.parameters.declare_table`);
+``mip model``, ``mip run --set``, the ROS-free closed loop and the docs read the same
+tables, and the pure classes take their defaults from here (``defaults(...)``), so a
+default is written once. ``read_only`` entries are read at start-up; the others can be
+changed at run time with ``ros2 param set`` (the node validates the whole new set, then
+rebuilds what depends on it).
+
+Every node also declares the robot description: ``model`` and the selected model's
+physical parameters (:data:`MODEL`, expanded by :mod:`mip_control.models.registry`);
+plant_sim and state_estimator declare the sensor description (:data:`SENSORS`).
+
+No rclpy here.
+"""
+from __future__ import annotations
+
+import math
+
+from mip_control.parameters.spec import REQUIRED, ParamSpec, by_name
+
+__all__ = ['MODEL', 'SENSORS', 'CONTROL_RATE', 'CMD_VEL_TIMEOUT', 'CMD_VEL_STAMPED', 'PLANT_SIM', 'STATE_ESTIMATOR',
+           'BALANCE_CONTROLLER', 'STEERING_CONTROLLER', 'PRBS', 'TELEOP', 'NODE_TABLES', 'NODE_NAMES',
+           'STATE8_NAMES', 'group', 'node_table', 'uses_model']
+
+P = ParamSpec
+
+#: The model selector; the selected model adds its physical parameters after it.
+MODEL = P('model', REQUIRED, "dynamic model: 'mip' (document 000) or 'twsbt' (document 003), "
+          'or any model registered in mip_control.models', kind='string', read_only=True)
+
+#: Control and sensor rate, shared by plant_sim and the controllers.
+CONTROL_RATE = P('sensor_rate', 200.0, 'sensor sample and control rate', 'Hz', 1.0, 1e4,
+                 read_only=True)
+
+#: Sensor description (under ``/**``: the plant simulates it, the estimator models it).
+SENSORS = (
+    P('sensors.imu_height', 0.10, 'IMU height above the wheel axis along body z', 'm',
+      -10.0, 10.0, read_only=True),
+    P('sensors.gyro_noise_std', 0.002, 'gyro white noise per sample, every axis', 'rad/s',
+      0.0, 100.0, read_only=True),
+    P('sensors.accel_noise_std', 0.04, 'accelerometer white noise per sample, every axis',
+      'm/s^2', 0.0, 1000.0, read_only=True),
+    P('sensors.gyro_bias', [0.0, 0.0, 0.0], 'constant gyro bias per body axis [x, y, z]',
+      'rad/s', -100.0, 100.0, read_only=True, length=3),
+    P('sensors.accel_bias', [0.0, 0.0, 0.0], 'constant accelerometer bias per body axis '
+      '[x, y, z]', 'm/s^2', -100.0, 100.0, read_only=True, length=3),
+    P('sensors.gyro_bias_random_walk', 0.0, 'gyro bias random walk; 0 keeps the bias '
+      'constant', 'rad/s/sqrt(s)', 0.0, 100.0, read_only=True),
+    P('sensors.encoder_ticks_per_rev', 4096.0, 'encoder counts per wheel revolution '
+      '(0: no quantisation)', 'counts', 0.0, 1e9, read_only=True),
+    P('sensors.latency', 0.0, 'measurement delay, rounded to whole sample periods', 's',
+      0.0, 10.0, read_only=True),
+)
+
+#: Plant state components of ``initial_state.*`` (SPEC.md order plus world X, Y).
+STATE8_NAMES = ('x', 'x_dot', 'phi', 'phi_dot', 'delta', 'delta_dot', 'X', 'Y')
+_STATE_UNITS = {'x': 'm', 'x_dot': 'm/s', 'phi': 'rad', 'phi_dot': 'rad/s', 'delta': 'rad',
+                'delta_dot': 'rad/s', 'X': 'm', 'Y': 'm'}
+
+PLANT_SIM = (
+    MODEL, CONTROL_RATE, *SENSORS,
+    P('physics_rate', 1000.0, 'fixed-step RK4 rate, an integer multiple of sensor_rate',
+      'Hz', 1.0, 1e6, read_only=True),
+    P('real_time_factor', 1.0, 'sim seconds per wall second; 0 = as fast as possible', '',
+      0.0, 1000.0),
+    P('lockstep', False, 'advance one period only after the wheel_cmd stamped with the '
+      'last sensor stamp (or lockstep_timeout)'),
+    P('lockstep_timeout', 1.0, 'wall time to wait for the lockstep wheel_cmd before '
+      'holding the last command', 's', 1e-3, 3600.0),
+    P('command_timeout', 0.1, 'sim time after which a wheel_cmd is stale and the input is '
+      'zero (0 V / 0 N m; 0 = never)', 's', 0.0, 3600.0, read_only=True),
+    P('seed', 0, 'seed of the sensor noise', '', 0, 2 ** 31 - 1, read_only=True),
+    *(P(f'initial_state.{n}', 0.0, f'initial {n} (REP-103), at start-up and on '
+        'plant_sim/reset', _STATE_UNITS[n]) for n in STATE8_NAMES),
+    P('ground_pitch_limit', 1.55, '|pitch| where the body rests on the ground; >= pi: no '
+      "ground (a free pendulum, for the document's hanging experiments)", 'rad', 0.01, 10.0,
+      read_only=True),
+    P('fall_pitch_limit', 0.9, "|pitch| beyond which diagnostics say 'fallen'", 'rad', 0.0,
+      math.pi),
+    P('auto_reset_after_fall', False, 'reset automatically after a fall'),
+    P('auto_reset_delay', 2.0, 'sim time fallen before the automatic reset', 's', 0.0,
+      3600.0),
+    P('disturbance_duration', 0.1, 'sim time a disturbance wrench is applied', 's', 0.0,
+      3600.0, read_only=True),
+    P('held', False, 'body held upright in the air, wheels spinning free (motor '
+      'identification, document 000 section 4.2)', read_only=True),
+)
+
+_FILTER = (
+    P('filter.initial_bias_std', 0.02, 'prior std of each gyro bias', 'rad/s', 0.0, 10.0,
+      read_only=True),
+    P('filter.initial_pitch_std', 0.01, 'prior std of the first (accelerometer-only) pitch',
+      'rad', 0.0, 10.0, read_only=True),
+    P('filter.initial_speed_std', 0.1, 'prior std of the speed at (re-)initialisation',
+      'm/s', 0.0, 100.0, read_only=True),
+    P('filter.bias_random_walk', 1.0e-6, 'gyro bias random walk of the filter',
+      'rad^2/s^3', 0.0, 1.0, read_only=True),
+    P('filter.pitch_process_noise', 1.0e-6, 'extra pitch and yaw random walk (gyro scale '
+      'error, latency)', 'rad^2/s', 0.0, 1.0, read_only=True),
+    P('filter.accel_floor', 0.3, 'unmodelled accelerometer error per sample (vibration)',
+      'm/s^2', 0.0, 100.0, read_only=True),
+    P('filter.adaptive_gain', 0.5, 'extra accelerometer noise per m/s^2 of | |f| - g | '
+      '(violent motion)', '', 0.0, 100.0, read_only=True),
+    P('filter.yaw_encoder_std', 0.002, 'encoder yaw noise for wheel slip, on top of '
+      'quantisation', 'rad', 0.0, 10.0, read_only=True),
+    P('filter.travel_encoder_std', 1.0e-4, 'encoder travel noise for wheel slip, on top of '
+      'quantisation', 'm', 0.0, 10.0, read_only=True),
+)
+
+STATE_ESTIMATOR = (
+    MODEL, *SENSORS,
+    P('stale_timeout', 0.1, 'no imu+joint_states pair for this long (node clock) -> stale',
+      's', 1e-3, 3600.0, read_only=True),
+    P('max_gap', 0.5, 'a pair further than this from the previous one re-initialises the '
+      'filters', 's', 1e-3, 3600.0, read_only=True),
+    P('buffer_size', 20, 'unpaired messages kept per topic', '', 1, 100000, read_only=True),
+    P('diagnostics_period', 1.0, 'diagnostics publishing period', 's', 1e-3, 3600.0,
+      read_only=True, low_open=True),
+    *_FILTER,
+)
+
+
+#: cmd_vel settings shared by both controllers (one ``--set cmd_vel_timeout=...`` sets both).
+CMD_VEL_TIMEOUT = P('cmd_vel_timeout', 0.5, 'cmd_vel older than this ramps the reference to '
+                    'zero; 0 disables', 's', 0.0, 3600.0)
+CMD_VEL_STAMPED = P('cmd_vel_stamped', False, 'subscribe cmd_vel as '
+                    'geometry_msgs/TwistStamped instead of Twist', read_only=True)
+
+
+def _cmd_vel(limit: ParamSpec, rate: ParamSpec) -> tuple[ParamSpec, ...]:
+    return (limit, rate, CMD_VEL_TIMEOUT, CMD_VEL_STAMPED)
+
+
+BALANCE_CONTROLLER = (
+    MODEL, CONTROL_RATE,
+    P('balance.Q', [10.0, 20.0, 10.0, 1.0], 'LQR state weights on [x error, speed error, '
+      'pitch, pitch rate]', '', 0.0, 1e12, length=4),
+    P('balance.R', 1.0, 'LQR weight on u_theta = u_L + u_R', '', 0.0, 1e12, low_open=True),
+    P('balance.gain_mode', 'lqr', "'lqr': design from Q and R; 'manual': balance.K as "
+      'given (must stabilise the model)', choices=('lqr', 'manual')),
+    P('balance.K', [0.0, 0.0, 0.0, 0.0], 'manual gains, u_theta = -K [x_err, v_err, '
+      "phi_err, phi_dot] (gain_mode 'manual')", '', -1e12, 1e12, length=4),
+    P('max_position_error', 0.1, 'clamp of the position error (limits the catch-up '
+      'overshoot)', 'm', 0.0, 1e6),
+    P('stale_timeout', 0.1, 'odom older than this (node clock) is stale: disarm', 's',
+      0.0, 3600.0, read_only=True),
+    P('tip_over_angle', 0.85, 'disarm (tipped) beyond this |pitch|', 'rad', 0.0, math.pi),
+    P('arm_max_angle', 0.5, 'the arm service refuses beyond this |pitch|', 'rad', 0.0,
+      math.pi),
+    P('auto_arm', True, 'arm when held within arm_hold_angle of upright for arm_hold_time'),
+    P('arm_hold_angle', 0.05, '|pitch| band for automatic arming and for the soft start',
+      'rad', 0.0, math.pi),
+    P('arm_hold_time', 1.0, 'time held upright before automatic arming', 's', 0.0, 3600.0),
+    P('saturation_timeout', 0.4, 'disarm after this long of continuous balance saturation',
+      's', 0.0, 3600.0),
+    P('soft_start_time', 0.7, 'ramp of the output limit after arming (near upright)', 's',
+      0.0, 3600.0),
+    *_cmd_vel(P('max_speed', 1.0, 'limit of cmd_vel linear.x', 'm/s', 0.0, 1e3),
+              P('max_accel', 1.0, 'slope limit of the speed reference', 'm/s^2', 0.0, 1e3)),
+)
+
+STEERING_CONTROLLER = (
+    MODEL, CONTROL_RATE,
+    P('steering.Q', [1.0, 1.0], 'LQR weights on [yaw-rate error, integral of the yaw-rate '
+      'error]', '', 0.0, 1e12, length=2),
+    P('steering.R', 0.1, 'LQR weight on u_delta = u_R - u_L', '', 0.0, 1e12, low_open=True),
+    P('integral_limit', 0.5, 'clamp of the yaw-rate error integral', 'rad', 0.0, 1e6),
+    *_cmd_vel(P('max_yaw_rate', 1.5, 'limit of cmd_vel angular.z', 'rad/s', 0.0, 1e3),
+              P('max_yaw_accel', 3.0, 'slope limit of the yaw-rate reference', 'rad/s^2',
+                0.0, 1e3)),
+)
+
+#: The PRBS source of ``mip identify --experiment`` (node ``mip_prbs``; not one of the four).
+PRBS = (
+    P('sample_time', 0.04, 'PRBS bit time (document 000 section 4.2: 0.04 s)', 's', 1e-4,
+      3600.0, read_only=True),
+    P('amplitude', 6.0, 'PRBS levels +-amplitude', 'V', 0.0, 1000.0, read_only=True),
+    P('seed', 0, 'PRBS seed (the phase of the sequence)', '', 0, 2 ** 31 - 1, read_only=True),
+    P('order', 11, 'LFSR length m: period 2^m - 1 bits', '', 2, 32, read_only=True),
+    P('lockstep', False, 'answer each joint_states sample (stamped like it) instead of a '
+      'timer', read_only=True),
+)
+
+#: The teleop of ``mip teleop`` (node ``mip_teleop``; not one of the four).
+TELEOP = (
+    P('rate', 20.0, 'cmd_vel publication rate', 'Hz', 0.1, 1000.0),
+    P('stamped', False, 'publish geometry_msgs/TwistStamped instead of Twist',
+      read_only=True),
+    P('frame_id', 'base_link', 'frame of a TwistStamped', read_only=True),
+)
+
+#: Node name -> its table, in the order the closed loop runs them.
+NODE_TABLES: dict[str, tuple[ParamSpec, ...]] = {
+    'plant_sim': PLANT_SIM,
+    'state_estimator': STATE_ESTIMATOR,
+    'steering_controller': STEERING_CONTROLLER,
+    'balance_controller': BALANCE_CONTROLLER,
+}
+NODE_NAMES = tuple(NODE_TABLES)
+
+for _table in NODE_TABLES.values():          # names unique within a node
+    by_name(_table)
+
+
+def node_table(node: str) -> tuple[ParamSpec, ...]:
+    """The table of ``node`` (one of :data:`NODE_NAMES`)."""
+    try:
+        return NODE_TABLES[node]
+    except KeyError:
+        raise KeyError(f"unknown node {node!r} (one of {', '.join(NODE_NAMES)})") from None
+
+
+def uses_model(table) -> bool:
+    """Whether a table declares the robot description (:data:`MODEL`)."""
+    return any(s is MODEL for s in table)
+
+
+def group(table, prefix: str) -> tuple[ParamSpec, ...]:
+    """The entries of ``table`` whose names start with ``prefix`` (e.g. ``'filter.'``)."""
+    return tuple(s for s in table if s.name.startswith(prefix))

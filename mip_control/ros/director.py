@@ -1,0 +1,91 @@
+"""Node ``mip_run``: the scripted teleop of ``mip run`` (cmd_vel, arm, pushes) and its log.
+
+Publishes the scenario's ``cmd_vel`` at ``cmd_rate`` on the node clock (sim time), calls
+``balance_controller/arm`` and publishes ``disturbance`` at the scenario's instants, and
+keeps ``ground_truth/odom``, ``odom``, ``cmd_vel`` and ``wheel_cmd`` in memory for the
+summary (:meth:`Director.arrays`, the layout :func:`mip_control.tools.metrics.summary`
+reads).
+"""
+from __future__ import annotations
+
+import numpy as np
+from geometry_msgs.msg import Twist, WrenchStamped
+from nav_msgs.msg import Odometry
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import JointState
+
+from mip_control.conventions import odom_state, stamp_ns
+from mip_control.ros.clients import ArmRequest
+from mip_control.ros.messages import push_message
+from mip_control.ros.qos import COMMAND_QOS, SENSOR_QOS
+
+__all__ = ['Director']
+
+
+class Director(Node):
+    """Scripted teleop (cmd_vel, arm, pushes) and in-memory logger of the run."""
+
+    def __init__(self, scenario, cmd_rate: float = 20.0, cmd_until: float = float('inf'),
+                 **kwargs):
+        kwargs.setdefault('parameter_overrides', [Parameter('use_sim_time', value=True)])
+        super().__init__('mip_run', **kwargs)
+        self.scenario = scenario
+        self.cmd_until = cmd_until          # stop publishing cmd_vel after this sim time
+        self.cmd_pub = self.create_publisher(Twist, 'cmd_vel', COMMAND_QOS)
+        self.push_pub = self.create_publisher(WrenchStamped, 'disturbance', 10)
+        self.arm = ArmRequest(self)
+        self.events = list(scenario.events())
+        self.log = {k: [] for k in ('truth', 'estimate', 'command', 'wheel')}
+        self.create_subscription(Odometry, 'ground_truth/odom', self._on_truth, SENSOR_QOS)
+        self.create_subscription(Odometry, 'odom', self._on_estimate, COMMAND_QOS)
+        self.create_subscription(JointState, 'wheel_cmd', self._on_wheel, COMMAND_QOS)
+        self.create_timer(1.0 / cmd_rate, self._tick)
+        self.sim_time = 0.0
+
+    def _odom_row(self, msg):
+        v, phi, _, delta, yaw_rate = odom_state(msg)
+        return (stamp_ns(msg.header.stamp) * 1e-9, v, phi, delta, yaw_rate,
+                msg.pose.pose.position.x, msg.pose.pose.position.y)
+
+    def _on_truth(self, msg):
+        row = self._odom_row(msg)
+        self.sim_time = row[0]
+        self.log['truth'].append(row)
+
+    def _on_estimate(self, msg):
+        self.log['estimate'].append(self._odom_row(msg))
+
+    def _on_wheel(self, msg):
+        eff = dict(zip(msg.name, msg.effort))
+        self.log['wheel'].append((stamp_ns(msg.header.stamp) * 1e-9,
+                                  eff.get('left_wheel_joint', np.nan),
+                                  eff.get('right_wheel_joint', np.nan)))
+
+    def _tick(self):
+        t = self.get_clock().now().nanoseconds * 1e-9
+        while self.events and self.events[0].start <= t:
+            ev = self.events[0]
+            if ev.arm is not None:
+                if not self.arm.poll(ev.arm):
+                    break
+            if ev.push is not None:
+                self.push_pub.publish(push_message(self.get_clock().now().to_msg(), ev.push))
+            self.events.pop(0)
+        if t >= self.cmd_until:
+            return
+        v, w = self.scenario.command(t)
+        msg = Twist()
+        msg.linear.x, msg.angular.z = v, w
+        self.cmd_pub.publish(msg)
+        self.log['command'].append((t, v, w))
+
+    def arrays(self):
+        """The logs as dicts of numpy arrays (keys as :func:`metrics.summary`)."""
+        def cols(rows, names):
+            a = np.asarray(rows, float).reshape(-1, len(names))
+            return {n: a[:, i] for i, n in enumerate(names)}
+        odom = ('t', 'v', 'phi', 'delta', 'yaw_rate', 'X', 'Y')
+        return (cols(self.log['truth'], odom), cols(self.log['estimate'], odom),
+                cols(self.log['command'], ('t', 'v', 'w')),
+                cols(self.log['wheel'], ('t', 'left', 'right')))

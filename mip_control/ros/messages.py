@@ -1,0 +1,56 @@
+"""Messages of SPEC.md built from the pure blocks' values (and read back)."""
+from __future__ import annotations
+
+from geometry_msgs.msg import WrenchStamped
+from nav_msgs.msg import Odometry
+from sensor_msgs.msg import JointState
+
+from mip_control.conventions import WHEEL_JOINTS, quaternion_yaw_pitch
+
+__all__ = ['odometry', 'wheel_message', 'push_message', 'stamp_msg']
+
+
+def stamp_msg(stamp_ns: int, msg_stamp) -> None:
+    """Set a ``builtin_interfaces/Time`` from nanoseconds (in place)."""
+    msg_stamp.sec, msg_stamp.nanosec = divmod(int(stamp_ns), 1_000_000_000)
+
+
+def odometry(stamp_ns: int, X: float, Y: float, delta: float, phi: float, x_dot: float,
+             phi_dot: float, delta_dot: float, pose_covariance=None,
+             twist_covariance=None) -> Odometry:
+    """``odom`` layout of SPEC.md: frame odom, child base_link, pose (X, Y, q(yaw, pitch)),
+    twist in base_link (linear.x, angular.y pitch rate, angular.z yaw rate)."""
+    msg = Odometry()
+    stamp_msg(stamp_ns, msg.header.stamp)
+    msg.header.frame_id = 'odom'
+    msg.child_frame_id = 'base_link'
+    pose = msg.pose.pose
+    pose.position.x, pose.position.y = float(X), float(Y)
+    q = pose.orientation
+    q.x, q.y, q.z, q.w = quaternion_yaw_pitch(delta, phi)
+    twist = msg.twist.twist
+    twist.linear.x = float(x_dot)
+    twist.angular.y = float(phi_dot)
+    twist.angular.z = float(delta_dot)
+    if pose_covariance is not None:
+        msg.pose.covariance = [float(v) for v in pose_covariance.ravel()]
+    if twist_covariance is not None:
+        msg.twist.covariance = [float(v) for v in twist_covariance.ravel()]
+    return msg
+
+
+def wheel_message(stamp, left: float, right: float) -> JointState:
+    """Per-wheel ``effort`` [left, right] (``wheel_cmd`` / ``steering_cmd``), frame base_link."""
+    out = JointState(name=list(WHEEL_JOINTS), effort=[float(left), float(right)])
+    out.header.stamp = stamp
+    out.header.frame_id = 'base_link'
+    return out
+
+
+def push_message(stamp, push) -> WrenchStamped:
+    """``disturbance`` for a scenario push ``(force_x N, torque_y, torque_z N m)``."""
+    w = WrenchStamped()
+    w.header.stamp = stamp
+    w.header.frame_id = 'base_link'
+    w.wrench.force.x, w.wrench.torque.y, w.wrench.torque.z = (float(v) for v in push)
+    return w
