@@ -47,6 +47,10 @@ from mip_sim.sensors import Sensors
 
 __all__ = ['PlantSimNode', 'initial_state', 'main']
 
+# wall s between offers of the first sample until a lockstep wheel_cmd answers one (the
+# subscribers of a starting graph match within tens of ms)
+_STARTUP_RESEND = 0.1
+
 
 def initial_state(params) -> np.ndarray:
     """The 8-wide plant state of the ``initial_state.*`` parameters."""
@@ -115,7 +119,7 @@ class PlantSimNode(Node):
         return SetParametersResult(successful=True)
 
     def _apply(self, snapshot) -> None:
-        pacing = ('real_time_factor', 'lockstep', 'lockstep_timeout')
+        pacing = ('real_time_factor', 'lockstep', 'lockstep_timeout', 'paused')
         changed = any(snapshot[k] != self.settings[k] for k in pacing)
         self.settings = snapshot
         if changed:
@@ -123,7 +127,8 @@ class PlantSimNode(Node):
 
     def _configure_pacing(self) -> None:
         s = self.settings
-        self._rtf, self._lockstep = s['real_time_factor'], s['lockstep']
+        self._rtf, self._lockstep, self._paused = (s['real_time_factor'], s['lockstep'],
+                                                   s['paused'])
         self._lockstep_timeout = timeout = s['lockstep_timeout']
         self._rebase()
         # wall-clock (steady) pacing timer: one sensor period / rtf; as fast as
@@ -132,8 +137,8 @@ class PlantSimNode(Node):
             tick = self.period / self._rtf
         else:
             tick = timeout / 4 if self._lockstep else 1e-3
-        if self._lockstep:
-            tick = min(tick, timeout / 4)
+        if self._lockstep or self._paused:
+            tick = min(tick, timeout / 4, _STARTUP_RESEND / 2)
         if self._timer is not None:
             self.destroy_timer(self._timer)
         self._timer = self.create_timer(tick, self._on_timer, clock=self._steady)
@@ -164,24 +169,29 @@ class PlantSimNode(Node):
 
     def _on_timer(self) -> None:
         wall = self._wall()
+        if self._paused:
+            if not self.chain_started and wall - self._published_wall > _STARTUP_RESEND * 1e9:
+                self._publish_sample(resend=True)
+            return
         if self._lockstep:
             if self.ready:
                 self._try_advance()
+            elif not self.chain_started and wall - self._published_wall > min(
+                    _STARTUP_RESEND, self._lockstep_timeout) * 1e9:
+                self._publish_sample(resend=True)     # nobody listening yet: offer it again
             elif wall - self._published_wall > self._lockstep_timeout * 1e9:
-                if self.chain_started and self._resent_ns != self.plant.t_ns:
+                if self._resent_ns != self.plant.t_ns:
                     # a lost sample (best-effort QoS) or answer: send it once more first,
                     # so one lost message costs a wait, not the determinism of the run
                     self._resent_ns = self.plant.t_ns
                     self._publish_sample(resend=True)
-                elif self.chain_started:
+                else:
                     self.lockstep_timeouts += 1
                     self.get_logger().warning(
                         f'lockstep: no wheel_cmd for t = {self.plant.t:.3f} s within '
                         f'{self._lockstep_timeout:g} s; holding the last command '
                         f'({self.lockstep_timeouts} timeouts)', throttle_duration_sec=5.0)
                     self._advance()
-                else:
-                    self._publish_sample(resend=True)
             return
         if self._rtf <= 0:                # as fast as possible, in 5 ms slices
             end = wall + 5_000_000
@@ -198,6 +208,8 @@ class PlantSimNode(Node):
             n += 1
 
     def _try_advance(self) -> None:
+        if self._paused:
+            return
         wall = self._wall()
         allowed = self._allowed_sim(wall)
         if self.plant.t_ns + self.plant.period_ns > allowed + 1:

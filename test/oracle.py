@@ -1,5 +1,6 @@
-"""An integrator for the tests, independent of the plant's (mip_sim.integrator)."""
+"""Integrators for the tests, independent of the plant's (mip_sim.integrator)."""
 import numpy as np
+from scipy.integrate import solve_ivp
 
 
 def rk4(f, x, dt, steps, u):
@@ -14,3 +15,13 @@ def rk4(f, x, dt, steps, u):
         x = x + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
         out[k + 1] = x
     return out
+
+
+def reference(f, x, t_end, u, samples=2001):
+    """``x' = f(x, u)`` by scipy's DOP853 at rtol 1e-11 (an adaptive 8th-order method, not the
+    plant's RK4); the trajectory at ``samples`` equally spaced times, shape (samples, n)."""
+    t = np.linspace(0.0, t_end, samples)
+    sol = solve_ivp(lambda _, z: f(z, u), (0.0, t_end), x, method='DOP853', rtol=1e-11,
+                    atol=1e-12, t_eval=t)
+    assert sol.success, sol.message
+    return sol.y.T

@@ -1,9 +1,9 @@
 """Control design and control-law maths, against independent oracles (no rclpy)."""
 import math
 
+import control as ct
 import numpy as np
 import pytest
-import scipy.linalg
 
 from mip_control.control.design import (DesignError, design_balance, design_steering,
                                         steady_state_speed, zoh)
@@ -20,29 +20,27 @@ def model(request, repo_root):
     return make_model(read_params_file(repo_root / 'config' / request.param))
 
 
-def test_zoh_matches_matrix_exponential(model):
+def test_zoh_matches_python_control(model):
     bal, _, _ = model.subsystems()
     Ad, Bd = zoh(bal.A, bal.B, DT)
     n = bal.A.shape[0]
-    big = np.zeros((n + 1, n + 1))
-    big[:n, :n], big[:n, n:] = bal.A, bal.B
-    E = scipy.linalg.expm(big * DT)
-    np.testing.assert_allclose(Ad, E[:n, :n], rtol=1e-10, atol=1e-12)
-    np.testing.assert_allclose(Bd, E[:n, n:], rtol=1e-10, atol=1e-14)
+    sysd = ct.sample_system(ct.ss(bal.A, bal.B, np.eye(n), np.zeros((n, 1))), DT, method='zoh')
+    np.testing.assert_allclose(Ad, sysd.A, rtol=1e-10, atol=1e-12)
+    np.testing.assert_allclose(Bd, sysd.B, rtol=1e-10, atol=1e-14)
 
 
-def test_balance_gain_is_the_riccati_solution(model):
-    """K from python-control equals (R + B'PB)^-1 B'PA with scipy's DARE solution."""
+def test_balance_gain_is_python_controls_dlqr(model):
+    """The design's K and closed-loop poles are control.dlqr's on the same ZOH model."""
     Q, R = np.diag([10.0, 20.0, 10.0, 1.0]), np.array([[0.5]])
     d = design_balance(model, np.diag(Q), R[0, 0], DT)
     bal, _, _ = model.subsystems()
     Ad, Bd = zoh(bal.A, bal.B, DT)
-    P = scipy.linalg.solve_discrete_are(Ad, Bd, Q, R)
-    K = np.linalg.solve(R + Bd.T @ P @ Bd, Bd.T @ P @ Ad).ravel()
-    np.testing.assert_allclose(d.K, K, rtol=1e-6)
-    assert d.spectral_radius < 1.0
-    np.testing.assert_allclose(np.max(np.abs(np.linalg.eigvals(Ad - Bd @ K[None]))),
-                               d.spectral_radius, rtol=1e-9)
+    K, _, E = ct.dlqr(Ad, Bd, Q, R)
+    np.testing.assert_allclose(d.K, np.ravel(K), rtol=1e-8)
+    np.testing.assert_allclose(np.sort_complex(d.closed_loop_poles), np.sort_complex(E),
+                               rtol=1e-9)
+    assert d.spectral_radius == pytest.approx(np.max(np.abs(E)), rel=1e-9) and \
+        d.spectral_radius < 1.0
 
 
 def test_scalar_lqr_closed_form():

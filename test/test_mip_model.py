@@ -14,7 +14,7 @@ from mip_control.models.registry import validate
 from mip_control.parameters.files import read_params_file
 from mip_control.parameters.files import config_path
 
-from oracle import rk4
+from oracle import reference, rk4
 
 T = REP103_FROM_DOC
 
@@ -120,10 +120,10 @@ def test_derivative_is_vectorised(tables):
 # --------------------------------------------------------------------------- physics
 
 def test_energy_conserved_without_back_emf(tables):
-    """Zero input, no back-emf: RK4 10 s from 0.5 rad about the hanging point."""
+    """Zero input, no back-emf: 10 s from 0.5 rad about the hanging point (DOP853)."""
     model = MipModel(tables, back_emf=False)
     x0 = np.array([0.0, 0.0, math.pi - 0.5, 0.0, 0.0, 0.3])
-    traj = rk4(model.derivative, x0, 1e-4, 100_000, np.zeros(2))
+    traj = reference(model.derivative, x0, 10.0, np.zeros(2))
     E = model.energy(traj)
     drift = np.abs(E - E[0]).max() / abs(E[0])
     assert drift < 1e-6

@@ -16,8 +16,9 @@ import pytest
 from mip_control.parameters.tables import NODE_NAMES
 from mip_control.ros.director import Director
 from mip_control.ros.lifecycle import RosSession
-from mip_control.tools.run import run_loop
-from mip_control.tools.scenario import DEFAULT_SCENARIO, Scenario
+from mip_control.tools.config import load_config
+from mip_control.tools.run import node_command, run_loop
+from mip_control.tools.scenario import Scenario
 
 pytestmark = pytest.mark.slow
 
@@ -27,19 +28,17 @@ def _exe(name):
 
 
 @pytest.fixture
-def processes(domain_id, repo_root):
+def processes(domain_id):
+    """Start the four nodes as ``mip run --processes`` does (:func:`node_command`)."""
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
     procs = []
 
-    def start(config, plant_args=()):
-        for exe in NODE_NAMES:
-            cmd = [_exe(exe), '--ros-args', '--params-file', str(repo_root / 'config' / config)]
-            if exe == 'plant_sim':
-                # node-qualified, or the file's plant_sim: section would win
-                cmd += ['-p', 'plant_sim:lockstep:=true', '-p', 'plant_sim:real_time_factor:=0.0',
-                        *plant_args]
-            procs.append(subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE,
-                                          stderr=subprocess.STDOUT, start_new_session=True))
+    def start(config, sets=()):
+        cfg = load_config(config, sets)
+        for node in NODE_NAMES:
+            procs.append(subprocess.Popen(node_command(cfg, node, True, 0.0, 0), env=env,
+                                          stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                                          start_new_session=True))
         return procs
     yield start
     for p in procs:
@@ -57,23 +56,44 @@ def processes(domain_id, repo_root):
         assert p.returncode == 0, (p.args[0], p.returncode)
 
 
+# hold 1 s, 0.5 m/s for 3 s, 1 rad/s for 1.5 s
+SCENARIO = [{'arm': True}, {'duration': 1.0}, {'duration': 3.0, 'linear': 0.5},
+            {'duration': 1.5, 'angular': 1.0}]
+
+
 @pytest.mark.parametrize('config', ['mip.yaml', 'twsbt.yaml'])
 def test_separate_processes_balance_and_track(processes, ros_context, config):
-    procs = processes(config, ['-p', 'plant_sim:initial_state.phi:=0.2'])
+    # a node-qualified --set reaches the plant process only, as a -p node:key:=value
+    procs = processes(config, ['plant_sim.initial_state.X=1.5'])
     with RosSession(context=ros_context, signals=False) as ros:
-        director = Director(Scenario(DEFAULT_SCENARIO), context=ros_context)
+        director = Director(Scenario(SCENARIO), context=ros_context, start_plant=True)
         ros.add(director)
-        wall = run_loop(ros, director, 7.0, procs=procs, wall_timeout=120)
+        wall = run_loop(ros, director, 5.5, procs=procs, wall_timeout=120)
         truth, est, _, _ = director.arrays()
-    assert truth['phi'][0] == pytest.approx(0.2, abs=1e-3)
-    sel = (truth['t'] > 1.5) & (truth['t'] < 2.0)
-    assert np.abs(truth['phi'][sel]).max() < 0.03          # caught and levelled
-    sel = (truth['t'] >= 4.0) & (truth['t'] < 5.0)
-    assert np.abs(truth['v'][sel] - 0.5).max() < 0.025
-    sel = (truth['t'] >= 6.0) & (truth['t'] < 7.0)
+    assert truth['X'][0] == 1.5
+    assert np.abs(truth['phi'][truth['t'] < 1.0]).max() < 0.01   # balancing from the start
+    sel = (truth['t'] >= 3.0) & (truth['t'] < 4.0)
+    assert np.abs(truth['v'][sel] - 0.5).max() < 0.05 * 0.5
+    sel = (truth['t'] >= 5.0) & (truth['t'] < 5.5)
     assert np.abs(truth['yaw_rate'][sel] - 1.0).max() < 0.05
-    assert est['delta'][-1] > 1.5                            # counter-clockwise (REP-103)
-    print(f'\n{config}: 7 s of sim time in {wall:.2f} s wall, real-time factor {7.0 / wall:.2f}')
+    assert est['delta'][-1] > 0.9                            # counter-clockwise (REP-103)
+    print(f'\n{config}: 5.5 s of sim time in {wall:.2f} s wall, real-time factor '
+          f'{5.5 / wall:.2f}')
+
+
+def _run_all(cases, env):
+    """Start every ``(argv, expect)`` at once (they are independent); return the results."""
+    procs = [(subprocess.Popen(argv, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                               text=True), expect) for argv, expect in cases]
+    return [(p.args, *p.communicate(timeout=60), p.returncode, expect) for p, expect in procs]
+
+
+def _assert_one_line(results):
+    for argv, out, err, code, expect in results:
+        assert code == 2, (argv, out, err)
+        errors = [ln for ln in err.splitlines() if ln.startswith('error:')]
+        assert len(errors) == 1 and expect in errors[0], (argv, err)
+        assert 'Traceback' not in err
 
 
 def test_bad_parameter_stops_node_with_one_message(tmp_path, repo_root, domain_id):
@@ -81,34 +101,27 @@ def test_bad_parameter_stops_node_with_one_message(tmp_path, repo_root, domain_i
     bad.write_text((repo_root / 'config' / 'mip.yaml').read_text().replace(
         'M_P: 9.6 ', 'M_P: -9.6'))
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id))
-    for exe in NODE_NAMES:
-        res = subprocess.run([_exe(exe), '--ros-args', '--params-file', str(bad)], env=env,
-                             capture_output=True, text=True, timeout=60)
-        assert res.returncode == 2, (exe, res.stdout, res.stderr)
-        errors = [ln for ln in res.stderr.splitlines() if ln.startswith('error:')]
-        assert len(errors) == 1 and f"error: {exe}: parameter 'pendulum.M_P' must be > 0, " \
-            'got -9.6' in errors[0], (exe, res.stderr)
-        assert 'Traceback' not in res.stderr
+    _assert_one_line(_run_all(
+        [([_exe(exe), '--ros-args', '--params-file', str(bad)],
+          f"error: {exe}: parameter 'pendulum.M_P' must be > 0, got -9.6") for exe in NODE_NAMES],
+        env))
 
 
-@pytest.mark.parametrize('exe,text,expect', [
-    ('balance_controller', ("Q: [10.0, 20.0, 10.0, 1.0]", "Q: [0.0, 20.0, 10.0, 1.0]"),
-     'balance design'),
-    ('balance_controller', ("Q: [10.0, 20.0, 10.0, 1.0]", "Q: [10.0, 20.0, -10.0, 1.0]"),
-     "parameter 'balance.Q' entry 2 must be >= 0, got -10"),
-    ('steering_controller', ("Q: [1.0, 1.0] ", "Q: [1.0, 0.0] "), 'steering design')])
-def test_bad_gain_stops_controller_with_one_message(tmp_path, repo_root, domain_id, exe, text,
-                                                    expect):
-    bad = tmp_path / 'bad.yaml'
+def test_bad_gain_stops_controller_with_one_message(tmp_path, repo_root, domain_id):
     source = (repo_root / 'config' / 'mip.yaml').read_text()
-    assert text[0] in source
-    bad.write_text(source.replace(text[0], text[1]))
-    env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id))
-    res = subprocess.run([_exe(exe), '--ros-args', '--params-file', str(bad)], env=env,
-                         capture_output=True, text=True, timeout=60)
-    assert res.returncode == 2, res.stderr
-    errors = [ln for ln in res.stderr.splitlines() if ln.startswith('error:')]
-    assert len(errors) == 1 and expect in errors[0] and 'Traceback' not in res.stderr
+    cases = []
+    for i, (exe, (old, new), expect) in enumerate([
+            ('balance_controller', ("Q: [10.0, 20.0, 10.0, 1.0]", "Q: [0.0, 20.0, 10.0, 1.0]"),
+             'balance design'),
+            ('balance_controller', ("Q: [10.0, 20.0, 10.0, 1.0]",
+                                    "Q: [10.0, 20.0, -10.0, 1.0]"),
+             "parameter 'balance.Q' entry 2 must be >= 0, got -10"),
+            ('steering_controller', ("Q: [1.0, 1.0] ", "Q: [1.0, 0.0] "), 'steering design')]):
+        assert old in source
+        bad = tmp_path / f'bad{i}.yaml'
+        bad.write_text(source.replace(old, new))
+        cases.append(([_exe(exe), '--ros-args', '--params-file', str(bad)], expect))
+    _assert_one_line(_run_all(cases, dict(os.environ, ROS_DOMAIN_ID=str(domain_id))))
 
 
 def test_mip_run_interrupted_keeps_its_bag(tmp_path, domain_id):

@@ -15,7 +15,7 @@ from mip_control.parameters.files import config_path
 from mip_control.models.twsbt_fit import fit_twsbt
 from mip_control.models.twsbt import PRINTED, TwsbtModel, document_decoupling
 
-from oracle import rk4
+from oracle import reference, rk4
 
 ASSUMED = ('g', 'rider.m_P', 'rider.height', 'wheel.r', 'wheel.m_w', 'wheel.J_w', 'wheel.D')
 FITTED = ('rider.J_theta_P', 'rider.J_delta_P', 'drive.J_m', 'drive.psi', 'drive.rho')
@@ -130,7 +130,7 @@ def test_energy_and_yaw_momentum_conserved_without_friction(params):
     p['drive.psi'] = 0.0
     model = TwsbtModel(p)
     x0 = np.array([0.0, 0.0, math.pi - 0.5, 0.0, 0.0, 0.5])
-    traj = rk4(model.derivative, x0, 1e-4, 100_000, np.zeros(2))
+    traj = reference(model.derivative, x0, 10.0, np.zeros(2))
     E = model.energy(traj)
     assert np.abs(E - E[0]).max() / abs(E[0]) < 1e-6
     # yaw angular momentum J_y(phi) delta' is conserved (no yaw torque, eq. 10 + motors)

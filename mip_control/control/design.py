@@ -1,18 +1,23 @@
-"""Controller design on the decoupled subsystems: discrete LQR with python-control (no rclpy).
+"""Controller design on the decoupled subsystems: discrete LQR on the ZOH model (no rclpy).
 
 Balance: state ``[x, x_dot, phi, phi_dot]``, input ``u_theta = u_L + u_R``; a reference
 speed ``v`` is tracked with the steady-state feed-forward of the model (the pitch and
 input that hold ``x_dot = v`` with zero accelerations), not a hand-tuned pitch offset.
 Steering: state ``[delta_dot, integral of (delta_dot - r_ref)]``, input ``u_delta = u_R -
 u_L``, i.e. yaw-rate tracking with integral action.
+
+The ZOH discretisation and the Riccati equation use scipy.linalg directly, the same
+computations python-control's ``sample_system`` and ``dlqr`` make: importing
+python-control (which loads scipy.signal and matplotlib) costs 1.1 s per node process
+here, for nothing the nodes need. The tests check both against python-control.
 """
 from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
 
-import control as ct
 import numpy as np
+import scipy.linalg
 
 from mip_control.models.base import PlantModel, Subsystem
 
@@ -25,10 +30,17 @@ class DesignError(ValueError):
 
 
 def zoh(A: np.ndarray, B: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
-    """Zero-order-hold discretisation of ``x' = A x + B u`` with period ``dt``."""
+    """Zero-order-hold discretisation of ``x' = A x + B u`` with period ``dt``.
+
+    Exact: ``expm([[A, B], [0, 0]] dt) = [[A_d, B_d], [0, I]]`` (what
+    ``control.sample_system(..., method='zoh')`` computes; test_controller.py checks it).
+    """
+    A, B = np.asarray(A, float), np.asarray(B, float)
     n, m = A.shape[0], B.shape[1]
-    sysd = ct.sample_system(ct.ss(A, B, np.eye(n), np.zeros((n, m))), dt, method='zoh')
-    return np.asarray(sysd.A), np.asarray(sysd.B)
+    M = np.zeros((n + m, n + m))
+    M[:n, :n], M[:n, n:] = A, B
+    E = scipy.linalg.expm(M * dt)
+    return E[:n, :n], E[:n, n:]
 
 
 def _dlqr(Ad, Bd, Q, R, what):
@@ -39,11 +51,14 @@ def _dlqr(Ad, Bd, Q, R, what):
     if np.any(np.linalg.eigvalsh((Q + Q.T) / 2) < -1e-12) or np.any(np.linalg.eigvalsh(R) <= 0):
         raise DesignError(f'{what}: Q must be positive semi-definite and R positive definite')
     try:
-        K, _, E = ct.dlqr(Ad, Bd, Q, R)
-    except Exception as exc:          # python-control raises several types for this
+        # the stabilising solution of the discrete algebraic Riccati equation (scipy's
+        # solver, which control.dlqr calls too; test_controller.py checks against it)
+        P = scipy.linalg.solve_discrete_are(Ad, Bd, Q, R)
+    except (np.linalg.LinAlgError, ValueError) as exc:
         raise DesignError(f'{what}: discrete LQR failed ({exc})') from None
-    K = np.asarray(K)
-    rho = float(np.max(np.abs(np.linalg.eigvals(Ad - Bd @ K))))
+    K = np.linalg.solve(R + Bd.T @ P @ Bd, Bd.T @ P @ Ad)
+    E = np.linalg.eigvals(Ad - Bd @ K)
+    rho = float(np.max(np.abs(E)))
     if not rho < 1.0:
         raise DesignError(f'{what}: closed loop not stable (spectral radius {rho:.4f})')
     return K, np.asarray(E), rho

@@ -4,15 +4,19 @@ Publishes the scenario's ``cmd_vel`` at ``cmd_rate`` on the node clock (sim time
 ``balance_controller/arm`` and publishes ``disturbance`` at the scenario's instants, and
 keeps ``ground_truth/odom``, ``odom``, ``cmd_vel`` and ``wheel_cmd`` in memory for the
 summary (:meth:`Director.arrays`, the layout :func:`mip_control.tools.metrics.summary`
-reads).
+reads). With ``start_plant`` the plant is expected paused (``paused: true``) and is
+unpaused once both controllers subscribe to ``cmd_vel`` and the arm service is up, so
+discovery does not eat the first seconds of the scenario.
 """
 from __future__ import annotations
 
 import numpy as np
 from geometry_msgs.msg import Twist, WrenchStamped
 from nav_msgs.msg import Odometry
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.parameter_client import AsyncParameterClient
 from sensor_msgs.msg import JointState
 
 from mip_control.conventions import odom_state, stamp_ns
@@ -27,7 +31,7 @@ class Director(Node):
     """Scripted teleop (cmd_vel, arm, pushes) and in-memory logger of the run."""
 
     def __init__(self, scenario, cmd_rate: float = 20.0, cmd_until: float = float('inf'),
-                 **kwargs):
+                 start_plant: bool = False, **kwargs):
         kwargs.setdefault('parameter_overrides', [Parameter('use_sim_time', value=True)])
         super().__init__('mip_run', **kwargs)
         self.scenario = scenario
@@ -42,6 +46,22 @@ class Director(Node):
         self.create_subscription(JointState, 'wheel_cmd', self._on_wheel, COMMAND_QOS)
         self.create_timer(1.0 / cmd_rate, self._tick)
         self.sim_time = 0.0
+        self.started = not start_plant
+        if start_plant:
+            # sim time stands still while the plant is paused: check on the wall clock
+            self._plant_params = AsyncParameterClient(self, 'plant_sim')
+            self._start_timer = self.create_timer(
+                0.02, self._start, clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+    def _start(self):
+        """Unpause the plant once both controllers hear cmd_vel and the arm service is up."""
+        if self.started:
+            return
+        if (self.count_subscribers('cmd_vel') >= 2 and self.arm.client.service_is_ready()
+                and self._plant_params.services_are_ready()):
+            self._plant_params.set_parameters([Parameter('paused', value=False)])
+            self.started = True
+            self.destroy_timer(self._start_timer)
 
     def _odom_row(self, msg):
         v, phi, _, delta, yaw_rate = odom_state(msg)

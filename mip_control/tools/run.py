@@ -41,10 +41,14 @@ def ros_overrides(values: Mapping[str, Any]):
 
 
 def run_settings(node: str, lockstep: bool, rtf: float, seed: int) -> dict[str, Any]:
-    """What ``mip run`` sets on top of the params file: plant pacing, sim time."""
+    """What ``mip run`` sets on top of the params file: plant pacing, sim time.
+
+    The plant starts paused; the director unpauses it once its clients are up
+    (:class:`~mip_control.ros.director.Director` with ``start_plant=True``).
+    """
     if node == 'plant_sim':
         return {'lockstep': bool(lockstep), 'real_time_factor': float(rtf), 'seed': int(seed),
-                'use_sim_time': False}
+                'use_sim_time': False, 'paused': True}
     return {'use_sim_time': True}
 
 
@@ -172,7 +176,7 @@ def run_main(args, config: Config) -> int:
             else:
                 ros.add(*build_nodes(config, context=ros.context, lockstep=args.lockstep,
                                      rtf=rtf, seed=args.seed))
-            director = Director(scenario, context=ros.context)
+            director = Director(scenario, context=ros.context, start_plant=True)
             ros.add(director)
             if not args.no_record:
                 from mip_control.ros.recorder import BagRecorder

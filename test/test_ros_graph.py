@@ -1,0 +1,119 @@
+"""The ROS side of the closed loop: what only the graph does (no behaviour tests here).
+
+The four nodes in one executor, lockstep on sim time, on a private context and domain:
+messages that must be dropped with a throttled warning, and run-time parameter changes
+through the parameter services (validate, rebuild, refuse with the reason). Closed-loop
+behaviour is tested on the ROS-free loop (``test_closed_loop.py``), which reproduces this
+graph to 1e-9 (``test_closed_loop_pure.py``).
+"""
+import math
+
+import numpy as np
+import pytest
+from rclpy.parameter import Parameter
+
+from mip_control.control.design import design_balance
+from mip_control.ros.director import Director
+from mip_control.ros.lifecycle import RosSession
+from mip_control.tools.run import build_nodes, run_loop
+from mip_control.tools.scenario import Scenario
+
+pytestmark = pytest.mark.slow
+
+
+class Loop:
+    """The closed loop of one test, stepped by :meth:`run`."""
+
+    def __init__(self, ctx, config, steps, plant=(), node_extra=None, cmd_until=math.inf):
+        extra = {k: dict(v) for k, v in (node_extra or {}).items()}
+        extra.setdefault('plant_sim', {}).update(
+            {f'initial_state.{k}': float(v) for k, v in plant})
+        self.ros = RosSession(context=ctx, signals=False).__enter__()
+        self.nodes = build_nodes(config, context=ctx, lockstep=True, rtf=0.0, seed=0,
+                                 node_extra=extra)
+        self.director = Director(Scenario(steps), context=ctx, cmd_until=cmd_until,
+                                 start_plant=True)
+        self.ros.add(*self.nodes, self.director)
+        self.executor = self.ros.executor
+        self.plant, self.estimator, self.steering, self.balance = self.nodes
+
+    def run(self, duration):
+        run_loop(self.ros, self.director, duration, wall_timeout=120)
+        return self.director.arrays()
+
+    def close(self):
+        self.ros.__exit__(None, None, None)
+
+
+@pytest.fixture
+def loop(ros_context, repo_root):
+    made = []
+
+    def make(config, steps, **kw):
+        made.append(Loop(ros_context, repo_root / 'config' / config, steps, **kw))
+        return made[-1]
+    yield make
+    for lp in made:
+        lp.close()
+
+
+def window(a, t0, t1):
+    sel = (a['t'] >= t0) & (a['t'] < t1)
+    assert sel.sum() > 10
+    return sel
+
+
+def test_nan_cmd_vel_is_dropped_with_a_warning(loop):
+    nan = float('nan')
+    lp = loop('mip.yaml', [{'arm': True}, {'duration': 3.0, 'linear': nan, 'angular': nan}])
+    truth, *_ = lp.run(1.0)
+    assert lp.balance.warn.count > 10 and lp.steering.warn.count > 10   # ~20 per second
+    assert np.abs(truth['phi']).max() < 0.01 and np.abs(truth['v']).max() < 0.01
+
+
+def test_gain_change_through_parameter_service(loop):
+    from rclpy.parameter_client import AsyncParameterClient
+    lp = loop('mip.yaml', [{'arm': True}, {'duration': 30.0}])
+    lp.run(0.5)
+    client = AsyncParameterClient(lp.director, 'balance_controller')
+    assert client.wait_for_services(timeout_sec=10.0)
+
+    def set_params(params, atomic=False):
+        fut = (client.set_parameters_atomically if atomic else client.set_parameters)(params)
+        lp.executor.spin_until_future_complete(fut, timeout_sec=10.0)
+        assert fut.done()
+        res = fut.result()
+        return [res.result] if atomic else res.results
+
+    Q = [50.0, 20.0, 10.0, 1.0]
+    (res,) = set_params([Parameter('balance.Q', value=Q)])
+    assert res.successful
+    expected = design_balance(lp.balance.model, Q, 1.0, 0.005).K
+    np.testing.assert_allclose(lp.balance.ctrl.law.design.K, expected, rtol=1e-9)
+    # a destabilising manual gain (pitch feedback of the wrong sign) is refused
+    before = lp.balance.ctrl.law.design.K.copy()
+    res = set_params([Parameter('balance.gain_mode', value='manual'),
+                      Parameter('balance.K', value=[0.0, 0.0, -10.0, 0.0])], atomic=True)
+    assert not res[0].successful
+    assert 'does not stabilise' in res[0].reason
+    np.testing.assert_array_equal(lp.balance.ctrl.law.design.K, before)
+    # command shaping follows run-time changes too
+    (res,) = set_params([Parameter('max_speed', value=0.7), Parameter('cmd_vel_timeout',
+                                                                       value=0.0)],
+                        atomic=True)
+    assert res.successful
+    assert (lp.balance.ctrl.speed.max_value, lp.balance.ctrl.speed.timeout) == (0.7, 0.0)
+    # an integer for a double is taken as the double (ros2 param set ... balance.R 2)
+    (res,) = set_params([Parameter('balance.R', value=2)])
+    assert res.successful and lp.balance.get_parameter('balance.R').value == 2.0
+    np.testing.assert_allclose(lp.balance.ctrl.law.design.K,
+                               design_balance(lp.balance.model, Q, 2.0, 0.005).K, rtol=1e-9)
+    # out of range: refused with the reason, nothing changes
+    (res,) = set_params([Parameter('tip_over_angle', value=-1.0)])
+    assert not res.successful and 'tip_over_angle' in res.reason
+    # read at start-up only: refused
+    (res,) = set_params([Parameter('sensor_rate', value=100.0)])
+    assert not res.successful and 'read-only' in res.reason
+    lp.director.scenario = Scenario([{'duration': 30.0}])
+    truth, *_ = lp.run(2.5)
+    assert np.abs(truth['phi'][truth['t'] > 2.0]).max() < 0.01    # still balancing
