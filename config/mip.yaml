@@ -45,8 +45,9 @@
       gyro_noise_std: 0.002    # rad/s per sample, every axis (MEMS class, ~0.005 deg/s/sqrt(Hz)
                                #   over 100 Hz is 0.001; doubled for vibration)
       accel_noise_std: 0.04    # m/s^2 per sample (MEMS class, 400 ug/sqrt(Hz) over 100 Hz)
-      gyro_bias: [0.002, 0.005, -0.003]  # rad/s per body axis, constant (uncalibrated MEMS:
-                               #   a few 0.1 deg/s); the estimator has to estimate it
+      gyro_bias: [0.002, 0.005, -0.003]  # override (default 0): rad/s per body axis, constant
+                               #   (uncalibrated MEMS: a few 0.1 deg/s); the estimator
+                               #   has to estimate it
       accel_bias: [0.0, 0.0, 0.0]        # m/s^2 per body axis (0: calibrated)
       gyro_bias_random_walk: 0.0         # rad/s/sqrt(s); 0 = constant bias
       encoder_ticks_per_rev: 4096.0      # counts per WHEEL revolution (quadrature, at the wheel)

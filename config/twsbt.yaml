@@ -45,8 +45,9 @@
       gyro_noise_std: 0.002    # rad/s per sample, every axis (MEMS class, ~0.005 deg/s/sqrt(Hz)
                                #   over 100 Hz is 0.001; doubled for vibration)
       accel_noise_std: 0.04    # m/s^2 per sample (MEMS class, 400 ug/sqrt(Hz) over 100 Hz)
-      gyro_bias: [0.002, 0.005, -0.003]  # rad/s per body axis, constant (uncalibrated MEMS:
-                               #   a few 0.1 deg/s); the estimator has to estimate it
+      gyro_bias: [0.002, 0.005, -0.003]  # override (default 0): rad/s per body axis, constant
+                               #   (uncalibrated MEMS: a few 0.1 deg/s); the estimator
+                               #   has to estimate it
       accel_bias: [0.0, 0.0, 0.0]        # m/s^2 per body axis (0: calibrated)
       gyro_bias_random_walk: 0.0         # rad/s/sqrt(s); 0 = constant bias
       encoder_ticks_per_rev: 4096.0      # counts per WHEEL revolution (quadrature, at the wheel)
@@ -77,9 +78,10 @@
 /**/balance_controller:
   ros__parameters:
     balance:
-      Q: [10.0, 500.0, 100.0, 1.0]  # LQR weights on [x error, speed error, pitch, pitch rate]
-      R: 0.1                      # LQR weight on u_theta = u_L + u_R
-    max_position_error: 0.03   # m: position-error clamp (limits catch-up overshoot)
+      Q: [10.0, 500.0, 100.0, 1.0]  # override: LQR weights on [x error, speed error, pitch,
+                                    #   pitch rate] for an 80 kg rider
+      R: 0.1                      # override: LQR weight on u_theta = u_L + u_R (N m)
+    max_position_error: 0.03   # override: m, position-error clamp (limits catch-up overshoot)
     max_speed: 1.0             # m/s
     max_accel: 1.0             # m/s^2
     cmd_vel_timeout: 0.5       # s (0 disables)
@@ -89,7 +91,7 @@
   ros__parameters:
     steering:
       Q: [1.0, 1.0]               # LQR weights on [yaw-rate error, its integral]
-      R: 0.01                     # LQR weight on u_delta = u_R - u_L
+      R: 0.01                     # override: LQR weight on u_delta = u_R - u_L (N m)
     max_yaw_rate: 1.5          # rad/s
     max_yaw_accel: 3.0         # rad/s^2
     cmd_vel_timeout: 0.5       # s (0 disables)

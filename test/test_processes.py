@@ -28,18 +28,19 @@ def _exe(name):
 
 
 @pytest.fixture
-def processes(domain_id):
+def processes():
     """Start the four nodes as ``mip run --processes`` does (:func:`node_command`)."""
-    env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
     procs = []
 
-    def start(config, sets=()):
+    def start(config, domain, sets=()):
+        env = dict(os.environ, ROS_DOMAIN_ID=str(domain),
+                   ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
         cfg = load_config(config, sets)
-        for node in NODE_NAMES:
-            procs.append(subprocess.Popen(node_command(cfg, node, True, 0.0, 0), env=env,
-                                          stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                                          start_new_session=True))
-        return procs
+        started = [subprocess.Popen(node_command(cfg, node, True, 0.0, 0), env=env,
+                                    stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                                    start_new_session=True) for node in NODE_NAMES]
+        procs.extend(started)
+        return started
     yield start
     for p in procs:
         if p.poll() is None:
@@ -59,26 +60,27 @@ def processes(domain_id):
 # hold 1 s, 0.5 m/s for 3 s, 1 rad/s for 1.5 s
 SCENARIO = [{'arm': True}, {'duration': 1.0}, {'duration': 3.0, 'linear': 0.5},
             {'duration': 1.5, 'angular': 1.0}]
+DURATION = 5.5
 
 
 @pytest.mark.parametrize('config', ['mip.yaml', 'twsbt.yaml'])
-def test_separate_processes_balance_and_track(processes, ros_context, config):
+def test_separate_processes_balance_and_track(processes, ros_context, domain_id, config):
     # a node-qualified --set reaches the plant process only, as a -p node:key:=value
-    procs = processes(config, ['plant_sim.initial_state.X=1.5'])
+    procs = processes(config, domain_id, ['plant_sim.initial_state.X=1.5'])
     with RosSession(context=ros_context, signals=False) as ros:
         director = Director(Scenario(SCENARIO), context=ros_context, start_plant=True)
         ros.add(director)
-        wall = run_loop(ros, director, 5.5, procs=procs, wall_timeout=120)
+        wall = run_loop(ros, director, DURATION, procs=procs, wall_timeout=120)
         truth, est, _, _ = director.arrays()
     assert truth['X'][0] == 1.5
     assert np.abs(truth['phi'][truth['t'] < 1.0]).max() < 0.01   # balancing from the start
     sel = (truth['t'] >= 3.0) & (truth['t'] < 4.0)
     assert np.abs(truth['v'][sel] - 0.5).max() < 0.05 * 0.5
-    sel = (truth['t'] >= 5.0) & (truth['t'] < 5.5)
+    sel = (truth['t'] >= 5.0) & (truth['t'] < DURATION)
     assert np.abs(truth['yaw_rate'][sel] - 1.0).max() < 0.05
     assert est['delta'][-1] > 0.9                            # counter-clockwise (REP-103)
-    print(f'\n{config}: 5.5 s of sim time in {wall:.2f} s wall, real-time factor '
-          f'{5.5 / wall:.2f}')
+    print(f'\n{config}: {DURATION} s of sim time in {wall:.2f} s wall, real-time factor '
+          f'{DURATION / wall:.2f}')
 
 
 def _run_all(cases, env):

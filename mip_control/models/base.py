@@ -13,6 +13,7 @@ Every array argument may carry leading batch dimensions: ``x`` of shape ``(..., 
 from __future__ import annotations
 
 import abc
+import importlib
 import math
 from dataclasses import dataclass
 from typing import Any, Mapping
@@ -146,12 +147,13 @@ class PlantModel(abc.ABC):
     the constructor sees them), set :attr:`input_limit`, :attr:`wheel_radius`,
     :attr:`track`, :attr:`gravity` and :attr:`center_of_mass_height` in ``__init__``,
     and implement :meth:`derivative`, :meth:`mechanical_linearization` and
-    :meth:`energy`. :meth:`document_report` and :meth:`format_document` are the hooks
-    of ``mip model`` for the comparison with the source document.
+    :meth:`energy`. :attr:`report_module` names the module that compares the model with
+    its source document for ``mip model`` (:meth:`document_report`).
     """
 
     name: str
     document: str = ''
+    report_module: str = ''
     input_unit: str
     PARAMETERS: tuple = ()
     input_limit: float
@@ -219,13 +221,22 @@ class PlantModel(abc.ABC):
         return self.mechanical_linearization(phi0)[0]
 
     def document_report(self, balance: Subsystem, steering: Subsystem) -> dict:
-        """Model-specific part of the ``mip model`` report (JSON-ready); none by default."""
-        return {}
+        """Model-specific part of the ``mip model`` report (JSON-ready).
 
-    @staticmethod
-    def format_document(report: Mapping[str, Any]) -> list[str]:
-        """Text lines of the model-specific report (see :meth:`document_report`)."""
-        return []
+        Computed by the module named in :attr:`report_module` (its ``report(model,
+        balance, steering)``), which depends on the model, not the other way round;
+        none when the model names none.
+        """
+        if not self.report_module:
+            return {}
+        return importlib.import_module(self.report_module).report(self, balance, steering)
+
+    @classmethod
+    def format_document(cls, report: Mapping[str, Any]) -> list[str]:
+        """Text lines of the model-specific report (``format_lines`` of that module)."""
+        if not cls.report_module:
+            return []
+        return importlib.import_module(cls.report_module).format_lines(report)
 
     def clamp(self, u: np.ndarray) -> np.ndarray:
         """Saturate a per-wheel command at the actuator limit."""

@@ -36,19 +36,17 @@ import numpy as np
 
 from mip_control.models.base import PlantModel
 from mip_control.models.motor import motor_constants, motor_state_space
-from mip_control.parameters.spec import REQUIRED, ParamSpec
+from mip_control.parameters.spec import ParamSpec, physical
 
 __all__ = ['MipModel', 'PARAMETERS', 'document_linearization', 'REP103_FROM_DOC', 'PRINTED']
 
 
 def _pos(name, description, unit):
-    return ParamSpec(name, REQUIRED, description, unit, 0.0, None, low_open=True,
-                     kind='double', read_only=True)
+    return physical(name, description, unit)
 
 
 def _frac(name, description):
-    return ParamSpec(name, REQUIRED, description + ' (fraction, 0 < eta <= 1)', '', 0.0, 1.0,
-                     low_open=True, kind='double', read_only=True)
+    return physical(name, description + ' (fraction, 0 < eta <= 1)', '', high=1.0)
 
 
 #: Physical parameters: Tables 4.1-4.3 (config/mip.yaml), the actuator and two choices.
@@ -154,6 +152,7 @@ class MipModel(PlantModel):
 
     name = 'mip'
     document = 'document 000'
+    report_module = 'mip_control.models.mip_document'
     input_unit = 'V'
     PARAMETERS = PARAMETERS
 
@@ -228,16 +227,6 @@ class MipModel(PlantModel):
         M = self.mechanical_linearization(phi0)[0].copy()
         M[2, 2] = self.params['pendulum.J_P_delta']
         return M
-
-    def document_report(self, balance, steering) -> dict:
-        """Document 000 beside this model (:mod:`mip_control.models.mip_document`)."""
-        from mip_control.models import mip_document
-        return mip_document.report(self)
-
-    @staticmethod
-    def format_document(report) -> list[str]:
-        from mip_control.models import mip_document
-        return mip_document.format_lines(report)
 
     def energy(self, state):
         state = np.asarray(state, float)

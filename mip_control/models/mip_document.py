@@ -191,7 +191,7 @@ def _doc_lines(doc: Mapping) -> list[str]:
     return out
 
 
-def report(model) -> dict:
+def report(model, balance=None, steering=None) -> dict:
     """The document-000 part of the ``mip model`` report (merged into its top level)."""
     doc = _document(model)
     A_t, B_t = model.linearize('upright')

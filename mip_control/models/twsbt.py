@@ -32,36 +32,31 @@ from typing import Any, Mapping
 import numpy as np
 
 from mip_control.models.base import PlantModel
-from mip_control.parameters.spec import REQUIRED, ParamSpec
+from mip_control.parameters.spec import physical
 
 __all__ = ['TwsbtModel', 'PARAMETERS', 'document_matrices_mck', 'document_linearization',
            'document_decoupling', 'PRINTED']
 
 
-def _pos(name, description, unit, low_open=True):
-    return ParamSpec(name, REQUIRED, description, unit, 0.0, None, low_open=low_open,
-                     kind='double', read_only=True)
-
-
 #: Physical parameters (config/twsbt.yaml: rider of document 003, the rest assumed or fitted).
 PARAMETERS = (
-    _pos('actuator.limit', 'actuator saturation per wheel: motor torque', 'N m'),
-    _pos('g', 'g, gravity constant', 'm/s^2'),
-    _pos('rider.m_P', 'm_P, mass of the rider, document 003 section "stability"', 'kg'),
-    _pos('rider.height', 'rider height 2L: a cylinder of height 2L, eq. (9)', 'm'),
-    _pos('rider.J_theta_P', 'J_thetaP, rider inertia about the pitch axis, eq. (9)',
-         'kg m^2'),
-    _pos('rider.J_delta_P', 'J_deltaP, rider inertia about the yaw axis, eq. (10)',
-         'kg m^2'),
-    _pos('wheel.r', 'r, wheel radius', 'm'),
-    _pos('wheel.m_w', 'm_w, mass of one wheel', 'kg'),
-    _pos('wheel.J_w', 'J_w, wheel inertia about its axle', 'kg m^2'),
-    _pos('wheel.D', 'D, distance between the wheels', 'm'),
-    _pos('drive.rho', 'rho, reduction ratio wheel/motor rotation (rho < 1 for a reduction)',
-         ''),
-    _pos('drive.J_m', 'J_m, motor rotor inertia, eq. (12)', 'kg m^2'),
-    _pos('drive.psi', 'psi, viscous friction coefficient at the motor, eq. (6)',
-         'N m s/rad', low_open=False),
+    physical('actuator.limit', 'actuator saturation per wheel: motor torque', 'N m'),
+    physical('g', 'g, gravity constant', 'm/s^2'),
+    physical('rider.m_P', 'm_P, mass of the rider, document 003 section "stability"', 'kg'),
+    physical('rider.height', 'rider height 2L: a cylinder of height 2L, eq. (9)', 'm'),
+    physical('rider.J_theta_P', 'J_thetaP, rider inertia about the pitch axis, eq. (9)',
+             'kg m^2'),
+    physical('rider.J_delta_P', 'J_deltaP, rider inertia about the yaw axis, eq. (10)',
+             'kg m^2'),
+    physical('wheel.r', 'r, wheel radius', 'm'),
+    physical('wheel.m_w', 'm_w, mass of one wheel', 'kg'),
+    physical('wheel.J_w', 'J_w, wheel inertia about its axle', 'kg m^2'),
+    physical('wheel.D', 'D, distance between the wheels', 'm'),
+    physical('drive.rho', 'rho, reduction ratio wheel/motor rotation (rho < 1 for a '
+             'reduction)', ''),
+    physical('drive.J_m', 'J_m, motor rotor inertia, eq. (12)', 'kg m^2'),
+    physical('drive.psi', 'psi, viscous friction coefficient at the motor, eq. (6)',
+             'N m s/rad', low_open=False),
 )
 
 PRINTED = {
@@ -141,6 +136,7 @@ class TwsbtModel(PlantModel):
 
     name = 'twsbt'
     document = 'document 003'
+    report_module = 'mip_control.models.twsbt_document'
     input_unit = 'N m'
     PARAMETERS = PARAMETERS
 
@@ -208,16 +204,6 @@ class TwsbtModel(PlantModel):
         G = np.array([[1 / (rho * r)] * 2, [-1 / rho] * 2,
                       [-D / (2 * r * rho), D / (2 * r * rho)]])
         return M, dfdq, dfdv, G
-
-    def document_report(self, balance, steering) -> dict:
-        """Document 003 beside this model (:mod:`mip_control.models.twsbt_document`)."""
-        from mip_control.models import twsbt_document
-        return twsbt_document.report(self, balance, steering)
-
-    @staticmethod
-    def format_document(report) -> list[str]:
-        from mip_control.models import twsbt_document
-        return twsbt_document.format_lines(report)
 
     def energy(self, state):
         state = np.asarray(state, float)

@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 from typing import Any, Iterable, Mapping, Sequence
 
 __all__ = ['ParameterError', 'REQUIRED', 'KINDS', 'ParamSpec', 'coerce', 'describe',
-           'defaults', 'by_name']
+           'physical', 'defaults', 'by_name']
 
 
 class ParameterError(ValueError):
@@ -205,6 +205,14 @@ def coerce(spec: ParamSpec, value: Any, source: str = 'parameters') -> Any:
                         low=spec.low, high=spec.high, low_open=spec.low_open, kind=inner)
     return [_number(element, v, f'{where} entry {i}', inner == 'integer')
             for i, v in enumerate(items)]
+
+
+def physical(name: str, description: str, unit: str, *, low_open: bool = True,
+             high: float | None = None) -> ParamSpec:
+    """A required physical parameter of a model: a double ``> 0`` (``>= 0`` with
+    ``low_open=False``), read at start-up (the model and every design are built from it)."""
+    return ParamSpec(name, REQUIRED, description, unit, 0.0, high, low_open=low_open,
+                     kind='double', read_only=True)
 
 
 def defaults(specs: Iterable[ParamSpec]) -> dict[str, Any]:

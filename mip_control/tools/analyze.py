@@ -180,8 +180,8 @@ def analyze_main(args: argparse.Namespace) -> int:
             raise ParameterError(f'{cfg}: no actuator.limit; give --limit')
         try:
             run = load_run(args.bag, args.namespace)
-        except Exception as exc:          # rosbags raises several types for a bad bag
-            print(f'mip analyze: error: cannot read {args.bag}: {exc}', file=sys.stderr)
+        except B.BagError as exc:
+            print(f'mip analyze: error: {exc}', file=sys.stderr)
             return 2
         result = {'bag': str(args.bag), **analyze_run(run, float(limit), args.settle_band)}
         if args.plot:

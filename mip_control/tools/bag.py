@@ -26,7 +26,7 @@ import yaml
 from mip_control.conventions import WHEEL_JOINTS, stamp_ns, yaw_pitch
 
 __all__ = [
-    'STORAGES', 'TOPIC_TYPES', 'unique_bag_path', 'new_bag_path', 'make_qos', 'BagWriter', 'read_topics',
+    'STORAGES', 'TOPIC_TYPES', 'BagError', 'unique_bag_path', 'new_bag_path', 'make_qos', 'BagWriter', 'read_topics',
     'read_metadata', 'header_stamp_ns', 'odometry_arrays', 'joint_state_arrays',
     'wheel_command_arrays', 'twist_arrays', 'imu_arrays', 'serialize',
 ]
@@ -198,10 +198,28 @@ class BagWriter:
         self.close()           # keep what was written, even after an exception
 
 
+class BagError(ValueError):
+    """A bag that cannot be read (missing, not a rosbag2 bag, damaged)."""
+
+
+def _bag_errors():
+    from rosbags.highlevel import AnyReaderError
+    from rosbags.rosbag2 import ReaderError
+    return (AnyReaderError, ReaderError, OSError, yaml.YAMLError, KeyError, TypeError)
+
+
 def read_metadata(bag_path: str | Path) -> dict:
-    """The ``rosbag2_bagfile_information`` mapping of a bag's ``metadata.yaml``."""
-    doc = yaml.safe_load((Path(bag_path) / 'metadata.yaml').read_text())
-    return doc['rosbag2_bagfile_information']
+    """The ``rosbag2_bagfile_information`` mapping of a bag's ``metadata.yaml``.
+
+    Raises
+    ------
+    BagError
+    """
+    try:
+        doc = yaml.safe_load((Path(bag_path) / 'metadata.yaml').read_text())
+        return doc['rosbag2_bagfile_information']
+    except _bag_errors() as exc:
+        raise BagError(f'{bag_path}: cannot read metadata.yaml: {exc}') from None
 
 
 def _relative(name: str, namespace: str) -> str | None:
@@ -231,20 +249,28 @@ def read_topics(bag_path: str | Path, topics: Iterable[str] | None = None,
     dict
         ``{relative topic: [(bag timestamp ns, message), ...]}``; a requested topic absent
         from the bag maps to ``[]``.
+
+    Raises
+    ------
+    BagError
+        The bag cannot be read (the message says why).
     """
     from rosbags.highlevel import AnyReader
     wanted = None if topics is None else {t.lstrip('/') for t in topics}
     out: dict[str, list[tuple[int, Any]]] = {t: [] for t in wanted or ()}
-    with AnyReader([Path(bag_path)], default_typestore=_typestore()) as reader:
-        conns = []
-        for c in reader.connections:
-            rel = _relative(c.topic, namespace)
-            if rel is not None and (wanted is None or rel in wanted):
-                conns.append(c)
-                out.setdefault(rel, [])
-        for conn, t_ns, raw in reader.messages(connections=conns):
-            out[_relative(conn.topic, namespace)].append(
-                (t_ns, reader.deserialize(raw, conn.msgtype)))
+    try:
+        with AnyReader([Path(bag_path)], default_typestore=_typestore()) as reader:
+            conns = []
+            for c in reader.connections:
+                rel = _relative(c.topic, namespace)
+                if rel is not None and (wanted is None or rel in wanted):
+                    conns.append(c)
+                    out.setdefault(rel, [])
+            for conn, t_ns, raw in reader.messages(connections=conns):
+                out[_relative(conn.topic, namespace)].append(
+                    (t_ns, reader.deserialize(raw, conn.msgtype)))
+    except _bag_errors() as exc:
+        raise BagError(f'{bag_path}: cannot read the bag: {exc}') from None
     return out
 
 

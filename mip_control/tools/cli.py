@@ -17,6 +17,7 @@ from mip_control.parameters.spec import ParameterError
 from mip_control.tools.analyze import add_analyze_arguments
 from mip_control.tools.config import load_config
 from mip_control.tools.identify.command import add_identify_arguments
+from mip_control.tools.params import add_params_arguments
 from mip_control.tools.record import add_record_arguments
 
 __all__ = ['main', 'build_parser', 'SUBCOMMANDS']
@@ -98,6 +99,11 @@ def _analyze(args: argparse.Namespace) -> int:
     return analyze_main(args)
 
 
+def _params(args: argparse.Namespace) -> int:
+    from mip_control.tools.params import params_main
+    return params_main(args)
+
+
 def _identify(args: argparse.Namespace) -> int:
     from mip_control.tools.identify.command import identify_main
     return identify_main(args)
@@ -119,6 +125,8 @@ SUBCOMMANDS: dict[str, tuple[str, Callable[[argparse.ArgumentParser], None],
                  add_identify_arguments, _identify),
     'teleop': ('keyboard teleop of cmd_vel in the terminal, or a scripted drive (--script)',
                _teleop_arguments, _teleop),
+    'params': ("every node's parameters: the values for --config/--set, or the reference "
+               '(--markdown)', add_params_arguments, _params),
 }
 
 

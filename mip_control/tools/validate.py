@@ -34,46 +34,52 @@ INITIAL_ANGLES = (0.5, 0.95)
 
 def rk4_zero_input(model: PlantModel, x0, dt: float, n: int) -> np.ndarray:
     """``n`` fixed RK4 steps (the plant's :func:`mip_sim.integrator.rk4_step`, no ground)
-    with ``u = 0``; shape ``(n + 1, 6)``."""
+    with ``u = 0``; ``x0`` of shape ``(6,)`` or ``(N, 6)`` (N releases at once, the
+    plant's batch path); returns shape ``(n + 1,) + x0.shape``."""
     from mip_sim.integrator import rk4_step
-    u = np.zeros(2)
-    x = np.zeros(8)
-    x[:6] = x0
-    out = np.empty((n + 1, 6))
-    out[0] = x[:6]
+    x0 = np.asarray(x0, float)
+    u = np.zeros(x0.shape[:-1] + (2,))
+    x = np.zeros(x0.shape[:-1] + (8,))
+    x[..., :6] = x0
+    out = np.empty((n + 1,) + x0.shape)
+    out[0] = x[..., :6]
     for i in range(n):
         x = rk4_step(model, x, u, dt)
-        out[i + 1] = x[:6]
+        out[i + 1] = x[..., :6]
     return out
 
 
-def zero_input_response(model: PlantModel, theta0: float, t_end: float = 10.0,
+def zero_input_response(model: PlantModel, theta0, t_end: float = 10.0,
                         dt: float = 1e-3, linear: bool = False):
     """Release from rest at ``theta_P = theta0`` from the hanging point, 0 V input.
+
+    ``theta0`` may be a sequence: the releases are integrated together (a batch).
 
     Returns
     -------
     t : (n,) array
-    theta : (n,) array
+    theta : (n,) or (n, len(theta0)) array
         Document angle from the hanging position, ``theta_P = pi - phi`` (rad).
-    states : (n, 6) array
+    states : (n, 6) or (n, len(theta0), 6) array
         Full state (REP-103; for ``linear`` the deviation from the hanging point plus it).
     """
     n = int(round(t_end / dt))
     t = np.arange(n + 1) * dt
-    x0 = model.operating_point('hanging')
-    x0[2] = math.pi - theta0
+    theta0 = np.asarray(theta0, float)
+    hanging = model.operating_point('hanging')
+    x0 = np.broadcast_to(hanging, theta0.shape + (6,)).copy()
+    x0[..., 2] = math.pi - theta0
     if linear:
         A, _ = model.linearize('hanging')
         step = expm(A * dt)                      # exact discretisation of x' = A x
-        dx = np.empty((n + 1, 6))
-        dx[0] = x0 - model.operating_point('hanging')
+        dx = np.empty((n + 1,) + x0.shape)
+        dx[0] = x0 - hanging
         for i in range(n):
-            dx[i + 1] = step @ dx[i]
-        states = dx + model.operating_point('hanging')
+            dx[i + 1] = dx[i] @ step.T
+        states = dx + hanging
     else:
         states = rk4_zero_input(model, x0, dt, n)
-    return t, math.pi - states[:, 2], states
+    return t, math.pi - states[..., 2], states
 
 
 def peaks(t, y, rel_floor: float = 0.01) -> tuple[np.ndarray, np.ndarray]:
@@ -142,9 +148,12 @@ def validation_report(params: Mapping[str, Any], t_end: float = 10.0, dt: float 
         entry = {'overrides': dict(overrides), 'eigenvalue': [lam.real, lam.imag],
                  'linear_period': 2 * math.pi / lam.imag,
                  'linear_log_decrement': 2 * math.pi * -lam.real / lam.imag, 'curves': []}
-        for theta0 in angles:
+        runs = {kind: zero_input_response(model, list(angles), t_end, dt, kind == 'linear')
+                for kind in ('nonlinear', 'linear')}
+        for j, theta0 in enumerate(angles):
             for kind in ('nonlinear', 'linear'):
-                t, theta, _ = zero_input_response(model, theta0, t_end, dt, kind == 'linear')
+                t, thetas, _ = runs[kind]
+                theta = thetas[:, j]
                 period, dec, cycles = oscillation(t, theta)
                 tp, yp = peaks(t, theta)
                 entry['curves'].append({

@@ -93,8 +93,8 @@ def identify_main(args: argparse.Namespace) -> int:
     try:
         result = identify_bag(bag, params, wheel=args.wheel, method=args.method,
                               input=input_kind or 'command', namespace=args.namespace)
-    except Exception as exc:          # rosbags raises several types for a bad bag
-        print(f'mip identify: error: {bag}: {exc}', file=sys.stderr)
+    except ValueError as exc:           # BagError, or a bag without the experiment's topics
+        print(f'mip identify: error: {exc}', file=sys.stderr)
         return 2
     if experiment is not None:
         result['experiment'] = experiment
