@@ -14,7 +14,10 @@ os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 # do not hear each other; ./dev.sh sets the same way.
 os.environ.setdefault('ROS_DOMAIN_ID', str(20 + os.getpid() % 71))
 
-_DOMAIN_MIN, _DOMAIN_MAX = 1, 101
+# MIP_TEST_DOMAINS=LO-HI keeps this run's private domains in LO..HI, so that test runs
+# started side by side (several checkouts on one machine) never share one
+_DOMAIN_MIN, _DOMAIN_MAX = (int(v) for v in os.environ.get('MIP_TEST_DOMAINS', '1-101')
+                            .split('-'))
 
 
 def pytest_configure(config):
