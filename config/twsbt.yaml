@@ -58,7 +58,7 @@
     real_time_factor: 1.0      # sim s per wall s; 0 = as fast as possible
     lockstep: false            # advance one period only after the wheel_cmd of the last stamp
     lockstep_timeout: 1.0      # wall s to wait for that wheel_cmd, then hold and warn
-    command_timeout: 0.1       # sim s; an older wheel_cmd becomes zero input (0 V / 0 N m)
+    command_timeout: 0.25      # sim s; an older wheel_cmd becomes zero input (0 V / 0 N m)
     seed: 0                    # sensor noise seed
     ground_pitch_limit: 1.55   # rad, the body rests on the ground here (just under pi/2)
     fall_pitch_limit: 0.9      # rad, diagnostics say 'fallen' beyond this
@@ -99,6 +99,7 @@
 /**/state_estimator:               # mip_control/state_estimator_node.py; sensor noise from sensors.*
   ros__parameters:
     stale_timeout: 0.1         # s of node (sim) time without an imu+joint_states pair -> stale
+                               #   (diagnostics; the balance controller bridges gaps)
     max_gap: 0.5               # s between pairs beyond which the filters re-initialise
     buffer_size: 20            # unpaired messages kept per topic
     diagnostics_period: 1.0    # s

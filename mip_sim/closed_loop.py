@@ -27,7 +27,8 @@ from typing import Any, Mapping
 import numpy as np
 
 from mip_control.control.balance import BalanceController
-from mip_control.control.estimator import StateEstimator, estimator_config
+from mip_control.control.estimator import StateEstimator
+from mip_control.control.estimator_config import estimator_config
 from mip_control.control.steering import SteeringController, wheel_split
 from mip_control.conventions import odom_readback
 from mip_control.models.registry import make_model
@@ -99,6 +100,7 @@ class ClosedLoop:
         self.balance = BalanceController(self.design_model, b)
         self.trace = Trace() if record else None
         self._previous: int | None = None           # stamp of the last control step
+        self._stalled = 0                           # periods the estimator still misses
         self.measurement = self._sample()           # the first sample, t = 0
 
     @classmethod
@@ -143,6 +145,26 @@ class ClosedLoop:
         """A ``disturbance`` wrench (body frame) from now for ``disturbance_duration``."""
         self.plant.apply_disturbance(force, torque)
 
+    def reset(self, notify: bool = True, **initial) -> None:
+        """``plant_sim/reset``: the robot back to its ``initial_state.*`` (or ``initial``:
+        ``phi=0.02`` etc.), sim time running on. With ``notify`` the estimator hears of
+        it (as the node does from plant_sim's diagnostics); without, only its innovation
+        gate can notice."""
+        state = self.initial_state()
+        for name, value in initial.items():
+            state[STATE8_NAMES.index(name)] = value
+        # as plant_sim does: the sample already out stays the one the controllers answer;
+        # the next period integrates from the reset state
+        self.plant.reset(state)
+        self.sensors.reset_history()
+        if notify:
+            self.estimator.request_reinit('plant_sim reset',
+                                          self.plant.t_ns + self.plant.period_ns)
+
+    def stall(self, duration: float) -> None:
+        """The estimator misses the next ``duration`` s of samples (a stalled process)."""
+        self._stalled = int(round(duration / (self.plant.period_ns * 1e-9)))
+
     # -- one period ----------------------------------------------------------------------
     def _sample(self):
         p = self.plant
@@ -160,16 +182,30 @@ class ClosedLoop:
         """One control period: estimate, steer, balance, command, integrate, sample."""
         m = self.measurement
         stamp = m.t_ns
+        t = stamp * 1e-9
+        if self._stalled > 0:
+            # the estimator is stalled (a frozen process, a busy CPU): no odom this period;
+            # the balance controller's timer bridges the gap, the plant holds a command it
+            # is not sent again (until its command_timeout)
+            self._stalled -= 1
+            out = self.balance.coast(t)
+            if out is not None:
+                self.plant.set_command((out.left, out.right))
+                if self.trace is not None:
+                    self.trace.wheel.append((t, out.left, out.right))
+            self.plant.step_control_period()
+            self.measurement = self._sample()
+            return
         est = self.estimator.update_at(stamp, m.gyro, m.accel, m.wheel_pos)
         v, phi, phi_dot, delta, delta_dot = odom_readback(est.x_dot, est.phi, est.phi_dot,
                                                           est.delta, est.delta_dot)
-        t = stamp * 1e-9
+        pitch_var = float(est.pose_covariance[4, 4])
         prev = self._previous
         dt_s = self.steering.dt if prev is None else (stamp - prev) * 1e-9
         dt_b = self.balance.dt if prev is None else (stamp - prev) * 1e-9
-        u, _ = self.steering.step(t, dt_s, delta_dot)
+        u, _ = self.steering.step(t, dt_s, delta_dot, pitch_var)
         left, right = wheel_split(u)
-        out = self.balance.step(t, dt_b, v, phi, phi_dot, right - left)
+        out = self.balance.step(t, dt_b, v, phi, phi_dot, right - left, pitch_var)
         self._previous = stamp
         if self.trace is not None:
             self.trace.estimate.append((t, v, phi, delta, delta_dot, est.X, est.Y))

@@ -98,6 +98,8 @@ class PlantSimNode(Node):
 
         # counters and pacing state
         self.lockstep_timeouts = 0
+        self.resets = 0
+        self._reset_first_ns = 0       # stamp of the first sample after the last reset
         self.dropped_commands = 0
         self.steps = 0
         self.fallen_since_ns = None
@@ -235,6 +237,12 @@ class PlantSimNode(Node):
         self.plant.reset(initial_state(self.settings))
         self.sensors.reset_history()
         self.fallen_since_ns = None
+        self.resets += 1
+        self._reset_first_ns = self.plant.t_ns + self.plant.period_ns
+        # announce it at once: the estimator starts over at the first sample of the new
+        # state (the next one; the current sample is already out)
+        self._publish_diagnostics(Time(nanoseconds=self.plant.t_ns).to_msg())
+        self.get_logger().info(f'reset at t = {self.plant.t:.3f} s to the initial state')
 
     # --- callbacks ----------------------------------------------------------------
     def _on_wheel_cmd(self, msg: JointState) -> None:
@@ -357,6 +365,8 @@ class PlantSimNode(Node):
             'saturated': self.plant.saturated,
             'dropped_messages': self.dropped_commands,
             'steps': self.steps,
+            'resets': self.resets,
+            'reset_first_stamp': self._reset_first_ns,
         }
         self.pub_diag.publish(diagnostic_array(self, level, message, values, stamp=stamp))
 

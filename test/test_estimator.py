@@ -8,7 +8,8 @@ import pytest
 
 from mip_sim.sensors import specific_force
 
-from mip_control.control.estimator import EstimatorConfig, StateEstimator, accel_pitch
+from mip_control.control.estimator import StateEstimator, accel_pitch
+from mip_control.control.estimator_config import EstimatorConfig
 
 G = 9.81
 R_WHEEL, TRACK, H_IMU = 0.093, 0.35, 0.1          # the MIP of config/mip.yaml

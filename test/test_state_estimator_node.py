@@ -33,7 +33,8 @@ class Harness:
     def __init__(self, context, overrides=(), config='mip.yaml'):
         from rclpy.node import Node
         ns = f'/se_test_{os.getpid()}_{id(self)}'   # private topics whatever the domain
-        overrides = [Parameter('use_sim_time', value=False)] + list(overrides)
+        # on sim time: the tester's /clock is the node's clock (set before each sample)
+        overrides = [Parameter('use_sim_time', value=True)] + list(overrides)
         self.node = StateEstimator(context=context, parameter_overrides=overrides,
                                    cli_args=['--ros-args', '--params-file',
                                              str(CONFIG / config), '-r', f'__ns:={ns}'])
@@ -82,12 +83,16 @@ class Harness:
         msg.velocity = [0.0] * len(position)
         self.js_pub.publish(msg)
 
-    def clock(self, stamp_ns):
+    def clock(self, stamp_ns, wait=False):
         msg = Clock()
         msg.clock.sec, msg.clock.nanosec = divmod(stamp_ns, 1_000_000_000)
         self.clock_pub.publish(msg)
+        if wait:
+            assert self.spin_until(lambda: self.node.get_clock().now().nanoseconds == stamp_ns)
 
-    def pair(self, stamp_ns, **kw):
+    def pair(self, stamp_ns, clock=True, **kw):
+        if clock:
+            self.clock(stamp_ns, wait=True)
         n = len(self.odom)
         self.imu(stamp_ns, **{k: v for k, v in kw.items() if k in ('gyro', 'accel')})
         self.joints(stamp_ns, **{k: v for k, v in kw.items() if k == 'position'})
@@ -132,6 +137,7 @@ def test_one_odom_per_pair_with_its_stamp(harness):
 
 def test_unpaired_and_bad_messages_produce_nothing(harness):
     t0 = 2_000_000_000
+    harness.clock(t0, wait=True)
     harness.imu(t0)
     harness.joints(t0 + PERIOD_NS)                     # different stamps: no pair
     harness.imu(t0 + 2 * PERIOD_NS, gyro=(0.0, math.nan, 0.0))   # NaN: dropped
@@ -148,27 +154,10 @@ def test_unpaired_and_bad_messages_produce_nothing(harness):
     assert stamp_to_ns(harness.odom[0].header.stamp) == t0 + 2 * PERIOD_NS
 
 
-def test_stale_on_diagnostics(ros_context):
+def test_stale_on_diagnostics_and_paused_sim_time_is_not_stale(ros_context):
     h = Harness(ros_context, [Parameter('stale_timeout', value=0.1)])
     try:
-        h.pair(3_000_000_000)
-        assert h.spin_until(lambda: any(s.level == DiagnosticStatus.OK for s in h.diag))
-        # inputs stop: stale after 0.1 s of node (here wall) time
-        assert h.spin_until(lambda: h.diag[-1].level == DiagnosticStatus.STALE)
-        assert 'stale' in h.diag[-1].message
-        h.pair(3_000_000_000 + PERIOD_NS)
-        assert h.spin_until(lambda: h.diag[-1].level == DiagnosticStatus.OK)
-    finally:
-        h.close()
-
-
-def test_paused_sim_time_is_not_stale(ros_context):
-    h = Harness(ros_context, [Parameter('use_sim_time', value=True),
-                              Parameter('stale_timeout', value=0.1)])
-    try:
         t = 5_000_000_000
-        h.clock(t)
-        assert h.spin_until(lambda: h.node.get_clock().now().nanoseconds == t)
         h.pair(t)
         assert h.spin_until(lambda: h.diag and h.diag[-1].level == DiagnosticStatus.OK)
         # the simulation pauses (no /clock) for much longer than stale_timeout of wall time
@@ -176,6 +165,9 @@ def test_paused_sim_time_is_not_stale(ros_context):
         assert h.diag[-1].level == DiagnosticStatus.OK
         h.clock(t + 200_000_000)                  # 0.2 s of sim time without a pair
         assert h.spin_until(lambda: h.diag[-1].level == DiagnosticStatus.STALE)
+        assert 'stale' in h.diag[-1].message
+        h.pair(t + 200_000_000 + PERIOD_NS)      # inputs again: recovered
+        assert h.spin_until(lambda: h.diag[-1].level == DiagnosticStatus.OK)
     finally:
         h.close()
 

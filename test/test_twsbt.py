@@ -15,7 +15,7 @@ from mip_control.parameters.files import config_path
 from mip_control.models.twsbt_fit import fit_twsbt
 from mip_control.models.twsbt import PRINTED, TwsbtModel, document_decoupling
 
-from oracle import reference, rk4
+from oracle import reference
 
 ASSUMED = ('g', 'rider.m_P', 'rider.height', 'wheel.r', 'wheel.m_w', 'wheel.J_w', 'wheel.D')
 FITTED = ('rider.J_theta_P', 'rider.J_delta_P', 'drive.J_m', 'drive.psi', 'drive.rho')

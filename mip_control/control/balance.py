@@ -15,8 +15,10 @@ import math
 from dataclasses import dataclass
 from typing import Any, Mapping
 
+import numpy as np
+
 from mip_control.control.design import BalanceDesign, design_balance, manual_balance
-from mip_control.control.laws import BalanceLaw, CommandFilter, mix
+from mip_control.control.laws import BalanceLaw, CommandFilter, ReinitWatch, mix
 from mip_control.control.safety import SafetyMonitor, SafetyState
 from mip_control.models.base import PlantModel
 
@@ -92,9 +94,14 @@ class BalanceController:
         self.apply(self.config)
         self.time: float | None = None     # stamp (s) of the last odom: the time base
         self.phi: float | None = None      # last finite pitch estimate
+        self.pitch_std: float | None = None
         self.last_command = (0.0, 0.0)
         self.saturated = False
         self.commands = 0
+        self.restarts = 0                  # estimator re-initialisations seen
+        self._watch = ReinitWatch()
+        self._last = None                  # (v, phi, phi_dot, u_theta, u_delta) of the last step
+        self._coast = None                 # prediction during a gap in odom
 
     @property
     def dt(self) -> float:
@@ -123,8 +130,9 @@ class BalanceController:
 
     def request_arm(self, arm: bool, now: float) -> tuple[bool, str]:
         """The ``arm`` service: ``(success, message)``."""
-        ok, message = self.safety.request_arm(arm, self.phi, now)
-        if ok and arm:
+        was = self.safety.state
+        ok, message = self.safety.request_arm(arm, self.phi, now, self.pitch_std)
+        if ok and arm and was is not SafetyState.ARMED:
             self.law.reset()
         return ok, message
 
@@ -133,24 +141,81 @@ class BalanceController:
         if self.safety.state is SafetyState.ARMED:
             self.safety.update(self.phi or 0.0, now, stale=True)
 
+    def restart(self, now: float, reason: str) -> None:
+        """The time base started over (a restarted plant): disarmed, state forgotten."""
+        self.safety.restart(now, reason)
+        self.law.reset()
+        self.speed.reset()
+        self.time = None
+        self._last = self._coast = None
+        self._watch = ReinitWatch()
+
+    def coast(self, now: float) -> BalanceOutput | None:
+        """A command for a period without odom (the node calls it from a timer).
+
+        ``None`` while odom is on time. During a gap of up to ``prediction_horizon`` the
+        last estimate is propagated with the design model (one ZOH period per control
+        period, with the commands given meanwhile) and the law balances on the
+        prediction; then the last command decays with ``command_decay``; beyond
+        ``stale_timeout`` the controller disarms (and the command is zero).
+        """
+        p = self.config.params
+        if self.time is None or self._last is None or self.safety.state is not SafetyState.ARMED:
+            return None
+        gap = now - self.time
+        if gap < 1.5 * self.dt:
+            return None
+        if gap > p['stale_timeout']:
+            self.safety.update(self.phi or 0.0, now, stale=True)
+            return self._out(0.0, 0.0, False)
+        v, phi, phi_dot, u_theta, u_delta = self._last
+        if self._coast is None:
+            self._coast = [np.array([0.0, v, phi, phi_dot]), u_theta, 0]
+        state, u_theta, done = self._coast
+        design = self.config.design
+        periods = min(int(round(gap / self.dt)), int(round(p['prediction_horizon'] / self.dt)))
+        while done < periods:
+            state = design.Ad @ state + design.Bd[:, 0] * u_theta
+            done += 1
+            v_ref = self.speed.step(self.time + done * self.dt, self.dt)
+            u_theta = self.law.command(float(state[1]), float(state[2]), float(state[3]),
+                                       v_ref, self.dt)
+        self._coast = [state, u_theta, done]
+        decay = math.exp(-max(0.0, gap - p['prediction_horizon']) / p['command_decay'])
+        limit = self.model.input_limit * self.safety.limit_scale(now, float(state[2]))
+        m = mix(u_theta * decay, u_delta * decay, limit)
+        return self._out(m.left, m.right, m.balance_saturated)
+
     # -- one period --------------------------------------------------------------------
     def step(self, stamp: float, dt: float, v: float, phi: float, phi_dot: float,
-             u_delta: float) -> BalanceOutput:
+             u_delta: float, pitch_var: float | None = None) -> BalanceOutput:
         """The command for the odom sample stamped ``stamp`` (s), ``dt`` after the last.
 
-        ``v, phi, phi_dot`` as read from ``odom``; ``u_delta = u_R - u_L`` from the
-        steering controller. Arming, tip-over and saturation are supervised; the soft
-        start limits the output after arming; steering gets what balance leaves.
+        ``v, phi, phi_dot`` as read from ``odom``, ``pitch_var`` its pitch variance (the
+        odom pose covariance); ``u_delta = u_R - u_L`` from the steering controller.
+        Arming (on a converged estimate), tip-over and saturation are supervised; the
+        soft start limits the output after arming; steering gets what balance leaves. When
+        the estimator has started over (its covariance jumped back to the prior: the
+        robot was moved or reset), the position integrator and the speed ramp restart
+        from the present.
         """
         self.time = stamp
+        self._coast = None
         if not (math.isfinite(v) and math.isfinite(phi) and math.isfinite(phi_dot)):
             return self._out(0.0, 0.0, False, valid=False)
         self.phi = phi
+        if pitch_var is not None:
+            self.pitch_std = math.sqrt(max(pitch_var, 0.0))
+        if self._watch.update(pitch_var):
+            self.restarts += 1
+            self.law.reset()
+            self.speed.value = v
         before = self.safety.state
-        state = self.safety.update(phi, stamp, stale=False)
+        state = self.safety.update(phi, stamp, stale=False, pitch_std=self.pitch_std)
         v_ref = self.speed.step(stamp, dt)
         if state is not SafetyState.ARMED:
             self.speed.reset()
+            self._last = None
             return self._out(0.0, 0.0, False)
         if before is not SafetyState.ARMED:
             self.law.reset()
@@ -160,7 +225,9 @@ class BalanceController:
         full = mix(u_theta, u_delta, self.model.input_limit)
         self.safety.report_saturation(full.balance_saturated, stamp)
         if self.safety.state is not SafetyState.ARMED:
+            self._last = None
             return self._out(0.0, 0.0, full.balance_saturated)
+        self._last = (v, phi, phi_dot, u_theta, u_delta)
         return self._out(m.left, m.right, full.balance_saturated)
 
     def _out(self, left, right, saturated, valid=True) -> BalanceOutput:

@@ -36,99 +36,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from mip_control.models.sensors import SensorConfig
-from mip_control.parameters.spec import defaults
-from mip_control.parameters.tables import STATE_ESTIMATOR
+from mip_control.control.estimator_config import EstimatorConfig
 
-__all__ = ['EstimatorConfig', 'Estimate', 'StateEstimator', 'estimator_config', 'accel_pitch']
+__all__ = ['Estimate', 'StateEstimator', 'accel_pitch', 'GATE_REPEATS']
 
-_D = defaults(STATE_ESTIMATOR)
+#: Consecutive samples outside the innovation gate that re-initialise the filters (one
+#: alone is an outlier and is only left out).
+GATE_REPEATS = 2
 
-
-@dataclass(frozen=True)
-class EstimatorConfig:
-    """Geometry and noise levels of the estimator (SI units).
-
-    Attributes
-    ----------
-    wheel_radius : float
-        ``r`` (m).
-    track : float
-        ``D``, distance between the wheels (m).
-    imu_height : float
-        ``h``, IMU above the wheel axis along body z (m).
-    gravity : float
-        ``g`` (m/s^2).
-    gyro_noise_std : float
-        White noise of one gyro sample (rad/s).
-    accel_noise_std : float
-        White noise of one accelerometer sample (m/s^2).
-    encoder_resolution : float
-        One encoder tick (rad); ``2 pi / ticks_per_rev``.
-    pitch_process_noise : float
-        Extra pitch and yaw random walk (rad^2/s): gyro scale error, latency.
-    bias_random_walk : float
-        Gyro bias random walk (rad^2/s^3).
-    initial_bias_std : float
-        Prior standard deviation of each gyro bias (rad/s).
-    initial_pitch_std : float
-        Prior standard deviation of the first, accelerometer-only pitch (rad).
-    initial_speed_std : float
-        Prior standard deviation of the speed at (re-)initialisation (m/s).
-    accel_floor : float
-        Unmodelled accelerometer error per sample (m/s^2): vibration, scale, bias.
-    adaptive_gain : float
-        Extra accelerometer noise per unit ``| |f| - g |`` (dimensionless): violent
-        motion (impacts, bumps) lowers the weight of the accelerometer.
-    yaw_encoder_std : float
-        Extra yaw measurement noise (rad) for wheel slip on top of quantisation.
-    travel_encoder_std : float
-        Extra travel measurement noise (m) for wheel slip on top of quantisation.
-    """
-
-    wheel_radius: float
-    track: float
-    imu_height: float
-    gravity: float = 9.81
-    gyro_noise_std: float = _D['sensors.gyro_noise_std']
-    accel_noise_std: float = _D['sensors.accel_noise_std']
-    encoder_resolution: float = 2 * math.pi / _D['sensors.encoder_ticks_per_rev']
-    pitch_process_noise: float = _D['filter.pitch_process_noise']
-    bias_random_walk: float = _D['filter.bias_random_walk']
-    initial_bias_std: float = _D['filter.initial_bias_std']
-    initial_pitch_std: float = _D['filter.initial_pitch_std']
-    initial_speed_std: float = _D['filter.initial_speed_std']
-    accel_floor: float = _D['filter.accel_floor']
-    adaptive_gain: float = _D['filter.adaptive_gain']
-    yaw_encoder_std: float = _D['filter.yaw_encoder_std']
-    travel_encoder_std: float = _D['filter.travel_encoder_std']
-
-    def __post_init__(self):
-        for name in ('wheel_radius', 'track', 'gravity'):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0):
-                raise ValueError(f'{name} must be positive and finite, got {value!r}')
-        for name in ('imu_height', 'gyro_noise_std', 'accel_noise_std', 'encoder_resolution',
-                     'pitch_process_noise', 'bias_random_walk', 'initial_bias_std',
-                     'initial_pitch_std', 'initial_speed_std', 'accel_floor',
-                     'adaptive_gain', 'yaw_encoder_std', 'travel_encoder_std'):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value >= 0):
-                raise ValueError(f'{name} must be >= 0 and finite, got {value!r}')
-
-
-def estimator_config(model, params) -> EstimatorConfig:
-    """The filter's configuration from the robot (``model``) and a state_estimator
-    parameter snapshot (``sensors.*`` for geometry and noise, ``filter.*`` for tuning)."""
-    sensors = SensorConfig.from_params(params)
-    ticks = sensors.encoder_ticks_per_rev
-    tuning = {k.removeprefix('filter.'): v for k, v in params.items()
-              if k.startswith('filter.')}
-    return EstimatorConfig(
-        wheel_radius=model.wheel_radius, track=model.track, imu_height=sensors.imu_height,
-        gravity=model.gravity, gyro_noise_std=sensors.gyro_noise_std,
-        accel_noise_std=sensors.accel_noise_std,
-        encoder_resolution=2 * math.pi / ticks if ticks > 0 else 0.0, **tuning)
 
 
 @dataclass
@@ -152,6 +67,7 @@ class Estimate:
     travel_innovation: float                # encoder minus predicted wheel travel (m)
     pose_covariance: np.ndarray = field(repr=False)
     twist_covariance: np.ndarray = field(repr=False)
+    reinitialised: bool = False             # the filters started over at this sample
 
     @property
     def state(self) -> np.ndarray:
@@ -191,7 +107,7 @@ class StateEstimator:
     0.0
     """
 
-    def __init__(self, config: EstimatorConfig, max_gap: float = _D['max_gap']):
+    def __init__(self, config: EstimatorConfig, max_gap: float = 0.5):
         self.config = config
         self.max_gap = max_gap
         self.reset()
@@ -213,6 +129,12 @@ class StateEstimator:
         self._prev_phi_dot = 0.0
         self._last: Estimate | None = None
         self.last_stamp: int | None = None
+        self._violations = 0
+        self._pending_reason: str | None = None
+        self._pending_from: int | None = None
+        self.reinitialisations = 0              # re-initialisations after the first one
+        self.reinit_reason: str | None = None
+        self.gated = 0                          # encoder samples left out by the gate
 
     @property
     def last(self) -> Estimate | None:
@@ -220,6 +142,13 @@ class StateEstimator:
         return self._last
 
     # ----------------------------------------------------------------- update
+    def request_reinit(self, reason: str, from_stamp: int | None = None) -> None:
+        """Re-initialise at the first sample stamped ``from_stamp`` (ns) or later -- the
+        first one of the new state, for a reset notification from the plant; ``None``:
+        at the next sample."""
+        self._pending_reason = reason
+        self._pending_from = from_stamp
+
     def update_at(self, stamp_ns: int, gyro, accel, wheel_angles) -> Estimate:
         """Process the sample stamped ``stamp_ns``: ``dt`` from the previous stamp.
 
@@ -229,7 +158,13 @@ class StateEstimator:
         dt = None if self.last_stamp is None else (stamp_ns - self.last_stamp) * 1e-9
         if dt is not None and dt > self.max_gap:
             dt = None
-        est = self.update(gyro, accel, wheel_angles, dt)
+        if (self._pending_reason is not None and self._pending_from is not None
+                and stamp_ns < self._pending_from):
+            reason, self._pending_reason = self._pending_reason, None   # not yet: a sample
+            est = self.update(gyro, accel, wheel_angles, dt)           # of the old state
+            self._pending_reason = reason
+        else:
+            est = self.update(gyro, accel, wheel_angles, dt)
         self.last_stamp = stamp_ns
         return est
 
@@ -269,7 +204,9 @@ class StateEstimator:
             raise ValueError('non-finite sensor value')
         if dt is not None and not math.isfinite(dt):
             raise ValueError(f'dt must be finite, got {dt!r}')
-        if not self.initialised or dt is None or dt <= 0:
+        if self._pending_reason is not None and self.initialised:
+            est = self._reinitialise(gyro, accel, wheels, self._pending_reason)
+        elif not self.initialised or dt is None or dt <= 0:
             est = self._initialise(gyro, accel, wheels)
         else:
             est = self._step(gyro, accel, wheels, float(dt))
@@ -277,26 +214,45 @@ class StateEstimator:
         self._last = est
         return est
 
-    def _initialise(self, gyro, accel, wheels) -> Estimate:
+    def _initialise(self, gyro, accel, wheels, pitch_std: float | None = None) -> Estimate:
         cfg = self.config
         r, D, h = cfg.wheel_radius, cfg.track, cfg.imu_height
+        sd = cfg.initial_pitch_std if pitch_std is None else pitch_std
+        # the gyro biases belong to the sensor, not to the robot's state: a re-initialisation
+        # keeps what the filter has learnt of them
+        keep = self.initialised
+        b_y, var_by = (self._z[1], self._P[1, 1]) if keep else (0.0, cfg.initial_bias_std ** 2)
+        b_z, var_bz = ((self._yaw[1], self._yaw_P[1, 1]) if keep
+                       else (0.0, cfg.initial_bias_std ** 2))
         phi0 = accel_pitch(accel[0], accel[2], 0.0, cfg.gravity)
         s0 = r * 0.5 * (wheels[0] + wheels[1])
-        self._z = np.array([phi0, 0.0, 0.0, s0 + r * phi0 + h * math.sin(phi0)])
-        sp = (r + h) * cfg.initial_pitch_std
-        self._P = np.diag([cfg.initial_pitch_std ** 2, cfg.initial_bias_std ** 2,
-                           cfg.initial_speed_std ** 2, sp * sp])
-        self._P[0, 3] = self._P[3, 0] = (r + h * math.cos(phi0)) * cfg.initial_pitch_std ** 2
+        self._z = np.array([phi0, b_y, 0.0, s0 + r * phi0 + h * math.sin(phi0)])
+        sp = (r + h) * sd
+        self._P = np.diag([sd ** 2, var_by, cfg.initial_speed_std ** 2, sp * sp])
+        self._P[0, 3] = self._P[3, 0] = (r + h * math.cos(phi0)) * sd ** 2
         self._x = s0 + r * phi0
-        self._yaw = np.array([r * (wheels[1] - wheels[0]) / D, 0.0])
-        self._yaw_P = np.diag([self._yaw_R(), cfg.initial_bias_std ** 2])
+        self._yaw = np.array([r * (wheels[1] - wheels[0]) / D, b_z])
+        self._yaw_P = np.diag([self._yaw_R(), var_bz])
         # X, Y (and their covariance) survive a re-initialisation: only reset() clears them
         self._prev_gyro = gyro.copy()
         self._prev_phi_dot = gyro[1]
         c, s = math.cos(phi0), math.sin(phi0)
         self._prev_af = c * accel[0] + s * accel[2]
         self.initialised = True
-        return self._estimate(gyro, 0.0, 0.0)
+        self._violations = 0
+        self._pending_reason = None
+        est = self._estimate(gyro, 0.0, 0.0)
+        est.reinitialised = True
+        return est
+
+    def _reinitialise(self, gyro, accel, wheels, reason: str) -> Estimate:
+        self.reinitialisations += 1
+        self.reinit_reason = reason
+        return self._initialise(gyro, accel, wheels, self.config.reinit_pitch_std)
+
+    def _outside_gate(self, innovation: float, H, P, R: float) -> bool:
+        gate = self.config.innovation_gate
+        return gate > 0 and innovation * innovation > gate * gate * (float(H @ P @ H) + R)
 
     def _yaw_R(self) -> float:
         cfg = self.config
@@ -313,7 +269,7 @@ class StateEstimator:
 
         # --- pitch/travel predict. phi' = omega_y - b_y;
         # w' = a_f + h sin(phi) delta'^2 with (a_f, a_v + g) = R(-phi) (f_x, f_z)
-        # (the forward velocity of the IMU in the heading frame, see imu_kinematics);
+        # (the forward velocity of the IMU in the heading frame, see accel_pitch);
         # p' = w.
         phi = phi0 + (gyro_mid[1] - b_y) * dt
         c, s = math.cos(phi), math.sin(phi)
@@ -327,8 +283,11 @@ class StateEstimator:
         self._yaw_P = Fy @ self._yaw_P @ Fy.T + Qy
         delta_meas = r * (wheels[1] - wheels[0]) / D
         innov = _wrap(delta_meas - self._yaw[0])
-        self._yaw, self._yaw_P = _kf_update(self._yaw, self._yaw_P, np.array([1.0, 0.0]),
-                                            self._yaw[0] + innov, self._yaw_R())
+        H_y = np.array([1.0, 0.0])
+        yaw_out = self._outside_gate(innov, H_y, self._yaw_P, self._yaw_R())
+        if not yaw_out:
+            self._yaw, self._yaw_P = _kf_update(self._yaw, self._yaw_P, H_y,
+                                                self._yaw[0] + innov, self._yaw_R())
         self._yaw[0] = _wrap(self._yaw[0])
         delta_dot = (gyro[2] - self._yaw[1]) / c_safe
 
@@ -361,7 +320,23 @@ class StateEstimator:
         q = cfg.encoder_resolution
         R_s = r * r * q * q / 24 + cfg.travel_encoder_std ** 2
         innov_s = s_meas - s_pred
-        self._z, self._P = _kf_update(self._z, self._P, H, float(H @ self._z) + innov_s, R_s)
+        travel_out = self._outside_gate(innov_s, H, self._P, R_s)
+        if yaw_out or travel_out:
+            # the encoders disagree with the inertial prediction: an outlier is left out,
+            # a lasting disagreement means the robot was moved: start over from here
+            self.gated += 1
+            self._violations += 1
+            if self._violations >= GATE_REPEATS:
+                which = ' and '.join(n for n, out in (('yaw', yaw_out), ('travel', travel_out))
+                                     if out)
+                return self._reinitialise(gyro, accel, wheels, f'encoder {which} outside the '
+                                          f'{self.config.innovation_gate:g}-sigma innovation '
+                                          f'gate for {GATE_REPEATS} samples')
+        else:
+            self._violations = 0
+        if not travel_out:
+            self._z, self._P = _kf_update(self._z, self._P, H, float(H @ self._z) + innov_s,
+                                          R_s)
         self._z[0] = _wrap(self._z[0])
         phi = self._z[0]
         c, s = math.cos(phi), math.sin(phi)

@@ -13,7 +13,7 @@ import numpy as np
 
 from mip_control.control.design import BalanceDesign, SteeringDesign
 
-__all__ = ['CommandFilter', 'BalanceLaw', 'SteeringLaw', 'mix', 'Mixed']
+__all__ = ['CommandFilter', 'BalanceLaw', 'SteeringLaw', 'mix', 'Mixed', 'ReinitWatch']
 
 
 class CommandFilter:
@@ -132,3 +132,32 @@ class SteeringLaw:
         z = self.integral + err * dt
         self.integral = max(-self.integral_limit, min(self.integral_limit, z))
         return u
+
+
+class ReinitWatch:
+    """Notice from the estimate's covariance that the estimator started over.
+
+    A (re-)initialised filter reports its prior again: the pitch variance jumps up by
+    much more than it ever grows between two consistent samples. A controller that sees
+    this resets its integrators and its reference ramp (the robot was moved: what they
+    accumulated belongs to another situation).
+
+    Parameters
+    ----------
+    ratio : float
+        Variance growth between two samples that counts as a restart. Between two
+        consistent samples the pitch variance grows by under 1 % (gyro noise over one
+        period); a restart brings it back to ``filter.initial_pitch_std`` squared, seven
+        times the converged value of the shipped configs (std 0.01 against 0.0037 rad).
+    """
+
+    def __init__(self, ratio: float = 2.0):
+        self.ratio = ratio
+        self.variance: float | None = None
+
+    def update(self, variance: float | None) -> bool:
+        """Take this sample's pitch variance; True when the estimator has started over."""
+        if variance is None or not math.isfinite(variance):
+            return False
+        previous, self.variance = self.variance, variance
+        return previous is not None and variance > self.ratio * max(previous, 1e-300)

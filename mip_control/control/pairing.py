@@ -11,11 +11,16 @@ says what an out-of-order message is:
 - ``'repeat'``: the stamp of the last set again (a lockstep plant re-sending a sample
   nobody answered): the caller answers again with its last output;
 - ``'old'``: older than the last set: too late to matter, dropped;
+- ``'bad'``: a stamp the node's clock says cannot be right -- zero, far in the past or
+  far in the future (more than ``tolerance_ns`` from the clock): dropped, counted in
+  :attr:`StampPairer.dropped`, and never stored, so it can neither evict good samples nor
+  block the pairing;
 - ``'stored'``: waiting for the other streams.
 
-A stamp further back than ``jump_back_ns`` behind the last set is a restart of the time
-source (a simulation restarted at 0): the pairer forgets everything, reports
-``restarted = True`` and takes the message as the first of a new time line.
+A stamp at least ``jump_back_ns`` behind the last set is a restart of the time source (a
+simulation restarted at 0) when the node's clock went back with it (within
+``tolerance_ns``; without a clock, any such stamp): the pairer forgets everything,
+reports ``restarted = True`` and takes the message as the first of a new time line.
 """
 from __future__ import annotations
 
@@ -31,7 +36,7 @@ class Pairing:
 
     Attributes
     ----------
-    kind : {'paired', 'repeat', 'old', 'stored'}
+    kind : {'paired', 'repeat', 'old', 'bad', 'stored'}
     stamp : int
         The message's stamp (ns).
     values : dict
@@ -61,14 +66,21 @@ class StampPairer:
     jump_back_ns : int, optional
         A stamp this far (ns) or more behind the last set restarts the pairer; ``None``:
         never (every older stamp is ``'old'``).
+    tolerance_ns : int, optional
+        How far (ns) a stamp may be from the clock passed to :meth:`add`; ``None``: no
+        check against a clock.
     """
 
-    def __init__(self, streams, capacity: int = 20, jump_back_ns: int | None = None):
+    def __init__(self, streams, capacity: int = 20, jump_back_ns: int | None = None,
+                 tolerance_ns: int | None = None):
         self.streams = tuple(streams)
         if not self.streams:
             raise ValueError('a pairer needs at least one stream')
         self.capacity = max(1, int(capacity))
         self.jump_back_ns = jump_back_ns
+        self.tolerance_ns = tolerance_ns
+        self.dropped: dict[str, int] = {'zero': 0, 'past': 0, 'future': 0, 'old': 0}
+        self.restarts = 0
         self.reset()
 
     def reset(self) -> None:
@@ -80,16 +92,35 @@ class StampPairer:
         """The unmatched messages of ``stream`` (stamp -> value); do not modify."""
         return self._waiting[stream]
 
-    def add(self, stream: str, stamp: int, value: Any) -> Pairing:
-        """Take one message of ``stream`` stamped ``stamp`` (ns)."""
+    def check(self, stamp: int, now: int | None) -> str | None:
+        """Why ``stamp`` is implausible on the clock ``now`` (ns): 'zero', 'past', 'future'."""
+        tol = self.tolerance_ns
+        if now is None or tol is None:
+            return None
+        if stamp <= 0 and now > tol:
+            return 'zero'
+        if stamp > now + tol:
+            return 'future'
+        if stamp < now - tol:
+            return 'past'
+        return None
+
+    def add(self, stream: str, stamp: int, value: Any, now: int | None = None) -> Pairing:
+        """Take one message of ``stream`` stamped ``stamp`` (ns); ``now``: the node's clock."""
+        bad = self.check(stamp, now)
+        if bad is not None:
+            self.dropped[bad] += 1
+            return Pairing('bad', stamp)
         last = self.last_stamp
         restarted = False
         if last is not None and stamp <= last:
             if stamp == last:
                 return Pairing('repeat', stamp)
             if self.jump_back_ns is None or last - stamp < self.jump_back_ns:
+                self.dropped['old'] += 1
                 return Pairing('old', stamp)
             self.reset()
+            self.restarts += 1
             restarted, last = True, None
         buffer = self._waiting[stream]
         buffer[stamp] = value

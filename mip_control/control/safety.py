@@ -15,8 +15,8 @@ from mip_control.parameters.tables import BALANCE_CONTROLLER
 __all__ = ['SAFETY_KEYS', 'SafetyState', 'SafetyMonitor']
 
 #: The balance_controller parameters the safety monitor reads.
-SAFETY_KEYS = ('tip_over_angle', 'arm_max_angle', 'auto_arm', 'arm_hold_angle',
-               'arm_hold_time', 'saturation_timeout', 'soft_start_time')
+SAFETY_KEYS = ('tip_over_angle', 'arm_max_angle', 'arm_max_pitch_std', 'auto_arm',
+               'arm_hold_angle', 'arm_hold_time', 'saturation_timeout', 'soft_start_time')
 _D = defaults(BALANCE_CONTROLLER)
 
 
@@ -34,15 +34,23 @@ class SafetyMonitor:
 
     Disarmed at start. Arms on :meth:`request_arm` (if ``|phi| < arm_max_angle``) or
     automatically when held within ``arm_hold_angle`` of upright for ``arm_hold_time``
-    (``auto_arm``). Disarms when ``|phi| > tip_over_angle`` (state TIPPED), when the
-    balance command stays saturated for ``saturation_timeout`` or when the estimate is
-    stale. After arming, the output limit ramps from 0 to full over ``soft_start_time``
-    while the body is within ``arm_hold_angle`` of upright; further out the full limit is
-    given at once (limiting a robot that is already falling would only drop it).
+    (``auto_arm``) -- either only on a converged estimate, pitch std at most
+    ``arm_max_pitch_std`` (a (re-)initialised estimator starts at its prior std and comes
+    below it after a few tenths of a second of consistent samples). An explicit disarm
+    holds: automatic arming resumes only after an explicit arm. Disarms when
+    ``|phi| > tip_over_angle`` (state TIPPED), when the balance command stays saturated for
+    ``saturation_timeout`` or when the estimate is stale. After arming, the output limit
+    ramps from 0 to full over ``soft_start_time`` while the body is within
+    ``arm_hold_angle`` of upright; further out the full limit is given at once (limiting a
+    robot that is already falling would only drop it).
+
+    Every change of state is kept in :attr:`events` as ``(time, state, reason)``, so the
+    node logs it once.
     """
 
     tip_over_angle: float = _D['tip_over_angle']
     arm_max_angle: float = _D['arm_max_angle']
+    arm_max_pitch_std: float = _D['arm_max_pitch_std']
     auto_arm: bool = _D['auto_arm']
     arm_hold_angle: float = _D['arm_hold_angle']
     arm_hold_time: float = _D['arm_hold_time']
@@ -51,6 +59,8 @@ class SafetyMonitor:
     state: SafetyState = SafetyState.DISARMED
     reason: str = 'start-up'
     armed_at: float | None = None
+    held_disarmed: bool = False
+    events: list = field(default_factory=list, repr=False)
     _upright_since: float | None = field(default=None, repr=False)
     _saturated_since: float | None = field(default=None, repr=False)
 
@@ -61,45 +71,65 @@ class SafetyMonitor:
             if key in params:
                 setattr(self, key, params[key])
 
-    def request_arm(self, arm: bool, phi: float | None, now: float) -> tuple[bool, str]:
+    def _converged(self, pitch_std: float | None) -> bool:
+        return pitch_std is None or pitch_std <= self.arm_max_pitch_std
+
+    def request_arm(self, arm: bool, phi: float | None, now: float,
+                    pitch_std: float | None = None) -> tuple[bool, str]:
         """Service request; returns ``(success, message)``."""
         if not arm:
-            self._disarm(SafetyState.DISARMED, 'disarm requested')
-            return True, 'disarmed'
+            self.held_disarmed = True
+            self._disarm(SafetyState.DISARMED, 'disarm requested', now)
+            return True, 'disarmed (automatic arming off until the next arm request)'
+        self.held_disarmed = False
         if phi is None:
             return False, 'no state estimate yet'
         if abs(phi) >= self.arm_max_angle:
             return False, (f'pitch {phi:.3f} rad is beyond arm_max_angle '
                            f'{self.arm_max_angle:.3f} rad')
-        self._arm(now)
+        if not self._converged(pitch_std):
+            return False, (f'state estimate not converged (pitch std {pitch_std:.4f} rad > '
+                           f'arm_max_pitch_std {self.arm_max_pitch_std:.4f} rad)')
+        if self.state is not SafetyState.ARMED:
+            self._arm(now, 'armed on request')
         return True, 'armed'
 
-    def _arm(self, now):
+    def _arm(self, now, reason):
         self.state = SafetyState.ARMED
-        self.reason = 'armed'
+        self.reason = reason
         self.armed_at = now
         self._saturated_since = None
+        self.events.append((now, self.state, reason))
 
-    def _disarm(self, state, reason):
+    def _disarm(self, state, reason, now):
+        changed = state is not self.state or reason != self.reason
         self.state = state
         self.reason = reason
         self.armed_at = None
         self._upright_since = None
         self._saturated_since = None
+        if changed:
+            self.events.append((now, state, reason))
 
-    def update(self, phi: float, now: float, stale: bool) -> SafetyState:
-        """Supervise one period given the pitch estimate."""
+    def restart(self, now: float, reason: str) -> None:
+        """The time base started over (a restarted plant): disarm, forget the timers."""
+        self._disarm(SafetyState.DISARMED, reason, now)
+
+    def update(self, phi: float, now: float, stale: bool,
+               pitch_std: float | None = None) -> SafetyState:
+        """Supervise one period given the pitch estimate (and its std, for arming)."""
         if self.state is SafetyState.ARMED:
             if abs(phi) > self.tip_over_angle:
-                self._disarm(SafetyState.TIPPED, f'tipped over (|pitch| {abs(phi):.2f} rad)')
+                self._disarm(SafetyState.TIPPED, f'tipped over (|pitch| {abs(phi):.2f} rad)',
+                             now)
             elif stale:
-                self._disarm(SafetyState.DISARMED, 'state estimate stale')
-        elif self.auto_arm and not stale:
-            if abs(phi) < self.arm_hold_angle:
+                self._disarm(SafetyState.DISARMED, 'state estimate stale', now)
+        elif self.auto_arm and not stale and not self.held_disarmed:
+            if abs(phi) < self.arm_hold_angle and self._converged(pitch_std):
                 if self._upright_since is None:
                     self._upright_since = now
                 elif now - self._upright_since >= self.arm_hold_time:
-                    self._arm(now)
+                    self._arm(now, f'armed: held upright for {self.arm_hold_time:g} s')
             else:
                 self._upright_since = None
         return self.state
@@ -121,4 +151,4 @@ class SafetyMonitor:
             self._saturated_since = now
         elif now - self._saturated_since > self.saturation_timeout:
             self._disarm(SafetyState.DISARMED,
-                         f'saturated for more than {self.saturation_timeout:.2f} s')
+                         f'saturated for more than {self.saturation_timeout:.2f} s', now)

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 from typing import Any, Mapping
 
 from mip_control.control.design import SteeringDesign, design_steering
-from mip_control.control.laws import CommandFilter, SteeringLaw
+from mip_control.control.laws import CommandFilter, ReinitWatch, SteeringLaw
 from mip_control.models.base import PlantModel
 
 __all__ = ['SteeringConfig', 'steering_config', 'SteeringController', 'wheel_split']
@@ -68,6 +68,7 @@ class SteeringController:
         self.apply(self.config)
         self.time: float | None = None
         self.last = (0.0, 0.0, 0.0)        # yaw rate, reference, command
+        self._watch = ReinitWatch()
 
     @property
     def dt(self) -> float:
@@ -92,9 +93,24 @@ class SteeringController:
         """A ``cmd_vel.angular.z``; False (ignored) when not finite."""
         return self.rate.set_target(value, now)
 
-    def step(self, stamp: float, dt: float, yaw_rate: float) -> tuple[float, bool]:
-        """``(u_delta, valid)`` for the odom sample stamped ``stamp``; zero if not finite."""
+    def restart(self) -> None:
+        """The time base started over (a restarted plant): integrator and ramp forgotten."""
+        self.law.reset()
+        self.rate.reset()
+        self.time = None
+        self._watch = ReinitWatch()
+
+    def step(self, stamp: float, dt: float, yaw_rate: float,
+             pitch_var: float | None = None) -> tuple[float, bool]:
+        """``(u_delta, valid)`` for the odom sample stamped ``stamp``; zero if not finite.
+
+        ``pitch_var`` (odom pose covariance): when it jumps back to the estimator's prior
+        (the estimator started over), the integrator and the ramp restart from the present.
+        """
         self.time = stamp
+        if self._watch.update(pitch_var) and math.isfinite(yaw_rate):
+            self.law.reset()
+            self.rate.value = yaw_rate
         if not math.isfinite(yaw_rate):
             self.last = (yaw_rate, 0.0, 0.0)
             return 0.0, False

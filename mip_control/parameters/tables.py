@@ -19,7 +19,7 @@ import math
 
 from mip_control.parameters.spec import REQUIRED, ParamSpec, by_name
 
-__all__ = ['MODEL', 'SENSORS', 'CONTROL_RATE', 'CMD_VEL_TIMEOUT', 'CMD_VEL_STAMPED', 'PLANT_SIM', 'STATE_ESTIMATOR',
+__all__ = ['MODEL', 'SENSORS', 'CONTROL_RATE', 'STAMP_TOLERANCE', 'CMD_VEL_TIMEOUT', 'CMD_VEL_STAMPED', 'PLANT_SIM', 'STATE_ESTIMATOR',
            'BALANCE_CONTROLLER', 'STEERING_CONTROLLER', 'PRBS', 'TELEOP', 'NODE_TABLES', 'NODE_NAMES',
            'STATE8_NAMES', 'group', 'node_table', 'uses_model']
 
@@ -32,6 +32,11 @@ MODEL = P('model', REQUIRED, "dynamic model: 'mip' (document 000) or 'twsbt' (do
 #: Control and sensor rate, shared by plant_sim and the controllers.
 CONTROL_RATE = P('sensor_rate', 200.0, 'sensor sample and control rate', 'Hz', 1.0, 1e4,
                  read_only=True)
+
+#: Stamps further than this from the node's clock are dropped (zero, far past, far future).
+STAMP_TOLERANCE = P('stamp_tolerance', 1.0, 'a message stamped further than this from the '
+                    "node's clock (zero, far past, far future) is dropped and counted", 's',
+                    1e-3, 1e6, read_only=True)
 
 #: Sensor description (under ``/**``: the plant simulates it, the estimator models it).
 SENSORS = (
@@ -70,7 +75,7 @@ PLANT_SIM = (
       'runner starts the plant this way and unpauses it once its clients are up'),
     P('lockstep_timeout', 1.0, 'wall time to wait for the lockstep wheel_cmd before '
       'holding the last command', 's', 1e-3, 3600.0),
-    P('command_timeout', 0.1, 'sim time after which a wheel_cmd is stale and the input is '
+    P('command_timeout', 0.25, 'sim time after which a wheel_cmd is stale and the input is '
       'zero (0 V / 0 N m; 0 = never)', 's', 0.0, 3600.0, read_only=True),
     P('seed', 0, 'seed of the sensor noise', '', 0, 2 ** 31 - 1, read_only=True),
     *(P(f'initial_state.{n}', 0.0, f'initial {n} (REP-103), at start-up and on '
@@ -108,6 +113,13 @@ _FILTER = (
       'quantisation', 'rad', 0.0, 10.0, read_only=True),
     P('filter.travel_encoder_std', 1.0e-4, 'encoder travel noise for wheel slip, on top of '
       'quantisation', 'm', 0.0, 10.0, read_only=True),
+    P('filter.reinit_pitch_std', 0.05, 'prior std of the pitch at a re-initialisation (the '
+      'robot may be accelerating when it was moved: an error of about a/g)', 'rad', 0.0,
+      10.0, read_only=True),
+    P('filter.innovation_gate', 10.0, 'encoder readings further than this many standard '
+      'deviations from the prediction are left out; two in a row re-initialise the filters '
+      '(the robot was moved or reset); 0 turns the gate off', 'sigma', 0.0, 1e6,
+      read_only=True),
 )
 
 STATE_ESTIMATOR = (
@@ -117,6 +129,7 @@ STATE_ESTIMATOR = (
     P('max_gap', 0.5, 'a pair further than this from the previous one re-initialises the '
       'filters', 's', 1e-3, 3600.0, read_only=True),
     P('buffer_size', 20, 'unpaired messages kept per topic', '', 1, 100000, read_only=True),
+    STAMP_TOLERANCE,
     P('diagnostics_period', 1.0, 'diagnostics publishing period', 's', 1e-3, 3600.0,
       read_only=True, low_open=True),
     *_FILTER,
@@ -145,11 +158,21 @@ BALANCE_CONTROLLER = (
       "phi_err, phi_dot] (gain_mode 'manual')", '', -1e12, 1e12, length=4),
     P('max_position_error', 0.1, 'clamp of the position error (limits the catch-up '
       'overshoot)', 'm', 0.0, 1e6),
-    P('stale_timeout', 0.1, 'odom older than this (node clock) is stale: disarm', 's',
-      0.0, 3600.0, read_only=True),
+    P('stale_timeout', 0.5, 'no odom for this long (node clock): disarm; shorter gaps are '
+      'bridged (prediction_horizon, then the last command decays)', 's', 0.0, 3600.0,
+      read_only=True, low_open=True),
+    P('prediction_horizon', 0.25, 'during a gap in odom, keep balancing on the model '
+      'prediction for this long', 's', 0.0, 3600.0),
+    P('command_decay', 0.1, 'after the prediction horizon, the last command decays with '
+      'this time constant until stale_timeout', 's', 1e-3, 3600.0),
+    STAMP_TOLERANCE,
     P('tip_over_angle', 0.85, 'disarm (tipped) beyond this |pitch|', 'rad', 0.0, math.pi),
     P('arm_max_angle', 0.5, 'the arm service refuses beyond this |pitch|', 'rad', 0.0,
       math.pi),
+    P('arm_max_pitch_std', 0.02, 'arm only on a converged estimate: pitch std (from the '
+      'odom covariance) at most this (the estimator starts at filter.initial_pitch_std at '
+      'rest, at filter.reinit_pitch_std after the robot was moved)', 'rad', 0.0, math.pi,
+      low_open=True),
     P('auto_arm', True, 'arm when held within arm_hold_angle of upright for arm_hold_time'),
     P('arm_hold_angle', 0.05, '|pitch| band for automatic arming and for the soft start',
       'rad', 0.0, math.pi),
@@ -168,6 +191,7 @@ STEERING_CONTROLLER = (
       'error]', '', 0.0, 1e12, length=2),
     P('steering.R', 0.1, 'LQR weight on u_delta = u_R - u_L', '', 0.0, 1e12, low_open=True),
     P('integral_limit', 0.5, 'clamp of the yaw-rate error integral', 'rad', 0.0, 1e6),
+    STAMP_TOLERANCE,
     *_cmd_vel(P('max_yaw_rate', 1.5, 'limit of cmd_vel angular.z', 'rad/s', 0.0, 1e3),
               P('max_yaw_accel', 3.0, 'slope limit of the yaw-rate reference', 'rad/s^2',
                 0.0, 1e3)),

@@ -31,6 +31,8 @@ from mip_control.ros.qos import COMMAND_QOS, DIAGNOSTICS_DEPTH
 
 __all__ = ['BalanceControllerNode', 'main']
 
+JUMP_BACK_NS = 500_000_000      # a stamp this far behind the last: the time base restarted
+PITCH_VARIANCE = 4 * 6 + 4       # (rot_y, rot_y) of the odom pose covariance
 _LEVEL = {SafetyState.ARMED: DiagnosticStatus.OK, SafetyState.DISARMED: DiagnosticStatus.WARN,
           SafetyState.TIPPED: DiagnosticStatus.ERROR}
 
@@ -44,7 +46,6 @@ class BalanceControllerNode(Node):
         values = self.params.values
         self.model = make_model(values)
         self.ctrl = BalanceController(self.model, values)
-        self.stale_timeout = values['stale_timeout']
         self.warn = ThrottledWarning(self)
 
         self.pub = self.create_publisher(JointState, 'wheel_cmd', COMMAND_QOS)
@@ -54,12 +55,16 @@ class BalanceControllerNode(Node):
         self.create_service(SetBool, '~/arm', self._on_arm)
         subscribe_cmd_vel(self, 'linear.x', values['cmd_vel_stamped'],
                           self.ctrl.set_speed_target, self._time_base, self.warn)
-        self.pairer = StampPairer(('odom', 'steering'), capacity=20)
+        self.pairer = StampPairer(('odom', 'steering'), capacity=20,
+                                  jump_back_ns=JUMP_BACK_NS,
+                                  tolerance_ns=int(values['stamp_tolerance'] * 1e9))
         self._last_msg: JointState | None = None
         self._u_delta = 0.0                        # the last steering command paired
-        self._last_odom_time = None
+        self._events_logged = 0
         self.create_timer(1.0, self._publish_diagnostics)
-        self.create_timer(max(self.stale_timeout, self.ctrl.dt), self._check_stale)
+        # bridges gaps in odom (prediction, decay, disarm: BalanceController.coast); on sim
+        # time it ticks only while the simulation runs, so a paused lockstep plant is no gap
+        self.create_timer(self.ctrl.dt, self._on_timer)
 
     # -- parameters --------------------------------------------------------------------
     def _build(self, snapshot):
@@ -80,7 +85,17 @@ class BalanceControllerNode(Node):
     def _on_arm(self, request, response):
         response.success, response.message = self.ctrl.request_arm(request.data,
                                                                     self._time_base())
+        self._log_events()
         return response
+
+    def _log_events(self):
+        """Each safety state change once in the log (and always on diagnostics)."""
+        events = self.ctrl.safety.events
+        for t, state, reason in events[self._events_logged:]:
+            log = (self.get_logger().info if state is SafetyState.ARMED
+                   else self.get_logger().warning)
+            log(f'{state.value} at t = {t:.3f} s: {reason}')
+        self._events_logged = len(events)
 
     def _on_steering(self, msg: JointState):
         eff = dict(zip(msg.name, msg.effort))
@@ -105,7 +120,15 @@ class BalanceControllerNode(Node):
         self._take('odom', stamp, msg)
 
     def _take(self, stream: str, stamp: int, value) -> None:
-        result = self.pairer.add(stream, stamp, value)
+        now = self.get_clock().now().nanoseconds
+        result = self.pairer.add(stream, stamp, value, now)
+        if result.kind == 'bad':
+            self.warn(f'{stream}: stamp {stamp * 1e-9:.3f} s is {self.pairer.check(stamp, now)} '
+                      f'against the clock ({now * 1e-9:.3f} s): dropped')
+            return
+        if result.restarted:
+            self.ctrl.restart(stamp * 1e-9, 'sim time jumped back (plant restarted)')
+            self._log_events()
         if result.kind == 'repeat' and stream == 'odom' and self._last_msg is not None:
             self.pub.publish(self._last_msg)          # a re-sent sample: answer again
         elif result.kind == 'paired':
@@ -117,18 +140,24 @@ class BalanceControllerNode(Node):
     # -- the control step --------------------------------------------------------------
     def _control(self, odom: Odometry, u_delta: float, dt: float):
         v, phi, phi_dot, _, _ = odom_state(odom)
-        out = self.ctrl.step(stamp_ns(odom.header.stamp) * 1e-9, dt, v, phi, phi_dot, u_delta)
+        out = self.ctrl.step(stamp_ns(odom.header.stamp) * 1e-9, dt, v, phi, phi_dot, u_delta,
+                             odom.pose.covariance[PITCH_VARIANCE])
         if not out.valid:
             self.warn('odom not finite: answered with zero effort')
-        else:
-            self._last_odom_time = self._now()
         self._last_msg = wheel_message(odom.header.stamp, out.left, out.right)
         self.pub.publish(self._last_msg)
+        self._log_events()
 
-    def _check_stale(self):
-        if (self._last_odom_time is not None
-                and self._now() - self._last_odom_time > self.stale_timeout):
-            self.ctrl.mark_stale(self._now())
+    def _on_timer(self):
+        now = self._now()
+        if self.ctrl.time is not None and now < self.ctrl.time - JUMP_BACK_NS * 1e-9:
+            # the clock went back (plant restarted) before any new odom came: not armed
+            self.ctrl.restart(now, 'sim time jumped back (plant restarted)')
+            self.pairer.reset()
+        out = self.ctrl.coast(now)
+        if out is not None:
+            self.pub.publish(wheel_message(self.get_clock().now().to_msg(), out.left, out.right))
+        self._log_events()
 
     def _publish_diagnostics(self):
         c = self.ctrl
@@ -139,7 +168,12 @@ class BalanceControllerNode(Node):
             'u_left': f'{left:.3f}', 'u_right': f'{right:.3f}',
             'unit': self.model.input_unit, 'saturated': c.saturated,
             'cmd_vel_timed_out': c.speed.timed_out, 'commands': c.commands,
-            'dropped': self.warn.count, 'K': np.round(c.law.design.K, 4).tolist()}))
+            'dropped': self.warn.count,
+            **{f'dropped_{k}': n for k, n in self.pairer.dropped.items()},
+            'time_restarts': self.pairer.restarts, 'estimate_restarts': c.restarts,
+            'pitch_std': 'none' if c.pitch_std is None else f'{c.pitch_std:.4f}',
+            'manual_disarm': c.safety.held_disarmed,
+            'K': np.round(c.law.design.K, 4).tolist()}))
 
 
 def main(args=None):

@@ -17,7 +17,8 @@ from nav_msgs.msg import Odometry
 from rclpy.node import Node
 from sensor_msgs.msg import Imu, JointState
 
-from mip_control.control.estimator import StateEstimator, estimator_config
+from mip_control.control.estimator import StateEstimator
+from mip_control.control.estimator_config import estimator_config
 from mip_control.control.pairing import StampPairer
 from mip_control.conventions import WHEEL_JOINTS, stamp_ns
 from mip_control.models.registry import make_model
@@ -49,7 +50,10 @@ class StateEstimatorNode(Node):
         self.filter = StateEstimator(self.config, values['max_gap'])
         self.stale_timeout = values['stale_timeout']
         self.pairer = StampPairer(('imu', 'joint_states'), values['buffer_size'],
-                                  jump_back_ns=int(values['max_gap'] * 1e9))
+                                  jump_back_ns=int(values['max_gap'] * 1e9),
+                                  tolerance_ns=int(values['stamp_tolerance'] * 1e9))
+        self._plant_resets: int | None = None      # plant_sim's reset count, as last heard
+        self._reinits_logged = 0
         self._last_odom: Odometry | None = None
         self._last_pair_time = None                # node-clock time of the last odom
         self._stale = True
@@ -60,6 +64,12 @@ class StateEstimatorNode(Node):
         self.diag_pub = self.create_publisher(DiagnosticArray, 'diagnostics', DIAGNOSTICS_DEPTH)
         self.create_subscription(Imu, 'imu', self._on_imu, SENSOR_QOS)
         self.create_subscription(JointState, 'joint_states', self._on_joints, SENSOR_QOS)
+        # plant_sim announces a reset on diagnostics (resets, reset_first_stamp): the filters
+        # start over at the first sample of the new state (the innovation gate would notice
+        # it too, two samples later)
+        self.create_subscription(DiagnosticArray, 'diagnostics', self._on_diagnostics,
+                                 DIAGNOSTICS_DEPTH)
+        self._plant_status = self.get_namespace().rstrip('/') + '/plant_sim'  # its hardware_id
         self.create_timer(self.stale_timeout / 4, self._check_stale)
         self.create_timer(values['diagnostics_period'], self._publish_diagnostics)
 
@@ -94,10 +104,31 @@ class StateEstimatorNode(Node):
             return
         self._take('joint_states', stamp_ns(msg.header.stamp), wheels)
 
+    def _on_diagnostics(self, msg: DiagnosticArray):
+        for status in msg.status:
+            if status.name != 'mip_balance/plant_sim' or status.hardware_id != self._plant_status:
+                continue
+            values = {kv.key: kv.value for kv in status.values}
+            try:
+                resets, first = int(values['resets']), int(values['reset_first_stamp'])
+            except (KeyError, ValueError):
+                continue
+            last = self.filter.last_stamp
+            if (self._plant_resets is not None and resets > self._plant_resets
+                    and (last is None or first > last)):     # late: the gate took care of it
+                self.filter.request_reinit('plant_sim reset', first)
+            self._plant_resets = resets
+
     def _take(self, stream: str, stamp: int, value) -> None:
-        result = self.pairer.add(stream, stamp, value)
+        now = self.get_clock().now().nanoseconds
+        result = self.pairer.add(stream, stamp, value, now)
+        if result.kind == 'bad':
+            self.warn(f'{stream}: stamp {stamp * 1e-9:.3f} s is {self.pairer.check(stamp, now)} '
+                      f'against the clock ({now * 1e-9:.3f} s): dropped')
+            return
         if result.restarted:
-            self.get_logger().warning('sensor time jumped back: estimator reset')
+            self.get_logger().warning('sensor time jumped back (plant restarted): the '
+                                      'filters start over')
             self.filter.reset()
         if result.kind == 'repeat':
             # the lockstep plant re-sends a sample nobody answered (e.g. before discovery
@@ -114,11 +145,17 @@ class StateEstimatorNode(Node):
         gyro, accel = values['imu']
         est = self.filter.update_at(stamp, gyro, accel, values['joint_states'])
         self.updates += 1
+        if self.filter.reinitialisations != self._reinits_logged:
+            self._reinits_logged = self.filter.reinitialisations
+            self.get_logger().warning(f'estimate re-initialised at t = {stamp * 1e-9:.3f} s: '
+                                      f'{self.filter.reinit_reason}')
         self._last_odom = odometry_of(est, stamp)
         self.odom_pub.publish(self._last_odom)
         self._last_pair_time = self.get_clock().now()
         if self._stale:
             self._stale = False
+            if self.updates > 1:
+                self.get_logger().info('imu/joint_states pairs again: estimate recovered')
             self._publish_diagnostics()
 
     # ------------------------------------------------------------ health
@@ -132,12 +169,18 @@ class StateEstimatorNode(Node):
         stale = age is None or age > self.stale_timeout
         if stale and not self._stale:
             self._stale = True
+            self.get_logger().warning(f'no imu/joint_states pair for {age:.3f} s: estimate stale')
             self._publish_diagnostics()
 
     def _publish_diagnostics(self):
         est = self.filter.last
         age = self._age()
         values = {'updates': self.updates, 'dropped': self.warn.count,
+                  **{f'dropped_{k}': v for k, v in self.pairer.dropped.items()},
+                  'time_restarts': self.pairer.restarts,
+                  'reinitialisations': self.filter.reinitialisations,
+                  'reinit_reason': self.filter.reinit_reason or '',
+                  'gated_samples': self.filter.gated,
                   'stale_timeout': self.stale_timeout,
                   'input_age': 'none' if age is None else f'{age:.3f}'}
         if est is not None:

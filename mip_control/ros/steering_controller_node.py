@@ -28,6 +28,9 @@ from mip_control.ros.qos import COMMAND_QOS, DIAGNOSTICS_DEPTH
 
 __all__ = ['SteeringControllerNode', 'main']
 
+JUMP_BACK_NS = 500_000_000      # a stamp this far behind the last: the time base restarted
+PITCH_VARIANCE = 4 * 6 + 4       # (rot_y, rot_y) of the odom pose covariance
+
 
 class SteeringControllerNode(Node):
     """Steering controller node (SPEC.md: odom, cmd_vel -> steering_cmd)."""
@@ -44,7 +47,8 @@ class SteeringControllerNode(Node):
         self.create_subscription(Odometry, 'odom', self._on_odom, COMMAND_QOS)
         subscribe_cmd_vel(self, 'angular.z', values['cmd_vel_stamped'],
                           self.ctrl.set_rate_target, self._time_base, self.warn)
-        self.pairer = StampPairer(('odom',))
+        self.pairer = StampPairer(('odom',), jump_back_ns=JUMP_BACK_NS,
+                                  tolerance_ns=int(values['stamp_tolerance'] * 1e9))
         self._last_msg: JointState | None = None
         self.create_timer(1.0, self._publish_diagnostics)
 
@@ -60,7 +64,16 @@ class SteeringControllerNode(Node):
 
     def _on_odom(self, msg: Odometry):
         stamp = stamp_ns(msg.header.stamp)
-        result = self.pairer.add('odom', stamp, msg)
+        now = self.get_clock().now().nanoseconds
+        result = self.pairer.add('odom', stamp, msg, now)
+        if result.kind == 'bad':
+            self.warn(f'odom: stamp {stamp * 1e-9:.3f} s is {self.pairer.check(stamp, now)} '
+                      f'against the clock ({now * 1e-9:.3f} s): dropped')
+            return
+        if result.restarted:
+            self.ctrl.restart()
+            self.get_logger().warning('sim time jumped back (plant restarted): integrator '
+                                      'and reference start over')
         if result.kind == 'repeat' and self._last_msg is not None:
             self.pub.publish(self._last_msg)
             return
@@ -68,7 +81,8 @@ class SteeringControllerNode(Node):
             return
         dt = self.ctrl.dt if result.previous is None else (stamp - result.previous) * 1e-9
         yaw_rate = odom_state(msg)[4]
-        u, valid = self.ctrl.step(stamp * 1e-9, dt, yaw_rate)
+        u, valid = self.ctrl.step(stamp * 1e-9, dt, yaw_rate,
+                                  msg.pose.covariance[PITCH_VARIANCE])
         if not valid:
             self.warn('odom yaw rate not finite: answered with zero effort')
         self._last_msg = wheel_message(msg.header.stamp, *wheel_split(u))
