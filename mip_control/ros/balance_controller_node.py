@@ -92,9 +92,11 @@ class BalanceControllerNode(Node):
         """Each safety state change once in the log (and always on diagnostics)."""
         events = self.ctrl.safety.events
         for t, state, reason in events[self._events_logged:]:
-            log = (self.get_logger().info if state is SafetyState.ARMED
-                   else self.get_logger().warning)
-            log(f'{state.value} at t = {t:.3f} s: {reason}')
+            text = f'{state.value} at t = {t:.3f} s: {reason}'
+            if state is SafetyState.ARMED:       # rclpy wants one severity per call site
+                self.get_logger().info(text)
+            else:
+                self.get_logger().warning(text)
         self._events_logged = len(events)
 
     def _on_steering(self, msg: JointState):

@@ -10,6 +10,9 @@ discovery does not eat the first seconds of the scenario.
 """
 from __future__ import annotations
 
+import os
+import time
+
 import numpy as np
 from geometry_msgs.msg import Twist, WrenchStamped
 from nav_msgs.msg import Odometry
@@ -25,6 +28,10 @@ from mip_control.ros.messages import push_message
 from mip_control.ros.qos import COMMAND_QOS, SENSOR_QOS
 
 __all__ = ['Director']
+
+# wall s a starting run waits before it unpauses its plant, so that a plant_sim of another
+# run on the same domain and namespace is discovered (on loopback: within ~0.1 s here)
+_DISCOVERY_GRACE = 0.3
 
 
 class Director(Node):
@@ -47,6 +54,8 @@ class Director(Node):
         self.create_timer(1.0 / cmd_rate, self._tick)
         self.sim_time = 0.0
         self.started = not start_plant
+        self.conflict: str | None = None
+        self._created = time.monotonic()
         if start_plant:
             # sim time stands still while the plant is paused: check on the wall clock
             self._plant_params = AsyncParameterClient(self, 'plant_sim')
@@ -54,9 +63,22 @@ class Director(Node):
                 0.02, self._start, clock=Clock(clock_type=ClockType.STEADY_TIME))
 
     def _start(self):
-        """Unpause the plant once both controllers hear cmd_vel and the arm service is up."""
+        """Unpause the plant once both controllers hear cmd_vel and the arm service is up,
+        and no other robot's plant_sim is on this domain and namespace."""
         if self.started:
             return
+        ns = self.get_namespace()
+        plants = sum(1 for name, node_ns in self.get_node_names_and_namespaces()
+                     if name == 'plant_sim' and node_ns == ns)
+        if plants > 1:
+            domain = os.environ.get('ROS_DOMAIN_ID', '0')
+            self.conflict = (f'another plant_sim already runs in namespace {ns} on '
+                             f'ROS_DOMAIN_ID {domain}: give this run its own --namespace, '
+                             f'or another ROS_DOMAIN_ID')
+            self.destroy_timer(self._start_timer)
+            return
+        if time.monotonic() - self._created < _DISCOVERY_GRACE:
+            return                       # give another robot's nodes time to be discovered
         if (self.count_subscribers('cmd_vel') >= 2 and self.arm.client.service_is_ready()
                 and self._plant_params.services_are_ready()):
             self._plant_params.set_parameters([Parameter('paused', value=False)])
@@ -69,6 +91,8 @@ class Director(Node):
                 msg.pose.pose.position.x, msg.pose.pose.position.y)
 
     def _on_truth(self, msg):
+        if not self.started:
+            return                       # ours is paused at t = 0: not yet a run to log
         row = self._odom_row(msg)
         self.sim_time = row[0]
         self.log['truth'].append(row)

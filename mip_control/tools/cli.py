@@ -72,6 +72,9 @@ def _run_arguments(parser: argparse.ArgumentParser) -> None:
                         help='do not record a bag')
     parser.add_argument('--seed', type=int, default=0,
                         help='random seed of the sensor noise (default: 0)')
+    parser.add_argument('--namespace', default='', metavar='NS',
+                        help='run the robot in this ROS namespace (its own /NS/clock), e.g. '
+                             'a second robot beside a first on the same ROS_DOMAIN_ID')
 
 
 def _run(args: argparse.Namespace) -> int:

@@ -20,8 +20,8 @@ from typing import Any, Mapping
 from mip_control.parameters.tables import NODE_NAMES
 from mip_control.tools.config import Config, format_value, load_config
 
-__all__ = ['NODE_NAMES', 'ros_environment', 'ros_overrides', 'run_settings', 'build_nodes',
-           'node_command', 'run_loop', 'run_main']
+__all__ = ['NODE_NAMES', 'ros_environment', 'ros_overrides', 'run_settings', 'namespace_args',
+           'build_nodes', 'node_command', 'run_loop', 'run_main']
 
 
 def ros_environment(private_domain: bool = True) -> None:
@@ -52,8 +52,20 @@ def run_settings(node: str, lockstep: bool, rtf: float, seed: int) -> dict[str, 
     return {'use_sim_time': True}
 
 
+def namespace_args(namespace: str = '') -> list[str]:
+    """ROS arguments that put a node in ``namespace`` with its own sim time.
+
+    rclpy's time source listens on the absolute ``/clock``; ``/clock`` is remapped to the
+    namespace's ``clock`` (what plant_sim publishes there), so two robots in two
+    namespaces of one domain each follow their own simulation.
+    """
+    ns = namespace.strip('/')
+    return ['-r', f'__ns:=/{ns}', '-r', f'/clock:=/{ns}/clock'] if ns else []
+
+
 def build_nodes(config: Config | str | Path, *, context=None, lockstep: bool = True,
-                rtf: float = 0.0, seed: int = 0, node_extra: Mapping[str, Mapping] | None = None):
+                rtf: float = 0.0, seed: int = 0, node_extra: Mapping[str, Mapping] | None = None,
+                namespace: str = ''):
     """Construct the four nodes in this process, reading ``config`` like ``--params-file``.
 
     Each node gets the params file, its ``--set`` overrides, the run settings and
@@ -70,7 +82,7 @@ def build_nodes(config: Config | str | Path, *, context=None, lockstep: bool = T
     classes = {'plant_sim': PlantSimNode, 'state_estimator': StateEstimatorNode,
                'steering_controller': SteeringControllerNode,
                'balance_controller': BalanceControllerNode}
-    cli = ['--ros-args', '--params-file', str(config.path)]
+    cli = ['--ros-args', '--params-file', str(config.path), *namespace_args(namespace)]
     kw = {} if context is None else {'context': context}
     nodes = []
     for name in NODE_NAMES:
@@ -81,22 +93,23 @@ def build_nodes(config: Config | str | Path, *, context=None, lockstep: bool = T
     return nodes
 
 
-def node_command(config: Config, node: str, lockstep: bool, rtf: float, seed: int) -> list[str]:
+def node_command(config: Config, node: str, lockstep: bool, rtf: float, seed: int,
+                 namespace: str = '') -> list[str]:
     """The command line of one node process, with the same values as in-process.
 
     Every value is node-qualified (``-p plant_sim:lockstep:=true``): a plain ``-p`` loses
     against the file's node section (ROS precedence).
     """
     path = shutil.which(node) or str(Path(sys.executable).parent / node)
-    cmd = [path, '--ros-args', '--params-file', str(config.path)]
+    cmd = [path, '--ros-args', '--params-file', str(config.path), *namespace_args(namespace)]
     values = {**config.node_overrides(node), **run_settings(node, lockstep, rtf, seed)}
     for key, value in values.items():
         cmd += ['-p', f'{node}:{key}:={format_value(value)}']
     return cmd
 
 
-def _spawn_processes(config: Config, lockstep, rtf, seed):
-    return [subprocess.Popen(node_command(config, n, lockstep, rtf, seed),
+def _spawn_processes(config: Config, lockstep, rtf, seed, namespace):
+    return [subprocess.Popen(node_command(config, n, lockstep, rtf, seed, namespace),
                              start_new_session=True) for n in NODE_NAMES]
 
 
@@ -122,6 +135,8 @@ def run_loop(ros, director, duration: float, *, procs=(), wall_timeout: float | 
     first: list[tuple[float, float]] = []
 
     def check():
+        if director.conflict:
+            raise RuntimeError(director.conflict)
         if not first and director.log['truth']:
             first.append((time.monotonic(), director.sim_time))
         for p in procs:
@@ -139,7 +154,8 @@ def run_loop(ros, director, duration: float, *, procs=(), wall_timeout: float | 
             progress('  waiting for plant_sim ...', flush=True)
 
     start = time.monotonic()
-    ros.spin_until(lambda: director.sim_time >= duration, wall_timeout=wall_timeout,
+    ros.spin_until(lambda: director.started and director.sim_time >= duration,
+                   wall_timeout=wall_timeout,
                    check=check, progress=report if progress is not None else None)
     return time.monotonic() - (first[0][0] if first else start)
 
@@ -170,21 +186,23 @@ def run_main(args, config: Config) -> int:
     recorder = None
     bag_path = None
     try:
+        ns_args = ['--ros-args', *namespace_args(args.namespace)]
         with RosSession(executor=args.executor) as ros:
             if args.processes:
-                procs = _spawn_processes(config, args.lockstep, rtf, args.seed)
+                procs = _spawn_processes(config, args.lockstep, rtf, args.seed, args.namespace)
             else:
                 ros.add(*build_nodes(config, context=ros.context, lockstep=args.lockstep,
-                                     rtf=rtf, seed=args.seed))
-            director = Director(scenario, context=ros.context, start_plant=True)
+                                     rtf=rtf, seed=args.seed, namespace=args.namespace))
+            director = Director(scenario, context=ros.context, start_plant=True,
+                                cli_args=ns_args)
             ros.add(director)
             if not args.no_record:
                 from mip_control.ros.recorder import BagRecorder
                 from mip_control.tools.bag import new_bag_path
                 bag_path = new_bag_path(args.out or 'runs', f'mip_run_{model.name}')
                 recorder = BagRecorder(bag_path, storage='mcap', context=ros.context,
-                                       parameter_overrides=[Parameter('use_sim_time',
-                                                                      value=True)])
+                                       cli_args=ns_args, parameter_overrides=[
+                                           Parameter('use_sim_time', value=True)])
                 ros.add(recorder)
             print(f'mip run: model {model.name} ({config.source}), {duration:.1f} s sim time, '
                   f"{'lockstep' if args.lockstep else 'free-running'}, rtf "
@@ -211,6 +229,9 @@ def run_main(args, config: Config) -> int:
         where = f'; the bag {bag_path} is closed with what arrived' if recorder else ''
         print(f'mip run: interrupted{where}', file=sys.stderr)
         return 130
+    except RuntimeError as exc:          # another robot in the way, or a node process died
+        print(f'mip run: error: {exc}', file=sys.stderr)
+        return 2
     finally:
         _stop_processes(procs)
     return 0
