@@ -13,6 +13,7 @@ import pytest
 
 from mip_control.control.estimator import StateEstimator
 from mip_control.control.estimator_config import EstimatorConfig
+from mip_control.control.pairing import RESTART_RUN as RUN
 from mip_control.control.pairing import StampPairer
 from mip_control.control.safety import SafetyMonitor, SafetyState
 from mip_control.tools.config import load_config
@@ -197,6 +198,18 @@ def test_bad_stamps_are_dropped_and_never_evict_good_ones():
     # the clock itself went back (a restarted plant): a new time line, not a bad stamp
     r = p.add('imu', 1_000_000, 'e', 1_000_000)
     assert r.restarted and r.kind == 'stored' and p.restarts == 1
+    # a restarted plant whose samples come before its /clock: far past, but a steady run
+    # of them is a new time line (a stuck-at-zero or stray stamp never makes one)
+    late_clock = 50_000_000_000
+    kinds = [p.add('imu', 10_000_000 + k * 5_000_000, k, late_clock) for k in range(RUN)]
+    assert [r.kind for r in kinds[:-1]] == ['bad'] * (RUN - 1) and kinds[-1].restarted
+    assert p.restarts == 2
+    # ... and goes on while the clock still lags, without restarting again
+    more = [p.add('imu', 10_000_000 + k * 5_000_000, k, late_clock) for k in range(RUN, 3 * RUN)]
+    assert all(r.kind == 'stored' for r in more) and p.restarts == 2
+    for _ in range(3 * RUN):
+        assert p.add('imu', 0, 'z', late_clock).kind == 'bad'
+    assert p.restarts == 2
 
 
 def test_time_base_restart_disarms_the_controller():

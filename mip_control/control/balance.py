@@ -128,9 +128,15 @@ class BalanceController:
         """A ``cmd_vel.linear.x``; False (ignored) when not finite."""
         return self.speed.set_target(value, now)
 
-    def request_arm(self, arm: bool, now: float) -> tuple[bool, str]:
-        """The ``arm`` service: ``(success, message)``."""
+    def request_arm(self, arm: bool, now: float, clock: float | None = None
+                    ) -> tuple[bool, str]:
+        """The ``arm`` service: ``(success, message)``; ``clock``: the node's clock now, to
+        refuse arming on an estimate older than ``stale_timeout``."""
         was = self.safety.state
+        if arm and clock is not None and self.time is not None and \
+                clock - self.time > self.config.params['stale_timeout']:
+            return False, (f'no recent state estimate (the last odom is {clock - self.time:.2f} '
+                           's old)')
         ok, message = self.safety.request_arm(arm, self.phi, now, self.pitch_std)
         if ok and arm and was is not SafetyState.ARMED:
             self.law.reset()

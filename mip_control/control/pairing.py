@@ -19,15 +19,22 @@ says what an out-of-order message is:
 
 A stamp at least ``jump_back_ns`` behind the last set is a restart of the time source (a
 simulation restarted at 0) when the node's clock went back with it (within
-``tolerance_ns``; without a clock, any such stamp): the pairer forgets everything,
-reports ``restarted = True`` and takes the message as the first of a new time line.
+``tolerance_ns``; without a clock, any such stamp). The clock may also lag: a restarted
+simulation's samples can arrive before its first ``/clock`` does. So ``RESTART_RUN``
+messages of one stream in a row that are all "far past" yet rising by less than
+``jump_back_ns`` each are a new time line too (a stray old stamp, or a stream stuck at
+zero, never is). On a restart the pairer forgets everything, reports ``restarted =
+True`` and takes the message as the first of the new time line.
 """
 from __future__ import annotations
 
 from dataclasses import dataclass, field
 from typing import Any
 
-__all__ = ['Pairing', 'StampPairer']
+__all__ = ['Pairing', 'StampPairer', 'RESTART_RUN']
+
+#: Consecutive far-past, steadily rising stamps of one stream that are a new time line.
+RESTART_RUN = 10
 
 
 @dataclass(frozen=True)
@@ -87,10 +94,25 @@ class StampPairer:
         """Forget the unmatched messages and the last stamp."""
         self._waiting: dict[str, dict[int, Any]] = {s: {} for s in self.streams}
         self.last_stamp: int | None = None
+        self._run: dict[str, tuple[int, int]] = {}     # stream -> (last past stamp, count)
+        self._clock_lags = getattr(self, '_clock_lags', False)
+
+    def restart(self) -> None:
+        """The time line started over (noticed elsewhere, e.g. the clock went back)."""
+        self.reset()
+        self._clock_lags = False
+        self.restarts += 1
 
     def waiting(self, stream: str) -> dict[int, Any]:
         """The unmatched messages of ``stream`` (stamp -> value); do not modify."""
         return self._waiting[stream]
+
+    def _new_time_line(self, stream: str, stamp: int) -> bool:
+        previous, count = self._run.get(stream, (None, 0))
+        rising = previous is not None and 0 < stamp - previous < (self.jump_back_ns or 0)
+        count = count + 1 if rising else 1
+        self._run[stream] = (stamp, count)
+        return self.jump_back_ns is not None and count >= RESTART_RUN
 
     def check(self, stamp: int, now: int | None) -> str | None:
         """Why ``stamp`` is implausible on the clock ``now`` (ns): 'zero', 'past', 'future'."""
@@ -108,19 +130,27 @@ class StampPairer:
     def add(self, stream: str, stamp: int, value: Any, now: int | None = None) -> Pairing:
         """Take one message of ``stream`` stamped ``stamp`` (ns); ``now``: the node's clock."""
         bad = self.check(stamp, now)
-        if bad is not None:
+        restarted = False
+        if bad == 'past' and self._clock_lags:
+            pass                    # the new time line goes on while the clock catches up
+        elif bad == 'past' and self._new_time_line(stream, stamp):
+            self.restart()
+            self._clock_lags = True
+            restarted = True
+        elif bad is not None:
             self.dropped[bad] += 1
             return Pairing('bad', stamp)
+        else:
+            self._run.pop(stream, None)
+            self._clock_lags = False
         last = self.last_stamp
-        restarted = False
         if last is not None and stamp <= last:
             if stamp == last:
                 return Pairing('repeat', stamp)
             if self.jump_back_ns is None or last - stamp < self.jump_back_ns:
                 self.dropped['old'] += 1
                 return Pairing('old', stamp)
-            self.reset()
-            self.restarts += 1
+            self.restart()
             restarted, last = True, None
         buffer = self._waiting[stream]
         buffer[stamp] = value

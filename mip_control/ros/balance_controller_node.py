@@ -12,6 +12,7 @@ import sys
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from nav_msgs.msg import Odometry
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_srvs.srv import SetBool
@@ -61,7 +62,11 @@ class BalanceControllerNode(Node):
         self._last_msg: JointState | None = None
         self._u_delta = 0.0                        # the last steering command paired
         self._events_logged = 0
-        self.create_timer(1.0, self._publish_diagnostics)
+        # diagnostics on the wall clock: they go on when sim time stands still (a dead or
+        # paused plant), and say 'idle', not 'armed', while no wheel_cmd goes out
+        self._steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self._last_output = None                   # steady time of the last wheel_cmd
+        self.create_timer(1.0, self._publish_diagnostics, clock=self._steady)
         # bridges gaps in odom (prediction, decay, disarm: BalanceController.coast); on sim
         # time it ticks only while the simulation runs, so a paused lockstep plant is no gap
         self.create_timer(self.ctrl.dt, self._on_timer)
@@ -83,8 +88,8 @@ class BalanceControllerNode(Node):
         return self.ctrl.now(self._now())
 
     def _on_arm(self, request, response):
-        response.success, response.message = self.ctrl.request_arm(request.data,
-                                                                    self._time_base())
+        response.success, response.message = self.ctrl.request_arm(
+            request.data, self._time_base(), self._now())
         self._log_events()
         return response
 
@@ -148,6 +153,7 @@ class BalanceControllerNode(Node):
             self.warn('odom not finite: answered with zero effort')
         self._last_msg = wheel_message(odom.header.stamp, out.left, out.right)
         self.pub.publish(self._last_msg)
+        self._last_output = self._steady.now().nanoseconds
         self._log_events()
 
     def _on_timer(self):
@@ -155,18 +161,28 @@ class BalanceControllerNode(Node):
         if self.ctrl.time is not None and now < self.ctrl.time - JUMP_BACK_NS * 1e-9:
             # the clock went back (plant restarted) before any new odom came: not armed
             self.ctrl.restart(now, 'sim time jumped back (plant restarted)')
-            self.pairer.reset()
+            self.pairer.restart()
         out = self.ctrl.coast(now)
         if out is not None:
             self.pub.publish(wheel_message(self.get_clock().now().to_msg(), out.left, out.right))
+            self._last_output = self._steady.now().nanoseconds
         self._log_events()
 
     def _publish_diagnostics(self):
         c = self.ctrl
         st = c.safety.state
         left, right = c.last_command
-        self.diag_pub.publish(diagnostic_array(self, _LEVEL[st], f'{st.value}: {c.safety.reason}', {
-            'state': st.value, 'reason': c.safety.reason,
+        state, level, message = st.value, _LEVEL[st], f'{st.value}: {c.safety.reason}'
+        quiet = (None if self._last_output is None
+                 else (self._steady.now().nanoseconds - self._last_output) * 1e-9)
+        if st is SafetyState.ARMED and (quiet is None or quiet > self.ctrl.config.params[
+                'stale_timeout']):
+            state, level = 'idle', DiagnosticStatus.WARN
+            message = ('armed, but no wheel_cmd for '
+                       + ('ever' if quiet is None else f'{quiet:.1f} s')
+                       + ' (no odom: the simulation is paused, or a node upstream is down)')
+        self.diag_pub.publish(diagnostic_array(self, level, message, {
+            'state': state, 'reason': c.safety.reason,
             'u_left': f'{left:.3f}', 'u_right': f'{right:.3f}',
             'unit': self.model.input_unit, 'saturated': c.saturated,
             'cmd_vel_timed_out': c.speed.timed_out, 'commands': c.commands,
