@@ -23,7 +23,7 @@ setup(
         'numpy',
         'scipy',
         'control',
-        'rosbags',
+        'rosbags~=0.11.9',           # bag.BagWriter.flush uses its storage internals
         'PyYAML',
         'matplotlib',
     ],

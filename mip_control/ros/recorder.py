@@ -12,6 +12,11 @@ the first ``imu``/``joint_states`` message of each stamp and of the ``wheel_cmd`
 that stamp (same ``header.stamp``, SPEC.md); the percentiles of the difference are stored
 in the bag's ``custom_data`` (``mip_record.loop_latency_wall``, JSON, milliseconds), since
 under lockstep the sim-time latency is zero by construction.
+
+A killed recorder (SIGKILL, power cut of the process) loses at most the last
+:data:`FLUSH_PERIOD`: a timer on the steady clock calls
+:meth:`mip_control.tools.bag.BagWriter.flush` (MCAP: close the chunk; sqlite3: commit), and
+:mod:`mip_control.tools.bag_salvage` reads or repairs the unclosed bag.
 """
 from __future__ import annotations
 
@@ -23,6 +28,7 @@ from pathlib import Path
 from typing import Sequence
 
 import numpy as np
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, LivelinessPolicy, QoSProfile,
                        ReliabilityPolicy, qos_profile_sensor_data)
@@ -30,12 +36,14 @@ from rclpy.qos import (DurabilityPolicy, HistoryPolicy, LivelinessPolicy, QoSPro
 from mip_control.tools.bag import TOPIC_TYPES, BagWriter, header_stamp_ns
 from mip_control.tools.metrics import percentiles
 
-__all__ = ['BagRecorder', 'DEFAULT_TOPICS', 'SENSOR_TOPICS', 'parse_topics', 'qos_to_dict']
+__all__ = ['BagRecorder', 'DEFAULT_TOPICS', 'SENSOR_TOPICS', 'FLUSH_PERIOD', 'parse_topics',
+           'qos_to_dict']
 
 DEFAULT_TOPICS = tuple(TOPIC_TYPES)
 SENSOR_TOPICS = ('imu', 'joint_states', 'ground_truth/odom')     # best effort (SENSOR_QOS)
 _DEPTH = 1000                # deep queues: the recorder must not drop what it is sent
 _LATENCY_FROM = ('imu', 'joint_states')
+FLUSH_PERIOD = 0.5           # s of wall time between flushes: what a SIGKILL may lose
 
 
 def qos_to_dict(q) -> dict:
@@ -125,6 +133,9 @@ class BagRecorder(Node):
                 lambda data, n=name: self._on_message(n, data), _subscription_qos(name),
                 raw=True)
             self._subs[name] = sub
+        # steady clock: flushes also while sim time stands still (paused plant, no /clock)
+        self._flush_timer = self.create_timer(FLUSH_PERIOD, self.bag.flush,
+                                              clock=Clock(clock_type=ClockType.STEADY_TIME))
 
     def _offered_qos(self, name: str) -> list[dict]:
         infos = self.get_publishers_info_by_topic(self._subs[name].topic_name)

@@ -26,9 +26,10 @@ import yaml
 from mip_control.conventions import WHEEL_JOINTS, stamp_ns, yaw_pitch
 
 __all__ = [
-    'STORAGES', 'TOPIC_TYPES', 'BagError', 'unique_bag_path', 'new_bag_path', 'make_qos', 'BagWriter', 'read_topics',
-    'read_metadata', 'header_stamp_ns', 'odometry_arrays', 'joint_state_arrays',
-    'wheel_command_arrays', 'twist_arrays', 'imu_arrays', 'serialize',
+    'STORAGES', 'TOPIC_TYPES', 'BagError', 'typestore', 'unique_bag_path', 'new_bag_path',
+    'make_qos', 'BagWriter', 'read_topics', 'read_metadata', 'relative_name',
+    'header_stamp_ns', 'odometry_arrays', 'joint_state_arrays', 'wheel_command_arrays',
+    'twist_arrays', 'imu_arrays', 'serialize',
 ]
 
 STORAGES = ('mcap', 'sqlite3')
@@ -49,7 +50,8 @@ _INFINITE = (2147483647, 4294967295)        # how rosbag2 writes an infinite QoS
 
 
 @functools.lru_cache(maxsize=1)
-def _typestore():
+def typestore():
+    """The rosbags type store of ROS 2 Jazzy (message definitions, CDR codec)."""
     from rosbags.typesys import Stores, get_typestore
     return get_typestore(Stores.ROS2_JAZZY)
 
@@ -146,9 +148,10 @@ class BagWriter:
         self._open = False
 
     def open(self) -> 'BagWriter':
-        """Create the bag directory and storage file."""
+        """Create the bag directory and storage file (its header on disk)."""
         self._writer.open()
         self._open = True
+        self.flush()
         return self
 
     @property
@@ -166,7 +169,7 @@ class BagWriter:
         if name in self._connections:
             raise ValueError(f'topic {name!r} already added')
         if self._typestore is None:
-            self._typestore = _typestore()
+            self._typestore = typestore()
         self._connections[name] = self._writer.add_connection(
             name, msgtype, typestore=self._typestore,
             offered_qos_profiles=[_as_qos(p) for p in offered_qos_profiles])
@@ -180,6 +183,26 @@ class BagWriter:
         """Append one serialized message received at ``timestamp_ns``."""
         self._writer.write(self._connections[topic], int(timestamp_ns), data)
         self.counts[topic] += 1
+
+    def flush(self) -> None:
+        """Put what was written so far on disk, so that a killed process loses nothing older.
+
+        MCAP: close the pending chunk (rosbags closes one only past 1 MiB) and flush the
+        file buffer; the file then ends in complete chunks, which
+        :mod:`mip_control.tools.bag_salvage` reads without the footer. SQLite 3: commit the
+        transaction (rosbags commits only on close). Uses the storage objects of rosbags
+        0.11 (``Writer.storage``: ``McapWriter.chunk``, ``close_chunk``, ``bio``;
+        ``Sqlite3Writer.conn``), pinned in setup.py; test_bag checks the behaviour.
+        """
+        if not self._open:
+            return
+        store = self._writer.storage
+        if self.storage == 'mcap':
+            if store.chunk.msgs:                # schema/channel records wait for a message
+                store.close_chunk()
+            store.bio.flush()
+        else:
+            store.conn.commit()
 
     def set_custom_data(self, key: str, value: str) -> None:
         """A ``custom_data`` entry of ``metadata.yaml`` (written on close)."""
@@ -222,7 +245,8 @@ def read_metadata(bag_path: str | Path) -> dict:
         raise BagError(f'{bag_path}: cannot read metadata.yaml: {exc}') from None
 
 
-def _relative(name: str, namespace: str) -> str | None:
+def relative_name(name: str, namespace: str) -> str | None:
+    """``/ns/imu`` relative to ``ns`` (``imu``); ``None`` outside the namespace."""
     ns = '/' + namespace.strip('/') if namespace.strip('/') else ''
     if ns:
         if not name.startswith(ns + '/'):
@@ -259,15 +283,16 @@ def read_topics(bag_path: str | Path, topics: Iterable[str] | None = None,
     wanted = None if topics is None else {t.lstrip('/') for t in topics}
     out: dict[str, list[tuple[int, Any]]] = {t: [] for t in wanted or ()}
     try:
-        with AnyReader([Path(bag_path)], default_typestore=_typestore()) as reader:
+        with AnyReader([Path(bag_path)], default_typestore=typestore()) as reader:
             conns = []
             for c in reader.connections:
-                rel = _relative(c.topic, namespace)
+                rel = relative_name(c.topic, namespace)
                 if rel is not None and (wanted is None or rel in wanted):
                     conns.append(c)
                     out.setdefault(rel, [])
-            for conn, t_ns, raw in reader.messages(connections=conns):
-                out[_relative(conn.topic, namespace)].append(
+            # rosbags reads every connection when given none
+            for conn, t_ns, raw in reader.messages(connections=conns) if conns else ():
+                out[relative_name(conn.topic, namespace)].append(
                     (t_ns, reader.deserialize(raw, conn.msgtype)))
     except _bag_errors() as exc:
         raise BagError(f'{bag_path}: cannot read the bag: {exc}') from None
@@ -308,7 +333,7 @@ def serialize(msg) -> bytes:
     JointState, which strict readers such as rosbags refuse; the wire bytes a ``raw=True``
     subscription delivers are exact.)
     """
-    ts = _typestore()
+    ts = typestore()
     obj = _to_rosbags(ts, msg)
     return bytes(ts.serialize_cdr(obj, obj.__msgtype__))
 
