@@ -24,6 +24,10 @@ def pytest_configure(config):
     config.addinivalue_line(
         'markers',
         'slow: takes seconds (builds or runs whole nodes); still in the default run')
+    config.addinivalue_line(
+        'markers',
+        'faults: fault injection (kills, signals, truncation); CI runs them, the 60 s suite '
+        'target leaves them out')
 
 
 def _process_domain_id() -> int | None:

@@ -32,6 +32,7 @@ __all__ = ['ANALYZE_TOPICS', 'add_analyze_arguments', 'load_run', 'analyze_run',
            'format_analysis', 'analyze_main']
 
 ANALYZE_TOPICS = ('ground_truth/odom', 'odom', 'cmd_vel', 'wheel_cmd')
+_METRIC_TOPICS = ('ground_truth/odom', 'odom', 'wheel_cmd')    # at least one of these
 _SAME_CLOCK_S = 60.0     # |receive - stamp| below this: bag time and stamps share a clock
 
 
@@ -69,14 +70,33 @@ def _clock_kind(meta: dict, stamped: dict | None) -> str:
 
 def load_run(bag_path: str | Path, namespace: str = '') -> dict:
     """The bag's series as dicts of arrays: ``truth``, ``estimate``, ``command``, ``wheel``
-    (``None`` when the topic is absent), plus ``counts``, ``metadata`` and ``clock``.
+    (``None`` when the topic is absent), plus ``counts``, ``metadata``, ``clock`` and
+    ``salvaged`` (``None``, or the line of what was read from a bag that was not closed:
+    :mod:`mip_control.tools.bag_salvage`).
 
     Unstamped ``cmd_vel`` times are the bag times; when the bag clock differs from the
     message stamps (e.g. a wall-clock bag of a sim-time run), they are mapped onto the
     stamps through the receive times of ``odom``/``ground_truth/odom``.
+
+    Raises
+    ------
+    BagError
+        Unreadable, or none of ``ground_truth/odom``, ``odom``, ``wheel_cmd`` in it.
     """
-    data = B.read_topics(bag_path, ANALYZE_TOPICS, namespace)
-    meta = B.read_metadata(bag_path)
+    from mip_control.tools import bag_salvage
+    salvaged = None
+    if bag_salvage.needs_salvage(bag_path):
+        data, report = bag_salvage.read_salvaged(bag_path, ANALYZE_TOPICS, namespace)
+        meta, salvaged, present = {}, report.line(), list(report.topics)
+    else:
+        data = B.read_topics(bag_path, ANALYZE_TOPICS, namespace)
+        meta = B.read_metadata(bag_path)
+        present = [t['topic_metadata']['name'] for t in meta.get('topics_with_message_count', [])
+                   if t['message_count']]
+    if not any(data.get(t) for t in _METRIC_TOPICS):
+        ns = f" under namespace '{namespace}'" if namespace else ''
+        raise B.BagError(f'{bag_path}: no ground_truth/odom, odom or wheel_cmd messages{ns} '
+                         f"(what the metrics need); the bag has: {', '.join(present) or 'none'}")
 
     def conv(topic, fn):
         return fn(data[topic]) if data.get(topic) else None
@@ -91,7 +111,8 @@ def load_run(bag_path: str | Path, namespace: str = '') -> dict:
             and np.median(np.abs(ref['t_rx'] - ref['t'])) >= _SAME_CLOCK_S):
         command['t'] = np.interp(command['t_rx'], ref['t_rx'], ref['t'])
     return {'truth': truth, 'estimate': estimate, 'command': command, 'wheel': wheel,
-            'counts': {t: len(v) for t, v in data.items()}, 'metadata': meta, 'clock': clock}
+            'counts': {t: len(v) for t, v in data.items()}, 'metadata': meta, 'clock': clock,
+            'salvaged': salvaged}
 
 
 def analyze_run(run: dict, limit: float, settle_band: float = 0.01) -> dict:
@@ -100,7 +121,7 @@ def analyze_run(run: dict, limit: float, settle_band: float = 0.01) -> dict:
     primary = truth if truth is not None else estimate
     out = {'topics': run['counts'], 'clock': run['clock'], 'limit': limit,
            'metrics_from': 'ground_truth/odom' if truth is not None else
-           ('odom' if estimate is not None else None)}
+           ('odom' if estimate is not None else 'wheel_cmd'), 'salvaged': run.get('salvaged')}
     m = {}
     if primary is not None and len(primary['t']):
         m = summary(primary, estimate if truth is not None else None, run['command'],
@@ -183,6 +204,9 @@ def analyze_main(args: argparse.Namespace) -> int:
         except B.BagError as exc:
             print(f'mip analyze: error: {exc}', file=sys.stderr)
             return 2
+        if run['salvaged']:
+            print(f"mip analyze: {args.bag} is incomplete (no metadata.yaml or MCAP footer): "
+                  f"{run['salvaged']}", file=sys.stderr)
         result = {'bag': str(args.bag), **analyze_run(run, float(limit), args.settle_band)}
         if args.plot:
             from mip_control.tools.plotting import plot_run

@@ -8,6 +8,7 @@ from __future__ import annotations
 import argparse
 import sys
 
+from mip_control.tools.arguments import duration_seconds
 from mip_control.tools.bag import STORAGES, TOPIC_TYPES, new_bag_path
 
 __all__ = ['add_record_arguments', 'record_main']
@@ -23,7 +24,7 @@ def add_record_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--topics', default=None, metavar='T1,T2',
                         help='comma-separated relative topic names (default: all of SPEC.md: '
                              f"{','.join(TOPIC_TYPES)}); name:pkg/msg/Type for others")
-    parser.add_argument('--duration', type=float, default=None, metavar='SECONDS',
+    parser.add_argument('--duration', type=duration_seconds, default=None, metavar='SECONDS',
                         help='stop after this long on the node clock: SIM seconds with '
                              'use_sim_time (counted from the first /clock), else wall '
                              'seconds (default: until Ctrl-C or SIGTERM)')
@@ -33,14 +34,34 @@ def add_record_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--cmd-vel-stamped', action=argparse.BooleanOptionalAction,
                         default=None, help='record cmd_vel as TwistStamped (default: '
                                            'parameter cmd_vel_stamped, false)')
+    parser.add_argument('--repair', default=None, metavar='BAG',
+                        help='do not record: rewrite BAG, left unclosed by a killed recorder, '
+                             'as a complete bag (summary, footer, metadata.yaml) from what '
+                             'is on disk; the original is kept as BAG.orig')
+
+
+def _repair(bag: str) -> int:
+    from mip_control.tools.bag import BagError
+    from mip_control.tools.bag_salvage import repair_bag
+    try:
+        report, keep = repair_bag(bag)
+    except BagError as exc:
+        print(f'mip record: error: {exc}', file=sys.stderr)
+        return 2
+    print(f'mip record: repaired {bag}: {report.line()}; the original is {keep}')
+    return 0
 
 
 def record_main(args: argparse.Namespace) -> int:
     """Handler of ``mip record``: record until ``--duration``, Ctrl-C or SIGTERM.
 
     On a signal it stops spinning, takes the messages already queued, and closes the bag,
-    so every message received before the signal is in it. Returns 0 (2: bad topics).
+    so every message received before the signal is in it; a SIGKILL loses at most the
+    last flush period (:data:`mip_control.ros.recorder.FLUSH_PERIOD`). ``--repair BAG``
+    rewrites such a bag. Returns 0 (2: bad topics, a bag that cannot be repaired).
     """
+    if args.repair is not None:
+        return _repair(args.repair)
     from mip_control.tools.run import ros_environment
     ros_environment(private_domain=False)
     from rclpy.parameter import Parameter
