@@ -160,6 +160,28 @@ def test_analyze_names_the_missing_topics(tmp_path, capsys, topics):
     assert err[0].endswith(f'the bag has: {topics[0]}')
 
 
+@pytest.mark.parametrize('value', ['-1', 'nan', 'inf', '0', 'x'])
+@pytest.mark.parametrize('command', [['run'], ['record'], ['identify', '--experiment']])
+def test_durations_must_be_finite_and_positive(capsys, command, value):
+    with pytest.raises(SystemExit) as exc:
+        main([*command, '--duration', value])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[-1].startswith(f'mip {command[0]}: error: argument --duration: ')
+
+
+@pytest.mark.parametrize('step', [{'duration': float('nan')}, {'duration': -1.0},
+                                  {'duration': float('inf')}, {'push': [float('nan'), 0, 0]},
+                                  {'push': [0, float('inf'), 0]}])
+def test_scenario_refuses_non_finite_values(tmp_path, capsys, step):
+    import yaml
+    path = tmp_path / 'scenario.yaml'
+    path.write_text(yaml.safe_dump({'steps': [{'arm': True}, step]}))
+    assert main(['run', '--scenario', str(path), '--no-record']) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and f'{path}: step 1: ' in err[0], err
+
+
 def test_two_processes_in_the_same_second_name_two_bags(tmp_path):
     code = ('import sys, time; time.strftime = lambda *a: "20250101_000000"; '
             'from mip_control.tools.bag import new_bag_path; '

@@ -15,6 +15,7 @@ from typing import Callable, Sequence
 
 from mip_control.parameters.spec import ParameterError
 from mip_control.tools.analyze import add_analyze_arguments
+from mip_control.tools.arguments import duration_seconds
 from mip_control.tools.config import load_config
 from mip_control.tools.identify.command import add_identify_arguments
 from mip_control.tools.params import add_params_arguments
@@ -52,8 +53,9 @@ def _model(args: argparse.Namespace) -> int:
 
 
 def _run_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument('--duration', type=float, default=None, metavar='SECONDS',
-                        help='simulated time to run (default: the scenario length)')
+    parser.add_argument('--duration', type=duration_seconds, default=None, metavar='SECONDS',
+                        help='simulated time to run, finite and > 0 (default: the '
+                             'scenario length)')
     parser.add_argument('--scenario', default=None, metavar='FILE',
                         help='teleop scenario file (default: hold, drive forward, turn, '
                              'stop)')

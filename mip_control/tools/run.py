@@ -162,7 +162,11 @@ def run_main(args, config: Config) -> int:
     except ValueError as exc:
         print(f'mip run: error: {exc}', file=sys.stderr)
         return 2
-    duration = args.duration if args.duration else scenario.duration
+    duration = scenario.duration if args.duration is None else args.duration
+    if duration <= 0:
+        print(f'mip run: error: {scenario.source}: the scenario takes no time (only instant '
+              'steps); give --duration SECONDS', file=sys.stderr)
+        return 2
     # lockstep: as fast as the loop allows; free-running: real time (as fast as possible
     # without lockstep would leave the controllers behind the plant)
     rtf = (0.0 if args.lockstep else 1.0) if args.rtf is None else args.rtf

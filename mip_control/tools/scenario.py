@@ -12,6 +12,7 @@ A scenario is a list of steps, each held for ``duration`` seconds of sim time::
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -38,6 +39,7 @@ class Scenario:
     """Time-indexed scripted commands."""
 
     def __init__(self, steps: list[dict], source: str = 'scenario'):
+        self.source = source
         self.steps: list[Step] = []
         t = 0.0
         for i, raw in enumerate(steps):
@@ -53,8 +55,15 @@ class Scenario:
                             None if 'arm' not in raw else bool(raw['arm']), push)
             except (TypeError, ValueError) as exc:
                 raise ValueError(f'{source}: step {i}: {exc}') from None
-            if duration < 0 or (push is not None and len(push) != 3):
-                raise ValueError(f'{source}: step {i}: negative duration or push not 3 values')
+            if not (math.isfinite(duration) and duration >= 0):
+                raise ValueError(f'{source}: step {i}: duration {duration!r} s is not a finite '
+                                 'number >= 0')
+            if push is not None and len(push) != 3:
+                raise ValueError(f'{source}: step {i}: push needs 3 values, got {len(push)}')
+            values = (step.linear, step.angular, *(push or ()))
+            if not all(math.isfinite(v) for v in values):
+                raise ValueError(f'{source}: step {i}: linear, angular and push must be finite, '
+                                 f'got {raw!r}')
             self.steps.append(step)
             t += duration
         self.duration = t

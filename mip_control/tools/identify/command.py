@@ -5,6 +5,7 @@ import argparse
 import json
 import sys
 
+from mip_control.tools.arguments import duration_seconds
 from mip_control.tools.identify.report import (format_identification, identify_bag, jsonable,
                                                plot_identification)
 
@@ -34,7 +35,7 @@ def add_identify_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--experiment', action='store_true',
                         help='first record an experiment: plant_sim held in the air '
                              '(held: true), a PRBS on both wheels, in this process')
-    parser.add_argument('--duration', type=float, default=60.0, metavar='SECONDS',
+    parser.add_argument('--duration', type=duration_seconds, default=60.0, metavar='SECONDS',
                         help='--experiment: sim time to record (default 60)')
     parser.add_argument('--out', default='runs', metavar='DIR',
                         help='--experiment: directory for the bag (default runs/)')
