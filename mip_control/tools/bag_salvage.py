@@ -200,10 +200,7 @@ def _mcap_messages(path: Path, report: SalvageReport) -> Iterator[tuple[Topic, i
                 except (ValueError, struct.error, RuntimeError, ReaderError):
                     lost += _RECORD.size + n                # damaged record: skipped
                     batch = []
-                for topic, t, data in batch:
-                    report.messages += 1
-                    report.topics[topic.name] = report.topics.get(topic.name, 0) + 1
-                    yield topic, t, data
+                yield from batch
             else:
                 f.seek(n, 1)                                # index, statistics, ...
             pos = end
@@ -220,10 +217,7 @@ def _sqlite_messages(path: Path, report: SalvageReport) -> Iterator[tuple[Topic,
             f'SELECT id, name, type, {qos} FROM topics')}
         for tid, t, data in conn.execute(
                 'SELECT topic_id, timestamp, data FROM messages ORDER BY id'):
-            topic = topics[tid]
-            report.messages += 1
-            report.topics[topic.name] = report.topics.get(topic.name, 0) + 1
-            yield topic, t, bytes(data)
+            yield topics[tid], t, bytes(data)
     except (sqlite3.DatabaseError, KeyError) as exc:
         raise BagError(f'{path}: cannot read the database: {exc}') from None
     finally:
@@ -247,7 +241,10 @@ def salvage_messages(bag_path: str | Path,
         report = SalvageReport(path)
     report.size = path.stat().st_size
     reader = _mcap_messages if path.suffix == '.mcap' else _sqlite_messages
-    yield from reader(path, report)
+    for topic, t, data in reader(path, report):
+        report.messages += 1
+        report.topics[topic.name] = report.topics.get(topic.name, 0) + 1
+        yield topic, t, data
 
 
 def read_salvaged(bag_path: str | Path, topics: Iterable[str] | None = None,
