@@ -122,8 +122,9 @@ def _qos_of(metadata: bytes) -> str:
     return ''
 
 
-def _records(buf: bytes, pos: int = 0) -> Iterator[tuple[int, bytes]]:
-    """``(opcode, content)`` of the complete records of ``buf`` from ``pos``."""
+def _records(buf: bytes) -> Iterator[tuple[int, bytes]]:
+    """``(opcode, content)`` of the records of ``buf`` (ValueError for a cut one)."""
+    pos = 0
     while pos + _RECORD.size <= len(buf):
         op, n = _RECORD.unpack_from(buf, pos)
         start = pos + _RECORD.size
