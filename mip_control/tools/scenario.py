@@ -60,10 +60,9 @@ class Scenario:
                                  'number >= 0')
             if push is not None and len(push) != 3:
                 raise ValueError(f'{source}: step {i}: push needs 3 values, got {len(push)}')
-            values = (step.linear, step.angular, *(push or ()))
-            if not all(math.isfinite(v) for v in values):
-                raise ValueError(f'{source}: step {i}: linear, angular and push must be finite, '
-                                 f'got {raw!r}')
+            if push is not None and not all(math.isfinite(v) for v in push):
+                raise ValueError(f'{source}: step {i}: push values must be finite, got '
+                                 f'{list(push)}')
             self.steps.append(step)
             t += duration
         self.duration = t
