@@ -304,6 +304,8 @@ def test_bad_stamps_on_the_topics_are_dropped_counted_and_harmless(graph):
     diag = []
     g.op.create_subscription(DiagnosticArray, 'diagnostics', lambda m: diag.extend(
         s for s in m.status if s.name == 'mip_balance/state_estimator'), 10)
+    g.spin_for(1.2)                            # a report made after the set-up settled
+    diag.clear()
     assert g.spin_until(lambda: diag, 3)
     before = {kv.key: kv.value for kv in diag[-1].values}
     start = time.monotonic()
