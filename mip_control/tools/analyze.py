@@ -172,7 +172,9 @@ def format_analysis(result: dict) -> str:
              f"actuator limit {result['limit']:g}"]
     lines.append(format_summary(m))
     if 'speed_overshoot' in m:
-        lines.append(f"  {'speed step overshoot':<26} {m['speed_overshoot']:>10.4f} fraction")
+        value = m['speed_overshoot']
+        lines.append(f"  {'speed step overshoot':<26} " + (
+            f'{value:>10.4f} fraction' if math.isfinite(value) else 'no speed step in this run'))
     lat = result['loop_latency_ms']
     lines.append('  loop latency, stamp -> wheel_cmd on the bag clock: '
                  + _fmt_lat(lat['bag_clock']))

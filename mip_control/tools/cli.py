@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from pathlib import Path
 from typing import Callable, Sequence
 
 from mip_control.parameters.spec import ParameterError
@@ -24,6 +25,7 @@ from mip_control.tools.record import add_record_arguments
 __all__ = ['main', 'build_parser', 'SUBCOMMANDS']
 
 PROG = 'mip'
+PACKAGE = 'mip_balance'
 
 
 # --------------------------------------------------------------------------- subcommands
@@ -135,11 +137,33 @@ SUBCOMMANDS: dict[str, tuple[str, Callable[[argparse.ArgumentParser], None],
 }
 
 
+def version_text() -> str:
+    """``mip_balance <version>``, and ``git describe`` when run from a git checkout."""
+    from importlib.metadata import PackageNotFoundError, version
+    import subprocess
+    try:
+        text = f'{PACKAGE} {version(PACKAGE)}'
+    except PackageNotFoundError:
+        text = f'{PACKAGE} (not installed)'
+    source = Path(__file__).resolve().parents[2]
+    if (source / '.git').exists():
+        try:
+            described = subprocess.run(
+                ['git', 'describe', '--always', '--dirty', '--tags'], cwd=source,
+                capture_output=True, text=True, timeout=5).stdout.strip()
+        except (OSError, subprocess.SubprocessError):
+            described = ''
+        if described:
+            text += f' (git {described})'
+    return text
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The ``mip`` argument parser, one subparser per entry of :data:`SUBCOMMANDS`."""
     parser = argparse.ArgumentParser(
         prog=PROG, description='Simulation and control of two-wheeled self-balancing '
                                'robots (mip_balance).')
+    parser.add_argument('--version', action='version', version=version_text())
     sub = parser.add_subparsers(dest='command', metavar='COMMAND')
     sub.required = True
     for name, (help_text, add_arguments, handler) in SUBCOMMANDS.items():

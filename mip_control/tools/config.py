@@ -146,6 +146,15 @@ class Config:
                                  f'({s.description})')
         return out
 
+    def plant_design_differences(self) -> list[tuple[str, Any, Any]]:
+        """``(name, plant value, design value)`` for every robot parameter in which the
+        simulated robot (plant_sim) and the controllers' design model
+        (balance_controller) differ -- e.g. after ``--set plant_sim.pendulum.M_P=12``."""
+        plant, design = self.node_params('plant_sim'), self.node_params('balance_controller')
+        names = model_parameters(self.model_name('plant_sim'))
+        return [(s.name, plant.get(s.name), design.get(s.name)) for s in names
+                if plant.get(s.name) != design.get(s.name)]
+
     def model(self, node: str = 'balance_controller') -> PlantModel:
         """The model ``node`` builds (the controllers' design model by default)."""
         return make_model(self.node_params(node), self.source)

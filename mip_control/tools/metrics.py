@@ -65,9 +65,23 @@ def summary(truth: dict, estimate: dict | None, command: dict | None, wheel: dic
     out['duration_s'] = float(t[-1] - t[0]) if t.size else 0.0
     out['max_abs_pitch_rad'] = float(np.max(np.abs(truth['phi']))) if t.size else float('nan')
     out['settling_time_s'] = settling_time(t, truth['phi'], settle_band) if t.size else float('nan')
+    notes = {}
+    if t.size and not np.isfinite(out['settling_time_s']):
+        notes['settling_time_s'] = f'not settled within the run (|pitch| >= {settle_band:g} rad ' \
+                                   'at the end)'
     if command is not None and len(command['t']):
-        out['speed_rms_mps'] = tracking_rms(t, truth['v'], command['t'], command['v'])
-        out['yaw_rate_rms_radps'] = tracking_rms(t, truth['yaw_rate'], command['t'], command['w'])
+        for key, series, ref, what in (('speed_rms_mps', 'v', 'v', 'speed'),
+                                       ('yaw_rate_rms_radps', 'yaw_rate', 'w', 'yaw-rate')):
+            if not np.any(np.asarray(command[ref]) != 0):
+                out[key] = float('nan')
+                notes[key] = f'no {what} command in this run'
+                continue
+            out[key] = tracking_rms(t, truth[series], command['t'], command[ref])
+            if not np.isfinite(out[key]):
+                notes[key] = 'no steady stretch to measure (1 s of grace after each change)'
+    else:
+        notes['speed_rms_mps'] = notes['yaw_rate_rms_radps'] = 'no cmd_vel in this run'
+        out['speed_rms_mps'] = out['yaw_rate_rms_radps'] = float('nan')
     if estimate is not None and len(estimate['t']):
         out['est_pitch_rms_rad'] = matched_rms(estimate['t'], estimate['phi'], t, truth['phi'])
         out['est_yaw_rms_rad'] = matched_rms(estimate['t'], estimate['delta'], t,
@@ -78,6 +92,10 @@ def summary(truth: dict, estimate: dict | None, command: dict | None, wheel: dic
         out['saturation_share'] = float(np.mean(np.any(u >= 0.999 * limit, axis=0)))
     if wall_time:
         out['real_time_factor'] = out['duration_s'] / wall_time
+    for key, value in out.items():
+        if key not in notes and not np.isfinite(value):
+            notes[key] = 'nothing to measure it on'
+    out['notes'] = notes
     return out
 
 
@@ -95,7 +113,16 @@ _LABELS = [
 
 def format_summary(m: dict) -> str:
     """Aligned two-column text table of :func:`summary`."""
-    rows = [f'  {label:<26} {m[key]:>10.4f} {unit}' for key, label, unit in _LABELS if key in m]
+    notes = m.get('notes') or {}
+    rows = []
+    for key, label, unit in _LABELS:
+        if key not in m:
+            continue
+        value = m[key]
+        if value is None or not np.isfinite(value):
+            rows.append(f"  {label:<26} {notes.get(key, 'not measured')}")
+        else:
+            rows.append(f'  {label:<26} {value:>10.4f} {unit}')
     return '\n'.join(rows)
 
 

@@ -178,6 +178,11 @@ def run_main(args, config: Config) -> int:
     except ValueError as exc:
         print(f'mip run: error: {exc}', file=sys.stderr)
         return 2
+    differences = config.plant_design_differences()
+    if differences:
+        print('mip run: the simulated robot differs from the design model in: ' + '; '.join(
+            f'{name} plant {format_value(p)}, design {format_value(d)}'
+            for name, p, d in differences))
     duration = scenario.duration if args.duration is None else args.duration
     if duration <= 0:
         print(f'mip run: error: {scenario.source}: the scenario takes no time (only instant '
@@ -218,6 +223,8 @@ def run_main(args, config: Config) -> int:
             m = summary(truth, est, cmd, wheel, model.input_limit, wall_time=wall)
             print('summary:')
             print(format_summary(m))
+            for name, p, d in differences:
+                print(f'  {"plant " + name:<26} {format_value(p):>10} (design {format_value(d)})')
             if recorder is not None:
                 from mip_control.tools.plotting import plot_run
                 recorder.close()
