@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from types import SimpleNamespace
 from typing import Optional
 
 import numpy as np
@@ -41,8 +42,8 @@ import numpy as np
 from mip_control.models.base import PlantModel
 from mip_control.parameters.tables import STATE8_NAMES
 
-__all__ = ['STATE8_NAMES', 'MassMatrix', 'Wrench', 'generalized_wrench',
-           'derivative8', 'rk4_step', 'ground_clamp', 'Plant']
+__all__ = ['STATE8_NAMES', 'MassMatrix', 'Wrench', 'FloatOps', 'generalized_wrench', 'rates',
+           'derivative8', 'rk4_step', 'rk4_step_floats', 'ground_clamp', 'Plant']
 
 
 
@@ -74,13 +75,13 @@ class MassMatrix:
             raise ValueError(f'model {model.name!r}: mass matrix is not of the form '
                              'M_12 = a cos(phi) + b, J = J0 cos^2 + J1 sin^2')
 
-    def m12(self, phi):
+    def m12(self, phi, xp=np):
         """Coupling term ``M_12(phi)``."""
-        return self.a * np.cos(phi) + self.b
+        return self.a * xp.cos(phi) + self.b
 
-    def yaw(self, phi):
+    def yaw(self, phi, xp=np):
         """Yaw inertia ``J(phi)`` (kg m^2)."""
-        c = np.cos(phi)
+        c = xp.cos(phi)
         return self.j0 * c * c + self.jh * (1.0 - c * c)
 
 
@@ -96,24 +97,69 @@ class Wrench:
         return not (np.any(self.force) or np.any(self.torque))
 
 
-def generalized_wrench(phi, wrench: Wrench, L: float):
+def _where(condition, a, b):
+    return a if condition else b
+
+
+def _sign(x):
+    return math.copysign(1.0, x) if x else 0.0
+
+
+#: The few array functions the equations use, for one robot on Python floats. The
+#: equations take ``numpy`` (arrays, a batch) or this (floats, one robot: five to ten times
+#: faster than numpy on 8-element arrays), so one text serves both paths.
+FloatOps = SimpleNamespace(sin=math.sin, cos=math.cos, abs=abs, where=_where, sign=_sign,
+                           any=bool)
+
+
+def generalized_wrench(phi, wrench: Wrench, L: float, xp=np):
     """Generalised forces ``(Q_x, Q_phi, Q_delta)`` of a body-frame wrench (module doc)."""
-    F = np.asarray(wrench.force, float)
-    T = np.asarray(wrench.torque, float)
-    s, c = np.sin(phi), np.cos(phi)
+    F, T = wrench.force, wrench.torque
+    s, c = xp.sin(phi), xp.cos(phi)
     Fx, Fz = F[..., 0], F[..., 2]
     return (Fx * c + Fz * s, L * Fx + T[..., 1], T[..., 2] * c - T[..., 0] * s)
+
+
+def rates(xp, model: PlantModel, z, u_l, u_r, wrench: Optional[Wrench], mass: 'MassMatrix',
+          L: float, ground_pitch_limit: Optional[float]):
+    """Derivative of the 8-wide state ``z`` as 8 components (floats, or arrays of a batch).
+
+    The model's :meth:`~PlantModel.accelerations`, the world position of document 003
+    eq. (4), an external wrench through ``M(phi)^-1 Q`` and the ground contact (module
+    docstring); ``xp`` is :class:`FloatOps` for one robot on floats, ``numpy`` for arrays.
+    """
+    x_dot, phi, phi_dot, delta, delta_dot = z[1], z[2], z[3], z[4], z[5]
+    x_dd, phi_dd, delta_dd = model.accelerations(xp, x_dot, phi, phi_dot, delta_dot,
+                                                 u_l, u_r)
+    if wrench is not None:
+        qx, qp, qd = generalized_wrench(phi, wrench, L, xp)
+        m12 = mass.m12(phi, xp)
+        det = mass.m11 * mass.m22 - m12 * m12
+        x_dd = x_dd + (mass.m22 * qx - m12 * qp) / det
+        phi_dd = phi_dd + (mass.m11 * qp - m12 * qx) / det
+        delta_dd = delta_dd + qd / mass.yaw(phi, xp)
+    phi_rate = phi_dot
+    if ground_pitch_limit is not None and xp.any(xp.abs(phi) >= ground_pitch_limit):
+        sg = xp.sign(phi)
+        contact = ((xp.abs(phi) >= ground_pitch_limit) & (sg * phi_dd >= 0)
+                   & (sg * phi_dot >= 0))
+        if xp.any(contact):
+            x_dd = xp.where(contact, x_dd + mass.m12(phi, xp) / mass.m11 * phi_dd, x_dd)
+            phi_rate = xp.where(contact, 0.0 * phi_dot, phi_dot)
+            phi_dd = xp.where(contact, 0.0 * phi_dd, phi_dd)
+    return (x_dot, x_dd, phi_rate, phi_dd, delta_dot, delta_dd,
+            x_dot * xp.cos(delta), x_dot * xp.sin(delta))
 
 
 def derivative8(model: PlantModel, state, u, wrench: Optional[Wrench] = None,
                 mass: Optional[MassMatrix] = None, L: Optional[float] = None,
                 ground_pitch_limit: Optional[float] = None, held: bool = False):
-    """Derivative of the 8-wide plant state, shape ``(..., 8)``.
+    """Derivative of the 8-wide plant state, shape ``(..., 8)`` (arrays: :func:`rates`).
 
     Parameters
     ----------
     model : PlantModel
-        Supplies the equations of motion (``derivative``) and ``M(phi)``.
+        Supplies the equations of motion (``accelerations``) and ``M(phi)``.
     state : (..., 8) array
     u : (..., 2) array
         Per-wheel actuator input (already saturated).
@@ -128,39 +174,21 @@ def derivative8(model: PlantModel, state, u, wrench: Optional[Wrench] = None,
         does not move, so ``X, Y`` stay and wrench and ground do not apply.
     """
     state = np.asarray(state, float)
-    d = np.empty(state.shape)
+    u = np.asarray(u, float)
     if held:
+        d = np.empty(state.shape)
         d[..., :6] = model.held_derivative(state[..., :6], u)
         d[..., 6:] = 0.0
         return d
-    d[..., :6] = model.derivative(state[..., :6], u)
-    v, delta = state[..., 1], state[..., 4]
-    d[..., 6] = v * np.cos(delta)                    # document 003, eq. (4)
-    d[..., 7] = v * np.sin(delta)
-    phi = state[..., 2]
-    has_wrench = wrench is not None and not wrench.is_zero()
-    if mass is None and (has_wrench or ground_pitch_limit is not None):
+    if wrench is not None and wrench.is_zero():
+        wrench = None
+    if mass is None and (wrench is not None or ground_pitch_limit is not None):
         mass = MassMatrix(model)
-    if has_wrench:
-        if L is None:
-            L = model.center_of_mass_height
-        qx, qp, qd = generalized_wrench(phi, wrench, L)
-        m12 = mass.m12(phi)
-        det = mass.m11 * mass.m22 - m12 * m12
-        d[..., 1] += (mass.m22 * qx - m12 * qp) / det
-        d[..., 3] += (mass.m11 * qp - m12 * qx) / det
-        d[..., 5] += qd / mass.yaw(phi)
-    if ground_pitch_limit is not None and (
-            abs(float(phi)) >= ground_pitch_limit if phi.ndim == 0
-            else np.max(np.abs(phi)) >= ground_pitch_limit):
-        contact = (np.abs(phi) >= ground_pitch_limit) & (np.sign(phi) * d[..., 3] >= 0) \
-            & (np.sign(phi) * state[..., 3] >= 0)
-        if np.any(contact):
-            m12 = mass.m12(phi)
-            d[..., 1] = np.where(contact, d[..., 1] + m12 / mass.m11 * d[..., 3], d[..., 1])
-            d[..., 2] = np.where(contact, 0.0, d[..., 2])
-            d[..., 3] = np.where(contact, 0.0, d[..., 3])
-    return d
+    if L is None and wrench is not None:
+        L = model.center_of_mass_height
+    z = [state[..., i] for i in range(8)]
+    out = rates(np, model, z, u[..., 0], u[..., 1], wrench, mass, L, ground_pitch_limit)
+    return np.stack(np.broadcast_arrays(*out), axis=-1)
 
 
 def ground_clamp(state, ground_pitch_limit: float):
@@ -217,6 +245,28 @@ def rk4_step(model: PlantModel, state, u, dt: float, wrench: Optional[Wrench] = 
     new = state + (dt / 6.0) * (k1 + 2.0 * (k2 + k3) + k4)
     if ground_pitch_limit is not None:
         ground_clamp(new, ground_pitch_limit)
+    return new
+
+
+def rk4_step_floats(model: PlantModel, z, u_l: float, u_r: float, dt: float,
+                    wrench: Optional[Wrench], mass: 'MassMatrix', L: float,
+                    ground_pitch_limit: Optional[float]) -> list[float]:
+    """:func:`rk4_step` for one robot on Python floats (``z``: 8 floats), the same
+    :func:`rates` and the same sums in the same order; ground contact clamped as
+    :func:`ground_clamp` does."""
+    def f(s):
+        return rates(FloatOps, model, s, u_l, u_r, wrench, mass, L, ground_pitch_limit)
+    h2, h6 = 0.5 * dt, dt / 6.0
+    k1 = f(z)
+    k2 = f([a + h2 * b for a, b in zip(z, k1)])
+    k3 = f([a + h2 * b for a, b in zip(z, k2)])
+    k4 = f([a + dt * b for a, b in zip(z, k3)])
+    new = [a + h6 * (b + 2.0 * (c + d) + e) for a, b, c, d, e in zip(z, k1, k2, k3, k4)]
+    if ground_pitch_limit is not None and abs(new[2]) >= ground_pitch_limit:
+        sg = FloatOps.sign(new[2])
+        new[2] = sg * ground_pitch_limit
+        if sg * new[3] > 0:
+            new[3] = 0.0
     return new
 
 
@@ -320,11 +370,18 @@ class Plant:
         return None
 
     def step_control_period(self) -> None:
-        """Advance one sensor period: ``substeps`` RK4 steps with the held input."""
+        """Advance one sensor period: ``substeps`` RK4 steps with the held input.
+
+        One robot goes through :func:`rk4_step_floats`, a batch through :func:`rk4_step`:
+        the same equations (:func:`rates`), results equal to rounding.
+        """
         u = self.current_input()
         self.u_applied = u
         t0 = self.t_ns
         step_ns = self.period_ns // self.substeps
+        if self.state.ndim == 1 and not self.held:
+            self._step_floats(u, t0, step_ns)
+            return
         for i in range(self.substeps):
             w = self.active_wrench(t0 + i * step_ns)
             self.state = rk4_step(self.model, self.state, u, self.dt, wrench=w,
@@ -338,6 +395,19 @@ class Plant:
         self.accel = derivative8(self.model, self.state, u, wrench=self.active_wrench(self.t_ns),
                                  mass=self.mass, L=self.L,
                                  ground_pitch_limit=self.ground_pitch_limit)[..., :6]
+
+    def _step_floats(self, u, t0: int, step_ns: int) -> None:
+        z = self.state.tolist()
+        u_l, u_r = float(u[0]), float(u[1])
+        args = (self.mass, self.L, self.ground_pitch_limit)
+        for i in range(self.substeps):
+            z = rk4_step_floats(self.model, z, u_l, u_r, self.dt,
+                                self.active_wrench(t0 + i * step_ns), *args)
+        self.t_ns = t0 + self.period_ns
+        self.state = np.array(z)
+        rates_now = rates(FloatOps, self.model, z, u_l, u_r, self.active_wrench(self.t_ns),
+                          *args)
+        self.accel = np.array(rates_now[:6])
 
     def on_ground(self):
         """True where the body rests on the ground."""

@@ -11,7 +11,7 @@ from scipy.integrate import solve_ivp
 from mip_control.models.base import PlantModel
 from mip_control.models.registry import make_model
 from mip_control.parameters.files import read_params_file
-from mip_sim.integrator import (MassMatrix, Plant, Wrench, derivative8,
+from mip_sim.integrator import (MassMatrix, Plant, Wrench, derivative8, rk4_step_floats,
                                 rk4_step)
 from mip_sim.sensors import (SensorConfig, Sensors, body_rates, chassis_wheel_angles,
                              quantise, specific_force)
@@ -39,8 +39,13 @@ class LinearModel(PlantModel):
                   'params'):
             setattr(self, k, getattr(base, k))
 
-    def derivative(self, state, u):
-        return np.asarray(state) @ self.A.T + np.asarray(u) @ self.B.T
+    def accelerations(self, xp, x_dot, phi, phi_dot, delta_dot, u_l, u_r):
+        # rows x'', phi'', delta'' of A z + B u (the x and delta columns are zero: the robot
+        # is invariant to where it stands and which way it faces)
+        assert not self.A[:, [0, 4]].any()
+        z = (x_dot, phi, phi_dot, delta_dot)
+        return tuple(sum(self.A[i, j] * zj for j, zj in zip((1, 2, 3, 5), z))
+                     + self.B[i, 0] * u_l + self.B[i, 1] * u_r for i in (1, 3, 5))
 
     def mechanical_linearization(self, phi0):
         return self.base.mechanical_linearization(phi0)
@@ -97,6 +102,32 @@ def test_batch_equals_single_steps(model):
         np.testing.assert_allclose(batch[i], single[0], rtol=0, atol=1e-14)
         np.testing.assert_allclose(batch[i], rk4_step(model, S[i], U[i], 1e-3, wrench=w,
                                                       ground_pitch_limit=1.55), atol=1e-14)
+        floats = rk4_step_floats(model, S[i].tolist(), *U[i].tolist(), 1e-3, w,
+                                 MassMatrix(model), model.center_of_mass_height, 1.55)
+        np.testing.assert_allclose(floats, batch[i], rtol=0, atol=1e-13)
+
+
+def test_one_robot_on_floats_is_the_batch_path(model):
+    """The plant steps one robot on Python floats and a batch on numpy arrays, with the
+    same equations: over 2 s of a push, a fall and the ground contact they agree to
+    rounding."""
+    x0 = np.array([0.0, 0.2, 0.3, -0.5, 0.0, 0.4, 0.0, 0.0])
+    one = Plant(model, initial_state=x0)
+    many = Plant(model, initial_state=np.stack([x0, x0 * 0.5, x0]))
+    for p in (one, many):
+        p.set_command([0.3 * model.input_limit, 0.1 * model.input_limit])
+    for k in range(400):
+        if k == 50:
+            for p in (one, many):
+                p.apply_disturbance([40.0, 0.0, 0.0], [0.0, 1.0, 0.5])
+        if k == 100:
+            for p in (one, many):
+                p.set_command([0.0, 0.0])
+        one.step_control_period()
+        many.step_control_period()
+    assert one.on_ground()                            # the contact branch was exercised
+    np.testing.assert_allclose(one.state, many.state[2], rtol=0, atol=1e-9)
+    np.testing.assert_allclose(one.accel, many.accel[2], rtol=0, atol=1e-9)
 
 
 def test_world_position_integrates_heading():
@@ -104,11 +135,8 @@ def test_world_position_integrates_heading():
         def __init__(self):
             pass
 
-        def derivative(self, state, u):   # constant speed 1 m/s, yaw rate 1 rad/s
-            d = np.zeros(np.shape(state))
-            d[..., 0] = state[..., 1]
-            d[..., 4] = state[..., 5]
-            return d
+        def accelerations(self, xp, x_dot, phi, phi_dot, delta_dot, u_l, u_r):
+            return 0.0 * x_dot, 0.0 * x_dot, 0.0 * x_dot   # constant speed and yaw rate
 
     s = np.array([0.0, 1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0])
     for _ in range(1000):

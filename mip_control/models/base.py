@@ -146,8 +146,8 @@ class PlantModel(abc.ABC):
     :attr:`input_unit` and :attr:`PARAMETERS` (the physical parameters, validated before
     the constructor sees them), set :attr:`input_limit`, :attr:`wheel_radius`,
     :attr:`track`, :attr:`gravity` and :attr:`center_of_mass_height` in ``__init__``,
-    and implement :meth:`derivative`, :meth:`mechanical_linearization` and
-    :meth:`energy`. :attr:`report_module` names the module that compares the model with
+    and implement :meth:`accelerations` (the equations of motion, for floats and arrays),
+    :meth:`mechanical_linearization` and :meth:`energy`. :attr:`report_module` names the module that compares the model with
     its source document for ``mip model`` (:meth:`document_report`).
     """
 
@@ -164,8 +164,23 @@ class PlantModel(abc.ABC):
     params: dict[str, Any]
 
     @abc.abstractmethod
+    def accelerations(self, xp, x_dot, phi, phi_dot, delta_dot, u_l, u_r):
+        """``(x'', phi'', delta'')`` of the nonlinear model (the equations, written once).
+
+        ``xp`` provides ``sin`` and ``cos``: ``math`` when the arguments are Python floats
+        (one robot), ``numpy`` when they are arrays (a batch); only arithmetic otherwise,
+        so the same lines serve both.
+        """
+
     def derivative(self, state: np.ndarray, u: np.ndarray) -> np.ndarray:
         """State derivative of the nonlinear model, shape ``(..., 6)``."""
+        state = np.asarray(state, float)
+        u = np.asarray(u, float)
+        x_dot, phi_dot, delta_dot = state[..., 1], state[..., 3], state[..., 5]
+        x_dd, phi_dd, delta_dd = self.accelerations(np, x_dot, state[..., 2], phi_dot,
+                                                    delta_dot, u[..., 0], u[..., 1])
+        return np.stack(np.broadcast_arrays(x_dot, x_dd, phi_dot, phi_dd, delta_dot, delta_dd),
+                        axis=-1)
 
     @abc.abstractmethod
     def mechanical_linearization(self, phi0: float):

@@ -188,25 +188,25 @@ class MipModel(PlantModel):
         """
         return self._kt * u_sum - 2 * self._kb * (x_dot / self._r - self._emf_pitch * phi_dot)
 
-    def derivative(self, state, u):
-        state = np.asarray(state, float)
-        u = np.asarray(u, float)
-        x_dot, phi, phi_dot, delta_dot = (state[..., 1], state[..., 2], state[..., 3],
-                                          state[..., 5])
-        u_l, u_r = u[..., 0], u[..., 1]
-        s, c = np.sin(phi), np.cos(phi)
+    def accelerations(self, xp, x_dot, phi, phi_dot, delta_dot, u_l, u_r):
+        """``(x'', phi'', delta'')`` of (4.38)-(4.40), the coupled pair solved as a 2x2 system.
+
+        ``xp`` is ``math`` for Python floats (one robot, the plant's fast path) or
+        ``numpy`` for arrays (a batch): the equations are written once for both.
+        """
+        s, c = xp.sin(phi), xp.cos(phi)
         C = self.wheel_torque_sum(x_dot, phi_dot, u_l + u_r)
         # (4.39): Mx x'' + M_P L cos(theta) theta'' = C/r + M_P L theta'^2 sin(theta)
         # (4.38): (J_P + M_P L^2) theta'' + M_P L cos(theta) x'' = -M_P g L sin(theta) - C
         # with theta = pi - phi: cos(theta) = -cos(phi), sin(theta) = sin(phi), theta'' = -phi''
         m12 = self._ML * c
-        f1 = C / self._r + self._ML * phi_dot ** 2 * s
+        f1 = C / self._r + self._ML * (phi_dot * phi_dot) * s
         f2 = self._MgL * s + self._reaction * C
         det = self._Mx * self._Jp - m12 * m12
         x_dd = (self._Jp * f1 - m12 * f2) / det
         phi_dd = (self._Mx * f2 - m12 * f1) / det
         delta_dd = self._kyaw * (u_r - u_l)           # (4.40) with delta = -delta_doc
-        return np.stack([x_dot, x_dd, phi_dot, phi_dd, delta_dot, delta_dd], axis=-1)
+        return x_dd, phi_dd, delta_dd
 
     def mechanical_linearization(self, phi0: float):
         c = math.cos(phi0)

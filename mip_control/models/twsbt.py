@@ -158,30 +158,34 @@ class TwsbtModel(PlantModel):
         self._Mpp = q['m_P'] * q['L'] ** 2 + q['J_th'] + 2 * self._Jr
         self._Jyaw_motor = self._Jr * q['D'] ** 2 / (2 * r ** 2)
         self._mgL = self._mL * q['g']
+        self._r, self._D, self._rho = r, q['D'], rho
+        self._J_th, self._J_de = q['J_th'], q['J_de']
+        self._dJ = q['J_th'] - q['J_de']
 
-    def derivative(self, state, u):
-        state = np.asarray(state, float)
-        u = np.asarray(u, float)
-        q = self.q
-        r, D, rho = q['r'], q['D'], q['rho']
-        x_dot, phi, phi_dot, delta_dot = (state[..., 1], state[..., 2], state[..., 3],
-                                          state[..., 5])
-        tau_sum = u[..., 0] + u[..., 1]
-        tau_diff = u[..., 1] - u[..., 0]
-        s, c = np.sin(phi), np.cos(phi)
-        dJy = 2 * s * c * (q['J_th'] - q['J_de'])                   # d J_y / d phi
+    def accelerations(self, xp, x_dot, phi, phi_dot, delta_dot, u_l, u_r):
+        """``(x'', phi'', delta'')`` of the Lagrangian (13)-(16) with the friction of (6).
+
+        ``xp`` is ``math`` for Python floats (one robot, the plant's fast path) or
+        ``numpy`` for arrays (a batch): the equations are written once for both.
+        """
+        r, D, rho = self._r, self._D, self._rho
+        tau_sum = u_l + u_r
+        tau_diff = u_r - u_l
+        s, c = xp.sin(phi), xp.cos(phi)
+        dJy = 2 * s * c * self._dJ                                  # d J_y / d phi
         slip = x_dot / r - phi_dot                                   # wheel speed vs body
         m12 = self._mL * c - 2 * self._Jr / r
-        f1 = tau_sum / (rho * r) - 2 * self._c * slip / r + self._mL * s * phi_dot ** 2
-        f2 = -tau_sum / rho + 2 * self._c * slip + self._mgL * s + 0.5 * dJy * delta_dot ** 2
+        f1 = tau_sum / (rho * r) - 2 * self._c * slip / r + self._mL * s * (phi_dot * phi_dot)
+        f2 = (-tau_sum / rho + 2 * self._c * slip + self._mgL * s
+              + 0.5 * dJy * (delta_dot * delta_dot))
         det = self._Mxx * self._Mpp - m12 * m12
         x_dd = (self._Mpp * f1 - m12 * f2) / det
         phi_dd = (self._Mxx * f2 - m12 * f1) / det
-        J_yaw = s * s * q['J_th'] + c * c * q['J_de'] + self._Jyaw_motor
+        J_yaw = s * s * self._J_th + c * c * self._J_de + self._Jyaw_motor
         delta_dd = (D * tau_diff / (2 * r * rho)
-                    - self._c * D ** 2 / (2 * r ** 2) * delta_dot
+                    - self._c * D * D / (2 * r * r) * delta_dot
                     - dJy * phi_dot * delta_dot) / J_yaw
-        return np.stack([x_dot, x_dd, phi_dot, phi_dd, delta_dot, delta_dd], axis=-1)
+        return x_dd, phi_dd, delta_dd
 
     def held_wheel_dynamics(self):
         """Lifted wheel: ``(J_w + J_m/rho^2) alpha'' = tau/rho - psi/rho^2 alpha'`` (eqs. 6, 12)."""

@@ -33,19 +33,20 @@ INITIAL_ANGLES = (0.5, 0.95)
 
 
 def rk4_zero_input(model: PlantModel, x0, dt: float, n: int) -> np.ndarray:
-    """``n`` fixed RK4 steps (the plant's :func:`mip_sim.integrator.rk4_step`, no ground)
-    with ``u = 0``; ``x0`` of shape ``(6,)`` or ``(N, 6)`` (N releases at once, the
-    plant's batch path); returns shape ``(n + 1,) + x0.shape``."""
-    from mip_sim.integrator import rk4_step
+    """``n`` fixed RK4 steps (the plant's :func:`mip_sim.integrator.rk4_step_floats`, no
+    ground) with ``u = 0``; ``x0`` of shape ``(6,)`` or ``(N, 6)`` (N releases); returns
+    shape ``(n + 1,) + x0.shape``."""
+    from mip_sim.integrator import MassMatrix, rk4_step_floats
     x0 = np.asarray(x0, float)
-    u = np.zeros(x0.shape[:-1] + (2,))
-    x = np.zeros(x0.shape[:-1] + (8,))
-    x[..., :6] = x0
-    out = np.empty((n + 1,) + x0.shape)
-    out[0] = x[..., :6]
+    if x0.ndim > 1:
+        return np.stack([rk4_zero_input(model, row, dt, n) for row in x0], axis=1)
+    mass = MassMatrix(model)
+    z = list(x0) + [0.0, 0.0]
+    out = np.empty((n + 1, 6))
+    out[0] = x0
     for i in range(n):
-        x = rk4_step(model, x, u, dt)
-        out[i + 1] = x[..., :6]
+        z = rk4_step_floats(model, z, 0.0, 0.0, dt, None, mass, 0.0, None)
+        out[i + 1] = z[:6]
     return out
 
 
