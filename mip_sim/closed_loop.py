@@ -199,7 +199,7 @@ class ClosedLoop:
         est = self.estimator.update_at(stamp, m.gyro, m.accel, m.wheel_pos)
         v, phi, phi_dot, delta, delta_dot = odom_readback(est.x_dot, est.phi, est.phi_dot,
                                                           est.delta, est.delta_dot)
-        pitch_var = float(est.pose_covariance[4, 4])
+        pitch_var = est.pitch_variance
         prev = self._previous
         dt_s = self.steering.dt if prev is None else (stamp - prev) * 1e-9
         dt_b = self.balance.dt if prev is None else (stamp - prev) * 1e-9

@@ -50,8 +50,9 @@ GATE_REPEATS = 2
 class Estimate:
     """One estimate at sample ``k`` (SI units, SPEC.md state and Odometry layout).
 
-    ``pose_covariance`` and ``twist_covariance`` are 6x6 in the ``nav_msgs/Odometry``
-    order ``(x, y, z, rot_x, rot_y, rot_z)`` and ``(v_x, v_y, v_z, w_x, w_y, w_z)``.
+    ``pose_cov`` and ``twist_cov`` are 6x6 row-major in the ``nav_msgs/Odometry`` order
+    ``(x, y, z, rot_x, rot_y, rot_z)`` and ``(v_x, v_y, v_z, w_x, w_y, w_z)``
+    (:attr:`pose_covariance` and :attr:`twist_covariance` as arrays).
     """
 
     x: float
@@ -65,9 +66,24 @@ class Estimate:
     x_ddot: float
     gyro_bias: tuple[float, float]          # (b_y, b_z) rad/s
     travel_innovation: float                # encoder minus predicted wheel travel (m)
-    pose_covariance: np.ndarray = field(repr=False)
-    twist_covariance: np.ndarray = field(repr=False)
+    pose_cov: list = field(repr=False)     # 36 floats, row-major 6x6 (the message's layout)
+    twist_cov: list = field(repr=False)
     reinitialised: bool = False             # the filters started over at this sample
+
+    @property
+    def pose_covariance(self) -> np.ndarray:
+        """6x6 pose covariance (a new array)."""
+        return np.array(self.pose_cov).reshape(6, 6)
+
+    @property
+    def twist_covariance(self) -> np.ndarray:
+        """6x6 twist covariance (a new array)."""
+        return np.array(self.twist_cov).reshape(6, 6)
+
+    @property
+    def pitch_variance(self) -> float:
+        """Variance of ``phi`` (rad^2), the pose covariance's ``rot_y`` entry."""
+        return self.pose_cov[28]
 
     @property
     def state(self) -> np.ndarray:
@@ -117,14 +133,16 @@ class StateEstimator:
         """Forget everything; the next :meth:`update` initialises the filters."""
         self.initialised = False
         self.count = 0
-        self._z = np.zeros(4)                  # [phi, b_y, w, p] (module docstring)
-        self._P = np.zeros((4, 4))
-        self._yaw = np.zeros(2)                # [delta, b_z]
-        self._yaw_P = np.zeros((2, 2))
-        self._XY = np.zeros(2)
-        self._XY_P = np.zeros((2, 2))
+        # Python floats and lists throughout: the matrices are 4x4 and 2x2, where numpy's
+        # call overhead costs more than the arithmetic (the estimator runs every period)
+        self._z = [0.0] * 4                    # [phi, b_y, w, p] (module docstring)
+        self._P = _zeros(4)
+        self._yaw = [0.0, 0.0]                 # [delta, b_z]
+        self._yaw_P = _zeros(2)
+        self._XY = [0.0, 0.0]
+        self._XY_P = _zeros(2)
         self._x = 0.0
-        self._prev_gyro = np.zeros(3)
+        self._prev_gyro = (0.0, 0.0, 0.0)
         self._prev_af = 0.0
         self._prev_phi_dot = 0.0
         self._last: Estimate | None = None
@@ -193,14 +211,13 @@ class StateEstimator:
         ValueError
             Wrong lengths or a non-finite value (the filters are left untouched).
         """
-        gyro = np.asarray(gyro, float).reshape(-1)
-        accel = np.asarray(accel, float).reshape(-1)
-        wheels = np.asarray(wheel_angles, float).reshape(-1)
-        if gyro.size != 3 or accel.size != 3 or wheels.size != 2:
+        gyro = tuple(float(v) for v in np.ravel(gyro))
+        accel = tuple(float(v) for v in np.ravel(accel))
+        wheels = tuple(float(v) for v in np.ravel(wheel_angles))
+        if len(gyro) != 3 or len(accel) != 3 or len(wheels) != 2:
             raise ValueError('expected gyro (3), accel (3), wheel_angles (2); got '
-                             f'{gyro.size}, {accel.size}, {wheels.size}')
-        if not (np.all(np.isfinite(gyro)) and np.all(np.isfinite(accel))
-                and np.all(np.isfinite(wheels))):
+                             f'{len(gyro)}, {len(accel)}, {len(wheels)}')
+        if not all(math.isfinite(v) for v in gyro + accel + wheels):
             raise ValueError('non-finite sensor value')
         if dt is not None and not math.isfinite(dt):
             raise ValueError(f'dt must be finite, got {dt!r}')
@@ -221,20 +238,20 @@ class StateEstimator:
         # the gyro biases belong to the sensor, not to the robot's state: a re-initialisation
         # keeps what the filter has learnt of them
         keep = self.initialised
-        b_y, var_by = (self._z[1], self._P[1, 1]) if keep else (0.0, cfg.initial_bias_std ** 2)
-        b_z, var_bz = ((self._yaw[1], self._yaw_P[1, 1]) if keep
+        b_y, var_by = (self._z[1], self._P[1][1]) if keep else (0.0, cfg.initial_bias_std ** 2)
+        b_z, var_bz = ((self._yaw[1], self._yaw_P[1][1]) if keep
                        else (0.0, cfg.initial_bias_std ** 2))
         phi0 = accel_pitch(accel[0], accel[2], 0.0, cfg.gravity)
         s0 = r * 0.5 * (wheels[0] + wheels[1])
-        self._z = np.array([phi0, b_y, 0.0, s0 + r * phi0 + h * math.sin(phi0)])
+        self._z = [phi0, b_y, 0.0, s0 + r * phi0 + h * math.sin(phi0)]
         sp = (r + h) * sd
-        self._P = np.diag([sd ** 2, var_by, cfg.initial_speed_std ** 2, sp * sp])
-        self._P[0, 3] = self._P[3, 0] = (r + h * math.cos(phi0)) * sd ** 2
+        self._P = _diag([sd ** 2, var_by, cfg.initial_speed_std ** 2, sp * sp])
+        self._P[0][3] = self._P[3][0] = (r + h * math.cos(phi0)) * sd ** 2
         self._x = s0 + r * phi0
-        self._yaw = np.array([r * (wheels[1] - wheels[0]) / D, b_z])
-        self._yaw_P = np.diag([self._yaw_R(), var_bz])
+        self._yaw = [r * (wheels[1] - wheels[0]) / D, b_z]
+        self._yaw_P = _diag([self._yaw_R(), var_bz])
         # X, Y (and their covariance) survive a re-initialisation: only reset() clears them
-        self._prev_gyro = gyro.copy()
+        self._prev_gyro = gyro
         self._prev_phi_dot = gyro[1]
         c, s = math.cos(phi0), math.sin(phi0)
         self._prev_af = c * accel[0] + s * accel[2]
@@ -250,9 +267,9 @@ class StateEstimator:
         self.reinit_reason = reason
         return self._initialise(gyro, accel, wheels, self.config.reinit_pitch_std)
 
-    def _outside_gate(self, innovation: float, H, P, R: float) -> bool:
+    def _outside_gate(self, innovation: float, S: float) -> bool:
         gate = self.config.innovation_gate
-        return gate > 0 and innovation * innovation > gate * gate * (float(H @ P @ H) + R)
+        return gate > 0 and innovation * innovation > gate * gate * S
 
     def _yaw_R(self) -> float:
         cfg = self.config
@@ -264,30 +281,38 @@ class StateEstimator:
         cfg = self.config
         r, D, h, g = cfg.wheel_radius, cfg.track, cfg.imu_height, cfg.gravity
         sg2 = cfg.gyro_noise_std ** 2
-        gyro_mid = 0.5 * (gyro + self._prev_gyro)     # trapezoidal rate over (t_{k-1}, t_k]
+        pg = self._prev_gyro
+        # trapezoidal rate over (t_{k-1}, t_k]
+        gm1, gm2 = 0.5 * (gyro[1] + pg[1]), 0.5 * (gyro[2] + pg[2])
         phi0, b_y, w0, p0 = self._z
 
         # --- pitch/travel predict. phi' = omega_y - b_y;
         # w' = a_f + h sin(phi) delta'^2 with (a_f, a_v + g) = R(-phi) (f_x, f_z)
         # (the forward velocity of the IMU in the heading frame, see accel_pitch);
         # p' = w.
-        phi = phi0 + (gyro_mid[1] - b_y) * dt
+        phi = phi0 + (gm1 - b_y) * dt
         c, s = math.cos(phi), math.sin(phi)
         c_safe = max(c, 0.1)
 
         # --- yaw first (its rate enters the centripetal term): omega_z = delta' cos(phi)
-        Fy = np.array([[1.0, -dt / c_safe], [0.0, 1.0]])
-        self._yaw = Fy @ self._yaw + np.array([gyro_mid[2] * dt / c_safe, 0.0])
-        Qy = np.diag([0.5 * sg2 * dt * dt / c_safe ** 2 + cfg.pitch_process_noise * dt,
-                      cfg.bias_random_walk * dt])
-        self._yaw_P = Fy @ self._yaw_P @ Fy.T + Qy
+        f = -dt / c_safe                              # Fy = [[1, f], [0, 1]]
+        yaw0, yaw1 = self._yaw
+        yaw0 = yaw0 + f * yaw1 + gm2 * dt / c_safe
+        Q0 = 0.5 * sg2 * dt * dt / c_safe ** 2 + cfg.pitch_process_noise * dt
+        (p00, p01), (p10, p11) = self._yaw_P      # F P F^T
+        a0, a1 = p00 + f * p10, p01 + f * p11
+        self._yaw_P = [[a0 + f * a1, a1], [p10 + f * p11, p11]]
+        self._yaw_P[0][0] += Q0
+        self._yaw_P[1][1] += cfg.bias_random_walk * dt
+        self._yaw = [yaw0, yaw1]
         delta_meas = r * (wheels[1] - wheels[0]) / D
-        innov = _wrap(delta_meas - self._yaw[0])
-        H_y = np.array([1.0, 0.0])
-        yaw_out = self._outside_gate(innov, H_y, self._yaw_P, self._yaw_R())
+        innov = _wrap(delta_meas - yaw0)
+        R_y = self._yaw_R()
+        yaw_out = self._outside_gate(innov, self._yaw_P[0][0] + R_y)
         if not yaw_out:
-            self._yaw, self._yaw_P = _kf_update(self._yaw, self._yaw_P, H_y,
-                                                self._yaw[0] + innov, self._yaw_R())
+            YP = self._yaw_P
+            self._yaw, self._yaw_P = _kf_update(self._yaw, YP, [YP[0][0], YP[1][0]],
+                                                YP[0][0] + R_y, innov)
         self._yaw[0] = _wrap(self._yaw[0])
         delta_dot = (gyro[2] - self._yaw[1]) / c_safe
 
@@ -296,31 +321,34 @@ class StateEstimator:
         centripetal = h * s * delta_dot ** 2
         w = w0 + (0.5 * (self._prev_af + a_f) + centripetal) * dt
         p = p0 + 0.5 * (w0 + w) * dt
-        self._z = np.array([phi, b_y, w, p])
-        F = np.eye(4)
-        F[0, 1] = -dt
-        F[2, 0] = 0.5 * dt * G_k
-        F[2, 1] = -0.5 * dt * dt * G_k
-        F[3, 0] = 0.5 * dt * F[2, 0]
-        F[3, 1] = 0.5 * dt * F[2, 1]
-        F[3, 2] = dt
-        excess = abs(float(np.linalg.norm(accel)) - g)
+        self._z = [phi, b_y, w, p]
+        F20 = 0.5 * dt * G_k
+        F21 = -0.5 * dt * dt * G_k
+        excess = abs(math.sqrt(accel[0] ** 2 + accel[1] ** 2 + accel[2] ** 2) - g)
         var_a = (cfg.accel_noise_std ** 2 + cfg.accel_floor ** 2
                  + (cfg.adaptive_gain * excess) ** 2)
-        gyro_col = np.array([dt, 0.0, 0.0, 0.0])
-        accel_col = np.array([0.0, 0.0, dt, 0.5 * dt * dt])
-        Q = (0.5 * sg2 * np.outer(gyro_col, gyro_col) + var_a * np.outer(accel_col, accel_col)
-             + np.diag([cfg.pitch_process_noise * dt, cfg.bias_random_walk * dt, 0.0, 0.0]))
-        self._P = F @ self._P @ F.T + Q
+        P = _pitch_covariance_predict(self._P, dt, F20, F21)
+        # Q = 0.5 sg2 g g^T + var_a a a^T + diag(pitch, bias random walks), with the gyro
+        # column g = [dt, 0, 0, 0] and the accelerometer column a = [0, 0, dt, dt^2 / 2]
+        a2, a3 = dt, 0.5 * dt * dt
+        P[0][0] += 0.5 * sg2 * dt * dt + cfg.pitch_process_noise * dt
+        P[1][1] += cfg.bias_random_walk * dt
+        P[2][2] += var_a * a2 * a2
+        P[2][3] += var_a * a2 * a3
+        P[3][2] += var_a * a3 * a2
+        P[3][3] += var_a * a3 * a3
+        self._P = P
 
         # --- encoder travel: r mean(theta) = p - r phi - h sin(phi)  (document 003, eq. 1)
         s_meas = r * 0.5 * (wheels[0] + wheels[1])
         s_pred = p - r * phi - h * s
-        H = np.array([-(r + h * c), 0.0, 0.0, 1.0])
+        h0 = -(r + h * c)                               # H = [h0, 0, 0, 1]
         q = cfg.encoder_resolution
         R_s = r * r * q * q / 24 + cfg.travel_encoder_std ** 2
         innov_s = s_meas - s_pred
-        travel_out = self._outside_gate(innov_s, H, self._P, R_s)
+        PH = [row[0] * h0 + row[3] for row in P]
+        S_s = h0 * PH[0] + PH[3] + R_s
+        travel_out = self._outside_gate(innov_s, S_s)
         if yaw_out or travel_out:
             # the encoders disagree with the inertial prediction: an outlier is left out,
             # a lasting disagreement means the robot was moved: start over from here
@@ -335,8 +363,7 @@ class StateEstimator:
         else:
             self._violations = 0
         if not travel_out:
-            self._z, self._P = _kf_update(self._z, self._P, H, float(H @ self._z) + innov_s,
-                                          R_s)
+            self._z, self._P = _kf_update(self._z, P, PH, S_s, innov_s)
         self._z[0] = _wrap(self._z[0])
         phi = self._z[0]
         c, s = math.cos(phi), math.sin(phi)
@@ -348,12 +375,17 @@ class StateEstimator:
         self._x = x_new
         delta_mid = self._yaw[0] - 0.5 * delta_dot * dt
         cd, sd = math.cos(delta_mid), math.sin(delta_mid)
-        self._XY += dx * np.array([cd, sd])
-        J = np.array([[cd, -dx * sd], [sd, dx * cd]])
-        var_dx = self._P[2, 2] * dt * dt
-        self._XY_P = self._XY_P + J @ np.diag([var_dx, self._yaw_P[0, 0]]) @ J.T
+        self._XY = [self._XY[0] + dx * cd, self._XY[1] + dx * sd]
+        # XY_P += J diag(var_dx, var_delta) J^T, J = [[cd, -dx sd], [sd, dx cd]]
+        var_dx, var_d = self._P[2][2] * dt * dt, self._yaw_P[0][0]
+        j00, j01, j10, j11 = cd, -dx * sd, sd, dx * cd
+        XP = self._XY_P
+        XP[0][0] += j00 * j00 * var_dx + j01 * j01 * var_d
+        XP[0][1] += j00 * j10 * var_dx + j01 * j11 * var_d
+        XP[1][0] += j10 * j00 * var_dx + j11 * j01 * var_d
+        XP[1][1] += j10 * j10 * var_dx + j11 * j11 * var_d
 
-        self._prev_gyro = gyro.copy()
+        self._prev_gyro = gyro
         est = self._estimate(gyro, innov_s, dt)
         self._prev_phi_dot = est.phi_dot
         return est
@@ -373,33 +405,62 @@ class StateEstimator:
         phi_ddot = (phi_dot - self._prev_phi_dot) / dt if dt > 0 else 0.0
         x_ddot = (self._prev_af + h * s * delta_dot ** 2
                   - h * (c * phi_ddot - s * phi_dot ** 2))
-        var_rate = sg2 + self._P[1, 1]
-        pose = np.zeros((6, 6))
-        pose[:2, :2] = self._XY_P + 1e-12 * np.eye(2)
-        pose[2, 2] = 1e-9                       # z: planar robot, the axle stays at 0
-        pose[3, 3] = 1e-9                       # roll: planar model, none
-        pose[4, 4] = self._P[0, 0]
-        pose[5, 5] = self._yaw_P[0, 0]
-        twist = np.zeros((6, 6))
-        twist[0, 0] = self._P[2, 2] + (h * c) ** 2 * var_rate
-        twist[1, 1] = 1e-9                      # no side slip (nonholonomic)
-        twist[2, 2] = 1e-9
-        twist[3, 3] = sg2 + self._yaw_P[1, 1]   # roll rate: from the gyro x, not estimated
-        twist[4, 4] = var_rate
-        twist[5, 5] = (sg2 + self._yaw_P[1, 1]) / (c_safe * c_safe)
+        P, YP, XP = self._P, self._yaw_P, self._XY_P
+        var_rate = sg2 + P[1][1]
+        pose = [0.0] * 36
+        pose[0], pose[1], pose[6], pose[7] = XP[0][0] + 1e-12, XP[0][1], XP[1][0], XP[1][1] + 1e-12
+        pose[14] = 1e-9                         # z: planar robot, the axle stays at 0
+        pose[21] = 1e-9                         # roll: planar model, none
+        pose[28] = P[0][0]
+        pose[35] = YP[0][0]
+        twist = [0.0] * 36
+        twist[0] = P[2][2] + (h * c) ** 2 * var_rate
+        twist[7] = 1e-9                         # no side slip (nonholonomic)
+        twist[14] = 1e-9
+        twist[21] = sg2 + YP[1][1]              # roll rate: from the gyro x, not estimated
+        twist[28] = var_rate
+        twist[35] = (sg2 + YP[1][1]) / (c_safe * c_safe)
         return Estimate(
-            x=float(self._x), X=float(self._XY[0]), Y=float(self._XY[1]),
-            phi=float(phi), delta=float(delta), x_dot=float(x_dot),
-            phi_dot=float(phi_dot), delta_dot=float(delta_dot), x_ddot=float(x_ddot),
-            gyro_bias=(float(b_y), float(b_z)), travel_innovation=float(innovation),
-            pose_covariance=pose, twist_covariance=twist)
+            x=self._x, X=self._XY[0], Y=self._XY[1], phi=phi, delta=delta, x_dot=x_dot,
+            phi_dot=phi_dot, delta_dot=delta_dot, x_ddot=x_ddot, gyro_bias=(b_y, b_z),
+            travel_innovation=innovation, pose_cov=pose, twist_cov=twist)
 
 
-def _kf_update(x: np.ndarray, P: np.ndarray, H: np.ndarray, z: float, R: float):
-    """Scalar-measurement Kalman update in Joseph form."""
-    S = float(H @ P @ H) + R
-    K = P @ H / S
-    x = x + K * (z - float(H @ x))
-    IKH = np.eye(x.size) - np.outer(K, H)
-    P = IKH @ P @ IKH.T + R * np.outer(K, K)
-    return x, 0.5 * (P + P.T)
+def _zeros(n: int) -> list[list[float]]:
+    return [[0.0] * n for _ in range(n)]
+
+
+def _diag(values) -> list[list[float]]:
+    out = _zeros(len(values))
+    for i, v in enumerate(values):
+        out[i][i] = v
+    return out
+
+
+def _pitch_covariance_predict(P, dt: float, a: float, b: float) -> list[list[float]]:
+    """``F P F^T`` for the pitch/travel transition (:meth:`StateEstimator._step`)::
+
+        F = [[1,          -dt,        0,  0],
+             [0,           1,         0,  0],
+             [a,           b,         1,  0],
+             [dt a / 2,    dt b / 2,  dt, 1]]
+    """
+    c, d = 0.5 * dt * a, 0.5 * dt * b
+    P0, P1, P2, P3 = P
+    FP = ([u - dt * v for u, v in zip(P0, P1)], P1,
+          [a * u + b * v + w for u, v, w in zip(P0, P1, P2)],
+          [c * u + d * v + dt * w + z for u, v, w, z in zip(P0, P1, P2, P3)])
+    return [[r0 - dt * r1, r1, a * r0 + b * r1 + r2, c * r0 + d * r1 + dt * r2 + r3]
+            for r0, r1, r2, r3 in FP]
+
+
+def _kf_update(x, P, PH, S: float, innovation: float):
+    """Scalar-measurement Kalman update on lists, given ``P H^T`` and ``S = H P H^T + R``.
+
+    ``x + K innovation`` and ``P - (P H^T)(P H^T)^T / S`` with ``K = P H^T / S``: the
+    Joseph form ``(I - K H) P (I - K H)^T + K R K^T`` is the same for this optimal gain,
+    and the correction ``(P H^T)_i (P H^T)_j / S`` is the same float for ``(i, j)`` and
+    ``(j, i)``, so a symmetric ``P`` stays symmetric.
+    """
+    return ([xi + v * innovation / S for xi, v in zip(x, PH)],
+            [[pij - phi * phj / S for pij, phj in zip(row, PH)] for row, phi in zip(P, PH)])

@@ -1,6 +1,7 @@
 """Messages of SPEC.md built from the pure blocks' values (and read back)."""
 from __future__ import annotations
 
+import numpy as np
 from geometry_msgs.msg import WrenchStamped
 from nav_msgs.msg import Odometry
 from sensor_msgs.msg import JointState
@@ -32,10 +33,11 @@ def odometry(stamp_ns: int, X: float, Y: float, delta: float, phi: float, x_dot:
     twist.linear.x = float(x_dot)
     twist.angular.y = float(phi_dot)
     twist.angular.z = float(delta_dot)
+    # covariances: 36 floats row-major (a 6x6 array or a flat sequence)
     if pose_covariance is not None:
-        msg.pose.covariance = [float(v) for v in pose_covariance.ravel()]
+        msg.pose.covariance = np.ravel(pose_covariance)
     if twist_covariance is not None:
-        msg.twist.covariance = [float(v) for v in twist_covariance.ravel()]
+        msg.twist.covariance = np.ravel(twist_covariance)
     return msg
 
 

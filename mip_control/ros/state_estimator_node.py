@@ -35,7 +35,7 @@ __all__ = ['StateEstimatorNode', 'odometry_of', 'main']
 def odometry_of(est, stamp: int) -> Odometry:
     """The ``odom`` message of an :class:`~mip_control.control.estimator.Estimate`."""
     return odometry(stamp, est.X, est.Y, est.delta, est.phi, est.x_dot, est.phi_dot,
-                    est.delta_dot, est.pose_covariance, est.twist_covariance)
+                    est.delta_dot, est.pose_cov, est.twist_cov)
 
 
 class StateEstimatorNode(Node):
@@ -186,7 +186,7 @@ class StateEstimatorNode(Node):
         if est is not None:
             values.update(gyro_bias_y=f'{est.gyro_bias[0]:.5f}',
                           gyro_bias_z=f'{est.gyro_bias[1]:.5f}',
-                          pitch_std=f'{math.sqrt(est.pose_covariance[4, 4]):.5f}')
+                          pitch_std=f'{math.sqrt(est.pitch_variance):.5f}')
         if self._stale:
             level = DiagnosticStatus.STALE
             message = ('stale: no imu/joint_states pair yet' if age is None else
