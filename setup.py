@@ -4,6 +4,9 @@ from setuptools import find_packages, setup
 
 package_name = 'mip_balance'
 
+# The live view (mip run --foxglove, mip view) and MP4 animations; GIFs need only matplotlib.
+VIEW = ['foxglove-sdk>=0.30', 'imageio-ffmpeg']
+
 setup(
     name=package_name,
     version='0.1.0',
@@ -12,7 +15,7 @@ setup(
         ('share/ament_index/resource_index/packages',
             ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
-        ('share/' + package_name + '/config', glob('config/*.yaml')),
+        ('share/' + package_name + '/config', glob('config/*.yaml') + glob('config/*.json')),
     ],
     # Only what a ROS 2 install does not provide through rosdep is listed here
     # as a hard requirement. The ROS 2 wheels (rclpy and the messages) live in
@@ -36,12 +39,17 @@ setup(
             'ros-jazzy-std-srvs',
             'ros-jazzy-diagnostic-msgs',
             'ros-jazzy-rosgraph-msgs',
+            'ros-jazzy-visualization-msgs',
         ],
+        'view': VIEW,
         'test': [
             'pytest',
             'colcon-core',
             'colcon-ros',
             'ros-jazzy-ament-package',
+            *VIEW,
+            'websockets',       # the tests' Foxglove client
+            'protobuf',         # ... decodes the protobuf channels with their schemas
         ],
     },
     zip_safe=False,

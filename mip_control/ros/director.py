@@ -6,7 +6,8 @@ keeps ``ground_truth/odom``, ``odom``, ``cmd_vel`` and ``wheel_cmd`` in memory f
 summary (:meth:`Director.arrays`, the layout :func:`mip_control.tools.metrics.summary`
 reads). With ``start_plant`` the plant is expected paused (``paused: true``) and is
 unpaused once both controllers subscribe to ``cmd_vel`` and the arm service is up, so
-discovery does not eat the first seconds of the scenario.
+discovery does not eat the first seconds of the scenario. :meth:`take_command` hands
+``cmd_vel`` over to another driver (``mip run --foxglove``: a Foxglove client).
 """
 from __future__ import annotations
 
@@ -41,6 +42,7 @@ class Director(Node):
         self.arm = ArmRequest(self)
         self.events = list(scenario.events())
         self.log = {k: [] for k in ('truth', 'estimate', 'command', 'wheel')}
+        self.listeners = {k: [] for k in ('ground_truth/odom', 'odom', 'wheel_cmd', 'cmd_vel')}
         self.create_subscription(Odometry, 'ground_truth/odom', self._on_truth, SENSOR_QOS)
         self.create_subscription(Odometry, 'odom', self._on_estimate, COMMAND_QOS)
         self.create_subscription(JointState, 'wheel_cmd', self._on_wheel, COMMAND_QOS)
@@ -68,19 +70,40 @@ class Director(Node):
         return (stamp_ns(msg.header.stamp) * 1e-9, v, phi, delta, yaw_rate,
                 msg.pose.pose.position.x, msg.pose.pose.position.y)
 
+    def listen(self, callbacks) -> None:
+        """Hand every message of these topics (``{topic: callback(msg)}``, topics of
+        :attr:`listeners`) to ``callback`` too: one subscription serves both (the live view
+        of ``mip run --foxglove``); ``cmd_vel`` gets what this node publishes."""
+        for topic, callback in callbacks.items():
+            self.listeners[topic].append(callback)
+
+    def _tell(self, topic, msg):
+        for callback in self.listeners[topic]:
+            callback(msg)
+
     def _on_truth(self, msg):
         row = self._odom_row(msg)
         self.sim_time = row[0]
         self.log['truth'].append(row)
+        self._tell('ground_truth/odom', msg)
 
     def _on_estimate(self, msg):
         self.log['estimate'].append(self._odom_row(msg))
+        self._tell('odom', msg)
 
     def _on_wheel(self, msg):
         eff = dict(zip(msg.name, msg.effort))
         self.log['wheel'].append((stamp_ns(msg.header.stamp) * 1e-9,
                                   eff.get('left_wheel_joint', np.nan),
                                   eff.get('right_wheel_joint', np.nan)))
+        self._tell('wheel_cmd', msg)
+
+    def _publish_cmd_vel(self, t, v, w):
+        msg = Twist()
+        msg.linear.x, msg.angular.z = float(v), float(w)
+        self.cmd_pub.publish(msg)
+        self.log['command'].append((t, v, w))
+        self._tell('cmd_vel', msg)
 
     def _tick(self):
         t = self.get_clock().now().nanoseconds * 1e-9
@@ -94,11 +117,13 @@ class Director(Node):
             self.events.pop(0)
         if t >= self.cmd_until:
             return
-        v, w = self.scenario.command(t)
-        msg = Twist()
-        msg.linear.x, msg.angular.z = v, w
-        self.cmd_pub.publish(msg)
-        self.log['command'].append((t, v, w))
+        self._publish_cmd_vel(t, *self.scenario.command(t))
+
+    def take_command(self, speed: float, yaw_rate: float) -> None:
+        """Another driver's ``cmd_vel`` (the live view's client): the scenario's commands
+        stop for good (its arming and pushes go on); this one is published once and logged."""
+        self.cmd_until = -float('inf')
+        self._publish_cmd_vel(self.get_clock().now().nanoseconds * 1e-9, speed, yaw_rate)
 
     def arrays(self):
         """The logs as dicts of numpy arrays (keys as :func:`metrics.summary`)."""

@@ -19,6 +19,8 @@ from mip_control.tools.config import load_config
 from mip_control.tools.identify.command import add_identify_arguments
 from mip_control.tools.params import add_params_arguments
 from mip_control.tools.record import add_record_arguments
+from mip_control.tools.live import add_foxglove_arguments
+from mip_control.tools.view import add_view_arguments
 
 __all__ = ['main', 'build_parser', 'SUBCOMMANDS']
 
@@ -72,6 +74,9 @@ def _run_arguments(parser: argparse.ArgumentParser) -> None:
                         help='do not record a bag')
     parser.add_argument('--seed', type=int, default=0,
                         help='random seed of the sensor noise (default: 0)')
+    parser.add_argument('--animate', action='store_true',
+                        help='also write an animation of the run (GIF) next to the plot')
+    add_foxglove_arguments(parser, switch=True)
 
 
 def _run(args: argparse.Namespace) -> int:
@@ -97,6 +102,11 @@ def _record(args: argparse.Namespace) -> int:
 def _analyze(args: argparse.Namespace) -> int:
     from mip_control.tools.analyze import analyze_main
     return analyze_main(args)
+
+
+def _view(args: argparse.Namespace) -> int:
+    from mip_control.tools.view import view_main
+    return view_main(args)
 
 
 def _params(args: argparse.Namespace) -> int:
@@ -125,6 +135,8 @@ SUBCOMMANDS: dict[str, tuple[str, Callable[[argparse.ArgumentParser], None],
                  add_identify_arguments, _identify),
     'teleop': ('keyboard teleop of cmd_vel in the terminal, or a scripted drive (--script)',
                _teleop_arguments, _teleop),
+    'view': ('Foxglove live view of a running graph (3D scene, plots, teleop) on its domain '
+             'and namespace; --layout writes the Foxglove layout', add_view_arguments, _view),
     'params': ("every node's parameters: the values for --config/--set, or the reference "
                '(--markdown)', add_params_arguments, _params),
 }

@@ -144,6 +144,19 @@ def run_loop(ros, director, duration: float, *, procs=(), wall_timeout: float | 
     return time.monotonic() - (first[0][0] if first else start)
 
 
+def _animate(args, config: Config, bag_path, truth, command, model) -> Path:
+    """The run's animation: ``<bag>.gif`` next to the plot, or a new name in ``--out``."""
+    from mip_control.tools.animate import animate_run
+    from mip_control.tools.bag import new_bag_path
+    from mip_control.view.geometry import RobotGeometry
+    if bag_path is None:
+        bag_path = new_bag_path(args.out or 'runs', f'mip_run_{model.name}')
+    path = bag_path.with_name(bag_path.name + '.gif')
+    animate_run(path, RobotGeometry.from_model(model), truth, command,
+                title=f'mip run: {model.name}, {config.path.name}')
+    return path
+
+
 def run_main(args, config: Config) -> int:
     """Handler of ``mip run`` (see ``mip run --help``); ``config`` is already loaded."""
     ros_environment()
@@ -178,6 +191,14 @@ def run_main(args, config: Config) -> int:
                                      rtf=rtf, seed=args.seed))
             director = Director(scenario, context=ros.context, start_plant=True)
             ros.add(director)
+            if args.foxglove:
+                from mip_control.tools.live import view_node
+                view = view_node(args, config, context=ros.context,
+                                 drive=director.take_command, subscribe=False)
+                if view is None:
+                    return 2
+                director.listen(view.callbacks)
+                ros.add(view)
             if not args.no_record:
                 from mip_control.ros.recorder import BagRecorder
                 from mip_control.tools.bag import new_bag_path
@@ -205,6 +226,8 @@ def run_main(args, config: Config) -> int:
                 print(f'bag:  {bag_path} ({recorder.message_count} messages, MCAP)\n'
                       f'plot: {png}\n'
                       f'again from the bag: mip analyze {bag_path} --plot {png}')
+            if args.animate:
+                print(f"animation: {_animate(args, config, bag_path, truth, cmd, model)}")
             args.result = {'metrics': m, 'truth': truth, 'estimate': est, 'command': cmd,
                            'wheel': wheel}
     except (KeyboardInterrupt, ExternalShutdownException):

@@ -1,0 +1,173 @@
+"""Node ``mip_view``: the project's topics into the Foxglove live view, and a client's
+commands back into the graph.
+
+Subscribes ``ground_truth/odom``, ``odom``, ``cmd_vel``, ``wheel_cmd`` and ``diagnostics``
+(the balance controller's safety state) and feeds a
+:class:`~mip_control.view.foxglove_view.FoxgloveView`. A client's ``cmd_vel`` and its
+service calls (``balance_controller/arm``, ``plant_sim/reset``) arrive on the server's
+threads; they are queued and handled on the executor by a steady timer, so rclpy is only
+ever called from the executor. A ``cmd_vel`` goes to ``drive(speed, yaw_rate)``: by
+default this node's own ``cmd_vel`` publisher, once per client message (the
+controllers' ``cmd_vel_timeout`` and limits apply as to any publisher).
+"""
+from __future__ import annotations
+
+import queue
+import threading
+from typing import Callable
+
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import Twist, TwistStamped
+from nav_msgs.msg import Odometry
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import JointState
+from std_srvs.srv import SetBool, Trigger
+
+from mip_control.conventions import WHEEL_JOINTS, odom_state, stamp_ns
+from mip_control.ros.qos import COMMAND_QOS, DIAGNOSTICS_DEPTH, SENSOR_QOS
+from mip_control.view.foxglove_view import FoxgloveView
+
+__all__ = ['ViewNode', 'SERVICE_TIMEOUT']
+
+SERVICE_TIMEOUT = 5.0      # wall s a Foxglove service call waits for the ROS service
+_INBOX_PERIOD = 0.02       # wall s between looks at the server's queue
+_SAFETY_STATUS = 'mip_balance/balance_controller'
+
+
+class ViewNode(Node):
+    """The live view's ROS side (module docstring).
+
+    Parameters
+    ----------
+    view_options : dict
+        Keyword arguments of :class:`FoxgloveView` (geometry, limit, unit, host, port...).
+    drive : callable, optional
+        ``drive(speed, yaw_rate)`` for a client's ``cmd_vel`` (called on the executor);
+        default: publish it on ``cmd_vel``.
+    stamped : bool
+        ``cmd_vel`` is geometry_msgs/TwistStamped (``cmd_vel_stamped``).
+    subscribe : bool
+        Subscribe the topics of :attr:`callbacks` (default); without, another node that
+        subscribes them anyway hands their messages over (``Director.listen``), which
+        spares the loop a second deserialisation of each.
+    """
+
+    def __init__(self, view_options: dict, *, drive: Callable[[float, float], None] | None = None,
+                 stamped: bool = False, subscribe: bool = True, **kwargs):
+        kwargs.setdefault('parameter_overrides', [Parameter('use_sim_time', value=True)])
+        super().__init__('mip_view', **kwargs)
+        self._stamped = stamped
+        twist = TwistStamped if stamped else Twist
+        self._cmd_pub = None
+        if drive is None:
+            self._cmd_pub = self.create_publisher(twist, 'cmd_vel', COMMAND_QOS)
+            drive = self._publish_cmd_vel
+        self._drive = drive
+        self._ros_services = {'balance_controller/arm': (self.create_client(
+            SetBool, 'balance_controller/arm'), SetBool.Request),
+            'plant_sim/reset': (self.create_client(Trigger, 'plant_sim/reset'),
+                                Trigger.Request)}
+        self._inbox: queue.SimpleQueue = queue.SimpleQueue()
+        self.view = FoxgloveView(**view_options, on_cmd_vel=self._queue_cmd_vel,
+                                 call_service=self._queue_call)
+        if subscribe:
+            for topic, (kind, qos) in {'ground_truth/odom': (Odometry, SENSOR_QOS),
+                                       'odom': (Odometry, COMMAND_QOS),
+                                       'cmd_vel': (twist, COMMAND_QOS),
+                                       'wheel_cmd': (JointState, COMMAND_QOS)}.items():
+                self.create_subscription(kind, topic, self.callbacks[topic], qos)
+        self.create_subscription(DiagnosticArray, 'diagnostics', self._on_diagnostics,
+                                 DIAGNOSTICS_DEPTH)
+        self.create_timer(_INBOX_PERIOD, self._drain,
+                          clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+    def destroy_node(self):
+        """Stop the server, then the node."""
+        self.view.close()
+        super().destroy_node()
+
+    # -- graph -> view -------------------------------------------------------------------
+    @property
+    def callbacks(self) -> dict:
+        """``{topic: callback(msg)}`` of the topics the view shows (diagnostics aside)."""
+        return {'ground_truth/odom': self._on_truth, 'odom': self._on_estimate,
+                'cmd_vel': self._on_cmd_vel, 'wheel_cmd': self._on_wheel}
+
+    def _on_truth(self, msg: Odometry) -> None:
+        v, phi, _, delta, yaw_rate = odom_state(msg)
+        p = msg.pose.pose.position
+        self.view.truth(stamp_ns(msg.header.stamp), p.x, p.y, delta, phi, v, yaw_rate)
+
+    def _on_estimate(self, msg: Odometry) -> None:
+        v, phi, _, delta, yaw_rate = odom_state(msg)
+        p = msg.pose.pose.position
+        self.view.estimate(stamp_ns(msg.header.stamp), p.x, p.y, delta, phi, v, yaw_rate)
+
+    def _on_cmd_vel(self, msg) -> None:
+        if self._stamped:
+            t, msg = stamp_ns(msg.header.stamp), msg.twist
+        else:
+            t = self.get_clock().now().nanoseconds
+        self.view.command(t, msg.linear.x, msg.angular.z)
+
+    def _on_wheel(self, msg: JointState) -> None:
+        effort = dict(zip(msg.name, msg.effort))
+        left, right = (effort.get(j, float('nan')) for j in WHEEL_JOINTS)
+        self.view.wheel(stamp_ns(msg.header.stamp), left, right)
+
+    def _on_diagnostics(self, msg: DiagnosticArray) -> None:
+        for status in msg.status:
+            if status.name == _SAFETY_STATUS:
+                values = {kv.key: kv.value for kv in status.values}
+                self.view.safety(stamp_ns(msg.header.stamp), values.get('state', ''),
+                                 values.get('reason', ''))
+
+    # -- view -> graph (the server's threads queue, the executor handles) ----------------
+    def _queue_cmd_vel(self, speed: float, yaw_rate: float) -> None:
+        self._inbox.put(('cmd_vel', speed, yaw_rate))
+
+    def _queue_call(self, name: str, request: dict) -> dict:
+        done, answer = threading.Event(), {}
+        self._inbox.put(('call', name, request, done, answer))
+        if not done.wait(SERVICE_TIMEOUT):
+            return {'success': False, 'message': f'{name}: no answer within '
+                                                 f'{SERVICE_TIMEOUT:g} s'}
+        return answer
+
+    def _publish_cmd_vel(self, speed: float, yaw_rate: float) -> None:
+        msg = TwistStamped() if self._stamped else Twist()
+        twist = msg.twist if self._stamped else msg
+        if self._stamped:
+            msg.header.stamp = self.get_clock().now().to_msg()
+            msg.header.frame_id = 'base_link'
+        twist.linear.x, twist.angular.z = float(speed), float(yaw_rate)
+        self._cmd_pub.publish(msg)
+
+    def _drain(self) -> None:
+        while True:
+            try:
+                item = self._inbox.get_nowait()
+            except queue.Empty:
+                return
+            if item[0] == 'cmd_vel':
+                self._drive(item[1], item[2])
+            else:
+                self._call(*item[1:])
+
+    def _call(self, name: str, request: dict, done: threading.Event, answer: dict) -> None:
+        client, request_type = self._ros_services[name]
+        if not client.service_is_ready():
+            answer.update(success=False, message=f'{client.srv_name} is not available')
+            return done.set()
+        ros_request = request_type()
+        if 'data' in request:
+            ros_request.data = bool(request['data'])
+
+        def finished(future):
+            result = future.result()
+            answer.update(success=bool(result.success), message=str(result.message))
+            done.set()
+
+        client.call_async(ros_request).add_done_callback(finished)

@@ -1,0 +1,288 @@
+"""The Foxglove live view: its pure parts, then a WebSocket client against a running graph.
+
+The client (``test/foxglove_client.py``, on ``websockets``) connects on loopback, reads
+the advertised channels and schemas, subscribes, decodes the messages (protobuf with the
+advertised descriptors, JSON) and checks them against the ground truth the graph logged;
+it publishes bad input, then a Twist on ``cmd_vel``, and calls the services.
+"""
+from __future__ import annotations
+
+import json
+import math
+import socket
+import subprocess
+import sys
+import threading
+import time
+
+import numpy as np
+import pytest
+import websockets
+
+from foxglove_client import FoxgloveClient
+from mip_control.conventions import yaw_pitch
+from mip_control.view.foxglove_view import (CHANNELS, SERVICES, ClientInputError, is_loopback,
+                                            parse_twist)
+from mip_control.view.geometry import RobotGeometry
+
+
+# -- pure parts -----------------------------------------------------------------------------
+
+def test_parse_twist_reads_what_the_teleop_panel_sends():
+    msg = {'linear': {'x': 0.4, 'y': 0.0, 'z': 0.0}, 'angular': {'x': 0, 'y': 0, 'z': -1}}
+    assert parse_twist(json.dumps(msg).encode()) == (0.4, -1.0)
+    assert parse_twist(b'{"angular": {"z": 0.5}}') == (0.0, 0.5)     # missing fields are 0
+
+
+@pytest.mark.parametrize('data, words', [
+    (b'not json', 'not a JSON'), (b'[1, 2]', 'JSON object'), (b'\xff\xfe', 'not a JSON'),
+    (b'{"linear": {"x": "fast"}}', 'linear.x'), (b'{"linear": {"x": NaN}}', 'finite'),
+    (b'{"angular": 3}', 'angular.z'), (b'{"linear": {"x": true}}', 'linear.x')])
+def test_parse_twist_refuses_with_the_reason(data, words):
+    with pytest.raises(ClientInputError, match=words):
+        parse_twist(data)
+
+
+def test_loopback_hosts():
+    assert all(map(is_loopback, ('127.0.0.1', '127.3.2.1', '::1', 'localhost')))
+    assert not any(map(is_loopback, ('0.0.0.0', '192.168.1.5', '::', 'robot.local')))
+
+
+def test_layout_file_is_the_generated_one(repo_root):
+    from mip_control.view.layout import layout_json
+    committed = (repo_root / 'config' / 'foxglove_layout.json').read_text()
+    assert committed == layout_json(), 'run: mip view --layout config/foxglove_layout.json'
+    panels = json.dumps(json.loads(committed))
+    for kind in ('"ThreeDee"', '"Plot"', '"Teleop"', '"ServiceCall"', '"StateTransitions"'):
+        assert kind in panels
+    for topic in CHANNELS:
+        if topic != '/tf':                     # the 3D panel takes every transform
+            assert f'"{topic}' in panels, topic
+
+
+def test_the_view_is_not_imported_when_off():
+    code = ('import sys; from mip_control.tools.cli import build_parser; '
+            "build_parser().parse_args(['run']); import mip_control.tools.run; "
+            "print(sorted(m for m in sys.modules if m.split('.')[0] == 'foxglove' "
+            "or m.startswith('mip_control.view')))")
+    out = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
+                         check=True).stdout
+    assert out.strip() == '[]'
+
+
+# -- against a running graph ----------------------------------------------------------------
+
+@pytest.fixture
+def graph(ros_context, repo_root):
+    """The four nodes (lockstep), a logger that arms and never commands, and the view."""
+    from mip_control.ros.director import Director
+    from mip_control.ros.lifecycle import RosSession
+    from mip_control.ros.view_node import ViewNode
+    from mip_control.tools.config import load_config
+    from mip_control.tools.run import build_nodes
+    from mip_control.tools.scenario import Scenario
+
+    config = load_config(repo_root / 'config' / 'mip.yaml')
+    model = config.model()
+    geometry = RobotGeometry.from_model(model)
+    with RosSession(context=ros_context, signals=False) as ros:
+        ros.add(*build_nodes(config, context=ros_context, lockstep=True))
+        director = Director(Scenario([{'arm': True}, {'duration': 60.0}]), cmd_until=0.0,
+                            start_plant=True, context=ros_context)
+        view = ViewNode({'geometry': geometry, 'limit': model.input_limit,
+                         'unit': model.input_unit, 'port': 0}, context=ros_context)
+        ros.add(director, view)
+        yield ros, director, view, geometry
+
+
+def _spin(ros, director, until, check=None):
+    ros.spin_until(lambda: director.sim_time >= until, wall_timeout=60, check=check)
+
+
+def _truth_by_stamp(director):
+    return {round(row[0] * 1e9): row for row in director.log['truth']}
+
+
+@pytest.mark.slow
+def test_a_client_sees_the_robot_and_drives_it(graph):
+    ros, director, view, geometry = graph
+    client = FoxgloveClient(f'ws://127.0.0.1:{view.view.port}')
+    try:
+        client.wait(lambda: set(CHANNELS) <= set(client.channels) and
+                    set(SERVICES) <= set(client.services), what='advertisements')
+        assert {'clientPublish', 'services', 'time'} <= set(client.server_info['capabilities'])
+        assert 'json' in client.server_info['supportedEncodings']
+        ch = client.channels
+        assert (ch['/tf']['schemaName'], ch['/tf']['encoding']) == ('foxglove.FrameTransforms',
+                                                                    'protobuf')
+        assert ch['/scene']['schemaName'] == 'foxglove.SceneUpdate'
+        truth_schema = json.loads(ch['/ground_truth']['schema'])
+        assert ch['/ground_truth']['encoding'] == 'json'
+        assert {'pitch', 'speed', 'yaw_rate'} <= set(truth_schema['properties'])
+        client.subscribe('/tf', '/scene', '/ground_truth', '/estimate', '/wheel_cmd', '/safety')
+        wall0 = time.monotonic()
+        _spin(ros, director, 2.0)
+        wall = time.monotonic() - wall0
+        _check_stream(client, director, geometry, wall)
+        _bad_input_is_answered_and_ignored(client, ros, director)
+        _drive(client, ros, director, view)
+        _services(client, ros, director)
+    finally:
+        client.close()
+
+
+def _check_stream(client, director, geometry, wall):
+    truth = _truth_by_stamp(director)
+    # the scene: entities sized from the params file
+    scene = client.decoder('/scene')(client.messages['/scene'][0][1])
+    body = next(e for e in scene.entities if e.id == 'body')
+    assert body.frame_id == 'base_link' and body.frame_locked
+    size = body.cubes[0].size
+    np.testing.assert_allclose([size.x, size.y, size.z], geometry.body_size)
+    assert size.z == pytest.approx(2 * 0.152)           # 2 L, Table 4.1
+    assert {e.id for e in scene.entities} == {'body', 'left_wheel', 'right_wheel', 'estimate',
+                                              'ground'}
+    # the transforms: the pitch in the scene is the ground truth's, >= 1 s of them
+    decode = client.decoder('/tf')
+    stamps, with_estimate = [], 0
+    for log_time, payload in client.messages['/tf']:
+        tfs = {t.child_frame_id: t for t in decode(payload).transforms}
+        base = tfs['base_link']
+        t_ns = base.timestamp.seconds * 1_000_000_000 + base.timestamp.nanos
+        assert t_ns == log_time
+        stamps.append(t_ns)
+        row = truth[t_ns]                                  # (t, v, phi, delta, yaw_rate, X, Y)
+        q = base.rotation
+        yaw, pitch = yaw_pitch(q.x, q.y, q.z, q.w)
+        assert pitch == pytest.approx(row[2], abs=1e-12)
+        assert yaw == pytest.approx(row[3], abs=1e-12)
+        assert (base.translation.x, base.translation.y) == pytest.approx(row[5:7], abs=1e-12)
+        assert base.translation.z == pytest.approx(geometry.wheel_radius)
+        assert tfs['left_wheel'].translation.y == pytest.approx(geometry.track / 2)
+        assert tfs['right_wheel'].translation.y == pytest.approx(-geometry.track / 2)
+        if 'base_link_estimate' in tfs:                     # once an odom has arrived
+            assert tfs['base_link_estimate'].parent_frame_id == 'odom'
+            with_estimate += 1
+    assert (stamps[-1] - stamps[0]) * 1e-9 >= 1.0 and with_estimate >= len(stamps) - 2 > 10
+    assert len(stamps) <= 30 * wall + 2                     # throttled to 30 per wall second
+    # the signals: samples as the truth has them, at most 60 per wall second
+    rows = [json.loads(p) | {'t': t} for t, p in client.messages['/ground_truth']]
+    assert (rows[-1]['t'] - rows[0]['t']) * 1e-9 >= 1.0
+    assert 10 < len(rows) <= 60 * wall + 2
+    for r in rows:
+        assert r['pitch'] == truth[r['t']][2] and r['speed'] == truth[r['t']][1]
+    wheel = json.loads(client.messages['/wheel_cmd'][-1][1])
+    assert (wheel['limit'], wheel['limit_negative'], wheel['unit']) == (12.0, -12.0, 'V')
+    estimate = json.loads(client.messages['/estimate'][-1][1])
+    assert abs(estimate['pitch'] - truth[client.messages['/estimate'][-1][0]][2]) < 0.01
+    assert json.loads(client.messages['/safety'][-1][1])['state'] == 'armed'
+
+
+def _bad_input_is_answered_and_ignored(client, ros, director):
+    n = len(client.statuses)
+    client.send_text('{this is not json')
+    client.send_text(json.dumps({'op': 'subscribe', 'subscriptions': [{'id': 99,
+                                                                        'channelId': 4242}]}))
+    client.publish(77, b'{"linear": {"x": 1.0}}')                  # never advertised
+    client.advertise(5, '/plant_sim/reset', 'geometry_msgs/Twist')  # not cmd_vel
+    client.publish(5, b'{"linear": {"x": 1.0}}')
+    client.advertise(6, '/cmd_vel', 'std_msgs/String')             # wrong schema
+    client.publish(6, b'{"data": "go"}')
+    client.advertise(7, '/cmd_vel', 'geometry_msgs/Twist')
+    client.publish(7, b'{"linear": {"x": "fast"}}')                # not a number
+    client.publish(7, b'\x00\x01garbage')
+    _spin(ros, director, director.sim_time + 0.5)
+    client.wait(lambda: len(client.statuses) >= n + 6, what='status answers')
+    text = ' | '.join(s['message'] for s in client.statuses[n:])
+    for words in ('only takes cmd_vel', 'expected geometry_msgs/Twist', 'linear.x',
+                  'not a JSON'):
+        assert words in text
+    assert client.closed is None
+    assert abs(director.log['truth'][-1][1]) < 0.02          # nothing of it moved the robot
+
+
+def _drive(client, ros, director, view):
+    client.advertise(8, 'cmd_vel', 'geometry_msgs/msg/Twist')
+    forwarded = view.view.client_commands
+    last = [0.0]
+
+    def teleop():                      # what the Teleop panel does: publish at 10+ Hz
+        if time.monotonic() - last[0] > 0.03:
+            last[0] = time.monotonic()
+            client.publish(8, json.dumps({'linear': {'x': 0.3, 'y': 0, 'z': 0},
+                                          'angular': {'x': 0, 'y': 0, 'z': 0.0}}).encode())
+
+    start = director.sim_time
+    _spin(ros, director, start + 3.0, check=teleop)
+    assert view.view.client_commands > forwarded + 10
+    t, v = np.array([(r[0], r[1]) for r in director.log['truth']]).T
+    assert v[t > start + 2.5].mean() == pytest.approx(0.3, abs=0.03)
+    # the client stops: the controllers' cmd_vel watchdog stops the robot
+    stop = director.sim_time
+    _spin(ros, director, stop + 3.0)
+    t, v = np.array([(r[0], r[1]) for r in director.log['truth']]).T
+    assert np.abs(v[t > stop + 2.5]).max() < 0.05
+
+
+def _services(client, ros, director):
+    client.request('plant_sim/reset', b'{}', 1)
+    client.request('balance_controller/arm', b'{"data": "yes"}', 2)
+    client.request('balance_controller/arm', b'{"data": true}', 3)
+    ros.spin_until(lambda: all(map(client.answered, (1, 2, 3))), wall_timeout=20)
+    reset = json.loads(client.responses[1])
+    assert reset['success'] and 'x=0' in reset['message']
+    assert 2 in client.failures and 'true or false' in client.failures[2]
+    assert json.loads(client.responses[3])['success']
+    t_reset = director.sim_time
+    _spin(ros, director, t_reset + 0.2)
+    assert abs(director.log['truth'][-1][5]) < 0.01           # back at X = 0 after the drive
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(('127.0.0.1', 0))
+        return s.getsockname()[1]
+
+
+@pytest.mark.slow
+def test_mip_run_foxglove_hands_cmd_vel_to_the_client(tmp_path, domain_id, monkeypatch):
+    """``mip run --foxglove``: the scenario's commands stop at the client's first."""
+    from mip_control.tools.cli import build_parser
+    monkeypatch.setenv('ROS_DOMAIN_ID', str(domain_id))
+    port = _free_port()
+    (tmp_path / 'hold.yaml').write_text('steps: [{arm: true}, {duration: 4.0}]\n')
+    args = build_parser().parse_args(['run', '--foxglove', '--foxglove-port', str(port),
+                                      '--no-record', '--scenario', str(tmp_path / 'hold.yaml')])
+    stop = threading.Event()
+    errors = []
+
+    def drive():
+        try:
+            client = FoxgloveClient(f'ws://127.0.0.1:{port}', timeout=30)
+            client.advertise(1, '/cmd_vel', 'geometry_msgs/Twist')
+            while not stop.wait(0.03) and client.closed is None:
+                try:
+                    client.publish(1, b'{"linear": {"x": -0.25}, "angular": {"z": 0.5}}')
+                except websockets.ConnectionClosed:      # the run ended
+                    break
+            client.close()
+        except Exception as exc:        # reported by the main thread
+            errors.append(exc)
+
+    thread = threading.Thread(target=drive, daemon=True)
+    thread.start()
+    try:
+        assert args.handler(args) == 0
+    finally:
+        stop.set()
+        thread.join(10)
+    assert not errors
+    truth, command = args.result['truth'], args.result['command']
+    late = truth['t'] > 3.0
+    assert truth['yaw_rate'][late].mean() == pytest.approx(0.5, abs=0.05)
+    assert truth['v'][late].mean() < -0.1                  # backwards, ramping to -0.25
+    client_rows = command['v'] == -0.25
+    assert client_rows.sum() > 10
+    first = np.argmax(client_rows)
+    assert client_rows[first:].all()                      # the scenario's zeros stopped
+    assert math.isfinite(command['t'][first])
