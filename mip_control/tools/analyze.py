@@ -44,6 +44,12 @@ def add_analyze_arguments(parser: argparse.ArgumentParser) -> None:
                         help='write a figure of the run (pitch, speed, yaw rate with '
                              'references, wheel commands with the limit, estimate vs truth); '
                              'without BAG, the --validate figure')
+    parser.add_argument('--animate', default=None, metavar='OUT.gif',
+                        help='write an animation of the run: side view (body, wheels, lean '
+                             'angle) and top view (path, heading); .gif, or .mp4 with '
+                             'imageio-ffmpeg')
+    parser.add_argument('--speed', type=float, default=1.0, metavar='FACTOR',
+                        help='playback speed of --animate (default 1: real time)')
     parser.add_argument('--validate', action='store_true',
                         help="document 000 section 4.5: zero-input responses about the "
                              "hanging point, nonlinear vs linear (figure: OUT_validation.png "
@@ -165,6 +171,15 @@ def _params(config, sets=()):
     return cfg.node_params('plant_sim'), cfg.path
 
 
+def _animate(args, run: dict, params: dict) -> dict:
+    from mip_control.models.registry import make_model
+    from mip_control.tools.animate import animate_run
+    from mip_control.view.geometry import RobotGeometry
+    motion = run['truth'] if run['truth'] is not None else run['estimate']
+    return animate_run(args.animate, RobotGeometry.from_model(make_model(params)), motion,
+                       run['command'], speed=args.speed, title=str(args.bag))
+
+
 def analyze_main(args: argparse.Namespace) -> int:
     """Handler of ``mip analyze``; returns the exit status (2: unreadable bag or no BAG)."""
     from mip_control.models.registry import model_class
@@ -190,6 +205,13 @@ def analyze_main(args: argparse.Namespace) -> int:
             plot_run(args.plot, run['truth'], run['estimate'], run['command'], run['wheel'],
                      float(limit), unit, title=str(args.bag))
             result['plot'] = str(args.plot)
+        if args.animate:
+            from mip_control.tools.animate import AnimationError
+            try:
+                result['animation'] = _animate(args, run, params)
+            except AnimationError as exc:
+                print(f'mip analyze: error: {exc}', file=sys.stderr)
+                return 2
     if args.validate:
         from mip_control.tools.validate import format_validation, validation_report
         if params.get('model') != 'mip':
@@ -215,6 +237,10 @@ def analyze_main(args: argparse.Namespace) -> int:
         print(format_analysis(result))
         if args.plot:
             print(f'  figure: {args.plot}')
+        if args.animate:
+            a = result['animation']
+            print(f"  animation: {a['path']} ({a['frames']} frames at {a['fps']} fps, "
+                  f"{a['duration']:.2f} s)")
     if args.validate:
         sys.stdout.write(text_validation)
         if result['validation']['plot']:

@@ -24,7 +24,7 @@ from mip_control.conventions import WHEEL_JOINTS, quaternion_yaw_pitch
 from mip_sim.sensors import chassis_wheel_angles
 
 __all__ = ['RobotGeometry', 'Pose', 'WHEEL_FRAMES', 'base_pose', 'wheel_poses',
-           'wheel_joint_angles', 'rotation', 'body_center', 'side_outline', 'spoke_end']
+           'wheel_joint_angles', 'rotation', 'body_center', 'side_outline']
 
 #: Wheel link/frame names, in the order of :data:`~mip_control.conventions.WHEEL_JOINTS`.
 WHEEL_FRAMES = ('left_wheel', 'right_wheel')
@@ -120,11 +120,3 @@ def side_outline(geometry: RobotGeometry, distance: float, pitch: float) -> np.n
     x = distance + corners[:, 0] * c + corners[:, 1] * s
     z = geometry.wheel_radius - corners[:, 0] * s + corners[:, 1] * c
     return np.stack([x, z], axis=1)
-
-
-def spoke_end(geometry: RobotGeometry, distance: float) -> tuple[float, float]:
-    """End of a wheel spoke seen from the side (upright at ``distance`` 0): the wheel has
-    turned ``distance / r`` rad, clockwise in a view with forward to the right."""
-    r = geometry.wheel_radius
-    a = distance / r
-    return (distance + r * math.sin(a), r + r * math.cos(a))
