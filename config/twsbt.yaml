@@ -65,6 +65,7 @@
     auto_reset_after_fall: false
     auto_reset_delay: 2.0      # sim s on the ground before an automatic reset
     disturbance_duration: 0.1  # sim s a disturbance wrench is applied
+    publish_markers: false     # true: robot_markers (and tf) for RViz, 30 per sim second
     initial_state:             # state after start-up and plant_sim/reset (REP-103, SI)
       x: 0.0
       x_dot: 0.0

@@ -3,8 +3,9 @@
 Integrates the nonlinear model (mip_sim.integrator.Plant, RK4 at ``physics_rate``),
 samples the sensors (mip_sim.sensors) at ``sensor_rate``, publishes ``clock``, ``imu``,
 ``joint_states``, ``ground_truth/odom`` and ``diagnostics``; takes ``wheel_cmd`` and
-``disturbance``; serves ``plant_sim/reset``. Parameters: the plant_sim table
-(:data:`mip_control.parameters.tables.PLANT_SIM`).
+``disturbance``; serves ``plant_sim/reset``; with ``publish_markers`` also publishes
+``robot_markers`` (and ``tf``) for RViz (:mod:`mip_control.ros.markers`). Parameters:
+the plant_sim table (:data:`mip_control.parameters.tables.PLANT_SIM`).
 
 The plant is the time source: its own node clock is the wall clock (``use_sim_time`` is
 forced off), it stamps every message with the simulated time and paces itself on a
@@ -95,6 +96,11 @@ class PlantSimNode(Node):
         self.create_subscription(JointState, 'wheel_cmd', self._on_wheel_cmd, COMMAND_QOS)
         self.create_subscription(WrenchStamped, 'disturbance', self._on_disturbance, 10)
         self.create_service(Trigger, 'plant_sim/reset', self._on_reset)
+        self.markers = None
+        if s['publish_markers']:                       # RViz: robot_markers (and tf)
+            from mip_control.ros.markers import MarkerPublisher
+            from mip_control.view.geometry import RobotGeometry
+            self.markers = MarkerPublisher(self, RobotGeometry.from_model(self.model))
 
         # counters and pacing state
         self.lockstep_timeouts = 0
@@ -295,6 +301,9 @@ class PlantSimNode(Node):
         self.pub_truth.publish(odom)
         if self.steps % self._diag_every == 0 or resend:
             self._publish_diagnostics(stamp)
+        if self.markers is not None:
+            x, _, phi, _, delta, _, X, Y = (float(v) for v in p.state)
+            self.markers.publish(stamp, p.t_ns, X, Y, delta, phi, x)
 
     def _imu_msg(self, stamp, m) -> Imu:
         msg = Imu()

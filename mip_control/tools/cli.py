@@ -41,9 +41,17 @@ def _add_common(parser: argparse.ArgumentParser) -> None:
 def _model_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--json', action='store_true',
                         help='machine-readable output (layout in SPEC.md)')
+    parser.add_argument('--urdf', action='store_true',
+                        help='print a URDF of the robot instead (for robot_state_publisher)')
 
 
 def _model(args: argparse.Namespace) -> int:
+    if args.urdf:
+        from mip_control.view.geometry import RobotGeometry
+        from mip_control.view.urdf import urdf
+        model = load_config(args.config, args.set).model()
+        sys.stdout.write(urdf(RobotGeometry.from_model(model), f'mip_balance_{model.name}'))
+        return 0
     from mip_control.tools.report import format_report, model_report
     report = model_report(load_config(args.config, args.set))
     if args.json:

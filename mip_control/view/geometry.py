@@ -24,7 +24,8 @@ from mip_control.conventions import WHEEL_JOINTS, quaternion_yaw_pitch
 from mip_sim.sensors import chassis_wheel_angles
 
 __all__ = ['RobotGeometry', 'Pose', 'WHEEL_FRAMES', 'base_pose', 'wheel_poses',
-           'wheel_joint_angles', 'rotation', 'body_center', 'side_outline']
+           'wheel_joint_angles', 'quaternion_multiply', 'rotate', 'parts_in_odom',
+           'side_outline']
 
 #: Wheel link/frame names, in the order of :data:`~mip_control.conventions.WHEEL_JOINTS`.
 WHEEL_FRAMES = ('left_wheel', 'right_wheel')
@@ -97,17 +98,32 @@ def wheel_joint_angles(geometry: RobotGeometry, distance: float, yaw: float,
     return {j: float(a) for j, a in zip(WHEEL_JOINTS, angles)}
 
 
-def rotation(yaw: float, pitch: float) -> np.ndarray:
-    """``R = R_z(yaw) R_y(pitch)``, the rotation of ``q(yaw, pitch)`` (3 x 3)."""
-    cz, sz, cy, sy = math.cos(yaw), math.sin(yaw), math.cos(pitch), math.sin(pitch)
-    return np.array([[cz * cy, -sz, cz * sy], [sz * cy, cz, sz * sy], [-sy, 0.0, cy]])
+def quaternion_multiply(a, b) -> tuple[float, float, float, float]:
+    """Hamilton product ``a * b`` of ``(x, y, z, w)`` quaternions (rotate by b, then a)."""
+    ax, ay, az, aw = a
+    bx, by, bz, bw = b
+    return (aw * bx + ax * bw + ay * bz - az * by, aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw, aw * bw - ax * bx - ay * by - az * bz)
 
 
-def body_center(geometry: RobotGeometry, X: float, Y: float, yaw: float,
-                pitch: float) -> np.ndarray:
-    """Centre of the body box in ``odom``."""
-    (t, _) = base_pose(geometry, X, Y, yaw, pitch)
-    return np.asarray(t) + rotation(yaw, pitch) @ np.asarray(geometry.body_center)
+def rotate(q, v) -> np.ndarray:
+    """``v`` turned by the unit quaternion ``q = (x, y, z, w)``."""
+    u, w = np.asarray(q[:3], float), float(q[3])
+    v = np.asarray(v, float)
+    return v + 2.0 * np.cross(u, np.cross(u, v) + w * v)
+
+
+def parts_in_odom(geometry: RobotGeometry, X: float, Y: float, yaw: float, pitch: float,
+                  distance: float) -> dict[str, Pose]:
+    """Poses in ``odom`` of the body box's centre (``'body'``) and of each wheel frame
+    (turned by its joint angle, :func:`wheel_joint_angles`): what a picture without TF
+    needs."""
+    (axle, q) = base_pose(geometry, X, Y, yaw, pitch)
+    out = {'body': (tuple(np.asarray(axle) + rotate(q, geometry.body_center)), q)}
+    joints = wheel_joint_angles(geometry, distance, yaw, pitch)
+    for frame, (offset, turn) in wheel_poses(geometry, *joints.values()).items():
+        out[frame] = (tuple(np.asarray(axle) + rotate(q, offset)), quaternion_multiply(q, turn))
+    return out
 
 
 def side_outline(geometry: RobotGeometry, distance: float, pitch: float) -> np.ndarray:
