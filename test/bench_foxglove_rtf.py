@@ -4,7 +4,8 @@ off and on, side by side on one machine.
 Runs ``mip run --no-record`` (A: view off) and ``mip run --no-record --foxglove`` with a
 WebSocket client subscribed to every channel (B: view on, someone watching), alternately,
 ``--runs`` times each, and prints the real-time factor each run reports (its own summary:
-sim time over wall time from the first sample) with the medians and their ratio::
+sim time over wall time from the first sample), the medians, their ratio and the median
+of the ratios of the pairs (a pair runs back to back, so it shares the machine's load)::
 
     .venv/bin/python test/bench_foxglove_rtf.py --runs 5 [--config twsbt.yaml]
 """
@@ -22,6 +23,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from foxglove_client import FoxgloveClient  # noqa: E402
+from mip_control.view.foxglove_view import CHANNELS  # noqa: E402
 
 MIP = str(Path(sys.executable).parent / 'mip')
 
@@ -47,7 +49,7 @@ def run(extra: list[str], watch: bool, config: str) -> tuple[float, int]:
     if watch:
         def watcher():
             client = FoxgloveClient(f'ws://127.0.0.1:{port}', timeout=30)
-            client.wait(lambda: len(client.channels) >= 7, what='channels')
+            client.wait(lambda: set(CHANNELS) <= set(client.channels), what='channels')
             client.subscribe(*client.channels)
             client.wait(lambda: client.closed is not None, timeout=600, what='end of run')
             got[0] = sum(len(v) for v in client.messages.values())
@@ -75,8 +77,10 @@ def main() -> None:
         print(f'run {k + 1}: view off {off[-1]:.2f}x, view on (watched, {n} messages) '
               f'{on[-1]:.2f}x', flush=True)
     a, b = statistics.median(off), statistics.median(on)
+    pairs = statistics.median(y / x for x, y in zip(off, on))
     print(f'median real-time factor: off {a:.2f}x (range {min(off):.2f}-{max(off):.2f}), '
-          f'on {b:.2f}x (range {min(on):.2f}-{max(on):.2f}); on/off {b / a:.3f}')
+          f'on {b:.2f}x (range {min(on):.2f}-{max(on):.2f}); on/off {b / a:.3f}, '
+          f'median of the pairs {pairs:.3f}')
 
 
 if __name__ == '__main__':

@@ -110,16 +110,17 @@ def test_a_client_sees_the_robot_and_drives_it(graph):
     try:
         client.wait(lambda: set(CHANNELS) <= set(client.channels) and
                     set(SERVICES) <= set(client.services), what='advertisements')
-        assert {'clientPublish', 'services', 'time'} <= set(client.server_info['capabilities'])
+        assert {'clientPublish', 'services'} <= set(client.server_info['capabilities'])
         assert 'json' in client.server_info['supportedEncodings']
         ch = client.channels
         assert (ch['/tf']['schemaName'], ch['/tf']['encoding']) == ('foxglove.FrameTransforms',
                                                                     'protobuf')
         assert ch['/scene']['schemaName'] == 'foxglove.SceneUpdate'
-        truth_schema = json.loads(ch['/ground_truth']['schema'])
-        assert ch['/ground_truth']['encoding'] == 'json'
-        assert {'pitch', 'speed', 'yaw_rate'} <= set(truth_schema['properties'])
-        client.subscribe('/tf', '/scene', '/ground_truth', '/estimate', '/wheel_cmd', '/safety')
+        schema = json.loads(ch['/signals']['schema'])['properties']
+        assert ch['/signals']['encoding'] == 'json'
+        assert {'truth', 'estimate', 'cmd_vel', 'wheel_cmd', 'safety'} <= set(schema)
+        assert {'pitch', 'speed', 'yaw_rate'} <= set(schema['truth']['properties'])
+        client.subscribe('/tf', '/scene', '/signals')
         wall0 = time.monotonic()
         _spin(ros, director, 2.0)
         wall = time.monotonic() - wall0
@@ -166,16 +167,17 @@ def _check_stream(client, director, geometry, wall):
     assert (stamps[-1] - stamps[0]) * 1e-9 >= 1.0 and with_estimate >= len(stamps) - 2 > 10
     assert len(stamps) <= 30 * wall + 2                     # throttled to 30 per wall second
     # the signals: samples as the truth has them, at most 60 per wall second
-    rows = [json.loads(p) | {'t': t} for t, p in client.messages['/ground_truth']]
+    rows = [json.loads(p) | {'t': t} for t, p in client.messages['/signals']]
     assert (rows[-1]['t'] - rows[0]['t']) * 1e-9 >= 1.0
     assert 10 < len(rows) <= 60 * wall + 2
     for r in rows:
-        assert r['pitch'] == truth[r['t']][2] and r['speed'] == truth[r['t']][1]
-    wheel = json.loads(client.messages['/wheel_cmd'][-1][1])
-    assert (wheel['limit'], wheel['limit_negative'], wheel['unit']) == (12.0, -12.0, 'V')
-    estimate = json.loads(client.messages['/estimate'][-1][1])
-    assert abs(estimate['pitch'] - truth[client.messages['/estimate'][-1][0]][2]) < 0.01
-    assert json.loads(client.messages['/safety'][-1][1])['state'] == 'armed'
+        assert r['truth']['pitch'] == truth[r['t']][2] and r['truth']['speed'] == truth[r['t']][1]
+    for r in rows[2:]:                                     # once an odom has arrived
+        assert abs(r['estimate']['pitch'] - r['truth']['pitch']) < 0.01
+    last = rows[-1]
+    assert (last['wheel_cmd']['limit'], last['wheel_cmd']['limit_negative'],
+            last['wheel_cmd']['unit']) == (12.0, -12.0, 'V')
+    assert last['safety']['state'] == 'armed' and last['safety']['armed'] == 1.0
 
 
 def _bad_input_is_answered_and_ignored(client, ros, director):
@@ -286,3 +288,32 @@ def test_mip_run_foxglove_hands_cmd_vel_to_the_client(tmp_path, domain_id, monke
     first = np.argmax(client_rows)
     assert client_rows[first:].all()                      # the scenario's zeros stopped
     assert math.isfinite(command['t'][first])
+
+
+def test_mip_view_layout_and_a_busy_port(tmp_path, capfd, domain_id, monkeypatch):
+    from mip_control.tools.cli import main
+    out = tmp_path / 'layout.json'
+    assert main(['view', '--layout', str(out)]) == 0
+    from mip_control.view.layout import layout_json
+    assert out.read_text() == layout_json()
+    monkeypatch.setenv('ROS_DOMAIN_ID', str(domain_id))
+    with socket.socket() as busy:
+        busy.bind(('127.0.0.1', 0))
+        busy.listen()
+        capfd.readouterr()
+        assert main(['view', '--foxglove-port', str(busy.getsockname()[1])]) == 2
+    err = capfd.readouterr().err.strip()
+    assert err.count('\n') == 0 and 'Address already in use' in err
+
+
+def test_listening_beyond_loopback_warns(capsys):
+    import argparse
+    from mip_control.tools.config import load_config
+    from mip_control.tools.live import view_options
+    config = load_config('twsbt.yaml')
+    opts = view_options(argparse.Namespace(foxglove_host='0.0.0.0', foxglove_port=0), config)
+    assert 'listens on 0.0.0.0' in capsys.readouterr().err
+    assert (opts['limit'], opts['unit']) == (15.0, 'N m')
+    assert opts['geometry'].body_height == pytest.approx(1.80)
+    view_options(argparse.Namespace(foxglove_host='127.0.0.1', foxglove_port=0), config)
+    assert capsys.readouterr().err == ''

@@ -3,10 +3,12 @@ commands back into the graph.
 
 Subscribes ``ground_truth/odom``, ``odom``, ``cmd_vel``, ``wheel_cmd`` and ``diagnostics``
 (the balance controller's safety state) and feeds a
-:class:`~mip_control.view.foxglove_view.FoxgloveView`. A client's ``cmd_vel`` and its
-service calls (``balance_controller/arm``, ``plant_sim/reset``) arrive on the server's
-threads; they are queued and handled on the executor by a steady timer, so rclpy is only
-ever called from the executor. A ``cmd_vel`` goes to ``drive(speed, yaw_rate)``: by
+:class:`~mip_control.view.foxglove_view.FoxgloveView`: each message is only kept, and a
+ground-truth sample the view wants (``FoxgloveView.wants``: at most 60 a wall second) is
+converted with the latest of the others. A client's ``cmd_vel`` and its service calls
+(``balance_controller/arm``, ``plant_sim/reset``) arrive on the server's threads; they
+are queued and handled on the executor by a steady timer, so rclpy is only ever called
+from the executor. A ``cmd_vel`` goes to ``drive(speed, yaw_rate)``: by
 default this node's own ``cmd_vel`` publisher, once per client message (the
 controllers' ``cmd_vel_timeout`` and limits apply as to any publisher).
 """
@@ -34,6 +36,12 @@ __all__ = ['ViewNode', 'SERVICE_TIMEOUT']
 SERVICE_TIMEOUT = 5.0      # wall s a Foxglove service call waits for the ROS service
 _INBOX_PERIOD = 0.02       # wall s between looks at the server's queue
 _SAFETY_STATUS = 'mip_balance/balance_controller'
+
+
+def _odom(msg: Odometry):
+    v, phi, _, delta, yaw_rate = odom_state(msg)
+    p = msg.pose.pose.position
+    return (p.x, p.y, delta, phi, v, yaw_rate)
 
 
 class ViewNode(Node):
@@ -70,6 +78,7 @@ class ViewNode(Node):
             'plant_sim/reset': (self.create_client(Trigger, 'plant_sim/reset'),
                                 Trigger.Request)}
         self._inbox: queue.SimpleQueue = queue.SimpleQueue()
+        self._latest = dict.fromkeys(('odom', 'cmd_vel', 'wheel_cmd', 'safety'))
         self.view = FoxgloveView(**view_options, on_cmd_vel=self._queue_cmd_vel,
                                  call_service=self._queue_call)
         if subscribe:
@@ -96,33 +105,34 @@ class ViewNode(Node):
                 'cmd_vel': self._on_cmd_vel, 'wheel_cmd': self._on_wheel}
 
     def _on_truth(self, msg: Odometry) -> None:
-        v, phi, _, delta, yaw_rate = odom_state(msg)
-        p = msg.pose.pose.position
-        self.view.truth(stamp_ns(msg.header.stamp), p.x, p.y, delta, phi, v, yaw_rate)
+        """Each ground-truth sample may go out: then convert it and the latest others."""
+        if not self.view.wants():
+            return
+        estimate, command, wheel = self._latest['odom'], self._latest['cmd_vel'], \
+            self._latest['wheel_cmd']
+        if command is not None:
+            command = (command.linear.x, command.angular.z)
+        if wheel is not None:
+            effort = dict(zip(wheel.name, wheel.effort))
+            wheel = tuple(effort.get(j, float('nan')) for j in WHEEL_JOINTS)
+        self.view.update(stamp_ns(msg.header.stamp), _odom(msg),
+                         None if estimate is None else _odom(estimate), command, wheel,
+                         self._latest['safety'])
 
     def _on_estimate(self, msg: Odometry) -> None:
-        v, phi, _, delta, yaw_rate = odom_state(msg)
-        p = msg.pose.pose.position
-        self.view.estimate(stamp_ns(msg.header.stamp), p.x, p.y, delta, phi, v, yaw_rate)
+        self._latest['odom'] = msg
 
     def _on_cmd_vel(self, msg) -> None:
-        if self._stamped:
-            t, msg = stamp_ns(msg.header.stamp), msg.twist
-        else:
-            t = self.get_clock().now().nanoseconds
-        self.view.command(t, msg.linear.x, msg.angular.z)
+        self._latest['cmd_vel'] = msg.twist if self._stamped else msg
 
     def _on_wheel(self, msg: JointState) -> None:
-        effort = dict(zip(msg.name, msg.effort))
-        left, right = (effort.get(j, float('nan')) for j in WHEEL_JOINTS)
-        self.view.wheel(stamp_ns(msg.header.stamp), left, right)
+        self._latest['wheel_cmd'] = msg
 
     def _on_diagnostics(self, msg: DiagnosticArray) -> None:
         for status in msg.status:
             if status.name == _SAFETY_STATUS:
                 values = {kv.key: kv.value for kv in status.values}
-                self.view.safety(stamp_ns(msg.header.stamp), values.get('state', ''),
-                                 values.get('reason', ''))
+                self._latest['safety'] = (values.get('state', ''), values.get('reason', ''))
 
     # -- view -> graph (the server's threads queue, the executor handles) ----------------
     def _queue_cmd_vel(self, speed: float, yaw_rate: float) -> None:

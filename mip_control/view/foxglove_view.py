@@ -4,25 +4,28 @@
 the SDK's authors define as ``foxglove.websocket.v1`` under a new name) and these
 channels (:data:`CHANNELS`):
 
-=================  ==========================  ===========================================
-``/scene``         foxglove.SceneUpdate        body, wheels, estimate's twin, ground grid
-``/tf``            foxglove.FrameTransforms    odom -> base_link -> wheels, odom ->
-                                               base_link_estimate, at most ``scene_rate``
-``/ground_truth``  JSON                        pitch, speed, yaw rate, yaw, x, y (truth)
-``/estimate``      JSON                        the same from ``odom``
-``/cmd_vel``       JSON                        commanded speed and yaw rate
-``/wheel_cmd``     JSON                        left, right effort, the limit and its negative
-``/safety``        JSON                        balance controller state, reason, armed 0/1
-=================  ==========================  ===========================================
+============  ==========================  ================================================
+``/scene``    foxglove.SceneUpdate        body, wheels, the estimate's twin, ground grid
+``/tf``       foxglove.FrameTransforms    odom -> base_link -> wheels, odom ->
+                                          base_link_estimate
+``/signals``  JSON                        ``truth`` and ``estimate`` (pitch, speed,
+                                          yaw_rate, yaw, x, y), ``cmd_vel`` (speed,
+                                          yaw_rate), ``wheel_cmd`` (left, right, limit,
+                                          limit_negative, unit), ``safety`` (state,
+                                          reason, armed 0/1): the latest of each
+============  ==========================  ================================================
 
-Messages carry the sim-time stamp as their log time; nothing is sent on a channel no
-client subscribes to, and at most ``scene_rate`` transforms and ``signal_rate`` messages
-per JSON channel go out per wall second (each costs the loop tens of microseconds). A client may publish ``geometry_msgs/Twist`` as JSON on
-``cmd_vel`` (what Foxglove's Teleop panel sends): each message is handed once to
-``on_cmd_vel(speed, yaw_rate)``, so the controllers' ``cmd_vel`` watchdog and limits
-apply as to any other publisher. Anything else a client sends is answered with a status
-message and otherwise ignored. With ``call_service`` the server offers the services of
-:data:`SERVICES` (JSON requests, as Foxglove's Service Call panel sends them).
+A ground-truth sample drives both: at most ``scene_rate`` transforms and ``signal_rate``
+signal messages per wall second go out, stamped (log time) with the sample's sim time,
+and only to channels someone subscribes to: each message costs the loop tens of
+microseconds, and a lockstep run makes 600 samples a second, so the ROS side asks
+:meth:`FoxgloveView.wants` before it converts anything. A client may publish
+``geometry_msgs/Twist`` as JSON on ``cmd_vel`` (what Foxglove's Teleop panel sends):
+each message is handed once to ``on_cmd_vel(speed, yaw_rate)``, so the controllers'
+``cmd_vel`` watchdog and limits apply as to any other publisher. Anything else a client
+sends is answered with a status message and otherwise ignored. With ``call_service`` the
+server offers the services of :data:`SERVICES` (JSON requests, as Foxglove's Service
+Call panel sends them).
 
 The server calls the listener and the service handlers from its own threads:
 ``on_cmd_vel`` and ``call_service`` must be safe to call from there.
@@ -45,7 +48,7 @@ from mip_control.view.geometry import (RobotGeometry, base_pose, wheel_joint_ang
 from mip_control.view.scene import frame_transforms, scene_update
 
 __all__ = ['CHANNELS', 'SERVICES', 'TWIST_SCHEMAS', 'ClientInputError', 'parse_twist',
-           'is_loopback', 'FoxgloveView']
+           'is_loopback', 'Odom', 'FoxgloveView']
 
 TWIST_SCHEMAS = ('geometry_msgs/Twist', 'geometry_msgs/msg/Twist')
 _CMD_VEL_TOPICS = ('cmd_vel', '/cmd_vel')
@@ -56,19 +59,21 @@ def _object(**properties: str) -> dict:
     return {'type': 'object', 'properties': {k: {'type': t} for k, t in properties.items()}}
 
 
-_ODOM_SCHEMA = _object(pitch='number', speed='number', yaw_rate='number', yaw='number',
-                       x='number', y='number')
+_ODOM = ('pitch', 'speed', 'yaw_rate', 'yaw', 'x', 'y')
+_SIGNALS = {'truth': dict.fromkeys(_ODOM, 'number'), 'estimate': dict.fromkeys(_ODOM, 'number'),
+            'cmd_vel': {'speed': 'number', 'yaw_rate': 'number'},
+            'wheel_cmd': {'left': 'number', 'right': 'number', 'limit': 'number',
+                          'limit_negative': 'number', 'unit': 'string'},
+            'safety': {'state': 'string', 'reason': 'string', 'armed': 'number'}}
 #: Topic -> schema name or JSON schema of every channel the server advertises.
 CHANNELS: dict[str, Any] = {
     '/scene': 'foxglove.SceneUpdate',
     '/tf': 'foxglove.FrameTransforms',
-    '/ground_truth': _ODOM_SCHEMA,
-    '/estimate': _ODOM_SCHEMA,
-    '/cmd_vel': _object(speed='number', yaw_rate='number'),
-    '/wheel_cmd': _object(left='number', right='number', limit='number',
-                          limit_negative='number', unit='string'),
-    '/safety': _object(state='string', reason='string', armed='number'),
+    '/signals': {'type': 'object', 'properties': {k: _object(**v)
+                                                  for k, v in _SIGNALS.items()}},
 }
+#: ``(X, Y, yaw, pitch, speed, yaw_rate)`` of an odometry (m, rad, m/s, rad/s).
+Odom = tuple[float, float, float, float, float, float]
 
 _RESPONSE = _object(success='boolean', message='string')
 #: Foxglove service -> (ROS service type, JSON schema of the request).
@@ -164,9 +169,7 @@ class FoxgloveView:
     scene_rate : float
         Most ``/tf`` messages per wall second.
     signal_rate : float
-        Most messages per wall second on each JSON channel: a sample is dropped when the
-        previous one went out less than ``1 / signal_rate`` ago (a lockstep run makes
-        600 samples a second; each message costs the loop tens of microseconds).
+        Most ``/signals`` messages per wall second.
     on_cmd_vel : callable, optional
         ``on_cmd_vel(speed, yaw_rate)`` for each client ``cmd_vel``; without it clients
         cannot publish.
@@ -185,16 +188,13 @@ class FoxgloveView:
         self.limit, self.unit, self.host = float(limit), unit, host
         self._on_cmd_vel, self._call_service, self._clock = on_cmd_vel, call_service, clock
         self._scene_period, self._signal_period = 1.0 / scene_rate, 1.0 / signal_rate
-        self._last_signal = dict.fromkeys(CHANNELS, -math.inf)
         self._client_channels: dict[tuple[int, int], Any] = {}
         self._scene_due = True
-        self._last_tf = self._last_scene = -math.inf
-        self._estimate = None
+        self._last_tf = self._last_scene = self._last_signals = -math.inf
         self._travel = None           # (t_ns, distance, speed, yaw, unwrapped yaw)
         self.client_commands = 0      # cmd_vel messages forwarded
-        self.rejected = 0             # client messages ignored
         self.context = foxglove.Context()
-        capabilities = [Capability.Time]
+        capabilities = []
         if on_cmd_vel is not None:
             capabilities.append(Capability.ClientPublish)
         services = None
@@ -207,8 +207,7 @@ class FoxgloveView:
             context=self.context)
         self._scene = SceneUpdateChannel('/scene', context=self.context)
         self._tf = FrameTransformsChannel('/tf', context=self.context)
-        self._json = {topic: Channel(topic, schema=schema, context=self.context)
-                      for topic, schema in CHANNELS.items() if isinstance(schema, dict)}
+        self._signals = Channel('/signals', schema=CHANNELS['/signals'], context=self.context)
 
     # -- server --------------------------------------------------------------------------
     @property
@@ -226,7 +225,6 @@ class FoxgloveView:
         self.server.stop()
 
     def _status(self, text: str) -> None:
-        self.rejected += 1
         self.server.publish_status(text, StatusLevel.Warning)
 
     def _on_client_message(self, client_id: int, channel_id: int, data: bytes) -> None:
@@ -267,64 +265,69 @@ class FoxgloveView:
             response=schema('Response', _RESPONSE)), handler=handle)
 
     # -- data ----------------------------------------------------------------------------
-    def _log(self, topic: str, t_ns: int, message: dict) -> None:
+    def wants(self) -> bool:
+        """Whether a ground-truth sample now would be used (a subscriber, and the scene's
+        transforms or the signals due): ask before converting messages."""
         now = self._clock()
-        if now - self._last_signal[topic] < self._signal_period:
-            return
-        channel = self._json[topic]
-        if channel.has_sinks():
-            self._last_signal[topic] = now
-            channel.log(message, log_time=int(t_ns))
+        return ((now - self._last_tf >= self._scene_period
+                 and (self._tf.has_sinks() or self._scene.has_sinks()))
+                or (now - self._last_signals >= self._signal_period
+                    and self._signals.has_sinks()))
 
     def _roll(self, t_ns: int, speed: float, yaw: float) -> tuple[float, float]:
-        """Distance rolled (trapezoidal in the speed) and unwrapped yaw, for the wheels."""
-        if self._travel is None or t_ns < self._travel[0]:
-            self._travel = (t_ns, 0.0, speed, yaw, yaw)
+        """Distance rolled (trapezoidal in the speed) and unwrapped yaw, for the wheels;
+        re-anchored after a gap of more than 0.25 s (the samples come as :meth:`wants`)."""
+        if self._travel is None or not 0 <= t_ns - self._travel[0] <= 250_000_000:
+            last = (0.0, 0.0) if self._travel is None else self._travel[1::3]
+            self._travel = (t_ns, last[0], speed, yaw, last[1])
         t0, distance, v0, yaw0, turned = self._travel
         distance += 0.5 * (speed + v0) * (t_ns - t0) * 1e-9
         turned += math.remainder(yaw - yaw0, 2 * math.pi)
         self._travel = (t_ns, distance, speed, yaw, turned)
         return distance, turned
 
-    def truth(self, t_ns: int, X: float, Y: float, yaw: float, pitch: float, speed: float,
-              yaw_rate: float) -> None:
-        """A ground-truth sample: ``/ground_truth`` now, the scene at most ``scene_rate``."""
+    def update(self, t_ns: int, truth: Odom, estimate: Odom | None = None,
+               command: tuple[float, float] | None = None,
+               wheel: tuple[float, float] | None = None,
+               safety: tuple[str, str] | None = None) -> None:
+        """A ground-truth sample with the latest estimate, ``cmd_vel`` (speed, yaw rate),
+        ``wheel_cmd`` (left, right) and safety state (state, reason) seen by then: the
+        transforms at most ``scene_rate``, the signals at most ``signal_rate``."""
+        X, Y, yaw, pitch, speed, _ = truth
         distance, turned = self._roll(t_ns, speed, yaw)
-        self._log('/ground_truth', t_ns, {'pitch': pitch, 'speed': speed, 'yaw_rate': yaw_rate,
-                                          'yaw': yaw, 'x': X, 'y': Y})
-        now = self._clock()
+        now, g = self._clock(), self.geometry
+        if now - self._last_signals >= self._signal_period and self._signals.has_sinks():
+            self._last_signals = now
+            self._signals.log(self._signal_message(truth, estimate, command, wheel, safety),
+                              log_time=int(t_ns))
         if now - self._last_tf < self._scene_period:
             return
         self._last_tf = now
-        self.server.broadcast_time(int(t_ns))
-        g = self.geometry
         if self._scene.has_sinks() and (self._scene_due or now - self._last_scene
                                         > _SCENE_REFRESH):
             self._scene_due, self._last_scene = False, now
             self._scene.log(scene_update(g), log_time=int(t_ns))
         if self._tf.has_sinks():
             joints = wheel_joint_angles(g, distance, turned, pitch)
+            twin = None if estimate is None else base_pose(g, *estimate[:4])
             self._tf.log(frame_transforms(t_ns, base_pose(g, X, Y, yaw, pitch),
-                                          wheel_poses(g, *joints.values()), self._estimate),
+                                          wheel_poses(g, *joints.values()), twin),
                          log_time=int(t_ns))
 
-    def estimate(self, t_ns: int, X: float, Y: float, yaw: float, pitch: float, speed: float,
-                 yaw_rate: float) -> None:
-        """An ``odom`` sample: ``/estimate``, and the twin's pose for the next ``/tf``."""
-        self._estimate = base_pose(self.geometry, X, Y, yaw, pitch)
-        self._log('/estimate', t_ns, {'pitch': pitch, 'speed': speed, 'yaw_rate': yaw_rate,
-                                      'yaw': yaw, 'x': X, 'y': Y})
-
-    def command(self, t_ns: int, speed: float, yaw_rate: float) -> None:
-        """A ``cmd_vel`` seen on the graph."""
-        self._log('/cmd_vel', t_ns, {'speed': speed, 'yaw_rate': yaw_rate})
-
-    def wheel(self, t_ns: int, left: float, right: float) -> None:
-        """A ``wheel_cmd``, with the limit."""
-        self._log('/wheel_cmd', t_ns, {'left': left, 'right': right, 'limit': self.limit,
-                                       'limit_negative': -self.limit, 'unit': self.unit})
-
-    def safety(self, t_ns: int, state: str, reason: str) -> None:
-        """The balance controller's safety state (from its diagnostics)."""
-        self._log('/safety', t_ns, {'state': state, 'reason': reason,
-                                    'armed': float(state == 'armed')})
+    def _signal_message(self, truth, estimate, command, wheel, safety) -> dict:
+        def odom(o):
+            X, Y, yaw, pitch, speed, yaw_rate = o
+            return {'pitch': pitch, 'speed': speed, 'yaw_rate': yaw_rate, 'yaw': yaw,
+                    'x': X, 'y': Y}
+        out = {'truth': odom(truth)}
+        if estimate is not None:
+            out['estimate'] = odom(estimate)
+        if command is not None:
+            out['cmd_vel'] = {'speed': command[0], 'yaw_rate': command[1]}
+        if wheel is not None:
+            out['wheel_cmd'] = {'left': wheel[0], 'right': wheel[1], 'limit': self.limit,
+                                'limit_negative': -self.limit, 'unit': self.unit}
+        if safety is not None:
+            out['safety'] = {'state': safety[0], 'reason': safety[1],
+                             'armed': float(safety[0] == 'armed')}
+        return out

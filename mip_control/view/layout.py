@@ -1,6 +1,7 @@
 """The Foxglove layout of the live view, built with ``foxglove.layouts`` (no rclpy).
 
-Left: the 3D panel (``/scene`` and ``/tf``, following ``base_link``). Right: plots of pitch
+Left: the 3D panel (``/scene`` and ``/tf``, following ``base_link``). Right: plots of
+``/signals``: pitch
 (true and estimated), speed and yaw rate (true, estimated, commanded), the wheel efforts
 with the limit, the safety state; under them the Teleop panel (``cmd_vel`` at 10 Hz, so
 the controllers' 0.5 s watchdog never stops a held button) and buttons for arm, disarm
@@ -18,8 +19,8 @@ __all__ = ['layout', 'layout_json']
 _TRUE, _ESTIMATE, _COMMAND = '#1f77b4', '#ff7f0e', '#222222'
 
 
-def _series(value: str, label: str, color: str, **kw) -> fl.PlotSeries:
-    return fl.PlotSeries(value=value, label=label, color=color, **kw)
+def _series(field: str, label: str, color: str, **kw) -> fl.PlotSeries:
+    return fl.PlotSeries(value=f'/signals.{field}', label=label, color=color, **kw)
 
 
 def _plot(title: str, *series: fl.PlotSeries) -> fl.SplitItem:
@@ -39,21 +40,22 @@ def layout() -> fl.Layout:
         follow_tf='base_link', follow_mode='follow-position', fixed_frame='odom',
         topics={'/scene': fl.BaseRendererSceneUpdateTopicSettings(visible=True)}))
     plots = [
-        _plot('pitch (rad)', _series('/ground_truth.pitch', 'true', _TRUE),
-              _series('/estimate.pitch', 'estimate', _ESTIMATE, line_style='dashed')),
-        _plot('speed (m/s)', _series('/ground_truth.speed', 'true', _TRUE),
-              _series('/estimate.speed', 'estimate', _ESTIMATE, line_style='dashed'),
-              _series('/cmd_vel.speed', 'cmd_vel', _COMMAND, line_interpolation='step')),
-        _plot('yaw rate (rad/s)', _series('/ground_truth.yaw_rate', 'true', _TRUE),
-              _series('/estimate.yaw_rate', 'estimate', _ESTIMATE, line_style='dashed'),
-              _series('/cmd_vel.yaw_rate', 'cmd_vel', _COMMAND, line_interpolation='step')),
-        _plot('wheel_cmd', _series('/wheel_cmd.left', 'left', '#2ca02c'),
-              _series('/wheel_cmd.right', 'right', '#d62728'),
-              _series('/wheel_cmd.limit', 'limit', _COMMAND, line_style='dotted'),
-              _series('/wheel_cmd.limit_negative', '-limit', _COMMAND, line_style='dotted')),
+        _plot('pitch (rad)', _series('truth.pitch', 'true', _TRUE),
+              _series('estimate.pitch', 'estimate', _ESTIMATE, line_style='dashed')),
+        _plot('speed (m/s)', _series('truth.speed', 'true', _TRUE),
+              _series('estimate.speed', 'estimate', _ESTIMATE, line_style='dashed'),
+              _series('cmd_vel.speed', 'cmd_vel', _COMMAND, line_interpolation='step')),
+        _plot('yaw rate (rad/s)', _series('truth.yaw_rate', 'true', _TRUE),
+              _series('estimate.yaw_rate', 'estimate', _ESTIMATE, line_style='dashed'),
+              _series('cmd_vel.yaw_rate', 'cmd_vel', _COMMAND, line_interpolation='step')),
+        _plot('wheel_cmd', _series('wheel_cmd.left', 'left', '#2ca02c'),
+              _series('wheel_cmd.right', 'right', '#d62728'),
+              _series('wheel_cmd.limit', 'limit', _COMMAND, line_style='dotted'),
+              _series('wheel_cmd.limit_negative', '-limit', _COMMAND, line_style='dotted')),
         fl.SplitItem(proportion=0.5, content=fl.StateTransitionsPanel(
             title='safety', config=fl.StateTransitionsConfig(paths=[
-                fl.StateTransitionsSeries(value='/safety.state', label='balance_controller')]))),
+                fl.StateTransitionsSeries(value='/signals.safety.state',
+                                          label='balance_controller')]))),
     ]
     teleop = fl.TeleopPanel(title='drive', config=fl.TeleopConfig(
         topic='/cmd_vel', publish_rate=10.0,
