@@ -222,21 +222,24 @@ def _drive(client, ros, director, view):
     # the client stops: the controllers' cmd_vel watchdog stops the robot
     stop = director.sim_time
     _spin(ros, director, stop + 3.0)
-    t, v = np.array([(r[0], r[1]) for r in director.log['truth']]).T
+    t, v, phi = np.array([(r[0], r[1], r[2]) for r in director.log['truth']]).T
     assert np.abs(v[t > stop + 2.5]).max() < 0.05
+    assert np.abs(phi[t > start]).max() < 0.2                 # and it kept its balance
 
 
 def _services(client, ros, director):
-    client.request('plant_sim/reset', b'{}', 1)
+    client.request('balance_controller/arm', b'{"data": true}', 1)
     client.request('balance_controller/arm', b'{"data": "yes"}', 2)
-    client.request('balance_controller/arm', b'{"data": true}', 3)
-    ros.spin_until(lambda: all(map(client.answered, (1, 2, 3))), wall_timeout=20)
-    reset = json.loads(client.responses[1])
-    assert reset['success'] and 'x=0' in reset['message']
+    ros.spin_until(lambda: client.answered(1) and client.answered(2), wall_timeout=20)
+    armed = json.loads(client.responses[1])
+    assert armed == {'success': True, 'message': 'armed'}
     assert 2 in client.failures and 'true or false' in client.failures[2]
-    assert json.loads(client.responses[3])['success']
-    t_reset = director.sim_time
-    _spin(ros, director, t_reset + 0.2)
+    # last: a reset under an armed controller is a jump it was not made for
+    client.request('plant_sim/reset', b'{}', 3)
+    ros.spin_until(lambda: client.answered(3), wall_timeout=20)
+    reset = json.loads(client.responses[3])
+    assert reset['success'] and 'x=0' in reset['message']
+    _spin(ros, director, director.sim_time + 0.05)
     assert abs(director.log['truth'][-1][5]) < 0.01           # back at X = 0 after the drive
 
 

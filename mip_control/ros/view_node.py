@@ -64,8 +64,17 @@ class ViewNode(Node):
 
     def __init__(self, view_options: dict, *, drive: Callable[[float, float], None] | None = None,
                  stamped: bool = False, subscribe: bool = True, **kwargs):
+        self._inbox: queue.SimpleQueue = queue.SimpleQueue()
+        self._latest = dict.fromkeys(('odom', 'cmd_vel', 'wheel_cmd', 'safety'))
+        # the server first: a busy port fails before any ROS entity exists
+        self.view = FoxgloveView(**view_options, on_cmd_vel=self._queue_cmd_vel,
+                                 call_service=self._queue_call)
         kwargs.setdefault('parameter_overrides', [Parameter('use_sim_time', value=True)])
-        super().__init__('mip_view', **kwargs)
+        try:
+            super().__init__('mip_view', **kwargs)
+        except BaseException:
+            self.view.close()
+            raise
         self._stamped = stamped
         twist = TwistStamped if stamped else Twist
         self._cmd_pub = None
@@ -77,10 +86,6 @@ class ViewNode(Node):
             SetBool, 'balance_controller/arm'), SetBool.Request),
             'plant_sim/reset': (self.create_client(Trigger, 'plant_sim/reset'),
                                 Trigger.Request)}
-        self._inbox: queue.SimpleQueue = queue.SimpleQueue()
-        self._latest = dict.fromkeys(('odom', 'cmd_vel', 'wheel_cmd', 'safety'))
-        self.view = FoxgloveView(**view_options, on_cmd_vel=self._queue_cmd_vel,
-                                 call_service=self._queue_call)
         if subscribe:
             for topic, (kind, qos) in {'ground_truth/odom': (Odometry, SENSOR_QOS),
                                        'odom': (Odometry, COMMAND_QOS),
@@ -108,8 +113,8 @@ class ViewNode(Node):
         """Each ground-truth sample may go out: then convert it and the latest others."""
         if not self.view.wants():
             return
-        estimate, command, wheel = self._latest['odom'], self._latest['cmd_vel'], \
-            self._latest['wheel_cmd']
+        latest = self._latest
+        estimate, command, wheel = latest['odom'], latest['cmd_vel'], latest['wheel_cmd']
         if command is not None:
             command = (command.linear.x, command.angular.z)
         if wheel is not None:
@@ -117,7 +122,7 @@ class ViewNode(Node):
             wheel = tuple(effort.get(j, float('nan')) for j in WHEEL_JOINTS)
         self.view.update(stamp_ns(msg.header.stamp), _odom(msg),
                          None if estimate is None else _odom(estimate), command, wheel,
-                         self._latest['safety'])
+                         latest['safety'])
 
     def _on_estimate(self, msg: Odometry) -> None:
         self._latest['odom'] = msg

@@ -17,9 +17,9 @@ from mip_control.parameters.spec import ParameterError
 from mip_control.tools.analyze import add_analyze_arguments
 from mip_control.tools.config import load_config
 from mip_control.tools.identify.command import add_identify_arguments
+from mip_control.tools.live import add_foxglove_arguments
 from mip_control.tools.params import add_params_arguments
 from mip_control.tools.record import add_record_arguments
-from mip_control.tools.live import add_foxglove_arguments
 from mip_control.tools.view import add_view_arguments
 
 __all__ = ['main', 'build_parser', 'SUBCOMMANDS']
@@ -83,7 +83,8 @@ def _run_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--seed', type=int, default=0,
                         help='random seed of the sensor noise (default: 0)')
     parser.add_argument('--animate', action='store_true',
-                        help='also write an animation of the run (GIF) next to the plot')
+                        help='also write an animation of the run (GIF) next to the plot '
+                             '(with --no-record: a new name in --out)')
     add_foxglove_arguments(parser, switch=True)
 
 

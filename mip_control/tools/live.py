@@ -62,6 +62,11 @@ def view_node(args, config: Config, **kwargs):
         print(f'mip: error: Foxglove server on {args.foxglove_host}:{args.foxglove_port}: '
               f'{exc}', file=sys.stderr)
         return None
+    from mip_control.parameters.files import config_path
+    try:
+        layout = config_path('foxglove_layout.json')
+    except FileNotFoundError:
+        layout = 'mip view --layout OUT.json'
     print(f'foxglove: {node.view.url} (Foxglove: Open connection > Foxglove WebSocket; '
-          'layout: config/foxglove_layout.json)', flush=True)
+          f'layout: {layout})', flush=True)
     return node
