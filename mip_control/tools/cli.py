@@ -19,8 +19,10 @@ from mip_control.tools.analyze import add_analyze_arguments
 from mip_control.tools.arguments import duration_seconds
 from mip_control.tools.config import load_config
 from mip_control.tools.identify.command import add_identify_arguments
+from mip_control.tools.live import add_foxglove_arguments
 from mip_control.tools.params import add_params_arguments
 from mip_control.tools.record import add_record_arguments
+from mip_control.tools.view import add_view_arguments
 
 __all__ = ['main', 'build_parser', 'SUBCOMMANDS']
 
@@ -42,9 +44,17 @@ def _add_common(parser: argparse.ArgumentParser) -> None:
 def _model_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--json', action='store_true',
                         help='machine-readable output (layout in SPEC.md)')
+    parser.add_argument('--urdf', action='store_true',
+                        help='print a URDF of the robot instead (for robot_state_publisher)')
 
 
 def _model(args: argparse.Namespace) -> int:
+    if args.urdf:
+        from mip_control.view.geometry import RobotGeometry
+        from mip_control.view.urdf import urdf
+        model = load_config(args.config, args.set).model()
+        sys.stdout.write(urdf(RobotGeometry.from_model(model), f'mip_balance_{model.name}'))
+        return 0
     from mip_control.tools.report import format_report, model_report
     report = model_report(load_config(args.config, args.set))
     if args.json:
@@ -79,6 +89,10 @@ def _run_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--namespace', default='', metavar='NS',
                         help='run the robot in this ROS namespace (its own /NS/clock), e.g. '
                              'a second robot beside a first on the same ROS_DOMAIN_ID')
+    parser.add_argument('--animate', action='store_true',
+                        help='also write an animation of the run (GIF) next to the plot '
+                             '(with --no-record: a new name in --out)')
+    add_foxglove_arguments(parser, switch=True)
 
 
 def _run(args: argparse.Namespace) -> int:
@@ -104,6 +118,11 @@ def _record(args: argparse.Namespace) -> int:
 def _analyze(args: argparse.Namespace) -> int:
     from mip_control.tools.analyze import analyze_main
     return analyze_main(args)
+
+
+def _view(args: argparse.Namespace) -> int:
+    from mip_control.tools.view import view_main
+    return view_main(args)
 
 
 def _params(args: argparse.Namespace) -> int:
@@ -132,6 +151,8 @@ SUBCOMMANDS: dict[str, tuple[str, Callable[[argparse.ArgumentParser], None],
                  add_identify_arguments, _identify),
     'teleop': ('keyboard teleop of cmd_vel in the terminal, or a scripted drive (--script)',
                _teleop_arguments, _teleop),
+    'view': ('Foxglove live view of a running graph (3D scene, plots, teleop) on its domain '
+             'and namespace; --layout writes the Foxglove layout', add_view_arguments, _view),
     'params': ("every node's parameters: the values for --config/--set, or the reference "
                '(--markdown)', add_params_arguments, _params),
 }
