@@ -139,7 +139,8 @@ class ClosedLoop:
 
     def request_arm(self, arm: bool = True) -> tuple[bool, str]:
         """The ``balance_controller/arm`` service."""
-        return self.balance.request_arm(arm, self.balance.now(self.plant.t))
+        t = self.plant.t
+        return self.balance.request_arm(arm, self.balance.now(t), t)
 
     def push(self, force=(0.0, 0.0, 0.0), torque=(0.0, 0.0, 0.0)) -> None:
         """A ``disturbance`` wrench (body frame) from now for ``disturbance_duration``."""

@@ -19,7 +19,7 @@ import time
 import numpy as np
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray
-from geometry_msgs.msg import WrenchStamped
+from geometry_msgs.msg import Twist, WrenchStamped
 from nav_msgs.msg import Odometry
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -50,6 +50,7 @@ class Operator(Node):
         self.create_subscription(DiagnosticArray, 'diagnostics', self._on_diag, 10)
         self.create_subscription(JointState, 'wheel_cmd', self._on_wheel, COMMAND_QOS)
         self.push_pub = self.create_publisher(WrenchStamped, 'disturbance', 10)
+        self.cmd_vel_pub = self.create_publisher(Twist, 'cmd_vel', COMMAND_QOS)
         self.arm_client = self.create_client(SetBool, 'balance_controller/arm')
         self.reset_client = self.create_client(Trigger, 'plant_sim/reset')
 
@@ -145,6 +146,15 @@ class Graph:
         w.header.stamp = self.op.get_clock().now().to_msg()
         w.wrench.force.x = float(force)
         self.op.push_pub.publish(w)
+
+    def drive(self, speed: float, seconds: float) -> None:
+        """Send cmd_vel linear.x = ``speed`` at 20 Hz of wall time for ``seconds``."""
+        msg = Twist()
+        msg.linear.x = float(speed)
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            self.op.cmd_vel_pub.publish(msg)
+            self.spin_for(0.05)
 
     def balanced_for(self, seconds: float, band: float = 0.05) -> float:
         """Watch for ``seconds``; the largest |pitch| seen."""
@@ -251,6 +261,21 @@ def test_plant_restart_resets_every_time_base_and_never_claims_armed_without_out
     assert g.balanced_for(1.0) < 0.05
     out = g.output('balance_controller')
     assert 'jumped back' in out or 'stale' in out, out[-2000:]
+
+
+@pytest.mark.parametrize('config', ['mip.yaml', 'twsbt.yaml'])
+def test_a_reset_while_driving_far_from_the_origin_keeps_the_robot_up(graph, config):
+    """Reset an armed robot that drove 1 m or more: it is put back at the origin, the
+    estimator starts over there, the controller's position reference follows (no metre
+    of position error to correct at once) and the robot balances on."""
+    g = graph(config)
+    _up_and_armed(g)
+    g.drive(0.3, 4.0)
+    g.reset()
+    worst = g.balanced_for(3.0, band=0.3)
+    print(f'\nreset after 4 s at 0.3 m/s ({config}): max |pitch| {worst:.3f} rad')
+    assert worst < 0.15
+    assert g.op.balance.get('state') == 'armed'
 
 
 # --------------------------------------------------------------------------- stalls

@@ -167,6 +167,19 @@ def test_a_quarter_second_without_estimates_does_not_drop_the_robot(config):
     assert np.abs(truth['phi'][truth['t'] > t0 + 2.0]).max() < 0.02
 
 
+def test_arming_is_refused_while_odom_is_late():
+    """Armed but bridging a gap (a restarting estimator): an arm request says so instead
+    of answering 'armed' just before the staleness disarms; once odom flows it is taken."""
+    loop = armed_loop('mip.yaml', 2.0)
+    loop.stall(0.3)
+    drive(loop, loop.t + 0.1)
+    ok, message = loop.request_arm(True)
+    assert not ok and 'odom is late' in message
+    assert loop.balance.safety.state is SafetyState.ARMED         # still balancing
+    drive(loop, loop.t + 0.3)
+    assert loop.request_arm(True) == (True, 'armed')
+
+
 def test_a_long_stall_disarms_once_with_the_reason():
     loop = armed_loop('mip.yaml', 2.0)
     t0 = loop.t

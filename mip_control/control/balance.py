@@ -137,6 +137,11 @@ class BalanceController:
                 clock - self.time > self.config.params['stale_timeout']:
             return False, (f'no recent state estimate (the last odom is {clock - self.time:.2f} '
                            's old)')
+        if arm and self._coast is not None:
+            # armed, but bridging a gap in odom: "armed" now would be disarmed by the
+            # staleness a moment later (a restarting estimator), so say how it stands
+            return False, (f'odom is late (bridging a gap since t = {self.time:.3f} s); arm '
+                           'again once it flows')
         ok, message = self.safety.request_arm(arm, self.phi, now, self.pitch_std)
         if ok and arm and was is not SafetyState.ARMED:
             self.law.reset()
