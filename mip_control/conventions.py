@@ -2,7 +2,8 @@
 
 - Wheel joints ``left_wheel_joint``, ``right_wheel_joint``.
 - ``odom`` orientation: the quaternion of ``R = R_z(delta) R_y(phi)`` (yaw, then pitch;
-  no roll), :func:`quaternion_yaw_pitch` and its inverse :func:`yaw_pitch`.
+  no roll), :func:`quaternion_yaw_pitch` and its inverse :func:`yaw_pitch` (arrays) or
+  :func:`yaw_pitch_of` (one quaternion).
 - Stamps: ``builtin_interfaces/Time`` <-> integer nanoseconds.
 
 Every function works on rclpy messages and rosbags' deserialised messages alike (they
@@ -15,8 +16,8 @@ import math
 
 import numpy as np
 
-__all__ = ['WHEEL_JOINTS', 'stamp_ns', 'yaw_pitch', 'quaternion_yaw_pitch', 'odom_state',
-           'odom_readback']
+__all__ = ['WHEEL_JOINTS', 'stamp_ns', 'yaw_pitch', 'yaw_pitch_of', 'quaternion_yaw_pitch',
+           'odom_state', 'odom_readback']
 
 WHEEL_JOINTS = ('left_wheel_joint', 'right_wheel_joint')
 
@@ -29,11 +30,18 @@ def stamp_ns(stamp) -> int:
 def yaw_pitch(qx, qy, qz, qw):
     """``(delta, phi)`` of ``q = q_z(delta) q_y(phi)`` (ZYX Euler angles without roll).
 
-    Vectorised; the inverse of :func:`quaternion_yaw_pitch`.
+    Vectorised (arrays in, arrays out); the inverse of :func:`quaternion_yaw_pitch`.
     """
     qx, qy, qz, qw = (np.asarray(a, float) for a in (qx, qy, qz, qw))
     delta = np.arctan2(2 * (qw * qz + qx * qy), 1 - 2 * (qy * qy + qz * qz))
     phi = np.arcsin(np.clip(2 * (qw * qy - qz * qx), -1.0, 1.0))
+    return delta, phi
+
+
+def yaw_pitch_of(qx: float, qy: float, qz: float, qw: float) -> tuple[float, float]:
+    """:func:`yaw_pitch` of one quaternion, on Python floats (a control period's cost)."""
+    delta = math.atan2(2 * (qw * qz + qx * qy), 1 - 2 * (qy * qy + qz * qz))
+    phi = math.asin(min(1.0, max(-1.0, 2 * (qw * qy - qz * qx))))
     return delta, phi
 
 
@@ -47,10 +55,9 @@ def quaternion_yaw_pitch(delta: float, phi: float) -> tuple[float, float, float,
 def odom_state(msg) -> tuple[float, float, float, float, float]:
     """``(v, phi, phi_dot, delta, delta_dot)`` of one ``nav_msgs/Odometry`` (SPEC.md)."""
     q = msg.pose.pose.orientation
-    delta, phi = yaw_pitch(q.x, q.y, q.z, q.w)
+    delta, phi = yaw_pitch_of(q.x, q.y, q.z, q.w)
     tw = msg.twist.twist
-    return (float(tw.linear.x), float(phi), float(tw.angular.y), float(delta),
-            float(tw.angular.z))
+    return (float(tw.linear.x), phi, float(tw.angular.y), delta, float(tw.angular.z))
 
 
 def odom_readback(x_dot: float, phi: float, phi_dot: float, delta: float,
@@ -61,5 +68,5 @@ def odom_readback(x_dot: float, phi: float, phi_dot: float, delta: float,
     order 1e-16), exactly as :func:`odom_state` of the message would give them; the
     ROS-free closed loop uses this so that it reproduces the graph bit for bit.
     """
-    d, p = yaw_pitch(*quaternion_yaw_pitch(delta, phi))
-    return float(x_dot), float(p), float(phi_dot), float(d), float(delta_dot)
+    d, p = yaw_pitch_of(*quaternion_yaw_pitch(delta, phi))
+    return float(x_dot), p, float(phi_dot), d, float(delta_dot)

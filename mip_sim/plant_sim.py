@@ -114,9 +114,9 @@ class PlantSimNode(Node):
         self._diag_every = max(1, int(round(s['sensor_rate'])))
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._timer = None
-        self._last_msgs = None
         self._resent_ns = None
         self._configure_pacing()
+        self._make_messages()
         self._publish_sample()          # the first sample, t = 0
 
     # --- parameters ---------------------------------------------------------------
@@ -288,61 +288,53 @@ class PlantSimNode(Node):
         return response
 
     # --- output -------------------------------------------------------------------
+    def _make_messages(self) -> None:
+        """One message per topic, filled again every period (its constant fields once)."""
+        self._clock_msg = ClockMsg()
+        imu = self._imu = Imu()
+        imu.header.frame_id = 'base_link'
+        imu.orientation_covariance[0] = -1.0
+        gv = self.sensor_config.gyro_noise_std ** 2
+        av = self.sensor_config.accel_noise_std ** 2
+        for i in (0, 4, 8):
+            imu.angular_velocity_covariance[i] = gv
+            imu.linear_acceleration_covariance[i] = av
+        self._joints = JointState(name=list(WHEEL_JOINTS))
+        self._truth = odometry(0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
+                               np.eye(6) * 1e-12, np.eye(6) * 1e-12)   # ground truth: exact
+
     def _publish_sample(self, resend: bool = False) -> None:
         p = self.plant
-        stamp = Time(nanoseconds=p.t_ns).to_msg()
         self._published_wall = self._wall()
-        if not resend or self._last_msgs is None:
+        imu, joints, truth = self._imu, self._joints, self._truth
+        if not resend:
             body = None
             if p.held:                    # x, delta carry the wheel angles; the body rests
                 body = p.state.copy()
                 body[..., [1, 3, 5]] = 0.0
             m = self.sensors.sample(p.t_ns, p.state, p.accel, imu_state=body)
-            self._last_msgs = (self._imu_msg(stamp, m), self._joint_msg(stamp, m),
-                               self._odom_msg(stamp))
-        clock = ClockMsg()
-        clock.clock = stamp
-        self.pub_clock.publish(clock)
-        imu, joints, odom = self._last_msgs
+            sec, nsec = divmod(p.t_ns, 1_000_000_000)
+            for msg in (imu, joints):
+                msg.header.stamp.sec, msg.header.stamp.nanosec = sec, nsec
+            self._clock_msg.clock.sec, self._clock_msg.clock.nanosec = sec, nsec
+            w, a = imu.angular_velocity, imu.linear_acceleration
+            w.x, w.y, w.z = m.gyro
+            a.x, a.y, a.z = m.accel
+            joints.position = list(m.wheel_pos)
+            joints.velocity = list(m.wheel_vel)
+            joints.effort = [float(v) for v in p.u_applied]
+            x, x_dot, phi, phi_dot, delta, delta_dot, X, Y = p.state.tolist()
+            odometry(p.t_ns, X, Y, delta, phi, x_dot, phi_dot, delta_dot, out=truth)
+        self.pub_clock.publish(self._clock_msg)
         self.pub_imu.publish(imu)
         self.pub_joints.publish(joints)
-        self.pub_truth.publish(odom)
+        self.pub_truth.publish(truth)
+        stamp = imu.header.stamp
         if self.steps % self._diag_every == 0 or resend:
             self._publish_diagnostics(stamp)
         if self.markers is not None:
-            x, _, phi, _, delta, _, X, Y = (float(v) for v in p.state)
+            x, _, phi, _, delta, _, X, Y = p.state.tolist()
             self.markers.publish(stamp, p.t_ns, X, Y, delta, phi, x)
-
-    def _imu_msg(self, stamp, m) -> Imu:
-        msg = Imu()
-        msg.header.stamp = stamp
-        msg.header.frame_id = 'base_link'
-        msg.orientation_covariance[0] = -1.0
-        msg.angular_velocity.x, msg.angular_velocity.y, msg.angular_velocity.z = (
-            float(v) for v in m.gyro)
-        msg.linear_acceleration.x, msg.linear_acceleration.y, msg.linear_acceleration.z = (
-            float(v) for v in m.accel)
-        gv = self.sensor_config.gyro_noise_std ** 2
-        av = self.sensor_config.accel_noise_std ** 2
-        for i in (0, 4, 8):
-            msg.angular_velocity_covariance[i] = gv
-            msg.linear_acceleration_covariance[i] = av
-        return msg
-
-    def _joint_msg(self, stamp, m) -> JointState:
-        msg = JointState()
-        msg.header.stamp = stamp
-        msg.name = list(WHEEL_JOINTS)
-        msg.position = [float(v) for v in m.wheel_pos]
-        msg.velocity = [float(v) for v in m.wheel_vel]
-        msg.effort = [float(v) for v in self.plant.u_applied]
-        return msg
-
-    def _odom_msg(self, stamp) -> Odometry:
-        x, x_dot, phi, phi_dot, delta, delta_dot, X, Y = (float(v) for v in self.plant.state)
-        tiny = np.eye(6) * 1e-12                       # ground truth: exact
-        return odometry(self.plant.t_ns, X, Y, delta, phi, x_dot, phi_dot, delta_dot,
-                        tiny, tiny)
 
     def _publish_diagnostics(self, stamp) -> None:
         wall = self._wall()

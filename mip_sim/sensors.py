@@ -47,20 +47,50 @@ __all__ = ['SensorConfig', 'Measurement', 'body_rates', 'specific_force',
 
 @dataclass
 class Measurement:
-    """One sample: gyro (3), accel (3), chassis-relative wheel angle and rate (2 each)."""
+    """One sample: gyro (3), accel (3), chassis-relative wheel angle and rate (2 each),
+    as tuples of floats."""
 
     t_ns: int
-    gyro: np.ndarray
-    accel: np.ndarray
-    wheel_pos: np.ndarray
-    wheel_vel: np.ndarray
+    gyro: tuple
+    accel: tuple
+    wheel_pos: tuple
+    wheel_vel: tuple
+
+
+# The equations once, on components, for ``xp`` = math (one robot, Python floats) or
+# numpy (arrays of robots or samples); the public functions below are the array form.
+
+def _body_rates(xp, phi, phi_dot, delta_dot):
+    return -delta_dot * xp.sin(phi), phi_dot, delta_dot * xp.cos(phi)
+
+
+def _specific_force(xp, x_dot, phi, phi_dot, delta_dot, x_dd, phi_dd, delta_dd, h, g):
+    s, c = xp.sin(phi), xp.cos(phi)
+    a1 = x_dd + h * phi_dd * c - h * phi_dot ** 2 * s - h * delta_dot ** 2 * s
+    a2 = x_dot * delta_dot + h * delta_dd * s + 2 * h * delta_dot * phi_dot * c
+    a3 = -h * phi_dd * s - h * phi_dot ** 2 * c + g
+    return c * a1 - s * a3, a2, s * a1 + c * a3
+
+
+def _wheel_angles(x, phi, delta, r, D):
+    return (x - 0.5 * D * delta) / r - phi, (x + 0.5 * D * delta) / r - phi
+
+
+def _wheel_rates(v, phi_dot, w, r, D):
+    return (v - 0.5 * D * w) / r - phi_dot, (v + 0.5 * D * w) / r - phi_dot
+
+
+def _quantise(xp, angle, ticks_per_rev):
+    if ticks_per_rev <= 0:
+        return angle
+    step = 2 * math.pi / ticks_per_rev
+    return xp.floor(angle / step + 1e-9) * step
 
 
 def body_rates(state) -> np.ndarray:
     """Body-frame angular velocity ``(-delta' sin phi, phi', delta' cos phi)``, (..., 3)."""
     state = np.asarray(state, float)
-    phi, phi_dot, delta_dot = state[..., 2], state[..., 3], state[..., 5]
-    return np.stack([-delta_dot * np.sin(phi), phi_dot, delta_dot * np.cos(phi)], axis=-1)
+    return np.stack(_body_rates(np, state[..., 2], state[..., 3], state[..., 5]), axis=-1)
 
 
 def specific_force(state, accel, h: float, g: float) -> np.ndarray:
@@ -79,38 +109,26 @@ def specific_force(state, accel, h: float, g: float) -> np.ndarray:
     """
     state = np.asarray(state, float)
     accel = np.asarray(accel, float)
-    x_dot, phi, phi_dot, delta_dot = state[..., 1], state[..., 2], state[..., 3], state[..., 5]
-    x_dd, phi_dd, delta_dd = accel[..., 1], accel[..., 3], accel[..., 5]
-    s, c = np.sin(phi), np.cos(phi)
-    a1 = x_dd + h * phi_dd * c - h * phi_dot ** 2 * s - h * delta_dot ** 2 * s
-    a2 = x_dot * delta_dot + h * delta_dd * s + 2 * h * delta_dot * phi_dot * c
-    a3 = -h * phi_dd * s - h * phi_dot ** 2 * c + g
-    return np.stack([c * a1 - s * a3, a2, s * a1 + c * a3], axis=-1)
+    return np.stack(_specific_force(np, state[..., 1], state[..., 2], state[..., 3],
+                                    state[..., 5], accel[..., 1], accel[..., 3],
+                                    accel[..., 5], h, g), axis=-1)
 
 
 def chassis_wheel_angles(state, r: float, D: float) -> np.ndarray:
     """Encoder angles ``[left, right]`` (rad): ground wheel angle minus pitch, (..., 2)."""
     state = np.asarray(state, float)
-    x, phi, delta = state[..., 0], state[..., 2], state[..., 4]
-    return np.stack([(x - 0.5 * D * delta) / r - phi, (x + 0.5 * D * delta) / r - phi],
-                    axis=-1)
+    return np.stack(_wheel_angles(state[..., 0], state[..., 2], state[..., 4], r, D), axis=-1)
 
 
 def chassis_wheel_rates(state, r: float, D: float) -> np.ndarray:
     """Time derivative of :func:`chassis_wheel_angles`, (..., 2)."""
     state = np.asarray(state, float)
-    v, phi_dot, w = state[..., 1], state[..., 3], state[..., 5]
-    return np.stack([(v - 0.5 * D * w) / r - phi_dot, (v + 0.5 * D * w) / r - phi_dot],
-                    axis=-1)
+    return np.stack(_wheel_rates(state[..., 1], state[..., 3], state[..., 5], r, D), axis=-1)
 
 
 def quantise(angle, ticks_per_rev: float) -> np.ndarray:
     """Angle as an incremental encoder counts it (floor to whole ticks); 0 = exact."""
-    angle = np.asarray(angle, float)
-    if ticks_per_rev <= 0:
-        return angle
-    step = 2 * math.pi / ticks_per_rev
-    return np.floor(angle / step + 1e-9) * step
+    return _quantise(np, np.asarray(angle, float), ticks_per_rev)
 
 
 class Sensors:
@@ -140,7 +158,7 @@ class Sensors:
 
     def reset_history(self) -> None:
         """Forget the encoder history and the latency buffer (after a plant reset)."""
-        self._prev_pos: Optional[np.ndarray] = None
+        self._prev_pos: Optional[tuple] = None
         self._buffer: collections.deque = collections.deque(maxlen=self.delay + 1)
 
     def sample(self, t_ns: int, state, accel, imu_state=None) -> Measurement:
@@ -149,23 +167,35 @@ class Sensors:
         The delivered sample is the one measured ``delay`` samples ago (the oldest
         available while the buffer fills), with ``t_ns`` set to the delivery time.
         ``imu_state`` (default ``state``) is the body motion the IMU sees, when it differs
-        from the wheels' (a held body).
+        from the wheels' (a held body). One robot: the sums on Python floats, the noise
+        drawn as numpy draws it (the same seed, the same numbers).
         """
         cfg = self.config
-        state = np.asarray(state, float)
-        body = state if imu_state is None else np.asarray(imu_state, float)
+        x, v, phi, phi_dot, delta, delta_dot = (float(a) for a in state[:6])
+        if imu_state is None:
+            b_v, b_phi, b_phi_dot, b_delta_dot = v, phi, phi_dot, delta_dot
+        else:
+            _, b_v, b_phi, b_phi_dot, _, b_delta_dot = (float(a) for a in imu_state[:6])
+        rng = self.rng
         if cfg.gyro_bias_random_walk > 0:
             self.gyro_bias = self.gyro_bias + cfg.gyro_bias_random_walk * math.sqrt(
-                self.period) * self.rng.standard_normal(3)
-        gyro = body_rates(body) + self.gyro_bias + cfg.gyro_noise_std * \
-            self.rng.standard_normal(3)
-        acc = specific_force(body, accel, cfg.imu_height, self.g) + self.accel_bias + \
-            cfg.accel_noise_std * self.rng.standard_normal(3)
-        pos = quantise(chassis_wheel_angles(state, self.r, self.D), cfg.encoder_ticks_per_rev)
+                self.period) * rng.standard_normal(3)
+        g_std, a_std = cfg.gyro_noise_std, cfg.accel_noise_std
+        gyro = tuple(w + b + g_std * n for w, b, n in zip(
+            _body_rates(math, b_phi, b_phi_dot, b_delta_dot), self.gyro_bias.tolist(),
+            rng.standard_normal(3).tolist()))
+        _, x_dd, _, phi_dd, _, delta_dd = (float(a) for a in accel[:6])
+        acc = tuple(f + b + a_std * n for f, b, n in zip(
+            _specific_force(math, b_v, b_phi, b_phi_dot, b_delta_dot, x_dd, phi_dd, delta_dd,
+                            cfg.imu_height, self.g),
+            self.accel_bias.tolist(), rng.standard_normal(3).tolist()))
+        ticks = cfg.encoder_ticks_per_rev
+        pos = tuple(_quantise(math, a, ticks) for a in
+                    _wheel_angles(x, phi, delta, self.r, self.D))
         if self._prev_pos is None:
-            vel = chassis_wheel_rates(state, self.r, self.D)
+            vel = _wheel_rates(v, phi_dot, delta_dot, self.r, self.D)
         else:
-            vel = (pos - self._prev_pos) / self.period
+            vel = tuple((p - q) / self.period for p, q in zip(pos, self._prev_pos))
         self._prev_pos = pos
         self._buffer.append((gyro, acc, pos, vel))
         gyro, acc, pos, vel = self._buffer[0]

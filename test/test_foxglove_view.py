@@ -151,6 +151,8 @@ def _check_stream(client, director, geometry, wall):
         base = tfs['base_link']
         t_ns = base.timestamp.seconds * 1_000_000_000 + base.timestamp.nanos
         assert t_ns == log_time
+        if t_ns == 0 and t_ns not in truth:
+            continue                     # the paused plant's offers at t = 0, before the log
         stamps.append(t_ns)
         row = truth[t_ns]                                  # (t, v, phi, delta, yaw_rate, X, Y)
         q = base.rotation
@@ -167,7 +169,8 @@ def _check_stream(client, director, geometry, wall):
     assert (stamps[-1] - stamps[0]) * 1e-9 >= 1.0 and with_estimate >= len(stamps) - 2 > 10
     assert len(stamps) <= 30 * wall + 2                     # throttled to 30 per wall second
     # the signals: samples as the truth has them, at most 60 per wall second
-    rows = [json.loads(p) | {'t': t} for t, p in client.messages['/signals']]
+    rows = [json.loads(p) | {'t': t} for t, p in client.messages['/signals']
+            if t in truth]                # (not the paused plant's offers at t = 0)
     assert (rows[-1]['t'] - rows[0]['t']) * 1e-9 >= 1.0
     assert 10 < len(rows) <= 60 * wall + 2
     for r in rows:
@@ -234,7 +237,7 @@ def _services(client, ros, director):
     armed = json.loads(client.responses[1])
     assert armed == {'success': True, 'message': 'armed'}
     assert 2 in client.failures and 'true or false' in client.failures[2]
-    # last: a reset under an armed controller is a jump it was not made for
+    # the reset (the robot stays up through it: test_faults_graph)
     client.request('plant_sim/reset', b'{}', 3)
     ros.spin_until(lambda: client.answered(3), wall_timeout=20)
     reset = json.loads(client.responses[3])

@@ -52,7 +52,8 @@ class BalanceControllerNode(Node):
         self.pub = self.create_publisher(JointState, 'wheel_cmd', COMMAND_QOS)
         self.diag_pub = self.create_publisher(DiagnosticArray, 'diagnostics', DIAGNOSTICS_DEPTH)
         self.create_subscription(Odometry, 'odom', self._on_odom, COMMAND_QOS)
-        self.create_subscription(JointState, 'steering_cmd', self._on_steering, COMMAND_QOS)
+        self._steering_sub = self.create_subscription(JointState, 'steering_cmd',
+                                                      self._on_steering, COMMAND_QOS)
         self.create_service(SetBool, '~/arm', self._on_arm)
         subscribe_cmd_vel(self, 'linear.x', values['cmd_vel_stamped'],
                           self.ctrl.set_speed_target, self._time_base, self.warn)
@@ -94,8 +95,11 @@ class BalanceControllerNode(Node):
         return response
 
     def _log_events(self):
-        """Each safety state change once in the log (and always on diagnostics)."""
+        """Each safety state change once in the log, and on diagnostics at once (not only
+        at the next 1 s tick)."""
         events = self.ctrl.safety.events
+        if len(events) == self._events_logged:
+            return
         for t, state, reason in events[self._events_logged:]:
             text = f'{state.value} at t = {t:.3f} s: {reason}'
             if state is SafetyState.ARMED:       # rclpy wants one severity per call site
@@ -103,6 +107,7 @@ class BalanceControllerNode(Node):
             else:
                 self.get_logger().warning(text)
         self._events_logged = len(events)
+        self._publish_diagnostics()
 
     def _on_steering(self, msg: JointState):
         eff = dict(zip(msg.name, msg.effort))
@@ -118,7 +123,7 @@ class BalanceControllerNode(Node):
     def _on_odom(self, msg: Odometry):
         stamp = stamp_ns(msg.header.stamp)
         if stamp not in self.pairer.waiting('steering'):
-            if self.count_publishers('steering_cmd') == 0:
+            if self._steering_sub.get_publisher_count() == 0:   # matched, not the graph
                 self._take('steering', stamp, 0.0)     # no steering controller: u_delta = 0
             else:
                 # an older odom still waiting for its steering_cmd never gets it now
@@ -151,7 +156,7 @@ class BalanceControllerNode(Node):
                              odom.pose.covariance[PITCH_VARIANCE])
         if not out.valid:
             self.warn('odom not finite: answered with zero effort')
-        self._last_msg = wheel_message(odom.header.stamp, out.left, out.right)
+        self._last_msg = wheel_message(odom.header.stamp, out.left, out.right, out=self._last_msg)
         self.pub.publish(self._last_msg)
         self._last_output = self._steady.now().nanoseconds
         self._log_events()

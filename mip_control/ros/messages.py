@@ -18,13 +18,20 @@ def stamp_msg(stamp_ns: int, msg_stamp) -> None:
 
 def odometry(stamp_ns: int, X: float, Y: float, delta: float, phi: float, x_dot: float,
              phi_dot: float, delta_dot: float, pose_covariance=None,
-             twist_covariance=None) -> Odometry:
+             twist_covariance=None, out: Odometry | None = None) -> Odometry:
     """``odom`` layout of SPEC.md: frame odom, child base_link, pose (X, Y, q(yaw, pitch)),
-    twist in base_link (linear.x, angular.y pitch rate, angular.z yaw rate)."""
-    msg = Odometry()
+    twist in base_link (linear.x, angular.y pitch rate, angular.z yaw rate).
+
+    Covariances are 36 floats row-major (a 6x6 array or a flat sequence). ``out``: a
+    message made by this function before, filled again in place (a node's one message per
+    topic: building a nested message costs more than filling it).
+    """
+    msg = out
+    if msg is None:
+        msg = Odometry()
+        msg.header.frame_id = 'odom'
+        msg.child_frame_id = 'base_link'
     stamp_msg(stamp_ns, msg.header.stamp)
-    msg.header.frame_id = 'odom'
-    msg.child_frame_id = 'base_link'
     pose = msg.pose.pose
     pose.position.x, pose.position.y = float(X), float(Y)
     q = pose.orientation
@@ -33,7 +40,6 @@ def odometry(stamp_ns: int, X: float, Y: float, delta: float, phi: float, x_dot:
     twist.linear.x = float(x_dot)
     twist.angular.y = float(phi_dot)
     twist.angular.z = float(delta_dot)
-    # covariances: 36 floats row-major (a 6x6 array or a flat sequence)
     if pose_covariance is not None:
         msg.pose.covariance = np.ravel(pose_covariance)
     if twist_covariance is not None:
@@ -41,11 +47,15 @@ def odometry(stamp_ns: int, X: float, Y: float, delta: float, phi: float, x_dot:
     return msg
 
 
-def wheel_message(stamp, left: float, right: float) -> JointState:
-    """Per-wheel ``effort`` [left, right] (``wheel_cmd`` / ``steering_cmd``), frame base_link."""
-    out = JointState(name=list(WHEEL_JOINTS), effort=[float(left), float(right)])
+def wheel_message(stamp, left: float, right: float, out: JointState | None = None
+                  ) -> JointState:
+    """Per-wheel ``effort`` [left, right] (``wheel_cmd`` / ``steering_cmd``), frame base_link;
+    ``out``: one made here before, filled again in place."""
+    if out is None:
+        out = JointState(name=list(WHEEL_JOINTS))
+        out.header.frame_id = 'base_link'
     out.header.stamp = stamp
-    out.header.frame_id = 'base_link'
+    out.effort = [float(left), float(right)]
     return out
 
 

@@ -32,10 +32,11 @@ from mip_control.ros.qos import COMMAND_QOS, DIAGNOSTICS_DEPTH, SENSOR_QOS
 __all__ = ['StateEstimatorNode', 'odometry_of', 'main']
 
 
-def odometry_of(est, stamp: int) -> Odometry:
-    """The ``odom`` message of an :class:`~mip_control.control.estimator.Estimate`."""
+def odometry_of(est, stamp: int, out: Odometry | None = None) -> Odometry:
+    """The ``odom`` message of an :class:`~mip_control.control.estimator.Estimate`
+    (``out``: filled in place, see :func:`~mip_control.ros.messages.odometry`)."""
     return odometry(stamp, est.X, est.Y, est.delta, est.phi, est.x_dot, est.phi_dot,
-                    est.delta_dot, est.pose_cov, est.twist_cov)
+                    est.delta_dot, est.pose_cov, est.twist_cov, out=out)
 
 
 class StateEstimatorNode(Node):
@@ -149,7 +150,7 @@ class StateEstimatorNode(Node):
             self._reinits_logged = self.filter.reinitialisations
             self.get_logger().warning(f'estimate re-initialised at t = {stamp * 1e-9:.3f} s: '
                                       f'{self.filter.reinit_reason}')
-        self._last_odom = odometry_of(est, stamp)
+        self._last_odom = odometry_of(est, stamp, out=self._last_odom)
         self.odom_pub.publish(self._last_odom)
         self._last_pair_time = self.get_clock().now()
         if self._stale:

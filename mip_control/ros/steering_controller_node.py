@@ -16,7 +16,7 @@ from sensor_msgs.msg import JointState
 
 from mip_control.control.pairing import StampPairer
 from mip_control.control.steering import SteeringController, steering_config, wheel_split
-from mip_control.conventions import odom_state, stamp_ns
+from mip_control.conventions import stamp_ns
 from mip_control.models.registry import make_model
 from mip_control.parameters.tables import STEERING_CONTROLLER
 from mip_control.ros.cmd_vel import subscribe_cmd_vel
@@ -80,12 +80,12 @@ class SteeringControllerNode(Node):
         if result.kind != 'paired':
             return
         dt = self.ctrl.dt if result.previous is None else (stamp - result.previous) * 1e-9
-        yaw_rate = odom_state(msg)[4]
+        yaw_rate = float(msg.twist.twist.angular.z)       # odom_state(msg)[4], no more
         u, valid = self.ctrl.step(stamp * 1e-9, dt, yaw_rate,
                                   msg.pose.covariance[PITCH_VARIANCE])
         if not valid:
             self.warn('odom yaw rate not finite: answered with zero effort')
-        self._last_msg = wheel_message(msg.header.stamp, *wheel_split(u))
+        self._last_msg = wheel_message(msg.header.stamp, *wheel_split(u), out=self._last_msg)
         self.pub.publish(self._last_msg)
 
     def _publish_diagnostics(self):
