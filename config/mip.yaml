@@ -9,9 +9,13 @@
 /**:
   ros__parameters:
     model: mip                 # document 000: voltage-driven, eqs. (4.38)-(4.40)
-    reaction_torque: document  # 'document': the motor reaction on the body as printed in (4.27),
-                               #   -(C_WL + C_WR) in theta_P; 'physical': the opposite sign, as a
-                               #   body-fixed stator requires (see `mip model`). Not a table value.
+    reaction_torque: physical  # 'physical': the motor's reaction on the body is opposite to its
+                               #   torque on the wheels, as a body-fixed stator requires (document
+                               #   003, Fig. 2), and the back-emf sees the wheel speed relative to
+                               #   the body; 'document': as printed in (4.27), -(C_WL + C_WR) in
+                               #   theta_P, which leans the robot back to accelerate. `mip model`
+                               #   compares with (4.46)/(4.52) on the document's own equations
+                               #   either way. Not a table value.
     pendulum:                  # Table 4.1: pendulum's variables
       g: 9.81                  # g, gravity constant, m/s^2
       r: 0.093                 # r, radius of the wheels, m

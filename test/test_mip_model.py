@@ -21,8 +21,11 @@ T = REP103_FROM_DOC
 
 @pytest.fixture(scope='module')
 def tables():
-    """config/mip.yaml: Tables 4.1-4.3 verbatim, validated."""
-    return validate(read_params_file(config_path('mip.yaml')), 'mip.yaml')
+    """config/mip.yaml: Tables 4.1-4.3 verbatim, validated, with the document's equations
+    as printed (``reaction_torque: document``; the config's default is 'physical')."""
+    p = validate(read_params_file(config_path('mip.yaml')), 'mip.yaml')
+    assert p['reaction_torque'] == 'physical'
+    return dict(p, reaction_torque='document')
 
 
 @pytest.fixture(scope='module')

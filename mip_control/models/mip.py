@@ -22,8 +22,8 @@ The equations are implemented as printed, including two features a reader should
   (``B4 > 0`` in REP-103 pitch) and the robot leans back to accelerate. Parameter
   ``reaction_torque: physical`` flips that sign and, so that the motor can only
   dissipate energy, takes the back-emf on the wheel speed relative to the body,
-  ``x'/r - phi'`` (document 003, eqs. 6 and 16, does both); the default ``document``
-  keeps the equations as printed (back-emf on ``x'/r``, section 4.3);
+  ``x'/r - phi'`` (document 003, eqs. 6 and 16, does both) and is the default;
+  ``document`` keeps the equations as printed (back-emf on ``x'/r``, section 4.3);
 * the yaw equation (4.40) divides by ``r^2`` where (4.31) implies ``r`` (a force times
   ``D/2`` is a torque). The printed ``B6 = 30.19`` needs the ``r^2``.
 """
@@ -73,10 +73,11 @@ PARAMETERS = (
               'the tables (assumption)', 'N m s/rad', 0.0, None, read_only=True),
     _frac('gear.eta_g', 'eta_g, gearbox efficiency, Table 4.3'),
     _pos('gear.K_g', 'K_g, gear ratio n2/n1, Table 4.3', ''),
-    ParamSpec('reaction_torque', 'document', "sign of the motor reaction on the body: "
-              "'document' applies -(C_WL + C_WR) in the document's angle as printed in "
-              "(4.27); 'physical' the opposite, as a stator fixed to the body requires "
-              '(document 003, eq. 16)', choices=('document', 'physical'), read_only=True),
+    ParamSpec('reaction_torque', 'physical', "sign of the motor reaction on the body: "
+              "'physical' opposite to the torque on the wheels, as a stator fixed to the body "
+              "requires (document 003, Fig. 2 and eq. 16); 'document' -(C_WL + C_WR) in the "
+              "document's angle as printed in (4.27)", choices=('document', 'physical'),
+              read_only=True),
 )
 
 REP103_FROM_DOC = np.diag([1.0, 1.0, -1.0, -1.0, -1.0, -1.0])
@@ -175,7 +176,7 @@ class MipModel(PlantModel):
         # back-emf braking plus the output's viscous damping B_eq of (4.13) (0 in the tables)
         self._kb = self.motor.damping + self.motor.B_eq if back_emf else 0.0
         # +1: -(C_WL + C_WR) in theta_P as printed (4.27); -1: the physical reaction
-        physical = p.get('reaction_torque', 'document') == 'physical'
+        physical = p.get('reaction_torque', 'physical') == 'physical'
         self._reaction = -1.0 if physical else 1.0
         self._emf_pitch = 1.0 if physical else 0.0    # back-emf on x'/r - phi' if physical
         # (4.40): delta_doc'' = kt D / (2 J_Pdelta r^2) (V_L - V_R)

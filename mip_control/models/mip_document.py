@@ -68,6 +68,16 @@ def _document(model) -> dict:
         }
     J_eq = model.motor.J_eq
     J_eq_print = p['pendulum.J_W'] + p['gear.eta_g'] * p['gear.K_g'] ** 2 * PRINT_J_M
+    setting = p.get('reaction_torque', 'physical')
+    same = all(doc[point]['ours_equals_T_doc_T'] for point in ('upright', 'hanging'))
+    doc['equations'] = 'document'
+    doc['variants'] = (
+        "Variants: this side by side computes (4.45)/(4.51) on the document's own "
+        'equations (motor reaction as printed in (4.27)), whatever the config; the '
+        'linearisations, subsystems, gains and the simulated plant above use '
+        f'reaction_torque: {setting} (' + ('= T A_doc T, the same equations' if same else
+                                           'not T A_doc T: B2, B4 and the back-emf '
+                                           'terms differ') + ').')
     doc['max_abs_difference'] = worst
     doc['reproduces_print'] = bool(reproduces)
     doc['reproduce_command'] = REPRODUCE_PRINT_COMMAND
@@ -137,21 +147,21 @@ def _findings(model) -> list[dict]:
     B_doc = Minv @ np.array([kt / r, kt])            # per wheel, ours [x'', phi'']: +C (4.27)
     B_phys = Minv @ np.array([kt / r, -kt])          # the stator's reaction -C on the body
     b6 = float(model.linearize('upright')[1][5, 1])
-    setting = p.get('reaction_torque', 'document')
+    setting = p.get('reaction_torque', 'physical')
     return [
         {'name': 'reaction torque sign',
          'where': '(4.27) -> (4.38)',
          'text': ('The document puts the motor reaction into the body equation (4.27) as '
                   '-(C_WL + C_WR) in its own angle, i.e. pushing the body the same way as '
-                  'the wheels; physically the reaction is opposite (document 003, eq. 16). '
-                  'Per wheel at upright (ours): as printed B2 = '
+                  'the wheels; physically the reaction is opposite (document 003, Fig. 2 and '
+                  'eq. 16). Per wheel at upright (ours): as printed B2 = '
                   f'{B_doc[0]:.4g}, B4 = {B_doc[1]:.4g} (a forward voltage pitches the body '
-                  f"{'forward' if B_doc[1] > 0 else 'backward'}); with the physical sign "
-                  f'B2 = {B_phys[0]:.4g}, B4 = {B_phys[1]:.4g}. This model uses '
-                  f"reaction_torque: {setting} ('physical' also takes the back-emf on the "
-                  'wheel speed relative to the body' +
-                  ('' if setting == 'physical' else '; --set reaction_torque=physical') +
-                  ').'),
+                  f"{'forward' if B_doc[1] > 0 else 'backward'}, so the robot leans back to "
+                  f'accelerate); with the physical sign B2 = {B_phys[0]:.4g}, B4 = '
+                  f'{B_phys[1]:.4g}. This model uses reaction_torque: {setting} '
+                  "('physical' also takes the back-emf on the wheel speed relative to the "
+                  'body' + ('; --set reaction_torque=document for the equations as printed'
+                            if setting == 'physical' else '') + ').'),
          'reaction_torque': setting,
          'printed_sign': {'B2': float(B_doc[0]), 'B4': float(B_doc[1])},
          'physical_sign': {'B2': float(B_phys[0]), 'B4': float(B_phys[1])}},
@@ -184,10 +194,7 @@ def _doc_lines(doc: Mapping) -> list[str]:
         out.append('    (eigenvalues of the printed, rounded matrix: ' +
                    eig_line(d['eigenvalues_of_printed_matrix']) + ')')
     out.append('  ' + doc['statement'])
-    for point in ('upright', 'hanging'):
-        if not doc[point]['ours_equals_T_doc_T']:
-            out.append(f'  Note: at {point} our linearisation is NOT T A_doc T (the model '
-                       "departs from the printed equations: see reaction_torque below).")
+    out.append('  ' + doc['variants'])
     return out
 
 
@@ -196,7 +203,7 @@ def report(model, balance=None, steering=None) -> dict:
     doc = _document(model)
     A_t, B_t = model.linearize('upright')
     return {
-        'reaction_torque': model.params.get('reaction_torque', 'document'),
+        'reaction_torque': model.params.get('reaction_torque', 'physical'),
         'document': doc, 'motor': _motor(model), 'findings': _findings(model),
         'pitch_authority': {
             'text': 'linear bound: the largest pitch at which the full common-mode input still '
@@ -227,7 +234,7 @@ def format_lines(r: Mapping[str, Any]) -> list[str]:
                f"gain {i['steady_state_gain']:.4g} rad/s/V")
     out.append('  ' + m['note'])
     out.append('')
-    out.append('Documented vs physical (implemented as printed):')
+    out.append('Documented vs physical:')
     for f in r['findings']:
         out.append(f"  - {f['name']}, {f['where']}: {f['text']}")
     return out
