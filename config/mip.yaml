@@ -82,19 +82,31 @@
 /**/balance_controller:
   ros__parameters:
     balance:
-      Q: [10.0, 20.0, 10.0, 1.0]   # LQR weights on [x error, speed error, pitch, pitch rate]
-      R: 1.0                     # LQR weight on u_theta = u_L + u_R
+      gain_mode: bryson          # LQR weights by Bryson's rule from the deviations below
+      max_deviation: [0.5, 0.5, 0.15, 5.0]
+                                 # [position m, speed m/s, pitch rad, pitch rate rad/s] that may
+                                 #   each take the whole +-24 V common mode: pitch 0.15 rad (the
+                                 #   lean bound); position 0.5 m and speed 0.5 m/s, how far and
+                                 #   fast a push may carry the robot: tighter values make it fight
+                                 #   a push (at 0.02 m it recovers from 80 N instead of 200 N,
+                                 #   measured) and the feed-forward does the tracking
     max_position_error: 0.1    # m: position-error clamp (limits catch-up overshoot)
     max_speed: 1.0             # m/s
-    max_accel: 1.0             # m/s^2
+    max_accel: 1.0             # m/s^2, cap; the lean bound gives 0.24 m/s^2 here
+    max_lean: 0.145            # rad: 0.15 rad bound less the measured tracking and noise excess
+    max_rollback: 0.05         # m/s the wheels may run backwards to lean into a forward step
+    reference_smoothing: 0.05  # s: finite snap, so the feed-forward voltage stays finite
     cmd_vel_timeout: 0.5       # s (0 disables)
     tip_over_angle: 0.85       # rad: disarm beyond this pitch
 
 /**/steering_controller:
   ros__parameters:
     steering:
-      Q: [1.0, 1.0]               # LQR weights on [yaw-rate error, its integral]
-      R: 0.1                     # LQR weight on u_delta = u_R - u_L
+      gain_mode: bryson          # LQR weights by Bryson's rule from the deviations below
+      max_deviation: [24.0, 4.8] # [yaw-rate error rad/s, its integral rad] that may take the
+                                 #   whole 12 V steering share: the feed-forward tracks, the
+                                 #   feedback only corrects, so it is sized for a delay margin
+                                 #   above the balance loop's (69 ms against 47 ms: `mip model`)
     max_yaw_rate: 1.5          # rad/s
     max_yaw_accel: 3.0         # rad/s^2
     cmd_vel_timeout: 0.5       # s (0 disables)

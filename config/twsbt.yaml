@@ -78,20 +78,30 @@
 /**/balance_controller:
   ros__parameters:
     balance:
-      Q: [10.0, 500.0, 100.0, 1.0]  # override: LQR weights on [x error, speed error, pitch,
-                                    #   pitch rate] for an 80 kg rider
-      R: 0.1                      # override: LQR weight on u_theta = u_L + u_R (N m)
+      gain_mode: bryson          # LQR weights by Bryson's rule from the deviations below
+      max_deviation: [0.5, 0.5, 0.15, 5.0]
+                                 # [position m, speed m/s, pitch rad, pitch rate rad/s] that may
+                                 #   each take the whole +-30 N m common mode (as for the MIP;
+                                 #   tighter position or speed, <= 0.1, make the loop with the
+                                 #   estimator ring at 5-7 Hz under sensor noise, measured)
     max_position_error: 0.03   # override: m, position-error clamp (limits catch-up overshoot)
     max_speed: 1.0             # m/s
-    max_accel: 1.0             # m/s^2
+    max_accel: 1.0             # m/s^2, cap; the lean bound gives 0.47 m/s^2 here
+    max_lean: 0.06             # override: rad, lean bound for a standing rider
+    max_rollback: 0.037        # override: m/s, 0.05 m/s less 0.013 m/s for the speed jitter the
+                               #   sensor noise causes at standstill (1.5 x its std, measured)
+    reference_smoothing: 0.05  # s: finite snap, so the feed-forward torque stays finite
     cmd_vel_timeout: 0.5       # s (0 disables)
     tip_over_angle: 0.85       # rad: disarm beyond this pitch
 
 /**/steering_controller:
   ros__parameters:
     steering:
-      Q: [1.0, 1.0]               # LQR weights on [yaw-rate error, its integral]
-      R: 0.01                     # override: LQR weight on u_delta = u_R - u_L (N m)
+      gain_mode: bryson          # LQR weights by Bryson's rule from the deviations below
+      max_deviation: [6.0, 1.2]  # override: [yaw-rate error rad/s, its integral rad] that may
+                                 #   take the whole 15 N m steering share, sized for a delay
+                                 #   margin above the balance loop's (62 ms against 50 ms; the
+                                 #   yaw gain 7.2 of (28) is a quarter of the MIP's)
     max_yaw_rate: 1.5          # rad/s
     max_yaw_accel: 3.0         # rad/s^2
     cmd_vel_timeout: 0.5       # s (0 disables)

@@ -8,11 +8,13 @@ import pytest
 from mip_control.control.design import (DesignError, design_balance, design_steering,
                                         steady_state_speed, zoh)
 from mip_control.control.laws import BalanceLaw, CommandFilter, SteeringLaw, mix
+from mip_control.control.reference import Reference
 from mip_control.control.safety import SafetyMonitor, SafetyState
 from mip_control.models.registry import make_model
 from mip_control.parameters.files import read_params_file
 
 DT = 0.005
+AT_REST = Reference(0.0, 0.0, 0.0, 0.0)
 
 
 @pytest.fixture(params=['mip.yaml', 'twsbt.yaml'])
@@ -98,7 +100,7 @@ def test_closed_loop_linear_balance_converges(model):
     Ad, Bd = zoh(bal.A, bal.B, DT)
     x = np.array([0.0, 0.0, 0.05, 0.0])
     for _ in range(int(20 / DT)):
-        u = law.command(x[1], x[2], x[3], 0.0, DT)
+        u = law.command(x[1], x[2], x[3], AT_REST, DT)
         x = Ad @ x + Bd[:, 0] * u
     # the slowest closed-loop mode (spectral radius ~0.999 per step) sets the 20 s horizon
     assert abs(x[2]) < 1e-4 and abs(x[1]) < 5e-4 and abs(law.position_error) < 2e-3
@@ -179,3 +181,75 @@ def test_safety_auto_arm_after_hold():
     s2.update(0.2, 0.5, False)             # left the band: the hold restarts
     s2.update(0.01, 0.6, False)
     assert s2.update(0.01, 1.5, False) is SafetyState.DISARMED
+
+
+# --------------------------------------------------------------------------- issue 9 maths
+
+def test_bryson_weights_are_inverse_squares(model):
+    from mip_control.control.design import bryson
+    Q, R = bryson([0.5, 0.25, 0.1, 2.0], 2 * model.input_limit)
+    np.testing.assert_allclose(Q, [4.0, 16.0, 100.0, 0.25])
+    assert R == pytest.approx(1 / (2 * model.input_limit) ** 2)
+    with pytest.raises(DesignError, match='positive'):
+        bryson([0.5, 0.0, 0.1, 2.0], 1.0)
+
+
+def test_flat_output_is_a_change_of_coordinates(model):
+    """x = M Y, u = f Y + g y'''' solve x' = A x + B u for every motion: A M + B f = M S
+    (S shifts Y one derivative up) and B g = M e_4."""
+    from mip_control.control.design import flat_output
+    bal, _, _ = model.subsystems()
+    F = flat_output(bal.A, bal.B)
+    S = np.eye(4, k=1)
+    b = bal.B[:, 0]
+    np.testing.assert_allclose(bal.A @ F.M + np.outer(b, F.f), F.M @ S, atol=1e-9)
+    np.testing.assert_allclose(b * F.g, F.M[:, 3], atol=1e-12)
+    assert F.M[0, 0] == 1.0
+
+
+def test_lean_and_rollback_from_the_two_rows(model):
+    """Closed form for these models, where the speed terms act through the input (A[:, 1]
+    and A[:, 3] are multiples of B): phi = kappa a with kappa = B4 / (B4 A23 - B2 A43),
+    and the wheel speed runs c = -kappa B2 / B4 times the jerk behind the motion."""
+    bal, _, _ = model.subsystems()
+    A, B = bal.A, bal.B[:, 0]
+    d = design_balance(model, [1, 1, 1, 1], 1.0, DT)
+    kappa = B[3] / (B[3] * A[1, 2] - B[1] * A[3, 2])
+    assert d.lean_per_accel == pytest.approx(kappa, rel=1e-9)
+    assert d.rollback == pytest.approx(-kappa * B[1] / B[3], rel=1e-9)
+    assert d.rollback > 0                    # the non-minimum-phase zero 1/sqrt(c)
+    zeros = np.roots([B[1], 0.0, B[3] * A[1, 2] - B[1] * A[3, 2]])    # of x / u_theta
+    np.testing.assert_allclose(np.sort(np.abs(zeros)), [1 / math.sqrt(d.rollback)] * 2,
+                               rtol=1e-9)
+
+
+def test_lean_acceleration_is_the_nonlinear_steady_state(model):
+    from mip_control.control.design import lean_acceleration
+    d = design_balance(model, [1, 1, 1, 1], 1.0, DT)
+    small = lean_acceleration(model, 1e-4)
+    assert small == pytest.approx(1e-4 / d.lean_per_accel, rel=1e-6)   # linear limit
+    phi = 0.15
+    a = lean_acceleration(model, phi)
+    state = np.zeros(6)
+    state[2] = phi
+    f0, f1 = model.derivative(state, np.zeros(2)), model.derivative(state, np.ones(2))
+    u = -f0[3] / (f1[3] - f0[3])
+    xdd, phidd = (model.derivative(state, np.full(2, u)))[[1, 3]]
+    assert phidd == pytest.approx(0.0, abs=1e-9) and xdd == pytest.approx(a, rel=1e-12)
+    assert abs(a - phi / d.lean_per_accel) < 0.01 * abs(a)
+
+
+def test_steering_feedforward_tracks_a_ramp_exactly(repo_root):
+    """On the linear yaw model the rate and acceleration feed-forward follow the ramp of
+    the reference with the integral at rest: the error is the one-sample lag only."""
+    from mip_control.control.steering import steering_config
+    from mip_control.tools.config import load_config
+    from mip_control.tools.steps import linear_yaw_step
+    for config in ('mip.yaml', 'twsbt.yaml'):
+        cfg = load_config(config)
+        st = steering_config(cfg.model('steering_controller'),
+                             cfg.node_params('steering_controller'))
+        t, w, _ = linear_yaw_step(st)
+        rate = st.params['max_yaw_accel']
+        ramp = np.minimum(rate * t, 1.0)                # the reference, one sample later
+        assert np.abs(w - ramp).max() <= rate * DT * 1.2

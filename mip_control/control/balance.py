@@ -7,7 +7,9 @@ table (:data:`mip_control.parameters.tables.BALANCE_CONTROLLER`). Settings and s
 apart: :func:`balance_config` turns a parameter snapshot into an immutable
 :class:`BalanceConfig` (validating it: a gain that does not stabilise the model is an
 error), :meth:`BalanceController.apply` swaps it in at run time and keeps the state
-(armed or not, integrator, reference ramp). No rclpy.
+(armed or not, integrator, reference motion). The speed reference is shaped by
+:class:`~mip_control.control.reference.ShapedReference` with the feed-forward of the
+model. No rclpy.
 """
 from __future__ import annotations
 
@@ -15,12 +17,15 @@ import math
 from dataclasses import dataclass
 from typing import Any, Mapping
 
-from mip_control.control.design import BalanceDesign, design_balance, manual_balance
+from mip_control.control.design import (BalanceDesign, bryson, design_balance,
+                                        lean_acceleration, manual_balance)
 from mip_control.control.laws import BalanceLaw, CommandFilter, mix
+from mip_control.control.reference import ReferenceLimits, ShapedReference, reference_limits
 from mip_control.control.safety import SafetyMonitor, SafetyState
 from mip_control.models.base import PlantModel
 
-__all__ = ['BalanceConfig', 'balance_config', 'BalanceOutput', 'BalanceController']
+__all__ = ['BalanceConfig', 'balance_config', 'balance_weights', 'BalanceOutput',
+           'BalanceController']
 
 
 @dataclass(frozen=True)
@@ -30,7 +35,18 @@ class BalanceConfig:
     design: BalanceDesign
     dt: float
     max_position_error: float
+    limits: ReferenceLimits
     params: Mapping[str, Any]
+
+
+def balance_weights(model: PlantModel, params: Mapping[str, Any]):
+    """``(Q diagonal, R)`` of the balance LQR for ``gain_mode`` 'bryson' or 'lqr'.
+
+    Bryson: ``balance.max_deviation`` and the common-mode range ``2 actuator.limit``.
+    """
+    if params['balance.gain_mode'] == 'bryson':
+        return bryson(params['balance.max_deviation'], 2.0 * model.input_limit)
+    return params['balance.Q'], params['balance.R']
 
 
 def balance_config(model: PlantModel, params: Mapping[str, Any]) -> BalanceConfig:
@@ -45,8 +61,11 @@ def balance_config(model: PlantModel, params: Mapping[str, Any]) -> BalanceConfi
     if params['balance.gain_mode'] == 'manual':
         design = manual_balance(model, params['balance.K'], dt)
     else:
-        design = design_balance(model, params['balance.Q'], params['balance.R'], dt)
-    return BalanceConfig(design, dt, params['max_position_error'], dict(params))
+        design = design_balance(model, *balance_weights(model, params), dt)
+    limits = reference_limits(design, params['max_accel'], params['max_jerk'],
+                              lean_acceleration(model, params['max_lean']),
+                              params['max_rollback'], params['reference_smoothing'])
+    return BalanceConfig(design, dt, params['max_position_error'], limits, dict(params))
 
 
 @dataclass(frozen=True)
@@ -72,7 +91,7 @@ class BalanceOutput:
 
 
 class BalanceController:
-    """Reference-tracking balance LQR with speed command, steering mix and safety.
+    """Reference-tracking balance LQR with shaped speed command, steering mix and safety.
 
     Parameters
     ----------
@@ -87,8 +106,9 @@ class BalanceController:
         self.config = balance_config(model, params)
         self.law = BalanceLaw(self.config.design, self.config.max_position_error)
         self.safety = SafetyMonitor()
-        self.speed = CommandFilter(params['max_speed'], params['max_accel'],
-                                   params['cmd_vel_timeout'])
+        # the filter limits and times out the target; the shaped reference moves to it
+        self.speed = CommandFilter(params['max_speed'], math.inf, params['cmd_vel_timeout'])
+        self.reference = ShapedReference(self.config.limits)
         self.apply(self.config)
         self.time: float | None = None     # stamp (s) of the last odom: the time base
         self.phi: float | None = None      # last finite pitch estimate
@@ -102,14 +122,14 @@ class BalanceController:
         return self.config.dt
 
     def apply(self, config: BalanceConfig) -> None:
-        """Take new settings; the state (armed, integrator, ramp) is kept."""
+        """Take new settings; the state (armed, integrator, reference motion) is kept."""
         p = config.params
         self.config = config
         self.law.design = config.design
         self.law.max_position_error = config.max_position_error
+        self.reference.limits = config.limits
         self.safety.configure(p)
         self.speed.max_value = p['max_speed']
-        self.speed.max_rate = p['max_accel']
         self.speed.timeout = p['cmd_vel_timeout']
 
     # -- inputs between periods --------------------------------------------------------
@@ -148,14 +168,15 @@ class BalanceController:
         self.phi = phi
         before = self.safety.state
         state = self.safety.update(phi, stamp, stale=False)
-        v_ref = self.speed.step(stamp, dt)
+        target = self.speed.step(stamp, dt)
         if state is not SafetyState.ARMED:
             self.speed.reset()
+            self.reference.reset()
             return self._out(0.0, 0.0, False)
         if before is not SafetyState.ARMED:
             self.law.reset()
         limit = self.model.input_limit * self.safety.limit_scale(stamp, phi)
-        u_theta = self.law.command(v, phi, phi_dot, v_ref, dt)
+        u_theta = self.law.command(v, phi, phi_dot, self.reference.step(target, dt), dt)
         m = mix(u_theta, u_delta, limit)
         full = mix(u_theta, u_delta, self.model.input_limit)
         self.safety.report_saturation(full.balance_saturated, stamp)

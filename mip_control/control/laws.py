@@ -12,6 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from mip_control.control.design import BalanceDesign, SteeringDesign
+from mip_control.control.reference import Reference
 
 __all__ = ['CommandFilter', 'BalanceLaw', 'SteeringLaw', 'mix', 'Mixed']
 
@@ -90,9 +91,10 @@ def mix(u_theta: float, u_delta: float, limit: float) -> Mixed:
 class BalanceLaw:
     """Reference-tracking LQR for the balance subsystem (see :class:`BalanceDesign`).
 
-    The position error is the integral of the speed error, clamped to
-    ``max_position_error`` so that a long saturation -- or the roll-back a balancing robot
-    needs before it can lean into a speed step -- is not caught up as a large overshoot.
+    The reference is a :class:`~mip_control.control.reference.Reference` (speed, pitch,
+    pitch rate and feed-forward of the shaped motion). The position error is the
+    integral of the speed error, clamped to ``max_position_error`` so that a long
+    saturation is not caught up as a large overshoot.
     """
 
     def __init__(self, design: BalanceDesign, max_position_error: float = 0.1):
@@ -104,16 +106,17 @@ class BalanceLaw:
         """Forget the accumulated position error."""
         self.position_error = 0.0
 
-    def command(self, v: float, phi: float, phi_dot: float, v_ref: float, dt: float) -> float:
+    def command(self, v: float, phi: float, phi_dot: float, ref: Reference,
+                dt: float) -> float:
         """Common-mode command ``u_theta`` for one period."""
-        e = self.position_error + (v - v_ref) * dt
+        e = self.position_error + (v - ref.x_dot) * dt
         self.position_error = max(-self.max_position_error, min(self.max_position_error, e))
-        return self.design.command(np.array([self.position_error, v, phi, phi_dot]), 0.0,
-                                   v_ref)
+        return self.design.command((self.position_error, v, phi, phi_dot),
+                                   (0.0, ref.x_dot, ref.phi, ref.phi_dot), ref.u_ff)
 
 
 class SteeringLaw:
-    """Yaw-rate tracking with integral action (see :class:`SteeringDesign`)."""
+    """Yaw-rate tracking with integral action and feed-forward (see :class:`SteeringDesign`)."""
 
     def __init__(self, design: SteeringDesign, integral_limit: float = 0.5):
         self.design = design
@@ -124,11 +127,16 @@ class SteeringLaw:
         """Forget the integral state."""
         self.integral = 0.0
 
-    def command(self, yaw_rate: float, r_ref: float, dt: float) -> float:
-        """Differential command ``u_delta = u_R - u_L`` for one period."""
+    def command(self, yaw_rate: float, r_ref: float, dt: float,
+                r_accel: float = 0.0) -> float:
+        """Differential command ``u_delta = u_R - u_L`` for one period.
+
+        ``r_accel``: the slope of the yaw-rate reference (rad/s^2), fed forward.
+        """
+        d = self.design
         err = yaw_rate - r_ref
-        u = float(-self.design.K @ np.array([err, self.integral])
-                  + self.design.feedforward * r_ref)
+        u = float(-d.K @ np.array([err, self.integral]) + d.feedforward * r_ref
+                  + d.accel_feedforward * r_accel)
         z = self.integral + err * dt
         self.integral = max(-self.integral_limit, min(self.integral_limit, z))
         return u

@@ -12,11 +12,12 @@ import math
 from dataclasses import dataclass
 from typing import Any, Mapping
 
-from mip_control.control.design import SteeringDesign, design_steering
+from mip_control.control.design import SteeringDesign, bryson, design_steering
 from mip_control.control.laws import CommandFilter, SteeringLaw
 from mip_control.models.base import PlantModel
 
-__all__ = ['SteeringConfig', 'steering_config', 'SteeringController', 'wheel_split']
+__all__ = ['SteeringConfig', 'steering_config', 'steering_weights', 'SteeringController',
+           'wheel_split']
 
 
 @dataclass(frozen=True)
@@ -28,6 +29,17 @@ class SteeringConfig:
     params: Mapping[str, Any]
 
 
+def steering_weights(model: PlantModel, params: Mapping[str, Any]):
+    """``(Q diagonal, R)`` of the yaw-rate LQR for ``gain_mode`` 'bryson' or 'lqr'.
+
+    Bryson: ``steering.max_deviation`` and ``u_delta`` up to ``actuator.limit`` (half
+    the differential range: balance has priority in the mix).
+    """
+    if params['steering.gain_mode'] == 'bryson':
+        return bryson(params['steering.max_deviation'], model.input_limit)
+    return params['steering.Q'], params['steering.R']
+
+
 def steering_config(model: PlantModel, params: Mapping[str, Any]) -> SteeringConfig:
     """Validate a steering_controller parameter snapshot and design the gains.
 
@@ -37,7 +49,7 @@ def steering_config(model: PlantModel, params: Mapping[str, Any]) -> SteeringCon
         The weights give no stabilising controller.
     """
     dt = 1.0 / params['sensor_rate']
-    design = design_steering(model, params['steering.Q'], params['steering.R'], dt)
+    design = design_steering(model, *steering_weights(model, params), dt)
     return SteeringConfig(design, dt, dict(params))
 
 
@@ -98,7 +110,8 @@ class SteeringController:
         if not math.isfinite(yaw_rate):
             self.last = (yaw_rate, 0.0, 0.0)
             return 0.0, False
+        before = self.rate.value
         r_ref = self.rate.step(stamp, dt)
-        u = self.law.command(yaw_rate, r_ref, dt)
+        u = self.law.command(yaw_rate, r_ref, dt, (r_ref - before) / dt if dt > 0 else 0.0)
         self.last = (yaw_rate, r_ref, u)
         return u, True

@@ -136,15 +136,33 @@ def _cmd_vel(limit: ParamSpec, rate: ParamSpec) -> tuple[ParamSpec, ...]:
 
 BALANCE_CONTROLLER = (
     MODEL, CONTROL_RATE,
-    P('balance.Q', [10.0, 20.0, 10.0, 1.0], 'LQR state weights on [x error, speed error, '
-      'pitch, pitch rate]', '', 0.0, 1e12, length=4),
-    P('balance.R', 1.0, 'LQR weight on u_theta = u_L + u_R', '', 0.0, 1e12, low_open=True),
-    P('balance.gain_mode', 'lqr', "'lqr': design from Q and R; 'manual': balance.K as "
-      'given (must stabilise the model)', choices=('lqr', 'manual')),
+    P('balance.gain_mode', 'bryson', "'bryson': LQR with Bryson's weights from "
+      "balance.max_deviation and the actuator's range; 'lqr': LQR from balance.Q and "
+      "balance.R; 'manual': balance.K as given (must stabilise the model)",
+      choices=('bryson', 'lqr', 'manual')),
+    P('balance.max_deviation', [0.5, 0.5, 0.15, 5.0], "Bryson's rule: largest acceptable "
+      'deviation from the reference of [position (m), speed (m/s), pitch (rad), pitch rate '
+      '(rad/s)], each costing as much as the whole common-mode range 2 actuator.limit: '
+      'Q = diag(1/e^2), R = 1/(2 actuator.limit)^2', '', 0.0, 1e6, length=4, low_open=True),
+    P('balance.Q', [10.0, 20.0, 10.0, 1.0], "LQR state weights on [x error, speed error, "
+      "pitch, pitch rate] (gain_mode 'lqr')", '', 0.0, 1e12, length=4),
+    P('balance.R', 1.0, "LQR weight on u_theta = u_L + u_R (gain_mode 'lqr')", '', 0.0,
+      1e12, low_open=True),
     P('balance.K', [0.0, 0.0, 0.0, 0.0], 'manual gains, u_theta = -K [x_err, v_err, '
-      "phi_err, phi_dot] (gain_mode 'manual')", '', -1e12, 1e12, length=4),
+      "phi_err, phi_dot_err] (gain_mode 'manual')", '', -1e12, 1e12, length=4),
     P('max_position_error', 0.1, 'clamp of the position error (limits the catch-up '
       'overshoot)', 'm', 0.0, 1e6),
+    P('max_lean', 0.145, 'lean the speed reference may ask for: its acceleration is at most '
+      'the steady acceleration of the model at this pitch (about max_lean / kappa, kappa the '
+      'lean per m/s^2)', 'rad', 0.0, math.pi / 2, low_open=True),
+    P('max_rollback', 0.05, 'speed at which the wheels may run against a speed step while '
+      'the robot leans into it (the non-minimum-phase zero of the wheel speed): bounds the '
+      "rising jerk of the reference", 'm/s', 0.0, 1e3, low_open=True),
+    P('max_jerk', 10.0, 'jerk limit of the speed reference', 'm/s^3', 0.0, 1e6,
+      low_open=True),
+    P('reference_smoothing', 0.05, 'time constant of the first-order filter on the shaped '
+      'motion: its snap, hence the feed-forward input, stays finite (0: none)', 's', 0.0,
+      10.0),
     P('stale_timeout', 0.1, 'odom older than this (node clock) is stale: disarm', 's',
       0.0, 3600.0, read_only=True),
     P('tip_over_angle', 0.85, 'disarm (tipped) beyond this |pitch|', 'rad', 0.0, math.pi),
@@ -159,14 +177,22 @@ BALANCE_CONTROLLER = (
     P('soft_start_time', 0.7, 'ramp of the output limit after arming (near upright)', 's',
       0.0, 3600.0),
     *_cmd_vel(P('max_speed', 1.0, 'limit of cmd_vel linear.x', 'm/s', 0.0, 1e3),
-              P('max_accel', 1.0, 'slope limit of the speed reference', 'm/s^2', 0.0, 1e3)),
+              P('max_accel', 1.0, 'acceleration limit of the speed reference (max_lean '
+                'may give a lower one)', 'm/s^2', 0.0, 1e3)),
 )
 
 STEERING_CONTROLLER = (
     MODEL, CONTROL_RATE,
+    P('steering.gain_mode', 'bryson', "'bryson': LQR with Bryson's weights from "
+      "steering.max_deviation and the actuator's range; 'lqr': from steering.Q and "
+      'steering.R', choices=('bryson', 'lqr')),
+    P('steering.max_deviation', [24.0, 4.8], "Bryson's rule: [yaw-rate error (rad/s), its "
+      'integral (rad)] that may each take the whole steering share actuator.limit: Q = '
+      'diag(1/e^2), R = 1/actuator.limit^2', '', 0.0, 1e6, length=2, low_open=True),
     P('steering.Q', [1.0, 1.0], 'LQR weights on [yaw-rate error, integral of the yaw-rate '
-      'error]', '', 0.0, 1e12, length=2),
-    P('steering.R', 0.1, 'LQR weight on u_delta = u_R - u_L', '', 0.0, 1e12, low_open=True),
+      "error] (gain_mode 'lqr')", '', 0.0, 1e12, length=2),
+    P('steering.R', 0.1, "LQR weight on u_delta = u_R - u_L (gain_mode 'lqr')", '', 0.0,
+      1e12, low_open=True),
     P('integral_limit', 0.5, 'clamp of the yaw-rate error integral', 'rad', 0.0, 1e6),
     *_cmd_vel(P('max_yaw_rate', 1.5, 'limit of cmd_vel angular.z', 'rad/s', 0.0, 1e3),
               P('max_yaw_accel', 3.0, 'slope limit of the yaw-rate reference', 'rad/s^2',
