@@ -122,6 +122,7 @@ def test_json_output_and_limit(synthetic, capsys):
     out = json.loads(capsys.readouterr().out)
     assert out['limit'] == 12.0                 # actuator.limit of the packaged mip.yaml
     _check(out['metrics'])
+    assert set(out['delay_margin_ms']) == {'balance', 'steering', 'loop'}
     assert analyze_main(_args(str(synthetic), '--json', '--limit', '1.0')) == 0
     assert json.loads(capsys.readouterr().out)['metrics']['saturation_share'] == 1.0
     assert analyze_main(_args(str(synthetic), '--json', '--set', 'actuator.limit=13.0')) == 0
@@ -134,6 +135,12 @@ def test_text_and_plot(synthetic, tmp_path, capsys):
     text = capsys.readouterr().out
     assert 'speed tracking RMS' in text and '0.0300' in text
     assert 'p50 1.500' in text
+    # the delay margin of the design beside the measured latency (mip model's number)
+    from mip_control.tools.analyze import design_delay_margins
+    dm = design_delay_margins()
+    assert dm['loop'] == min(dm['balance'], dm['steering']) > 3.0
+    assert f"balance {dm['balance']:.2f} ms" in text
+    assert 'the worst p99 latency above is 3.000 ms' in text   # 0..3 ms in equal shares
     assert png.read_bytes()[:8] == b'\x89PNG\r\n\x1a\n' and png.stat().st_size > 20_000
 
 

@@ -13,7 +13,9 @@ recorder, i.e. the plant side. On sim time under lockstep this is 0 by construct
 plant does not advance until the command arrives); in a free-running simulation it is
 the delay in sim seconds. The wall-clock latency, measured by ``mip record`` as arrival of
 the first ``imu``/``joint_states`` of a stamp to arrival of its ``wheel_cmd``, is read
-from the bag's ``custom_data`` when present.
+from the bag's ``custom_data`` when present. Beside it: the delay margin of the loops as
+designed from ``--config``/``--set`` (:mod:`mip_control.tools.margins`, as ``mip model``
+reports it), the latency the loop tolerates.
 """
 from __future__ import annotations
 
@@ -29,7 +31,7 @@ from mip_control.tools import bag as B
 from mip_control.tools.metrics import format_summary, percentiles, step_overshoot, summary
 
 __all__ = ['ANALYZE_TOPICS', 'add_analyze_arguments', 'load_run', 'analyze_run',
-           'format_analysis', 'analyze_main']
+           'design_delay_margins', 'format_analysis', 'analyze_main']
 
 ANALYZE_TOPICS = ('ground_truth/odom', 'odom', 'cmd_vel', 'wheel_cmd')
 _SAME_CLOCK_S = 60.0     # |receive - stamp| below this: bag time and stamps share a clock
@@ -143,6 +145,28 @@ def _fmt_lat(d: dict | None) -> str:
             f"ms ({d['count']} commands)")
 
 
+def design_delay_margins(config=None, sets=()) -> dict:
+    """Delay margins (ms) of the designed balance and steering loops, and their minimum."""
+    from mip_control.control.balance import balance_config
+    from mip_control.control.steering import steering_config
+    from mip_control.tools.config import load_config
+    from mip_control.tools.margins import design_margins
+    cfg = load_config(config, sets)
+    model = cfg.model('balance_controller')
+    m = design_margins(balance_config(model, cfg.node_params('balance_controller')).design,
+                       steering_config(model, cfg.node_params('steering_controller')).design)
+    out = {name: m[name]['delay_margin_ms'] for name in ('balance', 'steering')}
+    out['loop'] = min(v for v in out.values() if v is not None)
+    return out
+
+
+def _fmt_margin(dm: dict, lat: dict) -> str:
+    worst = [d['p99'] for d in (lat['bag_clock'], lat['wall']) if d and d.get('count')]
+    seen = f'; the worst p99 latency above is {max(worst):.3f} ms' if worst else ''
+    return (f"balance {dm['balance']:.2f} ms, steering {dm['steering']:.2f} ms: the loop "
+            f"tolerates {dm['loop']:.2f} ms of latency{seen}")
+
+
 def format_analysis(result: dict) -> str:
     """Text report of :func:`analyze_run`."""
     m = {k: (math.nan if v is None else v) for k, v in result['metrics'].items()}
@@ -156,6 +180,9 @@ def format_analysis(result: dict) -> str:
     lines.append('  loop latency, stamp -> wheel_cmd on the bag clock: '
                  + _fmt_lat(lat['bag_clock']))
     lines.append('  loop latency, sensor -> wheel_cmd arrival, wall:  ' + _fmt_lat(lat['wall']))
+    if result.get('delay_margin_ms'):
+        lines.append('  delay margin of the design (mip model):            '
+                     + _fmt_margin(result['delay_margin_ms'], lat))
     return '\n'.join(lines)
 
 
@@ -184,6 +211,8 @@ def analyze_main(args: argparse.Namespace) -> int:
             print(f'mip analyze: error: {exc}', file=sys.stderr)
             return 2
         result = {'bag': str(args.bag), **analyze_run(run, float(limit), args.settle_band)}
+        result['delay_margin_ms'] = design_delay_margins(getattr(args, 'config', None),
+                                                         getattr(args, 'set', None) or ())
         if args.plot:
             from mip_control.tools.plotting import plot_run
             unit = model_class(params['model']).input_unit

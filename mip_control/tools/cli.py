@@ -39,15 +39,27 @@ def _add_common(parser: argparse.ArgumentParser) -> None:
 def _model_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--json', action='store_true',
                         help='machine-readable output (layout in SPEC.md)')
+    parser.add_argument('--plot', default=None, metavar='DIR',
+                        help="write the documents' analysis figures (PNG) into DIR")
+    parser.add_argument('--linear-only', action='store_true',
+                        help='step metrics on the linear model only (skips the nonlinear '
+                             'closed-loop runs, a second each)')
 
 
 def _model(args: argparse.Namespace) -> int:
     from mip_control.tools.report import format_report, model_report
-    report = model_report(load_config(args.config, args.set))
+    cfg = load_config(args.config, args.set)
+    report = model_report(cfg, nonlinear=not args.linear_only)
+    if args.plot:
+        from mip_control.tools.figures import write_figures
+        report['plots'] = [str(p) for p in write_figures(cfg, cfg.model('balance_controller'),
+                                                         report, args.plot)]
     if args.json:
         print(json.dumps(report, indent=2))
     else:
         sys.stdout.write(format_report(report))
+        for path in report.get('plots', ()):
+            print(f'figure: {path}')
     return 0
 
 

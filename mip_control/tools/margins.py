@@ -33,7 +33,7 @@ def _db(g: float) -> float:
     return 20.0 * math.log10(g) if g > 0 and math.isfinite(g) else math.inf
 
 
-def frequency_grid(L, points: int = 4000) -> np.ndarray:
+def frequency_grid(L, points: int = 1500) -> np.ndarray:
     """Frequencies (rad/s) for the margins and the Bode plot of ``L``: log-spaced from a
     thousandth of its slowest non-zero pole to the Nyquist frequency ``pi/dt`` (discrete)
     or a thousand times its fastest pole (continuous)."""

@@ -165,7 +165,7 @@ def closed_loop_steps(cfg, overrides=None) -> dict:
 
 def least_peak_lean(design, settle: float, speed: float = SPEED_STEP, band: float = BAND,
                     overshoot: float = BAND, backward: float = 0.05, horizon: float = 5.0,
-                    dt: float = 0.01) -> float:
+                    dt: float = 0.02) -> float:
     """Smallest peak ``|phi|`` with which the linear model settles the speed step in ``settle``.
 
     Over every motion ``y`` of the flat output (``x_dot = M_1 Y``, ``phi = M_2 Y``, ``Y =
