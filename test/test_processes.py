@@ -74,7 +74,8 @@ def test_separate_processes_balance_and_track(processes, ros_context, domain_id,
         truth, est, _, _ = director.arrays()
     assert truth['X'][0] == 1.5
     assert np.abs(truth['phi'][truth['t'] < 1.0]).max() < 0.01   # balancing from the start
-    sel = (truth['t'] >= 3.0) & (truth['t'] < 4.0)
+    # the MIP's lean bound (0.145 rad) makes the step take 2.02 s (test_tracking.py)
+    sel = (truth['t'] >= 3.1) & (truth['t'] < 4.0)
     assert np.abs(truth['v'][sel] - 0.5).max() < 0.05 * 0.5
     sel = (truth['t'] >= 5.0) & (truth['t'] < DURATION)
     assert np.abs(truth['yaw_rate'][sel] - 1.0).max() < 0.05
@@ -112,13 +113,17 @@ def test_bad_parameter_stops_node_with_one_message(tmp_path, repo_root, domain_i
 def test_bad_gain_stops_controller_with_one_message(tmp_path, repo_root, domain_id):
     source = (repo_root / 'config' / 'mip.yaml').read_text()
     cases = []
+    bryson = "gain_mode: bryson          # LQR weights by Bryson's rule from the deviations below"
     for i, (exe, (old, new), expect) in enumerate([
-            ('balance_controller', ("Q: [10.0, 20.0, 10.0, 1.0]", "Q: [0.0, 20.0, 10.0, 1.0]"),
+            ('balance_controller', (f'{bryson}\n      max_deviation: [0.5, 0.5, 0.15, 5.0]',
+                                    'gain_mode: lqr\n      Q: [0.0, 20.0, 10.0, 1.0]'),
              'balance design'),
-            ('balance_controller', ("Q: [10.0, 20.0, 10.0, 1.0]",
-                                    "Q: [10.0, 20.0, -10.0, 1.0]"),
-             "parameter 'balance.Q' entry 2 must be >= 0, got -10"),
-            ('steering_controller', ("Q: [1.0, 1.0] ", "Q: [1.0, 0.0] "), 'steering design')]):
+            ('balance_controller', ('max_deviation: [0.5, 0.5, 0.15, 5.0]',
+                                    'max_deviation: [0.5, 0.5, -0.15, 5.0]'),
+             "parameter 'balance.max_deviation' entry 2 must be > 0, got -0.15"),
+            ('steering_controller', (f'{bryson}\n      max_deviation: [24.0, 4.8]',
+                                     'gain_mode: lqr\n      Q: [1.0, 0.0]'),
+             'steering design')]):
         assert old in source
         bad = tmp_path / f'bad{i}.yaml'
         bad.write_text(source.replace(old, new))

@@ -86,7 +86,8 @@ def test_gain_change_through_parameter_service(loop):
         return [res.result] if atomic else res.results
 
     Q = [50.0, 20.0, 10.0, 1.0]
-    (res,) = set_params([Parameter('balance.Q', value=Q)])
+    (res,) = set_params([Parameter('balance.gain_mode', value='lqr'),
+                         Parameter('balance.Q', value=Q)], atomic=True)
     assert res.successful
     expected = design_balance(lp.balance.model, Q, 1.0, 0.005).K
     np.testing.assert_allclose(lp.balance.ctrl.law.design.K, expected, rtol=1e-9)

@@ -162,9 +162,11 @@ def test_ground_clamp_holds_body_and_frees_wheels(model):
     assert plant.state[0] - x0 == pytest.approx(0.5 * 0.005, rel=0.1)
     if model.name != 'mip':     # 2 x 15 N m cannot lift an 80 kg rider off the ground
         return
-    # a command that lifts the body (backwards wheel torque pitches it up) is not blocked
+    # a command that lifts the body is not blocked: its reaction pitches the body back
+    # (B4 < 0: a forward command with the physical reaction, a backward one as printed)
+    lift = -math.copysign(model.input_limit, model.linearize('upright')[1][3, 0])
     plant.state[1] = 0.0
-    plant.set_command([-model.input_limit, -model.input_limit])
+    plant.set_command([lift, lift])
     plant.step_control_period()
     assert plant.state[2] < 1.55
 

@@ -32,7 +32,8 @@ def _curve(report, name, theta0, kind):
 
 
 def test_printed_parameters_give_the_printed_poles(params):
-    model = make_model({**params, **PRINTED_OVERRIDES})
+    # the document's own equations (the config's default reaction is the physical one)
+    model = make_model({**params, **PRINTED_OVERRIDES, 'reaction_torque': 'document'})
     ev = np.linalg.eigvals(model.linearize('hanging')[0][:4, :4])
     pair = ev[np.argmax(ev.imag)]
     assert pair.real == pytest.approx(-0.206, abs=5e-4)

@@ -10,7 +10,9 @@ document's angle from the hanging position is ``theta_P = pi - phi`` (mip_model.
 
 Two parameter sets are compared: the tables verbatim (config/mip.yaml) and the effective
 inertias that reproduce the printed matrix (4.52) (:data:`PRINTED_OVERRIDES`), whose
-linear model has the printed poles ``-0.206 +- 3.90i``.
+linear model has the printed poles ``-0.206 +- 3.90i``. Both on the document's own
+equations (``reaction_torque: document``, the motor reaction as printed in (4.27)),
+whatever the config says, as ``mip model``'s side by side with (4.46)/(4.52).
 """
 from __future__ import annotations
 
@@ -141,7 +143,8 @@ def validation_report(params: Mapping[str, Any], t_end: float = 10.0, dt: float 
     """
     base = dict(params)
     base['model'] = 'mip'
-    out = {'sets': {}, 'dt': dt, 't_end': t_end}
+    base['reaction_torque'] = 'document'         # the document's equations, as printed
+    out = {'sets': {}, 'dt': dt, 't_end': t_end, 'equations': 'document'}
     for name, overrides in (('tables', {}), ('printed', PRINTED_OVERRIDES)):
         model = make_model({**base, **overrides}, f'validation ({name})')
         lam = _balance_pair(model)
@@ -169,7 +172,8 @@ def format_validation(report: dict) -> str:
     lines = ['Document 000 section 4.5: zero-input response about the hanging point '
              '(0 V, back-emf braking)',
              f"  RK4 dt = {report['dt'] * 1e3:g} ms over {report['t_end']:g} s; "
-             'theta_P = pi - phi from hanging', '']
+             "theta_P = pi - phi from hanging; the document's equations (motor reaction as "
+             'printed in (4.27), whatever the config says)', '']
     for name, s in report['sets'].items():
         ov = ', '.join(f'{k}={v:g}' for k, v in s['overrides'].items()) or 'tables verbatim'
         re_, im = s['eigenvalue']
