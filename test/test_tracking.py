@@ -8,7 +8,6 @@ speed step in 1.5 s within its lean bound: the linear program of
 :func:`~mip_control.tools.steps.least_peak_lean` proves it, and the test checks the
 proof and the 2.1 s it does settle in.
 """
-import math
 
 import numpy as np
 import pytest

@@ -11,7 +11,9 @@ u_L``, i.e. yaw-rate tracking with integral action.
 
 Weights: by default Bryson's rule (:func:`bryson`), ``Q = diag(1 / e_max^2)`` and ``R =
 1 / u_max^2`` from the largest acceptable deviation of each state and the largest input
-(:func:`bryson_weights`); explicit ``Q`` and ``R`` with ``gain_mode: lqr``.
+(:func:`~mip_control.control.balance.balance_weights`,
+:func:`~mip_control.control.steering.steering_weights`); explicit ``Q`` and ``R`` with
+``gain_mode: lqr``.
 
 The ZOH discretisation and the Riccati equation use scipy.linalg directly, the same
 computations python-control's ``sample_system`` and ``dlqr`` make: importing

@@ -25,8 +25,10 @@ states, not from tuning:
   c j`` arrives at the target without overshoot; also ``a <= sqrt(2 max_jerk |e|)`` so
   the acceleration can reach zero in time.
 
-The snap of a jerk-limited motion is impulsive; its feed-forward ``g y''''`` is left to
-the feedback.
+The snap of a jerk-limited motion is impulsive, and ``x_dot_ref = v - c j`` would jump
+with the jerk (the wheels cannot): a first-order filter of time constant
+``reference_smoothing`` on the motion makes the snap finite, and it is fed forward too
+(``u_ff = f [y, v, a, j] + g s``).
 """
 from __future__ import annotations
 
@@ -66,8 +68,9 @@ class ReferenceLimits:
     """What :class:`ShapedReference` works with, derived by :func:`reference_limits`.
 
     ``accel`` (m/s^2), ``jerk`` (m/s^3), ``rollback`` (m/s), ``c`` (s^2, 0 without a
-    roll-back zero), ``approach_time`` (s, 0: no linear approach), and the rows of the
-    flat-output map for ``[x_dot, phi, phi_dot]`` and ``u_ff`` over ``[v, a, j]``.
+    roll-back zero), ``approach_time`` (s, 0: no linear approach), the rows of the
+    flat-output map for ``[x_dot, phi, phi_dot]`` and ``u_ff`` over ``[v, a, j, s]`` and
+    the ``smoothing`` time constant (s, 0: none).
     """
 
     accel: float
@@ -154,14 +157,15 @@ class ShapedReference:
         v, a = self.speed, self.accel
         T = self.limits.smoothing
         if T > 0:
-            # first-order filter on the motion: finite snap, exact derivatives
+            # the filtered speed vf' = (v - vf) / T and its derivatives, exactly
             vf = self.smooth
             af = (v - vf) / T
             jf = (a - af) / T
             sf = (j - jf) / T
             Y = (vf, af, jf, sf)
-            self.smooth = v + (vf - v) * math.exp(-dt / T) + (a * T) * (math.exp(-dt / T) - 1) \
-                + a * dt
+            # advance vf over the sample (v ramps at a): the exact solution of the filter
+            decay = math.exp(-dt / T)
+            self.smooth = v + a * (dt - T) + (vf - v + a * T) * decay
         else:
             Y = (v, a, j, 0.0)
         out = [sum(c * y for c, y in zip(row, Y)) for row in self.limits.rows]
