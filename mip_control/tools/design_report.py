@@ -163,8 +163,8 @@ def _margin_lines(margins: Mapping, unit: str) -> list[str]:
     return out
 
 
-_STEP_ROWS = (('speed', 'settle_s', 'settled within 5 % after', 's', '.4g'),
-              ('speed', 'overshoot', 'overshoot', 'fraction', '.3f'),
+_STEP_ROWS = (('speed', 'settle_s', 'speed settled within 5 % after', 's', '.4g'),
+              ('speed', 'overshoot', 'speed overshoot', 'fraction', '.3f'),
               ('speed', 'backward', 'backward excursion', 'm/s', '.4f'),
               ('speed', 'peak_pitch_rad', 'peak |pitch|', 'rad', '.4f'),
               ('yaw', 'settle_s', 'yaw rate settled within 5 % after', 's', '.4g'),
