@@ -124,8 +124,9 @@ def _identify(args: argparse.Namespace) -> int:
 # name -> (help, add_arguments, handler). record/analyze/teleop/identify go here.
 SUBCOMMANDS: dict[str, tuple[str, Callable[[argparse.ArgumentParser], None],
                              Callable[[argparse.Namespace], int]]] = {
-    'model': ('model report: linearisations, eigenvalues, controllability, gains, and the '
-              "documents' printed numbers side by side", _model_arguments, _model),
+    'model': ('model report: linearisations, eigenvalues, controllability, gains, stability '
+              "margins, step metrics, and the documents' printed numbers side by side; "
+              "--plot DIR: the documents' analysis figures", _model_arguments, _model),
     'run': ('run the closed loop (plant, estimator, controllers, scripted teleop) and '
             'summarise it', _run_arguments, _run),
     'record': ("record the project's topics to a rosbag2 bag (MCAP or sqlite3) until "
