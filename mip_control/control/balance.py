@@ -7,7 +7,9 @@ table (:data:`mip_control.parameters.tables.BALANCE_CONTROLLER`). Settings and s
 apart: :func:`balance_config` turns a parameter snapshot into an immutable
 :class:`BalanceConfig` (validating it: a gain that does not stabilise the model is an
 error), :meth:`BalanceController.apply` swaps it in at run time and keeps the state
-(armed or not, integrator, reference ramp). No rclpy.
+(armed or not, integrator, reference motion). The speed reference is shaped by
+:class:`~mip_control.control.reference.ShapedReference` with the feed-forward of the
+model. No rclpy.
 """
 from __future__ import annotations
 
@@ -17,12 +19,15 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from mip_control.control.design import BalanceDesign, design_balance, manual_balance
+from mip_control.control.design import (BalanceDesign, bryson, design_balance,
+                                        lean_acceleration, manual_balance)
 from mip_control.control.laws import BalanceLaw, CommandFilter, ReinitWatch, mix
+from mip_control.control.reference import ReferenceLimits, ShapedReference, reference_limits
 from mip_control.control.safety import SafetyMonitor, SafetyState
 from mip_control.models.base import PlantModel
 
-__all__ = ['BalanceConfig', 'balance_config', 'BalanceOutput', 'BalanceController']
+__all__ = ['BalanceConfig', 'balance_config', 'balance_weights', 'BalanceOutput',
+           'BalanceController']
 
 
 @dataclass(frozen=True)
@@ -32,7 +37,18 @@ class BalanceConfig:
     design: BalanceDesign
     dt: float
     max_position_error: float
+    limits: ReferenceLimits
     params: Mapping[str, Any]
+
+
+def balance_weights(model: PlantModel, params: Mapping[str, Any]):
+    """``(Q diagonal, R)`` of the balance LQR for ``gain_mode`` 'bryson' or 'lqr'.
+
+    Bryson: ``balance.max_deviation`` and the common-mode range ``2 actuator.limit``.
+    """
+    if params['balance.gain_mode'] == 'bryson':
+        return bryson(params['balance.max_deviation'], 2.0 * model.input_limit)
+    return params['balance.Q'], params['balance.R']
 
 
 def balance_config(model: PlantModel, params: Mapping[str, Any]) -> BalanceConfig:
@@ -47,8 +63,11 @@ def balance_config(model: PlantModel, params: Mapping[str, Any]) -> BalanceConfi
     if params['balance.gain_mode'] == 'manual':
         design = manual_balance(model, params['balance.K'], dt)
     else:
-        design = design_balance(model, params['balance.Q'], params['balance.R'], dt)
-    return BalanceConfig(design, dt, params['max_position_error'], dict(params))
+        design = design_balance(model, *balance_weights(model, params), dt)
+    limits = reference_limits(design, params['max_accel'], params['max_jerk'],
+                              lean_acceleration(model, params['max_lean']),
+                              params['max_rollback'], params['reference_smoothing'])
+    return BalanceConfig(design, dt, params['max_position_error'], limits, dict(params))
 
 
 @dataclass(frozen=True)
@@ -74,7 +93,7 @@ class BalanceOutput:
 
 
 class BalanceController:
-    """Reference-tracking balance LQR with speed command, steering mix and safety.
+    """Reference-tracking balance LQR with shaped speed command, steering mix and safety.
 
     Parameters
     ----------
@@ -89,8 +108,9 @@ class BalanceController:
         self.config = balance_config(model, params)
         self.law = BalanceLaw(self.config.design, self.config.max_position_error)
         self.safety = SafetyMonitor()
-        self.speed = CommandFilter(params['max_speed'], params['max_accel'],
-                                   params['cmd_vel_timeout'])
+        # the filter limits and times out the target; the shaped reference moves to it
+        self.speed = CommandFilter(params['max_speed'], math.inf, params['cmd_vel_timeout'])
+        self.reference = ShapedReference(self.config.limits)
         self.apply(self.config)
         self.time: float | None = None     # stamp (s) of the last odom: the time base
         self.phi: float | None = None      # last finite pitch estimate
@@ -109,14 +129,14 @@ class BalanceController:
         return self.config.dt
 
     def apply(self, config: BalanceConfig) -> None:
-        """Take new settings; the state (armed, integrator, ramp) is kept."""
+        """Take new settings; the state (armed, integrator, reference motion) is kept."""
         p = config.params
         self.config = config
         self.law.design = config.design
         self.law.max_position_error = config.max_position_error
+        self.reference.limits = config.limits
         self.safety.configure(p)
         self.speed.max_value = p['max_speed']
-        self.speed.max_rate = p['max_accel']
         self.speed.timeout = p['cmd_vel_timeout']
 
     # -- inputs between periods --------------------------------------------------------
@@ -157,6 +177,7 @@ class BalanceController:
         self.safety.restart(now, reason)
         self.law.reset()
         self.speed.reset()
+        self.reference.reset()
         self.time = None
         self._last = self._coast = None
         self._watch = ReinitWatch()
@@ -188,9 +209,9 @@ class BalanceController:
         while done < periods:
             state = design.Ad @ state + design.Bd[:, 0] * u_theta
             done += 1
-            v_ref = self.speed.step(self.time + done * self.dt, self.dt)
+            target = self.speed.step(self.time + done * self.dt, self.dt)
             u_theta = self.law.command(float(state[1]), float(state[2]), float(state[3]),
-                                       v_ref, self.dt)
+                                       self.reference.step(target, self.dt), self.dt)
         self._coast = [state, u_theta, done]
         decay = math.exp(-max(0.0, gap - p['prediction_horizon']) / p['command_decay'])
         limit = self.model.input_limit * self.safety.limit_scale(now, float(state[2]))
@@ -207,8 +228,8 @@ class BalanceController:
         Arming (on a converged estimate), tip-over and saturation are supervised; the
         soft start limits the output after arming; steering gets what balance leaves. When
         the estimator has started over (its covariance jumped back to the prior: the
-        robot was moved or reset), the position integrator and the speed ramp restart
-        from the present.
+        robot was moved or reset), the position integrator and the reference motion
+        restart from the present.
         """
         self.time = stamp
         self._coast = None
@@ -220,18 +241,19 @@ class BalanceController:
         if self._watch.update(pitch_var):
             self.restarts += 1
             self.law.reset()
-            self.speed.value = v
+            self.reference.reset(v)
         before = self.safety.state
         state = self.safety.update(phi, stamp, stale=False, pitch_std=self.pitch_std)
-        v_ref = self.speed.step(stamp, dt)
+        target = self.speed.step(stamp, dt)
         if state is not SafetyState.ARMED:
             self.speed.reset()
+            self.reference.reset()
             self._last = None
             return self._out(0.0, 0.0, False)
         if before is not SafetyState.ARMED:
             self.law.reset()
         limit = self.model.input_limit * self.safety.limit_scale(stamp, phi)
-        u_theta = self.law.command(v, phi, phi_dot, v_ref, dt)
+        u_theta = self.law.command(v, phi, phi_dot, self.reference.step(target, dt), dt)
         m = mix(u_theta, u_delta, limit)
         full = mix(u_theta, u_delta, self.model.input_limit)
         self.safety.report_saturation(full.balance_saturated, stamp)

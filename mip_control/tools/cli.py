@@ -46,6 +46,11 @@ def _model_arguments(parser: argparse.ArgumentParser) -> None:
                         help='machine-readable output (layout in SPEC.md)')
     parser.add_argument('--urdf', action='store_true',
                         help='print a URDF of the robot instead (for robot_state_publisher)')
+    parser.add_argument('--plot', default=None, metavar='DIR',
+                        help="write the documents' analysis figures (PNG) into DIR")
+    parser.add_argument('--linear-only', action='store_true',
+                        help='step metrics on the linear model only (skips the nonlinear '
+                             'closed-loop runs, a second each)')
 
 
 def _model(args: argparse.Namespace) -> int:
@@ -56,11 +61,18 @@ def _model(args: argparse.Namespace) -> int:
         sys.stdout.write(urdf(RobotGeometry.from_model(model), f'mip_balance_{model.name}'))
         return 0
     from mip_control.tools.report import format_report, model_report
-    report = model_report(load_config(args.config, args.set))
+    cfg = load_config(args.config, args.set)
+    report = model_report(cfg, nonlinear=not args.linear_only)
+    if args.plot:
+        from mip_control.tools.figures import write_figures
+        report['plots'] = [str(p) for p in write_figures(cfg, cfg.model('balance_controller'),
+                                                         report, args.plot)]
     if args.json:
         print(json.dumps(report, indent=2))
     else:
         sys.stdout.write(format_report(report))
+        for path in report.get('plots', ()):
+            print(f'figure: {path}')
     return 0
 
 
@@ -138,8 +150,9 @@ def _identify(args: argparse.Namespace) -> int:
 # name -> (help, add_arguments, handler). record/analyze/teleop/identify go here.
 SUBCOMMANDS: dict[str, tuple[str, Callable[[argparse.ArgumentParser], None],
                              Callable[[argparse.Namespace], int]]] = {
-    'model': ('model report: linearisations, eigenvalues, controllability, gains, and the '
-              "documents' printed numbers side by side", _model_arguments, _model),
+    'model': ('model report: linearisations, eigenvalues, controllability, gains, stability '
+              "margins, step metrics, and the documents' printed numbers side by side; "
+              "--plot DIR: the documents' analysis figures", _model_arguments, _model),
     'run': ('run the closed loop (plant, estimator, controllers, scripted teleop) and '
             'summarise it', _run_arguments, _run),
     'record': ("record the project's topics to a rosbag2 bag (MCAP or sqlite3) until "
