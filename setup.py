@@ -50,7 +50,9 @@ setup(
             *VIEW,
             'websockets',       # the tests' Foxglove client
             'protobuf',         # ... decodes the protobuf channels with their schemas
+            'hypothesis',       # generated messages against rclpy's serialisation
         ],
+        'profile': ['pyinstrument', 'py-spy'],   # mip bench --profile, see README
     },
     zip_safe=False,
     maintainer='mip_balance maintainers',

@@ -33,16 +33,18 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import Imu, JointState
 from std_srvs.srv import Trigger
 
-from mip_control.conventions import WHEEL_JOINTS, stamp_ns
+from mip_control.conventions import WHEEL_JOINTS, quaternion_yaw_pitch
 from mip_control.models.registry import make_model
 from mip_control.models.sensors import SensorConfig
 from mip_control.parameters.spec import ParameterError
 from mip_control.parameters.tables import PLANT_SIM, STATE8_NAMES
 from mip_control.ros.diagnostics import diagnostic_array
 from mip_control.ros.lifecycle import run_node
-from mip_control.ros.messages import odometry
+from mip_control.ros.cdr import (CdrError, ClockWriter, ImuWriter, JointStateWriter,
+                                 OdometryWriter, read_joint_state)
 from mip_control.ros.parameters import ParameterTable
 from mip_control.ros.qos import CLOCK_QOS, COMMAND_QOS, DIAGNOSTICS_DEPTH, SENSOR_QOS
+from mip_control.ros.taps import Tap
 from mip_sim.integrator import Plant
 from mip_sim.sensors import Sensors
 
@@ -91,9 +93,10 @@ class PlantSimNode(Node):
         self.pub_clock = self.create_publisher(ClockMsg, 'clock', CLOCK_QOS)
         self.pub_imu = self.create_publisher(Imu, 'imu', SENSOR_QOS)
         self.pub_joints = self.create_publisher(JointState, 'joint_states', SENSOR_QOS)
-        self.pub_truth = self.create_publisher(Odometry, 'ground_truth/odom', SENSOR_QOS)
+        self.pub_truth = Tap(self.create_publisher(Odometry, 'ground_truth/odom', SENSOR_QOS))
         self.pub_diag = self.create_publisher(DiagnosticArray, 'diagnostics', DIAGNOSTICS_DEPTH)
-        self.create_subscription(JointState, 'wheel_cmd', self._on_wheel_cmd, COMMAND_QOS)
+        self.create_subscription(JointState, 'wheel_cmd', self._on_wheel_cmd, COMMAND_QOS,
+                                 raw=True)
         self.create_subscription(WrenchStamped, 'disturbance', self._on_disturbance, 10)
         self.create_service(Trigger, 'plant_sim/reset', self._on_reset)
         self.markers = None
@@ -251,7 +254,11 @@ class PlantSimNode(Node):
         self.get_logger().info(f'reset at t = {self.plant.t:.3f} s to the initial state')
 
     # --- callbacks ----------------------------------------------------------------
-    def _on_wheel_cmd(self, msg: JointState) -> None:
+    def _on_wheel_cmd(self, raw: bytes) -> None:
+        try:
+            msg = read_joint_state(raw)
+        except CdrError as exc:
+            return self._drop(f'wheel_cmd: {exc}')
         effort = list(msg.effort)
         names = list(msg.name)
         if len(effort) != 2 or not all(math.isfinite(e) for e in effort):
@@ -261,7 +268,7 @@ class PlantSimNode(Node):
         if names:
             effort = [effort[names.index(j)] for j in WHEEL_JOINTS]
         self.plant.set_command(effort)
-        if self._lockstep and stamp_ns(msg.header.stamp) == self.plant.t_ns:
+        if self._lockstep and msg.stamp_ns == self.plant.t_ns:
             self.chain_started = True
             self.ready = True
             self._try_advance()
@@ -289,52 +296,45 @@ class PlantSimNode(Node):
 
     # --- output -------------------------------------------------------------------
     def _make_messages(self) -> None:
-        """One message per topic, filled again every period (its constant fields once)."""
-        self._clock_msg = ClockMsg()
-        imu = self._imu = Imu()
-        imu.header.frame_id = 'base_link'
-        imu.orientation_covariance[0] = -1.0
-        gv = self.sensor_config.gyro_noise_std ** 2
-        av = self.sensor_config.accel_noise_std ** 2
-        for i in (0, 4, 8):
-            imu.angular_velocity_covariance[i] = gv
-            imu.linear_acceleration_covariance[i] = av
-        self._joints = JointState(name=list(WHEEL_JOINTS))
-        self._truth = odometry(0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
-                               np.eye(6) * 1e-12, np.eye(6) * 1e-12)   # ground truth: exact
+        """The sample topics' writers (:mod:`mip_control.ros.cdr`: bytes, no objects)."""
+        self._w_clock = ClockWriter()
+        self._w_imu = ImuWriter(self.sensor_config.gyro_noise_std ** 2,
+                                self.sensor_config.accel_noise_std ** 2)
+        self._w_joints = JointStateWriter(WHEEL_JOINTS)
+        tiny = [1e-12 if i % 7 == 0 else 0.0 for i in range(36)]   # ground truth: exact
+        self._w_truth = OdometryWriter(tiny, tiny)
+        self._sample = None
 
     def _publish_sample(self, resend: bool = False) -> None:
         p = self.plant
         self._published_wall = self._wall()
-        imu, joints, truth = self._imu, self._joints, self._truth
-        if not resend:
+        if not resend or self._sample is None:
             body = None
             if p.held:                    # x, delta carry the wheel angles; the body rests
                 body = p.state.copy()
                 body[..., [1, 3, 5]] = 0.0
             m = self.sensors.sample(p.t_ns, p.state, p.accel, imu_state=body)
-            sec, nsec = divmod(p.t_ns, 1_000_000_000)
-            for msg in (imu, joints):
-                msg.header.stamp.sec, msg.header.stamp.nanosec = sec, nsec
-            self._clock_msg.clock.sec, self._clock_msg.clock.nanosec = sec, nsec
-            w, a = imu.angular_velocity, imu.linear_acceleration
-            w.x, w.y, w.z = m.gyro
-            a.x, a.y, a.z = m.accel
-            joints.position = list(m.wheel_pos)
-            joints.velocity = list(m.wheel_vel)
-            joints.effort = [float(v) for v in p.u_applied]
+            t = p.t_ns
             x, x_dot, phi, phi_dot, delta, delta_dot, X, Y = p.state.tolist()
-            odometry(p.t_ns, X, Y, delta, phi, x_dot, phi_dot, delta_dot, out=truth)
-        self.pub_clock.publish(self._clock_msg)
+            self._sample = (
+                self._w_clock.write(t), self._w_imu.write(t, m.gyro, m.accel),
+                self._w_joints.write(t, position=m.wheel_pos, velocity=m.wheel_vel,
+                                     effort=p.u_applied.tolist()),
+                self._w_truth.write(t, X, Y, quaternion_yaw_pitch(delta, phi), x_dot,
+                                    phi_dot, delta_dot))
+        clock, imu, joints, truth = self._sample
+        self.pub_clock.publish(clock)
         self.pub_imu.publish(imu)
         self.pub_joints.publish(joints)
         self.pub_truth.publish(truth)
-        stamp = imu.header.stamp
-        if self.steps % self._diag_every == 0 or resend:
-            self._publish_diagnostics(stamp)
-        if self.markers is not None:
-            x, _, phi, _, delta, _, X, Y = p.state.tolist()
-            self.markers.publish(stamp, p.t_ns, X, Y, delta, phi, x)
+        diagnostics = self.steps % self._diag_every == 0 or resend
+        if diagnostics or self.markers is not None:
+            stamp = Time(nanoseconds=p.t_ns).to_msg()
+            if diagnostics:
+                self._publish_diagnostics(stamp)
+            if self.markers is not None:
+                x, _, phi, _, delta, _, X, Y = p.state.tolist()
+                self.markers.publish(stamp, p.t_ns, X, Y, delta, phi, x)
 
     def _publish_diagnostics(self, stamp) -> None:
         wall = self._wall()

@@ -122,7 +122,11 @@ def test_a_client_sees_the_robot_and_drives_it(graph):
         assert {'pitch', 'speed', 'yaw_rate'} <= set(schema['truth']['properties'])
         client.subscribe('/tf', '/scene', '/signals')
         wall0 = time.monotonic()
+        # 2 s of sim time, and long enough in wall time for the throttled channels (30 and
+        # 60 per wall second) to carry more than a dozen messages at any loop speed
         _spin(ros, director, 2.0)
+        ros.spin_until(lambda: min(len(client.messages.get(c, ())) for c in
+                                   ('/tf', '/signals')) >= 15, wall_timeout=30)
         wall = time.monotonic() - wall0
         _check_stream(client, director, geometry, wall)
         _bad_input_is_answered_and_ignored(client, ros, director)

@@ -7,6 +7,7 @@ balance_controller table, ``odom`` paired with ``steering_cmd`` by stamp
 """
 from __future__ import annotations
 
+import math
 import sys
 
 import numpy as np
@@ -20,20 +21,21 @@ from std_srvs.srv import SetBool
 from mip_control.control.balance import BalanceController, balance_config
 from mip_control.control.pairing import StampPairer
 from mip_control.control.safety import SafetyState
-from mip_control.conventions import odom_state, stamp_ns
+from mip_control.conventions import WHEEL_JOINTS
 from mip_control.models.registry import make_model
 from mip_control.parameters.tables import BALANCE_CONTROLLER
 from mip_control.ros.cmd_vel import subscribe_cmd_vel
 from mip_control.ros.diagnostics import ThrottledWarning, diagnostic_array
 from mip_control.ros.lifecycle import run_node
-from mip_control.ros.messages import wheel_message
+from mip_control.ros.cdr import (CdrError, JointStateWriter, OdomFields, read_joint_state,
+                                 read_odometry)
 from mip_control.ros.parameters import ParameterTable
 from mip_control.ros.qos import COMMAND_QOS, DIAGNOSTICS_DEPTH
+from mip_control.ros.taps import Tap
 
 __all__ = ['BalanceControllerNode', 'main']
 
 JUMP_BACK_NS = 500_000_000      # a stamp this far behind the last: the time base restarted
-PITCH_VARIANCE = 4 * 6 + 4       # (rot_y, rot_y) of the odom pose covariance
 _LEVEL = {SafetyState.ARMED: DiagnosticStatus.OK, SafetyState.DISARMED: DiagnosticStatus.WARN,
           SafetyState.TIPPED: DiagnosticStatus.ERROR}
 
@@ -49,18 +51,21 @@ class BalanceControllerNode(Node):
         self.ctrl = BalanceController(self.model, values)
         self.warn = ThrottledWarning(self)
 
-        self.pub = self.create_publisher(JointState, 'wheel_cmd', COMMAND_QOS)
+        self.pub = Tap(self.create_publisher(JointState, 'wheel_cmd', COMMAND_QOS))
         self.diag_pub = self.create_publisher(DiagnosticArray, 'diagnostics', DIAGNOSTICS_DEPTH)
-        self.create_subscription(Odometry, 'odom', self._on_odom, COMMAND_QOS)
+        # odom and steering_cmd as bytes (mip_control.ros.cdr): no message objects per period
+        self.create_subscription(Odometry, 'odom', self._on_odom, COMMAND_QOS, raw=True)
         self._steering_sub = self.create_subscription(JointState, 'steering_cmd',
-                                                      self._on_steering, COMMAND_QOS)
+                                                      self._on_steering, COMMAND_QOS,
+                                                      raw=True)
         self.create_service(SetBool, '~/arm', self._on_arm)
         subscribe_cmd_vel(self, 'linear.x', values['cmd_vel_stamped'],
                           self.ctrl.set_speed_target, self._time_base, self.warn)
         self.pairer = StampPairer(('odom', 'steering'), capacity=20,
                                   jump_back_ns=JUMP_BACK_NS,
                                   tolerance_ns=int(values['stamp_tolerance'] * 1e9))
-        self._last_msg: JointState | None = None
+        self._cmd = JointStateWriter(WHEEL_JOINTS, ('effort',), 'base_link')
+        self._last_msg: bytes | None = None
         self._u_delta = 0.0                        # the last steering command paired
         self._events_logged = 0
         # diagnostics on the wall clock: they go on when sim time stands still (a dead or
@@ -69,8 +74,12 @@ class BalanceControllerNode(Node):
         self._last_output = None                   # steady time of the last wheel_cmd
         self.create_timer(1.0, self._publish_diagnostics, clock=self._steady)
         # bridges gaps in odom (prediction, decay, disarm: BalanceController.coast); on sim
-        # time it ticks only while the simulation runs, so a paused lockstep plant is no gap
-        self.create_timer(self.ctrl.dt, self._on_timer)
+        # time it ticks only while the simulation runs, so a paused lockstep plant is no gap.
+        # Every odom winds it up again: it fires only in a gap, 1.5 periods after the last
+        # odom, then every period (a timer firing every period costs a callback each)
+        self._wait_ns = int(round(1.5 * self.ctrl.dt * 1e9))
+        self._gap_ns = int(round(self.ctrl.dt * 1e9))
+        self._coast_timer = self.create_timer(1.5 * self.ctrl.dt, self._on_timer)
 
     # -- parameters --------------------------------------------------------------------
     def _build(self, snapshot):
@@ -109,19 +118,33 @@ class BalanceControllerNode(Node):
         self._events_logged = len(events)
         self._publish_diagnostics()
 
-    def _on_steering(self, msg: JointState):
+    def _on_steering(self, raw: bytes):
+        try:
+            msg = read_joint_state(raw)
+        except CdrError as exc:
+            self.warn(f'steering_cmd: {exc}')
+            return
         eff = dict(zip(msg.name, msg.effort))
-        if 'left_wheel_joint' not in eff or 'right_wheel_joint' not in eff:
+        if WHEEL_JOINTS[0] not in eff or WHEEL_JOINTS[1] not in eff:
             self.warn('steering_cmd without both wheel joints: ignored')
             return
-        u_delta = eff['right_wheel_joint'] - eff['left_wheel_joint']
-        if not np.isfinite(u_delta):
+        u_delta = eff[WHEEL_JOINTS[1]] - eff[WHEEL_JOINTS[0]]
+        if not math.isfinite(u_delta):
             self.warn('steering_cmd effort not finite: ignored')
             return
-        self._take('steering', stamp_ns(msg.header.stamp), u_delta)
+        self._take('steering', msg.stamp_ns, u_delta)
 
-    def _on_odom(self, msg: Odometry):
-        stamp = stamp_ns(msg.header.stamp)
+    def _on_odom(self, raw: bytes):
+        try:
+            msg = read_odometry(raw)
+        except CdrError as exc:
+            self.warn(f'odom: {exc}')
+            return
+        timer = self._coast_timer
+        if timer.timer_period_ns != self._wait_ns:
+            timer.timer_period_ns = self._wait_ns
+        timer.reset()
+        stamp = msg.stamp_ns
         if stamp not in self.pairer.waiting('steering'):
             if self._steering_sub.get_publisher_count() == 0:   # matched, not the graph
                 self._take('steering', stamp, 0.0)     # no steering controller: u_delta = 0
@@ -150,18 +173,19 @@ class BalanceControllerNode(Node):
             self._control(result.values['odom'], self._u_delta, dt)
 
     # -- the control step --------------------------------------------------------------
-    def _control(self, odom: Odometry, u_delta: float, dt: float):
-        v, phi, phi_dot, _, _ = odom_state(odom)
-        out = self.ctrl.step(stamp_ns(odom.header.stamp) * 1e-9, dt, v, phi, phi_dot, u_delta,
-                             odom.pose.covariance[PITCH_VARIANCE])
+    def _control(self, odom: OdomFields, u_delta: float, dt: float):
+        v, phi, phi_dot, _, _ = odom.state()
+        out = self.ctrl.step(odom.stamp_ns * 1e-9, dt, v, phi, phi_dot, u_delta, odom.pitch_var)
         if not out.valid:
             self.warn('odom not finite: answered with zero effort')
-        self._last_msg = wheel_message(odom.header.stamp, out.left, out.right, out=self._last_msg)
+        self._last_msg = self._cmd.write(odom.stamp_ns, effort=(out.left, out.right))
         self.pub.publish(self._last_msg)
         self._last_output = self._steady.now().nanoseconds
         self._log_events()
 
     def _on_timer(self):
+        if self._coast_timer.timer_period_ns != self._gap_ns:
+            self._coast_timer.timer_period_ns = self._gap_ns
         now = self._now()
         if self.ctrl.time is not None and now < self.ctrl.time - JUMP_BACK_NS * 1e-9:
             # the clock went back (plant restarted) before any new odom came: not armed
@@ -169,7 +193,8 @@ class BalanceControllerNode(Node):
             self.pairer.restart()
         out = self.ctrl.coast(now)
         if out is not None:
-            self.pub.publish(wheel_message(self.get_clock().now().to_msg(), out.left, out.right))
+            self.pub.publish(self._cmd.write(self.get_clock().now().nanoseconds,
+                                             effort=(out.left, out.right)))
             self._last_output = self._steady.now().nanoseconds
         self._log_events()
 

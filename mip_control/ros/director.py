@@ -23,10 +23,11 @@ from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
 from sensor_msgs.msg import JointState
 
-from mip_control.conventions import odom_state, stamp_ns
 from mip_control.ros.clients import ArmRequest
 from mip_control.ros.messages import push_message
+from mip_control.ros.cdr import read_joint_state, read_odometry
 from mip_control.ros.qos import COMMAND_QOS, SENSOR_QOS
+from mip_control.ros.taps import taps_of
 
 __all__ = ['Director']
 
@@ -39,7 +40,7 @@ class Director(Node):
     """Scripted teleop (cmd_vel, arm, pushes) and in-memory logger of the run."""
 
     def __init__(self, scenario, cmd_rate: float = 20.0, cmd_until: float = float('inf'),
-                 start_plant: bool = False, **kwargs):
+                 start_plant: bool = False, subscribe: bool = True, **kwargs):
         kwargs.setdefault('parameter_overrides', [Parameter('use_sim_time', value=True)])
         super().__init__('mip_run', **kwargs)
         self.scenario = scenario
@@ -50,9 +51,12 @@ class Director(Node):
         self.events = list(scenario.events())
         self.log = {k: [] for k in ('truth', 'estimate', 'command', 'wheel')}
         self.listeners = {k: [] for k in ('ground_truth/odom', 'odom', 'wheel_cmd', 'cmd_vel')}
-        self.create_subscription(Odometry, 'ground_truth/odom', self._on_truth, SENSOR_QOS)
-        self.create_subscription(Odometry, 'odom', self._on_estimate, COMMAND_QOS)
-        self.create_subscription(JointState, 'wheel_cmd', self._on_wheel, COMMAND_QOS)
+        self._handlers = {'ground_truth/odom': (Odometry, self._on_truth, SENSOR_QOS),
+                          'odom': (Odometry, self._on_estimate, COMMAND_QOS),
+                          'wheel_cmd': (JointState, self._on_wheel, COMMAND_QOS)}
+        if subscribe:                # as bytes, like the taps (mip_control.ros.cdr)
+            for topic, (kind, callback, qos) in self._handlers.items():
+                self.create_subscription(kind, topic, callback, qos, raw=True)
         self.create_timer(1.0 / cmd_rate, self._tick)
         self.sim_time = 0.0
         self.started = not start_plant
@@ -87,15 +91,31 @@ class Director(Node):
             self.started = True
             self.destroy_timer(self._start_timer)
 
-    def _odom_row(self, msg):
-        v, phi, _, delta, yaw_rate = odom_state(msg)
-        return (stamp_ns(msg.header.stamp) * 1e-9, v, phi, delta, yaw_rate,
-                msg.pose.pose.position.x, msg.pose.pose.position.y)
+    def attach(self, nodes) -> None:
+        """Log from the taps of ``nodes`` in this process instead of subscribing (made with
+        ``subscribe=False``; :mod:`mip_control.ros.taps`): the same messages, no DDS."""
+        found = set()
+        for node in nodes:
+            for topic, tap in taps_of(node).items():
+                if topic in self._handlers:
+                    tap.listeners.append(self._handlers[topic][1])
+                    found.add(topic)
+        missing = sorted(set(self._handlers) - found)
+        if missing:
+            raise ValueError(f'no tap for {missing} on the nodes given')
+
+    @staticmethod
+    def _odom_row(raw):
+        f = read_odometry(raw)
+        v, phi, _, delta, yaw_rate = f.state()
+        return (f.stamp_ns * 1e-9, v, phi, delta, yaw_rate, f.X, f.Y)
 
     def listen(self, callbacks) -> None:
         """Hand every message of these topics (``{topic: callback(msg)}``, topics of
         :attr:`listeners`) to ``callback`` too: one subscription serves both (the live view
-        of ``mip run --foxglove``); ``cmd_vel`` gets what this node publishes."""
+        of ``mip run --foxglove``). ``ground_truth/odom``, ``odom`` and ``wheel_cmd`` come as
+        CDR bytes (:mod:`mip_control.ros.cdr`), ``cmd_vel`` as the Twist this node
+        publishes."""
         for topic, callback in callbacks.items():
             self.listeners[topic].append(callback)
 
@@ -115,9 +135,10 @@ class Director(Node):
         self.log['estimate'].append(self._odom_row(msg))
         self._tell('odom', msg)
 
-    def _on_wheel(self, msg):
+    def _on_wheel(self, raw):
+        msg = read_joint_state(raw)
         eff = dict(zip(msg.name, msg.effort))
-        self.log['wheel'].append((stamp_ns(msg.header.stamp) * 1e-9,
+        self.log['wheel'].append((msg.stamp_ns * 1e-9,
                                   eff.get('left_wheel_joint', np.nan),
                                   eff.get('right_wheel_joint', np.nan)))
         self._tell('wheel_cmd', msg)

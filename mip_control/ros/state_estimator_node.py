@@ -20,23 +20,23 @@ from sensor_msgs.msg import Imu, JointState
 from mip_control.control.estimator import StateEstimator
 from mip_control.control.estimator_config import estimator_config
 from mip_control.control.pairing import StampPairer
-from mip_control.conventions import WHEEL_JOINTS, stamp_ns
+from mip_control.conventions import WHEEL_JOINTS, quaternion_yaw_pitch
 from mip_control.models.registry import make_model
 from mip_control.parameters.tables import STATE_ESTIMATOR
 from mip_control.ros.diagnostics import ThrottledWarning, diagnostic_array
 from mip_control.ros.lifecycle import run_node
-from mip_control.ros.messages import odometry
+from mip_control.ros.cdr import CdrError, OdometryWriter, read_imu, read_joint_state
 from mip_control.ros.parameters import ParameterTable
 from mip_control.ros.qos import COMMAND_QOS, DIAGNOSTICS_DEPTH, SENSOR_QOS
+from mip_control.ros.taps import Tap
 
 __all__ = ['StateEstimatorNode', 'odometry_of', 'main']
 
 
-def odometry_of(est, stamp: int, out: Odometry | None = None) -> Odometry:
-    """The ``odom`` message of an :class:`~mip_control.control.estimator.Estimate`
-    (``out``: filled in place, see :func:`~mip_control.ros.messages.odometry`)."""
-    return odometry(stamp, est.X, est.Y, est.delta, est.phi, est.x_dot, est.phi_dot,
-                    est.delta_dot, est.pose_cov, est.twist_cov, out=out)
+def odometry_of(est, stamp: int, writer: OdometryWriter) -> bytes:
+    """The ``odom`` message (bytes) of an :class:`~mip_control.control.estimator.Estimate`."""
+    return writer.write(stamp, est.X, est.Y, quaternion_yaw_pitch(est.delta, est.phi),
+                        est.x_dot, est.phi_dot, est.delta_dot, est.pose_cov, est.twist_cov)
 
 
 class StateEstimatorNode(Node):
@@ -55,16 +55,19 @@ class StateEstimatorNode(Node):
                                   tolerance_ns=int(values['stamp_tolerance'] * 1e9))
         self._plant_resets: int | None = None      # plant_sim's reset count, as last heard
         self._reinits_logged = 0
-        self._last_odom: Odometry | None = None
+        self._odom = OdometryWriter()
+        self._last_odom: bytes | None = None
         self._last_pair_time = None                # node-clock time of the last odom
         self._stale = True
         self.updates = 0
         self.warn = ThrottledWarning(self)
 
-        self.odom_pub = self.create_publisher(Odometry, 'odom', COMMAND_QOS)
+        self.odom_pub = Tap(self.create_publisher(Odometry, 'odom', COMMAND_QOS))
         self.diag_pub = self.create_publisher(DiagnosticArray, 'diagnostics', DIAGNOSTICS_DEPTH)
-        self.create_subscription(Imu, 'imu', self._on_imu, SENSOR_QOS)
-        self.create_subscription(JointState, 'joint_states', self._on_joints, SENSOR_QOS)
+        # the sensor streams as bytes (mip_control.ros.cdr): no message objects per sample
+        self.create_subscription(Imu, 'imu', self._on_imu, SENSOR_QOS, raw=True)
+        self.create_subscription(JointState, 'joint_states', self._on_joints, SENSOR_QOS,
+                                 raw=True)
         # plant_sim announces a reset on diagnostics (resets, reset_first_stamp): the filters
         # start over at the first sample of the new state (the innovation gate would notice
         # it too, two samples later)
@@ -82,15 +85,24 @@ class StateEstimatorNode(Node):
             raise ValueError(f'state_estimator: {exc}') from None
 
     # ------------------------------------------------------------ inputs
-    def _on_imu(self, msg: Imu):
-        w, a = msg.angular_velocity, msg.linear_acceleration
-        gyro, accel = (w.x, w.y, w.z), (a.x, a.y, a.z)
+    def _on_imu(self, raw: bytes):
+        try:
+            msg = read_imu(raw)
+        except CdrError as exc:
+            self.warn(f'imu: {exc}')
+            return
+        gyro, accel = msg.gyro, msg.accel
         if not all(math.isfinite(v) for v in gyro + accel):
             self.warn('imu: non-finite angular_velocity or linear_acceleration')
             return
-        self._take('imu', stamp_ns(msg.header.stamp), (gyro, accel))
+        self._take('imu', msg.stamp_ns, (gyro, accel))
 
-    def _on_joints(self, msg: JointState):
+    def _on_joints(self, raw: bytes):
+        try:
+            msg = read_joint_state(raw)
+        except CdrError as exc:
+            self.warn(f'joint_states: {exc}')
+            return
         names = list(msg.name)
         if len(msg.position) != len(names):
             self.warn(f'joint_states: {len(names)} names but {len(msg.position)} positions')
@@ -103,7 +115,7 @@ class StateEstimatorNode(Node):
         if not all(math.isfinite(v) for v in wheels):
             self.warn('joint_states: non-finite wheel position')
             return
-        self._take('joint_states', stamp_ns(msg.header.stamp), wheels)
+        self._take('joint_states', msg.stamp_ns, wheels)
 
     def _on_diagnostics(self, msg: DiagnosticArray):
         for status in msg.status:
@@ -150,7 +162,7 @@ class StateEstimatorNode(Node):
             self._reinits_logged = self.filter.reinitialisations
             self.get_logger().warning(f'estimate re-initialised at t = {stamp * 1e-9:.3f} s: '
                                       f'{self.filter.reinit_reason}')
-        self._last_odom = odometry_of(est, stamp, out=self._last_odom)
+        self._last_odom = odometry_of(est, stamp, self._odom)
         self.odom_pub.publish(self._last_odom)
         self._last_pair_time = self.get_clock().now()
         if self._stale:

@@ -16,20 +16,19 @@ from sensor_msgs.msg import JointState
 
 from mip_control.control.pairing import StampPairer
 from mip_control.control.steering import SteeringController, steering_config, wheel_split
-from mip_control.conventions import stamp_ns
+from mip_control.conventions import WHEEL_JOINTS
 from mip_control.models.registry import make_model
 from mip_control.parameters.tables import STEERING_CONTROLLER
 from mip_control.ros.cmd_vel import subscribe_cmd_vel
 from mip_control.ros.diagnostics import ThrottledWarning, diagnostic_array
 from mip_control.ros.lifecycle import run_node
-from mip_control.ros.messages import wheel_message
+from mip_control.ros.cdr import CdrError, JointStateWriter, read_odometry
 from mip_control.ros.parameters import ParameterTable
 from mip_control.ros.qos import COMMAND_QOS, DIAGNOSTICS_DEPTH
 
 __all__ = ['SteeringControllerNode', 'main']
 
 JUMP_BACK_NS = 500_000_000      # a stamp this far behind the last: the time base restarted
-PITCH_VARIANCE = 4 * 6 + 4       # (rot_y, rot_y) of the odom pose covariance
 
 
 class SteeringControllerNode(Node):
@@ -44,12 +43,13 @@ class SteeringControllerNode(Node):
         self.warn = ThrottledWarning(self)
         self.pub = self.create_publisher(JointState, 'steering_cmd', COMMAND_QOS)
         self.diag_pub = self.create_publisher(DiagnosticArray, 'diagnostics', DIAGNOSTICS_DEPTH)
-        self.create_subscription(Odometry, 'odom', self._on_odom, COMMAND_QOS)
+        self.create_subscription(Odometry, 'odom', self._on_odom, COMMAND_QOS, raw=True)
         subscribe_cmd_vel(self, 'angular.z', values['cmd_vel_stamped'],
                           self.ctrl.set_rate_target, self._time_base, self.warn)
         self.pairer = StampPairer(('odom',), jump_back_ns=JUMP_BACK_NS,
                                   tolerance_ns=int(values['stamp_tolerance'] * 1e9))
-        self._last_msg: JointState | None = None
+        self._cmd = JointStateWriter(WHEEL_JOINTS, ('effort',), 'base_link')
+        self._last_msg: bytes | None = None
         self.create_timer(1.0, self._publish_diagnostics)
 
     def _build(self, snapshot):
@@ -62,8 +62,13 @@ class SteeringControllerNode(Node):
     def _time_base(self) -> float:
         return self.ctrl.now(self.get_clock().now().nanoseconds * 1e-9)
 
-    def _on_odom(self, msg: Odometry):
-        stamp = stamp_ns(msg.header.stamp)
+    def _on_odom(self, raw: bytes):
+        try:
+            msg = read_odometry(raw)
+        except CdrError as exc:
+            self.warn(f'odom: {exc}')
+            return
+        stamp = msg.stamp_ns
         now = self.get_clock().now().nanoseconds
         result = self.pairer.add('odom', stamp, msg, now)
         if result.kind == 'bad':
@@ -80,12 +85,10 @@ class SteeringControllerNode(Node):
         if result.kind != 'paired':
             return
         dt = self.ctrl.dt if result.previous is None else (stamp - result.previous) * 1e-9
-        yaw_rate = float(msg.twist.twist.angular.z)       # odom_state(msg)[4], no more
-        u, valid = self.ctrl.step(stamp * 1e-9, dt, yaw_rate,
-                                  msg.pose.covariance[PITCH_VARIANCE])
+        u, valid = self.ctrl.step(stamp * 1e-9, dt, msg.delta_dot, msg.pitch_var)
         if not valid:
             self.warn('odom yaw rate not finite: answered with zero effort')
-        self._last_msg = wheel_message(msg.header.stamp, *wheel_split(u), out=self._last_msg)
+        self._last_msg = self._cmd.write(stamp, effort=wheel_split(u))
         self.pub.publish(self._last_msg)
 
     def _publish_diagnostics(self):

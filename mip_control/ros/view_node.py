@@ -27,7 +27,8 @@ from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 from std_srvs.srv import SetBool, Trigger
 
-from mip_control.conventions import WHEEL_JOINTS, odom_state, stamp_ns
+from mip_control.conventions import WHEEL_JOINTS
+from mip_control.ros.cdr import CdrError, OdomFields, read_joint_state, read_odometry
 from mip_control.ros.qos import COMMAND_QOS, DIAGNOSTICS_DEPTH, SENSOR_QOS
 from mip_control.view.foxglove_view import FoxgloveView
 
@@ -38,10 +39,9 @@ _INBOX_PERIOD = 0.02       # wall s between looks at the server's queue
 _SAFETY_STATUS = 'mip_balance/balance_controller'
 
 
-def _odom(msg: Odometry):
-    v, phi, _, delta, yaw_rate = odom_state(msg)
-    p = msg.pose.pose.position
-    return (p.x, p.y, delta, phi, v, yaw_rate)
+def _odom(f: OdomFields):
+    v, phi, _, delta, yaw_rate = f.state()
+    return (f.X, f.Y, delta, phi, v, yaw_rate)
 
 
 class ViewNode(Node):
@@ -86,12 +86,13 @@ class ViewNode(Node):
             SetBool, 'balance_controller/arm'), SetBool.Request),
             'plant_sim/reset': (self.create_client(Trigger, 'plant_sim/reset'),
                                 Trigger.Request)}
-        if subscribe:
+        if subscribe:           # odom, truth and wheel_cmd as bytes (mip_control.ros.cdr)
             for topic, (kind, qos) in {'ground_truth/odom': (Odometry, SENSOR_QOS),
                                        'odom': (Odometry, COMMAND_QOS),
                                        'cmd_vel': (twist, COMMAND_QOS),
                                        'wheel_cmd': (JointState, COMMAND_QOS)}.items():
-                self.create_subscription(kind, topic, self.callbacks[topic], qos)
+                self.create_subscription(kind, topic, self.callbacks[topic], qos,
+                                         raw=topic != 'cmd_vel')
         self.create_subscription(DiagnosticArray, 'diagnostics', self._on_diagnostics,
                                  DIAGNOSTICS_DEPTH)
         self.create_timer(_INBOX_PERIOD, self._drain,
@@ -109,7 +110,7 @@ class ViewNode(Node):
         return {'ground_truth/odom': self._on_truth, 'odom': self._on_estimate,
                 'cmd_vel': self._on_cmd_vel, 'wheel_cmd': self._on_wheel}
 
-    def _on_truth(self, msg: Odometry) -> None:
+    def _on_truth(self, msg: bytes) -> None:
         """Each ground-truth sample may go out: then convert it and the latest others."""
         if not self.view.wants():
             return
@@ -117,20 +118,26 @@ class ViewNode(Node):
         estimate, command, wheel = latest['odom'], latest['cmd_vel'], latest['wheel_cmd']
         if command is not None:
             command = (command.linear.x, command.angular.z)
-        if wheel is not None:
-            effort = dict(zip(wheel.name, wheel.effort))
-            wheel = tuple(effort.get(j, float('nan')) for j in WHEEL_JOINTS)
-        self.view.update(stamp_ns(msg.header.stamp), _odom(msg),
-                         None if estimate is None else _odom(estimate), command, wheel,
+        try:
+            truth = read_odometry(msg)
+            if estimate is not None:
+                estimate = _odom(read_odometry(estimate))
+            if wheel is not None:
+                joints = read_joint_state(wheel)
+                effort = dict(zip(joints.name, joints.effort))
+                wheel = tuple(effort.get(j, float('nan')) for j in WHEEL_JOINTS)
+        except CdrError:
+            return                       # not ours to judge: the nodes warn about it
+        self.view.update(truth.stamp_ns, _odom(truth), estimate, command, wheel,
                          latest['safety'])
 
-    def _on_estimate(self, msg: Odometry) -> None:
+    def _on_estimate(self, msg: bytes) -> None:
         self._latest['odom'] = msg
 
     def _on_cmd_vel(self, msg) -> None:
         self._latest['cmd_vel'] = msg.twist if self._stamped else msg
 
-    def _on_wheel(self, msg: JointState) -> None:
+    def _on_wheel(self, msg: bytes) -> None:
         self._latest['wheel_cmd'] = msg
 
     def _on_diagnostics(self, msg: DiagnosticArray) -> None:

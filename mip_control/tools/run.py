@@ -212,11 +212,16 @@ def run_main(args, config: Config) -> int:
         with RosSession(executor=args.executor) as ros:
             if args.processes:
                 procs = _spawn_processes(config, args.lockstep, rtf, args.seed, args.namespace)
+                nodes = []
             else:
-                ros.add(*build_nodes(config, context=ros.context, lockstep=args.lockstep,
-                                     rtf=rtf, seed=args.seed, namespace=args.namespace))
+                nodes = build_nodes(config, context=ros.context, lockstep=args.lockstep,
+                                    rtf=rtf, seed=args.seed, namespace=args.namespace)
+                ros.add(*nodes)
+            # in one process the log taps the nodes' publishers (no DDS round trip)
             director = Director(scenario, context=ros.context, start_plant=True,
-                                cli_args=ns_args)
+                                cli_args=ns_args, subscribe=not nodes)
+            if nodes:
+                director.attach(nodes)
             ros.add(director)
             if args.foxglove:
                 from mip_control.tools.live import view_node
