@@ -358,8 +358,12 @@ class Plant:
             self.saturated = False
             return u
         self.timed_out = False
-        u = np.broadcast_to(self.u_cmd, self.state.shape[:-1] + (2,))
         lim = self.model.input_limit
+        if self.state.ndim == 1:               # one robot: floats (np.clip costs more)
+            a, b = self.u_cmd.tolist()
+            self.saturated = abs(a) > lim or abs(b) > lim
+            return np.array([min(max(a, -lim), lim), min(max(b, -lim), lim)])
+        u = np.broadcast_to(self.u_cmd, self.state.shape[:-1] + (2,))
         self.saturated = bool(np.any(np.abs(u) > lim))
         return np.clip(u, -lim, lim)
 

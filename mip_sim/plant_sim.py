@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import math
 import sys
+import time
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
@@ -154,8 +155,10 @@ class PlantSimNode(Node):
             self.destroy_timer(self._timer)
         self._timer = self.create_timer(tick, self._on_timer, clock=self._steady)
 
-    def _wall(self) -> int:
-        return self._steady.now().nanoseconds
+    @staticmethod
+    def _wall() -> int:
+        # the steady clock of the pacing timer (CLOCK_MONOTONIC), without building a Time
+        return time.monotonic_ns()
 
     def _rebase(self) -> None:
         """Re-anchor real-time pacing at (now, current sim time)."""

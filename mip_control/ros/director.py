@@ -1,7 +1,8 @@
 """Node ``mip_run``: the scripted teleop of ``mip run`` (cmd_vel, arm, pushes) and its log.
 
-Publishes the scenario's ``cmd_vel`` at ``cmd_rate`` on the node clock (sim time), calls
-``balance_controller/arm`` and publishes ``disturbance`` at the scenario's instants, and
+Publishes the scenario's ``cmd_vel`` at ``cmd_rate`` of sim time -- on the ground-truth
+samples, so it needs no ``/clock`` -- calls ``balance_controller/arm`` and publishes
+``disturbance`` at the scenario's instants, and
 keeps ``ground_truth/odom``, ``odom``, ``cmd_vel`` and ``wheel_cmd`` in memory for the
 summary (:meth:`Director.arrays`, the layout :func:`mip_control.tools.metrics.summary`
 reads). With ``start_plant`` the plant is expected paused (``paused: true``) and is
@@ -20,6 +21,7 @@ from nav_msgs.msg import Odometry
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.time import Time
 from rclpy.parameter_client import AsyncParameterClient
 from sensor_msgs.msg import JointState
 
@@ -41,7 +43,6 @@ class Director(Node):
 
     def __init__(self, scenario, cmd_rate: float = 20.0, cmd_until: float = float('inf'),
                  start_plant: bool = False, subscribe: bool = True, **kwargs):
-        kwargs.setdefault('parameter_overrides', [Parameter('use_sim_time', value=True)])
         super().__init__('mip_run', **kwargs)
         self.scenario = scenario
         self.cmd_until = cmd_until          # stop publishing cmd_vel after this sim time
@@ -57,7 +58,10 @@ class Director(Node):
         if subscribe:                # as bytes, like the taps (mip_control.ros.cdr)
             for topic, (kind, callback, qos) in self._handlers.items():
                 self.create_subscription(kind, topic, callback, qos, raw=True)
-        self.create_timer(1.0 / cmd_rate, self._tick)
+        # the scenario acts on the ground-truth samples (sim time, no /clock to follow): at
+        # the first sample at or after each 1 / cmd_rate, before the nodes answer it
+        self._tick_ns = int(round(1e9 / cmd_rate))
+        self._next_tick_ns = self._tick_ns
         self.sim_time = 0.0
         self.started = not start_plant
         self.conflict: str | None = None
@@ -130,6 +134,12 @@ class Director(Node):
         self.sim_time = row[0]
         self.log['truth'].append(row)
         self._tell('ground_truth/odom', msg)
+        t_ns = round(row[0] * 1e9)
+        due = t_ns >= self._next_tick_ns
+        if due or t_ns < self._next_tick_ns - self._tick_ns:  # (or time started over)
+            self._next_tick_ns = (t_ns // self._tick_ns + 1) * self._tick_ns
+        if due:
+            self._tick(t_ns * 1e-9)
 
     def _on_estimate(self, msg):
         self.log['estimate'].append(self._odom_row(msg))
@@ -141,7 +151,7 @@ class Director(Node):
         self.log['wheel'].append((msg.stamp_ns * 1e-9,
                                   eff.get('left_wheel_joint', np.nan),
                                   eff.get('right_wheel_joint', np.nan)))
-        self._tell('wheel_cmd', msg)
+        self._tell('wheel_cmd', raw)
 
     def _publish_cmd_vel(self, t, v, w):
         msg = Twist()
@@ -150,15 +160,15 @@ class Director(Node):
         self.log['command'].append((t, v, w))
         self._tell('cmd_vel', msg)
 
-    def _tick(self):
-        t = self.get_clock().now().nanoseconds * 1e-9
+    def _tick(self, t: float):
         while self.events and self.events[0].start <= t:
             ev = self.events[0]
             if ev.arm is not None:
                 if not self.arm.poll(ev.arm):
                     break
             if ev.push is not None:
-                self.push_pub.publish(push_message(self.get_clock().now().to_msg(), ev.push))
+                self.push_pub.publish(push_message(Time(nanoseconds=round(t * 1e9)).to_msg(),
+                                                   ev.push))
             self.events.pop(0)
         if t >= self.cmd_until:
             return
@@ -168,7 +178,7 @@ class Director(Node):
         """Another driver's ``cmd_vel`` (the live view's client): the scenario's commands
         stop for good (its arming and pushes go on); this one is published once and logged."""
         self.cmd_until = -float('inf')
-        self._publish_cmd_vel(self.get_clock().now().nanoseconds * 1e-9, speed, yaw_rate)
+        self._publish_cmd_vel(self.sim_time, speed, yaw_rate)
 
     def arrays(self):
         """The logs as dicts of numpy arrays (keys as :func:`metrics.summary`)."""
