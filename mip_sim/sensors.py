@@ -131,6 +131,29 @@ def quantise(angle, ticks_per_rev: float) -> np.ndarray:
     return _quantise(np, np.asarray(angle, float), ticks_per_rev)
 
 
+class _Normals:
+    """Standard normal draws of a ``numpy.random.Generator``, drawn in blocks.
+
+    ``Generator.standard_normal`` gives the same numbers drawn k at a time or all at once,
+    so :meth:`take` returns exactly what ``rng.standard_normal(k)`` would have, at a
+    fraction of the cost of a call per sample.
+    """
+
+    def __init__(self, rng: np.random.Generator, block: int = 768):
+        self.rng, self.block = rng, block
+        self._values: list[float] = []
+        self._next = 0
+
+    def take(self, k: int) -> list[float]:
+        if self._next + k > len(self._values):
+            self._values = self._values[self._next:] + self.rng.standard_normal(
+                self.block).tolist()
+            self._next = 0
+        out = self._values[self._next:self._next + k]
+        self._next += k
+        return out
+
+
 class Sensors:
     """Seeded sensor suite of one robot.
 
@@ -151,6 +174,7 @@ class Sensors:
         self.r, self.D, self.g = float(wheel_radius), float(track), float(gravity)
         self.period = float(period)
         self.rng = np.random.default_rng(seed)
+        self._normals = _Normals(self.rng)
         self.gyro_bias = np.array(config.gyro_bias, float).reshape(3)
         self.accel_bias = np.array(config.accel_bias, float).reshape(3)
         self.delay = max(0, int(round(config.latency / self.period)))
@@ -176,19 +200,19 @@ class Sensors:
             b_v, b_phi, b_phi_dot, b_delta_dot = v, phi, phi_dot, delta_dot
         else:
             _, b_v, b_phi, b_phi_dot, _, b_delta_dot = (float(a) for a in imu_state[:6])
-        rng = self.rng
+        normals = self._normals
         if cfg.gyro_bias_random_walk > 0:
             self.gyro_bias = self.gyro_bias + cfg.gyro_bias_random_walk * math.sqrt(
-                self.period) * rng.standard_normal(3)
+                self.period) * np.array(normals.take(3))
         g_std, a_std = cfg.gyro_noise_std, cfg.accel_noise_std
         gyro = tuple(w + b + g_std * n for w, b, n in zip(
             _body_rates(math, b_phi, b_phi_dot, b_delta_dot), self.gyro_bias.tolist(),
-            rng.standard_normal(3).tolist()))
+            normals.take(3)))
         _, x_dd, _, phi_dd, _, delta_dd = (float(a) for a in accel[:6])
         acc = tuple(f + b + a_std * n for f, b, n in zip(
             _specific_force(math, b_v, b_phi, b_phi_dot, b_delta_dot, x_dd, phi_dd, delta_dd,
                             cfg.imu_height, self.g),
-            self.accel_bias.tolist(), rng.standard_normal(3).tolist()))
+            self.accel_bias.tolist(), normals.take(3)))
         ticks = cfg.encoder_ticks_per_rev
         pos = tuple(_quantise(math, a, ticks) for a in
                     _wheel_angles(x, phi, delta, self.r, self.D))

@@ -155,3 +155,27 @@ def test_a_big_endian_payload_is_read_through_rclpy():
     with pytest.raises(cdr.CdrError, match='not a JointState'):
         cdr.read_joint_state(bytes(raw))         # (these bytes are little endian: refused)
     assert cdr.read_joint_state(serialize_message(m)).effort == (2.0,)
+
+
+@SETTINGS
+@given(st.lists(st.tuples(stamps, st.lists(doubles, min_size=85, max_size=85)), min_size=1,
+                max_size=6), st.booleans())
+def test_odometry_table_is_read_odometry_row_by_row(messages, mixed_frames):
+    raws = []
+    for i, (stamp, d) in enumerate(messages):
+        m = Odometry()
+        m.header.stamp.sec, m.header.stamp.nanosec = stamp
+        # the same total length with other frame ids: the layout check must notice
+        m.header.frame_id, m.child_frame_id = (('od', 'base_link__') if mixed_frames and i % 2
+                                               else ('odom', 'base_link'))
+        p, q = m.pose.pose.position, m.pose.pose.orientation
+        p.x, p.y, p.z, q.x, q.y, q.z, q.w = d[:7]
+        m.pose.covariance = d[7:43]
+        t = m.twist.twist
+        t.linear.x, t.linear.y, t.linear.z, t.angular.x, t.angular.y, t.angular.z = d[43:49]
+        m.twist.covariance = d[49:85]
+        raws.append(serialize_message(m))
+    stamp, values = cdr.odometry_table(raws)
+    for raw, s_ns, row in zip(raws, stamp, values, strict=True):
+        f = cdr.read_odometry(raw)
+        assert s_ns == f.stamp_ns and same(row, f[1:])

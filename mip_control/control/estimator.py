@@ -211,13 +211,11 @@ class StateEstimator:
         ValueError
             Wrong lengths or a non-finite value (the filters are left untouched).
         """
-        gyro = tuple(float(v) for v in np.ravel(gyro))
-        accel = tuple(float(v) for v in np.ravel(accel))
-        wheels = tuple(float(v) for v in np.ravel(wheel_angles))
+        gyro, accel, wheels = _floats(gyro), _floats(accel), _floats(wheel_angles)
         if len(gyro) != 3 or len(accel) != 3 or len(wheels) != 2:
             raise ValueError('expected gyro (3), accel (3), wheel_angles (2); got '
                              f'{len(gyro)}, {len(accel)}, {len(wheels)}')
-        if not all(math.isfinite(v) for v in gyro + accel + wheels):
+        if not all(map(math.isfinite, gyro + accel + wheels)):
             raise ValueError('non-finite sensor value')
         if dt is not None and not math.isfinite(dt):
             raise ValueError(f'dt must be finite, got {dt!r}')
@@ -424,6 +422,16 @@ class StateEstimator:
             x=self._x, X=self._XY[0], Y=self._XY[1], phi=phi, delta=delta, x_dot=x_dot,
             phi_dot=phi_dot, delta_dot=delta_dot, x_ddot=x_ddot, gyro_bias=(b_y, b_z),
             travel_innovation=innovation, pose_cov=pose, twist_cov=twist)
+
+
+def _floats(values) -> tuple:
+    """A flat tuple of floats (tuples and lists directly, anything else through numpy)."""
+    if type(values) in (tuple, list):
+        try:
+            return tuple(map(float, values))
+        except TypeError:
+            pass
+    return tuple(float(v) for v in np.ravel(values))
 
 
 def _zeros(n: int) -> list[list[float]]:

@@ -28,8 +28,7 @@ True`` and takes the message as the first of the new time line.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, NamedTuple
 
 __all__ = ['Pairing', 'StampPairer', 'RESTART_RUN']
 
@@ -37,16 +36,15 @@ __all__ = ['Pairing', 'StampPairer', 'RESTART_RUN']
 RESTART_RUN = 10
 
 
-@dataclass(frozen=True)
-class Pairing:
-    """What :meth:`StampPairer.add` made of one message.
+class Pairing(NamedTuple):
+    """What :meth:`StampPairer.add` made of one message (a tuple: made every message).
 
     Attributes
     ----------
     kind : {'paired', 'repeat', 'old', 'bad', 'stored'}
     stamp : int
         The message's stamp (ns).
-    values : dict
+    values : dict or None
         For ``'paired'``: ``{stream: value}`` of the complete set.
     previous : int or None
         For ``'paired'``: the stamp of the set before (``None`` for the first).
@@ -56,7 +54,7 @@ class Pairing:
 
     kind: str
     stamp: int
-    values: dict[str, Any] = field(default_factory=dict)
+    values: dict[str, Any] | None = None
     previous: int | None = None
     restarted: bool = False
 
@@ -141,7 +139,8 @@ class StampPairer:
             self.dropped[bad] += 1
             return Pairing('bad', stamp)
         else:
-            self._run.pop(stream, None)
+            if self._run:
+                self._run.pop(stream, None)
             self._clock_lags = False
         last = self.last_stamp
         if last is not None and stamp <= last:
@@ -156,12 +155,15 @@ class StampPairer:
         buffer[stamp] = value
         while len(buffer) > self.capacity:
             del buffer[min(buffer)]
-        if not all(stamp in self._waiting[s] for s in self.streams):
-            return Pairing('stored', stamp, restarted=restarted)
-        values = {s: self._waiting[s].pop(stamp) for s in self.streams}
+        waiting = self._waiting
+        for s in self.streams:
+            if stamp not in waiting[s]:
+                return Pairing('stored', stamp, None, None, restarted)
+        values = {s: waiting[s].pop(stamp) for s in self.streams}
         for s in self.streams:                       # older halves can never pair now
-            w = self._waiting[s]
-            for old in [t for t in w if t < stamp]:
-                del w[old]
+            w = waiting[s]
+            if w:
+                for old in [t for t in w if t < stamp]:
+                    del w[old]
         self.last_stamp = stamp
         return Pairing('paired', stamp, values, last, restarted)

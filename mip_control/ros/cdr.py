@@ -24,15 +24,18 @@ from __future__ import annotations
 import struct
 from typing import NamedTuple
 
+import numpy as np
+
 from mip_control.conventions import yaw_pitch_of
 
 __all__ = ['CdrError', 'OdomFields', 'ImuFields', 'JointFields', 'read_odometry', 'read_imu',
-           'read_joint_state', 'OdometryWriter', 'ImuWriter', 'JointStateWriter',
-           'ClockWriter', 'stamp_of']
+           'read_joint_state', 'odometry_table', 'OdometryWriter', 'ImuWriter',
+           'JointStateWriter', 'ClockWriter', 'stamp_of']
 
 _LE = b'\x00\x01'
 _U32 = struct.Struct('<I')
 _STAMP = struct.Struct('<iI')
+_STAMP_BE = struct.Struct('>iI')
 _D3 = struct.Struct('<3d')
 _D7 = struct.Struct('<7d')
 _ODOM_BLOCK = struct.Struct('<85d')   # pose (7), its covariance (36), twist (6), covariance
@@ -134,10 +137,11 @@ def _header(buf) -> tuple[int, int]:
 
 
 def stamp_of(buf) -> int:
-    """The ``header.stamp`` (ns) of any stamped message's bytes."""
-    if bytes(buf[:2]) != _LE:
-        raise CdrError('not little-endian CDR')
-    return _header(buf)[0]
+    """The ``header.stamp`` (ns) of any stamped message's bytes (it opens the payload)."""
+    if len(buf) < 12:
+        raise CdrError(f'{len(buf)} bytes: too short for a stamped message')
+    sec, nsec = (_STAMP if buf[1] & 1 else _STAMP_BE).unpack_from(buf, 4)
+    return sec * 1_000_000_000 + nsec
 
 
 def _fallback(buf, kind):
@@ -146,6 +150,35 @@ def _fallback(buf, kind):
         return deserialize_message(bytes(buf), kind)
     except Exception as exc:                      # noqa: BLE001 (rclpy raises bare errors)
         raise CdrError(f'not a {kind.__name__}: {exc}') from None
+
+
+def odometry_table(raws) -> tuple[np.ndarray, np.ndarray]:
+    """Many serialised Odometry messages at once: ``(stamp_ns, values)``.
+
+    ``stamp_ns`` is ``(n,)`` int64, ``values`` ``(n, 10)``: the fields of
+    :class:`OdomFields` after the stamp. Messages of one sender share a layout (the same
+    header bytes: frame ids and padding): those are read with one numpy view of their
+    bytes; anything else message by message (:func:`read_odometry`).
+    """
+    raws = list(raws)
+    n = len(raws)
+    if n and all(len(r) == len(raws[0]) for r in raws) and bytes(raws[0][:2]) == _LE:
+        first, size = raws[0], len(raws[0])
+        try:
+            _, pos = _header(first)
+            block = _align(_skip_string(first, pos), 8)
+        except (struct.error, CdrError):
+            block = size
+        if block + _ODOM_BLOCK.size <= size:
+            b = np.frombuffer(b''.join(raws), np.uint8).reshape(n, size)
+            if (b[:, :2] == b[0, :2]).all() and (b[:, 12:block] == b[0, 12:block]).all():
+                stamp = (b[:, 4:8].copy().view('<i4')[:, 0].astype(np.int64) * 1_000_000_000
+                         + b[:, 8:12].copy().view('<u4')[:, 0])
+                d = b[:, block:block + _ODOM_BLOCK.size].copy().view('<f8')
+                return stamp, d[:, [0, 1, 3, 4, 5, 6, 43, 47, 48, 35]]
+    fields = [read_odometry(r) for r in raws]
+    return (np.array([f.stamp_ns for f in fields], np.int64),
+            np.array([f[1:] for f in fields], float).reshape(n, 10))
 
 
 def read_odometry(buf) -> OdomFields:

@@ -27,7 +27,8 @@ from sensor_msgs.msg import JointState
 
 from mip_control.ros.clients import ArmRequest
 from mip_control.ros.messages import push_message
-from mip_control.ros.cdr import read_joint_state, read_odometry
+from mip_control.conventions import WHEEL_JOINTS, yaw_pitch
+from mip_control.ros.cdr import odometry_table, read_joint_state, stamp_of
 from mip_control.ros.qos import COMMAND_QOS, SENSOR_QOS
 from mip_control.ros.taps import taps_of
 
@@ -50,7 +51,10 @@ class Director(Node):
         self.push_pub = self.create_publisher(WrenchStamped, 'disturbance', 10)
         self.arm = ArmRequest(self)
         self.events = list(scenario.events())
-        self.log = {k: [] for k in ('truth', 'estimate', 'command', 'wheel')}
+        # what arrives is kept as bytes and turned into rows when the log is read (one numpy
+        # view for a whole run, not a decode per message: mip_control.ros.cdr)
+        self._rows = {k: [] for k in ('truth', 'estimate', 'command', 'wheel')}
+        self._raw = {'truth': [], 'estimate': [], 'wheel': []}
         self.listeners = {k: [] for k in ('ground_truth/odom', 'odom', 'wheel_cmd', 'cmd_vel')}
         self._handlers = {'ground_truth/odom': (Odometry, self._on_truth, SENSOR_QOS),
                           'odom': (Odometry, self._on_estimate, COMMAND_QOS),
@@ -63,6 +67,7 @@ class Director(Node):
         self._tick_ns = int(round(1e9 / cmd_rate))
         self._next_tick_ns = self._tick_ns
         self.sim_time = 0.0
+        self.samples = 0                    # ground-truth samples logged
         self.started = not start_plant
         self.conflict: str | None = None
         self._created = time.monotonic()
@@ -108,11 +113,27 @@ class Director(Node):
         if missing:
             raise ValueError(f'no tap for {missing} on the nodes given')
 
-    @staticmethod
-    def _odom_row(raw):
-        f = read_odometry(raw)
-        v, phi, _, delta, yaw_rate = f.state()
-        return (f.stamp_ns * 1e-9, v, phi, delta, yaw_rate, f.X, f.Y)
+    @property
+    def log(self) -> dict[str, list[tuple]]:
+        """Rows so far: ``truth`` and ``estimate`` ``(t, v, phi, delta, yaw_rate, X, Y)``,
+        ``command`` ``(t, v, w)``, ``wheel`` ``(t, left, right)``."""
+        for key in ('truth', 'estimate'):
+            raws = self._raw[key]
+            if raws:
+                stamp, f = odometry_table(raws)
+                delta, phi = yaw_pitch(f[:, 2], f[:, 3], f[:, 4], f[:, 5])
+                self._rows[key].extend(zip((stamp * 1e-9).tolist(), f[:, 6].tolist(),
+                                           phi.tolist(), delta.tolist(), f[:, 8].tolist(),
+                                           f[:, 0].tolist(), f[:, 1].tolist()))
+                raws.clear()
+        raws = self._raw['wheel']
+        for raw in raws:
+            msg = read_joint_state(raw)
+            eff = dict(zip(msg.name, msg.effort))
+            self._rows['wheel'].append((msg.stamp_ns * 1e-9, eff.get(WHEEL_JOINTS[0], np.nan),
+                                        eff.get(WHEEL_JOINTS[1], np.nan)))
+        raws.clear()
+        return self._rows
 
     def listen(self, callbacks) -> None:
         """Hand every message of these topics (``{topic: callback(msg)}``, topics of
@@ -130,11 +151,11 @@ class Director(Node):
     def _on_truth(self, msg):
         if not self.started:
             return                       # ours is paused at t = 0: not yet a run to log
-        row = self._odom_row(msg)
-        self.sim_time = row[0]
-        self.log['truth'].append(row)
+        t_ns = stamp_of(msg)
+        self.sim_time = t_ns * 1e-9
+        self.samples += 1
+        self._raw['truth'].append(msg)
         self._tell('ground_truth/odom', msg)
-        t_ns = round(row[0] * 1e9)
         due = t_ns >= self._next_tick_ns
         if due or t_ns < self._next_tick_ns - self._tick_ns:  # (or time started over)
             self._next_tick_ns = (t_ns // self._tick_ns + 1) * self._tick_ns
@@ -142,22 +163,18 @@ class Director(Node):
             self._tick(t_ns * 1e-9)
 
     def _on_estimate(self, msg):
-        self.log['estimate'].append(self._odom_row(msg))
+        self._raw['estimate'].append(msg)
         self._tell('odom', msg)
 
     def _on_wheel(self, raw):
-        msg = read_joint_state(raw)
-        eff = dict(zip(msg.name, msg.effort))
-        self.log['wheel'].append((msg.stamp_ns * 1e-9,
-                                  eff.get('left_wheel_joint', np.nan),
-                                  eff.get('right_wheel_joint', np.nan)))
+        self._raw['wheel'].append(raw)
         self._tell('wheel_cmd', raw)
 
     def _publish_cmd_vel(self, t, v, w):
         msg = Twist()
         msg.linear.x, msg.angular.z = float(v), float(w)
         self.cmd_pub.publish(msg)
-        self.log['command'].append((t, v, w))
+        self._rows['command'].append((t, v, w))
         self._tell('cmd_vel', msg)
 
     def _tick(self, t: float):

@@ -137,14 +137,14 @@ def run_loop(ros, director, duration: float, *, procs=(), wall_timeout: float | 
     def check():
         if director.conflict:
             raise RuntimeError(director.conflict)
-        if not first and director.log['truth']:
+        if not first and director.samples:
             first.append((time.monotonic(), director.sim_time))
         for p in procs:
             if p.poll() is not None:
                 raise RuntimeError(f'{p.args[0]} exited with code {p.returncode}')
 
     def report(_elapsed):
-        if director.log['truth']:
+        if director.samples:
             t, v, phi, _, yaw_rate, _, _ = director.log['truth'][-1]
             t0, s0 = first[0] if first else (time.monotonic(), director.sim_time)
             rtf = (director.sim_time - s0) / max(time.monotonic() - t0, 1e-9)
