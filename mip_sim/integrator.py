@@ -191,20 +191,52 @@ def derivative8(model: PlantModel, state, u, wrench: Optional[Wrench] = None,
     return np.stack(np.broadcast_arrays(*out), axis=-1)
 
 
+def _clamp(xp, phi, phi_dot, limit: float):
+    """Ground contact after a step: ``phi`` held at ``+-limit``, an outward rate zeroed."""
+    out = xp.abs(phi) >= limit
+    if not xp.any(out):
+        return phi, phi_dot
+    sg = xp.sign(phi)
+    return (xp.where(out, sg * limit, phi),
+            xp.where(out & (sg * phi_dot > 0), 0.0, phi_dot))
+
+
 def ground_clamp(state, ground_pitch_limit: float):
     """Clamp ``phi`` to ``+-ground_pitch_limit`` and zero an outward ``phi_dot`` (in place).
 
     Returns a boolean array: which robots rest on the ground.
     """
     phi = state[..., 2]
-    if phi.ndim == 0 and abs(float(phi)) < ground_pitch_limit:
-        return False
     out = np.abs(phi) >= ground_pitch_limit
-    if np.any(out):
-        sgn = np.sign(phi)
-        state[..., 2] = np.where(out, sgn * ground_pitch_limit, phi)
-        state[..., 3] = np.where(out & (sgn * state[..., 3] > 0), 0.0, state[..., 3])
+    state[..., 2], state[..., 3] = _clamp(np, phi, state[..., 3], ground_pitch_limit)
     return out
+
+
+def _rk4(f, z, dt: float) -> list:
+    """One classical Runge-Kutta step of ``z' = f(z)`` on a list of components (floats,
+    or arrays of a batch: the same sums in the same order either way)."""
+    h2, h6 = 0.5 * dt, dt / 6.0
+    k1 = f(z)
+    k2 = f([a + h2 * b for a, b in zip(z, k1)])
+    k3 = f([a + h2 * b for a, b in zip(z, k2)])
+    k4 = f([a + dt * b for a, b in zip(z, k3)])
+    return [a + h6 * (b + 2.0 * (c + d) + e) for a, b, c, d, e in zip(z, k1, k2, k3, k4)]
+
+
+def rk4_step_components(xp, model: PlantModel, z, u_l, u_r, dt: float,
+                        wrench: Optional[Wrench], mass: 'MassMatrix', L: float,
+                        ground_pitch_limit: Optional[float]) -> list:
+    """One RK4 step of :func:`rates` on the 8 state components ``z``.
+
+    ``xp`` is :class:`FloatOps` with 8 floats (one robot) or numpy with 8 arrays of a
+    batch (contiguous columns: faster than ``(N, 8)`` rows and their slices): one text of
+    the integrator for both paths.
+    """
+    new = _rk4(lambda s: rates(xp, model, s, u_l, u_r, wrench, mass, L, ground_pitch_limit),
+               z, dt)
+    if ground_pitch_limit is not None:
+        new[2], new[3] = _clamp(xp, new[2], new[3], ground_pitch_limit)
+    return new
 
 
 def rk4_step(model: PlantModel, state, u, dt: float, wrench: Optional[Wrench] = None,
@@ -232,42 +264,26 @@ def rk4_step(model: PlantModel, state, u, dt: float, wrench: Optional[Wrench] = 
     """
     state = np.asarray(state, float)
     u = np.asarray(u, float)
-    if mass is None and (ground_pitch_limit is not None
-                         or (wrench is not None and not wrench.is_zero())):
-        mass = MassMatrix(model)
     if held:
-        wrench, ground_pitch_limit = None, None
-    kw = dict(wrench=wrench, mass=mass, L=L, ground_pitch_limit=ground_pitch_limit, held=held)
-    k1 = derivative8(model, state, u, **kw)
-    k2 = derivative8(model, state + (0.5 * dt) * k1, u, **kw)
-    k3 = derivative8(model, state + (0.5 * dt) * k2, u, **kw)
-    k4 = derivative8(model, state + dt * k3, u, **kw)
-    new = state + (dt / 6.0) * (k1 + 2.0 * (k2 + k3) + k4)
-    if ground_pitch_limit is not None:
-        ground_clamp(new, ground_pitch_limit)
-    return new
+        return _rk4(lambda s: [derivative8(model, s[0], u, held=True)], [state], dt)[0]
+    if wrench is not None and wrench.is_zero():
+        wrench = None
+    if mass is None and (ground_pitch_limit is not None or wrench is not None):
+        mass = MassMatrix(model)
+    if L is None and wrench is not None:
+        L = model.center_of_mass_height
+    z = [state[..., i] for i in range(8)]
+    new = rk4_step_components(np, model, z, u[..., 0], u[..., 1], dt, wrench, mass, L,
+                              ground_pitch_limit)
+    return np.stack(np.broadcast_arrays(*new), axis=-1)
 
 
 def rk4_step_floats(model: PlantModel, z, u_l: float, u_r: float, dt: float,
                     wrench: Optional[Wrench], mass: 'MassMatrix', L: float,
                     ground_pitch_limit: Optional[float]) -> list[float]:
-    """:func:`rk4_step` for one robot on Python floats (``z``: 8 floats), the same
-    :func:`rates` and the same sums in the same order; ground contact clamped as
-    :func:`ground_clamp` does."""
-    def f(s):
-        return rates(FloatOps, model, s, u_l, u_r, wrench, mass, L, ground_pitch_limit)
-    h2, h6 = 0.5 * dt, dt / 6.0
-    k1 = f(z)
-    k2 = f([a + h2 * b for a, b in zip(z, k1)])
-    k3 = f([a + h2 * b for a, b in zip(z, k2)])
-    k4 = f([a + dt * b for a, b in zip(z, k3)])
-    new = [a + h6 * (b + 2.0 * (c + d) + e) for a, b, c, d, e in zip(z, k1, k2, k3, k4)]
-    if ground_pitch_limit is not None and abs(new[2]) >= ground_pitch_limit:
-        sg = FloatOps.sign(new[2])
-        new[2] = sg * ground_pitch_limit
-        if sg * new[3] > 0:
-            new[3] = 0.0
-    return new
+    """:func:`rk4_step_components` for one robot on Python floats (``z``: 8 floats)."""
+    return rk4_step_components(FloatOps, model, z, u_l, u_r, dt, wrench, mass, L,
+                               ground_pitch_limit)
 
 
 class Plant:
@@ -376,42 +392,38 @@ class Plant:
     def step_control_period(self) -> None:
         """Advance one sensor period: ``substeps`` RK4 steps with the held input.
 
-        One robot goes through :func:`rk4_step_floats`, a batch through :func:`rk4_step`:
-        the same equations (:func:`rates`), results equal to rounding.
+        One robot on Python floats, a batch on numpy columns, both through
+        :func:`rk4_step_components` (the same equations, :func:`rates`, and the same sums).
         """
         u = self.current_input()
         self.u_applied = u
         t0 = self.t_ns
         step_ns = self.period_ns // self.substeps
-        if self.state.ndim == 1 and not self.held:
-            self._step_floats(u, t0, step_ns)
+        if self.held:
+            for _ in range(self.substeps):
+                self.state = rk4_step(self.model, self.state, u, self.dt, held=True)
+            self.t_ns = t0 + self.period_ns
+            self.accel = np.zeros(self.state.shape[:-1] + (6,))  # the body rests: the IMU too
             return
-        for i in range(self.substeps):
-            w = self.active_wrench(t0 + i * step_ns)
-            self.state = rk4_step(self.model, self.state, u, self.dt, wrench=w,
-                                  ground_pitch_limit=self.ground_pitch_limit,
-                                  mass=self.mass, L=self.L, held=self.held)
-        self.t_ns = t0 + self.period_ns
-        if self.held:                     # the body does not move: the IMU reads rest
-            self.accel = np.zeros(self.state.shape[:-1] + (6,))
-            return
-        # accelerations at the new sample, for the accelerometer
-        self.accel = derivative8(self.model, self.state, u, wrench=self.active_wrench(self.t_ns),
-                                 mass=self.mass, L=self.L,
-                                 ground_pitch_limit=self.ground_pitch_limit)[..., :6]
-
-    def _step_floats(self, u, t0: int, step_ns: int) -> None:
-        z = self.state.tolist()
-        u_l, u_r = float(u[0]), float(u[1])
+        one = self.state.ndim == 1
+        xp = FloatOps if one else np
+        if one:
+            z, u_l, u_r = self.state.tolist(), float(u[0]), float(u[1])
+        else:
+            z = [self.state[..., i].copy() for i in range(8)]
+            u_l, u_r = u[..., 0], u[..., 1]
         args = (self.mass, self.L, self.ground_pitch_limit)
         for i in range(self.substeps):
-            z = rk4_step_floats(self.model, z, u_l, u_r, self.dt,
-                                self.active_wrench(t0 + i * step_ns), *args)
+            z = rk4_step_components(xp, self.model, z, u_l, u_r, self.dt,
+                                    self.active_wrench(t0 + i * step_ns), *args)
         self.t_ns = t0 + self.period_ns
-        self.state = np.array(z)
-        rates_now = rates(FloatOps, self.model, z, u_l, u_r, self.active_wrench(self.t_ns),
-                          *args)
-        self.accel = np.array(rates_now[:6])
+        # accelerations at the new sample, for the accelerometer
+        now = rates(xp, self.model, z, u_l, u_r, self.active_wrench(self.t_ns), *args)[:6]
+        if one:
+            self.state, self.accel = np.array(z), np.array(now)
+        else:
+            self.state = np.stack(np.broadcast_arrays(*z), axis=-1)
+            self.accel = np.stack(np.broadcast_arrays(*now), axis=-1)
 
     def on_ground(self):
         """True where the body rests on the ground."""

@@ -17,6 +17,7 @@ Until the first matching command ever arrives it re-publishes the current sample
 """
 from __future__ import annotations
 
+import collections
 import math
 import sys
 import time
@@ -59,6 +60,16 @@ _STARTUP_RESEND = 0.1
 def initial_state(params) -> np.ndarray:
     """The 8-wide plant state of the ``initial_state.*`` parameters."""
     return np.array([params[f'initial_state.{n}'] for n in STATE8_NAMES], float)
+
+
+def _latency_values(latencies) -> dict[str, str]:
+    """p50/p99/max (ms) of the sample -> wheel_cmd round trips (wall ns) for diagnostics."""
+    if not latencies:
+        return {'loop_latency_p50_ms': 'none', 'loop_latency_p99_ms': 'none',
+                'loop_latency_max_ms': 'none'}
+    p50, p99 = np.percentile(np.fromiter(latencies, float, len(latencies)), [50, 99]) * 1e-6
+    return {'loop_latency_p50_ms': f'{p50:.3f}', 'loop_latency_p99_ms': f'{p99:.3f}',
+            'loop_latency_max_ms': f'{max(latencies) * 1e-6:.3f}'}
 
 
 def _check(snapshot):
@@ -120,6 +131,10 @@ class PlantSimNode(Node):
         self._timer = None
         self._resent_ns = None
         self._configure_pacing()
+        # wall ns from a sample going out to its wheel_cmd coming back, the last 60 s
+        self.loop_latencies: collections.deque = collections.deque(
+            maxlen=int(60 * s['sensor_rate']))
+        self._sent = (-1, 0)            # (stamp, wall ns) of the last fresh sample
         self._make_messages()
         self._publish_sample()          # the first sample, t = 0
 
@@ -271,6 +286,10 @@ class PlantSimNode(Node):
         if names:
             effort = [effort[names.index(j)] for j in WHEEL_JOINTS]
         self.plant.set_command(effort)
+        sent_stamp, sent_wall = self._sent
+        if msg.stamp_ns == sent_stamp:
+            self.loop_latencies.append(self._wall() - sent_wall)
+            self._sent = (-1, 0)                      # the first answer counts
         if self._lockstep and msg.stamp_ns == self.plant.t_ns:
             self.chain_started = True
             self.ready = True
@@ -312,6 +331,7 @@ class PlantSimNode(Node):
         p = self.plant
         self._published_wall = self._wall()
         if not resend or self._sample is None:
+            self._sent = (p.t_ns, self._published_wall)
             body = None
             if p.held:                    # x, delta carry the wheel angles; the body rests
                 body = p.state.copy()
@@ -371,6 +391,7 @@ class PlantSimNode(Node):
             'steps': self.steps,
             'resets': self.resets,
             'reset_first_stamp': self._reset_first_ns,
+            **_latency_values(self.loop_latencies),
         }
         self.pub_diag.publish(diagnostic_array(self, level, message, values, stamp=stamp))
 
