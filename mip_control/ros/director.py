@@ -16,6 +16,7 @@ import os
 import time
 
 import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Twist, WrenchStamped
 from nav_msgs.msg import Odometry
 from rclpy.clock import Clock, ClockType
@@ -68,6 +69,10 @@ class Director(Node):
         self._next_tick_ns = self._tick_ns
         self.sim_time = 0.0
         self.samples = 0                    # ground-truth samples logged
+        # the plant's last diagnostics values (loop latency, lockstep timeouts, ...)
+        self.plant_status: dict[str, str] = {}
+        self._plant_id = self.get_namespace().rstrip('/') + '/plant_sim'
+        self.create_subscription(DiagnosticArray, 'diagnostics', self._on_diagnostics, 10)
         self.started = not start_plant
         self.conflict: str | None = None
         self._created = time.monotonic()
@@ -161,6 +166,11 @@ class Director(Node):
             self._next_tick_ns = (t_ns // self._tick_ns + 1) * self._tick_ns
         if due:
             self._tick(t_ns * 1e-9)
+
+    def _on_diagnostics(self, msg):
+        for status in msg.status:
+            if status.name == 'mip_balance/plant_sim' and status.hardware_id == self._plant_id:
+                self.plant_status = {kv.key: kv.value for kv in status.values}
 
     def _on_estimate(self, msg):
         self._raw['estimate'].append(msg)

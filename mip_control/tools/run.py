@@ -173,6 +173,14 @@ def _animate(args, config: Config, bag_path, truth, command, model) -> Path:
     return path
 
 
+def loop_latency(plant_status: Mapping[str, str]) -> dict[str, float] | None:
+    """``{'p50', 'p99', 'max'}`` (ms) of plant_sim's diagnostics values, if it sent them."""
+    try:
+        return {k: float(plant_status[f'loop_latency_{k}_ms']) for k in ('p50', 'p99', 'max')}
+    except (KeyError, ValueError):
+        return None
+
+
 def run_main(args, config: Config) -> int:
     """Handler of ``mip run`` (see ``mip run --help``); ``config`` is already loaded."""
     ros_environment()
@@ -251,6 +259,11 @@ def run_main(args, config: Config) -> int:
             print(format_summary(m))
             for name, p, d in differences:
                 print(f'  {"plant " + name:<26} {format_value(p):>10} (design {format_value(d)})')
+            latency = loop_latency(director.plant_status)
+            if latency:
+                print(f"  {'loop latency p50/p99/max':<30} {latency['p50']:.3f} / "
+                      f"{latency['p99']:.3f} / {latency['max']:.3f} ms (a sample out to its "
+                      'wheel_cmd back, wall time, the last 60 s)')
             if recorder is not None:
                 from mip_control.tools.plotting import plot_run
                 recorder.close()
@@ -263,7 +276,7 @@ def run_main(args, config: Config) -> int:
             if args.animate:
                 print(f"animation: {_animate(args, config, bag_path, truth, cmd, model)}")
             args.result = {'metrics': m, 'truth': truth, 'estimate': est, 'command': cmd,
-                           'wheel': wheel}
+                           'wheel': wheel, 'loop_latency_ms': latency}
     except (KeyboardInterrupt, ExternalShutdownException):
         where = f'; the bag {bag_path} is closed with what arrived' if recorder else ''
         print(f'mip run: interrupted{where}', file=sys.stderr)
