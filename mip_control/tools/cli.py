@@ -17,6 +17,7 @@ from typing import Callable, Sequence
 from mip_control.parameters.spec import ParameterError
 from mip_control.tools.analyze import add_analyze_arguments
 from mip_control.tools.arguments import duration_seconds
+from mip_control.tools.bench.command import add_bench_arguments
 from mip_control.tools.config import load_config
 from mip_control.tools.identify.command import add_identify_arguments
 from mip_control.tools.live import add_foxglove_arguments
@@ -147,6 +148,15 @@ def _identify(args: argparse.Namespace) -> int:
     return identify_main(args)
 
 
+def _bench(args: argparse.Namespace) -> int:
+    if args.config or args.set:
+        print(f'{PROG} bench: error: it measures the packaged mip.yaml and twsbt.yaml as '
+              'they are; --config and --set do not apply', file=sys.stderr)
+        return 2
+    from mip_control.tools.bench.command import bench_main
+    return bench_main(args)
+
+
 # name -> (help, add_arguments, handler). record/analyze/teleop/identify go here.
 SUBCOMMANDS: dict[str, tuple[str, Callable[[argparse.ArgumentParser], None],
                              Callable[[argparse.Namespace], int]]] = {
@@ -168,6 +178,9 @@ SUBCOMMANDS: dict[str, tuple[str, Callable[[argparse.ArgumentParser], None],
              'and namespace; --layout writes the Foxglove layout', add_view_arguments, _view),
     'params': ("every node's parameters: the values for --config/--set, or the reference "
                '(--markdown)', add_params_arguments, _params),
+    'bench': ('speed figures side by side: the plant against solve_ivp and python-control, '
+              'the blocks, mip run against the bare ROS loop, processes, latency, start-up, '
+              'several robots', add_bench_arguments, _bench),
 }
 
 

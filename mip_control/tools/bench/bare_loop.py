@@ -9,15 +9,20 @@ stamped with the odom's stamp; the time source stepping when that ``wheel_cmd`` 
 followers, and no maths: each node fills one preallocated message with a stamp and
 publishes it. The ratio of our loop's real-time factor to this one's says how much of
 the framework's allowance our own per-period work takes.
+
+``raw=True`` is the same loop on bytes (subscriptions with ``raw=True``, messages
+published serialised, as our nodes do on the hot topics, :mod:`mip_control.ros.cdr`):
+the framework's allowance once message objects are out of the way.
 """
 from __future__ import annotations
 
+import struct
 import time
 
 __all__ = ['run_bare_loop']
 
 
-def _nodes(context, period_ns: int):
+def _nodes(context, period_ns: int, raw: bool = False):
     from nav_msgs.msg import Odometry
     from rclpy.node import Node
     from rclpy.parameter import Parameter
@@ -27,7 +32,30 @@ def _nodes(context, period_ns: int):
     from mip_control.conventions import WHEEL_JOINTS
     from mip_control.ros.qos import CLOCK_QOS, COMMAND_QOS, SENSOR_QOS
 
+    from rclpy.serialization import serialize_message
+
+    from mip_control.ros.cdr import stamp_of
+
     sim_time = [Parameter('use_sim_time', value=True)]
+
+    class Out:
+        """One message per topic: filled with a stamp, published as an object or bytes."""
+
+        def __init__(self, msg):
+            self.msg = msg
+            self.buf = bytearray(serialize_message(msg)) if raw else None
+
+        def stamped(self, sec, nsec):
+            if raw:
+                struct.pack_into('<iI', self.buf, 4, sec, nsec)
+                return bytes(self.buf)
+            stamp = self.msg.clock if hasattr(self.msg, 'clock') else self.msg.header.stamp
+            stamp.sec, stamp.nanosec = sec, nsec
+            return self.msg
+
+    def stamp(msg):
+        return divmod(stamp_of(msg), 1_000_000_000) if raw else (msg.header.stamp.sec,
+                                                                 msg.header.stamp.nanosec)
 
     def joints(n_fields=3):
         msg = JointState()
@@ -37,38 +65,32 @@ def _nodes(context, period_ns: int):
             msg.position, msg.velocity = [], []
         return msg
 
-    def same_stamp(msg, stamp):
-        msg.header.stamp.sec, msg.header.stamp.nanosec = stamp.sec, stamp.nanosec
-
     class Plant(Node):
         def __init__(self):
             super().__init__('bare_plant', context=context)
             self.t_ns = 0
             self.steps = 0
-            self.clock_msg, self.imu, self.js, self.truth = Clock(), Imu(), joints(), Odometry()
+            self.outs = [Out(Clock()), Out(Imu()), Out(joints()), Out(Odometry())]
             self.pubs = [self.create_publisher(Clock, 'clock', CLOCK_QOS),
                          self.create_publisher(Imu, 'imu', SENSOR_QOS),
                          self.create_publisher(JointState, 'joint_states', SENSOR_QOS),
                          self.create_publisher(Odometry, 'ground_truth/odom', SENSOR_QOS)]
-            self.create_subscription(JointState, 'wheel_cmd', self.on_cmd, COMMAND_QOS)
+            self.create_subscription(JointState, 'wheel_cmd', self.on_cmd, COMMAND_QOS,
+                                     raw=raw)
             self.create_timer(0.05, self.offer)        # until the chain answers
 
         def publish(self):
             sec, nsec = divmod(self.t_ns, 1_000_000_000)
-            self.clock_msg.clock.sec, self.clock_msg.clock.nanosec = sec, nsec
-            msgs = (self.clock_msg, self.imu, self.js, self.truth)
-            for msg in msgs[1:]:
-                msg.header.stamp.sec, msg.header.stamp.nanosec = sec, nsec
-            for pub, msg in zip(self.pubs, msgs):
-                pub.publish(msg)
+            for pub, out in zip(self.pubs, self.outs):
+                pub.publish(out.stamped(sec, nsec))
 
         def offer(self):
             if self.steps == 0:
                 self.publish()
 
         def on_cmd(self, msg):
-            s = msg.header.stamp
-            if s.sec * 1_000_000_000 + s.nanosec == self.t_ns:
+            sec, nsec = stamp(msg)
+            if sec * 1_000_000_000 + nsec == self.t_ns:
                 self.t_ns += period_ns
                 self.steps += 1
                 self.publish()
@@ -76,46 +98,41 @@ def _nodes(context, period_ns: int):
     class Estimator(Node):
         def __init__(self):
             super().__init__('bare_estimator', context=context, parameter_overrides=sim_time)
-            self.odom = Odometry()
+            self.odom = Out(Odometry())
             self.pending = {}
             self.pub = self.create_publisher(Odometry, 'odom', COMMAND_QOS)
-            self.create_subscription(Imu, 'imu', self.on_msg, SENSOR_QOS)
-            self.create_subscription(JointState, 'joint_states', self.on_msg, SENSOR_QOS)
+            self.create_subscription(Imu, 'imu', self.on_msg, SENSOR_QOS, raw=raw)
+            self.create_subscription(JointState, 'joint_states', self.on_msg, SENSOR_QOS,
+                                     raw=raw)
 
         def on_msg(self, msg):
-            s = msg.header.stamp
-            key = (s.sec, s.nanosec)
+            key = stamp(msg)
             if self.pending.pop(key, None) is None:
                 self.pending = {key: msg}
                 return
-            same_stamp(self.odom, s)
-            self.pub.publish(self.odom)
+            self.pub.publish(self.odom.stamped(*key))
 
     class Steering(Node):
         def __init__(self):
             super().__init__('bare_steering', context=context, parameter_overrides=sim_time)
-            self.cmd = joints(1)
+            self.cmd = Out(joints(1))
             self.pub = self.create_publisher(JointState, 'steering_cmd', COMMAND_QOS)
-            self.create_subscription(Odometry, 'odom', self.on_odom, COMMAND_QOS)
+            self.create_subscription(Odometry, 'odom', self.on_odom, COMMAND_QOS, raw=raw)
 
         def on_odom(self, msg):
-            same_stamp(self.cmd, msg.header.stamp)
-            self.pub.publish(self.cmd)
+            self.pub.publish(self.cmd.stamped(*stamp(msg)))
 
     class Balance(Node):
         def __init__(self):
             super().__init__('bare_balance', context=context, parameter_overrides=sim_time)
-            self.cmd = joints(1)
-            self.odom_stamp = None
+            self.cmd = Out(joints(1))
             self.pub = self.create_publisher(JointState, 'wheel_cmd', COMMAND_QOS)
-            self.create_subscription(Odometry, 'odom', self.on_odom, COMMAND_QOS)
+            self.create_subscription(Odometry, 'odom', self.on_odom, COMMAND_QOS, raw=raw)
             self.create_subscription(JointState, 'steering_cmd', self.on_steering,
-                                     COMMAND_QOS)
+                                     COMMAND_QOS, raw=raw)
 
         def on_odom(self, msg):
-            self.odom_stamp = msg.header.stamp
-            same_stamp(self.cmd, msg.header.stamp)
-            self.pub.publish(self.cmd)
+            self.pub.publish(self.cmd.stamped(*stamp(msg)))
 
         def on_steering(self, msg):
             pass                         # ours holds the latest steering effort
@@ -124,7 +141,7 @@ def _nodes(context, period_ns: int):
 
 
 def run_bare_loop(sim_seconds: float, period: float = 0.005, executor: str = 'events',
-                  wall_timeout: float = 120.0) -> dict:
+                  wall_timeout: float = 120.0, raw: bool = False) -> dict:
     """Run the bare loop for ``sim_seconds`` of sim time; return its real-time factor.
 
     Returns
@@ -137,7 +154,7 @@ def run_bare_loop(sim_seconds: float, period: float = 0.005, executor: str = 'ev
 
     period_ns = int(round(period * 1e9))
     with RosSession(executor=executor, signals=False) as ros:
-        nodes = _nodes(ros.context, period_ns)
+        nodes = _nodes(ros.context, period_ns, raw)
         ros.add(*nodes)
         plant = nodes[0]
         ros.spin_until(lambda: plant.steps > 0, wall_timeout=wall_timeout)
