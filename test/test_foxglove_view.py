@@ -263,8 +263,10 @@ def test_mip_run_foxglove_hands_cmd_vel_to_the_client(tmp_path, domain_id, monke
     monkeypatch.setenv('ROS_DOMAIN_ID', str(domain_id))
     port = _free_port()
     (tmp_path / 'hold.yaml').write_text('steps: [{arm: true}, {duration: 4.0}]\n')
+    # at twice real time: the client (connected in wall time) drives most of the 4 s
     args = build_parser().parse_args(['run', '--foxglove', '--foxglove-port', str(port),
-                                      '--no-record', '--scenario', str(tmp_path / 'hold.yaml')])
+                                      '--no-record', '--scenario', str(tmp_path / 'hold.yaml'),
+                                      '--rtf', '2'])
     stop = threading.Event()
     errors = []
 
@@ -290,14 +292,14 @@ def test_mip_run_foxglove_hands_cmd_vel_to_the_client(tmp_path, domain_id, monke
         thread.join(10)
     assert not errors
     truth, command = args.result['truth'], args.result['command']
-    late = truth['t'] > 3.0
-    assert truth['yaw_rate'][late].mean() == pytest.approx(0.5, abs=0.05)
-    assert truth['v'][late].mean() < -0.1                  # backwards, ramping to -0.25
     client_rows = command['v'] == -0.25
     assert client_rows.sum() > 10
     first = np.argmax(client_rows)
     assert client_rows[first:].all()                      # the scenario's zeros stopped
-    assert math.isfinite(command['t'][first])
+    assert command['t'][first] < 2.0                      # driven for more than 2 s
+    late = truth['t'] > command['t'][first] + 1.5
+    assert truth['yaw_rate'][late].mean() == pytest.approx(0.5, abs=0.05)
+    assert truth['v'][late].mean() < -0.1                  # backwards, ramping to -0.25
 
 
 def test_mip_view_layout_and_a_busy_port(tmp_path, capfd, domain_id, monkeypatch):

@@ -8,7 +8,7 @@ from __future__ import annotations
 import argparse
 import math
 
-__all__ = ['duration_seconds']
+__all__ = ['duration_seconds', 'add_config_arguments']
 
 
 def duration_seconds(text: str) -> float:
@@ -22,3 +22,13 @@ def duration_seconds(text: str) -> float:
         raise argparse.ArgumentTypeError(
             f'{text!r}: a duration must be a finite number of seconds greater than 0')
     return value
+
+
+def add_config_arguments(parser: argparse.ArgumentParser) -> None:
+    """``--config`` and ``--set``, which every subcommand takes."""
+    parser.add_argument('--config', metavar='PATH', default=None,
+                        help='ROS 2 params file, or a name under the packaged config/ '
+                             '(default: the packaged config/mip.yaml)')
+    parser.add_argument('--set', metavar='KEY=VALUE', action='append', default=[],
+                        help='override one parameter, e.g. --set pendulum.J_P=0.61 '
+                             '(repeatable; VALUE is parsed as YAML)')

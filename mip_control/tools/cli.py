@@ -16,13 +16,13 @@ from typing import Callable, Sequence
 
 from mip_control.parameters.spec import ParameterError
 from mip_control.tools.analyze import add_analyze_arguments
-from mip_control.tools.arguments import duration_seconds
+from mip_control.tools.arguments import add_config_arguments
 from mip_control.tools.bench.command import add_bench_arguments
 from mip_control.tools.config import load_config
 from mip_control.tools.identify.command import add_identify_arguments
-from mip_control.tools.live import add_foxglove_arguments
 from mip_control.tools.params import add_params_arguments
 from mip_control.tools.record import add_record_arguments
+from mip_control.tools.run import add_run_arguments
 from mip_control.tools.view import add_view_arguments
 
 __all__ = ['main', 'build_parser', 'SUBCOMMANDS']
@@ -32,15 +32,6 @@ PACKAGE = 'mip_balance'
 
 
 # --------------------------------------------------------------------------- subcommands
-
-def _add_common(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument('--config', metavar='PATH', default=None,
-                        help='ROS 2 params file, or a name under the packaged config/ '
-                             '(default: the packaged config/mip.yaml)')
-    parser.add_argument('--set', metavar='KEY=VALUE', action='append', default=[],
-                        help='override one parameter, e.g. --set pendulum.J_P=0.61 '
-                             '(repeatable; VALUE is parsed as YAML)')
-
 
 def _model_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--json', action='store_true',
@@ -75,37 +66,6 @@ def _model(args: argparse.Namespace) -> int:
         for path in report.get('plots', ()):
             print(f'figure: {path}')
     return 0
-
-
-def _run_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument('--duration', type=duration_seconds, default=None, metavar='SECONDS',
-                        help='simulated time to run, finite and > 0 (default: the '
-                             'scenario length)')
-    parser.add_argument('--scenario', default=None, metavar='FILE',
-                        help='teleop scenario file (default: hold, drive forward, turn, '
-                             'stop)')
-    parser.add_argument('--lockstep', action=argparse.BooleanOptionalAction, default=True,
-                        help='advance the plant only after the wheel command of the '
-                             'current stamp arrived (default: lockstep)')
-    parser.add_argument('--rtf', type=float, default=None, metavar='FACTOR',
-                        help='real-time factor for pacing (default: as fast as possible)')
-    parser.add_argument('--processes', action='store_true',
-                        help='one process per node instead of all nodes in one process')
-    parser.add_argument('--executor', choices=('events', 'single'), default='events',
-                        help='rclpy executor for the in-process run (default: events)')
-    parser.add_argument('--out', default=None, metavar='DIR',
-                        help='output directory for the bag and its plot (default runs/)')
-    parser.add_argument('--no-record', action='store_true',
-                        help='do not record a bag')
-    parser.add_argument('--seed', type=int, default=0,
-                        help='random seed of the sensor noise (default: 0)')
-    parser.add_argument('--namespace', default='', metavar='NS',
-                        help='run the robot in this ROS namespace (its own /NS/clock), e.g. '
-                             'a second robot beside a first on the same ROS_DOMAIN_ID')
-    parser.add_argument('--animate', action='store_true',
-                        help='also write an animation of the run (GIF) next to the plot '
-                             '(with --no-record: a new name in --out)')
-    add_foxglove_arguments(parser, switch=True)
 
 
 def _run(args: argparse.Namespace) -> int:
@@ -164,7 +124,7 @@ SUBCOMMANDS: dict[str, tuple[str, Callable[[argparse.ArgumentParser], None],
               "margins, step metrics, and the documents' printed numbers side by side; "
               "--plot DIR: the documents' analysis figures", _model_arguments, _model),
     'run': ('run the closed loop (plant, estimator, controllers, scripted teleop) and '
-            'summarise it', _run_arguments, _run),
+            'summarise it', add_run_arguments, _run),
     'record': ("record the project's topics to a rosbag2 bag (MCAP or sqlite3) until "
                'Ctrl-C, SIGTERM or --duration', add_record_arguments, _record),
     'analyze': ('metrics and plots of a recorded bag; --validate reproduces document 000 '
@@ -215,7 +175,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub.required = True
     for name, (help_text, add_arguments, handler) in SUBCOMMANDS.items():
         p = sub.add_parser(name, help=help_text, description=help_text)
-        _add_common(p)
+        add_config_arguments(p)
         add_arguments(p)
         p.set_defaults(handler=handler)
     return parser

@@ -7,6 +7,7 @@ and the ``--set`` overrides resolved per node), with the scripted teleop
 """
 from __future__ import annotations
 
+import argparse
 import os
 import random
 import shutil
@@ -18,10 +19,44 @@ from pathlib import Path
 from typing import Any, Mapping
 
 from mip_control.parameters.tables import NODE_NAMES
+from mip_control.tools.arguments import duration_seconds
+from mip_control.tools.live import add_foxglove_arguments
 from mip_control.tools.config import Config, format_value, load_config
 
-__all__ = ['NODE_NAMES', 'ros_environment', 'ros_overrides', 'run_settings', 'namespace_args',
+__all__ = ['NODE_NAMES', 'add_run_arguments', 'ros_environment', 'ros_overrides', 'run_settings', 'namespace_args',
            'build_nodes', 'node_command', 'run_loop', 'run_main']
+
+
+def add_run_arguments(parser: argparse.ArgumentParser) -> None:
+    """Arguments of ``mip run`` (besides ``--config`` and ``--set``)."""
+    parser.add_argument('--duration', type=duration_seconds, default=None, metavar='SECONDS',
+                        help='simulated time to run, finite and > 0 (default: the '
+                             'scenario length)')
+    parser.add_argument('--scenario', default=None, metavar='FILE',
+                        help='teleop scenario file (default: hold, drive forward, turn, '
+                             'stop)')
+    parser.add_argument('--lockstep', action=argparse.BooleanOptionalAction, default=True,
+                        help='advance the plant only after the wheel command of the '
+                             'current stamp arrived (default: lockstep)')
+    parser.add_argument('--rtf', type=float, default=None, metavar='FACTOR',
+                        help='real-time factor for pacing (default: as fast as possible)')
+    parser.add_argument('--processes', action='store_true',
+                        help='one process per node instead of all nodes in one process')
+    parser.add_argument('--executor', choices=('events', 'single'), default='events',
+                        help='rclpy executor for the in-process run (default: events)')
+    parser.add_argument('--out', default=None, metavar='DIR',
+                        help='output directory for the bag and its plot (default runs/)')
+    parser.add_argument('--no-record', action='store_true',
+                        help='do not record a bag')
+    parser.add_argument('--seed', type=int, default=0,
+                        help='random seed of the sensor noise (default: 0)')
+    parser.add_argument('--namespace', default='', metavar='NS',
+                        help='run the robot in this ROS namespace (its own /NS/clock), e.g. '
+                             'a second robot beside a first on the same ROS_DOMAIN_ID')
+    parser.add_argument('--animate', action='store_true',
+                        help='also write an animation of the run (GIF) next to the plot '
+                             '(with --no-record: a new name in --out)')
+    add_foxglove_arguments(parser, switch=True)
 
 
 def ros_environment(private_domain: bool = True) -> None:

@@ -34,20 +34,23 @@ __all__ = ['run_task']
 
 
 def _mip_run(config: str, seconds: float, processes: bool, realtime: bool) -> dict:
-    from mip_control.tools.cli import build_parser
+    from mip_control.tools.arguments import add_config_arguments
     from mip_control.tools.config import load_config
-    from mip_control.tools.run import run_main
+    from mip_control.tools.run import add_run_arguments, run_main
 
-    argv = ['run', '--no-record', '--config', config, '--duration', str(seconds)]
+    argv = ['--no-record', '--config', config, '--duration', str(seconds)]
     if processes:
         argv.append('--processes')
     if realtime:
         argv += ['--no-lockstep', '--rtf', '1']
-    args = build_parser().parse_args(argv)
+    parser = argparse.ArgumentParser(prog='mip run')
+    add_config_arguments(parser)
+    add_run_arguments(parser)
+    args = parser.parse_args(argv)
     with contextlib.redirect_stdout(io.StringIO()):
         code = run_main(args, load_config(args.config, args.set))
     if code:
-        raise RuntimeError(f'mip {" ".join(argv)} exited with {code}')
+        raise RuntimeError(f'mip run {" ".join(argv)} exited with {code}')
     return {'rtf': args.result['metrics']['real_time_factor'],
             'latency_ms': args.result['loop_latency_ms']}
 
