@@ -8,7 +8,6 @@ it publishes bad input, then a Twist on ``cmd_vel``, and calls the services.
 from __future__ import annotations
 
 import json
-import math
 import socket
 import subprocess
 import sys
