@@ -1,0 +1,55 @@
+"""``mip bench``'s parts: no timing asserted here (that is the benchmark's job), only that
+each part measures what it says: every period of the bare loop answered, the plant's
+accuracy against a tight reference, the targets marked as the figures say."""
+from __future__ import annotations
+
+import copy
+
+import pytest
+
+from mip_control.tools.bench.command import TARGETS, format_table
+from mip_control.tools.bench.plant import plant_figures
+from mip_control.tools.config import load_config
+
+
+@pytest.mark.parametrize('raw', [False, True], ids=['objects', 'bytes'])
+def test_bare_loop_answers_every_period(raw, domain_id, monkeypatch):
+    from mip_control.tools.bench.bare_loop import run_bare_loop
+    monkeypatch.setenv('ROS_DOMAIN_ID', str(domain_id))
+    out = run_bare_loop(0.2, raw=raw, wall_timeout=30)
+    assert out['periods'] == 40 and out['rtf'] > 0
+
+
+def test_plant_figures_compare_the_same_periods_and_are_accurate():
+    f = plant_figures(load_config('mip.yaml'), quick=True)
+    assert f['max_error'] < 1e-9                  # one period of ours against DOP853 1e-12
+    assert f['period_us'] > f['rk4_step_us'] > 0 and f['substeps'] == 5
+    assert f['vs_solve_ivp'] == pytest.approx(f['solve_ivp_period_us'] / f['period_us'])
+
+
+def _result(**over):
+    config = {'substeps': 5, 'rk4_step_us': 7.0, 'period_us': 40.0, 'solve_ivp_period_us': 400.0,
+              'control_period_us': 180.0, 'vs_solve_ivp': 10.0, 'vs_control': 4.5,
+              'max_error': 1e-13, 'batch_n': 1024, 'batch_msteps': 3.5,
+              'estimator_us': 20.0, 'steering_us': 5.0, 'balance_us': 15.0, 'sensors_us': 10.0,
+              'plant_us': 45.0, 'loop_rtf': 40.0, 'lockstep_rtf': 10.0, 'ratio_bare': 0.62,
+              'ratio_bare_raw': 0.2, 'processes_rtf': 3.4, 'latency_p50_ms': 0.9,
+              'latency_p99_ms': 2.5, 'latency_max_ms': 400.0, 'startup_s': 0.9}
+    result = {'machine': {'cpu': 'test cpu', 'cores': 2, 'python': '3.11', 'rclpy': '7',
+                          'load_average': [0.5, 0.5, 0.5]},
+              'quick': True, 'rounds': 1, 'bare_rtf': 16.0, 'bare_raw_rtf': 48.0,
+              'configs': {'mip.yaml': dict(config), 'twsbt.yaml': copy.deepcopy(config)},
+              'robots': [{'robots': n, 'rtf_min': 7.0 / n, 'robot_seconds_per_s': 7.0}
+                         for n in (1, 2, 4)]}
+    for key, value in over.items():
+        result['configs']['twsbt.yaml'][key] = value
+    return result
+
+
+def test_table_marks_every_target_met_and_a_missed_one():
+    text = format_table(_result())
+    assert text.count(' met') == len(TARGETS) and 'MISSED' not in text
+    missed = format_table(_result(batch_msteps=2.5))
+    line = next(ln for ln in missed.splitlines() if 'robot-steps' in ln)
+    assert line.endswith('>= 3 MISSED') and missed.count('MISSED') == 1
+    assert '1: 7.00x each' in text and '4: 1.75x each' in text
