@@ -18,6 +18,13 @@ os.environ.setdefault('ROS_DOMAIN_ID', str(20 + os.getpid() % 71))
 # started side by side (several checkouts on one machine) never share one
 _DOMAIN_MIN, _DOMAIN_MAX = (int(v) for v in os.environ.get('MIP_TEST_DOMAINS', '1-101')
                             .split('-'))
+# pytest-xdist workers (gw0, gw1, ...) split the range: each its own domains, its own default
+_WORKER = os.environ.get('PYTEST_XDIST_WORKER', '')
+if _WORKER.startswith('gw'):
+    _k, _n = int(_WORKER[2:]), int(os.environ.get('PYTEST_XDIST_WORKER_COUNT', '1'))
+    _part = (_DOMAIN_MAX - _DOMAIN_MIN + 1) // _n
+    _DOMAIN_MIN, _DOMAIN_MAX = _DOMAIN_MIN + _k * _part, _DOMAIN_MIN + (_k + 1) * _part - 1
+    os.environ['ROS_DOMAIN_ID'] = str(_DOMAIN_MAX)
 
 
 def pytest_configure(config):

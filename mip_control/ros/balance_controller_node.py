@@ -25,10 +25,9 @@ from mip_control.conventions import WHEEL_JOINTS
 from mip_control.models.registry import make_model
 from mip_control.parameters.tables import BALANCE_CONTROLLER
 from mip_control.ros.cmd_vel import subscribe_cmd_vel
-from mip_control.ros.diagnostics import ThrottledWarning, diagnostic_array
+from mip_control.ros.diagnostics import ThrottledWarning, diagnostic_array, decoded, pair_checked
 from mip_control.ros.lifecycle import run_node
-from mip_control.ros.cdr import (CdrError, JointStateWriter, OdomFields, read_joint_state,
-                                 read_odometry)
+from mip_control.ros.cdr import JointStateWriter, OdomFields, read_joint_state, read_odometry
 from mip_control.ros.parameters import ParameterTable
 from mip_control.ros.qos import COMMAND_QOS, DIAGNOSTICS_DEPTH
 from mip_control.ros.taps import Tap
@@ -119,10 +118,8 @@ class BalanceControllerNode(Node):
         self._publish_diagnostics()
 
     def _on_steering(self, raw: bytes):
-        try:
-            msg = read_joint_state(raw)
-        except CdrError as exc:
-            self.warn(f'steering_cmd: {exc}')
+        msg = decoded(read_joint_state, raw, self.warn, 'steering_cmd')
+        if msg is None:
             return
         eff = dict(zip(msg.name, msg.effort))
         if WHEEL_JOINTS[0] not in eff or WHEEL_JOINTS[1] not in eff:
@@ -135,10 +132,8 @@ class BalanceControllerNode(Node):
         self._take('steering', msg.stamp_ns, u_delta)
 
     def _on_odom(self, raw: bytes):
-        try:
-            msg = read_odometry(raw)
-        except CdrError as exc:
-            self.warn(f'odom: {exc}')
+        msg = decoded(read_odometry, raw, self.warn, 'odom')
+        if msg is None:
             return
         timer = self._coast_timer
         if timer.timer_period_ns != self._wait_ns:
@@ -155,11 +150,8 @@ class BalanceControllerNode(Node):
         self._take('odom', stamp, msg)
 
     def _take(self, stream: str, stamp: int, value) -> None:
-        now = self.get_clock().now().nanoseconds
-        result = self.pairer.add(stream, stamp, value, now)
-        if result.kind == 'bad':
-            self.warn(f'{stream}: stamp {stamp * 1e-9:.3f} s is {self.pairer.check(stamp, now)} '
-                      f'against the clock ({now * 1e-9:.3f} s): dropped')
+        result = pair_checked(self, self.pairer, self.warn, stream, stamp, value)
+        if result is None:
             return
         if result.restarted:
             self.ctrl.restart(stamp * 1e-9, 'sim time jumped back (plant restarted)')

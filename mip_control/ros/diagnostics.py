@@ -6,7 +6,10 @@ from typing import Any, Iterable
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.node import Node
 
-__all__ = ['diagnostic_array', 'ThrottledWarning', 'DiagnosticStatus']
+from mip_control.ros.cdr import CdrError
+
+__all__ = ['diagnostic_array', 'ThrottledWarning', 'DiagnosticStatus', 'pair_checked',
+           'decoded']
 
 
 def diagnostic_array(node: Node, level: int, message: str,
@@ -35,3 +38,26 @@ class ThrottledWarning:
         self.count += 1
         self.node.get_logger().warning(f'{text} (dropped {self.count} so far)',
                                        throttle_duration_sec=self.period)
+
+
+def pair_checked(node: Node, pairer, warn: ThrottledWarning, stream: str, stamp: int,
+                 value):
+    """``pairer.add`` against the node's clock; a bad stamp is dropped with a throttled
+    warning (``None``), anything else returned as the :class:`Pairing`."""
+    now = node.get_clock().now().nanoseconds
+    result = pairer.add(stream, stamp, value, now)
+    if result.kind == 'bad':
+        warn(f'{stream}: stamp {stamp * 1e-9:.3f} s is {pairer.check(stamp, now)} against the '
+             f'clock ({now * 1e-9:.3f} s): dropped')
+        return None
+    return result
+
+
+def decoded(reader, raw: bytes, warn: ThrottledWarning, topic: str):
+    """``reader(raw)`` (:mod:`mip_control.ros.cdr`), or ``None`` after a throttled warning
+    naming ``topic`` when the bytes are not such a message."""
+    try:
+        return reader(raw)
+    except CdrError as exc:
+        warn(f'{topic}: {exc}')
+        return None

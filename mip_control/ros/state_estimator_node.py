@@ -23,9 +23,9 @@ from mip_control.control.pairing import StampPairer
 from mip_control.conventions import WHEEL_JOINTS, quaternion_yaw_pitch
 from mip_control.models.registry import make_model
 from mip_control.parameters.tables import STATE_ESTIMATOR
-from mip_control.ros.diagnostics import ThrottledWarning, diagnostic_array
+from mip_control.ros.diagnostics import ThrottledWarning, diagnostic_array, decoded, pair_checked
 from mip_control.ros.lifecycle import run_node
-from mip_control.ros.cdr import CdrError, OdometryWriter, read_imu, read_joint_state
+from mip_control.ros.cdr import OdometryWriter, read_imu, read_joint_state
 from mip_control.ros.parameters import ParameterTable
 from mip_control.ros.qos import COMMAND_QOS, DIAGNOSTICS_DEPTH, SENSOR_QOS
 from mip_control.ros.taps import Tap
@@ -86,10 +86,8 @@ class StateEstimatorNode(Node):
 
     # ------------------------------------------------------------ inputs
     def _on_imu(self, raw: bytes):
-        try:
-            msg = read_imu(raw)
-        except CdrError as exc:
-            self.warn(f'imu: {exc}')
+        msg = decoded(read_imu, raw, self.warn, 'imu')
+        if msg is None:
             return
         gyro, accel = msg.gyro, msg.accel
         if not all(math.isfinite(v) for v in gyro + accel):
@@ -98,10 +96,8 @@ class StateEstimatorNode(Node):
         self._take('imu', msg.stamp_ns, (gyro, accel))
 
     def _on_joints(self, raw: bytes):
-        try:
-            msg = read_joint_state(raw)
-        except CdrError as exc:
-            self.warn(f'joint_states: {exc}')
+        msg = decoded(read_joint_state, raw, self.warn, 'joint_states')
+        if msg is None:
             return
         names = list(msg.name)
         if len(msg.position) != len(names):
@@ -133,11 +129,8 @@ class StateEstimatorNode(Node):
             self._plant_resets = resets
 
     def _take(self, stream: str, stamp: int, value) -> None:
-        now = self.get_clock().now().nanoseconds
-        result = self.pairer.add(stream, stamp, value, now)
-        if result.kind == 'bad':
-            self.warn(f'{stream}: stamp {stamp * 1e-9:.3f} s is {self.pairer.check(stamp, now)} '
-                      f'against the clock ({now * 1e-9:.3f} s): dropped')
+        result = pair_checked(self, self.pairer, self.warn, stream, stamp, value)
+        if result is None:
             return
         if result.restarted:
             self.get_logger().warning('sensor time jumped back (plant restarted): the '

@@ -20,9 +20,9 @@ from mip_control.conventions import WHEEL_JOINTS
 from mip_control.models.registry import make_model
 from mip_control.parameters.tables import STEERING_CONTROLLER
 from mip_control.ros.cmd_vel import subscribe_cmd_vel
-from mip_control.ros.diagnostics import ThrottledWarning, diagnostic_array
+from mip_control.ros.diagnostics import ThrottledWarning, diagnostic_array, decoded, pair_checked
 from mip_control.ros.lifecycle import run_node
-from mip_control.ros.cdr import CdrError, JointStateWriter, read_odometry
+from mip_control.ros.cdr import JointStateWriter, read_odometry
 from mip_control.ros.parameters import ParameterTable
 from mip_control.ros.qos import COMMAND_QOS, DIAGNOSTICS_DEPTH
 
@@ -63,17 +63,12 @@ class SteeringControllerNode(Node):
         return self.ctrl.now(self.get_clock().now().nanoseconds * 1e-9)
 
     def _on_odom(self, raw: bytes):
-        try:
-            msg = read_odometry(raw)
-        except CdrError as exc:
-            self.warn(f'odom: {exc}')
+        msg = decoded(read_odometry, raw, self.warn, 'odom')
+        if msg is None:
             return
         stamp = msg.stamp_ns
-        now = self.get_clock().now().nanoseconds
-        result = self.pairer.add('odom', stamp, msg, now)
-        if result.kind == 'bad':
-            self.warn(f'odom: stamp {stamp * 1e-9:.3f} s is {self.pairer.check(stamp, now)} '
-                      f'against the clock ({now * 1e-9:.3f} s): dropped')
+        result = pair_checked(self, self.pairer, self.warn, 'odom', stamp, msg)
+        if result is None:
             return
         if result.restarted:
             self.ctrl.restart()
