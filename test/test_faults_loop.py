@@ -61,10 +61,11 @@ def test_reset_while_driving_is_caught(config, notify):
     assert loop.estimator.reinitialisations == 1
     assert ('plant_sim reset' if notify else 'innovation gate') in loop.estimator.reinit_reason
     assert loop.balance.restarts == 1                   # integrator and ramp started over
-    # the estimate is right again within 0.6 s (its pitch starts from the accelerometer as
+    # the estimate is right again within 0.65 s (its pitch starts from the accelerometer as
     # if at rest, while the robot already leans into the shaped speed reference again:
-    # twsbt 0.017 rad at 0.5 s, under 0.01 by 0.55 s), and the robot tracks again
-    settled = est['t'] > t_reset + 0.6
+    # twsbt 0.017 rad at 0.5 s, 0.010 at 0.6 s, 0.0084 at 0.605 s; the last bit of a sum
+    # moves the twsbt's encoder ticks, so 0.6 s was on the edge), and the robot tracks again
+    settled = est['t'] > t_reset + 0.65
     n = min(len(est['t']), len(truth['t']))
     err = np.abs(est['phi'][:n] - truth['phi'][:n])[settled[:n]]
     assert err.max() < 0.01

@@ -9,7 +9,9 @@ apart: :func:`balance_config` turns a parameter snapshot into an immutable
 error), :meth:`BalanceController.apply` swaps it in at run time and keeps the state
 (armed or not, integrator, reference motion). The speed reference is shaped by
 :class:`~mip_control.control.reference.ShapedReference` with the feed-forward of the
-model. No rclpy.
+model. ``robots=N`` makes it the controller of a batch of ``N`` robots (one design, each
+robot's own state as ``(N,)`` arrays; the same lines, :mod:`mip_control.control.ops`).
+No rclpy.
 """
 from __future__ import annotations
 
@@ -22,6 +24,7 @@ import numpy as np
 from mip_control.control.design import (BalanceDesign, bryson, design_balance,
                                         lean_acceleration, manual_balance)
 from mip_control.control.laws import BalanceLaw, CommandFilter, ReinitWatch, mix
+from mip_control.control.ops import namespace
 from mip_control.control.reference import ReferenceLimits, ShapedReference, reference_limits
 from mip_control.control.safety import SafetyMonitor, SafetyState
 from mip_control.models.base import PlantModel
@@ -101,16 +104,23 @@ class BalanceController:
         The design model.
     params : mapping
         A balance_controller parameter snapshot (every key of its table).
+    robots : int, optional
+        A batch of this many robots (one design, each robot's own state; no
+        :meth:`coast`).
     """
 
-    def __init__(self, model: PlantModel, params: Mapping[str, Any]):
+    def __init__(self, model: PlantModel, params: Mapping[str, Any],
+                 robots: int | None = None):
         self.model = model
+        self.robots = robots
+        self.xp = namespace(robots)
         self.config = balance_config(model, params)
-        self.law = BalanceLaw(self.config.design, self.config.max_position_error)
-        self.safety = SafetyMonitor()
+        self.law = BalanceLaw(self.config.design, self.config.max_position_error, robots)
+        self.safety = SafetyMonitor(robots=robots)
         # the filter limits and times out the target; the shaped reference moves to it
-        self.speed = CommandFilter(params['max_speed'], math.inf, params['cmd_vel_timeout'])
-        self.reference = ShapedReference(self.config.limits)
+        self.speed = CommandFilter(params['max_speed'], math.inf, params['cmd_vel_timeout'],
+                                   robots)
+        self.reference = ShapedReference(self.config.limits, robots)
         self.apply(self.config)
         self.time: float | None = None     # stamp (s) of the last odom: the time base
         self.phi: float | None = None      # last finite pitch estimate
@@ -119,7 +129,7 @@ class BalanceController:
         self.saturated = False
         self.commands = 0
         self.restarts = 0                  # estimator re-initialisations seen
-        self._watch = ReinitWatch()
+        self._watch = ReinitWatch(robots=robots)
         self._last = None                  # (v, phi, phi_dot, u_theta, u_delta) of the last step
         self._coast = None                 # prediction during a gap in odom
 
@@ -148,23 +158,24 @@ class BalanceController:
         """A ``cmd_vel.linear.x``; False (ignored) when not finite."""
         return self.speed.set_target(value, now)
 
-    def request_arm(self, arm: bool, now: float, clock: float | None = None
-                    ) -> tuple[bool, str]:
+    def request_arm(self, arm: bool, now: float, clock: float | None = None, robots=None):
         """The ``arm`` service: ``(success, message)``; ``clock``: the node's clock now, to
-        refuse arming on an estimate older than ``stale_timeout``."""
-        was = self.safety.state
+        refuse arming on an estimate older than ``stale_timeout``. ``robots``: which
+        robots of a batch ask (a mask; default all); success is then a mask."""
+        xp = self.xp
         if arm and clock is not None and self.time is not None and \
                 clock - self.time > self.config.params['stale_timeout']:
-            return False, (f'no recent state estimate (the last odom is {clock - self.time:.2f} '
-                           's old)')
+            return xp.where(robots, False, False), (
+                f'no recent state estimate (the last odom is {clock - self.time:.2f} s old)')
         if arm and self._coast is not None:
             # armed, but bridging a gap in odom: "armed" now would be disarmed by the
             # staleness a moment later (a restarting estimator), so say how it stands
             return False, (f'odom is late (bridging a gap since t = {self.time:.3f} s); arm '
                            'again once it flows')
-        ok, message = self.safety.request_arm(arm, self.phi, now, self.pitch_std)
-        if ok and arm and was is not SafetyState.ARMED:
-            self.law.reset()
+        was = self.safety.armed
+        ok, message = self.safety.request_arm(arm, self.phi, now, self.pitch_std, robots)
+        if arm:
+            self.law.reset(ok & xp.not_(was))
         return ok, message
 
     def mark_stale(self, now: float) -> None:
@@ -180,7 +191,7 @@ class BalanceController:
         self.reference.reset()
         self.time = None
         self._last = self._coast = None
-        self._watch = ReinitWatch()
+        self._watch = ReinitWatch(robots=self.robots)
 
     def coast(self, now: float) -> BalanceOutput | None:
         """A command for a period without odom (the node calls it from a timer).
@@ -219,8 +230,8 @@ class BalanceController:
         return self._out(m.left, m.right, m.balance_saturated)
 
     # -- one period --------------------------------------------------------------------
-    def step(self, stamp: float, dt: float, v: float, phi: float, phi_dot: float,
-             u_delta: float, pitch_var: float | None = None) -> BalanceOutput:
+    def step(self, stamp: float, dt: float, v, phi, phi_dot, u_delta,
+             pitch_var=None) -> BalanceOutput:
         """The command for the odom sample stamped ``stamp`` (s), ``dt`` after the last.
 
         ``v, phi, phi_dot`` as read from ``odom``, ``pitch_var`` its pitch variance (the
@@ -231,37 +242,48 @@ class BalanceController:
         robot was moved or reset), the position integrator and the reference motion
         restart from the present.
         """
+        xp = self.xp
         self.time = stamp
         self._coast = None
-        if not (math.isfinite(v) and math.isfinite(phi) and math.isfinite(phi_dot)):
+        valid = xp.isfinite(v) & xp.isfinite(phi) & xp.isfinite(phi_dot)
+        if not xp.any(valid):
             return self._out(0.0, 0.0, False, valid=False)
         self.phi = phi
         if pitch_var is not None:
-            self.pitch_std = math.sqrt(max(pitch_var, 0.0))
-        if self._watch.update(pitch_var):
-            self.restarts += 1
-            self.law.reset()
-            self.reference.reset(v)
-        before = self.safety.state
-        state = self.safety.update(phi, stamp, stale=False, pitch_std=self.pitch_std)
+            self.pitch_std = xp.sqrt(xp.maximum(pitch_var, 0.0))
+        restart = self._watch.update(pitch_var)
+        if xp.any(restart):
+            self.restarts = self.restarts + restart
+            self.law.reset(restart)
+            self.reference.reset(v, restart)
+        before = self.safety.armed
+        self.safety.update(phi, stamp, stale=False, pitch_std=self.pitch_std)
+        armed = self.safety.armed & valid
         target = self.speed.step(stamp, dt)
-        if state is not SafetyState.ARMED:
+        if not xp.any(armed):
             self.speed.reset()
             self.reference.reset()
             self._last = None
             return self._out(0.0, 0.0, False)
-        if before is not SafetyState.ARMED:
-            self.law.reset()
+        self.law.reset(armed & xp.not_(before))
         limit = self.model.input_limit * self.safety.limit_scale(stamp, phi)
         u_theta = self.law.command(v, phi, phi_dot, self.reference.step(target, dt), dt)
-        m = mix(u_theta, u_delta, limit)
-        full = mix(u_theta, u_delta, self.model.input_limit)
+        m = mix(u_theta, u_delta, limit, xp)
+        full = mix(u_theta, u_delta, self.model.input_limit, xp)
         self.safety.report_saturation(full.balance_saturated, stamp)
-        if self.safety.state is not SafetyState.ARMED:
+        if not xp.all(armed):               # some robots of a batch are not armed
+            idle = xp.not_(armed)
+            self.speed.reset(idle)
+            self.reference.reset(0.0, idle)
+        on = self.safety.armed & valid
+        if not xp.any(on):
             self._last = None
             return self._out(0.0, 0.0, full.balance_saturated)
         self._last = (v, phi, phi_dot, u_theta, u_delta)
-        return self._out(m.left, m.right, full.balance_saturated)
+        if xp.all(on):
+            return self._out(m.left, m.right, full.balance_saturated)
+        return self._out(xp.where(on, m.left, 0.0), xp.where(on, m.right, 0.0),
+                         full.balance_saturated, valid)
 
     def _out(self, left, right, saturated, valid=True) -> BalanceOutput:
         self.last_command = (left, right)

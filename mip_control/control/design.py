@@ -193,9 +193,16 @@ class BalanceDesign:
         """
         return float(-self.flat.M[1, 3])
 
-    def command(self, state4, ref4, u_ff: float) -> float:
-        """Common-mode command ``u_theta = -K (x - x_ref) + u_ff``."""
-        return float(-self.K @ (np.asarray(state4, float) - np.asarray(ref4, float)) + u_ff)
+    def __post_init__(self):
+        object.__setattr__(self, 'gains', tuple(float(k) for k in np.ravel(self.K)))
+
+    def command(self, state4, ref4, u_ff):
+        """Common-mode command ``u_theta = -K (x - x_ref) + u_ff`` (floats, or arrays of
+        a batch: the sum written out)."""
+        k0, k1, k2, k3 = self.gains
+        x0, x1, x2, x3 = state4
+        r0, r1, r2, r3 = ref4
+        return u_ff - (k0 * (x0 - r0) + k1 * (x1 - r1) + k2 * (x2 - r2) + k3 * (x3 - r3))
 
 
 @dataclass(frozen=True)
@@ -219,6 +226,9 @@ class SteeringDesign:
     Bd: np.ndarray | None = None
     Q: np.ndarray | None = None
     R: float | None = None
+
+    def __post_init__(self):
+        object.__setattr__(self, 'gains', tuple(float(k) for k in np.ravel(self.K)))
 
 
 def steady_state_speed(sub: Subsystem) -> tuple[float, float]:

@@ -25,6 +25,11 @@ position ``(X, Y)`` and covariances for ``nav_msgs/Odometry``. Two small Kalman 
 
 World position integrates the travel increment along the heading (document 003, eq. 4).
 
+One estimator filters one robot on Python floats (what the node runs) or, with
+``robots=N``, a batch: every sample component and every filter entry an ``(N,)`` array,
+the gate and the re-initialisation per robot as masks (:mod:`mip_control.control.ops`),
+the same lines.
+
 Conventions (REP-103): orientation ``R = R_z(delta) R_y(phi)``; positive ``phi`` leans
 forward; positive ``delta`` is counter-clockwise. Body angular velocity
 ``omega_x = -delta_dot sin(phi)``, ``omega_y = phi_dot``, ``omega_z = delta_dot cos(phi)``.
@@ -37,6 +42,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from mip_control.control.estimator_config import EstimatorConfig
+from mip_control.control.ops import FLOAT, namespace
 
 __all__ = ['Estimate', 'StateEstimator', 'accel_pitch', 'GATE_REPEATS']
 
@@ -92,7 +98,7 @@ class Estimate:
                          self.delta_dot])
 
 
-def accel_pitch(f_x: float, f_z: float, a_f: float = 0.0, G: float = 9.81) -> float:
+def accel_pitch(f_x: float, f_z: float, a_f: float = 0.0, G: float = 9.81, xp=FLOAT):
     """Pitch from the accelerometer once the IMU's own acceleration is known.
 
     The specific force at the IMU (:func:`mip_sim.sensors.specific_force`) is ``(a_f,
@@ -101,10 +107,10 @@ def accel_pitch(f_x: float, f_z: float, a_f: float = 0.0, G: float = 9.81) -> fl
     At rest (``a_f = 0``, ``G = g``) this is ``atan2(-f_x, f_z)``: leaning forward the
     accelerometer's x axis points partly down and reads ``f_x = -g sin(phi)``.
     """
-    return _wrap(math.atan2(f_z, f_x) - math.atan2(G, a_f))
+    return _wrap(xp.atan2(f_z, f_x) - xp.atan2(G, a_f))
 
 
-def _wrap(angle: float) -> float:
+def _wrap(angle):
     return (angle + math.pi) % (2 * math.pi) - math.pi
 
 
@@ -114,6 +120,11 @@ class StateEstimator:
     Parameters
     ----------
     config : EstimatorConfig
+    max_gap : float
+        A gap between samples (s) beyond which :meth:`update_at` starts over.
+    robots : int, optional
+        A batch of this many robots: :meth:`update` takes each component as an ``(N,)``
+        array (not checked for finiteness: a robot gone to NaN stays NaN alone).
 
     Examples
     --------
@@ -123,9 +134,12 @@ class StateEstimator:
     0.0
     """
 
-    def __init__(self, config: EstimatorConfig, max_gap: float = 0.5):
+    def __init__(self, config: EstimatorConfig, max_gap: float = 0.5,
+                 robots: int | None = None):
         self.config = config
         self.max_gap = max_gap
+        self.robots = robots
+        self.xp = namespace(robots)
         self.reset()
 
     # ------------------------------------------------------------------ state
@@ -211,13 +225,12 @@ class StateEstimator:
         ValueError
             Wrong lengths or a non-finite value (the filters are left untouched).
         """
-        gyro = tuple(float(v) for v in np.ravel(gyro))
-        accel = tuple(float(v) for v in np.ravel(accel))
-        wheels = tuple(float(v) for v in np.ravel(wheel_angles))
+        batch = self.xp.batch
+        gyro, accel, wheels = (_components(v, batch) for v in (gyro, accel, wheel_angles))
         if len(gyro) != 3 or len(accel) != 3 or len(wheels) != 2:
             raise ValueError('expected gyro (3), accel (3), wheel_angles (2); got '
                              f'{len(gyro)}, {len(accel)}, {len(wheels)}')
-        if not all(math.isfinite(v) for v in gyro + accel + wheels):
+        if not batch and not all(math.isfinite(v) for v in gyro + accel + wheels):
             raise ValueError('non-finite sensor value')
         if dt is not None and not math.isfinite(dt):
             raise ValueError(f'dt must be finite, got {dt!r}')
@@ -231,29 +244,30 @@ class StateEstimator:
         self._last = est
         return est
 
-    def _initialise(self, gyro, accel, wheels, pitch_std: float | None = None) -> Estimate:
-        cfg = self.config
+    def _initialise(self, gyro, accel, wheels, pitch_std: float | None = None,
+                    biases=None) -> Estimate:
+        xp, cfg = self.xp, self.config
         r, D, h = cfg.wheel_radius, cfg.track, cfg.imu_height
         sd = cfg.initial_pitch_std if pitch_std is None else pitch_std
         # the gyro biases belong to the sensor, not to the robot's state: a re-initialisation
         # keeps what the filter has learnt of them
-        keep = self.initialised
-        b_y, var_by = (self._z[1], self._P[1][1]) if keep else (0.0, cfg.initial_bias_std ** 2)
-        b_z, var_bz = ((self._yaw[1], self._yaw_P[1][1]) if keep
-                       else (0.0, cfg.initial_bias_std ** 2))
-        phi0 = accel_pitch(accel[0], accel[2], 0.0, cfg.gravity)
+        if biases is None:
+            biases = self._biases() if self.initialised else (
+                0.0, cfg.initial_bias_std ** 2, 0.0, cfg.initial_bias_std ** 2)
+        b_y, var_by, b_z, var_bz = biases
+        phi0 = accel_pitch(accel[0], accel[2], 0.0, cfg.gravity, xp)
         s0 = r * 0.5 * (wheels[0] + wheels[1])
-        self._z = [phi0, b_y, 0.0, s0 + r * phi0 + h * math.sin(phi0)]
+        c, s = xp.cos(phi0), xp.sin(phi0)
+        self._z = [phi0, b_y, 0.0, s0 + r * phi0 + h * s]
         sp = (r + h) * sd
         self._P = _diag([sd ** 2, var_by, cfg.initial_speed_std ** 2, sp * sp])
-        self._P[0][3] = self._P[3][0] = (r + h * math.cos(phi0)) * sd ** 2
+        self._P[0][3] = self._P[3][0] = (r + h * c) * sd ** 2
         self._x = s0 + r * phi0
         self._yaw = [r * (wheels[1] - wheels[0]) / D, b_z]
         self._yaw_P = _diag([self._yaw_R(), var_bz])
         # X, Y (and their covariance) survive a re-initialisation: only reset() clears them
         self._prev_gyro = gyro
         self._prev_phi_dot = gyro[1]
-        c, s = math.cos(phi0), math.sin(phi0)
         self._prev_af = c * accel[0] + s * accel[2]
         self.initialised = True
         self._violations = 0
@@ -262,14 +276,18 @@ class StateEstimator:
         est.reinitialised = True
         return est
 
+    def _biases(self):
+        """``(b_y, var b_y, b_z, var b_z)``: what a re-initialisation keeps."""
+        return self._z[1], self._P[1][1], self._yaw[1], self._yaw_P[1][1]
+
     def _reinitialise(self, gyro, accel, wheels, reason: str) -> Estimate:
         self.reinitialisations += 1
         self.reinit_reason = reason
         return self._initialise(gyro, accel, wheels, self.config.reinit_pitch_std)
 
-    def _outside_gate(self, innovation: float, S: float) -> bool:
+    def _outside_gate(self, innovation, S):
         gate = self.config.innovation_gate
-        return gate > 0 and innovation * innovation > gate * gate * S
+        return (gate > 0) & (innovation * innovation > gate * gate * S)
 
     def _yaw_R(self) -> float:
         cfg = self.config
@@ -278,7 +296,7 @@ class StateEstimator:
         return (cfg.wheel_radius / cfg.track) ** 2 * 2 * q * q / 12 + cfg.yaw_encoder_std ** 2
 
     def _step(self, gyro, accel, wheels, dt) -> Estimate:
-        cfg = self.config
+        xp, cfg = self.xp, self.config
         r, D, h, g = cfg.wheel_radius, cfg.track, cfg.imu_height, cfg.gravity
         sg2 = cfg.gyro_noise_std ** 2
         pg = self._prev_gyro
@@ -291,29 +309,25 @@ class StateEstimator:
         # (the forward velocity of the IMU in the heading frame, see accel_pitch);
         # p' = w.
         phi = phi0 + (gm1 - b_y) * dt
-        c, s = math.cos(phi), math.sin(phi)
-        c_safe = max(c, 0.1)
+        c, s = xp.cos(phi), xp.sin(phi)
+        c_safe = xp.maximum(c, 0.1)
 
         # --- yaw first (its rate enters the centripetal term): omega_z = delta' cos(phi)
         f = -dt / c_safe                              # Fy = [[1, f], [0, 1]]
         yaw0, yaw1 = self._yaw
         yaw0 = yaw0 + f * yaw1 + gm2 * dt / c_safe
         Q0 = 0.5 * sg2 * dt * dt / c_safe ** 2 + cfg.pitch_process_noise * dt
-        (p00, p01), (p10, p11) = self._yaw_P      # F P F^T
+        (p00, p01), (p10, p11) = self._yaw_P      # F P F^T + Q
         a0, a1 = p00 + f * p10, p01 + f * p11
-        self._yaw_P = [[a0 + f * a1, a1], [p10 + f * p11, p11]]
-        self._yaw_P[0][0] += Q0
-        self._yaw_P[1][1] += cfg.bias_random_walk * dt
-        self._yaw = [yaw0, yaw1]
+        YP = [[a0 + f * a1 + Q0, a1], [p10 + f * p11, p11 + cfg.bias_random_walk * dt]]
+        yaw = [yaw0, yaw1]
         delta_meas = r * (wheels[1] - wheels[0]) / D
         innov = _wrap(delta_meas - yaw0)
-        R_y = self._yaw_R()
-        yaw_out = self._outside_gate(innov, self._yaw_P[0][0] + R_y)
-        if not yaw_out:
-            YP = self._yaw_P
-            self._yaw, self._yaw_P = _kf_update(self._yaw, YP, [YP[0][0], YP[1][0]],
-                                                YP[0][0] + R_y, innov)
-        self._yaw[0] = _wrap(self._yaw[0])
+        S_y = YP[0][0] + self._yaw_R()
+        yaw_out = self._outside_gate(innov, S_y)
+        self._yaw, self._yaw_P = xp.tree_where(
+            yaw_out, (yaw, YP), _kf_update(yaw, YP, [YP[0][0], YP[1][0]], S_y, innov))
+        self._yaw = [_wrap(self._yaw[0]), self._yaw[1]]
         delta_dot = (gyro[2] - self._yaw[1]) / c_safe
 
         a_f = c * accel[0] + s * accel[2]
@@ -324,19 +338,19 @@ class StateEstimator:
         self._z = [phi, b_y, w, p]
         F20 = 0.5 * dt * G_k
         F21 = -0.5 * dt * dt * G_k
-        excess = abs(math.sqrt(accel[0] ** 2 + accel[1] ** 2 + accel[2] ** 2) - g)
+        excess = xp.abs(xp.sqrt(accel[0] ** 2 + accel[1] ** 2 + accel[2] ** 2) - g)
         var_a = (cfg.accel_noise_std ** 2 + cfg.accel_floor ** 2
                  + (cfg.adaptive_gain * excess) ** 2)
         P = _pitch_covariance_predict(self._P, dt, F20, F21)
         # Q = 0.5 sg2 g g^T + var_a a a^T + diag(pitch, bias random walks), with the gyro
         # column g = [dt, 0, 0, 0] and the accelerometer column a = [0, 0, dt, dt^2 / 2]
         a2, a3 = dt, 0.5 * dt * dt
-        P[0][0] += 0.5 * sg2 * dt * dt + cfg.pitch_process_noise * dt
-        P[1][1] += cfg.bias_random_walk * dt
-        P[2][2] += var_a * a2 * a2
-        P[2][3] += var_a * a2 * a3
-        P[3][2] += var_a * a3 * a2
-        P[3][3] += var_a * a3 * a3
+        P[0][0] = P[0][0] + (0.5 * sg2 * dt * dt + cfg.pitch_process_noise * dt)
+        P[1][1] = P[1][1] + cfg.bias_random_walk * dt
+        P[2][2] = P[2][2] + var_a * a2 * a2
+        P[2][3] = P[2][3] + var_a * a2 * a3
+        P[3][2] = P[3][2] + var_a * a3 * a2
+        P[3][3] = P[3][3] + var_a * a3 * a3
         self._P = P
 
         # --- encoder travel: r mean(theta) = p - r phi - h sin(phi)  (document 003, eq. 1)
@@ -349,24 +363,21 @@ class StateEstimator:
         PH = [row[0] * h0 + row[3] for row in P]
         S_s = h0 * PH[0] + PH[3] + R_s
         travel_out = self._outside_gate(innov_s, S_s)
-        if yaw_out or travel_out:
-            # the encoders disagree with the inertial prediction: an outlier is left out,
-            # a lasting disagreement means the robot was moved: start over from here
-            self.gated += 1
-            self._violations += 1
-            if self._violations >= GATE_REPEATS:
-                which = ' and '.join(n for n, out in (('yaw', yaw_out), ('travel', travel_out))
-                                     if out)
-                return self._reinitialise(gyro, accel, wheels, f'encoder {which} outside the '
-                                          f'{self.config.innovation_gate:g}-sigma innovation '
-                                          f'gate for {GATE_REPEATS} samples')
-        else:
-            self._violations = 0
-        if not travel_out:
-            self._z, self._P = _kf_update(self._z, P, PH, S_s, innov_s)
+        # the encoders disagree with the inertial prediction: an outlier is left out,
+        # a lasting disagreement means the robot was moved: start over from here
+        out = yaw_out | travel_out
+        self.gated = self.gated + out
+        self._violations = xp.where(out, self._violations + 1, 0)
+        restart = self._violations >= GATE_REPEATS
+        if not xp.batch and restart:
+            which = ' and '.join(n for n, o in (('yaw', yaw_out), ('travel', travel_out)) if o)
+            return self._reinitialise(gyro, accel, wheels, self._gate_reason(which))
+        biases = self._biases() if xp.batch else None   # what a restart keeps (a batch)
+        self._z, self._P = xp.tree_where(travel_out, (self._z, P),
+                                         _kf_update(self._z, P, PH, S_s, innov_s))
         self._z[0] = _wrap(self._z[0])
         phi = self._z[0]
-        c, s = math.cos(phi), math.sin(phi)
+        c, s = xp.cos(phi), xp.sin(phi)
         self._prev_af = c * accel[0] + s * accel[2]
 
         # --- world position: dX = dx cos(delta), dY = dx sin(delta)  (document 003, eq. 4)
@@ -374,30 +385,59 @@ class StateEstimator:
         dx = x_new - self._x
         self._x = x_new
         delta_mid = self._yaw[0] - 0.5 * delta_dot * dt
-        cd, sd = math.cos(delta_mid), math.sin(delta_mid)
+        cd, sd = xp.cos(delta_mid), xp.sin(delta_mid)
+        world = (self._XY, self._XY_P)
         self._XY = [self._XY[0] + dx * cd, self._XY[1] + dx * sd]
         # XY_P += J diag(var_dx, var_delta) J^T, J = [[cd, -dx sd], [sd, dx cd]]
         var_dx, var_d = self._P[2][2] * dt * dt, self._yaw_P[0][0]
         j00, j01, j10, j11 = cd, -dx * sd, sd, dx * cd
-        XP = self._XY_P
-        XP[0][0] += j00 * j00 * var_dx + j01 * j01 * var_d
-        XP[0][1] += j00 * j10 * var_dx + j01 * j11 * var_d
-        XP[1][0] += j10 * j00 * var_dx + j11 * j01 * var_d
-        XP[1][1] += j10 * j10 * var_dx + j11 * j11 * var_d
+        (x00, x01), (x10, x11) = self._XY_P
+        self._XY_P = [[x00 + (j00 * j00 * var_dx + j01 * j01 * var_d),
+                       x01 + (j00 * j10 * var_dx + j01 * j11 * var_d)],
+                      [x10 + (j10 * j00 * var_dx + j11 * j01 * var_d),
+                       x11 + (j10 * j10 * var_dx + j11 * j11 * var_d)]]
 
         self._prev_gyro = gyro
         est = self._estimate(gyro, innov_s, dt)
         self._prev_phi_dot = est.phi_dot
+        if xp.batch and xp.any(restart):
+            est = self._restart_some(restart, gyro, accel, wheels, biases, world, est)
         return est
 
-    def _estimate(self, gyro, innovation: float, dt: float) -> Estimate:
-        cfg = self.config
+    def _gate_reason(self, which: str) -> str:
+        return (f'encoder {which} outside the {self.config.innovation_gate:g}-sigma '
+                f'innovation gate for {GATE_REPEATS} samples')
+
+    _FILTER = ('_z', '_P', '_x', '_yaw', '_yaw_P', '_prev_gyro', '_prev_phi_dot', '_prev_af',
+               '_violations')
+
+    def _restart_some(self, restart, gyro, accel, wheels, biases, world, stepped: Estimate
+                      ) -> Estimate:
+        """A batch: the robots of ``restart`` start over from this sample, as one robot's
+        filter does (:meth:`_reinitialise`, the biases of before the travel update, the
+        world position of before this sample); the others keep their step."""
+        where = self.xp.tree_where
+        kept = [getattr(self, name) for name in self._FILTER]
+        moved = (self._XY, self._XY_P)
+        self._XY, self._XY_P = world
+        fresh = self._initialise(gyro, accel, wheels, self.config.reinit_pitch_std, biases)
+        for name, old in zip(self._FILTER, kept):
+            setattr(self, name, where(restart, getattr(self, name), old))
+        self._XY, self._XY_P = where(restart, world, moved)
+        self.reinitialisations = self.reinitialisations + restart
+        self.reinit_reason = self._gate_reason('yaw or travel')
+        out = {k: where(restart, getattr(fresh, k), getattr(stepped, k))
+               for k in stepped.__dataclass_fields__ if k != 'reinitialised'}
+        return Estimate(**out, reinitialised=restart)
+
+    def _estimate(self, gyro, innovation, dt: float) -> Estimate:
+        xp, cfg = self.xp, self.config
         sg2 = cfg.gyro_noise_std ** 2
         h = cfg.imu_height
         phi, b_y, w, _ = self._z
         delta, b_z = self._yaw
-        c, s = math.cos(phi), math.sin(phi)
-        c_safe = max(c, 0.1)
+        c, s = xp.cos(phi), xp.sin(phi)
+        c_safe = xp.maximum(c, 0.1)
         phi_dot = gyro[1] - b_y
         delta_dot = (gyro[2] - b_z) / c_safe
         # axle speed: the IMU moves at w = x' + h cos(phi) phi'
@@ -424,6 +464,14 @@ class StateEstimator:
             x=self._x, X=self._XY[0], Y=self._XY[1], phi=phi, delta=delta, x_dot=x_dot,
             phi_dot=phi_dot, delta_dot=delta_dot, x_ddot=x_ddot, gyro_bias=(b_y, b_z),
             travel_innovation=innovation, pose_cov=pose, twist_cov=twist)
+
+
+def _components(values, batch: bool) -> tuple:
+    """A sample's components: a tuple of floats (one robot; a tuple of floats as the
+    sensors give it is taken as it is) or of ``(N,)`` arrays (a batch)."""
+    if batch or type(values) is tuple:
+        return tuple(values)
+    return tuple(float(v) for v in np.ravel(values))
 
 
 def _zeros(n: int) -> list[list[float]]:

@@ -2,16 +2,17 @@
 
 The controllers (:mod:`mip_control.control.balance`, :mod:`mip_control.control.steering`)
 call these once per control period; every method takes the time explicitly (node clock,
-seconds) so the same code runs under sim time, bag replay and tests.
+seconds) so the same code runs under sim time, bag replay and tests. Each block serves one
+robot (floats) or, with ``robots=N``, a batch whose state is ``(N,)`` arrays
+(:mod:`mip_control.control.ops`); ``reset(mask)`` starts over where ``mask`` holds.
 """
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
 
-import numpy as np
-
 from mip_control.control.design import BalanceDesign, SteeringDesign
+from mip_control.control.ops import FLOAT, full, namespace
 from mip_control.control.reference import Reference
 
 __all__ = ['CommandFilter', 'BalanceLaw', 'SteeringLaw', 'mix', 'Mixed', 'ReinitWatch']
@@ -29,15 +30,19 @@ class CommandFilter:
     timeout : float
         A target older than this (s) is replaced by 0, reached through the ramp;
         0 disables the timeout.
+    robots : int, optional
+        A batch: the target is given to all, the ramp and a reset are each robot's.
     """
 
-    def __init__(self, max_value: float, max_rate: float, timeout: float):
+    def __init__(self, max_value: float, max_rate: float, timeout: float,
+                 robots: int | None = None):
         self.max_value = max_value
         self.max_rate = max_rate
         self.timeout = timeout
-        self.target = 0.0
-        self.target_time: float | None = None
-        self.value = 0.0
+        self.xp = namespace(robots)
+        self.target = full(robots, 0.0)
+        self.target_time = full(robots, math.nan)       # NaN: no target yet
+        self.value = full(robots, 0.0)
         self.timed_out = False
 
     def set_target(self, value: float, now: float) -> bool:
@@ -48,20 +53,18 @@ class CommandFilter:
         self.target_time = now
         return True
 
-    def step(self, now: float, dt: float) -> float:
+    def step(self, now: float, dt: float):
         """Advance the ramp by ``dt`` and return the shaped reference."""
-        target = self.target
-        self.timed_out = (self.timeout > 0 and self.target_time is not None
-                          and now - self.target_time > self.timeout)
-        if self.timed_out or self.target_time is None:
-            target = 0.0
+        xp = self.xp
+        self.timed_out = (self.timeout > 0) & (now - self.target_time > self.timeout)
+        target = xp.where(self.timed_out | xp.isnan(self.target_time), 0.0, self.target)
         step = self.max_rate * dt
-        self.value += max(-step, min(step, target - self.value))
+        self.value = self.value + xp.maximum(-step, xp.minimum(step, target - self.value))
         return self.value
 
-    def reset(self):
-        """Drop the target and the ramp state."""
-        self.target, self.target_time, self.value = 0.0, None, 0.0
+    def reset(self, mask=None):
+        """Drop the target and the ramp state (where ``mask``; default everywhere)."""
+        self.xp.assign(self, mask, target=0.0, target_time=math.nan, value=0.0)
 
 
 @dataclass(frozen=True)
@@ -74,7 +77,7 @@ class Mixed:
     steering_limited: bool
 
 
-def mix(u_theta: float, u_delta: float, limit: float) -> Mixed:
+def mix(u_theta, u_delta, limit, xp=FLOAT) -> Mixed:
     """Mix common and differential commands per wheel with balance priority.
 
     ``u_L = (u_theta - u_delta)/2``, ``u_R = (u_theta + u_delta)/2`` (inverse of eq. 24
@@ -82,9 +85,9 @@ def mix(u_theta: float, u_delta: float, limit: float) -> Mixed:
     first; the steering share gets what is left.
     """
     half = u_theta / 2
-    bal = max(-limit, min(limit, half))
-    room = max(0.0, limit - abs(bal))
-    st = max(-room, min(room, u_delta / 2))
+    bal = xp.maximum(-limit, xp.minimum(limit, half))
+    room = xp.maximum(0.0, limit - xp.abs(bal))
+    st = xp.maximum(-room, xp.minimum(room, u_delta / 2))
     return Mixed(bal - st, bal + st, bal != half, st != u_delta / 2)
 
 
@@ -97,20 +100,22 @@ class BalanceLaw:
     saturation is not caught up as a large overshoot.
     """
 
-    def __init__(self, design: BalanceDesign, max_position_error: float = 0.1):
+    def __init__(self, design: BalanceDesign, max_position_error: float = 0.1,
+                 robots: int | None = None):
         self.design = design
         self.max_position_error = max_position_error
-        self.position_error = 0.0
+        self.xp = namespace(robots)
+        self.position_error = full(robots, 0.0)
 
-    def reset(self):
-        """Forget the accumulated position error."""
-        self.position_error = 0.0
+    def reset(self, mask=None):
+        """Forget the accumulated position error (where ``mask``)."""
+        self.xp.assign(self, mask, position_error=0.0)
 
-    def command(self, v: float, phi: float, phi_dot: float, ref: Reference,
-                dt: float) -> float:
+    def command(self, v, phi, phi_dot, ref: Reference, dt: float):
         """Common-mode command ``u_theta`` for one period."""
+        xp, limit = self.xp, self.max_position_error
         e = self.position_error + (v - ref.x_dot) * dt
-        self.position_error = max(-self.max_position_error, min(self.max_position_error, e))
+        self.position_error = xp.maximum(-limit, xp.minimum(limit, e))
         return self.design.command((self.position_error, v, phi, phi_dot),
                                    (0.0, ref.x_dot, ref.phi, ref.phi_dot), ref.u_ff)
 
@@ -118,27 +123,29 @@ class BalanceLaw:
 class SteeringLaw:
     """Yaw-rate tracking with integral action and feed-forward (see :class:`SteeringDesign`)."""
 
-    def __init__(self, design: SteeringDesign, integral_limit: float = 0.5):
+    def __init__(self, design: SteeringDesign, integral_limit: float = 0.5,
+                 robots: int | None = None):
         self.design = design
         self.integral_limit = integral_limit
-        self.integral = 0.0
+        self.xp = namespace(robots)
+        self.integral = full(robots, 0.0)
 
-    def reset(self):
-        """Forget the integral state."""
-        self.integral = 0.0
+    def reset(self, mask=None):
+        """Forget the integral state (where ``mask``)."""
+        self.xp.assign(self, mask, integral=0.0)
 
-    def command(self, yaw_rate: float, r_ref: float, dt: float,
-                r_accel: float = 0.0) -> float:
+    def command(self, yaw_rate, r_ref, dt: float, r_accel=0.0):
         """Differential command ``u_delta = u_R - u_L`` for one period.
 
         ``r_accel``: the slope of the yaw-rate reference (rad/s^2), fed forward.
         """
-        d = self.design
+        d, xp, limit = self.design, self.xp, self.integral_limit
         err = yaw_rate - r_ref
-        u = float(-d.K @ np.array([err, self.integral]) + d.feedforward * r_ref
-                  + d.accel_feedforward * r_accel)
+        k0, k1 = d.gains
+        u = -(k0 * err + k1 * self.integral) + d.feedforward * r_ref \
+            + d.accel_feedforward * r_accel
         z = self.integral + err * dt
-        self.integral = max(-self.integral_limit, min(self.integral_limit, z))
+        self.integral = xp.maximum(-limit, xp.minimum(limit, z))
         return u
 
 
@@ -159,13 +166,17 @@ class ReinitWatch:
         times the converged value of the shipped configs (std 0.01 against 0.0037 rad).
     """
 
-    def __init__(self, ratio: float = 2.0):
+    def __init__(self, ratio: float = 2.0, robots: int | None = None):
         self.ratio = ratio
-        self.variance: float | None = None
+        self.xp = namespace(robots)
+        self.variance = full(robots, math.nan)           # NaN: none yet
 
-    def update(self, variance: float | None) -> bool:
+    def update(self, variance):
         """Take this sample's pitch variance; True when the estimator has started over."""
-        if variance is None or not math.isfinite(variance):
+        if variance is None:
             return False
-        previous, self.variance = self.variance, variance
-        return previous is not None and variance > self.ratio * max(previous, 1e-300)
+        xp = self.xp
+        finite = xp.isfinite(variance)
+        previous = self.variance
+        self.variance = xp.where(finite, variance, previous)
+        return finite & (variance > self.ratio * xp.maximum(previous, 1e-300))

@@ -36,6 +36,7 @@ import math
 from dataclasses import dataclass
 
 from mip_control.control.design import BalanceDesign
+from mip_control.control.ops import full, namespace
 
 __all__ = ['Reference', 'ReferenceLimits', 'reference_limits', 'ShapedReference']
 
@@ -116,44 +117,54 @@ class ShapedReference:
     Parameters
     ----------
     limits : ReferenceLimits
+    robots : int, optional
+        A batch: targets and the motion are ``(N,)`` arrays (:mod:`mip_control.control.ops`).
     """
 
-    def __init__(self, limits: ReferenceLimits):
+    def __init__(self, limits: ReferenceLimits, robots: int | None = None):
         self.limits = limits
+        self.xp = namespace(robots)
+        for name in ('speed', 'accel', 'direction', 'origin', 'smooth'):
+            setattr(self, name, full(robots, 0.0))
         self.reset()
 
-    def reset(self, speed: float = 0.0) -> None:
-        """Steady at ``speed`` (default: at rest): acceleration and jerk zero."""
-        self.speed = float(speed)
-        self.accel = 0.0
-        self.direction = 0
-        self.origin = float(speed)
-        self.smooth = float(speed)
+    def reset(self, speed=0.0, mask=None) -> None:
+        """Steady at ``speed`` (default: at rest): acceleration and jerk zero (where
+        ``mask``; default everywhere)."""
+        speed = speed if self.xp.batch else float(speed)
+        self.xp.assign(self, mask, speed=speed, accel=0.0, direction=0, origin=speed,
+                       smooth=speed)
 
-    def _jerk(self, target: float, dt: float) -> float:
-        lim = self.limits
+    def _jerk(self, target, dt: float):
+        xp, lim = self.xp, self.limits
         e = target - self.speed
-        sign = (e > 0) - (e < 0)
-        if sign != self.direction:              # a new move begins here
-            self.direction, self.origin = sign, self.speed
-        if sign == 0:
-            return -self.accel / dt if abs(self.accel) <= lim.jerk * dt else \
-                -math.copysign(lim.jerk, self.accel)
+        sign = xp.sign(e)
+        new = sign != self.direction                # a new move begins here
+        self.direction = xp.where(new, sign, self.direction)
+        self.origin = xp.where(new, self.speed, self.origin)
+        accel = self.accel
+        if not xp.any(sign):                        # at the target (every robot)
+            return self._hold(dt)
         # work in the direction of the move: s_* = sign * *
-        err, acc = abs(e), sign * self.accel
-        want = min(lim.accel, math.sqrt(2.0 * lim.jerk * err))
+        err, acc = xp.abs(e), sign * accel
+        want = xp.minimum(lim.accel, xp.sqrt(2.0 * lim.jerk * err))
         if lim.approach_time > 0:
-            want = min(want, err / lim.approach_time)
+            want = xp.minimum(want, err / lim.approach_time)
         rise = lim.jerk
         if lim.c > 0:
             gained = sign * (self.speed - self.origin)
-            rise = min(rise, (lim.rollback + max(gained, 0.0)) / lim.c)
-        j = max(-lim.jerk, min(rise, (want - acc) / dt))
-        return sign * j
+            rise = xp.minimum(rise, (lim.rollback + xp.maximum(gained, 0.0)) / lim.c)
+        j = sign * xp.maximum(-lim.jerk, xp.minimum(rise, (want - acc) / dt))
+        return j if xp.all(sign) else xp.where(sign == 0, self._hold(dt), j)
 
-    def step(self, target: float, dt: float) -> Reference:
+    def _hold(self, dt: float):
+        """The jerk that brings the acceleration to zero at the target."""
+        xp, jerk, accel = self.xp, self.limits.jerk, self.accel
+        return xp.where(xp.abs(accel) <= jerk * dt, -accel / dt, -xp.copysign(jerk, accel))
+
+    def step(self, target, dt: float) -> Reference:
         """The reference of this sample for ``target`` (m/s), then advance by ``dt``."""
-        j = self._jerk(float(target), dt)
+        j = self._jerk(target if self.xp.batch else float(target), dt)
         v, a = self.speed, self.accel
         T = self.limits.smoothing
         if T > 0:
@@ -168,7 +179,8 @@ class ShapedReference:
             self.smooth = v + a * (dt - T) + (vf - v + a * T) * decay
         else:
             Y = (v, a, j, 0.0)
-        out = [sum(c * y for c, y in zip(row, Y)) for row in self.limits.rows]
+        out = [c0 * Y[0] + c1 * Y[1] + c2 * Y[2] + c3 * Y[3]
+               for c0, c1, c2, c3 in self.limits.rows]
         ref = Reference(out[0], out[1], out[2], out[3], Y[0], Y[1], Y[2])
         self.speed = v + a * dt + 0.5 * j * dt * dt
         self.accel = a + j * dt

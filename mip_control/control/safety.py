@@ -2,17 +2,24 @@
 
 No rclpy. Every method takes the time explicitly (seconds on the controller's clock).
 The thresholds' defaults are those of the balance_controller table
-(:data:`mip_control.parameters.tables.BALANCE_CONTROLLER`).
+(:data:`mip_control.parameters.tables.BALANCE_CONTROLLER`). One monitor supervises one
+robot (floats and bools) or, with ``robots=N``, a batch (every input and the state
+``(N,)`` arrays, each decision a mask; :mod:`mip_control.control.ops`): the same lines.
 """
 from __future__ import annotations
 
 import enum
+import math
 from dataclasses import dataclass, field
+
+import numpy as np
+
+from mip_control.control.ops import namespace
 
 from mip_control.parameters.spec import defaults
 from mip_control.parameters.tables import BALANCE_CONTROLLER
 
-__all__ = ['SAFETY_KEYS', 'SafetyState', 'SafetyMonitor']
+__all__ = ['SAFETY_KEYS', 'SafetyState', 'SafetyMonitor', 'STATE_CODES']
 
 #: The balance_controller parameters the safety monitor reads.
 SAFETY_KEYS = ('tip_over_angle', 'arm_max_angle', 'arm_max_pitch_std', 'auto_arm',
@@ -26,6 +33,12 @@ class SafetyState(enum.Enum):
     DISARMED = 'disarmed'
     ARMED = 'armed'
     TIPPED = 'tipped'
+
+
+#: The states by code: a batch keeps each robot's state as an integer code.
+STATE_CODES = (SafetyState.DISARMED, SafetyState.ARMED, SafetyState.TIPPED)
+_DISARMED, _ARMED, _TIPPED = range(3)
+_NONE = math.nan                        # no time yet (arming, upright hold, saturation)
 
 
 @dataclass
@@ -45,7 +58,8 @@ class SafetyMonitor:
     robot that is already falling would only drop it).
 
     Every change of state is kept in :attr:`events` as ``(time, state, reason)``, so the
-    node logs it once.
+    node logs it once (one robot; a batch keeps no reasons: :attr:`state` is then the
+    array of codes of :data:`STATE_CODES`).
     """
 
     tip_over_angle: float = _D['tip_over_angle']
@@ -56,13 +70,28 @@ class SafetyMonitor:
     arm_hold_time: float = _D['arm_hold_time']
     saturation_timeout: float = _D['saturation_timeout']
     soft_start_time: float = _D['soft_start_time']
-    state: SafetyState = SafetyState.DISARMED
+    robots: int | None = None
     reason: str = 'start-up'
-    armed_at: float | None = None
-    held_disarmed: bool = False
     events: list = field(default_factory=list, repr=False)
-    _upright_since: float | None = field(default=None, repr=False)
-    _saturated_since: float | None = field(default=None, repr=False)
+
+    def __post_init__(self):
+        self.xp = namespace(self.robots)
+        batch = self.robots is not None
+        self.code = np.zeros(self.robots, int) if batch else _DISARMED
+        self.held_disarmed = np.zeros(self.robots, bool) if batch else False
+        self.armed_at = np.full(self.robots, _NONE) if batch else _NONE
+        self._upright_since = self.armed_at + 0.0
+        self._saturated_since = self.armed_at + 0.0
+
+    @property
+    def state(self):
+        """The :class:`SafetyState` (one robot) or the codes of :data:`STATE_CODES`."""
+        return self.code if self.xp.batch else STATE_CODES[self.code]
+
+    @property
+    def armed(self):
+        """True where armed."""
+        return self.code == _ARMED
 
     def configure(self, params) -> None:
         """Take the thresholds of a parameter snapshot (keys :data:`SAFETY_KEYS`); the
@@ -71,84 +100,98 @@ class SafetyMonitor:
             if key in params:
                 setattr(self, key, params[key])
 
-    def _converged(self, pitch_std: float | None) -> bool:
-        return pitch_std is None or pitch_std <= self.arm_max_pitch_std
+    def _converged(self, pitch_std):
+        return True if pitch_std is None else pitch_std <= self.arm_max_pitch_std
 
-    def request_arm(self, arm: bool, phi: float | None, now: float,
-                    pitch_std: float | None = None) -> tuple[bool, str]:
-        """Service request; returns ``(success, message)``."""
+    def request_arm(self, arm: bool, phi, now: float, pitch_std=None, robots=None):
+        """Service request; returns ``(success, message)``.
+
+        ``robots``: which robots of a batch ask (a mask; default all); their success is
+        a mask and the message empty.
+        """
+        xp = self.xp
+        asking = True if robots is None else robots
         if not arm:
-            self.held_disarmed = True
-            self._disarm(SafetyState.DISARMED, 'disarm requested', now)
-            return True, 'disarmed (automatic arming off until the next arm request)'
-        self.held_disarmed = False
+            self.held_disarmed = xp.where(asking, True, self.held_disarmed)
+            self._disarm(asking, _DISARMED, 'disarm requested', now)
+            return asking, 'disarmed (automatic arming off until the next arm request)'
+        self.held_disarmed = xp.where(asking, False, self.held_disarmed)
         if phi is None:
-            return False, 'no state estimate yet'
-        if abs(phi) >= self.arm_max_angle:
+            return xp.where(asking, False, False), 'no state estimate yet'
+        beyond = xp.abs(phi) >= self.arm_max_angle
+        converged = self._converged(pitch_std)
+        ok = asking & xp.not_(beyond) & converged
+        self._arm(ok & xp.not_(self.armed), now, 'armed on request')
+        if xp.batch or ok:
+            return ok, ('' if xp.batch else 'armed')
+        if beyond:
             return False, (f'pitch {phi:.3f} rad is beyond arm_max_angle '
                            f'{self.arm_max_angle:.3f} rad')
-        if not self._converged(pitch_std):
-            return False, (f'state estimate not converged (pitch std {pitch_std:.4f} rad > '
-                           f'arm_max_pitch_std {self.arm_max_pitch_std:.4f} rad)')
-        if self.state is not SafetyState.ARMED:
-            self._arm(now, 'armed on request')
-        return True, 'armed'
+        return False, (f'state estimate not converged (pitch std {pitch_std:.4f} rad > '
+                       f'arm_max_pitch_std {self.arm_max_pitch_std:.4f} rad)')
 
-    def _arm(self, now, reason):
-        self.state = SafetyState.ARMED
+    def _note(self, state: int, reason, now) -> None:
+        if self.xp.batch:
+            return
+        reason = reason() if callable(reason) else reason
+        changed = state != self.code or reason != self.reason
         self.reason = reason
-        self.armed_at = now
-        self._saturated_since = None
-        self.events.append((now, self.state, reason))
-
-    def _disarm(self, state, reason, now):
-        changed = state is not self.state or reason != self.reason
-        self.state = state
-        self.reason = reason
-        self.armed_at = None
-        self._upright_since = None
-        self._saturated_since = None
         if changed:
-            self.events.append((now, state, reason))
+            self.events.append((now, STATE_CODES[state], reason))
+
+    def _arm(self, mask, now, reason):
+        if not self.xp.any(mask):
+            return
+        self._note(_ARMED, reason, now)
+        self.xp.assign(self, mask, code=_ARMED, armed_at=now, _saturated_since=_NONE)
+
+    def _disarm(self, mask, state, reason, now):
+        if not self.xp.any(mask):
+            return
+        self._note(state, reason, now)
+        self.xp.assign(self, mask, code=state, armed_at=_NONE, _upright_since=_NONE,
+                       _saturated_since=_NONE)
 
     def restart(self, now: float, reason: str) -> None:
         """The time base started over (a restarted plant): disarm, forget the timers."""
-        self._disarm(SafetyState.DISARMED, reason, now)
+        self._disarm(True, _DISARMED, reason, now)
 
-    def update(self, phi: float, now: float, stale: bool,
-               pitch_std: float | None = None) -> SafetyState:
+    def update(self, phi, now: float, stale: bool, pitch_std=None):
         """Supervise one period given the pitch estimate (and its std, for arming)."""
-        if self.state is SafetyState.ARMED:
-            if abs(phi) > self.tip_over_angle:
-                self._disarm(SafetyState.TIPPED, f'tipped over (|pitch| {abs(phi):.2f} rad)',
-                             now)
-            elif stale:
-                self._disarm(SafetyState.DISARMED, 'state estimate stale', now)
-        elif self.auto_arm and not stale and not self.held_disarmed:
-            if abs(phi) < self.arm_hold_angle and self._converged(pitch_std):
-                if self._upright_since is None:
-                    self._upright_since = now
-                elif now - self._upright_since >= self.arm_hold_time:
-                    self._arm(now, f'armed: held upright for {self.arm_hold_time:g} s')
-            else:
-                self._upright_since = None
+        xp = self.xp
+        armed = self.armed
+        tipped = armed & (xp.abs(phi) > self.tip_over_angle)
+        self._disarm(tipped, _TIPPED, lambda: f'tipped over (|pitch| {abs(phi):.2f} rad)', now)
+        if stale:
+            self._disarm(armed & xp.not_(tipped), _DISARMED, 'state estimate stale', now)
+        elif self.auto_arm:
+            waiting = xp.not_(armed) & xp.not_(self.held_disarmed)
+            if xp.any(waiting):
+                upright = waiting & (xp.abs(phi) < self.arm_hold_angle) \
+                    & self._converged(pitch_std)
+                since = self._upright_since
+                new = upright & xp.isnan(since)
+                due = upright & (now - since >= self.arm_hold_time)
+                self._upright_since = xp.where(new, now, xp.where(
+                    waiting & xp.not_(upright), _NONE, since))
+                self._arm(due, now, f'armed: held upright for {self.arm_hold_time:g} s')
         return self.state
 
-    def limit_scale(self, now: float, phi: float = 0.0) -> float:
+    def limit_scale(self, now: float, phi=0.0):
         """Fraction of the actuator limit available (soft start), 0 when not armed."""
-        if self.state is not SafetyState.ARMED:
-            return 0.0
-        if self.soft_start_time <= 0 or abs(phi) > self.arm_hold_angle:
-            return 1.0
-        return min(1.0, max(0.0, (now - self.armed_at) / self.soft_start_time))
+        xp = self.xp
+        if self.soft_start_time <= 0:
+            return xp.where(self.armed, 1.0, 0.0)
+        ramp = xp.minimum(1.0, xp.maximum(0.0, (now - self.armed_at) / self.soft_start_time))
+        scale = xp.where(xp.abs(phi) > self.arm_hold_angle, 1.0, ramp)
+        return xp.where(self.armed, scale, 0.0)
 
-    def report_saturation(self, saturated: bool, now: float):
+    def report_saturation(self, saturated, now: float):
         """Disarm after ``saturation_timeout`` of continuous balance saturation."""
-        if self.state is not SafetyState.ARMED or not saturated:
-            self._saturated_since = None
-            return
-        if self._saturated_since is None:
-            self._saturated_since = now
-        elif now - self._saturated_since > self.saturation_timeout:
-            self._disarm(SafetyState.DISARMED,
-                         f'saturated for more than {self.saturation_timeout:.2f} s', now)
+        xp = self.xp
+        on = self.armed & saturated
+        since = xp.where(on, xp.where(xp.isnan(self._saturated_since), now,
+                                      self._saturated_since), _NONE)
+        self._saturated_since = since
+        self._disarm(on & (now - since > self.saturation_timeout), _DISARMED,
+                     f'saturated for more than {self.saturation_timeout:.2f} s', now)

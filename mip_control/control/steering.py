@@ -4,7 +4,9 @@
 sample and what the ROS-free closed loop runs; settings from the node's parameter table
 (:data:`mip_control.parameters.tables.STEERING_CONTROLLER`), rebuilt by
 :func:`steering_config` and swapped in by :meth:`SteeringController.apply` (the
-integrator and the reference ramp are kept). No rclpy.
+integrator and the reference ramp are kept). ``robots=N`` makes it the controller of a
+batch of ``N`` robots (every per-robot value an ``(N,)`` array; the same lines,
+:mod:`mip_control.control.ops`). No rclpy.
 """
 from __future__ import annotations
 
@@ -14,6 +16,7 @@ from typing import Any, Mapping
 
 from mip_control.control.design import SteeringDesign, bryson, design_steering
 from mip_control.control.laws import CommandFilter, ReinitWatch, SteeringLaw
+from mip_control.control.ops import namespace
 from mip_control.models.base import PlantModel
 
 __all__ = ['SteeringConfig', 'steering_config', 'steering_weights', 'SteeringController',
@@ -69,18 +72,23 @@ class SteeringController:
     model : PlantModel
     params : mapping
         A steering_controller parameter snapshot (every key of its table).
+    robots : int, optional
+        A batch of this many robots (one design, each robot's own state).
     """
 
-    def __init__(self, model: PlantModel, params: Mapping[str, Any]):
+    def __init__(self, model: PlantModel, params: Mapping[str, Any],
+                 robots: int | None = None):
         self.model = model
+        self.robots = robots
+        self.xp = namespace(robots)
         self.config = steering_config(model, params)
-        self.law = SteeringLaw(self.config.design, params['integral_limit'])
+        self.law = SteeringLaw(self.config.design, params['integral_limit'], robots)
         self.rate = CommandFilter(params['max_yaw_rate'], params['max_yaw_accel'],
-                                  params['cmd_vel_timeout'])
+                                  params['cmd_vel_timeout'], robots)
         self.apply(self.config)
         self.time: float | None = None
         self.last = (0.0, 0.0, 0.0)        # yaw rate, reference, command
-        self._watch = ReinitWatch()
+        self._watch = ReinitWatch(robots=robots)
 
     @property
     def dt(self) -> float:
@@ -110,24 +118,28 @@ class SteeringController:
         self.law.reset()
         self.rate.reset()
         self.time = None
-        self._watch = ReinitWatch()
+        self._watch = ReinitWatch(robots=self.robots)
 
-    def step(self, stamp: float, dt: float, yaw_rate: float,
-             pitch_var: float | None = None) -> tuple[float, bool]:
+    def step(self, stamp: float, dt: float, yaw_rate,
+             pitch_var=None) -> tuple[float, bool]:
         """``(u_delta, valid)`` for the odom sample stamped ``stamp``; zero if not finite.
 
         ``pitch_var`` (odom pose covariance): when it jumps back to the estimator's prior
         (the estimator started over), the integrator and the ramp restart from the present.
         """
+        xp = self.xp
         self.time = stamp
-        if self._watch.update(pitch_var) and math.isfinite(yaw_rate):
-            self.law.reset()
-            self.rate.value = yaw_rate
-        if not math.isfinite(yaw_rate):
+        valid = xp.isfinite(yaw_rate)
+        restart = self._watch.update(pitch_var) & valid
+        if xp.any(restart):
+            self.law.reset(restart)
+            self.rate.value = xp.where(restart, yaw_rate, self.rate.value)
+        if not xp.any(valid):
             self.last = (yaw_rate, 0.0, 0.0)
             return 0.0, False
         before = self.rate.value
         r_ref = self.rate.step(stamp, dt)
         u = self.law.command(yaw_rate, r_ref, dt, (r_ref - before) / dt if dt > 0 else 0.0)
+        u = u if xp.all(valid) else xp.where(valid, u, 0.0)
         self.last = (yaw_rate, r_ref, u)
-        return u, True
+        return u, valid

@@ -1,0 +1,80 @@
+"""The few array operations the blocks use, for one robot (floats) or a batch (arrays).
+
+Every block of :mod:`mip_control.control` writes its equations and its logic once, on an
+``xp`` namespace: :data:`FLOAT` for one robot on Python floats (what the nodes run:
+numpy's call overhead on a 4x4 filter costs more than the arithmetic) and :data:`ARRAY`
+for ``N`` robots, every quantity an ``(N,)`` numpy array (the vectorised closed loop of
+:mod:`mip_sim.batch_loop`). The names are numpy's (``maximum``, ``where``); a decision
+is a mask, which for one robot is a bool:
+
+- ``xp.where(mask, a, b)``: ``a`` where ``mask``, else ``b`` (both already computed);
+  ``xp.tree_where`` the same on nested lists and tuples of them (a filter's state);
+- ``xp.any(mask)``: "some robot" (the bool itself for one robot), the guard that keeps
+  the one-robot path from computing what no robot needs;
+- ``xp.assign(obj, mask, name=value, ...)``: set attributes where ``mask`` (all of them
+  for ``mask=None``).
+
+"No value yet" is NaN in both forms (a comparison with it is False), so the same
+expressions hold for a robot that has no arming time or no upright-since time.
+No rclpy.
+"""
+from __future__ import annotations
+
+import math
+import operator
+from types import SimpleNamespace
+
+import numpy as np
+
+__all__ = ['FLOAT', 'ARRAY', 'namespace', 'full']
+
+
+def _where(mask, a, b):
+    return a if mask else b
+
+
+def _sign(x):
+    return (x > 0) - (x < 0)
+
+
+def _tree_where(mask, a, b):
+    if isinstance(a, (list, tuple)):
+        return type(a)(_tree_where(mask, u, v) for u, v in zip(a, b))
+    return np.where(mask, a, b)
+
+
+def _assign_float(obj, mask, **values):
+    if mask is None or mask:
+        for name, value in values.items():
+            setattr(obj, name, value)
+
+
+def _assign_array(obj, mask, **values):
+    where = True if mask is None else mask
+    for name, value in values.items():
+        setattr(obj, name, np.where(where, value, getattr(obj, name)))
+
+
+#: One robot on Python floats and bools.
+FLOAT = SimpleNamespace(
+    batch=False, sin=math.sin, cos=math.cos, sqrt=math.sqrt, exp=math.exp, atan2=math.atan2,
+    copysign=math.copysign, abs=abs, maximum=max, minimum=min, where=_where, sign=_sign,
+    any=bool, all=bool, not_=operator.not_, isfinite=math.isfinite, isnan=math.isnan,
+    assign=_assign_float, tree_where=_where)
+
+#: ``N`` robots, each quantity an ``(N,)`` array.
+ARRAY = SimpleNamespace(
+    batch=True, sin=np.sin, cos=np.cos, sqrt=np.sqrt, exp=np.exp, atan2=np.arctan2,
+    copysign=np.copysign, abs=np.abs, maximum=np.maximum, minimum=np.minimum, where=np.where,
+    sign=np.sign, any=np.any, all=np.all, not_=np.logical_not, isfinite=np.isfinite,
+    isnan=np.isnan, assign=_assign_array, tree_where=_tree_where)
+
+
+def namespace(robots: int | None):
+    """:data:`FLOAT` for one robot (``None``), :data:`ARRAY` for a batch."""
+    return FLOAT if robots is None else ARRAY
+
+
+def full(robots: int | None, value: float):
+    """``value`` for one robot, an ``(robots,)`` array of it for a batch."""
+    return value if robots is None else np.full(robots, value, float)
