@@ -42,7 +42,7 @@ import numpy as np
 from mip_control.models.sensors import SensorConfig
 
 __all__ = ['SensorConfig', 'Measurement', 'body_rates', 'specific_force',
-           'chassis_wheel_angles', 'chassis_wheel_rates', 'quantise', 'Sensors']
+           'chassis_wheel_angles', 'chassis_wheel_rates', 'quantise', 'Sensors', 'SensorBatch']
 
 
 @dataclass
@@ -200,3 +200,85 @@ class Sensors:
         self._buffer.append((gyro, acc, pos, vel))
         gyro, acc, pos, vel = self._buffer[0]
         return Measurement(t_ns, gyro, acc, pos, vel)
+
+
+class SensorBatch:
+    """The sensors of ``N`` robots, each with its own seeded noise, as arrays.
+
+    Robot ``k`` measures what :class:`Sensors` with ``configs[k]`` and ``seeds[k]``
+    measures (the same equations on numpy, the same normal draws in the same order: each
+    robot's generator fills ``block`` samples at a time), delayed by its own latency.
+    The IMU sees the wheels' motion (no held body) and the encoder rates are not formed
+    (the estimator reads angles).
+
+    Parameters
+    ----------
+    configs : sequence of SensorConfig
+        One per robot; ``encoder_ticks_per_rev`` and ``gyro_bias_random_walk > 0`` are
+        common to all.
+    wheel_radius, track, gravity : float or (N,) array
+    period : float
+        Sample period (s).
+    seeds : sequence of int
+    block : int
+        Samples of noise drawn per robot at a time.
+    """
+
+    def __init__(self, configs, wheel_radius, track, gravity, period: float, seeds,
+                 block: int = 200):
+        n = len(configs)
+        if len(seeds) != n:
+            raise ValueError(f'{n} sensor configs but {len(seeds)} seeds')
+        for name in ('encoder_ticks_per_rev', 'gyro_bias_random_walk'):
+            if len({getattr(c, name) for c in configs}) > 1:
+                raise ValueError(f'sensors.{name} must be the same for every robot of a batch')
+        def col(name):
+            return np.array([getattr(c, name) for c in configs], float)
+        self.ticks = configs[0].encoder_ticks_per_rev
+        self.walk = configs[0].gyro_bias_random_walk
+        self.h, self.g_std, self.a_std = col('imu_height'), col('gyro_noise_std'), \
+            col('accel_noise_std')
+        self.gyro_bias = np.array([c.gyro_bias for c in configs], float).T       # (3, N)
+        self.accel_bias = np.array([c.accel_bias for c in configs], float).T
+        self.r, self.D, self.g = wheel_radius, track, gravity
+        self.period = float(period)
+        self.rngs = [np.random.default_rng(int(seed)) for seed in seeds]
+        self.delay = np.maximum(0, np.round(col('latency') / self.period)).astype(int)
+        self.block = int(block)
+        self._draws = 9 if self.walk > 0 else 6
+        self._noise = np.empty((0, self._draws, n))
+        self._history = np.zeros((int(self.delay.max()) + 1, 8, n))
+        self._count = 0
+        self._robots = np.arange(n)
+
+    def _next_noise(self):
+        if self._count % self.block == 0:
+            self._noise = np.stack([rng.standard_normal((self.block, self._draws))
+                                    for rng in self.rngs], axis=-1)
+        return self._noise[self._count % self.block]
+
+    def sample(self, state, accel):
+        """Measure ``state`` (N, 8) and ``accel`` (N, 6); the delivered samples as
+        ``(gyro, accel, wheel angles)``, tuples of (N,) arrays."""
+        noise = self._next_noise()
+        if self.walk > 0:
+            self.gyro_bias = self.gyro_bias + self.walk * math.sqrt(self.period) * noise[:3]
+            noise = noise[3:]
+        x, v, phi, phi_dot, delta, delta_dot = (state[:, i] for i in range(6))
+        rates = _body_rates(np, phi, phi_dot, delta_dot)
+        force = _specific_force(np, v, phi, phi_dot, delta_dot, accel[:, 1], accel[:, 3],
+                                accel[:, 5], self.h, self.g)
+        slot = self._history[self._count % len(self._history)]
+        for i in range(3):
+            slot[i] = rates[i] + self.gyro_bias[i] + self.g_std * noise[i]
+            slot[3 + i] = force[i] + self.accel_bias[i] + self.a_std * noise[3 + i]
+        for i, angle in enumerate(_wheel_angles(x, phi, delta, self.r, self.D)):
+            slot[6 + i] = _quantise(np, angle, self.ticks)
+        k = self._count
+        self._count += 1
+        if len(self._history) == 1:
+            out = slot.copy()                   # the slot is written again next sample
+        else:
+            idx = (k - np.minimum(k, self.delay)) % len(self._history)
+            out = self._history[idx, :, self._robots].T
+        return tuple(out[:3]), tuple(out[3:6]), tuple(out[6:8])

@@ -37,6 +37,15 @@ def _sign(x):
     return (x > 0) - (x < 0)
 
 
+_atan2 = np.frompyfunc(math.atan2, 2, 1)
+
+
+def _atan2_exact(y, x):
+    # libm's atan2 per element: numpy's differs from math.atan2 in the last bit, and a
+    # batch must give each robot the numbers of its one-robot run
+    return np.asarray(_atan2(y, x), float)
+
+
 def _tree_where(mask, a, b):
     if isinstance(a, (list, tuple)):
         return type(a)(_tree_where(mask, u, v) for u, v in zip(a, b))
@@ -64,7 +73,7 @@ FLOAT = SimpleNamespace(
 
 #: ``N`` robots, each quantity an ``(N,)`` array.
 ARRAY = SimpleNamespace(
-    batch=True, sin=np.sin, cos=np.cos, sqrt=np.sqrt, exp=np.exp, atan2=np.arctan2,
+    batch=True, sin=np.sin, cos=np.cos, sqrt=np.sqrt, exp=np.exp, atan2=_atan2_exact,
     copysign=np.copysign, abs=np.abs, maximum=np.maximum, minimum=np.minimum, where=np.where,
     sign=np.sign, any=np.any, all=np.all, not_=np.logical_not, isfinite=np.isfinite,
     isnan=np.isnan, assign=_assign_array, tree_where=_tree_where)
