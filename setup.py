@@ -6,6 +6,9 @@ package_name = 'mip_balance'
 
 # The live view (mip run --foxglove, mip view) and MP4 animations; GIFs need only matplotlib.
 VIEW = ['foxglove-sdk>=0.30', 'imageio-ffmpeg']
+# mip sweep: the chunks run on Dask (in-process, a local cluster, or --scheduler); tqdm's
+# progress bar.
+SWEEP = ['dask[distributed]', 'tqdm']
 
 setup(
     name=package_name,
@@ -42,12 +45,14 @@ setup(
             'ros-jazzy-visualization-msgs',
         ],
         'view': VIEW,
+        'sweep': SWEEP,
         'test': [
             'pytest',
             'colcon-core',
             'colcon-ros',
             'ros-jazzy-ament-package',
             *VIEW,
+            *SWEEP,
             'websockets',       # the tests' Foxglove client
             'protobuf',         # ... decodes the protobuf channels with their schemas
         ],

@@ -225,7 +225,7 @@ class SensorBatch:
     """
 
     def __init__(self, configs, wheel_radius, track, gravity, period: float, seeds,
-                 block: int = 200):
+                 block: int = 50):
         n = len(configs)
         if len(seeds) != n:
             raise ValueError(f'{n} sensor configs but {len(seeds)} seeds')
