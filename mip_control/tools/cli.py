@@ -142,6 +142,16 @@ def _params(args: argparse.Namespace) -> int:
     return params_main(args)
 
 
+def _sweep_arguments(parser: argparse.ArgumentParser) -> None:
+    from mip_control.tools.sweep.command import add_sweep_arguments
+    add_sweep_arguments(parser)
+
+
+def _sweep(args: argparse.Namespace) -> int:
+    from mip_control.tools.sweep.command import sweep_main
+    return sweep_main(args, load_config(args.config, args.set))
+
+
 def _identify(args: argparse.Namespace) -> int:
     from mip_control.tools.identify.command import identify_main
     return identify_main(args)
@@ -166,6 +176,9 @@ SUBCOMMANDS: dict[str, tuple[str, Callable[[argparse.ArgumentParser], None],
                _teleop_arguments, _teleop),
     'view': ('Foxglove live view of a running graph (3D scene, plots, teleop) on its domain '
              'and namespace; --layout writes the Foxglove layout', add_view_arguments, _view),
+    'sweep': ('robustness at scale on the vectorised closed loop, run on Dask: Monte Carlo '
+              'over the plant parameters, region of attraction, push map',
+              _sweep_arguments, _sweep),
     'params': ("every node's parameters: the values for --config/--set, or the reference "
                '(--markdown)', add_params_arguments, _params),
 }
