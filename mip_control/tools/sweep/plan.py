@@ -161,11 +161,12 @@ def _axis(name: str, low: float, high: float, count: int) -> np.ndarray:
 
 def roa_plan(config, pitch_max: float = 1.0, rate_max: float = 4.0, grid: int = 101,
              duration: float = 3.0, seed: int = 0) -> Plan:
-    """Initial pitch x pitch rate on a ``grid`` x ``grid`` lattice (module docstring)."""
+    """Initial pitch x pitch rate on a ``grid`` x ``grid`` lattice (module docstring);
+    ``rate_max = 0``: the pitch axis alone."""
     _check('pitch-max', pitch_max, 0.0, 1.5)
     _check('rate-max', rate_max, 0.0, 100.0)
     pitch = _axis('grid', -pitch_max, pitch_max, grid)
-    rate = _axis('grid', -rate_max, rate_max, grid)
+    rate = _axis('grid', -rate_max, rate_max, grid) if rate_max > 0 else np.zeros(1)
     P, R = np.meshgrid(pitch, rate, indexing='ij')
     plant = [{'initial_state.phi': float(p), 'initial_state.phi_dot': float(r)}
              for p, r in zip(P.ravel(), R.ravel())]

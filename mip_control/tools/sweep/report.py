@@ -89,10 +89,14 @@ def _montecarlo(plan, run, v, share, tolerance):
         np.where(np.isfinite(badness), badness, np.nan), initial=0.0) + 1.0)
     sensitivity = []
     for name, a in plan.inputs.items():
-        if done.sum() > 2 and np.ptp(a[done]) > 0 and np.ptp(rank[done]) > 0:
-            rho = float(spearmanr(a[done], rank[done]).statistic)
-            sensitivity.append({'input': name, 'spearman': rho})
-    sensitivity.sort(key=lambda s: -abs(s['spearman']))
+        # how far from nominal (a factor 1; no extra noise or latency) against how badly
+        # the run went: a wheel radius 20 % off either way hurts alike
+        off = np.abs(a - (0.0 if name == 'sensors.latency' else 1.0))
+        if done.sum() > 2 and np.ptp(off[done]) > 0 and np.ptp(rank[done]) > 0:
+            sensitivity.append({
+                'input': name, 'spearman': float(spearmanr(off[done], rank[done]).statistic),
+                'spearman_signed': float(spearmanr(a[done], rank[done]).statistic)})
+    sensitivity.sort(key=lambda s: -s['spearman'])
     return {'share_balanced': share['balanced'], 'share_ok': float(ok[done].mean())
             if done.any() else math.nan, 'tolerance': tolerance,
             'speed_rms_median_mps': float(np.nanmedian(r['speed_rms'][v['balanced']]))
@@ -146,9 +150,10 @@ def format_summary(s: dict) -> str:
             lines.append(f"    run {w['run']}: {'balanced' if w['balanced'] else 'FELL'}, speed "
                          f"RMS {w['speed_rms_mps']:.4f} m/s, max pitch {w['max_pitch_rad']:.3f} "
                          f"rad, effort {w['max_effort']:.2f}; {what}")
-        lines.append('  most sensitive (Spearman rank correlation with how badly it went):')
+        lines.append('  most sensitive (Spearman rank correlation of the distance from nominal '
+                     'with how badly it went; of the value itself):')
         for x in s['sensitivity']:
-            lines.append(f"    {x['input']}: {x['spearman']:+.2f}")
+            lines.append(f"    {x['input']}: {x['spearman']:+.2f} ({x['spearman_signed']:+.2f})")
     elif s['kind'] == 'roa':
         lines.append(f"  recovered: {100 * s['share_recovered']:.1f} % of the grid; largest "
                      f"recoverable initial pitch at zero rate {s['largest_recoverable_pitch_rad']:.3f}"

@@ -114,7 +114,8 @@ def run_plan(plan, client, *, batch: int = 1000, chunk_seconds: float = 1.0,
              progress: bool = True, on_chunk=None) -> SweepRun:
     """Run every run of ``plan`` on ``client``; Ctrl-C keeps the blocks that finished.
 
-    ``on_chunk(done, total)`` is called after each finished chunk (a test hook).
+    ``on_chunk(chunks done, chunks, runs done)`` is called after each finished chunk (a
+    test hook).
     """
     from distributed import as_completed
     t0 = time.perf_counter()
@@ -123,20 +124,23 @@ def run_plan(plan, client, *, batch: int = 1000, chunk_seconds: float = 1.0,
     blocks = [np.arange(i, min(i + size, plan.runs)) for i in range(0, plan.runs, size)]
     period = 1.0 / plan.config.node_params('plant_sim')['sensor_rate']
     tag = uuid.uuid4().hex[:8]
-    plan_future = client.scatter(plan, broadcast=True)
+    plan_future = client.scatter(plan, broadcast=True, hash=False)
     chunks, finals = [], {}
     for b, index in enumerate(blocks):
         step = slice_length(len(index), period, plan.duration, chunk_seconds)
         ends = list(np.arange(step, plan.duration, step)) + [plan.duration]
+        # earlier blocks first: a block finishes before a later one starts on that worker
+        # (what a Ctrl-C keeps is whole blocks)
+        first = dict(pure=False, priority=-b)
         f = client.submit(start_block, plan_future, index, float(ends[0]),
-                          key=f'sweep-{tag}-block{b}-chunk0', pure=False)
+                          key=f'sweep-{tag}-block{b}-chunk0', **first)
         chain = [f]
         for j, until in enumerate(ends[1:], 1):
             f = client.submit(advance_block, f, float(until),
-                              key=f'sweep-{tag}-block{b}-chunk{j}', pure=False)
+                              key=f'sweep-{tag}-block{b}-chunk{j}', **first)
             chain.append(f)
         finals[client.submit(block_results, f, key=f'sweep-{tag}-block{b}-results',
-                             pure=False)] = (b, chain)
+                             **first)] = (b, chain)
         chunks.extend(chain)
     total = len(chunks)
     results = {k: np.full(plan.runs, False if v.dtype == bool else math.nan)
@@ -146,23 +150,28 @@ def run_plan(plan, client, *, batch: int = 1000, chunk_seconds: float = 1.0,
     finished, interrupted = 0, False
     pending = as_completed(chunks + list(finals))
     del chunks                                 # each block's chain keeps its chunks
+    def keep(future):
+        b, chain = finals.pop(future)
+        for k, v in future.result().items():
+            results[k][blocks[b]] = v
+        done[blocks[b]] = True
+        del chain[:]                           # the block's chunks can go
+
     try:
         for future in pending:
             if future in finals:
-                b, chain = finals.pop(future)
-                for k, v in future.result().items():
-                    results[k][blocks[b]] = v
-                done[blocks[b]] = True
-                del chain[:]                   # the block's chunks can go
+                keep(future)
                 continue
             if future.status == 'error':       # a failed chunk raises here (a finished
                 future.result()                # one stays on its worker)
             finished += 1
             bar.update(1)
             if on_chunk is not None:
-                on_chunk(finished, total)
+                on_chunk(finished, total, int(done.sum()))
     except KeyboardInterrupt:
         interrupted = True
+        for future in [f for f in finals if f.status == 'finished']:
+            keep(future)                       # finished, not yet seen
         client.cancel([f for final, (_, chain) in finals.items() for f in [final, *chain]])
     finally:
         bar.close()

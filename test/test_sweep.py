@@ -1,0 +1,181 @@
+"""``mip sweep``: plans, the Dask runner, verdicts and outputs.
+
+The numbers are checked against the one-robot loop (a region-of-attraction boundary
+against :class:`~mip_sim.closed_loop.ClosedLoop` on both sides of it) and closed-form
+theory (a wheel radius off the design's scales the estimated speed, so the robot drives
+at ``r_true / r_design`` of the command). The runner: same seed same numbers, a local
+cluster of two worker processes on loopback gives the in-process numbers, Ctrl-C keeps
+what finished, a killed worker loses no chunk, the files are written whole, once.
+"""
+from __future__ import annotations
+
+import json
+import os
+import signal
+
+import numpy as np
+import pytest
+
+from mip_control.tools.cli import main
+from mip_control.tools.config import load_config
+from mip_control.tools.scenario import Scenario
+from mip_control.tools.sweep.plan import montecarlo_plan, roa_plan
+from mip_control.tools.sweep.report import atomic_write, summarise, verdicts
+from mip_control.tools.sweep.runner import open_client, run_plan
+from mip_sim.batch_loop import BatchLoop
+from mip_sim.closed_loop import ClosedLoop
+
+
+@pytest.fixture(scope='module')
+def client():
+    with open_client(0) as c:
+        yield c
+
+
+def _small_mc(seed=5, runs=8, duration=1.0):
+    return montecarlo_plan(load_config('mip.yaml'), runs, 0.2, noise_scale=3.0,
+                           latency_max=0.01, duration=duration, seed=seed)
+
+
+def _same(a, b):
+    for k in a.results:
+        np.testing.assert_array_equal(a.results[k], b.results[k], err_msg=k)
+
+
+def test_same_seed_same_numbers_other_seed_other_runs(client):
+    a, b = _small_mc(), _small_mc()
+    for k in a.inputs:
+        np.testing.assert_array_equal(a.inputs[k], b.inputs[k])
+    assert a.seeds == b.seeds and a.plant == b.plant
+    ra, rb = (run_plan(p, client, progress=False, batch=4, chunk_seconds=0.1) for p in (a, b))
+    _same(ra, rb)
+    assert ra.done.all() and ra.chunks > 3          # several blocks, several slices each
+    other = _small_mc(seed=6)
+    assert np.abs(other.inputs['pendulum.M_P'] - a.inputs['pendulum.M_P']).min() > 0
+    assert 1 <= a.inputs['noise_scale'].min() and a.inputs['noise_scale'].max() <= 3
+    assert a.inputs['sensors.latency'].max() <= 0.01
+    # efficiencies stay fractions
+    assert max(p['motor.eta_m'] for p in a.plant) <= 1.0
+
+
+def test_a_wrong_wheel_radius_scales_the_speed_the_most_sensitive_parameter():
+    """The estimator turns encoder angles into travel with the design radius, so a robot
+    whose wheels are a factor f larger drives at f times the command: 0.5 m/s commanded,
+    tracked from 2.5 s after the change, the speed RMS is 0.5 |f - 1|."""
+    cfg = load_config('mip.yaml')
+    r = cfg.node_params('plant_sim')['pendulum.r']
+    factors = [0.9, 1.0, 1.1]
+    loop = BatchLoop.from_config(cfg, plant=[{'pendulum.r': r * f} for f in factors])
+    rms = loop.run(3.6, Scenario([{'arm': True}, {'duration': 0.6},
+                                  {'duration': 3.0, 'linear': 0.5}]))['speed_rms']
+    np.testing.assert_allclose(rms, [0.5 * abs(f - 1) for f in factors], atol=0.005)
+    assert rms[1] < 0.002
+
+
+def test_montecarlo_summary_names_the_worst_runs_and_the_radius(client):
+    plan = montecarlo_plan(load_config('mip.yaml'), 40, 0.2, duration=6.0, seed=1)
+    run = run_plan(plan, client, progress=False)
+    s = summarise(plan, run)
+    assert s['share_balanced'] == 1.0
+    assert 0.3 < s['share_ok'] < 1.0                # some runs miss the 10 % on speed
+    assert s['sensitivity'][0]['input'] == 'pendulum.r'
+    worst = s['worst'][0]
+    assert worst['speed_rms_mps'] == pytest.approx(np.nanmax(run.results['speed_rms']))
+    assert not verdicts(plan, run)['tracks'][worst['run']]
+    assert abs(worst['inputs']['pendulum.r'] - 1) > 0.1
+
+
+def test_roa_boundary_is_the_single_robot_loops(client):
+    """The largest recoverable pitch at zero rate that the sweep finds: the one-robot loop
+    recovers from it and not from the next grid point out."""
+    cfg = load_config('mip.yaml')
+    plan = roa_plan(cfg, pitch_max=1.0, rate_max=0.0, grid=11, duration=2.5)
+    s = summarise(plan, run_plan(plan, client, progress=False))
+    p = s['largest_recoverable_pitch_forward_rad']
+    assert 0.3 <= p < 0.85                          # under tip_over_angle
+    for pitch, recovered in ((p, True), (p + 0.2, False)):
+        loop = ClosedLoop.from_config(cfg, seed=0, overrides={
+            'plant_sim': {'initial_state.phi': pitch},
+            'balance_controller': plan.overrides['balance_controller']})
+        truth = loop.run(2.5, Scenario(plan.steps), cmd_rate=plan.cmd_rate).arrays()[0]
+        assert bool(np.abs(truth['phi'][truth['t'] > 2.0]).max() < 0.05) is recovered, pitch
+
+
+def test_ctrl_c_keeps_what_finished(client):
+    plan = _small_mc(runs=12)
+    full = run_plan(plan, client, progress=False, batch=4, chunk_seconds=0.1)
+
+    def interrupt(chunks, total, runs):
+        # in this process the blocks run one after another: at the first chunk of the
+        # third, two have finished
+        if chunks == 2 * total // 3 + 1:
+            raise KeyboardInterrupt
+    part = run_plan(plan, client, progress=False, batch=4, chunk_seconds=0.1,
+                    on_chunk=interrupt)
+    assert part.interrupted and part.done.sum() == 8
+    for k, v in full.results.items():
+        np.testing.assert_array_equal(part.results[k][part.done], v[part.done], err_msg=k)
+    assert np.isnan(part.results['max_pitch'][~part.done]).all()
+
+
+def test_files_are_written_whole_and_once(tmp_path, capsys):
+    out = tmp_path / 'out'
+    assert main(['sweep', 'roa', '--config', 'twsbt.yaml', '--grid', '3', '--duration',
+                 '0.5', '--out', str(out), '--json', '--no-progress']) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert sorted(p.name for p in out.iterdir()) == ['roa.csv', 'roa.png', 'roa_summary.json']
+    assert summary['finished'] == 9 and summary['kind'] == 'roa'
+    rows = (out / 'roa.csv').read_text().splitlines()
+    assert len(rows) == 10 and rows[0].startswith('run,seed,pitch,rate,max_pitch')
+    # a write that fails leaves the file it would replace as it was, and no temporary
+    target = out / 'roa.csv'
+    before = target.read_text()
+
+    def broken(f):
+        f.write('half a table')
+        raise OSError('disk full')
+    with pytest.raises(OSError, match='disk full'):
+        atomic_write(target, broken)
+    assert target.read_text() == before
+    assert sorted(p.name for p in out.iterdir()) == ['roa.csv', 'roa.png', 'roa_summary.json']
+
+
+def test_bad_arguments_are_one_line_errors(capsys):
+    assert main(['sweep', 'montecarlo', '--runs', '0', '--no-progress']) == 2
+    assert 'mip: error: --runs must be within' in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_two_worker_processes_on_loopback_give_the_in_process_numbers(client):
+    psutil = pytest.importorskip('psutil')
+    plan = _small_mc()
+    here = run_plan(plan, client, progress=False, batch=4, chunk_seconds=0.1)
+    with open_client(2) as cluster:
+        assert len(cluster.nthreads()) == 2
+        me = psutil.Process()
+        listening = [c.laddr.ip for p in [me, *me.children(recursive=True)]
+                     for c in p.net_connections(kind='inet') if c.status == 'LISTEN']
+        assert listening and set(listening) == {'127.0.0.1'}
+        there = run_plan(plan, cluster, progress=False, batch=4, chunk_seconds=0.1)
+    assert there.workers == 2 and there.done.all()
+    _same(here, there)
+
+
+@pytest.mark.faults
+def test_a_worker_killed_mid_sweep_loses_no_chunk(client):
+    plan = _small_mc(runs=16)
+    here = run_plan(plan, client, progress=False, batch=8, chunk_seconds=0.1)
+    with open_client(2) as cluster:
+        pids = cluster.run(os.getpid)
+        killed = []
+
+        def kill(chunks, total, runs):
+            if chunks == 2 and not killed:
+                victim = sorted(pids.values())[0]
+                os.kill(victim, signal.SIGKILL)
+                killed.append(victim)
+        there = run_plan(plan, cluster, progress=False, batch=8, chunk_seconds=0.1,
+                         on_chunk=kill)
+        assert killed and killed[0] not in cluster.run(os.getpid).values()
+    assert there.done.all() and not there.interrupted
+    _same(here, there)
