@@ -175,6 +175,9 @@ def atomic_write(path: Path, write) -> Path:
     try:
         with os.fdopen(fd, 'w' if path.suffix in ('.csv', '.json') else 'wb') as f:
             write(f)
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)          # as open() would make it, not mkstemp's 0600
         os.replace(tmp, path)
     except BaseException:
         with contextlib.suppress(OSError):
