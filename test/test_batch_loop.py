@@ -86,3 +86,35 @@ def test_robots_of_a_batch_must_share_the_time_base():
         BatchLoop.from_config(cfg, plant=[{}, {'physics_rate': 2000.0}])
     with pytest.raises(ValueError, match='2 robots but 3 seeds'):
         BatchLoop.from_config(cfg, plant=[{}, {}], seeds=[1, 2, 3])
+
+
+def test_a_batch_estimator_restarts_and_gates_each_robot_as_its_own_filter():
+    """Robot 1's encoders jump by 21 rad at rest (its filter restarts on the second
+    inconsistent sample), robot 2 has a one-sample outlier (left out, no restart), robot 0
+    nothing: each robot of the batch estimator equals a one-robot estimator fed its
+    samples, every field of every estimate."""
+    from mip_control.control.estimator import StateEstimator
+    from mip_control.control.estimator_config import EstimatorConfig
+    cfg = EstimatorConfig(wheel_radius=0.093, track=0.35, imu_height=0.1)
+    batch = StateEstimator(cfg, robots=3)
+    singles = [StateEstimator(cfg) for _ in range(3)]
+    rng = np.random.default_rng(1)
+    for k in range(800):
+        gyro = 0.002 * rng.standard_normal((3, 3))
+        accel = np.array([0.0, 0.0, 9.81]) + 0.04 * rng.standard_normal((3, 3))
+        accel[:, 0] += 0.3 * np.sin(0.01 * k)              # some motion to follow
+        wheels = np.zeros((3, 2)) + 0.002 * k
+        wheels[1] += 21.0 if k >= 400 else 0.0
+        wheels[2] += 5.0 if k == 600 else 0.0
+        est = batch.update_at(k * 5_000_000, tuple(gyro.T), tuple(accel.T), tuple(wheels.T))
+        for i, single in enumerate(singles):
+            one = single.update_at(k * 5_000_000, gyro[i].tolist(), accel[i].tolist(),
+                                   wheels[i].tolist())
+            for name in ('x', 'X', 'Y', 'phi', 'delta', 'x_dot', 'phi_dot', 'delta_dot',
+                         'x_ddot', 'travel_innovation', 'reinitialised'):
+                assert np.broadcast_to(getattr(est, name), 3)[i] == getattr(one, name), \
+                    (k, i, name)
+            assert np.broadcast_to(est.pose_cov[28], 3)[i] == one.pose_cov[28]
+            assert np.broadcast_to(est.gyro_bias[0], 3)[i] == one.gyro_bias[0]
+    assert list(batch.reinitialisations) == [s.reinitialisations for s in singles] == [0, 1, 0]
+    assert list(batch.gated) == [s.gated for s in singles] == [0, 2, 1]
