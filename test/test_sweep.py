@@ -106,13 +106,13 @@ def test_ctrl_c_keeps_what_finished(client):
     full = run_plan(plan, client, progress=False, batch=4, chunk_seconds=0.1)
 
     def interrupt(chunks, total, runs):
-        # in this process the blocks run one after another: at the first chunk of the
-        # third, two have finished
-        if chunks == 2 * total // 3 + 1:
+        if runs:                                    # a block has finished
             raise KeyboardInterrupt
     part = run_plan(plan, client, progress=False, batch=4, chunk_seconds=0.1,
                     on_chunk=interrupt)
-    assert part.interrupted and part.done.sum() == 8
+    # whole blocks kept (more may have finished by the time the rest was cancelled), each
+    # run as in the full sweep; the others left empty
+    assert part.interrupted and part.done.sum() in (4, 8, 12)
     for k, v in full.results.items():
         np.testing.assert_array_equal(part.results[k][part.done], v[part.done], err_msg=k)
     assert np.isnan(part.results['max_pitch'][~part.done]).all()

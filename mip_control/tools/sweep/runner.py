@@ -114,8 +114,8 @@ def run_plan(plan, client, *, batch: int = 1000, chunk_seconds: float = 1.0,
              progress: bool = True, on_chunk=None) -> SweepRun:
     """Run every run of ``plan`` on ``client``; Ctrl-C keeps the blocks that finished.
 
-    ``on_chunk(chunks done, chunks, runs done)`` is called after each finished chunk (a
-    test hook).
+    ``on_chunk(chunks done, chunks, runs done)`` is called after each finished chunk and
+    each finished block (a test hook).
     """
     from distributed import as_completed
     t0 = time.perf_counter()
@@ -161,6 +161,8 @@ def run_plan(plan, client, *, batch: int = 1000, chunk_seconds: float = 1.0,
         for future in pending:
             if future in finals:
                 keep(future)
+                if on_chunk is not None:
+                    on_chunk(finished, total, int(done.sum()))
                 continue
             if future.status == 'error':       # a failed chunk raises here (a finished
                 future.result()                # one stays on its worker)
