@@ -9,7 +9,6 @@ the runs that finished (exit status 130).
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 
 from mip_control.parameters.spec import ParameterError
@@ -118,7 +117,7 @@ def _raw(step) -> dict:
 
 def sweep_main(args, config) -> int:
     """Run the sweep; 0, or 130 after Ctrl-C (what finished is kept and written)."""
-    from mip_control.tools.sweep.report import format_summary, summarise, write_outputs
+    from mip_control.tools.sweep.report import format_summary, summarise, to_json, write_outputs
     from mip_control.tools.sweep.runner import open_client, run_plan
     plan = build_plan(args, config)
     if args.workers < 0:
@@ -132,7 +131,7 @@ def sweep_main(args, config) -> int:
     if args.out:
         summary['files'] = [str(p) for p in write_outputs(plan, run, summary, args.out)]
     if args.json:
-        print(json.dumps(summary, indent=2))
+        print(to_json(summary))
     else:
         sys.stdout.write(format_summary(summary))
         for path in summary.get('files', ()):

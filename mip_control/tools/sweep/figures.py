@@ -3,7 +3,7 @@
 - Monte Carlo: the speed-tracking RMS of every balanced run (the tolerance marked) and
   that RMS against the most sensitive input (runs that fell in red);
 - region of attraction: recovered or not over initial pitch x pitch rate, its boundary,
-  the largest recoverable pitch at zero rate marked;
+  the largest recoverable pitch at zero rate marked (runs a Ctrl-C left out blank);
 - push map: recovered or not over push force x duration, its boundary.
 """
 from __future__ import annotations
@@ -22,7 +22,7 @@ def figure(plan, run, verdicts: dict, summary: dict):
     if plan.kind == 'montecarlo':
         _montecarlo(fig, plan, run, verdicts, summary, title)
     else:
-        _map(fig, plan, verdicts['recovered'], summary, title)
+        _map(fig, plan, np.where(run.done, verdicts['recovered'], np.nan), summary, title)
     return fig
 
 
@@ -70,11 +70,12 @@ def _map(fig, plan, recovered, summary, title):
                                                  'push duration (s)')
         what = f"largest impulse recovered {summary['largest_impulse_ns']:.1f} N s"
     xs, ys = np.unique(plan.inputs[x]), np.unique(plan.inputs[y])
-    grid = np.asarray(recovered, float).reshape(len(xs), len(ys)).T
-    ax.pcolormesh(xs, ys, grid, cmap='RdYlGn', vmin=0, vmax=1, shading='nearest')
-    if 0 < grid.mean() < 1 and min(grid.shape) > 1:
+    grid = np.asarray(recovered, float).reshape(len(xs), len(ys)).T     # NaN: not run
+    ax.pcolormesh(xs, ys, np.ma.masked_invalid(grid), cmap='RdYlGn', vmin=0, vmax=1,
+                  shading='nearest')
+    if np.isfinite(grid).all() and 0 < grid.mean() < 1 and min(grid.shape) > 1:
         ax.contour(xs, ys, grid, levels=[0.5], colors='k', linewidths=1.2)
-    if plan.kind == 'roa':
+    if plan.kind == 'roa' and np.isfinite(summary['largest_recoverable_pitch_rad']):
         p = summary['largest_recoverable_pitch_rad']
         ax.plot([-p, p], [0, 0], 'k|-', ms=12)
     ax.set_xlabel(label[0])

@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 
 __all__ = ['verdicts', 'summarise', 'format_summary', 'write_outputs', 'atomic_write',
-           'largest_contiguous']
+           'largest_contiguous', 'to_json']
 
 
 def verdicts(plan, run, tolerance: float = 0.1, settle: float = 0.05) -> dict:
@@ -67,9 +67,9 @@ def summarise(plan, run, tolerance: float = 0.1, settle: float = 0.05) -> dict:
     if plan.kind == 'montecarlo':
         out.update(_montecarlo(plan, run, v, share, tolerance))
     elif plan.kind == 'roa':
-        out.update(_roa(plan, v, share, settle))
+        out.update(_roa(plan, run, v, share, settle))
     else:
-        out.update(_push(plan, v, share, settle))
+        out.update(_push(plan, run, v, share, settle))
     return out
 
 
@@ -77,6 +77,7 @@ def _montecarlo(plan, run, v, share, tolerance):
     from scipy.stats import spearmanr
     r, done = run.results, run.done
     ok = v['balanced'] & v['tracks']
+    rms = r['speed_rms'][v['balanced']]
     # worst first: not balanced, then not tracking, then by the speed-tracking error
     badness = np.where(v['balanced'], np.nan_to_num(r['speed_rms'], nan=0.0), np.inf)
     order = [int(i) for i in np.argsort(-np.where(done, badness, -np.inf), kind='stable')
@@ -99,8 +100,8 @@ def _montecarlo(plan, run, v, share, tolerance):
     sensitivity.sort(key=lambda s: -s['spearman'])
     return {'share_balanced': share['balanced'], 'share_ok': float(ok[done].mean())
             if done.any() else math.nan, 'tolerance': tolerance,
-            'speed_rms_median_mps': float(np.nanmedian(r['speed_rms'][v['balanced']]))
-            if v['balanced'].any() else math.nan,
+            'speed_rms_median_mps': float(np.median(rms[np.isfinite(rms)]))
+            if np.isfinite(rms).any() else math.nan,
             'max_pitch_max_rad': float(np.nanmax(r['max_pitch'][done])) if done.any()
             else math.nan, 'worst': worst, 'sensitivity': sensitivity[:5]}
 
@@ -110,24 +111,45 @@ def _grid(plan, a, x, y):
     return xs, ys, np.asarray(a).reshape(len(xs), len(ys))
 
 
-def _roa(plan, v, share, settle):
+def _roa(plan, run, v, share, settle):
     pitch, rate, grid = _grid(plan, v['recovered'], 'pitch', 'rate')
-    row = grid[:, int(np.argmin(np.abs(rate)))]
+    zero = int(np.argmin(np.abs(rate)))
+    row = grid[:, zero]
     forward = largest_contiguous(pitch[pitch >= 0], row[pitch >= 0])
     backward = largest_contiguous(-pitch[pitch <= 0][::-1], row[pitch <= 0][::-1])
+    if not _grid(plan, run.done, 'pitch', 'rate')[2][:, zero].all():
+        forward = backward = math.nan           # that row did not finish (Ctrl-C)
     return {'share_recovered': share['recovered'], 'settle_rad': settle,
             'largest_recoverable_pitch_rad': min(forward, backward),
             'largest_recoverable_pitch_forward_rad': forward,
             'largest_recoverable_pitch_backward_rad': backward}
 
 
-def _push(plan, v, share, settle):
+def _push(plan, run, v, share, settle):
     force, duration, grid = _grid(plan, v['recovered'], 'force', 'push_duration')
-    per = [{'duration_s': float(d), 'largest_force_n': largest_contiguous(force, grid[:, j])}
-           for j, d in enumerate(duration)]
-    impulse = max((p['largest_force_n'] * p['duration_s'] for p in per), default=0.0)
+    finished = _grid(plan, run.done, 'force', 'push_duration')[2].all(axis=0)
+    per = [{'duration_s': float(d), 'largest_force_n': largest_contiguous(force, grid[:, j])
+            if finished[j] else math.nan} for j, d in enumerate(duration)]
+    impulse = max((p['largest_force_n'] * p['duration_s'] for p in per
+                   if math.isfinite(p['largest_force_n'])), default=math.nan)
     return {'share_recovered': share['recovered'], 'settle_rad': settle,
             'largest_force_by_duration': per, 'largest_impulse_ns': impulse}
+
+
+def to_json(summary: dict) -> str:
+    """The summary as JSON, a number that is not one (NaN: not finished, no sample) as
+    ``null``."""
+    import json
+
+    def clean(x):
+        if isinstance(x, float) and not math.isfinite(x):
+            return None
+        if isinstance(x, dict):
+            return {k: clean(v) for k, v in x.items()}
+        if isinstance(x, (list, tuple)):
+            return [clean(v) for v in x]
+        return x
+    return json.dumps(clean(summary), indent=2)
 
 
 def format_summary(s: dict) -> str:
@@ -155,14 +177,16 @@ def format_summary(s: dict) -> str:
         for x in s['sensitivity']:
             lines.append(f"    {x['input']}: {x['spearman']:+.2f} ({x['spearman_signed']:+.2f})")
     elif s['kind'] == 'roa':
+        pitch = s['largest_recoverable_pitch_rad']
         lines.append(f"  recovered: {100 * s['share_recovered']:.1f} % of the grid; largest "
-                     f"recoverable initial pitch at zero rate {s['largest_recoverable_pitch_rad']:.3f}"
-                     f" rad (forward {s['largest_recoverable_pitch_forward_rad']:.3f}, backward "
+                     f"recoverable initial pitch at zero rate {pitch:.3f} rad (forward "
+                     f"{s['largest_recoverable_pitch_forward_rad']:.3f}, backward "
                      f"{s['largest_recoverable_pitch_backward_rad']:.3f})")
     else:
         lines.append(f"  recovered: {100 * s['share_recovered']:.1f} % of the map; largest "
                      f"impulse recovered {s['largest_impulse_ns']:.1f} N s")
-        for p in s['largest_force_by_duration'][::max(1, len(s['largest_force_by_duration']) // 5)]:
+        per = s['largest_force_by_duration']
+        for p in per[::max(1, len(per) // 5)]:
             lines.append(f"    {p['duration_s']:.3f} s: up to {p['largest_force_n']:.0f} N")
     return '\n'.join(lines) + '\n'
 
@@ -188,7 +212,6 @@ def atomic_write(path: Path, write) -> Path:
 
 def write_outputs(plan, run, summary: dict, out: Path) -> list[Path]:
     """The table, the summary and the figure of a sweep into ``out``; the paths."""
-    import json
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     v = verdicts(plan, run, summary.get('tolerance', 0.1), summary.get('settle_rad', 0.05))
@@ -201,8 +224,7 @@ def write_outputs(plan, run, summary: dict, out: Path) -> list[Path]:
         for i in range(plan.runs):
             w.writerow([_cell(c[i]) for c in columns.values()])
     paths = [atomic_write(out / f'{plan.kind}.csv', table),
-             atomic_write(out / f'{plan.kind}_summary.json',
-                          lambda f: json.dump(summary, f, indent=2))]
+             atomic_write(out / f'{plan.kind}_summary.json', lambda f: f.write(to_json(summary)))]
     from mip_control.tools.sweep.figures import figure
     fig = figure(plan, run, v, summary)
     paths.append(atomic_write(out / f'{plan.kind}.png', lambda f: fig.savefig(f, format='png')))
