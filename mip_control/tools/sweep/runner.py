@@ -17,7 +17,10 @@ existing cluster at ``scheduler``. No rclpy.
 from __future__ import annotations
 
 import contextlib
+import logging
 import math
+import signal
+import threading
 import time
 import uuid
 from dataclasses import dataclass
@@ -66,14 +69,30 @@ def open_client(workers: int = 0, scheduler: str | None = None):
     # routes; no dashboard) on 127.0.0.1 at a free port, the workers' comms on 127.0.0.1
     # (or in this process, inproc://)
     local = dict(threads_per_worker=1, memory_limit=0, dashboard_address=None,
+                 silence_logs=logging.ERROR,   # not the cancelled chunks of a Ctrl-C
                  worker_dashboard_address=f'{LOOPBACK}:0',
                  scheduler_kwargs={'dashboard': False, 'dashboard_address': f'{LOOPBACK}:0'})
     if workers <= 0:
         cluster = LocalCluster(n_workers=1, processes=False, **local)
     else:
-        cluster = LocalCluster(n_workers=workers, processes=True, host=LOOPBACK, **local)
+        with _ctrl_c_to_this_process_only():
+            cluster = LocalCluster(n_workers=workers, processes=True, host=LOOPBACK, **local)
     with cluster, Client(cluster) as client:
         yield client
+
+
+@contextlib.contextmanager
+def _ctrl_c_to_this_process_only():
+    """Worker processes started in here ignore SIGINT (a terminal's Ctrl-C reaches the
+    whole process group): the sweep takes the Ctrl-C, keeps what finished and stops them."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
 
 
 def block_size(runs: int, threads: int, batch: int) -> int:
