@@ -130,13 +130,12 @@ class PlantSimNode(Node):
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._timer = None
         self._resent_ns = None
-        self._configure_pacing()
         # wall ns from a sample going out to its wheel_cmd coming back, the last 60 s
         self.loop_latencies: collections.deque = collections.deque(
             maxlen=int(60 * s['sensor_rate']))
         self._sent = (-1, 0)            # (stamp, wall ns) of the last fresh sample
         self._make_messages()
-        self._publish_sample()          # the first sample, t = 0
+        self._configure_pacing()        # (and the first sample, t = 0, unless paused)
 
     # --- parameters ---------------------------------------------------------------
     @staticmethod
@@ -169,6 +168,10 @@ class PlantSimNode(Node):
         if self._timer is not None:
             self.destroy_timer(self._timer)
         self._timer = self.create_timer(tick, self._on_timer, clock=self._steady)
+        if self._sample is None and not self._paused:
+            # the first sample, t = 0: a plant started paused says nothing until unpaused,
+            # so a runner that finds another robot on its domain disturbs nobody
+            self._publish_sample()
 
     @staticmethod
     def _wall() -> int:
@@ -199,7 +202,8 @@ class PlantSimNode(Node):
     def _on_timer(self) -> None:
         wall = self._wall()
         if self._paused:
-            if not self.chain_started and wall - self._published_wall > _STARTUP_RESEND * 1e9:
+            if (self._sample is not None and not self.chain_started
+                    and wall - self._published_wall > _STARTUP_RESEND * 1e9):
                 self._publish_sample(resend=True)
             return
         if self._lockstep:

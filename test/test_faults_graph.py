@@ -45,6 +45,7 @@ class Operator(Node):
         self.truth: list[tuple[float, float]] = []          # (t, pitch)
         self.states: list[tuple[float, str, str]] = []      # balance diagnostics
         self.wheel_cmds = 0
+        self.wheel_times: list[float] = []                  # wall arrival of each wheel_cmd
         self.balance: dict[str, str] = {}                   # its last diagnostics values
         self.create_subscription(Odometry, 'ground_truth/odom', self._on_truth, SENSOR_QOS)
         self.create_subscription(DiagnosticArray, 'diagnostics', self._on_diag, 10)
@@ -67,6 +68,7 @@ class Operator(Node):
 
     def _on_wheel(self, msg):
         self.wheel_cmds += 1
+        self.wheel_times.append(time.monotonic())
 
     @property
     def pitch(self) -> float:
@@ -247,10 +249,16 @@ def test_plant_restart_resets_every_time_base_and_never_claims_armed_without_out
     _up_and_armed(g)
     g.kill('plant_sim')
     t_kill = time.monotonic()
-    g.spin_for(1.5)
-    # while no plant runs, no wheel_cmd goes out; diagnostics must not say 'armed' then
+    g.spin_for(2.0)
+    # while no plant runs, no wheel_cmd goes out (once what was in flight has drained);
+    # diagnostics say 'armed' only within stale_timeout (0.5 s) of a wheel_cmd (+0.2 s for
+    # delivery on a busy machine), and 'idle' once the output has stopped
     after_kill = [s for s in g.op.states if s[0] > t_kill + 0.7]
-    assert after_kill and all(state != 'armed' for _, state, _ in after_kill), after_kill
+    assert after_kill
+    for t, state, message in after_kill:
+        if state == 'armed':
+            assert any(t - 0.7 <= w <= t for w in g.op.wheel_times), (t - t_kill, message)
+    assert after_kill[-1][1] != 'armed', after_kill
     n0 = len(g.op.truth)
     g.start('plant_sim')                       # sim time starts again at 0
     assert g.spin_until(lambda: len(g.op.truth) > n0

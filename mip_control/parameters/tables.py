@@ -71,8 +71,9 @@ PLANT_SIM = (
       0.0, 1000.0),
     P('lockstep', False, 'advance one period only after the wheel_cmd stamped with the '
       'last sensor stamp (or lockstep_timeout)'),
-    P('paused', False, 'hold the simulation at the current sample (still published): a '
-      'runner starts the plant this way and unpauses it once its clients are up'),
+    P('paused', False, 'hold the simulation at the current sample; a plant started paused '
+      'publishes nothing until unpaused (a runner starts it so and unpauses it once its '
+      'clients are up)'),
     P('lockstep_timeout', 1.0, 'wall time to wait for the lockstep wheel_cmd before '
       'holding the last command', 's', 1e-3, 3600.0),
     P('command_timeout', 0.25, 'sim time after which a wheel_cmd is stale and the input is '

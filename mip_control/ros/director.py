@@ -32,11 +32,14 @@ from mip_control.conventions import WHEEL_JOINTS, yaw_pitch
 from mip_control.ros.cdr import odometry_table, read_joint_state, stamp_of
 from mip_control.ros.qos import COMMAND_QOS, SENSOR_QOS
 from mip_control.ros.taps import taps_of
+from mip_control.tools.run_lock import conflict_message
 
 __all__ = ['Director']
 
 # wall s a starting run waits before it unpauses its plant, so that a plant_sim of another
-# run on the same domain and namespace is discovered (on loopback: within ~0.1 s here)
+# run on the same domain and namespace is discovered: on loopback within 0.05-0.13 s most
+# of the time, up to 3.4 s in the tail; other mip runs on this host are refused at once by
+# the run lock (mip_control.tools.run_lock), this check also finds a plant_sim started alone
 _DISCOVERY_GRACE = 0.3
 
 
@@ -91,10 +94,7 @@ class Director(Node):
         plants = sum(1 for name, node_ns in self.get_node_names_and_namespaces()
                      if name == 'plant_sim' and node_ns == ns)
         if plants > 1:
-            domain = os.environ.get('ROS_DOMAIN_ID', '0')
-            self.conflict = (f'another plant_sim already runs in namespace {ns} on '
-                             f'ROS_DOMAIN_ID {domain}: give this run its own --namespace, '
-                             f'or another ROS_DOMAIN_ID')
+            self.conflict = conflict_message(ns, os.environ.get('ROS_DOMAIN_ID', '0'))
             self.destroy_timer(self._start_timer)
             return
         if time.monotonic() - self._created < _DISCOVERY_GRACE:

@@ -20,8 +20,9 @@ from typing import Any, Mapping
 
 from mip_control.parameters.tables import NODE_NAMES
 from mip_control.tools.arguments import duration_seconds
-from mip_control.tools.live import add_foxglove_arguments
 from mip_control.tools.config import Config, format_value, load_config
+from mip_control.tools.live import add_foxglove_arguments
+from mip_control.tools.run_lock import claim_run
 
 __all__ = ['NODE_NAMES', 'add_run_arguments', 'ros_environment', 'ros_overrides', 'run_settings', 'namespace_args',
            'build_nodes', 'node_command', 'run_loop', 'run_main']
@@ -59,14 +60,16 @@ def add_run_arguments(parser: argparse.ArgumentParser) -> None:
     add_foxglove_arguments(parser, switch=True)
 
 
-def ros_environment(private_domain: bool = True) -> None:
+def ros_environment(private_domain: bool = True) -> bool:
     """DDS discovery on loopback unless the caller chose otherwise; with ``private_domain``
     (a graph of its own: ``mip run``, ``mip identify --experiment``) a random domain
     20..90 unless ``ROS_DOMAIN_ID`` is set. ``mip record`` and ``mip teleop`` join the
-    caller's graph, so they keep its domain."""
+    caller's graph, so they keep its domain. Returns whether the domain was chosen here."""
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-    if private_domain:
-        os.environ.setdefault('ROS_DOMAIN_ID', str(random.randint(20, 90)))
+    if private_domain and 'ROS_DOMAIN_ID' not in os.environ:
+        os.environ['ROS_DOMAIN_ID'] = str(random.randint(20, 90))
+        return True
+    return False
 
 
 def ros_overrides(values: Mapping[str, Any]):
@@ -218,7 +221,7 @@ def loop_latency(plant_status: Mapping[str, str]) -> dict[str, float] | None:
 
 def run_main(args, config: Config) -> int:
     """Handler of ``mip run`` (see ``mip run --help``); ``config`` is already loaded."""
-    ros_environment()
+    chosen_domain = ros_environment()
     from rclpy.executors import ExternalShutdownException
     from rclpy.parameter import Parameter
 
@@ -250,7 +253,11 @@ def run_main(args, config: Config) -> int:
     procs = []
     recorder = None
     bag_path = None
+    lock = None
     try:
+        # one runner per domain and namespace on this host, refused at once (a graph check
+        # alone can take seconds: mip_control.tools.run_lock)
+        lock = claim_run(args.namespace, pick_domain=chosen_domain)
         ns_args = ['--ros-args', *namespace_args(args.namespace)]
         with RosSession(executor=args.executor) as ros:
             if args.processes:
@@ -321,4 +328,6 @@ def run_main(args, config: Config) -> int:
         return 2
     finally:
         _stop_processes(procs)
+        if lock is not None:
+            lock.release()
     return 0

@@ -68,7 +68,12 @@ def identify_main(args: argparse.Namespace) -> int:
             return 2
         from mip_control.tools.identify.experiment import run_experiment
         from mip_control.tools.run import ros_environment, ros_overrides
-        ros_environment()
+        from mip_control.tools.run_lock import claim_run
+        try:
+            lock = claim_run(pick_domain=ros_environment())
+        except RuntimeError as exc:
+            print(f'mip identify: error: {exc}', file=sys.stderr)
+            return 2
         log = None if args.json else print
         if log:
             print(f'mip identify: experiment, plant_sim held (wheels free), PRBS '
@@ -83,6 +88,8 @@ def identify_main(args: argparse.Namespace) -> int:
         except KeyboardInterrupt:
             print('mip identify: interrupted', file=sys.stderr)
             return 130
+        finally:
+            lock.release()
         experiment = {'bag': str(bag), 'duration': args.duration,
                       'sample_time': args.sample_time, 'amplitude': args.amplitude,
                       'seed': args.seed, 'lockstep': bool(args.lockstep)}
