@@ -17,12 +17,16 @@ usage: ./dev.sh COMMAND [ARGS...]
 
   setup             create .venv and pip install -e '.[venv,test]' (skipped
                     when .venv/.mip_stamp is newer than setup.py and setup.cfg)
-  test [ARGS...]    setup, then python -m pytest test ARGS...
+  test [ARGS...]    setup, then python -m pytest test ARGS...: the tests without
+                    the 'faults' marker on 2 pytest-xdist workers, then the
+                    'faults' tests alone (one run as given if ARGS has -m, -n,
+                    -s, --capture or --pdb, or MIP_TEST_WORKERS=1)
   demo [ARGS...]    setup, then mip run ARGS... (closed-loop demo, output in runs/)
   mip ARGS...       setup, then mip ARGS...
 
 Environment: MIP_PYTHON (interpreter for the venv, default python3),
-ROS_DOMAIN_ID (default: derived from the process id, 20..90).
+ROS_DOMAIN_ID (default: derived from the process id, 20..90),
+MIP_TEST_WORKERS (pytest-xdist workers for 'test', default: cores, at most 2).
 EOF
 }
 
@@ -78,16 +82,44 @@ case "$cmd" in
     test)
         setup
         ros_env
-        rc=0
         # the whole suite unless a test path is given
         paths=(test)
-        for a in "$@"; do [[ "$a" == test* ]] && paths=(); done
-        "$VENV/bin/python" -m pytest "${paths[@]}" "$@" || rc=$?
-        if [[ $rc -eq 5 ]]; then
-            echo "no tests ran" >&2
+        own_selection=0
+        for a in "$@"; do
+            [[ "$a" == test* ]] && paths=()
+            # a marker, worker count, output or debugger of the caller's: one plain run
+            [[ "$a" == -m* || "$a" == -n* || "$a" == -s || "$a" == --pdb* \
+                || "$a" == --capture* ]] && own_selection=1
+        done
+        workers="${MIP_TEST_WORKERS:-$(nproc 2>/dev/null || echo 1)}"
+        (( workers > 2 )) && workers=2
+        if (( own_selection || workers < 2 )); then
+            rc=0
+            "$VENV/bin/python" -m pytest "${paths[@]}" "$@" || rc=$?
+            if [[ $rc -eq 5 ]]; then
+                echo "dev.sh: no tests ran" >&2
+                exit 1
+            fi
+            exit "$rc"
+        fi
+        # two phases: the suite without fault injection on $workers pytest-xdist workers
+        # (each its own ROS domains, test/conftest.py), then the fault-injection tests
+        # one at a time, alone on the machine (they load it, kill nodes, time recoveries)
+        rc1=0
+        rc2=0
+        "$VENV/bin/python" -m pytest "${paths[@]}" -m 'not faults' -n "$workers" "$@" \
+            || rc1=$?
+        if [[ $rc1 -eq 0 || $rc1 -eq 5 ]]; then
+            "$VENV/bin/python" -m pytest "${paths[@]}" -m faults "$@" || rc2=$?
+        fi
+        if [[ $rc1 -eq 5 && $rc2 -eq 5 ]]; then
+            echo "dev.sh: no tests ran" >&2
             exit 1
         fi
-        exit "$rc"
+        (( rc1 == 5 )) && rc1=0
+        (( rc2 == 5 )) && rc2=0
+        (( rc1 != 0 )) && exit "$rc1"
+        exit "$rc2"
         ;;
     demo)
         setup

@@ -48,6 +48,7 @@ setup(
         'sweep': SWEEP,
         'test': [
             'pytest',
+            'pytest-xdist',     # ./dev.sh test: the suite on 2 workers
             'colcon-core',
             'colcon-ros',
             'ros-jazzy-ament-package',
