@@ -58,7 +58,7 @@ setup(
             'protobuf',         # ... decodes the protobuf channels with their schemas
             'hypothesis',       # generated messages against rclpy's serialisation
         ],
-        'profile': ['pyinstrument', 'py-spy'],   # mip bench --profile, see README
+        'profile': ['pyinstrument', 'py-spy'],   # profiling mip run, README "Speed"
     },
     zip_safe=False,
     maintainer='mip_balance maintainers',
