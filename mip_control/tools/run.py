@@ -8,6 +8,7 @@ and the ``--set`` overrides resolved per node), with the scripted teleop
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 import random
 import shutil
@@ -25,7 +26,7 @@ from mip_control.tools.live import add_foxglove_arguments
 from mip_control.tools.run_lock import claim_run
 
 __all__ = ['NODE_NAMES', 'add_run_arguments', 'ros_environment', 'ros_overrides', 'run_settings', 'namespace_args',
-           'build_nodes', 'node_command', 'run_loop', 'run_main']
+           'build_nodes', 'node_command', 'stop_processes', 'run_loop', 'run_main']
 
 
 def add_run_arguments(parser: argparse.ArgumentParser) -> None:
@@ -151,15 +152,21 @@ def _spawn_processes(config: Config, lockstep, rtf, seed, namespace):
                              start_new_session=True) for n in NODE_NAMES]
 
 
-def _stop_processes(procs):
+def stop_processes(procs, grace: float = 5.0) -> None:
+    """End processes started with ``start_new_session=True``: SIGINT to each one's process
+    group, then SIGKILL to the groups still there after ``grace`` s; waits for them all."""
     for p in procs:
         if p.poll() is None:
-            os.killpg(p.pid, signal.SIGINT)
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(p.pid, signal.SIGINT)
+    end = time.monotonic() + grace
     for p in procs:
         try:
-            p.wait(5)
+            p.wait(max(end - time.monotonic(), 0.0))
         except subprocess.TimeoutExpired:
-            os.killpg(p.pid, signal.SIGKILL)
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(p.pid, signal.SIGKILL)
+            p.wait()
 
 
 def run_loop(ros, director, duration: float, *, procs=(), wall_timeout: float | None = None,
@@ -327,7 +334,7 @@ def run_main(args, config: Config) -> int:
         print(f'mip run: error: {exc}', file=sys.stderr)
         return 2
     finally:
-        _stop_processes(procs)
+        stop_processes(procs)
         if lock is not None:
             lock.release()
     return 0
