@@ -12,6 +12,10 @@ Tasks
     --rtf 1``), for the latency.
 ``bare SECONDS [--raw]``
     The bare four-hop loop (:mod:`mip_control.tools.bench.bare_loop`).
+``bare-realtime SECONDS [--raw]``
+    The bare four-hop loop across processes at real-time pacing: its loop latency
+    (:func:`mip_control.tools.bench.bare_loop.run_bare_realtime`; the four node
+    processes are this task's children).
 ``startup CONFIG``
     Wall seconds from starting ``mip run`` (a new process) to the first simulated sample
     (ground truth stamped after 0) seen by a subscriber started before it.
@@ -144,7 +148,7 @@ def run_task(task: str, *args: str, timeout: float = 900.0) -> dict:
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog='python -m mip_control.tools.bench.graph')
-    parser.add_argument('task', choices=('run', 'bare', 'startup', 'robots'))
+    parser.add_argument('task', choices=('run', 'bare', 'bare-realtime', 'startup', 'robots'))
     parser.add_argument('args', nargs='*')
     parser.add_argument('--processes', action='store_true')
     parser.add_argument('--realtime', action='store_true')
@@ -156,6 +160,9 @@ def main(argv=None) -> int:
     elif a.task == 'bare':
         from mip_control.tools.bench.bare_loop import run_bare_loop
         out = run_bare_loop(float(a.args[0]), raw=a.raw)
+    elif a.task == 'bare-realtime':
+        from mip_control.tools.bench.bare_loop import run_bare_realtime
+        out = run_bare_realtime(float(a.args[0]), raw=a.raw)
     elif a.task == 'startup':
         out = _startup(a.args[0])
     else:
