@@ -20,6 +20,21 @@ def test_bare_loop_answers_every_period(raw, domain_id, monkeypatch):
     assert out['periods'] == 40 and out['rtf'] > 0
 
 
+@pytest.mark.slow
+def test_bare_loop_across_processes_counts_every_answered_period(domain_id, monkeypatch):
+    """Four processes, 2 s of real-time pacing after the chain answered: 400 samples
+    measured, each answered one a latency (ms), paced at one sample per 5 ms of wall time."""
+    from mip_control.tools.bench.bare_loop import run_bare_realtime
+    monkeypatch.setenv('ROS_DOMAIN_ID', str(domain_id))
+    out = run_bare_realtime(2.0, raw=True, wall_timeout=20)
+    assert out['periods'] == 400
+    assert out['count'] + out['lost'] == 400 and out['count'] >= 360   # best effort: a few
+    assert 0 <= out['late'] <= out['count']
+    assert 0.02 < out['p50'] <= out['p99'] <= out['max'] < 1000       # ms: not ns, not s
+    assert 399 * 0.005 - 1e-3 <= out['window_s'] - 0.005 < 3.0        # paced, not lockstep
+    assert out['startup_s'] > 0
+
+
 def test_plant_figures_compare_the_same_periods_and_are_accurate():
     f = plant_figures(load_config('mip.yaml'), quick=True)
     assert f['max_error'] < 1e-9                  # one period of ours against DOP853 1e-12
@@ -34,10 +49,14 @@ def _result(**over):
               'estimator_us': 20.0, 'steering_us': 5.0, 'balance_us': 15.0, 'sensors_us': 10.0,
               'plant_us': 45.0, 'loop_rtf': 40.0, 'lockstep_rtf': 10.0, 'ratio_bare': 0.62,
               'ratio_bare_raw': 0.2, 'processes_rtf': 3.4, 'latency_p50_ms': 0.9,
-              'latency_p99_ms': 2.5, 'latency_max_ms': 400.0, 'startup_s': 0.9}
+              'latency_p99_ms': 2.5, 'latency_max_ms': 400.0, 'startup_s': 0.9,
+              'latency_vs_bare': 1.1, 'latency_vs_bare_raw': 1.3}
+    bare = {'p50': 0.8, 'p99': 1.7, 'max': 3.5, 'mean': 0.85, 'count': 2000, 'periods': 2000,
+            'lost': 0, 'late': 0, 'window_s': 10.0, 'startup_s': 0.05}
     result = {'machine': {'cpu': 'test cpu', 'cores': 2, 'python': '3.11', 'rclpy': '7',
                           'load_average': [0.5, 0.5, 0.5]},
               'quick': True, 'rounds': 1, 'bare_rtf': 16.0, 'bare_raw_rtf': 48.0,
+              'bare_latency_ms': dict(bare), 'bare_raw_latency_ms': {**bare, 'p50': 0.7},
               'configs': {'mip.yaml': dict(config), 'twsbt.yaml': copy.deepcopy(config)},
               'robots': [{'robots': n, 'rtf_min': 7.0 / n, 'robot_seconds_per_s': 7.0}
                          for n in (1, 2, 4)]}
@@ -53,3 +72,8 @@ def test_table_marks_every_target_met_and_a_missed_one():
     line = next(ln for ln in missed.splitlines() if 'robot-steps' in ln)
     assert line.endswith('>= 3 MISSED') and missed.count('MISSED') == 1
     assert '1: 7.00x each' in text and '4: 1.75x each' in text
+    bare = text.splitlines()[text.splitlines().index(
+        '  bare four-hop loop across processes, real time (columns: objects / bytes)') + 1:]
+    assert bare[0].split()[-2:] == ['0.800', '0.700']         # p50: objects, bytes
+    assert bare[3].split()[-2:] == ['2000', '2000'] and 'of 2000 periods' in bare[3]
+    assert bare[5].split()[-2:] == ['1.30', '1.30']           # ours / bare p50 on bytes

@@ -3,7 +3,8 @@
 The plant against ``solve_ivp`` and python-control, one robot and a batch; the blocks'
 cost per period; ``mip run`` (lockstep, one process) against the bare four-hop loop
 (message objects, and bytes) in interleaved rounds; one process per node; real-time
-pacing latency across processes; start-up; several robots in one process. Each ROS
+pacing latency across processes, ours beside the bare loop's (objects, and bytes);
+start-up; several robots in one process. Each ROS
 figure comes from a fresh interpreter (:mod:`mip_control.tools.bench.graph`). The table
 says which target each figure meets; ``--json`` gives all of it to a script.
 """
@@ -104,19 +105,39 @@ def measure(quick: bool, rounds: int, progress=print) -> dict:
         c['ratio_bare_raw'] = c['lockstep_rtf'] / out['bare_raw_rtf']
         progress(f'  {name}: one process per node, lockstep ...', flush=True)
         c['processes_rtf'] = run_task('run', name, lock_s, '--processes')['rtf']
-        progress(f'  {name}: real-time pacing across processes, {lat_s:g} s ...', flush=True)
-        lat = run_task('run', name, lat_s, '--processes', '--realtime')['latency_ms'] or {}
-        c['latency_p50_ms'], c['latency_p99_ms'], c['latency_max_ms'] = (
-            lat.get('p50', float('nan')), lat.get('p99', float('nan')),
-            lat.get('max', float('nan')))
         progress(f'  {name}: start-up ...', flush=True)
         c['startup_all'] = [run_task('startup', name)['startup_s']
                             for _ in range(1 if quick else 3)]
         c['startup_s'] = _median(c['startup_all'])
+    _latencies(out, lat_s, run_task, progress)
     progress('  robots in namespaces in one process: 1, 2, 4 ...', flush=True)
     out['robots'] = [run_task('robots', 'mip.yaml', n, 2.0 if quick else 10.0)
                      for n in (1, 2, 4)]
     return out
+
+
+def _latencies(out: dict, seconds: float, run_task, progress) -> None:
+    """Real-time pacing across processes, side by side: ours (each config), then the bare
+    loop on message objects and on bytes (``bare_latency_ms``, ``bare_raw_latency_ms``:
+    :func:`~mip_control.tools.bench.bare_loop.run_bare_realtime`), ``seconds`` each."""
+    nan = float('nan')
+    for name in CONFIGS:
+        c = out['configs'][name]
+        progress(f'  {name}: real-time pacing across processes, {seconds:g} s ...', flush=True)
+        lat = run_task('run', name, seconds, '--processes', '--realtime')['latency_ms'] or {}
+        c['latency_p50_ms'], c['latency_p99_ms'], c['latency_max_ms'] = (
+            lat.get('p50', nan), lat.get('p99', nan), lat.get('max', nan))
+    for key, flags, what in (('bare_latency_ms', (), 'message objects'),
+                             ('bare_raw_latency_ms', ('--raw',), 'bytes')):
+        progress(f'  bare loop across processes, real-time pacing, {what}, {seconds:g} s ...',
+                 flush=True)
+        out[key] = run_task('bare-realtime', seconds, *flags)
+    for name in CONFIGS:
+        c = out['configs'][name]
+        for key, bare in (('latency_vs_bare', 'bare_latency_ms'),
+                          ('latency_vs_bare_raw', 'bare_raw_latency_ms')):
+            p50 = out[bare].get('p50', nan)
+            c[key] = c['latency_p50_ms'] / p50 if p50 > 0 else nan
 
 
 def _meets(value, comparison, bound) -> bool:
@@ -170,6 +191,16 @@ def format_table(r: dict) -> str:
         '{:.3f}')
     row('... p99 (ms)', 'latency_p99_ms', '{:.3f}')
     row('... max (ms, start-up included)', 'latency_max_ms', '{:.1f}')
+    bare = (r['bare_latency_ms'], r['bare_raw_latency_ms'])
+    lines.append('  bare four-hop loop across processes, real time (columns: objects / bytes)')
+    for key, label, fmt in (('p50', 'p50 (ms)', '{:.3f}'), ('p99', '... p99 (ms)', '{:.3f}'),
+                            ('max', '... max (ms, after the chain answered)', '{:.2f}'),
+                            ('count', f"... answered of {bare[0].get('periods', 0)} periods",
+                             '{:.0f}')):
+        a, b = (fmt.format(x.get(key, float('nan'))) for x in bare)
+        lines.append(f"  {'  ' + label:<56} {a:>10} {b:>10}")
+    row('ours / bare p50 (message objects)', 'latency_vs_bare')
+    row('ours / bare p50 on bytes', 'latency_vs_bare_raw')
     row('start-up: command to the first simulated sample (s)', 'startup_s')
     robots = ', '.join(f"{x['robots']}: {x['rtf_min']:.2f}x each ({x['robot_seconds_per_s']:.1f}"
                        ' robot-s/s)' for x in r['robots'])
