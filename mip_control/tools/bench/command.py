@@ -41,7 +41,7 @@ TARGETS = {
 def add_bench_arguments(parser: argparse.ArgumentParser) -> None:
     """Arguments of ``mip bench``."""
     parser.add_argument('--quick', action='store_true',
-                        help='shorter runs, one round (about a minute instead of four)')
+                        help='shorter runs, one round (about 1.5 minutes instead of 5.5 here)')
     parser.add_argument('--json', action='store_true', help='print the figures as JSON')
     parser.add_argument('--rounds', type=int, default=None, metavar='N',
                         help='interleaved rounds of ours against the bare loop '
