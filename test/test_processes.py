@@ -74,8 +74,10 @@ def test_separate_processes_balance_and_track(processes, ros_context, domain_id,
         truth, est, _, _ = director.arrays()
     assert truth['X'][0] == 1.5
     assert np.abs(truth['phi'][truth['t'] < 1.0]).max() < 0.01   # balancing from the start
-    # the MIP's lean bound (0.145 rad) makes the step take 2.02 s (test_tracking.py)
-    sel = (truth['t'] >= 3.1) & (truth['t'] < 4.0)
+    # the MIP's lean bound (0.145 rad) makes the step take 2.02 s (test_tracking.py); the
+    # director is outside the lockstep chain, so its cmd_vel may reach the controllers a
+    # few periods late on a busy machine: the window starts 0.3 s after the settling time
+    sel = (truth['t'] >= 3.3) & (truth['t'] < 4.0)
     assert np.abs(truth['v'][sel] - 0.5).max() < 0.05 * 0.5
     sel = (truth['t'] >= 5.0) & (truth['t'] < DURATION)
     assert np.abs(truth['yaw_rate'][sel] - 1.0).max() < 0.05
