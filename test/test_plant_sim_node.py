@@ -214,6 +214,32 @@ def test_free_running_real_time(ros_context, repo_root):
     ex.shutdown()
 
 
+def test_a_plant_started_paused_is_silent_until_unpaused(world, ros_context, repo_root):
+    """Started paused (as mip run starts it), the plant publishes nothing -- no t = 0
+    offers that another robot's nodes on the same topics would take -- and on unpausing
+    it sends the t = 0 sample at once and runs."""
+    from rclpy.parameter import Parameter
+    from mip_sim.plant_sim import PlantSimNode as PlantSim
+    w = world                                     # its tester node counts what arrives
+    w.ex.remove_node(w.plant)
+    w.plant.destroy_node()
+    w.plant = plant = PlantSim(context=ros_context, cli_args=[
+        '--ros-args', '--params-file', str(repo_root / 'config' / 'mip.yaml')],
+        parameter_overrides=[Parameter('lockstep', value=True),
+                             Parameter('real_time_factor', value=0.0),
+                             Parameter('paused', value=True)])
+    w.ex.add_node(plant)
+    w.clocks.clear(), w.truth.clear(), w.joints.clear(), w.imus.clear()
+    assert w.spin_until(lambda: plant.count_subscribers('ground_truth/odom') >= 1)
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < 0.5:            # five resend periods of the old offers
+        w.ex.spin_once(timeout_sec=0.01)
+    assert (len(w.clocks), len(w.truth), len(w.joints), len(w.imus)) == (0, 0, 0, 0)
+    plant.set_parameters([Parameter('paused', value=False)])
+    assert w.spin_until(lambda: w.plant.steps >= 20)       # the tester answers: lockstep
+    assert _ns(w.truth[0].header.stamp) == 0 and _ns(w.clocks[0].clock) == 0
+
+
 def test_lockstep_timeout_holds_last_command(world):
     w = world
     w.effort = [1.5, 1.5]
