@@ -39,6 +39,8 @@ class RunLock:
         The robot's namespace (``''`` is the root namespace).
     directory : path-like, optional
         Where the lock files live; default ``<tmp>/mip_balance-<uid>``.
+
+    Used as a context manager (``with claim_run(...):``) a held lock is released on exit.
     """
 
     def __init__(self, domain: str, namespace: str = '', directory: str | Path | None = None):
