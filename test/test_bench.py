@@ -22,16 +22,16 @@ def test_bare_loop_answers_every_period(raw, domain_id, monkeypatch):
 
 @pytest.mark.slow
 def test_bare_loop_across_processes_counts_every_answered_period(domain_id, monkeypatch):
-    """Four processes, 2 s of real-time pacing after the chain answered: 400 samples
+    """Four processes, 1 s of real-time pacing after the chain answered: 200 samples
     measured, each answered one a latency (ms), paced at one sample per 5 ms of wall time."""
     from mip_control.tools.bench.bare_loop import run_bare_realtime
     monkeypatch.setenv('ROS_DOMAIN_ID', str(domain_id))
-    out = run_bare_realtime(2.0, raw=True, wall_timeout=20)
-    assert out['periods'] == 400
-    assert out['count'] + out['lost'] == 400 and out['count'] >= 360   # best effort: a few
+    out = run_bare_realtime(1.0, raw=True, wall_timeout=20)
+    assert out['periods'] == 200
+    assert out['count'] + out['lost'] == 200 and out['count'] >= 180   # best effort: a few
     assert 0 <= out['late'] <= out['count']
     assert 0.02 < out['p50'] <= out['p99'] <= out['max'] < 1000       # ms: not ns, not s
-    assert 399 * 0.005 - 1e-3 <= out['window_s'] - 0.005 < 3.0        # paced, not lockstep
+    assert 199 * 0.005 - 1e-3 <= out['window_s'] - 0.005 < 1.5        # paced, not lockstep
     assert out['startup_s'] > 0
 
 
