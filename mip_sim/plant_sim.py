@@ -281,13 +281,12 @@ class PlantSimNode(Node):
             msg = read_joint_state(raw)
         except CdrError as exc:
             return self._drop(f'wheel_cmd: {exc}')
-        effort = list(msg.effort)
-        names = list(msg.name)
-        if len(effort) != 2 or not all(math.isfinite(e) for e in effort):
-            return self._drop(f'wheel_cmd needs 2 finite efforts, got {effort}')
-        if names and sorted(names) != sorted(WHEEL_JOINTS):
-            return self._drop(f'wheel_cmd names {names} are not {WHEEL_JOINTS}')
-        if names:
+        effort, names = msg.effort, msg.name
+        if len(effort) != 2 or not (math.isfinite(effort[0]) and math.isfinite(effort[1])):
+            return self._drop(f'wheel_cmd needs 2 finite efforts, got {list(effort)}')
+        if names and names != WHEEL_JOINTS:                  # (ours: in this order)
+            if sorted(names) != sorted(WHEEL_JOINTS):
+                return self._drop(f'wheel_cmd names {list(names)} are not {WHEEL_JOINTS}')
             effort = [effort[names.index(j)] for j in WHEEL_JOINTS]
         self.plant.set_command(effort)
         sent_stamp, sent_wall = self._sent

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 import sys
+import time
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
@@ -70,7 +71,7 @@ class BalanceControllerNode(Node):
         # diagnostics on the wall clock: they go on when sim time stands still (a dead or
         # paused plant), and say 'idle', not 'armed', while no wheel_cmd goes out
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
-        self._last_output = None                   # steady time of the last wheel_cmd
+        self._last_output = None      # steady time (time.monotonic_ns) of the last wheel_cmd
         self.create_timer(1.0, self._publish_diagnostics, clock=self._steady)
         # bridges gaps in odom (prediction, decay, disarm: BalanceController.coast); on sim
         # time it ticks only while the simulation runs, so a paused lockstep plant is no gap.
@@ -79,6 +80,7 @@ class BalanceControllerNode(Node):
         self._wait_ns = int(round(1.5 * self.ctrl.dt * 1e9))
         self._gap_ns = int(round(self.ctrl.dt * 1e9))
         self._coast_timer = self.create_timer(1.5 * self.ctrl.dt, self._on_timer)
+        self._coast_period_ns = self._wait_ns
 
     # -- parameters --------------------------------------------------------------------
     def _build(self, snapshot):
@@ -121,11 +123,14 @@ class BalanceControllerNode(Node):
         msg = decoded(read_joint_state, raw, self.warn, 'steering_cmd')
         if msg is None:
             return
-        eff = dict(zip(msg.name, msg.effort))
-        if WHEEL_JOINTS[0] not in eff or WHEEL_JOINTS[1] not in eff:
-            self.warn('steering_cmd without both wheel joints: ignored')
-            return
-        u_delta = eff[WHEEL_JOINTS[1]] - eff[WHEEL_JOINTS[0]]
+        if msg.name == WHEEL_JOINTS and len(msg.effort) == 2:      # (ours: in this order)
+            u_delta = msg.effort[1] - msg.effort[0]
+        else:
+            eff = dict(zip(msg.name, msg.effort))
+            if WHEEL_JOINTS[0] not in eff or WHEEL_JOINTS[1] not in eff:
+                self.warn('steering_cmd without both wheel joints: ignored')
+                return
+            u_delta = eff[WHEEL_JOINTS[1]] - eff[WHEEL_JOINTS[0]]
         if not math.isfinite(u_delta):
             self.warn('steering_cmd effort not finite: ignored')
             return
@@ -136,8 +141,8 @@ class BalanceControllerNode(Node):
         if msg is None:
             return
         timer = self._coast_timer
-        if timer.timer_period_ns != self._wait_ns:
-            timer.timer_period_ns = self._wait_ns
+        if self._coast_period_ns != self._wait_ns:           # (kept here: reading the
+            timer.timer_period_ns = self._coast_period_ns = self._wait_ns   # timer's is a call)
         timer.reset()
         stamp = msg.stamp_ns
         if stamp not in self.pairer.waiting('steering'):
@@ -172,12 +177,12 @@ class BalanceControllerNode(Node):
             self.warn('odom not finite: answered with zero effort')
         self._last_msg = self._cmd.write(odom.stamp_ns, effort=(out.left, out.right))
         self.pub.publish(self._last_msg)
-        self._last_output = self._steady.now().nanoseconds
+        self._last_output = time.monotonic_ns()
         self._log_events()
 
     def _on_timer(self):
-        if self._coast_timer.timer_period_ns != self._gap_ns:
-            self._coast_timer.timer_period_ns = self._gap_ns
+        if self._coast_period_ns != self._gap_ns:
+            self._coast_timer.timer_period_ns = self._coast_period_ns = self._gap_ns
         now = self._now()
         if self.ctrl.time is not None and now < self.ctrl.time - JUMP_BACK_NS * 1e-9:
             # the clock went back (plant restarted) before any new odom came: not armed
@@ -187,7 +192,7 @@ class BalanceControllerNode(Node):
         if out is not None:
             self.pub.publish(self._cmd.write(self.get_clock().now().nanoseconds,
                                              effort=(out.left, out.right)))
-            self._last_output = self._steady.now().nanoseconds
+            self._last_output = time.monotonic_ns()
         self._log_events()
 
     def _publish_diagnostics(self):
@@ -196,7 +201,7 @@ class BalanceControllerNode(Node):
         left, right = c.last_command
         state, level, message = st.value, _LEVEL[st], f'{st.value}: {c.safety.reason}'
         quiet = (None if self._last_output is None
-                 else (self._steady.now().nanoseconds - self._last_output) * 1e-9)
+                 else (time.monotonic_ns() - self._last_output) * 1e-9)
         if st is SafetyState.ARMED and (quiet is None or quiet > self.ctrl.config.params[
                 'stale_timeout']):
             state, level = 'idle', DiagnosticStatus.WARN

@@ -221,6 +221,11 @@ def read_imu(buf) -> ImuFields:
     return ImuFields(stamp, d[13:16], d[25:28])
 
 
+# the name sequence of the JointStates read last, by where it starts: senders repeat it, so
+# a message whose bytes there are the same has the same names (no string decoding)
+_JOINT_NAMES: dict[int, tuple[bytes, tuple]] = {}
+
+
 def read_joint_state(buf) -> JointFields:
     """:class:`JointFields` of a serialised ``sensor_msgs/JointState``."""
     if bytes(buf[:2]) != _LE:
@@ -231,19 +236,28 @@ def read_joint_state(buf) -> JointFields:
                            tuple(m.effort))
     try:
         stamp, pos = _header(buf)
-        count, pos = _u32(buf, pos)
-        if count > len(buf):
-            raise CdrError('name sequence longer than the message')
-        names = []
-        for _ in range(count):
-            name, pos = _string(buf, pos)
-            names.append(name)
+        known = _JOINT_NAMES.get(pos)
+        if known is not None and buf[pos:pos + len(known[0])] == known[0]:
+            names, pos = known[1], pos + len(known[0])      # the same bytes, the same names
+        else:
+            start = pos
+            count, pos = _u32(buf, pos)
+            if count > len(buf):
+                raise CdrError('name sequence longer than the message')
+            names = []
+            for _ in range(count):
+                name, pos = _string(buf, pos)
+                names.append(name)
+            names = tuple(names)
+            if len(_JOINT_NAMES) > 16:
+                _JOINT_NAMES.clear()
+            _JOINT_NAMES[start] = (bytes(buf[start:pos]), names)
         position, pos = _doubles(buf, pos)
         velocity, pos = _doubles(buf, pos)
         effort, pos = _doubles(buf, pos)
     except struct.error as exc:
         raise CdrError(f'not a JointState: {exc}') from None
-    return JointFields(stamp, tuple(names), position, velocity, effort)
+    return JointFields(stamp, names, position, velocity, effort)
 
 
 # -- writing -----------------------------------------------------------------------------

@@ -41,10 +41,12 @@ class ThrottledWarning:
 
 
 def pair_checked(node: Node, pairer, warn: ThrottledWarning, stream: str, stamp: int,
-                 value):
-    """``pairer.add`` against the node's clock; a bad stamp is dropped with a throttled
-    warning (``None``), anything else returned as the :class:`Pairing`."""
-    now = node.get_clock().now().nanoseconds
+                 value, now: int | None = None):
+    """``pairer.add`` against the node's clock (``now``, ns, if the caller has read it); a
+    bad stamp is dropped with a throttled warning (``None``), anything else returned as
+    the :class:`Pairing`."""
+    if now is None:
+        now = node.get_clock().now().nanoseconds
     result = pairer.add(stream, stamp, value, now)
     if result.kind == 'bad':
         warn(f'{stream}: stamp {stamp * 1e-9:.3f} s is {pairer.check(stamp, now)} against the '

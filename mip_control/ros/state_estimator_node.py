@@ -57,7 +57,7 @@ class StateEstimatorNode(Node):
         self._reinits_logged = 0
         self._odom = OdometryWriter()
         self._last_odom: bytes | None = None
-        self._last_pair_time = None                # node-clock time of the last odom
+        self._last_pair_ns = None                  # node-clock time (ns) of the last odom
         self._stale = True
         self.updates = 0
         self.warn = ThrottledWarning(self)
@@ -99,15 +99,19 @@ class StateEstimatorNode(Node):
         msg = decoded(read_joint_state, raw, self.warn, 'joint_states')
         if msg is None:
             return
-        names = list(msg.name)
+        names = msg.name
         if len(msg.position) != len(names):
             self.warn(f'joint_states: {len(names)} names but {len(msg.position)} positions')
             return
-        try:
-            wheels = tuple(float(msg.position[names.index(j)]) for j in WHEEL_JOINTS)
-        except ValueError:
-            self.warn(f'joint_states: expected joints {list(WHEEL_JOINTS)}, got {names}')
-            return
+        if names == WHEEL_JOINTS:                    # (the plant's: in this order)
+            wheels = msg.position
+        else:
+            try:
+                wheels = tuple(float(msg.position[names.index(j)]) for j in WHEEL_JOINTS)
+            except ValueError:
+                self.warn(f'joint_states: expected joints {list(WHEEL_JOINTS)}, got '
+                          f'{list(names)}')
+                return
         if not all(math.isfinite(v) for v in wheels):
             self.warn('joint_states: non-finite wheel position')
             return
@@ -129,7 +133,8 @@ class StateEstimatorNode(Node):
             self._plant_resets = resets
 
     def _take(self, stream: str, stamp: int, value) -> None:
-        result = pair_checked(self, self.pairer, self.warn, stream, stamp, value)
+        now = self.get_clock().now().nanoseconds
+        result = pair_checked(self, self.pairer, self.warn, stream, stamp, value, now)
         if result is None:
             return
         if result.restarted:
@@ -144,10 +149,10 @@ class StateEstimatorNode(Node):
         elif result.kind == 'old':
             self.warn('sensor message older than the last update')
         elif result.kind == 'paired':
-            self._update(stamp, result.values)
+            self._update(stamp, result.values, now)
 
     # ------------------------------------------------------------ update
-    def _update(self, stamp: int, values: dict):
+    def _update(self, stamp: int, values: dict, now: int):
         gyro, accel = values['imu']
         est = self.filter.update_at(stamp, gyro, accel, values['joint_states'])
         self.updates += 1
@@ -157,7 +162,7 @@ class StateEstimatorNode(Node):
                                       f'{self.filter.reinit_reason}')
         self._last_odom = odometry_of(est, stamp, self._odom)
         self.odom_pub.publish(self._last_odom)
-        self._last_pair_time = self.get_clock().now()
+        self._last_pair_ns = now
         if self._stale:
             self._stale = False
             if self.updates > 1:
@@ -166,9 +171,9 @@ class StateEstimatorNode(Node):
 
     # ------------------------------------------------------------ health
     def _age(self) -> float | None:
-        if self._last_pair_time is None:
+        if self._last_pair_ns is None:
             return None
-        return (self.get_clock().now() - self._last_pair_time).nanoseconds * 1e-9
+        return (self.get_clock().now().nanoseconds - self._last_pair_ns) * 1e-9
 
     def _check_stale(self):
         age = self._age()
