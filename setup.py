@@ -18,7 +18,7 @@ setup(
         ('share/ament_index/resource_index/packages',
             ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
-        ('share/' + package_name + '/config', glob('config/*.yaml') + glob('config/*.json')),
+        ('share/' + package_name + '/config', glob('config/*.yaml') + glob('config/*.json') + glob('config/*.xml')),
     ],
     # Only what a ROS 2 install does not provide through rosdep is listed here
     # as a hard requirement. The ROS 2 wheels (rclpy and the messages) live in

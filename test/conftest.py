@@ -10,6 +10,11 @@ import pytest
 
 # Never talk to other machines, whatever the caller's environment says.
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+# The DDS defaults mip's processes use (quick rediscovery), for the tests' participants and
+# the node processes they start, before any participant exists
+from mip_control.ros.dds import apply_dds_defaults  # noqa: E402
+
+apply_dds_defaults()
 # A per-process default domain (20..90), so two test runs on one machine
 # do not hear each other; ./dev.sh sets the same way.
 os.environ.setdefault('ROS_DOMAIN_ID', str(20 + os.getpid() % 71))

@@ -226,7 +226,8 @@ def test_a_killed_node_restarted_the_loop_recovers(graph, victim):
     assert g.spin_until(lambda: len(g.op.truth) > n0 + 10, 10)   # the plant is stepping
     if victim == 'plant_sim':
         # the others adopt the new time line once they hear the new plant (DDS discovery
-        # of a new participant: 0.1-2 s here); until then their clock stands still
+        # of a new participant: within 0.2 s with config/fastdds_discovery.xml); until then
+        # their clock stands still
         assert g.spin_until(lambda: int(g.op.balance.get('time_restarts', 0)) >= 1, 10)
     g.reset()
     g.arm()

@@ -54,3 +54,4 @@ def test_the_kernel_frees_the_lock_of_a_killed_process(tmp_path):
     lock = RunLock('5', '', tmp_path)
     assert lock.acquire()
     lock.release()
+

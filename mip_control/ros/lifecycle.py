@@ -30,6 +30,7 @@ from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
 from mip_control.parameters.files import params_file_sections
+from mip_control.ros.dds import apply_dds_defaults
 from mip_control.parameters.spec import ParameterError
 
 __all__ = ['EXECUTORS', 'make_executor', 'RosSession', 'run_node', 'params_files']
@@ -191,6 +192,7 @@ def run_node(factory: Callable[..., Node], args: Sequence[str] | None = None) ->
     ``--params-file`` cannot be read or the node refuses its parameters
     (:class:`~mip_control.parameters.spec.ParameterError`).
     """
+    apply_dds_defaults()                         # quick rediscovery (mip_control.ros.dds)
     try:
         for path in params_files(sys.argv if args is None else args):
             params_file_sections(path)          # rcl's own error would be a traceback

@@ -20,6 +20,7 @@ from pathlib import Path
 from typing import Any, Mapping
 
 from mip_control.parameters.tables import NODE_NAMES
+from mip_control.ros.dds import apply_dds_defaults
 from mip_control.tools.arguments import duration_seconds
 from mip_control.tools.config import Config, format_value, load_config
 from mip_control.tools.live import add_foxglove_arguments
@@ -65,8 +66,10 @@ def ros_environment(private_domain: bool = True) -> bool:
     """DDS discovery on loopback unless the caller chose otherwise; with ``private_domain``
     (a graph of its own: ``mip run``, ``mip identify --experiment``) a random domain
     20..90 unless ``ROS_DOMAIN_ID`` is set. ``mip record`` and ``mip teleop`` join the
-    caller's graph, so they keep its domain. Returns whether the domain was chosen here."""
+    caller's graph, so they keep its domain. Fast DDS announces every 0.25 s unless DDS is
+    configured (:mod:`mip_control.ros.dds`). Returns whether the domain was chosen here."""
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    apply_dds_defaults()                         # quick rediscovery (mip_control.ros.dds)
     if private_domain and 'ROS_DOMAIN_ID' not in os.environ:
         os.environ['ROS_DOMAIN_ID'] = str(random.randint(20, 90))
         return True
