@@ -3,9 +3,9 @@
 Two ``mip run`` on one domain and namespace would mix two plants' samples on the same
 topics. The runner's :class:`~mip_control.ros.director.Director` looks for another
 ``plant_sim`` in the graph before it unpauses its plant, but discovering a participant that
-is already running takes 0.05-0.13 s here most of the time and up to 3.4 s in the tail
-(measured with a probe node against a running ``mip run``), so a graph check alone lets a
-second short run through. Runners on this host (discovery is ``LOCALHOST`` unless the user
+is already running took 0.05-0.13 s here most of the time and up to 3.4 s in the tail with
+Fast DDS's defaults (0.2 s at most with :mod:`mip_control.ros.dds`'s; a probe node against
+a running ``mip run``), so a graph check alone can let a second short run through. Runners on this host (discovery is ``LOCALHOST`` unless the user
 chose otherwise) therefore also hold an advisory ``flock`` on a file named after the domain
 and namespace: taken or refused at once, and released by the kernel when the process ends,
 even by SIGKILL. No rclpy here.
