@@ -33,9 +33,9 @@ def stamp_ns(sec, nsec):
     return sec * 1_000_000_000 + nsec
 
 
-@SETTINGS
-@given(stamps, texts, texts, st.lists(doubles, min_size=85, max_size=85))
-def test_read_odometry_matches_rclpy(stamp, frame, child, d):
+def odometry(stamp, frame, child, d):
+    """An Odometry with these stamp and frame ids: pose, its covariance, twist and its
+    covariance from the 85 values ``d`` in that order."""
     m = Odometry()
     m.header.stamp.sec, m.header.stamp.nanosec = stamp
     m.header.frame_id, m.child_frame_id = frame, child
@@ -45,7 +45,13 @@ def test_read_odometry_matches_rclpy(stamp, frame, child, d):
     t = m.twist.twist
     t.linear.x, t.linear.y, t.linear.z, t.angular.x, t.angular.y, t.angular.z = d[43:49]
     m.twist.covariance = d[49:85]
-    f = cdr.read_odometry(serialize_message(m))
+    return m
+
+
+@SETTINGS
+@given(stamps, texts, texts, st.lists(doubles, min_size=85, max_size=85))
+def test_read_odometry_matches_rclpy(stamp, frame, child, d):
+    f = cdr.read_odometry(serialize_message(odometry(stamp, frame, child, d)))
     assert f.stamp_ns == stamp_ns(*stamp)
     assert same(f[1:], (d[0], d[1], d[3], d[4], d[5], d[6], d[43], d[47], d[48], d[7 + 28]))
 
@@ -163,18 +169,9 @@ def test_a_big_endian_payload_is_read_through_rclpy():
 def test_odometry_table_is_read_odometry_row_by_row(messages, mixed_frames):
     raws = []
     for i, (stamp, d) in enumerate(messages):
-        m = Odometry()
-        m.header.stamp.sec, m.header.stamp.nanosec = stamp
         # the same total length with other frame ids: the layout check must notice
-        m.header.frame_id, m.child_frame_id = (('od', 'base_link__') if mixed_frames and i % 2
-                                               else ('odom', 'base_link'))
-        p, q = m.pose.pose.position, m.pose.pose.orientation
-        p.x, p.y, p.z, q.x, q.y, q.z, q.w = d[:7]
-        m.pose.covariance = d[7:43]
-        t = m.twist.twist
-        t.linear.x, t.linear.y, t.linear.z, t.angular.x, t.angular.y, t.angular.z = d[43:49]
-        m.twist.covariance = d[49:85]
-        raws.append(serialize_message(m))
+        frames = ('od', 'base_link__') if mixed_frames and i % 2 else ('odom', 'base_link')
+        raws.append(serialize_message(odometry(stamp, *frames, d)))
     stamp, values = cdr.odometry_table(raws)
     for raw, s_ns, row in zip(raws, stamp, values, strict=True):
         f = cdr.read_odometry(raw)

@@ -2,8 +2,6 @@
 bad durations, two bags in the same second (issue 8)."""
 from __future__ import annotations
 
-import os
-import selectors
 import subprocess
 import sys
 import time
@@ -15,7 +13,7 @@ from std_msgs.msg import String
 from mip_control.tools import bag as B
 from mip_control.tools import bag_salvage as S
 from mip_control.tools.cli import main
-from test_recorder import Publisher, _read_until, _spin_until
+from test_recorder import _spin_until, recording
 
 pytestmark = pytest.mark.faults
 RATE = 200.0                     # Hz per topic published to the killed recorder
@@ -34,20 +32,8 @@ def _strings(n):
 @pytest.mark.parametrize('storage', B.STORAGES)
 def test_sigkill_loses_at_most_the_last_second(ros_context, domain_id, tmp_path, capsys,
                                                storage):
-    from mip_control.ros.lifecycle import make_executor
-    env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id), PYTHONUNBUFFERED='1')
-    proc = subprocess.Popen(
-        [sys.executable, '-m', 'mip_control.tools.cli', 'record', '--out', str(tmp_path),
-         '--storage', storage, '--topics', 'odom,wheel_cmd', '--no-use-sim-time'],
-        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)
-    sel = selectors.DefaultSelector()
-    sel.register(proc.stdout, selectors.EVENT_READ)
-    try:
-        bag = _read_until(proc, sel, r'-> (\S+) \(', 30).group(1)
-        pub = Publisher(ros_context, ('odom', 'wheel_cmd'), depth=1000)
-        ex = make_executor('single', ros_context)
-        ex.add_node(pub.node)
-        assert _spin_until(ex, pub.matched, 20)
+    with recording(ros_context, domain_id, tmp_path, storage,
+                   ('odom', 'wheel_cmd')) as (proc, _, bag, pub, ex):
         sent = []                                   # (monotonic s, k) of each publication
 
         def tick():
@@ -60,12 +46,6 @@ def test_sigkill_loses_at_most_the_last_second(ros_context, domain_id, tmp_path,
         t_kill = time.monotonic()
         proc.kill()
         proc.wait(10)
-        ex.shutdown()
-        pub.node.destroy_node()
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
     assert not (Path(bag) / 'metadata.yaml').exists() and S.needs_salvage(bag)
 
     data, report = S.read_salvaged(bag, ['odom', 'wheel_cmd'])

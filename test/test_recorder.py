@@ -1,6 +1,7 @@
 """mip_control.recorder: raw recording in one executor, and clean stop on SIGINT/SIGTERM."""
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import re
@@ -130,25 +131,42 @@ def _read_until(proc, sel, pattern, timeout):
     raise AssertionError(f'no {pattern!r} in recorder output: {lines}')
 
 
+@contextlib.contextmanager
+def recording(ros_context, domain_id, out, storage, topics):
+    """A ``mip record`` process on ``topics`` and a :class:`Publisher` matched to it, in
+    the test's context; yields ``(proc, sel, bag_path, pub, ex)`` and ends both."""
+    from mip_control.ros.lifecycle import make_executor
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id), PYTHONUNBUFFERED='1')
+    proc = subprocess.Popen(
+        [sys.executable, '-m', 'mip_control.tools.cli', 'record', '--out', str(out), '--storage',
+         storage, '--topics', ','.join(topics), '--no-use-sim-time'],
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)
+    sel = selectors.DefaultSelector()
+    sel.register(proc.stdout, selectors.EVENT_READ)
+    ex = pub = None
+    try:
+        bag_path = _read_until(proc, sel, r'-> (\S+) \(', 30).group(1)
+        pub = Publisher(ros_context, tuple(topics), depth=1000)  # a burst stays until acked
+        ex = make_executor('single', ros_context)
+        ex.add_node(pub.node)
+        assert _spin_until(ex, pub.matched, 20)
+        yield proc, sel, bag_path, pub, ex
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        if ex is not None:
+            ex.shutdown()
+        if pub is not None:
+            pub.node.destroy_node()
+
+
 @pytest.mark.parametrize('sig, storage', [(signal.SIGINT, 'mcap'), (signal.SIGTERM, 'sqlite3')])
 def test_signal_keeps_every_message(ros_context, domain_id, tmp_path, sig, storage):
     from rclpy.duration import Duration
 
-    from mip_control.ros.lifecycle import make_executor
-    env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
-               PYTHONUNBUFFERED='1')
-    proc = subprocess.Popen(
-        [sys.executable, '-m', 'mip_control.tools.cli', 'record', '--out', str(tmp_path), '--storage',
-         storage, '--topics', 'imu,odom,wheel_cmd', '--no-use-sim-time'],
-        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)
-    sel = selectors.DefaultSelector()
-    sel.register(proc.stdout, selectors.EVENT_READ)
-    try:
-        bag_path = _read_until(proc, sel, r'-> (\S+) \(', 30).group(1)
-        pub = Publisher(ros_context, depth=1000)     # keeps a burst until acknowledged
-        ex = make_executor('single', ros_context)
-        ex.add_node(pub.node)
-        assert _spin_until(ex, pub.matched, 20)
+    with recording(ros_context, domain_id, tmp_path, storage,
+                   ('imu', 'odom', 'wheel_cmd')) as (proc, sel, bag_path, pub, ex):
         # phase 1: K rounds on all three topics, until the recorder's log says it has them
         k1 = 20
         for k in range(k1):
@@ -167,12 +185,6 @@ def test_signal_keeps_every_message(ros_context, domain_id, tmp_path, sig, stora
         out, _ = proc.communicate(timeout=30)
         assert proc.returncode == 0, out
         assert f'stopped by {sig.name}' in out
-        ex.shutdown()
-        pub.node.destroy_node()
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
 
     data = B.read_topics(bag_path)
     assert len(data['imu']) == k1
