@@ -8,8 +8,8 @@ from rclpy.node import Node
 
 from mip_control.ros.cdr import CdrError
 
-__all__ = ['diagnostic_array', 'ThrottledWarning', 'DiagnosticStatus', 'pair_checked',
-           'decoded']
+__all__ = ['diagnostic_array', 'status_values', 'sibling_id', 'ThrottledWarning',
+           'DiagnosticStatus', 'pair_checked', 'decoded']
 
 
 def diagnostic_array(node: Node, level: int, message: str,
@@ -24,6 +24,25 @@ def diagnostic_array(node: Node, level: int, message: str,
     arr = DiagnosticArray(status=[status])
     arr.header.stamp = node.get_clock().now().to_msg() if stamp is None else stamp
     return arr
+
+
+def status_values(msg: DiagnosticArray, node_name: str,
+                  hardware_id: str | None = None) -> dict[str, str] | None:
+    """The values of the (last) status :func:`diagnostic_array` made for node ``node_name``
+    in ``msg`` -- of that ``hardware_id`` (a fully qualified node name) if given -- or
+    ``None``."""
+    found = None
+    for status in msg.status:
+        if (status.name == f'mip_balance/{node_name}'
+                and (hardware_id is None or status.hardware_id == hardware_id)):
+            found = {kv.key: kv.value for kv in status.values}
+    return found
+
+
+def sibling_id(node: Node, name: str) -> str:
+    """The fully qualified name of node ``name`` in ``node``'s namespace: the hardware_id
+    of its diagnostics."""
+    return node.get_namespace().rstrip('/') + '/' + name
 
 
 class ThrottledWarning:

@@ -30,6 +30,7 @@ from mip_control.ros.clients import ArmRequest
 from mip_control.ros.messages import push_message
 from mip_control.conventions import WHEEL_JOINTS, yaw_pitch
 from mip_control.ros.cdr import odometry_table, read_joint_state, stamp_of
+from mip_control.ros.diagnostics import sibling_id, status_values
 from mip_control.ros.qos import COMMAND_QOS, SENSOR_QOS
 from mip_control.ros.taps import taps_of
 from mip_control.tools.run_lock import conflict_message
@@ -75,7 +76,7 @@ class Director(Node):
         self.samples = 0                    # ground-truth samples logged
         # the plant's last diagnostics values (loop latency, lockstep timeouts, ...)
         self.plant_status: dict[str, str] = {}
-        self._plant_id = self.get_namespace().rstrip('/') + '/plant_sim'
+        self._plant_id = sibling_id(self, 'plant_sim')
         self.create_subscription(DiagnosticArray, 'diagnostics', self._on_diagnostics, 10)
         self.started = not start_plant
         self.conflict: str | None = None
@@ -169,9 +170,9 @@ class Director(Node):
             self._tick(t_ns * 1e-9)
 
     def _on_diagnostics(self, msg):
-        for status in msg.status:
-            if status.name == 'mip_balance/plant_sim' and status.hardware_id == self._plant_id:
-                self.plant_status = {kv.key: kv.value for kv in status.values}
+        values = status_values(msg, 'plant_sim', self._plant_id)
+        if values is not None:
+            self.plant_status = values
 
     def _on_estimate(self, msg):
         self._raw['estimate'].append(msg)

@@ -23,7 +23,8 @@ from mip_control.control.pairing import StampPairer
 from mip_control.conventions import WHEEL_JOINTS, quaternion_yaw_pitch
 from mip_control.models.registry import make_model
 from mip_control.parameters.tables import STATE_ESTIMATOR
-from mip_control.ros.diagnostics import ThrottledWarning, diagnostic_array, decoded, pair_checked
+from mip_control.ros.diagnostics import (ThrottledWarning, decoded, diagnostic_array,
+                                         pair_checked, sibling_id, status_values)
 from mip_control.ros.lifecycle import run_node
 from mip_control.ros.cdr import OdometryWriter, read_imu, read_joint_state
 from mip_control.ros.parameters import ParameterTable
@@ -73,7 +74,7 @@ class StateEstimatorNode(Node):
         # it too, two samples later)
         self.create_subscription(DiagnosticArray, 'diagnostics', self._on_diagnostics,
                                  DIAGNOSTICS_DEPTH)
-        self._plant_status = self.get_namespace().rstrip('/') + '/plant_sim'  # its hardware_id
+        self._plant_id = sibling_id(self, 'plant_sim')
         self.create_timer(self.stale_timeout / 4, self._check_stale)
         self.create_timer(values['diagnostics_period'], self._publish_diagnostics)
 
@@ -118,19 +119,18 @@ class StateEstimatorNode(Node):
         self._take('joint_states', msg.stamp_ns, wheels)
 
     def _on_diagnostics(self, msg: DiagnosticArray):
-        for status in msg.status:
-            if status.name != 'mip_balance/plant_sim' or status.hardware_id != self._plant_status:
-                continue
-            values = {kv.key: kv.value for kv in status.values}
-            try:
-                resets, first = int(values['resets']), int(values['reset_first_stamp'])
-            except (KeyError, ValueError):
-                continue
-            last = self.filter.last_stamp
-            if (self._plant_resets is not None and resets > self._plant_resets
-                    and (last is None or first > last)):     # late: the gate took care of it
-                self.filter.request_reinit('plant_sim reset', first)
-            self._plant_resets = resets
+        values = status_values(msg, 'plant_sim', self._plant_id)
+        if values is None:
+            return
+        try:
+            resets, first = int(values['resets']), int(values['reset_first_stamp'])
+        except (KeyError, ValueError):
+            return
+        last = self.filter.last_stamp
+        if (self._plant_resets is not None and resets > self._plant_resets
+                and (last is None or first > last)):     # late: the gate took care of it
+            self.filter.request_reinit('plant_sim reset', first)
+        self._plant_resets = resets
 
     def _take(self, stream: str, stamp: int, value) -> None:
         now = self.get_clock().now().nanoseconds

@@ -29,6 +29,7 @@ from std_srvs.srv import SetBool, Trigger
 
 from mip_control.conventions import WHEEL_JOINTS
 from mip_control.ros.cdr import CdrError, OdomFields, read_joint_state, read_odometry
+from mip_control.ros.diagnostics import status_values
 from mip_control.ros.qos import COMMAND_QOS, DIAGNOSTICS_DEPTH, SENSOR_QOS
 from mip_control.view.foxglove_view import FoxgloveView
 
@@ -36,7 +37,6 @@ __all__ = ['ViewNode', 'SERVICE_TIMEOUT']
 
 SERVICE_TIMEOUT = 5.0      # wall s a Foxglove service call waits for the ROS service
 _INBOX_PERIOD = 0.02       # wall s between looks at the server's queue
-_SAFETY_STATUS = 'mip_balance/balance_controller'
 
 
 def _odom(f: OdomFields):
@@ -141,10 +141,9 @@ class ViewNode(Node):
         self._latest['wheel_cmd'] = msg
 
     def _on_diagnostics(self, msg: DiagnosticArray) -> None:
-        for status in msg.status:
-            if status.name == _SAFETY_STATUS:
-                values = {kv.key: kv.value for kv in status.values}
-                self._latest['safety'] = (values.get('state', ''), values.get('reason', ''))
+        values = status_values(msg, 'balance_controller')
+        if values is not None:
+            self._latest['safety'] = (values.get('state', ''), values.get('reason', ''))
 
     # -- view -> graph (the server's threads queue, the executor handles) ----------------
     def _queue_cmd_vel(self, speed: float, yaw_rate: float) -> None:
