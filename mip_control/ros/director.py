@@ -39,9 +39,9 @@ __all__ = ['Director']
 
 # wall s a starting run waits before it unpauses its plant, so that a plant_sim of another
 # run on the same domain and namespace is discovered: on loopback within 0.2 s in 16 tries
-# (mip_control.ros.dds; up to 3.4 s with Fast DDS's defaults); other mip runs on this host
-# are refused at once by
-# the run lock (mip_control.tools.run_lock), this check also finds a plant_sim started alone
+# (mip_control.ros.dds; up to 3.4 s with Fast DDS's defaults). Other mip runs on this host
+# are refused at once by the run lock (mip_control.tools.run_lock); this check also finds a
+# plant_sim started by hand
 _DISCOVERY_GRACE = 0.3
 
 
