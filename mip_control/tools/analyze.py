@@ -172,26 +172,36 @@ def _fmt_lat(d: dict | None) -> str:
             f"ms ({d['count']} commands)")
 
 
-def design_delay_margins(config=None, sets=()) -> dict:
-    """Delay margins (ms) of the designed balance and steering loops, and their minimum."""
+def design_delay_margins(config=None, sets=()) -> dict | None:
+    """Delay margins (ms) of the designed balance and steering loops, and their minimum;
+    ``None`` when a loop cannot be designed or has none. ``config``: a
+    :class:`~mip_control.tools.config.Config`, or what :func:`load_config` takes."""
     from mip_control.control.balance import balance_config
+    from mip_control.control.design import DesignError
     from mip_control.control.steering import steering_config
-    from mip_control.tools.config import load_config
+    from mip_control.tools.config import Config, load_config
     from mip_control.tools.margins import design_margins
-    cfg = load_config(config, sets)
+    cfg = config if isinstance(config, Config) else load_config(config, sets)
     model = cfg.model('balance_controller')
-    m = design_margins(balance_config(model, cfg.node_params('balance_controller')).design,
-                       steering_config(model, cfg.node_params('steering_controller')).design)
+    try:
+        m = design_margins(
+            balance_config(model, cfg.node_params('balance_controller')).design,
+            steering_config(model, cfg.node_params('steering_controller')).design)
+    except DesignError:
+        return None                              # mip model names why; no margin to show
     out = {name: m[name]['delay_margin_ms'] for name in ('balance', 'steering')}
-    out['loop'] = min(v for v in out.values() if v is not None)
+    known = [v for v in out.values() if v is not None]      # None: no gain crossover
+    out['loop'] = min(known) if known else None
     return out
 
 
 def _fmt_margin(dm: dict, lat: dict) -> str:
     worst = [d['p99'] for d in (lat['bag_clock'], lat['wall']) if d and d.get('count')]
     seen = f'; the worst p99 latency above is {max(worst):.3f} ms' if worst else ''
-    return (f"balance {dm['balance']:.2f} ms, steering {dm['steering']:.2f} ms: the loop "
-            f"tolerates {dm['loop']:.2f} ms of latency{seen}")
+    def ms(v):
+        return 'none (no crossover)' if v is None else f'{v:.2f} ms'
+    return (f"balance {ms(dm['balance'])}, steering {ms(dm['steering'])}: the loop "
+            f"tolerates {ms(dm['loop'])} of latency{seen}")
 
 
 def format_analysis(result: dict) -> str:
@@ -218,7 +228,7 @@ def format_analysis(result: dict) -> str:
 def _params(config, sets=()):
     from mip_control.tools.config import load_config
     cfg = load_config(config, sets)
-    return cfg.node_params('plant_sim'), cfg.path
+    return cfg.node_params('plant_sim'), cfg
 
 
 def _animate(args, run: dict, params: dict) -> dict:
@@ -242,7 +252,7 @@ def analyze_main(args: argparse.Namespace) -> int:
     if args.bag is not None:
         limit = args.limit if args.limit is not None else params.get('actuator.limit')
         if limit is None:
-            raise ParameterError(f'{cfg}: no actuator.limit; give --limit')
+            raise ParameterError(f'{cfg.path}: no actuator.limit; give --limit')
         try:
             run = load_run(args.bag, args.namespace)
         except B.BagError as exc:
@@ -252,8 +262,7 @@ def analyze_main(args: argparse.Namespace) -> int:
             print(f"mip analyze: {args.bag} is incomplete (no metadata.yaml or MCAP footer): "
                   f"{run['salvaged']}", file=sys.stderr)
         result = {'bag': str(args.bag), **analyze_run(run, float(limit), args.settle_band)}
-        result['delay_margin_ms'] = design_delay_margins(getattr(args, 'config', None),
-                                                         getattr(args, 'set', None) or ())
+        result['delay_margin_ms'] = design_delay_margins(cfg)
         if args.plot:
             from mip_control.tools.plotting import plot_run
             unit = model_class(params['model']).input_unit
@@ -279,7 +288,7 @@ def analyze_main(args: argparse.Namespace) -> int:
             from mip_control.tools.plotting import plot_validation
             plot_validation(plot, report)
         result['validation'] = _clean({
-            'config': str(cfg), 'plot': None if plot is None else str(plot),
+            'config': str(cfg.path), 'plot': None if plot is None else str(plot),
             'sets': {k: {kk: vv for kk, vv in s.items() if kk != 'curves'}
                      | {'curves': [{kk: vv for kk, vv in c.items() if kk not in ('t', 'theta')}
                                    for c in s['curves']]} for k, s in report['sets'].items()}})
