@@ -99,6 +99,21 @@ def test_one_outlier_is_left_out_not_a_restart():
     assert abs(e.phi) < 1e-3 and abs(e.x) < 1e-3
 
 
+def test_a_refused_sample_before_a_requested_restart_keeps_it_pending():
+    """A reset announced from a later stamp, and a non-finite sample of the old state
+    before it: the sample is refused, the restart still happens at its stamp."""
+    est = StateEstimator(EstimatorConfig(wheel_radius=0.093, track=0.35, imu_height=0.1))
+    for k in range(100):
+        est.update_at(k * 5_000_000, (0.0, 0.0, 0.0), (0.0, 0.0, G), (0.0, 0.0))
+    est.request_reinit('plant_sim reset', 102 * 5_000_000)
+    with pytest.raises(ValueError):
+        est.update_at(100 * 5_000_000, (math.nan, 0.0, 0.0), (0.0, 0.0, G), (0.0, 0.0))
+    est.update_at(101 * 5_000_000, (0.0, 0.0, 0.0), (0.0, 0.0, G), (0.0, 0.0))
+    assert est.reinitialisations == 0                 # still the old state
+    est.update_at(102 * 5_000_000, (0.0, 0.0, 0.0), (0.0, 0.0, G), (5.0, 5.0))
+    assert est.reinitialisations == 1 and 'plant_sim reset' in est.reinit_reason
+
+
 def test_reinitialisation_keeps_the_learnt_gyro_bias():
     """A reset moves the robot, not the gyro's bias: the filter keeps its estimate."""
     loop = ClosedLoop.from_config(load_config('mip.yaml'))

@@ -196,8 +196,10 @@ class StateEstimator:
         if (self._pending_reason is not None and self._pending_from is not None
                 and stamp_ns < self._pending_from):
             reason, self._pending_reason = self._pending_reason, None   # not yet: a sample
-            est = self.update(gyro, accel, wheel_angles, dt)           # of the old state
-            self._pending_reason = reason
+            try:                                                       # of the old state
+                est = self.update(gyro, accel, wheel_angles, dt)
+            finally:                   # (a sample refused as not finite keeps it pending)
+                self._pending_reason = reason
         else:
             est = self.update(gyro, accel, wheel_angles, dt)
         self.last_stamp = stamp_ns
