@@ -167,14 +167,13 @@ class RunMetrics:
         self.speed_count = 0
         self.tail_pitch = np.zeros(robots)
         self.tail_speed = np.zeros(robots)
-        self.command, self.changed_at, self.peak_command = 0.0, 0.0, 0.0
+        self.command, self.changed_at = 0.0, 0.0
         self.end = math.inf
 
     def command_at(self, t: float, linear: float) -> None:
         """The commanded speed from ``t``."""
         if linear != self.command:
             self.command, self.changed_at = linear, t
-            self.peak_command = max(self.peak_command, abs(linear))
 
     def update(self, t: float, state, effort, armed) -> None:
         """One sample: the truth after the period, the commands, the arming."""
