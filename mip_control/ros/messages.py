@@ -2,18 +2,31 @@
 from __future__ import annotations
 
 import numpy as np
-from geometry_msgs.msg import WrenchStamped
+from geometry_msgs.msg import Twist, TwistStamped, WrenchStamped
 from nav_msgs.msg import Odometry
 from sensor_msgs.msg import JointState
 
 from mip_control.conventions import WHEEL_JOINTS, quaternion_yaw_pitch
 
-__all__ = ['odometry', 'wheel_message', 'push_message', 'stamp_msg']
+__all__ = ['odometry', 'wheel_message', 'push_message', 'stamp_msg', 'cmd_vel_message']
 
 
 def stamp_msg(stamp_ns: int, msg_stamp) -> None:
     """Set a ``builtin_interfaces/Time`` from nanoseconds (in place)."""
     msg_stamp.sec, msg_stamp.nanosec = divmod(int(stamp_ns), 1_000_000_000)
+
+
+def cmd_vel_message(speed: float, yaw_rate: float, stamp=None, frame_id: str = 'base_link'):
+    """``cmd_vel``: a Twist, or with ``stamp`` (a ``builtin_interfaces/Time``) a
+    TwistStamped in ``frame_id``."""
+    if stamp is None:
+        msg = twist = Twist()
+    else:
+        msg = TwistStamped()
+        msg.header.stamp, msg.header.frame_id = stamp, frame_id
+        twist = msg.twist
+    twist.linear.x, twist.angular.z = float(speed), float(yaw_rate)
+    return msg
 
 
 def odometry(stamp_ns: int, X: float, Y: float, delta: float, phi: float, x_dot: float,

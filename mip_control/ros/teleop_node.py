@@ -25,7 +25,7 @@ from rclpy.node import Node
 
 from mip_control.parameters.tables import TELEOP
 from mip_control.ros.clients import ArmRequest
-from mip_control.ros.messages import push_message
+from mip_control.ros.messages import cmd_vel_message, push_message
 from mip_control.ros.parameters import declare_table
 from mip_control.ros.qos import COMMAND_QOS
 from mip_control.tools.teleop_keys import KeyTeleop, status_line
@@ -70,15 +70,8 @@ class Teleop(Node):
     # -- output --------------------------------------------------------------------
     def publish(self, v: float, w: float):
         """One cmd_vel (Twist or TwistStamped stamped with the node clock)."""
-        if self.stamped:
-            msg = TwistStamped()
-            msg.header.stamp = self.get_clock().now().to_msg()
-            msg.header.frame_id = self.frame_id
-            twist = msg.twist
-        else:
-            msg = twist = Twist()
-        twist.linear.x, twist.angular.z = float(v), float(w)
-        self.pub.publish(msg)
+        stamp = self.get_clock().now().to_msg() if self.stamped else None
+        self.pub.publish(cmd_vel_message(v, w, stamp, self.frame_id))
         self.published += 1
 
     def stop(self, wait: float = 0.5):

@@ -30,6 +30,7 @@ from std_srvs.srv import SetBool, Trigger
 from mip_control.conventions import WHEEL_JOINTS
 from mip_control.ros.cdr import CdrError, OdomFields, read_joint_state, read_odometry
 from mip_control.ros.diagnostics import status_values
+from mip_control.ros.messages import cmd_vel_message
 from mip_control.ros.qos import COMMAND_QOS, DIAGNOSTICS_DEPTH, SENSOR_QOS
 from mip_control.view.foxglove_view import FoxgloveView
 
@@ -158,13 +159,8 @@ class ViewNode(Node):
         return answer
 
     def _publish_cmd_vel(self, speed: float, yaw_rate: float) -> None:
-        msg = TwistStamped() if self._stamped else Twist()
-        twist = msg.twist if self._stamped else msg
-        if self._stamped:
-            msg.header.stamp = self.get_clock().now().to_msg()
-            msg.header.frame_id = 'base_link'
-        twist.linear.x, twist.angular.z = float(speed), float(yaw_rate)
-        self._cmd_pub.publish(msg)
+        stamp = self.get_clock().now().to_msg() if self._stamped else None
+        self._cmd_pub.publish(cmd_vel_message(speed, yaw_rate, stamp))
 
     def _drain(self) -> None:
         while True:
