@@ -216,9 +216,10 @@ class RunAnimation:
         self.fig.draw_artist(self.text)
         return np.asarray(canvas.buffer_rgba())[..., :3].copy()
 
-    def save(self, path: str | Path, speed: float = 1.0) -> dict:
-        """Write the animation; returns ``{'path', 'frames', 'fps', 'duration'}``."""
-        sink = _sink(Path(path))
+    def save(self, path: str | Path, speed: float = 1.0, sink=None) -> dict:
+        """Write the animation (through ``sink``, made for ``path`` if not given); returns
+        ``{'path', 'frames', 'fps', 'duration'}``."""
+        sink = _sink(Path(path)) if sink is None else sink
         times = frame_times(self.t, speed, sink.fps)
         try:
             for t in times:
@@ -237,10 +238,9 @@ def animate_run(path: str | Path, geometry: RobotGeometry, truth: dict,
                 command: dict | None = None, *, speed: float = 1.0,
                 title: str | None = None) -> dict:
     """Write the animation of a run to ``path`` (.gif or .mp4); see :meth:`RunAnimation.save`."""
-    if Path(path).suffix not in FPS:       # refuse a bad suffix before drawing anything
-        _sink(Path(path))
+    sink = _sink(Path(path))       # a bad suffix, no MP4 writer: refused before drawing
     anim = RunAnimation(geometry, truth, command, title=title)
     try:
-        return anim.save(path, speed)
+        return anim.save(path, speed, sink)
     finally:
         anim.close()
