@@ -8,14 +8,13 @@ not, as in the pip environment). Sizes and frames: :mod:`mip_control.view.geomet
 """
 from __future__ import annotations
 
-import math
 
 import numpy as np
 from geometry_msgs.msg import TransformStamped
 from visualization_msgs.msg import Marker, MarkerArray
 
-from mip_control.view.geometry import (WHEEL_FRAMES, RobotGeometry, base_pose, parts_in_odom,
-                                       quaternion_multiply, rotate)
+from mip_control.view.geometry import (COLORS, ONTO_AXLE, WHEEL_FRAMES, RobotGeometry,
+                                       base_pose, parts_in_odom, quaternion_multiply, rotate)
 
 try:                                   # a full ROS 2 install; not on PyPI
     from tf2_msgs.msg import TFMessage
@@ -25,9 +24,6 @@ except ImportError:
 __all__ = ['TFMessage', 'NAMESPACE', 'robot_markers', 'odom_transform', 'MarkerPublisher']
 
 NAMESPACE = 'mip_balance'
-_COLORS = {'body': (0.15, 0.45, 0.85), 'wheel': (0.12, 0.12, 0.12),
-           'spoke': (0.95, 0.85, 0.2)}
-_ONTO_AXLE = (math.sin(math.pi / 4), 0.0, 0.0, math.cos(math.pi / 4))  # cylinder z -> y
 
 
 def _marker(stamp, mid: int, kind: int, part: str, position, orientation, scale) -> Marker:
@@ -39,7 +35,7 @@ def _marker(stamp, mid: int, kind: int, part: str, position, orientation, scale)
     p.x, p.y, p.z = (float(v) for v in position)
     q.x, q.y, q.z, q.w = (float(v) for v in orientation)
     m.scale.x, m.scale.y, m.scale.z = (float(v) for v in scale)
-    m.color.r, m.color.g, m.color.b = _COLORS[part]
+    m.color.r, m.color.g, m.color.b = COLORS[part]
     m.color.a = 1.0
     return m
 
@@ -54,10 +50,9 @@ def robot_markers(geometry: RobotGeometry, stamp, X: float, Y: float, yaw: float
     for i, frame in enumerate(WHEEL_FRAMES):
         centre, q = parts[frame]
         out.append(_marker(stamp, 1 + i, Marker.CYLINDER, 'wheel', centre,
-                           quaternion_multiply(q, _ONTO_AXLE), (2 * r, 2 * r, g.wheel_width)))
-        spoke = np.asarray(centre) + rotate(q, (0.0, 0.0, 0.5 * r))
-        out.append(_marker(stamp, 3 + i, Marker.CUBE, 'spoke', spoke, q,
-                           (0.15 * r, 1.1 * g.wheel_width, 0.9 * r)))
+                           quaternion_multiply(q, ONTO_AXLE), (2 * r, 2 * r, g.wheel_width)))
+        spoke = np.asarray(centre) + rotate(q, g.spoke_center)
+        out.append(_marker(stamp, 3 + i, Marker.CUBE, 'spoke', spoke, q, g.spoke_size))
     return MarkerArray(markers=out)
 
 

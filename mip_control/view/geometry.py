@@ -23,12 +23,19 @@ import numpy as np
 from mip_control.conventions import WHEEL_JOINTS, quaternion_yaw_pitch
 from mip_sim.sensors import chassis_wheel_angles
 
-__all__ = ['RobotGeometry', 'Pose', 'WHEEL_FRAMES', 'base_pose', 'wheel_poses',
+__all__ = ['RobotGeometry', 'Pose', 'WHEEL_FRAMES', 'COLORS', 'ONTO_AXLE', 'base_pose',
+           'wheel_poses',
            'wheel_joint_angles', 'quaternion_multiply', 'rotate', 'parts_in_odom',
            'side_outline']
 
 #: Wheel link/frame names, in the order of :data:`~mip_control.conventions.WHEEL_JOINTS`.
 WHEEL_FRAMES = ('left_wheel', 'right_wheel')
+
+#: RGB of the drawn parts, the same in every view.
+COLORS = {'body': (0.15, 0.45, 0.85), 'wheel': (0.12, 0.12, 0.12), 'spoke': (0.95, 0.85, 0.2)}
+
+#: Turns a cylinder's axis (its z) onto the axle (y): the tyre's rotation in its wheel frame.
+ONTO_AXLE = (math.sin(math.pi / 4), 0.0, 0.0, math.cos(math.pi / 4))
 
 #: ``((x, y, z), (qx, qy, qz, qw))``: a child frame's translation and rotation in its parent.
 Pose = tuple[tuple[float, float, float], tuple[float, float, float, float]]
@@ -66,6 +73,16 @@ class RobotGeometry:
     def wheel_offset(self, index: int) -> tuple[float, float, float]:
         """Wheel centre in ``base_link``: index 0 left (+y), 1 right (-y)."""
         return (0.0, (0.5 if index == 0 else -0.5) * self.track, 0.0)
+
+    @property
+    def spoke_center(self) -> tuple[float, float, float]:
+        """Centre of the spoke (a thin box that shows the wheel turning) in its wheel frame."""
+        return (0.0, 0.0, 0.5 * self.wheel_radius)
+
+    @property
+    def spoke_size(self) -> tuple[float, float, float]:
+        """The spoke box (x, y, z), a little wider than the tyre."""
+        return (0.15 * self.wheel_radius, 1.1 * self.wheel_width, 0.9 * self.wheel_radius)
 
     @property
     def grid_spacing(self) -> float:

@@ -8,13 +8,12 @@ Sizes and frames: :mod:`mip_control.view.geometry`.
 """
 from __future__ import annotations
 
-import math
 
 from foxglove.messages import (Color, CubePrimitive, CylinderPrimitive, FrameTransform,
                                FrameTransforms, LinePrimitive, LinePrimitiveLineType, Point3,
                                Pose, Quaternion, SceneEntity, SceneUpdate, Timestamp, Vector3)
 
-from mip_control.view.geometry import WHEEL_FRAMES, RobotGeometry
+from mip_control.view.geometry import COLORS, ONTO_AXLE, WHEEL_FRAMES, RobotGeometry
 from mip_control.view.geometry import Pose as FramePose
 
 __all__ = ['ESTIMATE_FRAME', 'scene_update', 'frame_transforms']
@@ -22,10 +21,9 @@ __all__ = ['ESTIMATE_FRAME', 'scene_update', 'frame_transforms']
 #: Frame of the estimated pose (child of ``odom``).
 ESTIMATE_FRAME = 'base_link_estimate'
 
-_BODY = Color(r=0.15, g=0.45, b=0.85, a=1.0)
+_BODY, _WHEEL, _SPOKE = (Color(r=r, g=g, b=b, a=1.0)
+                         for r, g, b in (COLORS[k] for k in ('body', 'wheel', 'spoke')))
 _ESTIMATE = Color(r=1.0, g=0.55, b=0.1, a=0.35)
-_WHEEL = Color(r=0.12, g=0.12, b=0.12, a=1.0)
-_SPOKE = Color(r=0.95, g=0.85, b=0.2, a=1.0)
 _GRID = Color(r=0.6, g=0.6, b=0.6, a=0.6)
 _GRID_LINES = 20          # lines each side of the origin
 
@@ -53,12 +51,11 @@ def _body_cube(geometry: RobotGeometry, color: Color) -> CubePrimitive:
 
 def _wheel_entity(geometry: RobotGeometry, frame: str) -> SceneEntity:
     r, w = geometry.wheel_radius, geometry.wheel_width
-    # a cylinder's axis is its z: turn it onto the axle (y)
-    axle = (math.sin(math.pi / 4), 0.0, 0.0, math.cos(math.pi / 4))
-    tyre = CylinderPrimitive(pose=_pose(quaternion=axle), size=Vector3(x=2 * r, y=2 * r, z=w),
+    tyre = CylinderPrimitive(pose=_pose(quaternion=ONTO_AXLE),
+                             size=Vector3(x=2 * r, y=2 * r, z=w),
                              bottom_scale=1.0, top_scale=1.0, color=_WHEEL)
-    spoke = CubePrimitive(pose=_pose((0.0, 0.0, 0.5 * r)),
-                          size=Vector3(x=0.15 * r, y=1.1 * w, z=0.9 * r), color=_SPOKE)
+    spoke = CubePrimitive(pose=_pose(geometry.spoke_center), size=_vector(geometry.spoke_size),
+                          color=_SPOKE)
     return SceneEntity(frame_id=frame, id=frame, frame_locked=True, cylinders=[tyre],
                        cubes=[spoke])
 

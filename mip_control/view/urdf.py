@@ -13,11 +13,11 @@ import math
 import xml.etree.ElementTree as ET
 
 from mip_control.conventions import WHEEL_JOINTS
-from mip_control.view.geometry import WHEEL_FRAMES, RobotGeometry
+from mip_control.view.geometry import COLORS, WHEEL_FRAMES, RobotGeometry
 
 __all__ = ['urdf']
 
-_COLORS = {'body': '0.15 0.45 0.85 1', 'wheel': '0.12 0.12 0.12 1'}
+_COLORS = {part: ' '.join(f'{c:g}' for c in (*COLORS[part], 1)) for part in ('body', 'wheel')}
 
 
 def _numbers(*values: float) -> str:
