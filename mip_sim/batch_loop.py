@@ -4,8 +4,8 @@ vectorised (no rclpy).
 Robot ``k`` of a :class:`BatchLoop` runs what ``ClosedLoop`` runs for the same parameters,
 seed and scenario -- the same blocks in the same order, each quantity an ``(N,)`` array:
 
-- the plant: the integrator's own :func:`~mip_sim.integrator.rk4_step` and
-  :func:`~mip_sim.integrator.derivative8` on a model whose parameters are arrays (each
+- the plant: the integrator's own :func:`~mip_sim.integrator.rk4_step_components` and
+  :func:`~mip_sim.integrator.rates` on a model whose parameters are arrays (each
   robot its own masses, inertias, lengths, motor constants, friction: the models'
   ``accelerations`` are written once for floats and arrays) with the per-robot mass
   matrix of its disturbance and ground contact; each robot its own push (force, torque,
@@ -38,7 +38,7 @@ from mip_control.control.steering import SteeringController, wheel_split
 from mip_control.models.registry import make_model
 from mip_control.models.sensors import SensorConfig
 from mip_control.parameters.tables import NODE_NAMES, STATE8_NAMES
-from mip_sim.integrator import MassMatrix, Wrench, derivative8, rk4_step
+from mip_sim.integrator import MassMatrix, Wrench, rate_inputs, rates, rk4_step_components
 from mip_sim.sensors import SensorBatch
 
 __all__ = ['BatchLoop', 'BatchPlant', 'RunMetrics', 'stack_models', 'COMMON_PLANT_KEYS']
@@ -135,16 +135,25 @@ class BatchPlant:
         return np.clip(self.u_cmd, -self.limit, self.limit)
 
     def step_control_period(self) -> None:
-        """``substeps`` RK4 steps with the held input; the accelerations at the new sample."""
+        """``substeps`` RK4 steps with the held input; the accelerations at the new sample.
+
+        As :meth:`~mip_sim.integrator.Plant.step_control_period` does for a batch: the
+        state as contiguous columns through the substeps, stacked once at the end.
+        """
         u = self._input()
         t0, step_ns = self.t_ns, self.period_ns // self.substeps
-        kw = dict(ground_pitch_limit=self.ground_pitch_limit, mass=self.mass, L=self.L)
+        gpl = self.ground_pitch_limit
+        z = [self.state[:, i].copy() for i in range(8)]
+        u_l, u_r = u[:, 0], u[:, 1]
         for i in range(self.substeps):
-            self.state = rk4_step(self.model, self.state, u, self.dt,
-                                  wrench=self._wrench(t0 + i * step_ns), **kw)
+            args = rate_inputs(self.model, self._wrench(t0 + i * step_ns), self.mass, self.L,
+                               gpl)
+            z = rk4_step_components(np, self.model, z, u_l, u_r, self.dt, *args, gpl)
         self.t_ns = t0 + self.period_ns
-        self.accel = derivative8(self.model, self.state, u, wrench=self._wrench(self.t_ns),
-                                 **kw)[:, :6]
+        args = rate_inputs(self.model, self._wrench(self.t_ns), self.mass, self.L, gpl)
+        now = rates(np, self.model, z, u_l, u_r, *args, gpl)[:6]
+        self.state = np.stack(np.broadcast_arrays(*z), axis=-1)
+        self.accel = np.stack(np.broadcast_arrays(*now), axis=-1)
 
 
 class RunMetrics:

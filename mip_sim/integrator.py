@@ -43,7 +43,8 @@ from mip_control.models.base import PlantModel
 from mip_control.parameters.tables import STATE8_NAMES
 
 __all__ = ['STATE8_NAMES', 'MassMatrix', 'Wrench', 'FloatOps', 'generalized_wrench', 'rates',
-           'derivative8', 'rk4_step', 'rk4_step_floats', 'ground_clamp', 'Plant']
+           'rate_inputs', 'derivative8', 'rk4_step', 'rk4_step_floats', 'ground_clamp',
+           'Plant']
 
 
 
@@ -151,16 +152,16 @@ def rates(xp, model: PlantModel, z, u_l, u_r, wrench: Optional[Wrench], mass: 'M
             x_dot * xp.cos(delta), x_dot * xp.sin(delta))
 
 
-def _array_inputs(model, state, wrench, mass, L, ground_pitch_limit):
-    """The state's columns, and what :func:`rates` needs beside them on arrays: no wrench
-    for a zero one, the mass matrix for a wrench or the ground, the height of a wrench."""
+def rate_inputs(model, wrench, mass, L, ground_pitch_limit):
+    """``(wrench, mass, L)`` as :func:`rates` wants them: no wrench for a zero one, the
+    mass matrix for a wrench or the ground, the height of a wrench (given ones kept)."""
     if wrench is not None and wrench.is_zero():
         wrench = None
     if mass is None and (wrench is not None or ground_pitch_limit is not None):
         mass = MassMatrix(model)
     if L is None and wrench is not None:
         L = model.center_of_mass_height
-    return [state[..., i] for i in range(8)], wrench, mass, L
+    return wrench, mass, L
 
 
 def derivative8(model: PlantModel, state, u, wrench: Optional[Wrench] = None,
@@ -192,7 +193,8 @@ def derivative8(model: PlantModel, state, u, wrench: Optional[Wrench] = None,
         d[..., :6] = model.held_derivative(state[..., :6], u)
         d[..., 6:] = 0.0
         return d
-    z, wrench, mass, L = _array_inputs(model, state, wrench, mass, L, ground_pitch_limit)
+    wrench, mass, L = rate_inputs(model, wrench, mass, L, ground_pitch_limit)
+    z = [state[..., i] for i in range(8)]
     out = rates(np, model, z, u[..., 0], u[..., 1], wrench, mass, L, ground_pitch_limit)
     return np.stack(np.broadcast_arrays(*out), axis=-1)
 
@@ -272,7 +274,8 @@ def rk4_step(model: PlantModel, state, u, dt: float, wrench: Optional[Wrench] = 
     u = np.asarray(u, float)
     if held:
         return _rk4(lambda s: [derivative8(model, s[0], u, held=True)], [state], dt)[0]
-    z, wrench, mass, L = _array_inputs(model, state, wrench, mass, L, ground_pitch_limit)
+    wrench, mass, L = rate_inputs(model, wrench, mass, L, ground_pitch_limit)
+    z = [state[..., i] for i in range(8)]
     new = rk4_step_components(np, model, z, u[..., 0], u[..., 1], dt, wrench, mass, L,
                               ground_pitch_limit)
     return np.stack(np.broadcast_arrays(*new), axis=-1)
