@@ -8,6 +8,7 @@ it publishes bad input, then a Twist on ``cmd_vel``, and calls the services.
 from __future__ import annotations
 
 import json
+import math
 import socket
 import subprocess
 import sys
@@ -212,13 +213,14 @@ def _bad_input_is_answered_and_ignored(client, ros, director):
 def _drive(client, ros, director, view):
     client.advertise(8, 'cmd_vel', 'geometry_msgs/msg/Twist')
     forwarded = view.view.client_commands
-    last = [0.0]
+    last = [-math.inf]
 
-    def teleop():                      # what the Teleop panel does: publish at 10+ Hz
-        if time.monotonic() - last[0] > 0.03:
-            last[0] = time.monotonic()
-            client.publish(8, json.dumps({'linear': {'x': 0.3, 'y': 0, 'z': 0},
-                                          'angular': {'x': 0, 'y': 0, 'z': 0.0}}).encode())
+    def teleop():                      # what the Teleop panel does: publish at 20 Hz -- of
+        if director.sim_time - last[0] >= 0.05:    # sim time: the lockstep loop runs many
+            last[0] = director.sim_time            # times faster than real time, and a
+            client.publish(8, json.dumps({         # wall-clock rate would leave gaps
+                'linear': {'x': 0.3, 'y': 0, 'z': 0},  # longer than cmd_vel_timeout
+                'angular': {'x': 0, 'y': 0, 'z': 0.0}}).encode())
 
     start = director.sim_time
     _spin(ros, director, start + 3.0, check=teleop)
