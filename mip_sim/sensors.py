@@ -66,9 +66,9 @@ def _body_rates(xp, phi, phi_dot, delta_dot):
 
 def _specific_force(xp, x_dot, phi, phi_dot, delta_dot, x_dd, phi_dd, delta_dd, h, g):
     s, c = xp.sin(phi), xp.cos(phi)
-    a1 = x_dd + h * phi_dd * c - h * phi_dot ** 2 * s - h * delta_dot ** 2 * s
+    a1 = x_dd + h * phi_dd * c - h * (phi_dot * phi_dot) * s - h * (delta_dot * delta_dot) * s
     a2 = x_dot * delta_dot + h * delta_dd * s + 2 * h * delta_dot * phi_dot * c
-    a3 = -h * phi_dd * s - h * phi_dot ** 2 * c + g
+    a3 = -h * phi_dd * s - h * (phi_dot * phi_dot) * c + g
     return c * a1 - s * a3, a2, s * a1 + c * a3
 
 

@@ -321,7 +321,7 @@ class StateEstimator:
         f = -dt / c_safe                              # Fy = [[1, f], [0, 1]]
         yaw0, yaw1 = self._yaw
         yaw0 = yaw0 + f * yaw1 + gm2 * dt / c_safe
-        Q0 = 0.5 * sg2 * dt * dt / c_safe ** 2 + cfg.pitch_process_noise * dt
+        Q0 = 0.5 * sg2 * dt * dt / (c_safe * c_safe) + cfg.pitch_process_noise * dt
         (p00, p01), (p10, p11) = self._yaw_P      # F P F^T + Q
         a0, a1 = p00 + f * p10, p01 + f * p11
         YP = [[a0 + f * a1 + Q0, a1], [p10 + f * p11, p11 + cfg.bias_random_walk * dt]]
@@ -337,15 +337,16 @@ class StateEstimator:
 
         a_f = c * accel[0] + s * accel[2]
         G_k = -s * accel[0] + c * accel[2]              # d a_f / d phi
-        centripetal = h * s * delta_dot ** 2
+        centripetal = h * s * (delta_dot * delta_dot)
         w = w0 + (0.5 * (self._prev_af + a_f) + centripetal) * dt
         p = p0 + 0.5 * (w0 + w) * dt
         self._z = [phi, b_y, w, p]
         F20 = 0.5 * dt * G_k
         F21 = -0.5 * dt * dt * G_k
-        excess = xp.abs(xp.sqrt(accel[0] ** 2 + accel[1] ** 2 + accel[2] ** 2) - g)
+        excess = xp.abs(xp.sqrt(accel[0] * accel[0] + accel[1] * accel[1] + accel[2] * accel[2])
+                        - g)
         var_a = (cfg.accel_noise_std ** 2 + cfg.accel_floor ** 2
-                 + (cfg.adaptive_gain * excess) ** 2)
+                 + (cfg.adaptive_gain * excess) * (cfg.adaptive_gain * excess))
         P = _pitch_covariance_predict(self._P, dt, F20, F21)
         # Q = 0.5 sg2 g g^T + var_a a a^T + diag(pitch, bias random walks), with the gyro
         # column g = [dt, 0, 0, 0] and the accelerometer column a = [0, 0, dt, dt^2 / 2]
@@ -448,8 +449,8 @@ class StateEstimator:
         # axle speed: the IMU moves at w = x' + h cos(phi) phi'
         x_dot = w - h * c * phi_dot
         phi_ddot = (phi_dot - self._prev_phi_dot) / dt if dt > 0 else 0.0
-        x_ddot = (self._prev_af + h * s * delta_dot ** 2
-                  - h * (c * phi_ddot - s * phi_dot ** 2))
+        x_ddot = (self._prev_af + h * s * (delta_dot * delta_dot)
+                  - h * (c * phi_ddot - s * (phi_dot * phi_dot)))
         P, YP, XP = self._P, self._yaw_P, self._XY_P
         var_rate = sg2 + P[1][1]
         pose = [0.0] * 36
@@ -459,7 +460,7 @@ class StateEstimator:
         pose[28] = P[0][0]
         pose[35] = YP[0][0]
         twist = [0.0] * 36
-        twist[0] = P[2][2] + (h * c) ** 2 * var_rate
+        twist[0] = P[2][2] + (h * c) * (h * c) * var_rate
         twist[7] = 1e-9                         # no side slip (nonholonomic)
         twist[14] = 1e-9
         twist[21] = sg2 + YP[1][1]              # roll rate: from the gyro x, not estimated
