@@ -12,9 +12,9 @@ them.
 """
 from __future__ import annotations
 
-import math
-
 import numpy as np
+
+from mip_control.control.ops import FLOAT
 
 __all__ = ['WHEEL_JOINTS', 'stamp_ns', 'yaw_pitch', 'yaw_pitch_of', 'quaternion_yaw_pitch',
            'odom_state', 'odom_readback']
@@ -38,17 +38,19 @@ def yaw_pitch(qx, qy, qz, qw):
     return delta, phi
 
 
-def yaw_pitch_of(qx: float, qy: float, qz: float, qw: float) -> tuple[float, float]:
-    """:func:`yaw_pitch` of one quaternion, on Python floats (a control period's cost)."""
-    delta = math.atan2(2 * (qw * qz + qx * qy), 1 - 2 * (qy * qy + qz * qz))
-    phi = math.asin(min(1.0, max(-1.0, 2 * (qw * qy - qz * qx))))
+def yaw_pitch_of(qx: float, qy: float, qz: float, qw: float, xp=FLOAT) -> tuple[float, float]:
+    """:func:`yaw_pitch` of one quaternion on Python floats (a control period's cost), or
+    with ``xp`` = :data:`~mip_control.control.ops.ARRAY` of ``(N,)`` arrays, robot by robot
+    the same numbers."""
+    delta = xp.atan2(2 * (qw * qz + qx * qy), 1 - 2 * (qy * qy + qz * qz))
+    phi = xp.asin(xp.minimum(1.0, xp.maximum(-1.0, 2 * (qw * qy - qz * qx))))
     return delta, phi
 
 
-def quaternion_yaw_pitch(delta: float, phi: float) -> tuple[float, float, float, float]:
+def quaternion_yaw_pitch(delta: float, phi: float, xp=FLOAT) -> tuple[float, float, float, float]:
     """``(x, y, z, w)`` of ``q_z(delta) * q_y(phi)``: the inverse of :func:`yaw_pitch`."""
-    cz, sz = math.cos(delta / 2), math.sin(delta / 2)
-    cy, sy = math.cos(phi / 2), math.sin(phi / 2)
+    cz, sz = xp.cos(delta / 2), xp.sin(delta / 2)
+    cy, sy = xp.cos(phi / 2), xp.sin(phi / 2)
     return (-sz * sy, cz * sy, sz * cy, cz * cy)
 
 
@@ -61,12 +63,15 @@ def odom_state(msg) -> tuple[float, float, float, float, float]:
 
 
 def odom_readback(x_dot: float, phi: float, phi_dot: float, delta: float,
-                  delta_dot: float) -> tuple[float, float, float, float, float]:
+                  delta_dot: float, xp=FLOAT) -> tuple[float, float, float, float, float]:
     """What a controller reads from an ``odom`` built from these values.
 
     The pitch and yaw go through the orientation quaternion and back (a rounding of
     order 1e-16), exactly as :func:`odom_state` of the message would give them; the
-    ROS-free closed loop uses this so that it reproduces the graph bit for bit.
+    ROS-free closed loop uses this so that it reproduces the graph bit for bit (``xp``:
+    of ``N`` robots' arrays, :func:`yaw_pitch_of`).
     """
-    d, p = yaw_pitch_of(*quaternion_yaw_pitch(delta, phi))
+    d, p = yaw_pitch_of(*quaternion_yaw_pitch(delta, phi, xp), xp)
+    if xp.batch:
+        return x_dot, p, phi_dot, d, delta_dot
     return float(x_dot), p, float(phi_dot), d, float(delta_dot)

@@ -1,8 +1,9 @@
 """The closed loop without ROS: plant, sensors, estimator and both controllers as one diagram.
 
-:class:`ClosedLoop` wires the same blocks the four nodes run -- :class:`~mip_sim.integrator.Plant`
-and :class:`~mip_sim.sensors.Sensors` (plant_sim), :class:`~mip_control.control.estimator.StateEstimator`
-(state_estimator), :class:`~mip_control.control.steering.SteeringController` and
+:class:`ClosedLoop` wires the same blocks the four nodes run -- the plant and sensors of
+:class:`~mip_sim.simulator.Simulator` (plant_sim),
+:class:`~mip_control.control.estimator.StateEstimator` (state_estimator),
+:class:`~mip_control.control.steering.SteeringController` and
 :class:`~mip_control.control.balance.BalanceController` -- in the order a lockstep ROS
 graph runs them, with the same parameter snapshots (:meth:`ClosedLoop.from_config` takes
 them from a :class:`~mip_control.tools.config.Config` as the nodes would get them)::
@@ -17,10 +18,20 @@ wheel and read back), so for the same parameters, seed and inputs it reproduces 
 lockstep run exactly (``test/test_closed_loop_pure.py``). Inputs between periods --
 ``cmd_vel``, arm requests, pushes, resets -- are method calls (:meth:`set_cmd_vel`,
 :meth:`request_arm`, :meth:`push`); :meth:`run` drives them from a scenario as the
-scripted teleop of ``mip run`` does. No rclpy.
+scripted teleop of ``mip run`` does.
+
+``N`` robots (a sequence of plant_sim snapshots) run as one array computation: every block
+with ``robots=N`` (:mod:`mip_control.control.ops`), the controllers designed once, each
+robot its own plant, sensors, seed, initial state and push. Robot ``k`` runs what the
+one-robot loop runs for its parameters, seed and scenario (the same lines on floats and
+arrays; ``test/test_batch_loop.py``). Scenario events are taken per robot (a refused arm
+request blocks that robot's later events until it is granted); :class:`RunMetrics` keeps
+what a sweep wants of each run as it goes. The loop pickles between :meth:`advance` calls:
+a sweep runs it in time slices (:mod:`mip_control.tools.sweep`). No rclpy.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Any, Mapping
 
@@ -32,12 +43,10 @@ from mip_control.control.estimator_config import estimator_config
 from mip_control.control.steering import SteeringController, wheel_split
 from mip_control.conventions import odom_readback
 from mip_control.models.registry import make_model
-from mip_control.models.sensors import SensorConfig
 from mip_control.parameters.tables import NODE_NAMES, STATE8_NAMES
-from mip_sim.integrator import Plant
-from mip_sim.sensors import Sensors
+from mip_sim.simulator import Simulator, initial_state
 
-__all__ = ['ClosedLoop', 'Trace']
+__all__ = ['ClosedLoop', 'Trace', 'RunMetrics']
 
 _ODOM = ('t', 'v', 'phi', 'delta', 'yaw_rate', 'X', 'Y')
 
@@ -47,81 +56,154 @@ class Trace:
     """What a run logged, in the layout of the ROS director's log.
 
     ``truth``, ``estimate``: rows ``(t, v, phi, delta, yaw_rate, X, Y)``; ``command``:
-    ``(t, v, w)`` of each cmd_vel; ``wheel``: ``(t, left, right)`` of each wheel_cmd.
+    ``(t, v, w)`` of each cmd_vel; ``wheel``: ``(t, left, right)`` of each wheel_cmd;
+    ``robots``: ``N`` when the values are ``(N,)`` arrays (or floats for all).
     """
 
     truth: list = field(default_factory=list)
     estimate: list = field(default_factory=list)
     command: list = field(default_factory=list)
     wheel: list = field(default_factory=list)
+    robots: int | None = None
 
     def arrays(self):
-        """``(truth, estimate, command, wheel)`` as dicts of arrays (metrics.summary keys)."""
+        """``(truth, estimate, command, wheel)`` as dicts of arrays (metrics.summary keys),
+        each of shape ``(samples,)``, or ``(samples, N)`` for ``N`` robots."""
         def cols(rows, names):
-            a = np.asarray(rows, float).reshape(-1, len(names))
+            if self.robots is not None:
+                rows = [[np.broadcast_to(v, self.robots) for v in row] for row in rows]
+            a = np.asarray(rows, float) if rows else np.zeros((0, len(names)))
             return {n: a[:, i] for i, n in enumerate(names)}
         return (cols(self.truth, _ODOM), cols(self.estimate, _ODOM),
                 cols(self.command, ('t', 'v', 'w')), cols(self.wheel, ('t', 'left', 'right')))
 
 
+class RunMetrics:
+    """What a sweep keeps of each robot's run, updated every period.
+
+    ``max_pitch`` (rad, truth), ``max_effort`` (largest wheel command over the actuator
+    limit), ``armed`` (ever armed), ``lost`` (armed once, then disarmed: tipped,
+    saturated), the speed-tracking error against the commanded speed (outside ``grace``
+    s after each change of the command), and over the last ``tail`` s of the run the
+    largest ``|pitch|`` and ``|speed|``.
+    """
+
+    def __init__(self, robots: int | None, grace: float = 2.5, tail: float = 0.5):
+        self.grace, self.tail = grace, tail
+        shape = () if robots is None else (robots,)
+        self.max_pitch, self.max_effort = np.zeros(shape), np.zeros(shape)
+        self.armed, self.lost = np.zeros(shape, bool), np.zeros(shape, bool)
+        self.speed_sq = np.zeros(shape)
+        self.speed_count = 0
+        self.tail_pitch, self.tail_speed = np.zeros(shape), np.zeros(shape)
+        self.command, self.changed_at = 0.0, 0.0
+        self.end = math.inf
+
+    def command_at(self, t: float, linear: float) -> None:
+        """The commanded speed from ``t``."""
+        if linear != self.command:
+            self.command, self.changed_at = linear, t
+
+    def update(self, t: float, state, effort, armed) -> None:
+        """One sample: the truth after the period, the commands, the arming."""
+        pitch = np.abs(state[..., 2])
+        np.maximum(self.max_pitch, pitch, out=self.max_pitch)
+        np.maximum(self.max_effort, effort, out=self.max_effort)
+        self.lost |= self.armed & ~np.asarray(armed)
+        self.armed |= armed
+        if t >= self.changed_at + self.grace:
+            self.speed_sq += (state[..., 1] - self.command) ** 2
+            self.speed_count += 1
+        if t >= self.end - self.tail:
+            np.maximum(self.tail_pitch, pitch, out=self.tail_pitch)
+            np.maximum(self.tail_speed, np.abs(state[..., 1]), out=self.tail_speed)
+
+    def results(self) -> dict:
+        """Per-robot arrays: ``max_pitch``, ``max_effort``, ``armed``, ``lost``,
+        ``speed_rms`` (NaN without a tracked sample), ``tail_pitch``, ``tail_speed``."""
+        rms = np.sqrt(self.speed_sq / self.speed_count) if self.speed_count else \
+            np.full(self.max_pitch.shape, math.nan)
+        return {'max_pitch': self.max_pitch.copy(), 'max_effort': self.max_effort.copy(),
+                'armed': self.armed.copy(), 'lost': self.lost.copy(), 'speed_rms': rms,
+                'tail_pitch': self.tail_pitch.copy(), 'tail_speed': self.tail_speed.copy()}
+
+
 class ClosedLoop:
-    """The four nodes' blocks in lockstep (module docstring).
+    """The four nodes' blocks in lockstep, for one robot or ``N`` (module docstring).
 
     Parameters
     ----------
     node_params : mapping
         ``{node name: parameter snapshot}`` for the four nodes of
         :data:`~mip_control.parameters.tables.NODE_NAMES` (every key of each table; the
-        plant may have other physical values than the controllers' design model).
+        plant may have other physical values than the controllers' design model);
+        ``plant_sim`` a sequence of ``N`` snapshots for ``N`` robots
+        (:class:`~mip_sim.simulator.Simulator`).
     record : bool
         Keep a :class:`Trace` of the run (``trace``).
+    metrics : bool
+        Keep :class:`RunMetrics` (``metrics``) with ``grace`` and ``tail``.
     """
 
-    def __init__(self, node_params: Mapping[str, Mapping[str, Any]], *, record: bool = True):
+    def __init__(self, node_params: Mapping[str, Any], *, record: bool = True,
+                 metrics: bool = False, grace: float = 2.5, tail: float = 0.5):
         missing = [n for n in NODE_NAMES if n not in node_params]
         if missing:
             raise KeyError(f"node parameters missing for {', '.join(missing)}")
-        self.params = {n: dict(node_params[n]) for n in NODE_NAMES}
-        p = self.params['plant_sim']
-        self.plant_model = make_model(p, 'plant_sim')
-        self.plant = Plant(self.plant_model, p['physics_rate'], p['sensor_rate'],
-                           p['command_timeout'], p['ground_pitch_limit'],
-                           p['disturbance_duration'], self.initial_state(), held=p['held'])
-        self.sensors = Sensors(SensorConfig.from_params(p), self.plant_model.wheel_radius,
-                               self.plant_model.track, self.plant_model.gravity,
-                               self.plant.period_ns * 1e-9, p['seed'])
+        self.params = {n: dict(node_params[n]) for n in NODE_NAMES if n != 'plant_sim'}
+        plant = node_params['plant_sim']
+        self.params['plant_sim'] = (dict(plant) if isinstance(plant, Mapping)
+                                    else [dict(p) for p in plant])
+        self.sim = Simulator(self.params['plant_sim'])
+        self.plant, self.sensors = self.sim.plant, self.sim.sensors
+        self.plant_model = self.plant.model
+        n = self.robots = self.plant.robots
+        self.xp = self.plant.xp
         e = self.params['state_estimator']
         self.estimator = StateEstimator(estimator_config(make_model(e, 'state_estimator'), e),
-                                        e['max_gap'])
+                                        e['max_gap'], robots=n)
         s = self.params['steering_controller']
-        self.steering = SteeringController(make_model(s, 'steering_controller'), s)
+        self.steering = SteeringController(make_model(s, 'steering_controller'), s, robots=n)
         b = self.params['balance_controller']
         self.design_model = make_model(b, 'balance_controller')
-        self.balance = BalanceController(self.design_model, b)
-        self.trace = Trace() if record else None
+        self.balance = BalanceController(self.design_model, b, robots=n)
+        self.trace = Trace(robots=n) if record else None
+        self.metrics = RunMetrics(n, grace, tail) if metrics else None
         self._previous: int | None = None           # stamp of the last control step
         self._stalled = 0                           # periods the estimator still misses
+        self._drive = None                          # the scripted run (drive)
         self.measurement = self._sample()           # the first sample, t = 0
 
     @classmethod
-    def from_config(cls, config, *, seed: int = 0, overrides: Mapping[str, Mapping] = (),
-                    record: bool = True) -> 'ClosedLoop':
+    def from_config(cls, config, robots: int | None = None, *, seed=0, plant=None,
+                    overrides: Mapping[str, Mapping] = (), **kw) -> 'ClosedLoop':
         """The loop of ``mip run`` for a :class:`~mip_control.tools.config.Config`.
 
         ``overrides[node]`` (``{parameter: value}``) goes over the node's snapshot, as
         ``node_extra`` does for the ROS nodes; the plant's ``seed`` is ``seed``.
+        ``robots`` or ``plant`` (one dict of plant_sim values per robot) make ``N``
+        robots: robot ``k`` is ``from_config(config, seed=seed[k], overrides={**overrides,
+        'plant_sim': {**overrides['plant_sim'], **plant[k]}})``, with ``seed[k] = seed +
+        k`` for an integer ``seed``. ``kw``: of the constructor.
         """
         params = {n: config.node_params(n) for n in NODE_NAMES}
-        params['plant_sim']['seed'] = int(seed)
+        if robots is None and plant is None:
+            params['plant_sim']['seed'] = int(seed)
         for node, values in dict(overrides).items():
             params[node].update(values)
-        return cls(params, record=record)
+        if robots is not None or plant is not None:
+            plant = [{}] * int(robots) if plant is None else list(plant)
+            seeds = [int(seed) + k for k in range(len(plant))] if np.ndim(seed) == 0 else seed
+            if len(seeds) != len(plant):
+                raise ValueError(f'{len(plant)} robots but {len(seeds)} seeds')
+            params['plant_sim'] = [{**params['plant_sim'], **extra, 'seed': int(k)}
+                                   for extra, k in zip(plant, seeds)]
+        return cls(params, **kw)
 
     # -- state -------------------------------------------------------------------------
     def initial_state(self) -> np.ndarray:
-        """The plant's ``initial_state.*`` parameters as an 8-wide state."""
-        p = self.params['plant_sim']
-        return np.array([p[f'initial_state.{n}'] for n in STATE8_NAMES], float)
+        """The plant's ``initial_state.*`` parameters as an 8-wide state (``(N, 8)``)."""
+        return initial_state(self.params['plant_sim'])
 
     @property
     def t(self) -> float:
@@ -130,21 +212,30 @@ class ClosedLoop:
 
     # -- inputs between periods (what arrives on topics and services) -------------------
     def set_cmd_vel(self, linear: float, angular: float) -> None:
-        """A ``cmd_vel``: linear.x to the balance controller, angular.z to steering."""
+        """A ``cmd_vel`` (to every robot): linear.x to the balance controller, angular.z to
+        steering."""
         t = self.plant.t
         self.balance.set_speed_target(linear, self.balance.now(t))
         self.steering.set_rate_target(angular, self.steering.now(t))
         if self.trace is not None:
             self.trace.command.append((t, float(linear), float(angular)))
+        if self.metrics is not None:
+            self.metrics.command_at(t, float(linear))
 
-    def request_arm(self, arm: bool = True) -> tuple[bool, str]:
-        """The ``balance_controller/arm`` service."""
+    def request_arm(self, arm: bool = True, robots=None) -> tuple[bool, str]:
+        """The ``balance_controller/arm`` service; ``robots``: which of ``N`` ask (a mask;
+        default all), success then a mask."""
         t = self.plant.t
-        return self.balance.request_arm(arm, self.balance.now(t), t)
+        ok, message = self.balance.request_arm(arm, self.balance.now(t), t, robots)
+        return (ok if robots is None else ok & robots), message
 
-    def push(self, force=(0.0, 0.0, 0.0), torque=(0.0, 0.0, 0.0)) -> None:
-        """A ``disturbance`` wrench (body frame) from now for ``disturbance_duration``."""
-        self.plant.apply_disturbance(force, torque)
+    def push(self, force=(0.0, 0.0, 0.0), torque=(0.0, 0.0, 0.0), robots=None) -> None:
+        """A ``disturbance`` wrench (body frame) from now for ``disturbance_duration``
+        (``robots``: which of ``N``, a mask; ``force``, ``torque`` ``(3,)`` or ``(N, 3)``)."""
+        if robots is None:
+            self.plant.apply_disturbance(force, torque)
+        else:
+            self.plant.apply_disturbance(force, torque, robots)
 
     def reset(self, notify: bool = True, **initial) -> None:
         """``plant_sim/reset``: the robot back to its ``initial_state.*`` (or ``initial``:
@@ -153,30 +244,27 @@ class ClosedLoop:
         gate can notice."""
         state = self.initial_state()
         for name, value in initial.items():
-            state[STATE8_NAMES.index(name)] = value
+            state[..., STATE8_NAMES.index(name)] = value
         # as plant_sim does: the sample already out stays the one the controllers answer;
         # the next period integrates from the reset state
-        self.plant.reset(state)
-        self.sensors.reset_history()
+        self.sim.reset(state)
         if notify:
             self.estimator.request_reinit('plant_sim reset',
                                           self.plant.t_ns + self.plant.period_ns)
 
     def stall(self, duration: float) -> None:
         """The estimator misses the next ``duration`` s of samples (a stalled process)."""
+        if self.robots is not None:
+            raise ValueError('a batch does not stall (the balance controller of N robots '
+                             'does not coast)')
         self._stalled = int(round(duration / (self.plant.period_ns * 1e-9)))
 
     # -- one period ----------------------------------------------------------------------
     def _sample(self):
-        p = self.plant
-        body = None
-        if p.held:
-            body = p.state.copy()
-            body[..., [1, 3, 5]] = 0.0
-        m = self.sensors.sample(p.t_ns, p.state, p.accel, imu_state=body)
+        m = self.sim.sample()
         if self.trace is not None:
-            x, x_dot, phi, phi_dot, delta, delta_dot, X, Y = (float(v) for v in p.state)
-            self.trace.truth.append((p.t, x_dot, phi, delta, delta_dot, X, Y))
+            x, x_dot, phi, phi_dot, delta, delta_dot, X, Y = self.xp.unstack(self.plant.state)
+            self.trace.truth.append((self.plant.t, x_dot, phi, delta, delta_dot, X, Y))
         return m
 
     def step(self) -> None:
@@ -199,7 +287,7 @@ class ClosedLoop:
             return
         est = self.estimator.update_at(stamp, m.gyro, m.accel, m.wheel_pos)
         v, phi, phi_dot, delta, delta_dot = odom_readback(est.x_dot, est.phi, est.phi_dot,
-                                                          est.delta, est.delta_dot)
+                                                          est.delta, est.delta_dot, self.xp)
         pitch_var = est.pitch_variance
         prev = self._previous
         dt_s = self.steering.dt if prev is None else (stamp - prev) * 1e-9
@@ -213,33 +301,69 @@ class ClosedLoop:
             self.trace.wheel.append((t, out.left, out.right))
         self.plant.set_command((out.left, out.right))
         self.plant.step_control_period()
+        if self.metrics is not None:
+            limit = self.plant_model.input_limit
+            effort = np.maximum(np.abs(out.left), np.abs(out.right)) / limit
+            self.metrics.update(self.plant.t, self.plant.state, effort, self.balance.safety.armed)
         self.measurement = self._sample()
 
+    # -- a scripted run ------------------------------------------------------------------
     def run(self, duration: float, scenario=None, *, cmd_rate: float = 20.0,
-            cmd_until: float = float('inf')) -> Trace:
-        """Run until ``duration`` s of sim time, driven like ``mip run``'s scripted teleop.
-
-        Every ``1 / cmd_rate`` s of sim time (first at ``1 / cmd_rate``) the scenario's
-        due events (arm, push) are taken and its ``cmd_vel`` is sent (until
-        ``cmd_until``), before the control step of that sample.
-        """
-        end_ns = int(round(duration * 1e9))
-        period_ns = int(round(1e9 / cmd_rate))
-        next_tick = period_ns
-        events = list(scenario.events()) if scenario is not None else []
-        while self.plant.t_ns < end_ns:
-            if scenario is not None and self.plant.t_ns >= next_tick:
-                next_tick += period_ns
-                t = self.plant.t
-                while events and events[0].start <= t:
-                    ev = events[0]
-                    if ev.arm is not None and not self.request_arm(ev.arm)[0]:
-                        break                       # refused: asked again next tick
-                    events.pop(0)
-                    if ev.push is not None:
-                        fx, ty, tz = ev.push
-                        self.push((fx, 0.0, 0.0), (0.0, ty, tz))
-                if t < cmd_until:
-                    self.set_cmd_vel(*scenario.command(t))
-            self.step()
+            cmd_until: float = math.inf, pushes=None) -> Trace:
+        """Run until ``duration`` s of sim time, driven like ``mip run``'s scripted teleop
+        (:meth:`drive`, then :meth:`advance`); the :class:`Trace` (``None`` unrecorded)."""
+        self.drive(scenario, cmd_rate=cmd_rate, cmd_until=cmd_until, pushes=pushes,
+                   end=duration)
+        self.advance(duration)
         return self.trace
+
+    def drive(self, scenario, *, cmd_rate: float = 20.0, cmd_until: float = math.inf,
+              pushes=None, end: float = math.inf) -> None:
+        """Drive the loop by ``scenario`` from now, for :meth:`advance`.
+
+        Every ``1 / cmd_rate`` s of sim time (first at ``1 / cmd_rate`` from now) the
+        scenario's due events (arm, push) are taken and its ``cmd_vel`` is sent (until
+        ``cmd_until``), before the control step of that sample. ``pushes`` ((N, 3)): each
+        robot's ``(force x, torque y, torque z)`` for the scenario's push events instead of
+        the event's own; ``end``: when the run will end (for :class:`RunMetrics`' tail).
+        """
+        period_ns = int(round(1e9 / cmd_rate))
+        self._drive = None if scenario is None else dict(
+            scenario=scenario, events=list(scenario.events()), period_ns=period_ns,
+            index=0 if self.robots is None else np.zeros(self.robots, int),
+            next_tick=self.plant.t_ns + period_ns, cmd_until=cmd_until,
+            pushes=None if pushes is None else np.asarray(pushes, float))
+        if self.metrics is not None:
+            self.metrics.end = end
+
+    def advance(self, until: float) -> None:
+        """Run the drive (:meth:`drive`) until sim time ``until`` (s)."""
+        d = self._drive
+        end_ns = int(round(until * 1e9))
+        while self.plant.t_ns < end_ns:
+            if d is not None and self.plant.t_ns >= d['next_tick']:
+                d['next_tick'] += d['period_ns']
+                t = self.plant.t
+                self._events(t)
+                if t < d['cmd_until']:
+                    self.set_cmd_vel(*d['scenario'].command(t))
+            self.step()
+
+    def _events(self, t: float) -> None:
+        """The scenario's due events, in order, robot by robot (``index``: each robot's
+        next event; a refused arm request holds it there)."""
+        d, xp = self._drive, self.xp
+        for i, ev in enumerate(d['events']):
+            due = (d['index'] == i) & (ev.start <= t)
+            if not xp.any(due):
+                continue
+            mask = due if xp.batch else None
+            if ev.arm is not None:
+                due = due & self.request_arm(ev.arm, mask)[0]
+                mask = due if xp.batch else None
+            if ev.push is not None and xp.any(due):
+                fx, ty, tz = d['pushes'].T if d['pushes'] is not None else ev.push
+                zero = 0.0 if mask is None else np.zeros(self.robots)
+                self.push(xp.stack([fx + zero, zero, zero]), xp.stack([zero, ty + zero,
+                                                                       tz + zero]), mask)
+            d['index'] = d['index'] + due

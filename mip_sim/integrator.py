@@ -5,10 +5,13 @@ eq. 4)::
 
     [x, x_dot, phi, phi_dot, delta, delta_dot, X, Y]
 
-The equations of motion are the model's own :meth:`PlantModel.derivative` (one copy of
+The equations of motion are the model's own :meth:`PlantModel.accelerations` (one copy of
 the equations; this module only adds the world position, external wrenches and the
-ground contact). Every function takes leading batch dimensions: a batch of ``N`` robots
-is ``state`` of shape ``(N, 8)``; one robot is the ``N = 1`` case (or shape ``(8,)``).
+ground contact), written once on an ``xp`` namespace (:mod:`mip_control.control.ops`):
+one robot on Python floats, ``N`` robots on numpy columns, the same operations in the same
+order, so robot ``k`` of ``N`` is its one-robot run bit for bit. :class:`Plant` is the
+simulated robot or robots. The array functions take leading batch dimensions: ``N``
+robots are ``state`` of shape ``(N, 8)``, one robot shape ``(8,)``.
 
 External wrench (``disturbance`` topic): a force ``F = (F_x, F_y, F_z)`` at the centre of
 mass and a torque ``tau = (tau_x, tau_y, tau_z)``, both in ``base_link``. With the
@@ -34,18 +37,19 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from types import SimpleNamespace
 from typing import Optional
 
 import numpy as np
 
+from mip_control.control.ops import ARRAY, FLOAT, namespace
 from mip_control.models.base import PlantModel
 from mip_control.parameters.tables import STATE8_NAMES
 
-__all__ = ['STATE8_NAMES', 'MassMatrix', 'Wrench', 'FloatOps', 'generalized_wrench', 'rates',
+__all__ = ['STATE8_NAMES', 'MassMatrix', 'Wrench', 'generalized_wrench', 'rates',
            'rate_inputs', 'derivative8', 'rk4_step', 'rk4_step_floats', 'ground_clamp',
-           'Plant']
+           'stack_models', 'Plant']
 
+_MASS_TERMS = ('m11', 'm22', 'a', 'b', 'j0', 'jh')
 
 
 class MassMatrix:
@@ -54,10 +58,16 @@ class MassMatrix:
     Both models have ``M_11``, ``M_22`` constant, ``M_12 = a cos phi + b`` and a yaw
     inertia ``J(phi) = J(0) cos^2 phi + J(pi/2) sin^2 phi``; the coefficients are read
     from :meth:`PlantModel.generalized_mass` at 0, pi/2 and pi and checked against it at
-    another pitch, so the model stays the only source of the equations.
+    another pitch, so the model stays the only source of the equations. A sequence of
+    ``N`` models gives ``N`` robots' (each coefficient an ``(N,)`` array of theirs).
     """
 
-    def __init__(self, model: PlantModel):
+    def __init__(self, model):
+        if not isinstance(model, PlantModel):
+            each = [MassMatrix(m) for m in model]
+            for name in _MASS_TERMS:
+                setattr(self, name, np.array([getattr(m, name) for m in each], float))
+            return
         M0 = model.generalized_mass(0.0)
         Mh = model.generalized_mass(math.pi / 2)
         Mpi = model.generalized_mass(math.pi)
@@ -98,21 +108,6 @@ class Wrench:
         return not (np.any(self.force) or np.any(self.torque))
 
 
-def _where(condition, a, b):
-    return a if condition else b
-
-
-def _sign(x):
-    return math.copysign(1.0, x) if x else 0.0
-
-
-#: The few array functions the equations use, for one robot on Python floats. The
-#: equations take ``numpy`` (arrays, a batch) or this (floats, one robot: five to ten times
-#: faster than numpy on 8-element arrays), so one text serves both paths.
-FloatOps = SimpleNamespace(sin=math.sin, cos=math.cos, abs=abs, where=_where, sign=_sign,
-                           any=bool)
-
-
 def generalized_wrench(phi, wrench: Wrench, L: float, xp=np):
     """Generalised forces ``(Q_x, Q_phi, Q_delta)`` of a body-frame wrench (module doc)."""
     F, T = wrench.force, wrench.torque
@@ -127,7 +122,8 @@ def rates(xp, model: PlantModel, z, u_l, u_r, wrench: Optional[Wrench], mass: 'M
 
     The model's :meth:`~PlantModel.accelerations`, the world position of document 003
     eq. (4), an external wrench through ``M(phi)^-1 Q`` and the ground contact (module
-    docstring); ``xp`` is :class:`FloatOps` for one robot on floats, ``numpy`` for arrays.
+    docstring); ``xp`` is :data:`~mip_control.control.ops.FLOAT` for one robot on floats
+    (five to ten times faster than numpy on 8 elements), ``ARRAY`` (or numpy) for arrays.
     """
     x_dot, phi, phi_dot, delta, delta_dot = z[1], z[2], z[3], z[4], z[5]
     x_dd, phi_dd, delta_dd = model.accelerations(xp, x_dot, phi, phi_dot, delta_dot,
@@ -195,7 +191,7 @@ def derivative8(model: PlantModel, state, u, wrench: Optional[Wrench] = None,
         return d
     wrench, mass, L = rate_inputs(model, wrench, mass, L, ground_pitch_limit)
     z = [state[..., i] for i in range(8)]
-    out = rates(np, model, z, u[..., 0], u[..., 1], wrench, mass, L, ground_pitch_limit)
+    out = rates(ARRAY, model, z, u[..., 0], u[..., 1], wrench, mass, L, ground_pitch_limit)
     return np.stack(np.broadcast_arrays(*out), axis=-1)
 
 
@@ -216,7 +212,7 @@ def ground_clamp(state, ground_pitch_limit: float):
     """
     phi = state[..., 2]
     out = np.abs(phi) >= ground_pitch_limit
-    state[..., 2], state[..., 3] = _clamp(np, phi, state[..., 3], ground_pitch_limit)
+    state[..., 2], state[..., 3] = _clamp(ARRAY, phi, state[..., 3], ground_pitch_limit)
     return out
 
 
@@ -236,8 +232,8 @@ def rk4_step_components(xp, model: PlantModel, z, u_l, u_r, dt: float,
                         ground_pitch_limit: Optional[float]) -> list:
     """One RK4 step of :func:`rates` on the 8 state components ``z``.
 
-    ``xp`` is :class:`FloatOps` with 8 floats (one robot) or numpy with 8 arrays of a
-    batch (contiguous columns: faster than ``(N, 8)`` rows and their slices): one text of
+    ``xp`` is ``FLOAT`` with 8 floats (one robot) or ``ARRAY`` with 8 arrays of ``N``
+    robots (contiguous columns: faster than ``(N, 8)`` rows and their slices): one text of
     the integrator for both paths.
     """
     new = _rk4(lambda s: rates(xp, model, s, u_l, u_r, wrench, mass, L, ground_pitch_limit),
@@ -276,7 +272,7 @@ def rk4_step(model: PlantModel, state, u, dt: float, wrench: Optional[Wrench] = 
         return _rk4(lambda s: [derivative8(model, s[0], u, held=True)], [state], dt)[0]
     wrench, mass, L = rate_inputs(model, wrench, mass, L, ground_pitch_limit)
     z = [state[..., i] for i in range(8)]
-    new = rk4_step_components(np, model, z, u[..., 0], u[..., 1], dt, wrench, mass, L,
+    new = rk4_step_components(ARRAY, model, z, u[..., 0], u[..., 1], dt, wrench, mass, L,
                               ground_pitch_limit)
     return np.stack(np.broadcast_arrays(*new), axis=-1)
 
@@ -285,19 +281,42 @@ def rk4_step_floats(model: PlantModel, z, u_l: float, u_r: float, dt: float,
                     wrench: Optional[Wrench], mass: 'MassMatrix', L: float,
                     ground_pitch_limit: Optional[float]) -> list[float]:
     """:func:`rk4_step_components` for one robot on Python floats (``z``: 8 floats)."""
-    return rk4_step_components(FloatOps, model, z, u_l, u_r, dt, wrench, mass, L,
+    return rk4_step_components(FLOAT, model, z, u_l, u_r, dt, wrench, mass, L,
                                ground_pitch_limit)
 
 
-class Plant:
-    """One simulated robot (or a batch): state, sim time, command hold and timeout.
+def stack_models(models) -> PlantModel:
+    """One model of the class of ``models[0]`` whose parameters are ``(N,)`` arrays where the
+    robots differ (each model already validated; the equations take floats or arrays)."""
+    cls = type(models[0])
+    if any(type(m) is not cls for m in models):
+        raise ValueError('every robot of a batch must have the same model')
+    params = {}
+    for name, first in models[0].params.items():
+        values = [m.params[name] for m in models]
+        if all(v == first for v in values):
+            params[name] = first
+        elif isinstance(first, str):
+            raise ValueError(f"'{name}' must be the same for every robot of a batch")
+        else:
+            params[name] = np.array(values, float)
+    return cls(params)
 
+
+class Plant:
+    """One simulated robot, or ``N``: state, sim time, command hold and timeout, pushes.
+
+    One robot (``initial_state`` of shape ``(8,)``) steps on Python floats, ``N`` robots
+    (shape ``(N, 8)``) on ``(N,)`` numpy columns, through the same lines (``xp``:
+    :mod:`mip_control.control.ops`), so robot ``k`` of ``N`` is its own one-robot plant.
     Time is kept in integer nanoseconds so that sensor stamps are exact multiples of the
-    sensor period.
+    sensor period; the robots share it (and the command time: one command for all, per
+    robot values).
 
     Parameters
     ----------
-    model : PlantModel
+    model : PlantModel or sequence of PlantModel
+        One model for every robot, or one per robot (:func:`stack_models`).
     physics_rate, sensor_rate : float
         RK4 rate and control/sensor rate (Hz); ``physics_rate / sensor_rate`` is rounded
         to an integer number of substeps (at least 1).
@@ -307,23 +326,25 @@ class Plant:
     ground_pitch_limit : float
         Pitch (rad) at which the body meets the ground; ``>= pi`` (or ``None``) turns the
         ground off (a free pendulum, e.g. document 000's hanging experiments).
-    disturbance_duration : float
+    disturbance_duration : float or (N,) array
         How long (sim s) a disturbance wrench is applied.
-    initial_state : array of 8 (or (N, 8))
+    initial_state : (8,) or (N, 8) array
     held : bool
         The body is held upright in the air and the wheels spin free (a motor
         identification experiment, document 000 section 4.2); ``x`` and ``delta`` then
         carry the wheel angles (:meth:`PlantModel.held_derivative`).
     """
 
-    def __init__(self, model: PlantModel, physics_rate: float = 1000.0,
-                 sensor_rate: float = 200.0, command_timeout: float = 0.1,
-                 ground_pitch_limit: float = 1.55, disturbance_duration: float = 0.1,
-                 initial_state=None, held: bool = False):
-        self.model = model
+    def __init__(self, model, physics_rate: float = 1000.0, sensor_rate: float = 200.0,
+                 command_timeout: float = 0.1, ground_pitch_limit: float = 1.55,
+                 disturbance_duration=0.1, initial_state=None, held: bool = False):
+        state = np.zeros(8) if initial_state is None else np.asarray(initial_state, float)
+        self.robots = None if state.ndim == 1 else len(state)
+        self.xp = namespace(self.robots)
+        self.model = model if isinstance(model, PlantModel) else stack_models(model)
         self.held = held
         self.mass = MassMatrix(model)
-        self.L = model.center_of_mass_height
+        self.L = self.model.center_of_mass_height
         self.period_ns = int(round(1e9 / sensor_rate))
         self.substeps = max(1, int(round(physics_rate / sensor_rate)))
         self.dt = self.period_ns * 1e-9 / self.substeps
@@ -331,11 +352,12 @@ class Plant:
         self.ground_pitch_limit = (None if ground_pitch_limit is None
                                    or ground_pitch_limit >= math.pi
                                    else float(ground_pitch_limit))
-        self.disturbance_duration_ns = int(round(disturbance_duration * 1e9))
+        duration_ns = np.round(np.asarray(disturbance_duration, float) * 1e9).astype(np.int64)
+        self.disturbance_duration_ns = duration_ns if duration_ns.ndim else int(duration_ns)
         self.t_ns = 0
         self.command_timeouts = 0       # transitions fresh -> timed out
         self.saturated = False
-        self.reset(np.zeros(8) if initial_state is None else initial_state)
+        self.reset(state)
 
     @property
     def t(self) -> float:
@@ -345,88 +367,104 @@ class Plant:
     def reset(self, initial_state) -> None:
         """State back to ``initial_state``; clears command and disturbance (time runs on)."""
         self.state = np.array(initial_state, float)
-        if self.state.shape[-1] != 8:
-            raise ValueError(f'initial state must be 8 wide, got shape {self.state.shape}')
+        if self.state.shape != ((8,) if self.robots is None else (self.robots, 8)):
+            raise ValueError(f'initial state must be 8 wide for each of {self.robots or 1} '
+                             f'robot(s), got shape {self.state.shape}')
         self.u_cmd = None
         self.cmd_time_ns = None
         self.timed_out = False
-        self.wrench = Wrench()
-        self.wrench_end_ns = -1
-        self.u_applied = np.zeros(self.state.shape[:-1] + (2,))
-        self.accel = self.model.derivative(self.state[..., :6], self.u_applied)
+        shape = self.state.shape[:-1]
+        self.wrench = Wrench(np.zeros(shape + (3,)), np.zeros(shape + (3,)))
+        self.wrench_end_ns = -1 if self.robots is None else np.full(shape, -1, np.int64)
+        self._u = (0.0, 0.0)
+        self.accel = self.model.derivative(self.state[..., :6], np.zeros(shape + (2,)))
 
     def set_command(self, u) -> None:
-        """New actuator command (model units), received at the current sim time."""
-        self.u_cmd = np.array(u, float)
+        """New actuator command ``(left, right)`` (model units), received at the current
+        sim time: two floats, or for ``N`` robots two ``(N,)`` arrays (or floats: all)."""
+        left, right = u
+        if self.robots is None:
+            self.u_cmd = (float(left), float(right))
+        else:
+            self.u_cmd = (np.array(left, float), np.array(right, float))
         self.cmd_time_ns = self.t_ns
 
-    def apply_disturbance(self, force, torque) -> None:
-        """Apply a body-frame wrench from now for ``disturbance_duration``."""
-        self.wrench = Wrench(np.array(force, float), np.array(torque, float))
-        self.wrench_end_ns = self.t_ns + self.disturbance_duration_ns
+    def apply_disturbance(self, force, torque, robots=None) -> None:
+        """A body-frame wrench (force at the centre of mass, torque) from now for
+        ``disturbance_duration``; ``robots``: which of ``N`` (a mask; default all)."""
+        w, end = self.wrench, self.t_ns + self.disturbance_duration_ns
+        if self.robots is None:
+            self.wrench = Wrench(np.array(force, float), np.array(torque, float))
+            self.wrench_end_ns = end
+            return
+        on = np.ones(self.robots, bool) if robots is None else np.asarray(robots, bool)
+        self.wrench = Wrench(np.where(on[:, None], force, w.force),
+                             np.where(on[:, None], torque, w.torque))
+        self.wrench_end_ns = np.where(on, end, self.wrench_end_ns)
 
-    def current_input(self) -> np.ndarray:
-        """Saturated input applied now (zero when missing or timed out)."""
+    def current_input(self):
+        """``(left, right)`` input applied now: saturated at the actuator limit, zero when
+        missing or timed out."""
         stale = (self.u_cmd is None or (self.command_timeout_ns > 0
                  and self.t_ns - self.cmd_time_ns > self.command_timeout_ns))
         if stale:
             if not self.timed_out and self.u_cmd is not None:
                 self.command_timeouts += 1
             self.timed_out = True
-            u = np.zeros(self.state.shape[:-1] + (2,))
             self.saturated = False
-            return u
+            return 0.0, 0.0
         self.timed_out = False
-        lim = self.model.input_limit
-        if self.state.ndim == 1:               # one robot: floats (np.clip costs more)
-            a, b = self.u_cmd.tolist()
-            self.saturated = abs(a) > lim or abs(b) > lim
-            return np.array([min(max(a, -lim), lim), min(max(b, -lim), lim)])
-        u = np.broadcast_to(self.u_cmd, self.state.shape[:-1] + (2,))
-        self.saturated = bool(np.any(np.abs(u) > lim))
-        return np.clip(u, -lim, lim)
+        xp, lim = self.xp, self.model.input_limit
+        a, b = self.u_cmd
+        self.saturated = bool(xp.any((xp.abs(a) > lim) | (xp.abs(b) > lim)))
+        return xp.minimum(xp.maximum(a, -lim), lim), xp.minimum(xp.maximum(b, -lim), lim)
+
+    @property
+    def u_applied(self) -> np.ndarray:
+        """The input of the last period, ``[left, right]`` (shape ``(2,)`` or ``(N, 2)``)."""
+        if self.robots is None:
+            return np.array(self._u)
+        u = np.empty((self.robots, 2))
+        u[:, 0], u[:, 1] = self._u
+        return u
 
     def active_wrench(self, t_ns: int) -> Optional[Wrench]:
-        """The wrench acting at ``t_ns`` (``None`` when none)."""
-        if t_ns < self.wrench_end_ns and not self.wrench.is_zero():
-            return self.wrench
-        return None
+        """The wrench acting at ``t_ns`` (``None`` when none; zero for robots without)."""
+        on = t_ns < self.wrench_end_ns
+        if self.robots is None:
+            return self.wrench if on and not self.wrench.is_zero() else None
+        if not on.any():
+            return None
+        w = Wrench(self.wrench.force * on[:, None], self.wrench.torque * on[:, None])
+        return None if w.is_zero() else w
 
     def step_control_period(self) -> None:
-        """Advance one sensor period: ``substeps`` RK4 steps with the held input.
+        """Advance one sensor period: ``substeps`` RK4 steps with the held input and the
+        wrench of each substep's start, then the accelerations at the new sample (for the
+        accelerometer).
 
-        One robot on Python floats, a batch on numpy columns, both through
+        One robot on Python floats, ``N`` on numpy columns, both through
         :func:`rk4_step_components` (the same equations, :func:`rates`, and the same sums).
         """
-        u = self.current_input()
-        self.u_applied = u
+        u_l, u_r = self._u = self.current_input()
         t0 = self.t_ns
         step_ns = self.period_ns // self.substeps
         if self.held:
+            u = self.u_applied
             for _ in range(self.substeps):
                 self.state = rk4_step(self.model, self.state, u, self.dt, held=True)
             self.t_ns = t0 + self.period_ns
             self.accel = np.zeros(self.state.shape[:-1] + (6,))  # the body rests: the IMU too
             return
-        one = self.state.ndim == 1
-        xp = FloatOps if one else np
-        if one:
-            z, u_l, u_r = self.state.tolist(), float(u[0]), float(u[1])
-        else:
-            z = [self.state[..., i].copy() for i in range(8)]
-            u_l, u_r = u[..., 0], u[..., 1]
+        xp, model = self.xp, self.model
         args = (self.mass, self.L, self.ground_pitch_limit)
+        z = xp.unstack(self.state)
         for i in range(self.substeps):
-            z = rk4_step_components(xp, self.model, z, u_l, u_r, self.dt,
+            z = rk4_step_components(xp, model, z, u_l, u_r, self.dt,
                                     self.active_wrench(t0 + i * step_ns), *args)
         self.t_ns = t0 + self.period_ns
-        # accelerations at the new sample, for the accelerometer
-        now = rates(xp, self.model, z, u_l, u_r, self.active_wrench(self.t_ns), *args)[:6]
-        if one:
-            self.state, self.accel = np.array(z), np.array(now)
-        else:
-            self.state = np.stack(np.broadcast_arrays(*z), axis=-1)
-            self.accel = np.stack(np.broadcast_arrays(*now), axis=-1)
+        now = rates(xp, model, z, u_l, u_r, self.active_wrench(self.t_ns), *args)[:6]
+        self.state, self.accel = xp.stack(z), xp.stack(now)
 
     def on_ground(self):
         """True where the body rests on the ground."""

@@ -1,7 +1,8 @@
 """plant_sim node: the simulated robot and the time source (thin shell over mip_sim).
 
 Integrates the nonlinear model (mip_sim.integrator.Plant, RK4 at ``physics_rate``),
-samples the sensors (mip_sim.sensors) at ``sensor_rate``, publishes ``clock``, ``imu``,
+samples the sensors (mip_sim.sensors) at ``sensor_rate`` (both built by
+mip_sim.simulator.Simulator, as the ROS-free closed loop builds them), publishes ``clock``, ``imu``,
 ``joint_states``, ``ground_truth/odom`` and ``diagnostics``; takes ``wheel_cmd`` and
 ``disturbance``; serves ``plant_sim/reset``; with ``publish_markers`` also publishes
 ``robot_markers`` (and ``tf``) for RViz (:mod:`mip_control.ros.markers`). Parameters:
@@ -36,7 +37,6 @@ from sensor_msgs.msg import Imu, JointState
 from std_srvs.srv import Trigger
 
 from mip_control.conventions import WHEEL_JOINTS, quaternion_yaw_pitch
-from mip_control.models.registry import make_model
 from mip_control.models.sensors import SensorConfig
 from mip_control.parameters.spec import ParameterError
 from mip_control.parameters.tables import PLANT_SIM, STATE8_NAMES
@@ -47,19 +47,13 @@ from mip_control.ros.cdr import (CdrError, ClockWriter, ImuWriter, JointStateWri
 from mip_control.ros.parameters import ParameterTable
 from mip_control.ros.qos import CLOCK_QOS, COMMAND_QOS, DIAGNOSTICS_DEPTH, SENSOR_QOS
 from mip_control.ros.taps import Tap
-from mip_sim.integrator import Plant
-from mip_sim.sensors import Sensors
+from mip_sim.simulator import Simulator, initial_state
 
-__all__ = ['PlantSimNode', 'initial_state', 'main']
+__all__ = ['PlantSimNode', 'main']
 
 # wall s between offers of the first sample until a lockstep wheel_cmd answers one (the
 # subscribers of a starting graph match within tens of ms)
 _STARTUP_RESEND = 0.1
-
-
-def initial_state(params) -> np.ndarray:
-    """The 8-wide plant state of the ``initial_state.*`` parameters."""
-    return np.array([params[f'initial_state.{n}'] for n in STATE8_NAMES], float)
 
 
 def _latency_values(latencies) -> dict[str, str]:
@@ -93,14 +87,10 @@ class PlantSimNode(Node):
         self.params = ParameterTable(self, PLANT_SIM, _check, self._apply)
         self.add_on_set_parameters_callback(self._refuse_sim_time)
         s = self.settings = self.params.values
-        self.model = make_model(s)
+        self.sim = Simulator(s)
+        self.model, self.plant = self.sim.model, self.sim.plant
         self.sensor_config = SensorConfig.from_params(s)
-        self.plant = Plant(self.model, s['physics_rate'], s['sensor_rate'],
-                           s['command_timeout'], s['ground_pitch_limit'],
-                           s['disturbance_duration'], initial_state(s), held=s['held'])
         self.period = self.plant.period_ns * 1e-9
-        self.sensors = Sensors(self.sensor_config, self.model.wheel_radius, self.model.track,
-                               self.model.gravity, self.period, s['seed'])
 
         self.pub_clock = self.create_publisher(ClockMsg, 'clock', CLOCK_QOS)
         self.pub_imu = self.create_publisher(Imu, 'imu', SENSOR_QOS)
@@ -265,8 +255,7 @@ class PlantSimNode(Node):
             self._reset_state()
 
     def _reset_state(self) -> None:
-        self.plant.reset(initial_state(self.settings))
-        self.sensors.reset_history()
+        self.sim.reset(initial_state(self.settings))
         self.fallen_since_ns = None
         self.resets += 1
         self._reset_first_ns = self.plant.t_ns + self.plant.period_ns
@@ -335,11 +324,7 @@ class PlantSimNode(Node):
         self._published_wall = self._wall()
         if not resend or self._sample is None:
             self._sent = (p.t_ns, self._published_wall)
-            body = None
-            if p.held:                    # x, delta carry the wheel angles; the body rests
-                body = p.state.copy()
-                body[..., [1, 3, 5]] = 0.0
-            m = self.sensors.sample(p.t_ns, p.state, p.accel, imu_state=body)
+            m = self.sim.sample()
             t = p.t_ns
             x, x_dot, phi, phi_dot, delta, delta_dot, X, Y = p.state.tolist()
             self._sample = (

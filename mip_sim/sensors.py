@@ -29,26 +29,29 @@ encoder reads the angle relative to the chassis, ``alpha - phi``, quantised to
 
 Latency: measurements are delayed by ``round(latency / period)`` samples (a ring buffer);
 the consumer receives them stamped with the delivery time, unaware of the delay.
+
+:class:`Sensors` measures one robot on Python floats or ``N`` robots on numpy arrays (each
+its own settings, seed and latency) with the same lines (``xp``:
+:mod:`mip_control.control.ops`).
 """
 from __future__ import annotations
 
-import collections
 import math
 from dataclasses import dataclass
-from typing import Optional
 
 import numpy as np
 
+from mip_control.control.ops import namespace
 from mip_control.models.sensors import SensorConfig
 
 __all__ = ['SensorConfig', 'Measurement', 'body_rates', 'specific_force',
-           'chassis_wheel_angles', 'chassis_wheel_rates', 'quantise', 'Sensors', 'SensorBatch']
+           'chassis_wheel_angles', 'chassis_wheel_rates', 'quantise', 'Sensors']
 
 
 @dataclass
 class Measurement:
     """One sample: gyro (3), accel (3), chassis-relative wheel angle and rate (2 each),
-    as tuples of floats."""
+    as tuples of floats (one robot) or of ``(N,)`` arrays (``N`` robots)."""
 
     t_ns: int
     gyro: tuple
@@ -57,8 +60,8 @@ class Measurement:
     wheel_vel: tuple
 
 
-# The equations once, on components, for ``xp`` = math (one robot, Python floats) or
-# numpy (arrays of robots or samples); the public functions below are the array form.
+# The equations once, on components, for ``xp`` = FLOAT (one robot, Python floats) or
+# ARRAY or numpy (arrays of robots or samples); the public functions below are the array form.
 
 def _body_rates(xp, phi, phi_dot, delta_dot):
     return -delta_dot * xp.sin(phi), phi_dot, delta_dot * xp.cos(phi)
@@ -131,59 +134,71 @@ def quantise(angle, ticks_per_rev: float) -> np.ndarray:
     return _quantise(np, np.asarray(angle, float), ticks_per_rev)
 
 
-class _Normals:
-    """Standard normal draws of a ``numpy.random.Generator``, drawn in blocks.
-
-    ``Generator.standard_normal`` gives the same numbers drawn k at a time or all at once,
-    so :meth:`take` returns exactly what ``rng.standard_normal(k)`` would have, at a
-    fraction of the cost of a call per sample.
-    """
-
-    def __init__(self, rng: np.random.Generator, block: int = 768):
-        self.rng, self.block = rng, block
-        self._values: list[float] = []
-        self._next = 0
-
-    def take(self, k: int) -> list[float]:
-        if self._next + k > len(self._values):
-            self._values = self._values[self._next:] + self.rng.standard_normal(
-                self.block).tolist()
-            self._next = 0
-        out = self._values[self._next:self._next + k]
-        self._next += k
-        return out
-
-
 class Sensors:
-    """Seeded sensor suite of one robot.
+    """Seeded sensor suite of one robot, or of ``N`` robots.
+
+    Robot ``k`` of ``N`` measures what one robot with ``config[k]`` and ``seed[k]``
+    measures: the same equations on numpy, the same normal draws in the same order (each
+    robot's generator draws ``block`` samples' worth at a time; the numbers do not depend
+    on it), delayed by its own latency.
 
     Parameters
     ----------
-    config : SensorConfig
-    wheel_radius, track, gravity : float
+    config : SensorConfig, or a sequence of ``N``
+        ``encoder_ticks_per_rev`` and ``gyro_bias_random_walk`` are common to ``N`` robots.
+    wheel_radius, track, gravity : float or (N,) array
         From the model (``model.wheel_radius``, ``model.track``, ``model.gravity``).
     period : float
         Sample period (s).
-    seed : int
-        Seed of the ``numpy.random.Generator`` (same seed, same noise).
+    seed : int, or a sequence of ``N``
+        Seed of each robot's ``numpy.random.Generator`` (same seed, same noise).
+    block : int
+        Samples of noise drawn at a time.
     """
 
-    def __init__(self, config: SensorConfig, wheel_radius: float, track: float,
-                 gravity: float, period: float, seed: int = 0):
-        self.config = config
-        self.r, self.D, self.g = float(wheel_radius), float(track), float(gravity)
+    def __init__(self, config, wheel_radius, track, gravity, period: float, seed=0,
+                 block: int = 64):
+        one = isinstance(config, SensorConfig)
+        configs, seeds = ([config], [seed]) if one else (list(config), list(seed))
+        if len(seeds) != len(configs):
+            raise ValueError(f'{len(configs)} sensor configs but {len(seeds)} seeds')
+        for name in ('encoder_ticks_per_rev', 'gyro_bias_random_walk'):
+            if len({getattr(c, name) for c in configs}) > 1:
+                raise ValueError(f'sensors.{name} must be the same for every robot of a batch')
+        self.robots = None if one else len(configs)
+        self.xp = namespace(self.robots)
+
+        def each(values):
+            return float(values[0]) if one else np.array(values, float)
+        self.ticks = configs[0].encoder_ticks_per_rev
+        self.walk = configs[0].gyro_bias_random_walk
+        self.h, self.g_std, self.a_std = (each([getattr(c, name) for c in configs]) for name in
+                                          ('imu_height', 'gyro_noise_std', 'accel_noise_std'))
+        self.gyro_bias = [each([c.gyro_bias[i] for c in configs]) for i in range(3)]
+        self.accel_bias = [each([c.accel_bias[i] for c in configs]) for i in range(3)]
+        self.r, self.D, self.g = (float(v) if one else v for v in (wheel_radius, track, gravity))
         self.period = float(period)
-        self.rng = np.random.default_rng(seed)
-        self._normals = _Normals(self.rng)
-        self.gyro_bias = np.array(config.gyro_bias, float).reshape(3)
-        self.accel_bias = np.array(config.accel_bias, float).reshape(3)
-        self.delay = max(0, int(round(config.latency / self.period)))
+        self.rngs = [np.random.default_rng(s) for s in seeds]
+        delay = np.maximum(0, np.round(np.array([c.latency for c in configs]) / self.period))
+        self.delay = int(delay[0]) if one else delay.astype(int)
+        self.block, self._draws, self._drawn = int(block), (9 if self.walk > 0 else 6), 0
+        self._history = int(np.max(self.delay)) + 1
         self.reset_history()
 
     def reset_history(self) -> None:
         """Forget the encoder history and the latency buffer (after a plant reset)."""
-        self._prev_pos: Optional[tuple] = None
-        self._buffer: collections.deque = collections.deque(maxlen=self.delay + 1)
+        self._prev_pos = None
+        self._ring: list = []
+        self._count = 0
+
+    def _noise(self):
+        """This sample's standard normal draws: floats (one robot) or ``(draws, N)``."""
+        i = self._drawn % self.block
+        if i == 0:
+            draws = [rng.standard_normal((self.block, self._draws)) for rng in self.rngs]
+            self._block = draws[0].tolist() if self.robots is None else np.stack(draws, -1)
+        self._drawn += 1
+        return self._block[i]
 
     def sample(self, t_ns: int, state, accel, imu_state=None) -> Measurement:
         """Measure the true ``state``/``accel`` at ``t_ns``; return the delivered sample.
@@ -191,118 +206,46 @@ class Sensors:
         The delivered sample is the one measured ``delay`` samples ago (the oldest
         available while the buffer fills), with ``t_ns`` set to the delivery time.
         ``imu_state`` (default ``state``) is the body motion the IMU sees, when it differs
-        from the wheels' (a held body). One robot: the sums on Python floats, the noise
-        drawn as numpy draws it (the same seed, the same numbers).
+        from the wheels' (a held body). ``state`` ``(..., >=6)``, ``accel`` ``(..., 6)``.
         """
-        cfg = self.config
-        x, v, phi, phi_dot, delta, delta_dot = (float(a) for a in state[:6])
-        if imu_state is None:
-            b_v, b_phi, b_phi_dot, b_delta_dot = v, phi, phi_dot, delta_dot
-        else:
-            _, b_v, b_phi, b_phi_dot, _, b_delta_dot = (float(a) for a in imu_state[:6])
-        normals = self._normals
-        if cfg.gyro_bias_random_walk > 0:
-            self.gyro_bias = self.gyro_bias + cfg.gyro_bias_random_walk * math.sqrt(
-                self.period) * np.array(normals.take(3))
-        g_std, a_std = cfg.gyro_noise_std, cfg.accel_noise_std
-        gyro = tuple(w + b + g_std * n for w, b, n in zip(
-            _body_rates(math, b_phi, b_phi_dot, b_delta_dot), self.gyro_bias.tolist(),
-            normals.take(3)))
-        _, x_dd, _, phi_dd, _, delta_dd = (float(a) for a in accel[:6])
-        acc = tuple(f + b + a_std * n for f, b, n in zip(
-            _specific_force(math, b_v, b_phi, b_phi_dot, b_delta_dot, x_dd, phi_dd, delta_dd,
-                            cfg.imu_height, self.g),
-            self.accel_bias.tolist(), normals.take(3)))
-        ticks = cfg.encoder_ticks_per_rev
-        pos = tuple(_quantise(math, a, ticks) for a in
-                    _wheel_angles(x, phi, delta, self.r, self.D))
-        if self._prev_pos is None:
-            vel = _wheel_rates(v, phi_dot, delta_dot, self.r, self.D)
-        else:
-            vel = tuple((p - q) / self.period for p, q in zip(pos, self._prev_pos))
-        self._prev_pos = pos
-        self._buffer.append((gyro, acc, pos, vel))
-        gyro, acc, pos, vel = self._buffer[0]
-        return Measurement(t_ns, gyro, acc, pos, vel)
-
-
-class SensorBatch:
-    """The sensors of ``N`` robots, each with its own seeded noise, as arrays.
-
-    Robot ``k`` measures what :class:`Sensors` with ``configs[k]`` and ``seeds[k]``
-    measures (the same equations on numpy, the same normal draws in the same order: each
-    robot's generator fills ``block`` samples at a time), delayed by its own latency.
-    The IMU sees the wheels' motion (no held body) and the encoder rates are not formed
-    (the estimator reads angles).
-
-    Parameters
-    ----------
-    configs : sequence of SensorConfig
-        One per robot; ``encoder_ticks_per_rev`` and ``gyro_bias_random_walk > 0`` are
-        common to all.
-    wheel_radius, track, gravity : float or (N,) array
-    period : float
-        Sample period (s).
-    seeds : sequence of int
-    block : int
-        Samples of noise drawn per robot at a time.
-    """
-
-    def __init__(self, configs, wheel_radius, track, gravity, period: float, seeds,
-                 block: int = 50):
-        n = len(configs)
-        if len(seeds) != n:
-            raise ValueError(f'{n} sensor configs but {len(seeds)} seeds')
-        for name in ('encoder_ticks_per_rev', 'gyro_bias_random_walk'):
-            if len({getattr(c, name) for c in configs}) > 1:
-                raise ValueError(f'sensors.{name} must be the same for every robot of a batch')
-        def col(name):
-            return np.array([getattr(c, name) for c in configs], float)
-        self.ticks = configs[0].encoder_ticks_per_rev
-        self.walk = configs[0].gyro_bias_random_walk
-        self.h, self.g_std, self.a_std = col('imu_height'), col('gyro_noise_std'), \
-            col('accel_noise_std')
-        self.gyro_bias = np.array([c.gyro_bias for c in configs], float).T       # (3, N)
-        self.accel_bias = np.array([c.accel_bias for c in configs], float).T
-        self.r, self.D, self.g = wheel_radius, track, gravity
-        self.period = float(period)
-        self.rngs = [np.random.default_rng(int(seed)) for seed in seeds]
-        self.delay = np.maximum(0, np.round(col('latency') / self.period)).astype(int)
-        self.block = int(block)
-        self._draws = 9 if self.walk > 0 else 6
-        self._noise = np.empty((0, self._draws, n))
-        self._history = np.zeros((int(self.delay.max()) + 1, 8, n))
-        self._count = 0
-        self._robots = np.arange(n)
-
-    def _next_noise(self):
-        if self._count % self.block == 0:
-            self._noise = np.stack([rng.standard_normal((self.block, self._draws))
-                                    for rng in self.rngs], axis=-1)
-        return self._noise[self._count % self.block]
-
-    def sample(self, state, accel):
-        """Measure ``state`` (N, 8) and ``accel`` (N, 6); the delivered samples as
-        ``(gyro, accel, wheel angles)``, tuples of (N,) arrays."""
-        noise = self._next_noise()
+        xp = self.xp
+        noise = self._noise()
         if self.walk > 0:
-            self.gyro_bias = self.gyro_bias + self.walk * math.sqrt(self.period) * noise[:3]
+            step = self.walk * math.sqrt(self.period)
+            self.gyro_bias = [b + step * n for b, n in zip(self.gyro_bias, noise[:3])]
             noise = noise[3:]
-        x, v, phi, phi_dot, delta, delta_dot = (state[:, i] for i in range(6))
-        rates = _body_rates(np, phi, phi_dot, delta_dot)
-        force = _specific_force(np, v, phi, phi_dot, delta_dot, accel[:, 1], accel[:, 3],
-                                accel[:, 5], self.h, self.g)
-        slot = self._history[self._count % len(self._history)]
-        for i in range(3):
-            slot[i] = rates[i] + self.gyro_bias[i] + self.g_std * noise[i]
-            slot[3 + i] = force[i] + self.accel_bias[i] + self.a_std * noise[3 + i]
-        for i, angle in enumerate(_wheel_angles(x, phi, delta, self.r, self.D)):
-            slot[6 + i] = _quantise(np, angle, self.ticks)
-        k = self._count
-        self._count += 1
-        if len(self._history) == 1:
-            out = slot.copy()                   # the slot is written again next sample
+        x, v, phi, phi_dot, delta, delta_dot = xp.unstack(state)[:6]
+        body = (v, phi, phi_dot, delta_dot)
+        if imu_state is not None:
+            body = tuple(xp.unstack(imu_state)[i] for i in (1, 2, 3, 5))
+        _, x_dd, _, phi_dd, _, delta_dd = xp.unstack(accel)[:6]
+        gyro = [w + b + self.g_std * n for w, b, n in
+                zip(_body_rates(xp, *body[1:]), self.gyro_bias, noise[:3])]
+        acc = [f + b + self.a_std * n for f, b, n in zip(
+            _specific_force(xp, *body, x_dd, phi_dd, delta_dd, self.h, self.g),
+            self.accel_bias, noise[3:6])]
+        pos = [_quantise(xp, a, self.ticks) for a in
+               _wheel_angles(x, phi, delta, self.r, self.D)]
+        if self._prev_pos is None:
+            vel = list(_wheel_rates(v, phi_dot, delta_dot, self.r, self.D))
         else:
-            idx = (k - np.minimum(k, self.delay)) % len(self._history)
-            out = self._history[idx, :, self._robots].T
-        return tuple(out[:3]), tuple(out[3:6]), tuple(out[6:8])
+            vel = [(p - q) / self.period for p, q in zip(pos, self._prev_pos)]
+        self._prev_pos = pos
+        out = self._delayed((*gyro, *acc, *pos, *vel))
+        return Measurement(t_ns, out[0:3], out[3:6], out[6:8], out[8:10])
+
+    def _delayed(self, sample: tuple) -> tuple:
+        """The sample of ``delay`` samples ago (each robot its own), from a ring buffer."""
+        ring, k = self._ring, self._count
+        self._count += 1
+        if self._history == 1:
+            return sample
+        if not ring:
+            ring.extend([sample] * self._history)    # the oldest kept while it fills
+        ring[k % self._history] = sample
+        if self.robots is None:
+            return ring[(k - min(k, self.delay)) % self._history]
+        back = (k - np.minimum(k, self.delay)) % self._history
+        if (back == back[0]).all():
+            return ring[back[0]]
+        return tuple(np.choose(back, column) for column in zip(*ring))

@@ -4,7 +4,7 @@ Prints, for each config, the time per :meth:`StateEstimator.update_at` call (rep
 samples of a 10 s run, timeit best of ``--repeat``), the time per control period of
 :class:`mip_sim.closed_loop.ClosedLoop` (10 s of the default drive without the trace,
 best of ``--repeat``) and, unless ``--single``, the robot-steps per second of
-:class:`mip_sim.batch_loop.BatchLoop` for ``--robots`` robots (one control period of one
+:class:`mip_sim.closed_loop.ClosedLoop` of ``--robots`` robots (one control period of one
 robot is one robot-step; 1 kHz physics, 200 Hz control). ``--against FILE`` times another
 checkout's ``estimator.py`` against this one in the same process, alternately (the
 machine's load is shared alike)::
@@ -84,8 +84,7 @@ def closed_loop_us(config, repeat: int) -> float:
 
 def batch_rate(config, robots: int, duration: float) -> float:
     """Robot-steps per second of the vectorised loop for ``robots`` robots."""
-    from mip_sim.batch_loop import BatchLoop
-    loop = BatchLoop.from_config(config, robots)
+    loop = ClosedLoop.from_config(config, robots, record=False, metrics=True)
     t0 = time.perf_counter()
     loop.run(duration, Scenario(DEFAULT_SCENARIO))
     wall = time.perf_counter() - t0
@@ -111,7 +110,7 @@ def main():
     print(f'{args.config}: ClosedLoop {closed_loop_us(config, args.repeat):.1f} us per period')
     if not args.single:
         rate = batch_rate(config, args.robots, args.duration)
-        print(f'{args.config}: BatchLoop {args.robots} robots x {args.duration:g} s: '
+        print(f'{args.config}: ClosedLoop of {args.robots} robots x {args.duration:g} s: '
               f'{rate:,.0f} robot-steps/s ({args.robots * args.duration * 200 / rate:.1f} s)')
 
 

@@ -70,8 +70,8 @@ def test_maths_modules_never_import_ros_or_cli():
     """models, control, parameters and the simulator's maths depend on nothing above them."""
     pure = [n for n in MODULES if n.startswith(('mip_control.models', 'mip_control.control',
                                                 'mip_control.parameters'))
-            or n in ('mip_sim.integrator', 'mip_sim.sensors', 'mip_sim.closed_loop',
-                     'mip_control.conventions')]
+            or n in ('mip_sim.integrator', 'mip_sim.sensors', 'mip_sim.simulator',
+                     'mip_sim.closed_loop', 'mip_control.conventions')]
     assert len(pure) > 15
     for name in pure:
         upward = sorted(m for m in IMPORTS[name]

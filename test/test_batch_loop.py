@@ -1,5 +1,6 @@
-"""The vectorised closed loop is N single-robot loops: robot k of a batch runs what
-:class:`~mip_sim.closed_loop.ClosedLoop` runs for its parameters, seed and inputs.
+"""The closed loop of N robots is N single-robot loops: robot k of a batch runs what
+:class:`~mip_sim.closed_loop.ClosedLoop` of one robot runs for its parameters, seed and
+inputs.
 
 Each robot of the batch gets its own plant (masses and a motor or drive constant off the
 design), initial pitch, sensor latency, noise seed, push force and push duration; the
@@ -16,7 +17,6 @@ import pytest
 from mip_control.control.safety import STATE_CODES
 from mip_control.tools.config import load_config
 from mip_control.tools.scenario import Scenario
-from mip_sim.batch_loop import BatchLoop
 from mip_sim.closed_loop import ClosedLoop
 
 STEPS = [{'arm': True}, {'duration': 1.0}, {'duration': 0.8, 'linear': 0.5},
@@ -45,9 +45,9 @@ def _robots(config):
 @pytest.mark.parametrize('config', ['mip.yaml', 'twsbt.yaml'])
 def test_robot_k_of_a_batch_is_its_single_robot_loop(config):
     cfg, plant, pushes, seeds = _robots(config)
-    batch = BatchLoop.from_config(cfg, plant=plant, seeds=seeds, record=True)
-    metrics = batch.run(DURATION, Scenario(STEPS), pushes=pushes)
-    truth = batch.truth()
+    batch = ClosedLoop.from_config(cfg, plant=plant, seed=seeds, metrics=True)
+    truth = batch.run(DURATION, Scenario(STEPS), pushes=pushes).arrays()[0]
+    metrics = batch.metrics.results()
     for k in (0, 2, N - 1):
         steps = [dict(s) for s in STEPS]
         steps[3] = {'push': list(pushes[k])}
@@ -68,9 +68,9 @@ def test_robot_k_of_a_batch_is_its_single_robot_loop(config):
 
 def test_a_batch_pickled_between_slices_runs_on_identically():
     cfg, plant, pushes, seeds = _robots('mip.yaml')
-    whole = BatchLoop.from_config(cfg, plant=plant, seeds=seeds)
+    whole = ClosedLoop.from_config(cfg, plant=plant, seed=seeds, record=False, metrics=True)
     whole.run(DURATION, Scenario(STEPS), pushes=pushes)
-    sliced = BatchLoop.from_config(cfg, plant=plant, seeds=seeds)
+    sliced = ClosedLoop.from_config(cfg, plant=plant, seed=seeds, record=False, metrics=True)
     sliced.drive(Scenario(STEPS), pushes=pushes, end=DURATION)
     for until in (0.7, 1.9, DURATION):
         sliced = pickle.loads(pickle.dumps(sliced))
@@ -83,9 +83,9 @@ def test_a_batch_pickled_between_slices_runs_on_identically():
 def test_robots_of_a_batch_must_share_the_time_base():
     cfg = load_config('mip.yaml')
     with pytest.raises(ValueError, match="'physics_rate' must be the same"):
-        BatchLoop.from_config(cfg, plant=[{}, {'physics_rate': 2000.0}])
+        ClosedLoop.from_config(cfg, plant=[{}, {'physics_rate': 2000.0}])
     with pytest.raises(ValueError, match='2 robots but 3 seeds'):
-        BatchLoop.from_config(cfg, plant=[{}, {}], seeds=[1, 2, 3])
+        ClosedLoop.from_config(cfg, plant=[{}, {}], seed=[1, 2, 3])
 
 
 def test_a_batch_estimator_restarts_and_gates_each_robot_as_its_own_filter():

@@ -22,7 +22,6 @@ from mip_control.tools.scenario import Scenario
 from mip_control.tools.sweep.plan import montecarlo_plan, roa_plan
 from mip_control.tools.sweep.report import atomic_write, summarise, verdicts
 from mip_control.tools.sweep.runner import open_client, run_plan
-from mip_sim.batch_loop import BatchLoop
 from mip_sim.closed_loop import ClosedLoop
 
 
@@ -65,9 +64,10 @@ def test_a_wrong_wheel_radius_scales_the_speed_the_most_sensitive_parameter():
     cfg = load_config('mip.yaml')
     r = cfg.node_params('plant_sim')['pendulum.r']
     factors = [0.9, 1.0, 1.1]
-    loop = BatchLoop.from_config(cfg, plant=[{'pendulum.r': r * f} for f in factors])
-    rms = loop.run(3.6, Scenario([{'arm': True}, {'duration': 0.6},
-                                  {'duration': 3.0, 'linear': 0.5}]))['speed_rms']
+    loop = ClosedLoop.from_config(cfg, plant=[{'pendulum.r': r * f} for f in factors],
+                                  record=False, metrics=True)
+    loop.run(3.6, Scenario([{'arm': True}, {'duration': 0.6}, {'duration': 3.0, 'linear': 0.5}]))
+    rms = loop.metrics.results()['speed_rms']
     np.testing.assert_allclose(rms, [0.5 * abs(f - 1) for f in factors], atol=0.005)
     assert rms[1] < 0.002
 

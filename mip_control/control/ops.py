@@ -3,16 +3,19 @@
 Every block of :mod:`mip_control.control` writes its equations and its logic once, on an
 ``xp`` namespace: :data:`FLOAT` for one robot on Python floats (what the nodes run:
 numpy's call overhead on a 4x4 filter costs more than the arithmetic) and :data:`ARRAY`
-for ``N`` robots, every quantity an ``(N,)`` numpy array (the vectorised closed loop of
-:mod:`mip_sim.batch_loop`). The names are numpy's (``maximum``, ``where``); a decision
-is a mask, which for one robot is a bool:
+for ``N`` robots, every quantity an ``(N,)`` numpy array (the closed loop of ``N`` robots,
+:mod:`mip_sim.closed_loop`); the simulator's plant and sensors use them too. The names
+are numpy's (``maximum``, ``where``, ``sign``: ``-1.0, 0.0, 1.0`` or NaN, as numpy's, on
+floats); a decision is a mask, which for one robot is a bool:
 
 - ``xp.where(mask, a, b)``: ``a`` where ``mask``, else ``b`` (both already computed);
   ``xp.tree_where`` the same on nested lists and tuples of them (a filter's state);
 - ``xp.any(mask)``: "some robot" (the bool itself for one robot), the guard that keeps
   the one-robot path from computing what no robot needs;
 - ``xp.assign(obj, mask, name=value, ...)``: set attributes where ``mask`` (all of them
-  for ``mask=None``).
+  for ``mask=None``);
+- ``xp.unstack(a)``: the last axis of ``a`` as a list of components (floats, or contiguous
+  ``(N,)`` arrays), ``xp.stack(components)`` back.
 
 "No value yet" is NaN in both forms (a comparison with it is False), so the same
 expressions hold for a robot that has no arming time or no upright-since time.
@@ -34,16 +37,32 @@ def _where(mask, a, b):
 
 
 def _sign(x):
-    return (x > 0) - (x < 0)
+    return 1.0 if x > 0 else -1.0 if x < 0 else 0.0 if x == 0 else x    # NaN stays NaN
 
 
-_atan2 = np.frompyfunc(math.atan2, 2, 1)
+_atan2, _asin = np.frompyfunc(math.atan2, 2, 1), np.frompyfunc(math.asin, 1, 1)
 
 
+# libm's atan2 and asin per element: numpy's may differ from math's in the last bit, and
+# a batch must give each robot the numbers of its one-robot run
 def _atan2_exact(y, x):
-    # libm's atan2 per element: numpy's differs from math.atan2 in the last bit, and a
-    # batch must give each robot the numbers of its one-robot run
     return np.asarray(_atan2(y, x), float)
+
+
+def _asin_exact(x):
+    return np.asarray(_asin(x), float)
+
+
+def _unstack_float(a):
+    return a.tolist() if isinstance(a, np.ndarray) else list(a)
+
+
+def _unstack_array(a):
+    return list(np.moveaxis(np.asarray(a, float), -1, 0).copy())
+
+
+def _stack_array(components):
+    return np.stack(np.broadcast_arrays(*components), axis=-1)
 
 
 def _tree_where(mask, a, b):
@@ -67,16 +86,18 @@ def _assign_array(obj, mask, **values):
 #: One robot on Python floats and bools.
 FLOAT = SimpleNamespace(
     batch=False, sin=math.sin, cos=math.cos, sqrt=math.sqrt, exp=math.exp, atan2=math.atan2,
-    copysign=math.copysign, abs=abs, maximum=max, minimum=min, where=_where, sign=_sign,
-    any=bool, all=bool, not_=operator.not_, isfinite=math.isfinite, isnan=math.isnan,
-    assign=_assign_float, tree_where=_where)
+    asin=math.asin, floor=math.floor, copysign=math.copysign, abs=abs, maximum=max,
+    minimum=min, where=_where, sign=_sign, any=bool, all=bool, not_=operator.not_,
+    isfinite=math.isfinite, isnan=math.isnan, assign=_assign_float, tree_where=_where,
+    unstack=_unstack_float, stack=np.array)
 
 #: ``N`` robots, each quantity an ``(N,)`` array.
 ARRAY = SimpleNamespace(
     batch=True, sin=np.sin, cos=np.cos, sqrt=np.sqrt, exp=np.exp, atan2=_atan2_exact,
-    copysign=np.copysign, abs=np.abs, maximum=np.maximum, minimum=np.minimum, where=np.where,
-    sign=np.sign, any=np.any, all=np.all, not_=np.logical_not, isfinite=np.isfinite,
-    isnan=np.isnan, assign=_assign_array, tree_where=_tree_where)
+    asin=_asin_exact, floor=np.floor, copysign=np.copysign, abs=np.abs, maximum=np.maximum,
+    minimum=np.minimum, where=np.where, sign=np.sign, any=np.any, all=np.all,
+    not_=np.logical_not, isfinite=np.isfinite, isnan=np.isnan, assign=_assign_array,
+    tree_where=_tree_where, unstack=_unstack_array, stack=_stack_array)
 
 
 def namespace(robots: int | None):

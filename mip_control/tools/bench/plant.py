@@ -10,7 +10,9 @@ same control periods.
 - ``scipy.integrate.solve_ivp`` (RK45, its default tolerances) over each period;
 - python-control's ``input_output_response`` over the whole run (zero-order-hold input);
 - the accuracy of our period against ``solve_ivp`` (DOP853, rtol = atol = 1e-12);
-- the batch path: N robots in one ``Plant`` (numpy columns), robot-steps per second;
+- the batch path as a sweep runs it: the plant of ``N`` robots of a Monte Carlo plan (each
+  its own parameters, built by :class:`mip_sim.simulator.Simulator`; numpy columns),
+  robot-steps per second;
 - the per-period cost of the estimator and the two controllers in the ROS-free loop.
 """
 from __future__ import annotations
@@ -57,7 +59,9 @@ def plant_figures(config, quick: bool = False) -> dict:
     import control as ct
     from scipy.integrate import solve_ivp
 
+    from mip_control.tools.sweep.plan import montecarlo_plan
     from mip_sim.integrator import Plant, derivative8, rk4_step_floats
+    from mip_sim.simulator import Simulator
 
     loop, states, inputs = closed_loop_samples(config, 1.0 if quick else 2.0)
     inputs_f = inputs.tolist()
@@ -118,12 +122,14 @@ def plant_figures(config, quick: bool = False) -> dict:
                         rtol=1e-12, atol=1e-12).y[:, -1]
         errors.append(np.abs(probe.state - ref).max())
 
-    # the batch path: N robots near the recorded states
+    # the batch path: N robots of a sweep (their own parameters) near the recorded states
     n = 1024
     rng = np.random.default_rng(0)
-    batch_states = states[rng.integers(0, k, n)]
-    batch = Plant(model, 1.0 / dt, 1.0 / period, 0.0, gpl, 0.1, batch_states)
-    batch.set_command(inputs[rng.integers(0, k, n)])
+    snapshot = {**config.node_params('plant_sim'), 'command_timeout': 0.0}
+    batch = Simulator([{**snapshot, **extra} for extra in
+                       montecarlo_plan(config, n, 0.2, seed=0).plant]).plant
+    batch.reset(states[rng.integers(0, k, n)])
+    batch.set_command(inputs[rng.integers(0, k, n)].T)
     batch.step_control_period()                              # warm
     periods = 5 if quick else 20
     batch_period = _best(batch.step_control_period, number=periods,

@@ -1,3 +1,3 @@
 """``mip sweep``: Monte Carlo, region of attraction and push maps on the vectorised closed
-loop (:mod:`mip_sim.batch_loop`), run on Dask (:mod:`.runner`); plans in :mod:`.plan`,
+loop of N robots (:mod:`mip_sim.closed_loop`), run on Dask (:mod:`.runner`); plans in :mod:`.plan`,
 summaries, tables and figures in :mod:`.report`, the command in :mod:`.command`."""

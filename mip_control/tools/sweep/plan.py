@@ -1,9 +1,9 @@
 """What a sweep runs: one plan of runs per kind, each run a robot of a batch (no rclpy).
 
 A :class:`Plan` lists the runs of a sweep as the per-robot plant_sim overrides, noise seeds
-and pushes of :class:`~mip_sim.batch_loop.BatchLoop` robots driven by one scenario, and the
-inputs that vary (``inputs``: one column per varied quantity, reported beside the
-results). The controllers are designed once, on the config (the nominal robot):
+and pushes of the robots of one :class:`~mip_sim.closed_loop.ClosedLoop` driven by one
+scenario, and the inputs that vary (``inputs``: one column per varied quantity, reported
+beside the results). The controllers are designed once, on the config (the nominal robot):
 
 - :func:`montecarlo_plan`: the plant's physical parameters (masses, inertias, lengths,
   motor or drive constants, friction: every required double of the model except the

@@ -1,6 +1,6 @@
 """A finished sweep in words, numbers and pictures: verdicts, summary, table, figures.
 
-Verdicts per run (from :class:`~mip_sim.batch_loop.RunMetrics`):
+Verdicts per run (from :class:`~mip_sim.closed_loop.RunMetrics`):
 
 - *balanced* (Monte Carlo): armed, never disarmed afterwards (tip-over, saturation) and
   ``|pitch|`` below the plant's ``fall_pitch_limit`` throughout;

@@ -1,7 +1,7 @@
 """Running a sweep's plan on Dask: blocks of robots, advanced in slices of sim time.
 
 The runs of a :class:`~mip_control.tools.sweep.plan.Plan` are split into blocks (one
-:class:`~mip_sim.batch_loop.BatchLoop` each, up to ``batch`` robots: the bigger the block,
+:class:`~mip_sim.closed_loop.ClosedLoop` of N robots each, up to ``batch``: the bigger the block,
 the less each robot-step costs), and each block's run into slices of simulated time sized
 to about ``chunk_seconds`` of work; a chunk is one Dask task, which takes the block as the
 previous chunk left it and returns it advanced, the last one its per-robot results.
@@ -28,7 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from mip_control.tools.scenario import Scenario
-from mip_sim.batch_loop import BatchLoop, RunMetrics
+from mip_sim.closed_loop import ClosedLoop, RunMetrics
 
 __all__ = ['open_client', 'run_plan', 'SweepRun', 'block_size', 'slice_length']
 
@@ -107,24 +107,25 @@ def slice_length(robots: int, period: float, duration: float, chunk_seconds: flo
     return min(duration, max(period, chunk_seconds / per_second))
 
 
-def start_block(plan, index: np.ndarray, until: float) -> BatchLoop:
+def start_block(plan, index: np.ndarray, until: float) -> ClosedLoop:
     """The first chunk of a block: build its robots and run them to ``until``."""
-    loop = BatchLoop.from_config(plan.config, plant=[plan.plant[i] for i in index],
-                                 seeds=[plan.seeds[i] for i in index],
-                                 overrides=plan.overrides, grace=plan.grace, tail=plan.tail)
+    loop = ClosedLoop.from_config(plan.config, plant=[plan.plant[i] for i in index],
+                                  seed=[plan.seeds[i] for i in index],
+                                  overrides=plan.overrides, record=False, metrics=True,
+                                  grace=plan.grace, tail=plan.tail)
     loop.drive(Scenario(plan.steps), cmd_rate=plan.cmd_rate, end=plan.duration,
                pushes=None if plan.pushes is None else plan.pushes[index])
     loop.advance(until)
     return loop
 
 
-def advance_block(loop: BatchLoop, until: float) -> BatchLoop:
+def advance_block(loop: ClosedLoop, until: float) -> ClosedLoop:
     """A later chunk: the block as the chunk before left it, run on to ``until``."""
     loop.advance(until)
     return loop
 
 
-def block_results(loop: BatchLoop) -> dict:
+def block_results(loop: ClosedLoop) -> dict:
     """The per-robot results of a finished block."""
     return loop.metrics.results()
 
