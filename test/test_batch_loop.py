@@ -9,15 +9,21 @@ itself the ROS graph to 1e-9 (``test_closed_loop_pure.py``).
 """
 from __future__ import annotations
 
+import math
 import pickle
 
 import numpy as np
 import pytest
 
+from mip_control.control.ops import ARRAY, FLOAT
 from mip_control.control.safety import STATE_CODES
+from mip_control.conventions import odom_readback
+from mip_control.models.sensors import SensorConfig
 from mip_control.tools.config import load_config
 from mip_control.tools.scenario import Scenario
 from mip_sim.closed_loop import ClosedLoop
+from mip_sim.sensors import Sensors
+from mip_sim.simulator import Simulator
 
 STEPS = [{'arm': True}, {'duration': 1.0}, {'duration': 0.8, 'linear': 0.5},
          {'push': [0.0, 0.0, 0.0]}, {'duration': 0.7, 'angular': 1.0}]
@@ -118,3 +124,95 @@ def test_a_batch_estimator_restarts_and_gates_each_robot_as_its_own_filter():
             assert np.broadcast_to(est.gyro_bias[0], 3)[i] == one.gyro_bias[0]
     assert list(batch.reinitialisations) == [s.reinitialisations for s in singles] == [0, 1, 0]
     assert list(batch.gated) == [s.gated for s in singles] == [0, 2, 1]
+
+
+@pytest.mark.parametrize('config', ['mip.yaml', 'twsbt.yaml'])
+def test_robot_k_of_a_plant_of_n_is_its_one_robot_plant(config):
+    """Each robot its own masses, drive constant, initial pitch, command (one saturated),
+    push and push duration; they fall onto the ground one by one: every robot's state and
+    acceleration after 1.5 s are its one-robot plant's, bit for bit."""
+    p = load_config(config).node_params('plant_sim')
+    mass, motor, force = VARIED[config]
+    snaps = [{**p, mass: p[mass] * (0.8 + 0.1 * k), motor: p[motor] * (1.2 - 0.1 * k),
+              'initial_state.phi': 0.1 * k - 0.1, 'disturbance_duration': 0.02 * (k + 1),
+              'command_timeout': 0.0} for k in range(4)]
+    many = Simulator(snaps).plant
+    ones = [Simulator(q).plant for q in snaps]
+    limit = p['actuator.limit']
+    left = np.array([0.2, -1.5, 0.5, 0.0]) * limit
+    right = np.array([0.1, 0.3, 0.5, -0.2]) * limit
+    pushes = np.array([[force, 0.0, 0.0], [0.0, 0.0, 0.0], [-force, 0.0, 0.0], [force, 0, 0]])
+    grounded = set()
+    for i in range(300):
+        grounded.add(int(many.on_ground().sum()))
+        if i == 10:
+            many.set_command((left, right))
+            for k, one in enumerate(ones):
+                one.set_command((left[k], right[k]))
+        if i in (20, 22):                   # robots 0, 2 and 3 pushed, robot 3 twice
+            who = np.array([i == 20, False, i == 20, True])
+            many.apply_disturbance(pushes, np.zeros((4, 3)) + [0.0, 1.0, 0.5], who)
+            for k in np.flatnonzero(who):
+                ones[k].apply_disturbance(pushes[k], [0.0, 1.0, 0.5])
+        many.step_control_period()
+        for one in ones:
+            one.step_control_period()
+    for k, one in enumerate(ones):
+        np.testing.assert_array_equal(many.state[k], one.state, err_msg=f'robot {k}')
+        np.testing.assert_array_equal(many.accel[k], one.accel, err_msg=f'robot {k}')
+    assert many.saturated and ones[1].saturated and not ones[0].saturated
+    assert grounded > {1, 2, 3}            # some robots on the ground, others not
+    np.testing.assert_array_equal(many.u_applied[:, 0], np.clip(left, -limit, limit))
+
+
+def test_robot_k_of_sensors_of_n_is_its_one_robot_sensors():
+    """Each robot its own noise, biases, IMU height, latency (0 to 3 samples) and seed, a
+    common bias random walk: every value of every delivered sample, before and after a
+    reset of the history, is its one-robot sensors'."""
+    configs = [SensorConfig(gyro_noise_std=0.002 * (k + 1), accel_noise_std=0.02 * (k + 1),
+                            gyro_bias=(0.01 * k, -0.02, 0.003), accel_bias=(0.0, 0.1 * k, 0.0),
+                            imu_height=0.1 + 0.05 * k, latency=0.005 * k,
+                            gyro_bias_random_walk=1e-3, encoder_ticks_per_rev=4096)
+               for k in range(4)]
+    radius, seeds = np.array([0.09, 0.1, 0.11, 0.1]), [3, 5, 7, 9]
+    many = Sensors(configs, radius, 0.35, 9.81, 0.005, seed=seeds)
+    ones = [Sensors(c, radius[k], 0.35, 9.81, 0.005, seed=seeds[k])
+            for k, c in enumerate(configs)]
+    rng = np.random.default_rng(0)
+    for i in range(150):
+        if i == 80:
+            many.reset_history()
+            for one in ones:
+                one.reset_history()
+        state, accel = rng.normal(0, 0.5, (4, 8)), rng.normal(0, 2.0, (4, 6))
+        m = many.sample(i * 5_000_000, state, accel)
+        for k, one in enumerate(ones):
+            o = one.sample(i * 5_000_000, state[k], accel[k])
+            for name in ('gyro', 'accel', 'wheel_pos', 'wheel_vel'):
+                assert [a[k] for a in getattr(m, name)] == list(getattr(o, name)), (i, k, name)
+    assert list(many.delay) == [0, 1, 2, 3]
+
+
+def test_the_float_and_array_namespaces_give_the_same_numbers():
+    """Every function both namespaces have, and the odom read-back, on values where numpy
+    and libm may differ (NaN and signed zeros included; NaN not for maximum and minimum,
+    where Python's keep the first argument): robot by robot the same."""
+    x = np.array([-2.5, -1e-300, -0.0, 0.0, 1e-17, 0.7, 3.0, math.nan])
+    y = np.array([0.3, -4.0, 2.0, -0.0, 1.0, -1e-9, 3.0, 1.0])
+    for name in ('sin', 'cos', 'exp', 'abs', 'sign', 'isfinite', 'isnan', 'not_'):
+        arr, one = getattr(ARRAY, name)(x), [getattr(FLOAT, name)(v) for v in x.tolist()]
+        np.testing.assert_array_equal(arr, one, err_msg=name)
+    for name in ('atan2', 'copysign', 'maximum', 'minimum'):
+        a, b = (x, y) if name in ('atan2', 'copysign') else (x[:-1], y[:-1])
+        np.testing.assert_array_equal(getattr(ARRAY, name)(a, b), [getattr(FLOAT, name)(
+            u, v) for u, v in zip(a.tolist(), b.tolist())], err_msg=name)
+    u = np.linspace(-1, 1, 7)
+    np.testing.assert_array_equal(ARRAY.asin(u), [math.asin(v) for v in u])
+    np.testing.assert_array_equal(ARRAY.floor(1e3 * x[:-1]), [math.floor(v) for v in
+                                                              (1e3 * x[:-1]).tolist()])
+    assert np.signbit(ARRAY.sign(-0.0)) == np.signbit(FLOAT.sign(-0.0))
+    rng = np.random.default_rng(2)
+    values = [rng.uniform(-4, 4, 200) for _ in range(5)]
+    batch = odom_readback(*values, ARRAY)
+    for k in range(200):
+        assert [b[k] for b in batch] == list(odom_readback(*(v[k] for v in values)))
