@@ -43,8 +43,11 @@ def yaw_pitch_of(qx: float, qy: float, qz: float, qw: float, xp=FLOAT) -> tuple[
     with ``xp`` = :data:`~mip_control.control.ops.ARRAY` of ``(N,)`` arrays, robot by robot
     the same numbers."""
     delta = xp.atan2(2 * (qw * qz + qx * qy), 1 - 2 * (qy * qy + qz * qz))
-    phi = xp.asin(xp.minimum(1.0, xp.maximum(-1.0, 2 * (qw * qy - qz * qx))))
-    return delta, phi
+    return delta, _pitch_of(qx, qy, qz, qw, xp)
+
+
+def _pitch_of(qx, qy, qz, qw, xp):
+    return xp.asin(xp.minimum(1.0, xp.maximum(-1.0, 2 * (qw * qy - qz * qx))))
 
 
 def quaternion_yaw_pitch(delta: float, phi: float, xp=FLOAT) -> tuple[float, float, float, float]:
@@ -63,15 +66,18 @@ def odom_state(msg) -> tuple[float, float, float, float, float]:
 
 
 def odom_readback(x_dot: float, phi: float, phi_dot: float, delta: float,
-                  delta_dot: float, xp=FLOAT) -> tuple[float, float, float, float, float]:
+                  delta_dot: float, xp=FLOAT, yaw: bool = True
+                  ) -> tuple[float, float, float, float, float]:
     """What a controller reads from an ``odom`` built from these values.
 
     The pitch and yaw go through the orientation quaternion and back (a rounding of
     order 1e-16), exactly as :func:`odom_state` of the message would give them; the
     ROS-free closed loop uses this so that it reproduces the graph bit for bit (``xp``:
-    of ``N`` robots' arrays, :func:`yaw_pitch_of`).
+    of ``N`` robots' arrays, :func:`yaw_pitch_of`; ``yaw=False``: the yaw as given, for a
+    reader that does not use it).
     """
-    d, p = yaw_pitch_of(*quaternion_yaw_pitch(delta, phi, xp), xp)
+    q = quaternion_yaw_pitch(delta, phi, xp)
+    d, p = yaw_pitch_of(*q, xp) if yaw else (delta, _pitch_of(*q, xp))
     if xp.batch:
         return x_dot, p, phi_dot, d, delta_dot
     return float(x_dot), p, float(phi_dot), d, float(delta_dot)

@@ -232,10 +232,7 @@ class ClosedLoop:
     def push(self, force=(0.0, 0.0, 0.0), torque=(0.0, 0.0, 0.0), robots=None) -> None:
         """A ``disturbance`` wrench (body frame) from now for ``disturbance_duration``
         (``robots``: which of ``N``, a mask; ``force``, ``torque`` ``(3,)`` or ``(N, 3)``)."""
-        if robots is None:
-            self.plant.apply_disturbance(force, torque)
-        else:
-            self.plant.apply_disturbance(force, torque, robots)
+        self.plant.apply_disturbance(force, torque, robots)
 
     def reset(self, notify: bool = True, **initial) -> None:
         """``plant_sim/reset``: the robot back to its ``initial_state.*`` (or ``initial``:
@@ -286,8 +283,9 @@ class ClosedLoop:
             self.measurement = self._sample()
             return
         est = self.estimator.update_at(stamp, m.gyro, m.accel, m.wheel_pos)
-        v, phi, phi_dot, delta, delta_dot = odom_readback(est.x_dot, est.phi, est.phi_dot,
-                                                          est.delta, est.delta_dot, self.xp)
+        v, phi, phi_dot, delta, delta_dot = odom_readback(
+            est.x_dot, est.phi, est.phi_dot, est.delta, est.delta_dot, self.xp,
+            yaw=self.trace is not None)             # (the yaw: only logged)
         pitch_var = est.pitch_variance
         prev = self._previous
         dt_s = self.steering.dt if prev is None else (stamp - prev) * 1e-9

@@ -310,8 +310,8 @@ class Plant:
     (shape ``(N, 8)``) on ``(N,)`` numpy columns, through the same lines (``xp``:
     :mod:`mip_control.control.ops`), so robot ``k`` of ``N`` is its own one-robot plant.
     Time is kept in integer nanoseconds so that sensor stamps are exact multiples of the
-    sensor period; the robots share it (and the command time: one command for all, per
-    robot values).
+    sensor period; ``N`` robots share the clock and the time a command arrives (its values
+    are per robot).
 
     Parameters
     ----------

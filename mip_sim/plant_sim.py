@@ -37,7 +37,6 @@ from sensor_msgs.msg import Imu, JointState
 from std_srvs.srv import Trigger
 
 from mip_control.conventions import WHEEL_JOINTS, quaternion_yaw_pitch
-from mip_control.models.sensors import SensorConfig
 from mip_control.parameters.spec import ParameterError
 from mip_control.parameters.tables import PLANT_SIM, STATE8_NAMES
 from mip_control.ros.diagnostics import diagnostic_array
@@ -89,7 +88,6 @@ class PlantSimNode(Node):
         s = self.settings = self.params.values
         self.sim = Simulator(s)
         self.model, self.plant = self.sim.model, self.sim.plant
-        self.sensor_config = SensorConfig.from_params(s)
         self.period = self.plant.period_ns * 1e-9
 
         self.pub_clock = self.create_publisher(ClockMsg, 'clock', CLOCK_QOS)
@@ -312,8 +310,7 @@ class PlantSimNode(Node):
     def _make_messages(self) -> None:
         """The sample topics' writers (:mod:`mip_control.ros.cdr`: bytes, no objects)."""
         self._w_clock = ClockWriter()
-        self._w_imu = ImuWriter(self.sensor_config.gyro_noise_std ** 2,
-                                self.sensor_config.accel_noise_std ** 2)
+        self._w_imu = ImuWriter(self.sim.sensors.g_std ** 2, self.sim.sensors.a_std ** 2)
         self._w_joints = JointStateWriter(WHEEL_JOINTS)
         tiny = [1e-12 if i % 7 == 0 else 0.0 for i in range(36)]   # ground truth: exact
         self._w_truth = OdometryWriter(tiny, tiny)
