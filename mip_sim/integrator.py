@@ -458,12 +458,14 @@ class Plant:
             return
         xp, model = self.xp, self.model
         args = (self.mass, self.L, self.ground_pitch_limit)
+        pushed = xp.any(t0 < self.wrench_end_ns)   # else no wrench in the whole period
         z = xp.unstack(self.state)
         for i in range(self.substeps):
-            z = rk4_step_components(xp, model, z, u_l, u_r, self.dt,
-                                    self.active_wrench(t0 + i * step_ns), *args)
+            wrench = self.active_wrench(t0 + i * step_ns) if pushed else None
+            z = rk4_step_components(xp, model, z, u_l, u_r, self.dt, wrench, *args)
         self.t_ns = t0 + self.period_ns
-        now = rates(xp, model, z, u_l, u_r, self.active_wrench(self.t_ns), *args)[:6]
+        wrench = self.active_wrench(self.t_ns) if pushed else None
+        now = rates(xp, model, z, u_l, u_r, wrench, *args)[:6]
         self.state, self.accel = xp.stack(z), xp.stack(now)
 
     def on_ground(self):

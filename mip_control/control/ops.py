@@ -65,6 +65,14 @@ def _stack_array(components):
     return np.stack(np.broadcast_arrays(*components), axis=-1)
 
 
+def _any_array(mask):
+    return np.asarray(mask).any()         # (half the cost of np.any, a guard of every step)
+
+
+def _all_array(mask):
+    return np.asarray(mask).all()
+
+
 def _tree_where(mask, a, b):
     if isinstance(a, (list, tuple)):
         return type(a)(_tree_where(mask, u, v) for u, v in zip(a, b))
@@ -95,7 +103,7 @@ FLOAT = SimpleNamespace(
 ARRAY = SimpleNamespace(
     batch=True, sin=np.sin, cos=np.cos, sqrt=np.sqrt, exp=np.exp, atan2=_atan2_exact,
     asin=_asin_exact, floor=np.floor, copysign=np.copysign, abs=np.abs, maximum=np.maximum,
-    minimum=np.minimum, where=np.where, sign=np.sign, any=np.any, all=np.all,
+    minimum=np.minimum, where=np.where, sign=np.sign, any=_any_array, all=_all_array,
     not_=np.logical_not, isfinite=np.isfinite, isnan=np.isnan, assign=_assign_array,
     tree_where=_tree_where, unstack=_unstack_array, stack=_stack_array)
 
