@@ -2,11 +2,11 @@
 
 Integrates the nonlinear model (mip_sim.integrator.Plant, RK4 at ``physics_rate``),
 samples the sensors (mip_sim.sensors) at ``sensor_rate`` (both built by
-mip_sim.simulator.Simulator, as the ROS-free closed loop builds them), publishes ``clock``, ``imu``,
-``joint_states``, ``ground_truth/odom`` and ``diagnostics``; takes ``wheel_cmd`` and
-``disturbance``; serves ``plant_sim/reset``; with ``publish_markers`` also publishes
-``robot_markers`` (and ``tf``) for RViz (:mod:`mip_control.ros.markers`). Parameters:
-the plant_sim table (:data:`mip_control.parameters.tables.PLANT_SIM`).
+mip_sim.simulator.Simulator, as the ROS-free closed loop builds them), publishes
+``clock``, ``imu``, ``joint_states``, ``ground_truth/odom`` and ``diagnostics``; takes
+``wheel_cmd`` and ``disturbance``; serves ``plant_sim/reset``; with ``publish_markers``
+also publishes ``robot_markers`` (and ``tf``) for RViz (:mod:`mip_control.ros.markers`).
+Parameters: the plant_sim table (:data:`mip_control.parameters.tables.PLANT_SIM`).
 
 The plant is the time source: its own node clock is the wall clock (``use_sim_time`` is
 forced off), it stamps every message with the simulated time and paces itself on a
