@@ -18,7 +18,8 @@ setup(
         ('share/ament_index/resource_index/packages',
             ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
-        ('share/' + package_name + '/config', glob('config/*.yaml') + glob('config/*.json') + glob('config/*.xml')),
+        ('share/' + package_name + '/config',
+            glob('config/*.yaml') + glob('config/*.json') + glob('config/*.xml')),
     ],
     # Only what a ROS 2 install does not provide through rosdep is listed here
     # as a hard requirement. The ROS 2 wheels (rclpy and the messages) live in
@@ -75,7 +76,7 @@ setup(
             'state_estimator = mip_control.ros.state_estimator_node:main',
             'balance_controller = mip_control.ros.balance_controller_node:main',
             'steering_controller = mip_control.ros.steering_controller_node:main',
-            'mip = mip_control.tools.cli:main',
+            'mip = mip_control.cli.main:main',
         ],
     },
 )

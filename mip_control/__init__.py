@@ -1,1 +1,2 @@
-"""Models, linearisation, control design and estimation for two-wheeled balancing robots (no rclpy in the maths modules)."""
+"""Simulation and control of two-wheeled self-balancing robots: models, design, estimation,
+the ROS 2 nodes and the ``mip`` command (the rooms: README, "Layout")."""

@@ -5,6 +5,9 @@
   no roll), :func:`quaternion_yaw_pitch` and its inverse :func:`yaw_pitch` (arrays) or
   :func:`yaw_pitch_of` (one quaternion).
 - Stamps: ``builtin_interfaces/Time`` <-> integer nanoseconds.
+- Wheel joint angles are relative to the chassis (what an encoder on the body reads): the
+  wheel's angle over the ground minus the pitch, :func:`wheel_angles` (floats or arrays)
+  and :func:`chassis_wheel_angles` (states).
 
 Every function works on rclpy messages and rosbags' deserialised messages alike (they
 only read attributes), so the nodes, the bag tools and the ROS-free closed loop share
@@ -17,7 +20,8 @@ import math
 import numpy as np
 
 __all__ = ['WHEEL_JOINTS', 'stamp_ns', 'yaw_pitch', 'yaw_pitch_of', 'quaternion_yaw_pitch',
-           'odom_state', 'odom_readback']
+           'odom_state', 'odom_readback', 'wheel_angles', 'wheel_rates', 'chassis_wheel_angles',
+           'chassis_wheel_rates']
 
 WHEEL_JOINTS = ('left_wheel_joint', 'right_wheel_joint')
 
@@ -70,3 +74,28 @@ def odom_readback(x_dot: float, phi: float, phi_dot: float, delta: float,
     """
     d, p = yaw_pitch_of(*quaternion_yaw_pitch(delta, phi))
     return float(x_dot), p, float(phi_dot), d, float(delta_dot)
+
+
+def wheel_angles(x, phi, delta, r, D):
+    """Chassis-relative ``(left, right)`` wheel angles (rad) of travel ``x``, pitch ``phi``
+    and yaw ``delta`` (REP-103: ``delta = r (theta_R - theta_L) / D``), wheel radius ``r``
+    and track ``D`` (m); floats or arrays."""
+    return (x - 0.5 * D * delta) / r - phi, (x + 0.5 * D * delta) / r - phi
+
+
+def wheel_rates(v, phi_dot, w, r, D):
+    """Time derivative of :func:`wheel_angles` (speed, pitch rate, yaw rate in)."""
+    return (v - 0.5 * D * w) / r - phi_dot, (v + 0.5 * D * w) / r - phi_dot
+
+
+def chassis_wheel_angles(state, r: float, D: float) -> np.ndarray:
+    """Encoder angles ``[left, right]`` (rad) of plant states ``[x, x', phi, phi', delta,
+    ...]``, shape (..., 2)."""
+    state = np.asarray(state, float)
+    return np.stack(wheel_angles(state[..., 0], state[..., 2], state[..., 4], r, D), axis=-1)
+
+
+def chassis_wheel_rates(state, r: float, D: float) -> np.ndarray:
+    """Time derivative of :func:`chassis_wheel_angles`, (..., 2)."""
+    state = np.asarray(state, float)
+    return np.stack(wheel_rates(state[..., 1], state[..., 3], state[..., 5], r, D), axis=-1)

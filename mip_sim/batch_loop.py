@@ -22,7 +22,7 @@ Scenario events are taken per robot as ``mip run``'s teleop takes them (a refuse
 request blocks that robot's later events until it is granted). Per-robot results for
 sweeps (:class:`RunMetrics`) are kept as the loop runs; ``record=True`` also keeps the
 ground truth of every robot and sample (tests). The loop pickles between
-:meth:`BatchLoop.advance` calls: a sweep runs it in time slices (:mod:`mip_control.tools.sweep`).
+:meth:`BatchLoop.advance` calls: a sweep runs it in time slices (:mod:`mip_control.sweep`).
 """
 from __future__ import annotations
 

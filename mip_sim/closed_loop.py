@@ -5,7 +5,7 @@ and :class:`~mip_sim.sensors.Sensors` (plant_sim), :class:`~mip_control.control.
 (state_estimator), :class:`~mip_control.control.steering.SteeringController` and
 :class:`~mip_control.control.balance.BalanceController` -- in the order a lockstep ROS
 graph runs them, with the same parameter snapshots (:meth:`ClosedLoop.from_config` takes
-them from a :class:`~mip_control.tools.config.Config` as the nodes would get them)::
+them from a :class:`~mip_control.config.Config` as the nodes would get them)::
 
     plant --imu, joint_states--> estimator --odom--> steering --steering_cmd--> balance
       ^                                         \\_____________________odom______/  |
@@ -106,7 +106,7 @@ class ClosedLoop:
     @classmethod
     def from_config(cls, config, *, seed: int = 0, overrides: Mapping[str, Mapping] = (),
                     record: bool = True) -> 'ClosedLoop':
-        """The loop of ``mip run`` for a :class:`~mip_control.tools.config.Config`.
+        """The loop of ``mip run`` for a :class:`~mip_control.config.Config`.
 
         ``overrides[node]`` (``{parameter: value}``) goes over the node's snapshot, as
         ``node_extra`` does for the ROS nodes; the plant's ``seed`` is ``seed``.

@@ -40,10 +40,16 @@ from mip_control.models.registry import make_model
 from mip_control.models.sensors import SensorConfig
 from mip_control.parameters.spec import ParameterError
 from mip_control.parameters.tables import PLANT_SIM, STATE8_NAMES
+from mip_control.ros.cdr import (
+    CdrError,
+    ClockWriter,
+    ImuWriter,
+    JointStateWriter,
+    OdometryWriter,
+    read_joint_state,
+)
 from mip_control.ros.diagnostics import diagnostic_array
 from mip_control.ros.lifecycle import run_node
-from mip_control.ros.cdr import (CdrError, ClockWriter, ImuWriter, JointStateWriter,
-                                 OdometryWriter, read_joint_state)
 from mip_control.ros.parameters import ParameterTable
 from mip_control.ros.qos import CLOCK_QOS, COMMAND_QOS, DIAGNOSTICS_DEPTH, SENSOR_QOS
 from mip_control.ros.taps import Tap

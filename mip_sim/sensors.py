@@ -39,10 +39,11 @@ from typing import Optional
 
 import numpy as np
 
+from mip_control.conventions import wheel_angles, wheel_rates
 from mip_control.models.sensors import SensorConfig
 
 __all__ = ['SensorConfig', 'Measurement', 'body_rates', 'specific_force',
-           'chassis_wheel_angles', 'chassis_wheel_rates', 'quantise', 'Sensors', 'SensorBatch']
+           'quantise', 'Sensors', 'SensorBatch']
 
 
 @dataclass
@@ -70,14 +71,6 @@ def _specific_force(xp, x_dot, phi, phi_dot, delta_dot, x_dd, phi_dd, delta_dd, 
     a2 = x_dot * delta_dot + h * delta_dd * s + 2 * h * delta_dot * phi_dot * c
     a3 = -h * phi_dd * s - h * phi_dot ** 2 * c + g
     return c * a1 - s * a3, a2, s * a1 + c * a3
-
-
-def _wheel_angles(x, phi, delta, r, D):
-    return (x - 0.5 * D * delta) / r - phi, (x + 0.5 * D * delta) / r - phi
-
-
-def _wheel_rates(v, phi_dot, w, r, D):
-    return (v - 0.5 * D * w) / r - phi_dot, (v + 0.5 * D * w) / r - phi_dot
 
 
 def _quantise(xp, angle, ticks_per_rev):
@@ -112,18 +105,6 @@ def specific_force(state, accel, h: float, g: float) -> np.ndarray:
     return np.stack(_specific_force(np, state[..., 1], state[..., 2], state[..., 3],
                                     state[..., 5], accel[..., 1], accel[..., 3],
                                     accel[..., 5], h, g), axis=-1)
-
-
-def chassis_wheel_angles(state, r: float, D: float) -> np.ndarray:
-    """Encoder angles ``[left, right]`` (rad): ground wheel angle minus pitch, (..., 2)."""
-    state = np.asarray(state, float)
-    return np.stack(_wheel_angles(state[..., 0], state[..., 2], state[..., 4], r, D), axis=-1)
-
-
-def chassis_wheel_rates(state, r: float, D: float) -> np.ndarray:
-    """Time derivative of :func:`chassis_wheel_angles`, (..., 2)."""
-    state = np.asarray(state, float)
-    return np.stack(_wheel_rates(state[..., 1], state[..., 3], state[..., 5], r, D), axis=-1)
 
 
 def quantise(angle, ticks_per_rev: float) -> np.ndarray:
@@ -215,9 +196,9 @@ class Sensors:
             self.accel_bias.tolist(), normals.take(3)))
         ticks = cfg.encoder_ticks_per_rev
         pos = tuple(_quantise(math, a, ticks) for a in
-                    _wheel_angles(x, phi, delta, self.r, self.D))
+                    wheel_angles(x, phi, delta, self.r, self.D))
         if self._prev_pos is None:
-            vel = _wheel_rates(v, phi_dot, delta_dot, self.r, self.D)
+            vel = wheel_rates(v, phi_dot, delta_dot, self.r, self.D)
         else:
             vel = tuple((p - q) / self.period for p, q in zip(pos, self._prev_pos))
         self._prev_pos = pos
@@ -296,7 +277,7 @@ class SensorBatch:
         for i in range(3):
             slot[i] = rates[i] + self.gyro_bias[i] + self.g_std * noise[i]
             slot[3 + i] = force[i] + self.accel_bias[i] + self.a_std * noise[3 + i]
-        for i, angle in enumerate(_wheel_angles(x, phi, delta, self.r, self.D)):
+        for i, angle in enumerate(wheel_angles(x, phi, delta, self.r, self.D)):
             slot[6 + i] = _quantise(np, angle, self.ticks)
         k = self._count
         self._count += 1

@@ -21,8 +21,8 @@ import sys
 import time
 import timeit
 
-from mip_control.tools.config import load_config
-from mip_control.tools.scenario import DEFAULT_SCENARIO, Scenario
+from mip_control.config import load_config
+from mip_control.scenario import DEFAULT_SCENARIO, Scenario
 from mip_sim.closed_loop import ClosedLoop
 
 

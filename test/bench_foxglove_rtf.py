@@ -23,6 +23,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from foxglove_client import FoxgloveClient  # noqa: E402
+
 from mip_control.view.foxglove_view import CHANNELS  # noqa: E402
 
 MIP = str(Path(sys.executable).parent / 'mip')

@@ -26,11 +26,10 @@ CONFIGS = ('mip.yaml', 'twsbt.yaml')
 
 def trajectories(perturb: float = 0.0) -> dict:
     """``{config: {'truth': rows, 'estimate': rows}}`` of this interpreter's mip_control."""
-    from mip_control.tools.config import load_config
-    from mip_control.tools.scenario import DEFAULT_SCENARIO, Scenario
-    from mip_sim.closed_loop import ClosedLoop
-
     import mip_control
+    from mip_control.config import load_config
+    from mip_control.scenario import DEFAULT_SCENARIO, Scenario
+    from mip_sim.closed_loop import ClosedLoop
 
     steps = DEFAULT_SCENARIO + [{'push': [60.0, 0.0, 0.0]}, {'duration': 2.0}]
     out = {'source': str(Path(mip_control.__file__).parents[1])}

@@ -11,9 +11,10 @@ from geometry_msgs.msg import Twist
 from nav_msgs.msg import Odometry
 from sensor_msgs.msg import JointState
 
+from mip_control.analysis.runs import analyze_run, load_run
+from mip_control.bags import writer
+from mip_control.cli.analyze import add_analyze_arguments, analyze_main
 from mip_control.conventions import WHEEL_JOINTS
-from mip_control.tools import bag as B
-from mip_control.tools.analyze import add_analyze_arguments, analyze_main, analyze_run, load_run
 
 RATE = 200
 N = 10 * RATE                                   # 10 s of sim time
@@ -42,7 +43,7 @@ def write_bag(path, offset_ns=0, storage='mcap', custom=None):
     """The synthetic run; bag times = stamps + ``offset_ns`` (a different bag clock)."""
     v = REF_V + NOISE
     v[int(2.5 * RATE)] = 0.6                    # overshoot 0.2 of the step, in the grace s
-    with B.BagWriter(path, storage) as bag:
+    with writer.BagWriter(path, storage) as bag:
         for topic, typ in (('/ground_truth/odom', 'nav_msgs/msg/Odometry'),
                            ('/odom', 'nav_msgs/msg/Odometry'),
                            ('/wheel_cmd', 'sensor_msgs/msg/JointState'),
@@ -53,16 +54,16 @@ def write_bag(path, offset_ns=0, storage='mcap', custom=None):
             if k % 10 == 0:                      # cmd_vel at 20 Hz, no stamp
                 c = Twist()
                 c.linear.x, c.angular.z = float(REF_V[k]), float(REF_W[k])
-                bag.write('/cmd_vel', t + offset_ns, B.serialize(c))
+                bag.write('/cmd_vel', t + offset_ns, writer.serialize(c))
             bag.write('/ground_truth/odom', t + offset_ns,
-                      B.serialize(_odom(t, PHI[k], math.pi - 0.001, v[k], REF_W[k] + 0.02)))
-            bag.write('/odom', t + offset_ns, B.serialize(
+                      writer.serialize(_odom(t, PHI[k], math.pi - 0.001, v[k], REF_W[k] + 0.02)))
+            bag.write('/odom', t + offset_ns, writer.serialize(
                 _odom(t, PHI[k] + 0.001, -math.pi + 0.002, v[k] + 0.002, REF_W[k] + 0.02)))
             w = JointState()
             _stamp(w, t)
             w.name = list(WHEEL_JOINTS)
             w.effort = [12.0 if k % 10 == 0 else 1.0, -1.0]
-            bag.write('/wheel_cmd', t + offset_ns + 1_000_000 * (k % 4), B.serialize(w))
+            bag.write('/wheel_cmd', t + offset_ns + 1_000_000 * (k % 4), writer.serialize(w))
         for key, value in (custom or {}).items():
             bag.set_custom_data(key, value)
     return path
@@ -136,7 +137,7 @@ def test_text_and_plot(synthetic, tmp_path, capsys):
     assert 'speed tracking RMS' in text and '0.0300' in text
     assert 'p50 1.500' in text
     # the delay margin of the design beside the measured latency (mip model's number)
-    from mip_control.tools.analyze import design_delay_margins
+    from mip_control.analysis.runs import design_delay_margins
     dm = design_delay_margins()
     assert dm['loop'] == min(dm['balance'], dm['steering']) > 3.0
     assert f"balance {dm['balance']:.2f} ms" in text

@@ -8,11 +8,11 @@ import numpy as np
 import pytest
 from geometry_msgs.msg import Twist
 
+from mip_control.analysis.animate import AnimationError, RunAnimation, frame_times
+from mip_control.bags import writer
+from mip_control.cli.analyze import add_analyze_arguments, analyze_main
+from mip_control.config import load_config
 from mip_control.ros.messages import odometry
-from mip_control.tools import bag as B
-from mip_control.tools.analyze import add_analyze_arguments, analyze_main
-from mip_control.tools.animate import AnimationError, RunAnimation, frame_times
-from mip_control.tools.config import load_config
 from mip_control.view.geometry import RobotGeometry, side_outline
 
 RATE = 200
@@ -29,7 +29,7 @@ def short_bag(tmp_path_factory):
     """1 s of ground truth (rolling at 0.4 m/s, turning, rocking) and cmd_vel."""
     path = tmp_path_factory.mktemp('anim') / 'run'
     t0 = 3_000_000_000                               # stamps need not start at 0
-    with B.BagWriter(path, 'mcap') as bag:
+    with writer.BagWriter(path, 'mcap') as bag:
         bag.add_topic('/ground_truth/odom', 'nav_msgs/msg/Odometry')
         bag.add_topic('/cmd_vel', 'geometry_msgs/msg/Twist')
         for k in range(int(SPAN * RATE) + 1):
@@ -37,11 +37,11 @@ def short_bag(tmp_path_factory):
             t_ns = t0 + k * 1_000_000_000 // RATE
             msg = odometry(t_ns, 0.4 * t, 0.05 * t, 0.5 * t, 0.1 * math.sin(6 * t), 0.4,
                            0.6 * math.cos(6 * t), 0.5)
-            bag.write('/ground_truth/odom', t_ns, B.serialize(msg))
+            bag.write('/ground_truth/odom', t_ns, writer.serialize(msg))
             if k % 10 == 0:
                 c = Twist()
                 c.linear.x, c.angular.z = 0.4, 0.5
-                bag.write('/cmd_vel', t_ns, B.serialize(c))
+                bag.write('/cmd_vel', t_ns, writer.serialize(c))
     return path
 
 

@@ -1,5 +1,6 @@
-"""The layout holds: ROS only where ROS belongs, no import cycles, modules of one screenful
-of ideas (at most 500 lines). Read from the source with ``ast``; nothing is imported."""
+"""The layout holds: each room imports only the rooms below it, ROS only where ROS belongs,
+only the commands print, no import cycles, modules of one screenful of ideas (at most 500
+lines). Read from the source with ``ast``; nothing is imported."""
 from __future__ import annotations
 
 import ast
@@ -13,9 +14,43 @@ PACKAGES = ('mip_control', 'mip_sim')
 ROS_MODULES = {'rclpy', 'rcl_interfaces', 'sensor_msgs', 'geometry_msgs', 'nav_msgs',
                'std_srvs', 'std_msgs', 'diagnostic_msgs', 'rosgraph_msgs',
                'builtin_interfaces', 'visualization_msgs', 'tf2_msgs'}
-# where they may appear: the ROS sub-package, the command-line tools, the plant's node
-ROS_ALLOWED = ('mip_control.ros.', 'mip_control.tools.', 'mip_sim.plant_sim')
 MAX_LINES = 500
+
+#: The rooms of the house and what each may import of the project, bottom to top. A room
+#: is a sub-package or a top-level module; ``mip_sim.plant_sim`` (the plant's node) lives
+#: with the nodes. Nothing imports ``cli`` but ``cli``: a node never imports a command.
+_PURE = {'conventions', 'parameters', 'models', 'control'}
+LAYERS = {
+    'conventions': set(),
+    'scenario': set(),
+    'parameters': {'conventions'},
+    'models': {'parameters', 'conventions'},
+    'control': {'models', 'parameters', 'conventions'},
+    'config': {'models', 'parameters', 'conventions'},
+    'reference': {'config', 'models', 'parameters', 'conventions'},
+    'bags': {'conventions'},
+    'view': {'config', 'models', 'parameters', 'conventions'},
+    'sim': _PURE | {'config', 'scenario'},
+    'analysis': _PURE | {'config', 'scenario', 'bags', 'view', 'sim'},
+    'identify': _PURE | {'config', 'bags', 'analysis'},
+    'sweep': _PURE | {'config', 'scenario', 'sim', 'analysis'},
+    'ros': _PURE | {'config', 'scenario', 'bags', 'view', 'sim', 'analysis', 'identify'},
+    'bench': _PURE | {'config', 'scenario', 'bags', 'view', 'sim', 'analysis', 'ros'},
+    'cli': _PURE | {'config', 'reference', 'scenario', 'bags', 'view', 'sim', 'analysis',
+                    'identify', 'sweep', 'ros', 'bench'},
+}
+#: Where rclpy and the ROS messages may be imported: the nodes and their glue, the bench of
+#: the ROS graph, and the commands that start or join a graph.
+ROS_ROOMS = {'ros', 'bench', 'cli'}
+
+
+def room(module: str) -> str:
+    """The room of a project module (``mip_control.ros.graph`` -> ``ros``)."""
+    if module == 'mip_sim.plant_sim':
+        return 'ros'
+    if module.split('.')[0] == 'mip_sim':
+        return 'sim'
+    return module.split('.')[1]
 
 
 def _modules() -> dict[str, Path]:
@@ -55,28 +90,47 @@ IMPORTS = {name: _imports(path, name) for name, path in MODULES.items()}
 def test_the_scan_sees_the_project():
     assert 'mip_control.control.balance' in MODULES and 'mip_sim.closed_loop' in MODULES
     assert 'rclpy' in {m.split('.')[0] for m in IMPORTS['mip_control.ros.lifecycle']}
+    assert 'mip_control.bags.reader' in IMPORTS['mip_control.analysis.runs']
     assert len(MODULES) > 40
 
 
-def test_ros_only_in_the_ros_and_cli_subpackages():
-    offenders = {name: sorted(m for m in deps if m.split('.')[0] in ROS_MODULES)
-                 for name, deps in IMPORTS.items()
-                 if not (name + '.').startswith(ROS_ALLOWED) and name != 'mip_sim.plant_sim'}
-    offenders = {k: v for k, v in offenders.items() if v}
-    assert not offenders, offenders
+def test_every_module_has_a_room():
+    rooms = {name: room(name) for name in MODULES if name not in PACKAGES}
+    assert not {n: r for n, r in rooms.items() if r not in LAYERS}
+    assert set(rooms.values()) == set(LAYERS)
 
 
-def test_maths_modules_never_import_ros_or_cli():
-    """models, control, parameters and the simulator's maths depend on nothing above them."""
-    pure = [n for n in MODULES if n.startswith(('mip_control.models', 'mip_control.control',
-                                                'mip_control.parameters'))
-            or n in ('mip_sim.integrator', 'mip_sim.sensors', 'mip_sim.closed_loop',
-                     'mip_control.conventions')]
-    assert len(pure) > 15
-    for name in pure:
-        upward = sorted(m for m in IMPORTS[name]
-                        if m.startswith(('mip_control.ros', 'mip_control.tools')))
-        assert not upward, (name, upward)
+@pytest.mark.parametrize('name', sorted(n for n in MODULES if n not in PACKAGES))
+def test_each_room_imports_only_the_rooms_below_it(name):
+    mine = room(name)
+    project = {m for m in IMPORTS[name] if m.split('.')[0] in PACKAGES and m not in PACKAGES}
+    upward = sorted(m for m in project if room(m) != mine and room(m) not in LAYERS[mine])
+    assert not upward, f'{name} ({mine}) imports {upward}; {mine} may import {sorted(LAYERS[mine])}'
+
+
+@pytest.mark.parametrize('name', sorted(n for n in MODULES if n not in PACKAGES))
+def test_ros_only_in_the_nodes_the_bench_and_the_commands(name):
+    ros = sorted(m for m in IMPORTS[name] if m.split('.')[0] in ROS_MODULES)
+    assert room(name) in ROS_ROOMS or not ros, (name, ros)
+
+
+def _prints(path: Path) -> list[int]:
+    tree = ast.parse(path.read_text(), str(path))
+    return [n.lineno for n in ast.walk(tree) if isinstance(n, ast.Call)
+            and isinstance(n.func, ast.Name) and n.func.id == 'print']
+
+
+#: Libraries that print: a node's ``main`` says why it cannot start (one line on stderr),
+#: the bench's task runners hand their JSON results to their parent processes.
+PRINT_ALLOWED = {'mip_control.ros.lifecycle', 'mip_control.bench.graph',
+                 'mip_control.bench.bare_loop'}
+
+
+@pytest.mark.parametrize('name', sorted(n for n in MODULES if n not in PACKAGES))
+def test_only_the_commands_print(name):
+    if room(name) == 'cli' or name in PRINT_ALLOWED:
+        return
+    assert not _prints(MODULES[name]), f'{name} prints (lines {_prints(MODULES[name])})'
 
 
 def test_no_import_cycles():

@@ -6,8 +6,8 @@ import math
 import numpy as np
 import pytest
 
+from mip_control.bags import reader, writer
 from mip_control.conventions import WHEEL_JOINTS, odom_state
-from mip_control.tools import bag as B
 
 
 def _odom(t_ns, delta, phi, v=0.0, w=0.0, x=0.0, y=0.0):
@@ -36,37 +36,37 @@ def _wheel(t_ns, left, right, reverse=False):
 
 
 def test_unique_bag_path_never_overwrites(tmp_path):
-    first = B.unique_bag_path(tmp_path / 'runs', 'rec')
+    first = writer.unique_bag_path(tmp_path / 'runs', 'rec')
     assert first == tmp_path / 'runs' / 'rec' and not first.exists()
     first.mkdir()
-    second = B.unique_bag_path(tmp_path / 'runs', 'rec')
+    second = writer.unique_bag_path(tmp_path / 'runs', 'rec')
     assert second.name == 'rec_1'
     second.mkdir()
     (tmp_path / 'runs' / 'rec_2').write_text('a file counts too')
-    assert B.unique_bag_path(tmp_path / 'runs', 'rec').name == 'rec_3'
+    assert writer.unique_bag_path(tmp_path / 'runs', 'rec').name == 'rec_3'
 
 
-@pytest.mark.parametrize('storage', B.STORAGES)
+@pytest.mark.parametrize('storage', writer.STORAGES)
 def test_round_trip_and_metadata(tmp_path, storage):
     path = tmp_path / 'bag'
     stamps = [1_000_000_000 + 5_000_000 * k for k in range(20)]
     phis = np.linspace(-0.3, 0.3, 20)
     deltas = np.linspace(-3.0, 3.0, 20)
-    sensor_qos = B.make_qos('best_effort', depth=5)
-    with B.BagWriter(path, storage) as bag:
+    sensor_qos = writer.make_qos('best_effort', depth=5)
+    with writer.BagWriter(path, storage) as bag:
         bag.add_topic('/ground_truth/odom', 'nav_msgs/msg/Odometry', [sensor_qos])
         bag.add_topic('/wheel_cmd', 'sensor_msgs/msg/JointState',
                       [{'reliability': 'reliable', 'depth': 10}])
         for k, t in enumerate(stamps):
             bag.write('/ground_truth/odom', t + 1000,
-                      B.serialize(_odom(t, deltas[k], phis[k], v=0.1 * k, x=k)))
+                      writer.serialize(_odom(t, deltas[k], phis[k], v=0.1 * k, x=k)))
             bag.write('/wheel_cmd', t + 2000,
-                      B.serialize(_wheel(t, -k, 2.0 * k, reverse=k % 2 == 1)))
+                      writer.serialize(_wheel(t, -k, 2.0 * k, reverse=k % 2 == 1)))
         with pytest.raises(ValueError):
             bag.add_topic('/wheel_cmd', 'sensor_msgs/msg/JointState')
     assert not bag.is_open
 
-    meta = B.read_metadata(path)
+    meta = reader.read_metadata(path)
     assert meta['version'] == 9
     assert meta['storage_identifier'] == storage
     assert meta['message_count'] == 40
@@ -79,9 +79,9 @@ def test_round_trip_and_metadata(tmp_path, storage):
     # the hash rclpy reports for this type (ros2 bag play checks it)
     assert odom_meta['type_description_hash'].startswith('RIHS01_3cc97dc7')
 
-    data = B.read_topics(path)
+    data = reader.read_topics(path)
     assert set(data) == {'ground_truth/odom', 'wheel_cmd'}
-    od = B.odometry_arrays(data['ground_truth/odom'])
+    od = reader.odometry_arrays(data['ground_truth/odom'])
     np.testing.assert_allclose(od['t'], np.array(stamps) * 1e-9)
     np.testing.assert_allclose(od['t_rx'] - od['t'], 1e-6, rtol=1e-6)
     np.testing.assert_allclose(od['phi'], phis, atol=1e-12)
@@ -89,33 +89,33 @@ def test_round_trip_and_metadata(tmp_path, storage):
     np.testing.assert_allclose(od['v'], 0.1 * np.arange(20))
     np.testing.assert_allclose(od['X'], np.arange(20))
     np.testing.assert_allclose(od['phi_dot'], 0.5 * phis)
-    wc = B.wheel_command_arrays(data['wheel_cmd'])
+    wc = reader.wheel_command_arrays(data['wheel_cmd'])
     np.testing.assert_allclose(wc['left'], -np.arange(20))      # by name, not by position
     np.testing.assert_allclose(wc['right'], 2.0 * np.arange(20))
 
-    only = B.read_topics(path, ['wheel_cmd', 'imu'])
+    only = reader.read_topics(path, ['wheel_cmd', 'imu'])
     assert len(only['wheel_cmd']) == 20 and only['imu'] == []
     assert 'ground_truth/odom' not in only
 
 
 def test_namespace_and_existing_path(tmp_path):
     path = tmp_path / 'ns'
-    with B.BagWriter(path) as bag:
+    with writer.BagWriter(path) as bag:
         bag.add_topic('/robot2/wheel_cmd', 'sensor_msgs/msg/JointState')
         bag.add_topic('/wheel_cmd', 'sensor_msgs/msg/JointState')
-        bag.write('/robot2/wheel_cmd', 5, B.serialize(_wheel(5, 1.0, 2.0)))
-        bag.write('/wheel_cmd', 6, B.serialize(_wheel(6, 3.0, 4.0)))
-    got = B.read_topics(path, namespace='robot2')
+        bag.write('/robot2/wheel_cmd', 5, writer.serialize(_wheel(5, 1.0, 2.0)))
+        bag.write('/wheel_cmd', 6, writer.serialize(_wheel(6, 3.0, 4.0)))
+    got = reader.read_topics(path, namespace='robot2')
     assert list(got) == ['wheel_cmd']
-    assert B.wheel_command_arrays(got['wheel_cmd'])['left'][0] == 1.0
+    assert reader.wheel_command_arrays(got['wheel_cmd'])['left'][0] == 1.0
     with pytest.raises(Exception, match='exists'):
-        B.BagWriter(path)
+        writer.BagWriter(path)
 
 
 def test_header_stamp_from_cdr():
     t = 12 * 1_000_000_000 + 345
-    assert B.header_stamp_ns(B.serialize(_wheel(t, 0.0, 0.0))) == t
-    assert B.header_stamp_ns(B.serialize(_odom(t, 0.1, 0.2))) == t
+    assert writer.header_stamp_ns(writer.serialize(_wheel(t, 0.0, 0.0))) == t
+    assert writer.header_stamp_ns(writer.serialize(_odom(t, 0.1, 0.2))) == t
 
 
 def test_odom_state_matches_layout():

@@ -13,9 +13,9 @@ import pickle
 import numpy as np
 import pytest
 
+from mip_control.config import load_config
 from mip_control.control.safety import STATE_CODES
-from mip_control.tools.config import load_config
-from mip_control.tools.scenario import Scenario
+from mip_control.scenario import Scenario
 from mip_sim.batch_loop import BatchLoop
 from mip_sim.closed_loop import ClosedLoop
 

@@ -7,14 +7,14 @@ import copy
 
 import pytest
 
-from mip_control.tools.bench.command import TARGETS, format_table
-from mip_control.tools.bench.plant import plant_figures
-from mip_control.tools.config import load_config
+from mip_control.bench.plant import plant_figures
+from mip_control.cli.bench import TARGETS, format_table
+from mip_control.config import load_config
 
 
 @pytest.mark.parametrize('raw', [False, True], ids=['objects', 'bytes'])
 def test_bare_loop_answers_every_period(raw, domain_id, monkeypatch):
-    from mip_control.tools.bench.bare_loop import run_bare_loop
+    from mip_control.bench.bare_loop import run_bare_loop
     monkeypatch.setenv('ROS_DOMAIN_ID', str(domain_id))
     out = run_bare_loop(0.2, raw=raw, wall_timeout=30)
     assert out['periods'] == 40 and out['rtf'] > 0
@@ -24,7 +24,7 @@ def test_bare_loop_answers_every_period(raw, domain_id, monkeypatch):
 def test_bare_loop_across_processes_counts_every_answered_period(domain_id, monkeypatch):
     """Four processes, 1 s of real-time pacing after the chain answered: 200 samples
     measured, each answered one a latency (ms), paced at one sample per 5 ms of wall time."""
-    from mip_control.tools.bench.bare_loop import run_bare_realtime
+    from mip_control.bench.bare_loop import run_bare_realtime
     monkeypatch.setenv('ROS_DOMAIN_ID', str(domain_id))
     out = run_bare_realtime(1.0, raw=True, wall_timeout=20)
     assert out['periods'] == 200

@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
-import mip_control.tools.run
-from mip_control.tools.cli import build_parser, main
+import mip_control.cli.run
+from mip_control.cli.main import build_parser, main
 from mip_control.parameters.files import config_path
 
 PRINT_SET = ['--set', 'pendulum.J_P=0.61', '--set', 'motor.J_m=7.195e-6']
@@ -202,21 +202,21 @@ def test_run_calls_run_main_with_resolved_config(monkeypatch):
         seen['args'], seen['config'] = args, config
         return 7
 
-    monkeypatch.setattr(mip_control.tools.run, 'run_main', fake)
+    monkeypatch.setattr(mip_control.cli.run, 'run_main', fake)
     assert main(['run', '--duration', '1', '--seed', '3']) == 7
     assert seen['config'].path == config_path('mip.yaml')
     assert seen['args'].duration == 1.0 and seen['args'].seed == 3
 
 
 def test_missing_config_is_one_line_error(capsys):
-    from mip_control.tools.cli import main
+    from mip_control.cli.main import main
     for cmd in (['model'], ['analyze', 'no_such_bag']):
         assert main(cmd + ['--config', 'no_such_config.yaml']) == 2
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and 'no_such_config.yaml' in err[0]
 
 
-# --------------------------------------------------------------------------- margins, steps, figures
+# ---------------------------------------------------------------- margins, steps, figures
 
 def _delayed_loop_is_stable(Ad, Bd, K, n: int) -> bool:
     """The discrete state-feedback loop with an n-sample measurement delay (a shift
@@ -233,9 +233,9 @@ def _delayed_loop_is_stable(Ad, Bd, K, n: int) -> bool:
 
 @pytest.mark.parametrize('config', ['mip.yaml', 'twsbt.yaml'])
 def test_margins_of_the_designed_loops(capsys, config):
+    from mip_control.config import load_config
     from mip_control.control.balance import balance_config
     from mip_control.control.steering import steering_config
-    from mip_control.tools.config import load_config
     r = run_json(capsys, '--config', config)
     cfg = load_config(config)
     model = cfg.model('balance_controller')
@@ -289,9 +289,9 @@ def test_figures_show_the_reported_numbers(config):
 
     import matplotlib.pyplot as plt
 
-    from mip_control.tools.config import load_config
-    from mip_control.tools.figures import draw_figures
-    from mip_control.tools.report import model_report
+    from mip_control.analysis.figures import draw_figures
+    from mip_control.analysis.model_report import model_report
+    from mip_control.config import load_config
     cfg = load_config(config)
     model = cfg.model('balance_controller')
     r = model_report(cfg, nonlinear=False)

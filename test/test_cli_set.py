@@ -8,12 +8,12 @@ import re
 import numpy as np
 import pytest
 
+from mip_control.analysis.metrics import format_summary, summary
+from mip_control.cli.main import main, version_text
+from mip_control.config import load_config
 from mip_control.parameters.spec import ParameterError
-from mip_control.tools.cli import main, version_text
-from mip_control.tools.config import load_config
-from mip_control.tools.metrics import format_summary, summary
-from mip_control.tools.run import node_command
-from mip_control.tools.scenario import Scenario
+from mip_control.ros.graph import node_command
+from mip_control.scenario import Scenario
 from mip_sim.closed_loop import ClosedLoop
 
 

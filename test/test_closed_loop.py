@@ -11,9 +11,9 @@ import math
 import numpy as np
 import pytest
 
+from mip_control.config import load_config
 from mip_control.control.safety import SafetyState
-from mip_control.tools.config import load_config
-from mip_control.tools.scenario import DEFAULT_SCENARIO, Scenario
+from mip_control.scenario import DEFAULT_SCENARIO, Scenario
 from mip_sim.closed_loop import ClosedLoop
 
 CONFIGS = ['mip.yaml', 'twsbt.yaml']

@@ -15,13 +15,13 @@ from collections import defaultdict
 import numpy as np
 import pytest
 
+from mip_control.config import load_config
 from mip_control.control.balance import BalanceController
 from mip_control.control.steering import SteeringController
 from mip_control.ros.director import Director
+from mip_control.ros.graph import build_nodes, run_loop
 from mip_control.ros.lifecycle import RosSession
-from mip_control.tools.config import load_config
-from mip_control.tools.run import build_nodes, run_loop
-from mip_control.tools.scenario import Scenario
+from mip_control.scenario import Scenario
 from mip_sim.closed_loop import ClosedLoop
 from mip_sim.integrator import Plant
 

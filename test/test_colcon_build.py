@@ -5,11 +5,11 @@ from __future__ import annotations
 import configparser
 import json
 import os
-from pathlib import Path
 import subprocess
 import sys
 import time
 import xml.etree.ElementTree as ET
+from pathlib import Path
 
 import pytest
 
@@ -21,7 +21,7 @@ EXECUTABLES = {
     'state_estimator': 'mip_control.ros.state_estimator_node:main',
     'balance_controller': 'mip_control.ros.balance_controller_node:main',
     'steering_controller': 'mip_control.ros.steering_controller_node:main',
-    'mip': 'mip_control.tools.cli:main',
+    'mip': 'mip_control.cli.main:main',
 }
 
 # What colcon and setuptools could leave in a source tree.

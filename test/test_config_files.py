@@ -12,11 +12,11 @@ from pathlib import Path
 
 import pytest
 
+from mip_control.config import BUILTIN_PARAMETERS, load_config, node_specs
 from mip_control.parameters.files import params_file_sections
 from mip_control.parameters.spec import coerce
 from mip_control.parameters.tables import NODE_NAMES
-from mip_control.tools.config import BUILTIN_PARAMETERS, load_config, node_specs
-from mip_control.tools.params import reference_markdown
+from mip_control.reference import parameters_markdown
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIGS = sorted((ROOT / 'config').glob('*.yaml'))
@@ -89,5 +89,5 @@ def test_values_equal_the_defaults_unless_marked_override(path):
 
 def test_parameter_reference_is_generated():
     doc = ROOT / 'docs' / 'parameters.md'
-    assert doc.read_text() == reference_markdown(), \
+    assert doc.read_text() == parameters_markdown(), \
         'docs/parameters.md is stale: mip params --markdown > docs/parameters.md'

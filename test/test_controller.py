@@ -5,8 +5,13 @@ import control as ct
 import numpy as np
 import pytest
 
-from mip_control.control.design import (DesignError, design_balance, design_steering,
-                                        steady_state_speed, zoh)
+from mip_control.control.design import (
+    DesignError,
+    design_balance,
+    design_steering,
+    steady_state_speed,
+    zoh,
+)
 from mip_control.control.laws import BalanceLaw, CommandFilter, SteeringLaw, mix
 from mip_control.control.reference import Reference
 from mip_control.control.safety import SafetyMonitor, SafetyState
@@ -242,9 +247,9 @@ def test_lean_acceleration_is_the_nonlinear_steady_state(model):
 def test_steering_feedforward_tracks_a_ramp_exactly(repo_root):
     """On the linear yaw model the rate and acceleration feed-forward follow the ramp of
     the reference with the integral at rest: the error is the one-sample lag only."""
+    from mip_control.analysis.steps import linear_yaw_step
+    from mip_control.config import load_config
     from mip_control.control.steering import steering_config
-    from mip_control.tools.config import load_config
-    from mip_control.tools.steps import linear_yaw_step
     for config in ('mip.yaml', 'twsbt.yaml'):
         cfg = load_config(config)
         st = steering_config(cfg.model('steering_controller'),

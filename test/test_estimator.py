@@ -6,10 +6,9 @@ import math
 import numpy as np
 import pytest
 
-from mip_sim.sensors import specific_force
-
 from mip_control.control.estimator import StateEstimator, accel_pitch
 from mip_control.control.estimator_config import EstimatorConfig
+from mip_sim.sensors import specific_force
 
 G = 9.81
 R_WHEEL, TRACK, H_IMU = 0.093, 0.35, 0.1          # the MIP of config/mip.yaml

@@ -9,11 +9,11 @@ from pathlib import Path
 
 import pytest
 from std_msgs.msg import String
-
-from mip_control.tools import bag as B
-from mip_control.tools import bag_salvage as S
-from mip_control.tools.cli import main
 from test_recorder import _spin_until, recording
+
+from mip_control.bags import reader, writer
+from mip_control.bags import salvage as S
+from mip_control.cli.main import main
 
 pytestmark = pytest.mark.faults
 RATE = 200.0                     # Hz per topic published to the killed recorder
@@ -24,12 +24,12 @@ def _strings(n):
     for k in range(n):
         m = String()
         m.data = f'message {k}'
-        out.append(B.serialize(m))
+        out.append(writer.serialize(m))
     return out
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize('storage', B.STORAGES)
+@pytest.mark.parametrize('storage', writer.STORAGES)
 def test_sigkill_loses_at_most_the_last_second(ros_context, domain_id, tmp_path, capsys,
                                                storage):
     with recording(ros_context, domain_id, tmp_path, storage,
@@ -49,9 +49,9 @@ def test_sigkill_loses_at_most_the_last_second(ros_context, domain_id, tmp_path,
     assert not (Path(bag) / 'metadata.yaml').exists() and S.needs_salvage(bag)
 
     data, report = S.read_salvaged(bag, ['odom', 'wheel_cmd'])
-    got = [int(v) for v in B.odometry_arrays(data['odom'])['v']]
+    got = [int(v) for v in reader.odometry_arrays(data['odom'])['v']]
     assert got == list(range(len(got)))                      # a prefix, in order
-    wheel = [int(v) for v in B.wheel_command_arrays(data['wheel_cmd'])['left']]
+    wheel = [int(v) for v in reader.wheel_command_arrays(data['wheel_cmd'])['left']]
     assert wheel == list(range(len(wheel)))
     lost_age = t_kill - sent[len(got)][0] if len(got) < len(sent) else 0.0
     with capsys.disabled():                      # the measured loss, in the test log
@@ -66,16 +66,16 @@ def test_sigkill_loses_at_most_the_last_second(ros_context, domain_id, tmp_path,
 
     assert main(['record', '--repair', bag]) == 0
     assert Path(bag + '.orig').is_dir()
-    repaired = B.read_topics(bag)                # rosbags AnyReader, metadata.yaml
+    repaired = reader.read_topics(bag)                # rosbags AnyReader, metadata.yaml
     assert {t: len(v) for t, v in repaired.items()} == {t: len(v) for t, v in data.items()}
-    assert [int(v) for v in B.odometry_arrays(repaired['odom'])['v']] == got
-    assert B.read_metadata(bag)['message_count'] == report.messages
+    assert [int(v) for v in reader.odometry_arrays(repaired['odom'])['v']] == got
+    assert reader.read_metadata(bag)['message_count'] == report.messages
     assert main(['record', '--repair', bag]) == 2            # complete now: refused
 
 
 def _chunked_bag(path, n=1000, per_chunk=100):
     """``n`` String messages on /chatter, one flush (one chunk) every ``per_chunk``."""
-    with B.BagWriter(path) as bag:
+    with writer.BagWriter(path) as bag:
         bag.add_topic('/chatter', 'std_msgs/msg/String')
         for k, data in enumerate(_strings(n)):
             bag.write('/chatter', 10**9 + k, data)
@@ -106,15 +106,15 @@ def test_truncated_mcap_yields_its_complete_chunks(tmp_path):
         assert (report.messages, report.lost_bytes, report.size) == (messages, lost, cut)
     # the repaired bag reads like any other, with the same messages
     assert main(['record', '--repair', str(tmp_path / f'cut_{mid}')]) == 0
-    data = B.read_topics(tmp_path / f'cut_{mid}')
+    data = reader.read_topics(tmp_path / f'cut_{mid}')
     assert [t for t, _ in data['chatter']] == [10**9 + k for k in range(400)]
 
 
-@pytest.mark.parametrize('storage', B.STORAGES)
+@pytest.mark.parametrize('storage', writer.STORAGES)
 def test_flush_puts_every_message_on_disk(tmp_path, storage):
     """What BagWriter.flush relies on in rosbags' storage objects (pinned in setup.py)."""
     msgs = _strings(30)
-    with B.BagWriter(tmp_path / 'bag', storage) as bag:
+    with writer.BagWriter(tmp_path / 'bag', storage) as bag:
         bag.add_topic('/chatter', 'std_msgs/msg/String')
         for k in range(20):
             bag.write('/chatter', k, msgs[k])
@@ -129,11 +129,11 @@ def test_flush_puts_every_message_on_disk(tmp_path, storage):
 @pytest.mark.parametrize('topics', [['/chatter'], ['/cmd_vel']])
 def test_analyze_names_the_missing_topics(tmp_path, capsys, topics):
     from geometry_msgs.msg import Twist
-    with B.BagWriter(tmp_path / 'bag') as bag:
+    with writer.BagWriter(tmp_path / 'bag') as bag:
         for t in topics:
             chatter = t == '/chatter'
             bag.add_topic(t, 'std_msgs/msg/String' if chatter else 'geometry_msgs/msg/Twist')
-            bag.write(t, 1, _strings(1)[0] if chatter else B.serialize(Twist()))
+            bag.write(t, 1, _strings(1)[0] if chatter else writer.serialize(Twist()))
     assert main(['analyze', str(tmp_path / 'bag')]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and 'ground_truth/odom, odom or wheel_cmd' in err[0], err
@@ -164,7 +164,7 @@ def test_scenario_refuses_non_finite_values(tmp_path, capsys, step):
 
 def test_two_processes_in_the_same_second_name_two_bags(tmp_path):
     code = ('import sys, time; time.strftime = lambda *a: "20250101_000000"; '
-            'from mip_control.tools.bag import new_bag_path; '
+            'from mip_control.bags.writer import new_bag_path; '
             'print(new_bag_path(sys.argv[1], "mip_record"))')
     names = [subprocess.run([sys.executable, '-c', code, str(tmp_path)], check=True,
                             capture_output=True, text=True).stdout.strip() for _ in range(2)]

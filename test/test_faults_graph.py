@@ -26,12 +26,12 @@ from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 from std_srvs.srv import SetBool, Trigger
 
+from mip_control.config import load_config
 from mip_control.conventions import odom_state
 from mip_control.parameters.tables import NODE_NAMES
+from mip_control.ros.graph import node_command
 from mip_control.ros.lifecycle import make_executor
 from mip_control.ros.qos import COMMAND_QOS, SENSOR_QOS
-from mip_control.tools.config import load_config
-from mip_control.tools.run import node_command
 
 pytestmark = [pytest.mark.faults, pytest.mark.slow]
 
@@ -374,7 +374,7 @@ def test_a_second_run_on_the_same_domain_refuses_and_a_namespace_runs_beside(tmp
                                                                              domain_id):
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id),
                ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
-    mip = [sys.executable, '-m', 'mip_control.tools.cli', 'run', '--no-record']
+    mip = [sys.executable, '-m', 'mip_control.cli.main', 'run', '--no-record']
     first = subprocess.Popen(mip + ['--rtf', '1', '--duration', '12'], env=env,
                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:

@@ -11,13 +11,13 @@ import math
 import numpy as np
 import pytest
 
+from mip_control.config import load_config
 from mip_control.control.estimator import StateEstimator
 from mip_control.control.estimator_config import EstimatorConfig
 from mip_control.control.pairing import RESTART_RUN as RUN
 from mip_control.control.pairing import StampPairer
 from mip_control.control.safety import SafetyMonitor, SafetyState
-from mip_control.tools.config import load_config
-from mip_control.tools.scenario import Scenario
+from mip_control.scenario import Scenario
 from mip_sim.closed_loop import ClosedLoop
 
 pytestmark = pytest.mark.faults

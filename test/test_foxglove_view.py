@@ -18,13 +18,17 @@ import time
 import numpy as np
 import pytest
 import websockets
-
 from foxglove_client import FoxgloveClient
-from mip_control.conventions import yaw_pitch
-from mip_control.view.foxglove_view import (CHANNELS, SERVICES, ClientInputError, is_loopback,
-                                            parse_twist)
-from mip_control.view.geometry import RobotGeometry
 
+from mip_control.conventions import yaw_pitch
+from mip_control.view.foxglove_view import (
+    CHANNELS,
+    SERVICES,
+    ClientInputError,
+    is_loopback,
+    parse_twist,
+)
+from mip_control.view.geometry import RobotGeometry
 
 # -- pure parts -----------------------------------------------------------------------------
 
@@ -61,8 +65,8 @@ def test_layout_file_is_the_generated_one(repo_root):
 
 
 def test_the_view_is_not_imported_when_off():
-    code = ('import sys; from mip_control.tools.cli import build_parser; '
-            "build_parser().parse_args(['run']); import mip_control.tools.run; "
+    code = ('import sys; from mip_control.cli.main import build_parser; '
+            "build_parser().parse_args(['run']); import mip_control.cli.run; "
             "print(sorted(m for m in sys.modules if m.split('.')[0] == 'foxglove' "
             "or m.startswith('mip_control.view')))")
     out = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
@@ -75,12 +79,12 @@ def test_the_view_is_not_imported_when_off():
 @pytest.fixture
 def graph(ros_context, repo_root):
     """The four nodes (lockstep), a logger that arms and never commands, and the view."""
+    from mip_control.config import load_config
     from mip_control.ros.director import Director
+    from mip_control.ros.graph import build_nodes
     from mip_control.ros.lifecycle import RosSession
     from mip_control.ros.view_node import ViewNode
-    from mip_control.tools.config import load_config
-    from mip_control.tools.run import build_nodes
-    from mip_control.tools.scenario import Scenario
+    from mip_control.scenario import Scenario
 
     config = load_config(repo_root / 'config' / 'mip.yaml')
     model = config.model()
@@ -260,13 +264,14 @@ def _free_port() -> int:
 @pytest.mark.slow
 def test_mip_run_foxglove_hands_cmd_vel_to_the_client(tmp_path, domain_id, monkeypatch):
     """``mip run --foxglove``: the scenario's commands stop at the client's first."""
-    from mip_control.tools.cli import build_parser
+    from mip_control.cli.main import build_parser
     monkeypatch.setenv('ROS_DOMAIN_ID', str(domain_id))
     port = _free_port()
     (tmp_path / 'hold.yaml').write_text('steps: [{arm: true}, {duration: 4.0}]\n')
     # at twice real time: the client (connected in wall time) drives most of the 4 s
     args = build_parser().parse_args(['run', '--foxglove', '--foxglove-port', str(port),
-                                      '--no-record', '--scenario', str(tmp_path / 'hold.yaml'),
+                                      '--out', str(tmp_path / 'runs'),
+                                      '--scenario', str(tmp_path / 'hold.yaml'),
                                       '--rtf', '2'])
     stop = threading.Event()
     errors = []
@@ -292,7 +297,10 @@ def test_mip_run_foxglove_hands_cmd_vel_to_the_client(tmp_path, domain_id, monke
         stop.set()
         thread.join(10)
     assert not errors
-    truth, command = args.result['truth'], args.result['command']
+    from mip_control.analysis.runs import load_run
+    (bag,) = (p for p in (tmp_path / 'runs').iterdir() if p.is_dir())
+    run = load_run(bag)                      # what the run recorded, as mip analyze reads it
+    truth, command = run['truth'], run['command']
     client_rows = command['v'] == -0.25
     assert client_rows.sum() > 10
     first = np.argmax(client_rows)
@@ -304,7 +312,7 @@ def test_mip_run_foxglove_hands_cmd_vel_to_the_client(tmp_path, domain_id, monke
 
 
 def test_mip_view_layout_and_a_busy_port(tmp_path, capfd, domain_id, monkeypatch):
-    from mip_control.tools.cli import main
+    from mip_control.cli.main import main
     out = tmp_path / 'layout.json'
     assert main(['view', '--layout', str(out)]) == 0
     from mip_control.view.layout import layout_json
@@ -321,8 +329,9 @@ def test_mip_view_layout_and_a_busy_port(tmp_path, capfd, domain_id, monkeypatch
 
 def test_listening_beyond_loopback_warns(capsys):
     import argparse
-    from mip_control.tools.config import load_config
-    from mip_control.tools.live import view_options
+
+    from mip_control.cli.live import view_options
+    from mip_control.config import load_config
     config = load_config('twsbt.yaml')
     opts = view_options(argparse.Namespace(foxglove_host='0.0.0.0', foxglove_port=0), config)
     assert 'listens on 0.0.0.0' in capsys.readouterr().err

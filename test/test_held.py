@@ -4,8 +4,8 @@ import math
 import numpy as np
 import pytest
 
-from mip_control.models.registry import make_model
 from mip_control.models.motor import motor_constants, motor_state_space
+from mip_control.models.registry import make_model
 from mip_control.parameters.files import read_params_file
 from mip_sim.integrator import Plant
 

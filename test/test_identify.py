@@ -16,19 +16,23 @@ import numpy as np
 import pytest
 from scipy.linalg import expm
 
+from mip_control.bags import writer
+from mip_control.cli.identify import add_identify_arguments, identify_main
 from mip_control.conventions import WHEEL_JOINTS, stamp_ns
-from mip_control.tools import bag as B
-from mip_control.tools.identify.command import add_identify_arguments, identify_main
-from mip_control.tools.identify.data import load_experiment
-from mip_control.tools.identify.experiment import run_experiment
-from mip_control.tools.identify.fit import (arx_motor, discretize_motor, fit_motor, nrmse_fit,
-                                            simulate_motor)
-from mip_control.tools.identify.prbs import LfsrBits, prbs
-from mip_control.tools.identify.report import identify_bag
+from mip_control.identify.data import load_experiment
+from mip_control.identify.fit import (
+    arx_motor,
+    discretize_motor,
+    fit_motor,
+    nrmse_fit,
+    simulate_motor,
+)
+from mip_control.identify.prbs import LfsrBits, prbs
+from mip_control.identify.report import identify_bag
 from mip_control.models.motor import IDENTIFIED_4_2, motor_constants, motor_state_space
 from mip_control.models.registry import validate
-from mip_control.parameters.files import read_params_file
-from mip_control.parameters.files import config_path
+from mip_control.parameters.files import config_path, read_params_file
+from mip_control.ros.identify_experiment import run_experiment
 
 TICKS = 4096
 STEP = 2 * math.pi / TICKS
@@ -227,18 +231,18 @@ def _write_experiment_bag(path, *, a=A_TAB, b=B_TAB, duration=20.0, Ts=0.005, bi
     yL = np.floor(thL / STEP) * STEP + 5e-4 * rng.standard_normal(n)
     yR = np.floor(thR / STEP) * STEP + 5e-4 * rng.standard_normal(n)
     stamps = int(t0 * 1e9) + np.arange(n) * int(round(Ts * 1e9))
-    qos = B.make_qos('best_effort', depth=5)
-    with B.BagWriter(path, storage) as bag:
+    qos = writer.make_qos('best_effort', depth=5)
+    with writer.BagWriter(path, storage) as bag:
         bag.add_topic('/joint_states', 'sensor_msgs/msg/JointState', [qos])
         bag.add_topic('/wheel_cmd', 'sensor_msgs/msg/JointState', [{'depth': 10}])
         for k in range(n):
             if k % hold == 0:
                 bag.write('/wheel_cmd', stamps[k] + 1000,
-                          B.serialize(_js(stamps[k], effort=(uL[k], uR[k]))))
+                          writer.serialize(_js(stamps[k], effort=(uL[k], uR[k]))))
             if k == 777:
                 continue                      # one lost sample
             applied = (uL[k - 1], uR[k - 1]) if k else (0.0, 0.0)
-            msg = B.serialize(_js(stamps[k], position=(yL[k], yR[k]), effort=applied))
+            msg = writer.serialize(_js(stamps[k], position=(yL[k], yR[k]), effort=applied))
             bag.write('/joint_states', stamps[k] + 500, msg)
             if k == 0:
                 bag.write('/joint_states', stamps[k] + 900, msg)    # a lockstep re-send
@@ -263,7 +267,7 @@ def test_load_experiment_aligns_the_held_command(tmp_path):
     assert np.all(np.abs(thr - 1.0) < 200)
 
 
-@pytest.mark.parametrize('storage', B.STORAGES)
+@pytest.mark.parametrize('storage', writer.STORAGES)
 def test_bag_round_trip_fit(tmp_path, storage):
     _write_experiment_bag(tmp_path / 'bag', storage=storage)
     params = read_params_file(config_path('mip.yaml'))
@@ -333,15 +337,15 @@ def test_cli_json_keys_plot_and_overrides(tmp_path, capsys):
 def test_cli_errors(tmp_path, capsys):
     assert identify_main(_parser().parse_args([])) == 2
     assert 'give a BAG' in capsys.readouterr().err
-    with B.BagWriter(tmp_path / 'empty') as bag:
+    with writer.BagWriter(tmp_path / 'empty') as bag:
         bag.add_topic('/wheel_cmd', 'sensor_msgs/msg/JointState')
-        bag.write('/wheel_cmd', 1, B.serialize(_js(1, effort=(1.0, 1.0))))
+        bag.write('/wheel_cmd', 1, writer.serialize(_js(1, effort=(1.0, 1.0))))
     assert identify_main(_parser().parse_args([str(tmp_path / 'empty')])) == 2
     assert 'no joint_states' in capsys.readouterr().err
 
 
 def test_mip_cli_registration(tmp_path, capsys):
-    from mip_control.tools import cli
+    from mip_control.cli import main as cli
     if 'identify' not in cli.SUBCOMMANDS:
         pytest.skip('mip identify is not registered in mip_control.cli yet')
     _write_experiment_bag(tmp_path / 'bag')
@@ -364,8 +368,8 @@ def test_prbs_node_lockstep_answers_each_sample(ros_context):
     from rclpy.parameter import Parameter
     from sensor_msgs.msg import JointState
 
-    from mip_control.ros.prbs_node import PrbsNode
     from mip_control.ros.lifecycle import make_executor
+    from mip_control.ros.prbs_node import PrbsNode
     from mip_control.ros.qos import COMMAND_QOS, SENSOR_QOS
     node = PrbsNode(context=ros_context, parameter_overrides=[
         Parameter('lockstep', value=True), Parameter('seed', value=4),
@@ -404,8 +408,8 @@ def test_prbs_node_timer_on_sim_time(ros_context):
     from rosgraph_msgs.msg import Clock
     from sensor_msgs.msg import JointState
 
-    from mip_control.ros.prbs_node import PrbsNode
     from mip_control.ros.lifecycle import make_executor
+    from mip_control.ros.prbs_node import PrbsNode
     from mip_control.ros.qos import COMMAND_QOS
     node = PrbsNode(context=ros_context, parameter_overrides=[
         Parameter('use_sim_time', value=True), Parameter('seed', value=1)])

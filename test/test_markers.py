@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
+from mip_control.config import load_config
 from mip_control.conventions import WHEEL_JOINTS, quaternion_yaw_pitch
-from mip_control.tools.config import load_config
 from mip_control.view.geometry import RobotGeometry, parts_in_odom, quaternion_multiply, rotate
 from mip_control.view.urdf import urdf
 

@@ -5,16 +5,13 @@ import math
 
 import numpy as np
 import pytest
-
-from mip_control.models.mip import PRINTED, REP103_FROM_DOC, MipModel, document_linearization
-from mip_control.models.base import numerical_jacobian
-from mip_control.models.registry import make_model
-from mip_control.models.motor import IDENTIFIED_4_2, motor_constants, motor_state_space
-from mip_control.models.registry import validate
-from mip_control.parameters.files import read_params_file
-from mip_control.parameters.files import config_path
-
 from oracle import reference, rk4
+
+from mip_control.models.base import numerical_jacobian
+from mip_control.models.mip import PRINTED, REP103_FROM_DOC, MipModel, document_linearization
+from mip_control.models.motor import IDENTIFIED_4_2, motor_constants, motor_state_space
+from mip_control.models.registry import make_model, validate
+from mip_control.parameters.files import config_path, read_params_file
 
 T = REP103_FROM_DOC
 

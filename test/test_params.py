@@ -9,10 +9,10 @@ from pathlib import Path
 import pytest
 import yaml
 
+from mip_control.config import load_config
 from mip_control.models.registry import make_model, model_class, model_names, validate
 from mip_control.parameters.files import config_path, read_params_file
 from mip_control.parameters.spec import ParameterError
-from mip_control.tools.config import load_config
 
 _DELETE = object()
 

@@ -17,11 +17,12 @@ PERIOD_NS = 5_000_000
 @pytest.fixture
 def world(ros_context, repo_root):
     """A lockstep PlantSim (hanging start) and a test node answering wheel_cmd."""
+    from nav_msgs.msg import Odometry
     from rclpy.node import Node
     from rclpy.parameter import Parameter
     from rosgraph_msgs.msg import Clock
-    from nav_msgs.msg import Odometry
-    from sensor_msgs.msg import JointState, Imu
+    from sensor_msgs.msg import Imu, JointState
+
     from mip_control.conventions import WHEEL_JOINTS
     from mip_control.ros.lifecycle import make_executor
     from mip_control.ros.qos import COMMAND_QOS, SENSOR_QOS
@@ -196,6 +197,7 @@ def test_bad_wheel_cmd_dropped(world):
 def test_free_running_real_time(ros_context, repo_root):
     """Non-lockstep at rtf 1: sim time follows wall time, zero input without wheel_cmd."""
     from rclpy.parameter import Parameter
+
     from mip_control.ros.lifecycle import make_executor
     from mip_sim.plant_sim import PlantSimNode as PlantSim
     plant = PlantSim(context=ros_context, cli_args=[
@@ -219,6 +221,7 @@ def test_a_plant_started_paused_is_silent_until_unpaused(world, ros_context, rep
     offers that another robot's nodes on the same topics would take -- and on unpausing
     it sends the t = 0 sample at once and runs."""
     from rclpy.parameter import Parameter
+
     from mip_sim.plant_sim import PlantSimNode as PlantSim
     w = world                                     # its tester node counts what arrives
     w.ex.remove_node(w.plant)

@@ -13,12 +13,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from mip_control.config import load_config
 from mip_control.parameters.tables import NODE_NAMES
 from mip_control.ros.director import Director
+from mip_control.ros.graph import node_command, run_loop
 from mip_control.ros.lifecycle import RosSession
-from mip_control.tools.config import load_config
-from mip_control.tools.run import node_command, run_loop
-from mip_control.tools.scenario import Scenario
+from mip_control.scenario import Scenario
 
 pytestmark = pytest.mark.slow
 
@@ -135,7 +135,7 @@ def test_bad_gain_stops_controller_with_one_message(tmp_path, repo_root, domain_
 
 def test_mip_run_interrupted_keeps_its_bag(tmp_path, domain_id):
     """Ctrl-C during ``mip run``: exit 130, one line, and a readable bag."""
-    from mip_control.tools.bag import read_topics
+    from mip_control.bags.reader import read_topics
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id))
     proc = subprocess.Popen([_exe('mip'), 'run', '--rtf', '1.0', '--out', str(tmp_path)],
                             env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)

@@ -13,8 +13,8 @@ import time
 
 import pytest
 
+from mip_control.bags import reader
 from mip_control.conventions import WHEEL_JOINTS
-from mip_control.tools import bag as B
 
 pytestmark = pytest.mark.slow
 WHEELS = list(WHEEL_JOINTS)
@@ -34,10 +34,9 @@ class Publisher:
         from geometry_msgs.msg import Twist
         from nav_msgs.msg import Odometry
         from rclpy.node import Node
+        from rclpy.qos import QoSProfile, ReliabilityPolicy
         from rosgraph_msgs.msg import Clock
         from sensor_msgs.msg import Imu, JointState
-
-        from rclpy.qos import QoSProfile, ReliabilityPolicy
 
         from mip_control.ros.qos import SENSOR_QOS
         COMMAND_QOS = QoSProfile(depth=depth, reliability=ReliabilityPolicy.RELIABLE)
@@ -72,8 +71,8 @@ class Publisher:
 def test_records_in_one_executor_with_sim_time(ros_context, tmp_path, kind):
     from rclpy.parameter import Parameter
 
-    from mip_control.ros.recorder import BagRecorder
     from mip_control.ros.lifecycle import make_executor
+    from mip_control.ros.recorder import BagRecorder
     topics = ('imu', 'odom', 'wheel_cmd', 'cmd_vel', 'clock')
     pub = Publisher(ros_context, topics)
     rec = BagRecorder(tmp_path / 'bag', topics=list(topics), context=ros_context,
@@ -94,7 +93,7 @@ def test_records_in_one_executor_with_sim_time(ros_context, tmp_path, kind):
     rec.destroy_node()
     pub.node.destroy_node()
 
-    meta = B.read_metadata(tmp_path / 'bag')
+    meta = reader.read_metadata(tmp_path / 'bag')
     assert meta['custom_data']['mip_record.clock'] == 'sim'
     lat = json.loads(meta['custom_data']['mip_record.loop_latency_wall'])
     assert lat['count'] == n and 0 <= lat['p50'] < 1000
@@ -103,15 +102,15 @@ def test_records_in_one_executor_with_sim_time(ros_context, tmp_path, kind):
     assert qos['/imu']['reliability'] == 'best_effort'        # what the publisher offers
     assert qos['/odom']['reliability'] == 'reliable'
 
-    data = B.read_topics(tmp_path / 'bag')
+    data = reader.read_topics(tmp_path / 'bag')
     assert {t: len(v) for t, v in data.items()} == {t: n for t in topics}
-    imu = B.imu_arrays(data['imu'])
+    imu = reader.imu_arrays(data['imu'])
     assert list(imu['gyro'][:, 1]) == list(range(1, n + 1))
     # bag time = the recorder's node clock = sim time of the last /clock
     assert [round(x * 1e3) for x in imu['t_rx']] == [5 * k for k in range(1, n + 1)]
-    wc = B.wheel_command_arrays(data['wheel_cmd'])
+    wc = reader.wheel_command_arrays(data['wheel_cmd'])
     assert list(wc['right']) == [-float(k) for k in range(1, n + 1)]
-    assert list(B.twist_arrays(data['cmd_vel'])['v']) == [float(k) for k in range(1, n + 1)]
+    assert list(reader.twist_arrays(data['cmd_vel'])['v']) == [float(k) for k in range(1, n + 1)]
 
 
 def _read_until(proc, sel, pattern, timeout):
@@ -138,7 +137,7 @@ def recording(ros_context, domain_id, out, storage, topics):
     from mip_control.ros.lifecycle import make_executor
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id), PYTHONUNBUFFERED='1')
     proc = subprocess.Popen(
-        [sys.executable, '-m', 'mip_control.tools.cli', 'record', '--out', str(out), '--storage',
+        [sys.executable, '-m', 'mip_control.cli.main', 'record', '--out', str(out), '--storage',
          storage, '--topics', ','.join(topics), '--no-use-sim-time'],
         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)
     sel = selectors.DefaultSelector()
@@ -186,12 +185,12 @@ def test_signal_keeps_every_message(ros_context, domain_id, tmp_path, sig, stora
         assert proc.returncode == 0, out
         assert f'stopped by {sig.name}' in out
 
-    data = B.read_topics(bag_path)
+    data = reader.read_topics(bag_path)
     assert len(data['imu']) == k1
     for t, field in (('odom', 'v'), ('wheel_cmd', 'left')):
-        arr = (B.odometry_arrays if t == 'odom' else B.wheel_command_arrays)(data[t])
+        arr = (reader.odometry_arrays if t == 'odom' else reader.wheel_command_arrays)(data[t])
         assert list(arr[field]) == [float(k) for k in range(k1 + k2)], t
-    assert B.read_metadata(bag_path)['message_count'] == k1 + 2 * (k1 + k2)
+    assert reader.read_metadata(bag_path)['message_count'] == k1 + 2 * (k1 + k2)
 
 
 @pytest.mark.parametrize('kind', ['events', 'single'])
@@ -201,8 +200,8 @@ def test_drain_takes_what_is_queued(ros_context, domain_id, tmp_path, kind):
     from rclpy.context import Context
     from rclpy.duration import Duration
 
-    from mip_control.ros.recorder import BagRecorder
     from mip_control.ros.lifecycle import make_executor
+    from mip_control.ros.recorder import BagRecorder
     other = Context()
     rclpy.init(context=other, domain_id=domain_id)
     try:
@@ -231,6 +230,6 @@ def test_drain_takes_what_is_queued(ros_context, domain_id, tmp_path, kind):
         pub.node.destroy_node()
     finally:
         rclpy.try_shutdown(context=other)
-    data = B.read_topics(tmp_path / 'bag')
-    assert list(B.odometry_arrays(data['odom'])['v']) == [float(k) for k in range(n)]
+    data = reader.read_topics(tmp_path / 'bag')
+    assert list(reader.odometry_arrays(data['odom'])['v']) == [float(k) for k in range(n)]
     assert len(data['wheel_cmd']) == n

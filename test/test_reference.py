@@ -4,10 +4,10 @@ import math
 import numpy as np
 import pytest
 
+from mip_control.analysis.steps import linear_speed_step, step_metrics
+from mip_control.config import load_config
 from mip_control.control.balance import balance_config
 from mip_control.control.reference import ShapedReference
-from mip_control.tools.config import load_config
-from mip_control.tools.steps import linear_speed_step, step_metrics
 
 CONFIGS = ['mip.yaml', 'twsbt.yaml']
 

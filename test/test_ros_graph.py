@@ -14,9 +14,9 @@ from rclpy.parameter import Parameter
 
 from mip_control.control.design import design_balance
 from mip_control.ros.director import Director
+from mip_control.ros.graph import build_nodes, run_loop
 from mip_control.ros.lifecycle import RosSession
-from mip_control.tools.run import build_nodes, run_loop
-from mip_control.tools.scenario import Scenario
+from mip_control.scenario import Scenario
 
 pytestmark = pytest.mark.slow
 

@@ -5,7 +5,7 @@ import sys
 
 import pytest
 
-from mip_control.tools.run_lock import RunLock, claim_run
+from mip_control.ros.run_lock import RunLock, claim_run
 
 
 def test_a_second_claim_of_the_same_domain_and_namespace_is_refused_and_names_the_holder(
@@ -39,7 +39,7 @@ def test_a_chosen_domain_moves_to_a_free_one(tmp_path, monkeypatch):
 
 
 def test_the_kernel_frees_the_lock_of_a_killed_process(tmp_path):
-    code = ('import sys, time; from mip_control.tools.run_lock import RunLock; '
+    code = ('import sys, time; from mip_control.ros.run_lock import RunLock; '
             f'assert RunLock("5", "", {str(tmp_path)!r}).acquire(); '
             'print("held", flush=True); time.sleep(60)')
     holder = subprocess.Popen([sys.executable, '-c', code], stdout=subprocess.PIPE, text=True)

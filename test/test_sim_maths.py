@@ -8,13 +8,12 @@ import pytest
 import scipy.linalg
 from scipy.integrate import solve_ivp
 
+from mip_control.conventions import chassis_wheel_angles
 from mip_control.models.base import PlantModel
 from mip_control.models.registry import make_model
 from mip_control.parameters.files import read_params_file
-from mip_sim.integrator import (MassMatrix, Plant, Wrench, derivative8, rk4_step_floats,
-                                rk4_step)
-from mip_sim.sensors import (SensorConfig, Sensors, body_rates, chassis_wheel_angles,
-                             quantise, specific_force)
+from mip_sim.integrator import MassMatrix, Plant, Wrench, derivative8, rk4_step, rk4_step_floats
+from mip_sim.sensors import SensorConfig, Sensors, body_rates, quantise, specific_force
 
 
 @pytest.fixture(params=['mip', 'twsbt'])

@@ -16,9 +16,9 @@ from rclpy.parameter import Parameter  # noqa: E402
 from rosgraph_msgs.msg import Clock  # noqa: E402
 from sensor_msgs.msg import Imu, JointState  # noqa: E402
 
-from mip_control.parameters.spec import ParameterError  # noqa: E402
 from mip_control.conventions import WHEEL_JOINTS, odom_state  # noqa: E402
 from mip_control.conventions import stamp_ns as stamp_to_ns  # noqa: E402
+from mip_control.parameters.spec import ParameterError  # noqa: E402
 from mip_control.ros.qos import COMMAND_QOS, SENSOR_QOS  # noqa: E402
 from mip_control.ros.state_estimator_node import StateEstimatorNode as StateEstimator  # noqa: E402
 

@@ -16,12 +16,12 @@ import signal
 import numpy as np
 import pytest
 
-from mip_control.tools.cli import main
-from mip_control.tools.config import load_config
-from mip_control.tools.scenario import Scenario
-from mip_control.tools.sweep.plan import montecarlo_plan, roa_plan
-from mip_control.tools.sweep.report import atomic_write, summarise, verdicts
-from mip_control.tools.sweep.runner import open_client, run_plan
+from mip_control.cli.main import main
+from mip_control.config import load_config
+from mip_control.scenario import Scenario
+from mip_control.sweep.plan import montecarlo_plan, roa_plan
+from mip_control.sweep.report import atomic_write, summarise, verdicts
+from mip_control.sweep.runner import open_client, run_plan
 from mip_sim.batch_loop import BatchLoop
 from mip_sim.closed_loop import ClosedLoop
 

@@ -9,11 +9,17 @@ import termios
 
 import pytest
 
+from mip_control.cli.teleop import add_teleop_arguments, teleop_main
 from mip_control.control.laws import CommandFilter
-from mip_control.tools.teleop_keys import (DEFAULT_RELEASE_TIMEOUT, DEFAULT_SPEED, DEFAULT_TURN,
-                                KeyTeleop, help_text, raw_attributes, status_line)
-from mip_control.tools.teleop import add_teleop_arguments, teleop_main
-
+from mip_control.ros.teleop_keys import (
+    DEFAULT_RELEASE_TIMEOUT,
+    DEFAULT_SPEED,
+    DEFAULT_TURN,
+    KeyTeleop,
+    help_text,
+    raw_attributes,
+    status_line,
+)
 
 # ----------------------------------------------------------------------------- key map
 

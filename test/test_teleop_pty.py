@@ -76,7 +76,7 @@ class PtyTeleop:
         self.before = termios.tcgetattr(self.slave)
         self.err = tempfile.TemporaryFile()
         self.proc = subprocess.Popen(
-            [sys.executable, '-m', 'mip_control.tools.cli', 'teleop', *args],
+            [sys.executable, '-m', 'mip_control.cli.main', 'teleop', *args],
             stdin=self.slave, stdout=self.slave, stderr=self.err, env=_env(domain),
             cwd=REPO, start_new_session=True)
         self.output = b''
@@ -208,7 +208,7 @@ def test_script_arms_drives_and_exits(tmp_path):
     listener = Listener(domain, False, topic='/robot2/cmd_vel')
     arm = ArmService(listener, '/robot2/balance_controller/arm')
     proc = subprocess.Popen(
-        [sys.executable, '-m', 'mip_control.tools.cli', 'teleop', '--script', str(script),
+        [sys.executable, '-m', 'mip_control.cli.main', 'teleop', '--script', str(script),
          '--ros-args', '-r', '__ns:=/robot2'],
         stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
         env=_env(domain), cwd=REPO)
@@ -244,7 +244,7 @@ def test_script_follows_sim_time():
     listener = Listener(domain, True)
     clock_pub = listener.node.create_publisher(Clock, 'clock', 10)
     proc = subprocess.Popen(
-        [sys.executable, '-m', 'mip_control.tools.cli', 'teleop', '--script', f.name,
+        [sys.executable, '-m', 'mip_control.cli.main', 'teleop', '--script', f.name,
          '--use-sim-time', '--stamped'],
         stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
         env=_env(domain), cwd=REPO)

@@ -5,21 +5,26 @@ and backward excursion bounded, peak lean bounded), the 1 rad/s yaw-rate step, s
 keeping with the config's sensor noise and gyro bias, recovery from 0.2 rad, and the
 delay margin of the design against a measurement latency. The MIP cannot settle the
 speed step in 1.5 s within its lean bound: the linear program of
-:func:`~mip_control.tools.steps.least_peak_lean` proves it, and the test checks the
+:func:`~mip_control.analysis.steps.least_peak_lean` proves it, and the test checks the
 proof and the 2.1 s it does settle in.
 """
 
 import numpy as np
 import pytest
 
+from mip_control.analysis.margins import design_margins
+from mip_control.analysis.steps import (
+    TARGET_SETTLE,
+    closed_loop_steps,
+    least_peak_lean,
+    linear_speed_step,
+    step_metrics,
+)
+from mip_control.config import load_config
 from mip_control.control.balance import balance_config
 from mip_control.control.safety import SafetyState
 from mip_control.control.steering import steering_config
-from mip_control.tools.config import load_config
-from mip_control.tools.margins import design_margins
-from mip_control.tools.scenario import Scenario
-from mip_control.tools.steps import (TARGET_SETTLE, closed_loop_steps, least_peak_lean,
-                                     linear_speed_step, step_metrics)
+from mip_control.scenario import Scenario
 from mip_sim.closed_loop import ClosedLoop
 
 CONFIGS = ['mip.yaml', 'twsbt.yaml']

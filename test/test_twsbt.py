@@ -6,16 +6,13 @@ import math
 import control as ct
 import numpy as np
 import pytest
+from oracle import reference
 
 from mip_control.models.base import numerical_jacobian
-from mip_control.models.registry import make_model
-from mip_control.models.registry import validate
-from mip_control.parameters.files import read_params_file
-from mip_control.parameters.files import config_path
-from mip_control.models.twsbt_fit import fit_twsbt
+from mip_control.models.registry import make_model, validate
 from mip_control.models.twsbt import PRINTED, TwsbtModel, document_decoupling
-
-from oracle import reference
+from mip_control.models.twsbt_fit import fit_twsbt
+from mip_control.parameters.files import config_path, read_params_file
 
 ASSUMED = ('g', 'rider.m_P', 'rider.height', 'wheel.r', 'wheel.m_w', 'wheel.J_w', 'wheel.D')
 FITTED = ('rider.J_theta_P', 'rider.J_delta_P', 'drive.J_m', 'drive.psi', 'drive.rho')

@@ -8,12 +8,16 @@ import math
 import numpy as np
 import pytest
 
-from mip_control.tools.analyze import add_analyze_arguments, analyze_main
+from mip_control.analysis.validate import (
+    PRINTED_OVERRIDES,
+    oscillation,
+    pendulum_period_ratio,
+    validation_report,
+    zero_input_response,
+)
+from mip_control.cli.analyze import add_analyze_arguments, analyze_main
 from mip_control.models.registry import make_model
-from mip_control.parameters.files import read_params_file
-from mip_control.parameters.files import config_path
-from mip_control.tools.validate import (PRINTED_OVERRIDES, oscillation, pendulum_period_ratio,
-                                  validation_report, zero_input_response)
+from mip_control.parameters.files import config_path, read_params_file
 
 
 @pytest.fixture(scope='module')

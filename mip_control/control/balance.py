@@ -21,8 +21,13 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from mip_control.control.design import (BalanceDesign, bryson, design_balance,
-                                        lean_acceleration, manual_balance)
+from mip_control.control.design import (
+    BalanceDesign,
+    bryson,
+    design_balance,
+    lean_acceleration,
+    manual_balance,
+)
 from mip_control.control.laws import BalanceLaw, CommandFilter, ReinitWatch, mix
 from mip_control.control.ops import namespace
 from mip_control.control.reference import ReferenceLimits, ShapedReference, reference_limits

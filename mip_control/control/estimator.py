@@ -42,9 +42,10 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from mip_control.control.estimator_config import EstimatorConfig
-from mip_control.control.filter_algebra import (diag as _diag, kf_update as _kf_update,
-                                                pitch_covariance_predict
-                                                as _pitch_covariance_predict, zeros as _zeros)
+from mip_control.control.filter_algebra import diag as _diag
+from mip_control.control.filter_algebra import kf_update as _kf_update
+from mip_control.control.filter_algebra import pitch_covariance_predict as _pitch_covariance_predict
+from mip_control.control.filter_algebra import zeros as _zeros
 from mip_control.control.ops import FLOAT, namespace
 
 __all__ = ['Estimate', 'StateEstimator', 'accel_pitch', 'GATE_REPEATS']
@@ -106,7 +107,8 @@ def accel_pitch(f_x: float, f_z: float, a_f: float = 0.0, G: float = 9.81, xp=FL
 
     The specific force at the IMU (:func:`mip_sim.sensors.specific_force`) is ``(a_f,
     G)`` -- the IMU's forward acceleration and ``g`` minus its vertical acceleration, in
-    the heading frame -- rotated by ``+phi`` in the x-z plane, so ``(f_x, f_z)``, so ``phi = atan2(f_z, f_x) - atan2(G, a_f)`` (wrapped to (-pi, pi]).
+    the heading frame -- rotated by ``+phi`` in the x-z plane, so ``(f_x, f_z)``, so
+    ``phi = atan2(f_z, f_x) - atan2(G, a_f)`` (wrapped to (-pi, pi]).
     At rest (``a_f = 0``, ``G = g``) this is ``atan2(-f_x, f_z)``: leaning forward the
     accelerometer's x axis points partly down and reads ``f_x = -g sin(phi)``.
     """

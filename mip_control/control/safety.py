@@ -15,7 +15,6 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from mip_control.control.ops import namespace
-
 from mip_control.parameters.spec import defaults
 from mip_control.parameters.tables import BALANCE_CONTROLLER
 

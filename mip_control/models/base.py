@@ -20,7 +20,6 @@ from typing import Any, Mapping
 
 import numpy as np
 
-
 __all__ = [
     'STATE_NAMES', 'BALANCE_IDX', 'STEERING_IDX', 'COMMON_DIFF', 'PlantModel',
     'Subsystem', 'numerical_jacobian', 'world_rates',
@@ -147,8 +146,9 @@ class PlantModel(abc.ABC):
     the constructor sees them), set :attr:`input_limit`, :attr:`wheel_radius`,
     :attr:`track`, :attr:`gravity` and :attr:`center_of_mass_height` in ``__init__``,
     and implement :meth:`accelerations` (the equations of motion, for floats and arrays),
-    :meth:`mechanical_linearization` and :meth:`energy`. :attr:`report_module` names the module that compares the model with
-    its source document for ``mip model`` (:meth:`document_report`).
+    :meth:`mechanical_linearization` and :meth:`energy`. :attr:`report_module` names the
+    module that compares the model with its source document for ``mip model``
+    (:meth:`document_report`).
     """
 
     name: str

@@ -16,7 +16,7 @@ import numpy as np
 
 from mip_control.models.mip import PRINTED, REP103_FROM_DOC, document_linearization
 from mip_control.models.motor import IDENTIFIED_4_2, motor_state_space
-from mip_control.models.reporting import (compare_values, eig_line, eig_list, mat)
+from mip_control.models.reporting import compare_values, eig_line, eig_list, mat
 
 __all__ = ['PRINT_J_P', 'PRINT_J_M', 'REPRODUCE_PRINT_COMMAND', 'report', 'format_lines']
 

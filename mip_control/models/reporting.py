@@ -1,6 +1,6 @@
 """Small helpers shared by the model reports: JSON conversion and text layout (no rclpy).
 
-Used by ``mip model`` (:mod:`mip_control.tools.report`) and by the models' own report
+Used by ``mip model`` (:mod:`mip_control.analysis.model_report`) and by the models' own report
 hooks (:meth:`mip_control.models.base.PlantModel.document_report`).
 """
 from __future__ import annotations

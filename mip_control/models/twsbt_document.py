@@ -99,8 +99,8 @@ def format_lines(r: Mapping[str, Any]) -> list[str]:
     for row in d['balance_poles_27']['comparison']:
         rel = row['relative_error']
         rel_s = f'{rel:.2e}' if rel is not None else f"(abs {row['abs_error']:.1e})"
-        out.append(f"    {fmt_complex(row['printed'], 6):>10} | {fmt_complex(row['computed'], 6):>12} | "
-                   f'{rel_s}')
+        out.append(f"    {fmt_complex(row['printed'], 6):>10} | "
+                   f"{fmt_complex(row['computed'], 6):>12} | {rel_s}")
     s = d['steering_tf_28']
     out.append(f"  steering (28) delta/tau_delta = gain / (s (s - pole)): printed gain "
                f"{s['printed']['gain']:g}, pole {s['printed']['pole']:g} | computed gain "

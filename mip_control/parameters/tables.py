@@ -19,8 +19,9 @@ import math
 
 from mip_control.parameters.spec import REQUIRED, ParamSpec, by_name
 
-__all__ = ['MODEL', 'SENSORS', 'CONTROL_RATE', 'STAMP_TOLERANCE', 'CMD_VEL_TIMEOUT', 'CMD_VEL_STAMPED', 'PLANT_SIM', 'STATE_ESTIMATOR',
-           'BALANCE_CONTROLLER', 'STEERING_CONTROLLER', 'PRBS', 'TELEOP', 'NODE_TABLES', 'NODE_NAMES',
+__all__ = ['MODEL', 'SENSORS', 'CONTROL_RATE', 'STAMP_TOLERANCE', 'CMD_VEL_TIMEOUT',
+           'CMD_VEL_STAMPED', 'PLANT_SIM', 'STATE_ESTIMATOR', 'BALANCE_CONTROLLER',
+           'STEERING_CONTROLLER', 'PRBS', 'TELEOP', 'NODE_TABLES', 'NODE_NAMES',
            'STATE8_NAMES', 'group', 'node_table', 'uses_model']
 
 P = ParamSpec

@@ -4,7 +4,7 @@ Publishes the scenario's ``cmd_vel`` at ``cmd_rate`` of sim time -- on the groun
 samples, so it needs no ``/clock`` -- calls ``balance_controller/arm`` and publishes
 ``disturbance`` at the scenario's instants, and
 keeps ``ground_truth/odom``, ``odom``, ``cmd_vel`` and ``wheel_cmd`` in memory for the
-summary (:meth:`Director.arrays`, the layout :func:`mip_control.tools.metrics.summary`
+summary (:meth:`Director.arrays`, the layout :func:`mip_control.analysis.metrics.summary`
 reads). With ``start_plant`` the plant is expected paused (``paused: true``) and is
 unpaused once both controllers subscribe to ``cmd_vel`` and the arm service is up, so
 discovery does not eat the first seconds of the scenario. :meth:`take_command` hands
@@ -22,25 +22,25 @@ from nav_msgs.msg import Odometry
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.time import Time
 from rclpy.parameter_client import AsyncParameterClient
+from rclpy.time import Time
 from sensor_msgs.msg import JointState
 
-from mip_control.ros.clients import ArmRequest
-from mip_control.ros.messages import push_message
 from mip_control.conventions import WHEEL_JOINTS, yaw_pitch
 from mip_control.ros.cdr import odometry_table, read_joint_state, stamp_of
+from mip_control.ros.clients import ArmRequest
 from mip_control.ros.diagnostics import sibling_id, status_values
+from mip_control.ros.messages import push_message
 from mip_control.ros.qos import COMMAND_QOS, SENSOR_QOS
+from mip_control.ros.run_lock import conflict_message
 from mip_control.ros.taps import taps_of
-from mip_control.tools.run_lock import conflict_message
 
 __all__ = ['Director']
 
 # wall s a starting run waits before it unpauses its plant, so that a plant_sim of another
 # run on the same domain and namespace is discovered: on loopback within 0.2 s in 16 tries
 # (mip_control.ros.dds; up to 3.4 s with Fast DDS's defaults). Other mip runs on this host
-# are refused at once by the run lock (mip_control.tools.run_lock); this check also finds a
+# are refused at once by the run lock (mip_control.ros.run_lock); this check also finds a
 # plant_sim started by hand
 _DISCOVERY_GRACE = 0.3
 

@@ -30,8 +30,8 @@ from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
 from mip_control.parameters.files import params_file_sections
-from mip_control.ros.dds import apply_dds_defaults
 from mip_control.parameters.spec import ParameterError
+from mip_control.ros.dds import apply_dds_defaults
 
 __all__ = ['EXECUTORS', 'make_executor', 'RosSession', 'run_node', 'params_files']
 

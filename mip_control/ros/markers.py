@@ -8,13 +8,20 @@ not, as in the pip environment). Sizes and frames: :mod:`mip_control.view.geomet
 """
 from __future__ import annotations
 
-
 import numpy as np
 from geometry_msgs.msg import TransformStamped
 from visualization_msgs.msg import Marker, MarkerArray
 
-from mip_control.view.geometry import (COLORS, ONTO_AXLE, WHEEL_FRAMES, RobotGeometry,
-                                       base_pose, parts_in_odom, quaternion_multiply, rotate)
+from mip_control.view.geometry import (
+    COLORS,
+    ONTO_AXLE,
+    WHEEL_FRAMES,
+    RobotGeometry,
+    base_pose,
+    parts_in_odom,
+    quaternion_multiply,
+    rotate,
+)
 
 try:                                   # a full ROS 2 install; not on PyPI
     from tf2_msgs.msg import TFMessage

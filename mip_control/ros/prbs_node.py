@@ -1,7 +1,7 @@
 """Node ``mip_prbs``: a PRBS voltage on both wheels for motor identification (document 000, §4.2).
 
 Publishes ``wheel_cmd`` (sensor_msgs/JointState, names ``WHEEL_JOINTS``, ``effort = [V, V]``)
-holding each level of a maximum-length PRBS (:class:`mip_control.tools.identify.prbs.LfsrBits`,
+holding each level of a maximum-length PRBS (:class:`mip_control.identify.prbs.LfsrBits`,
 levels ``+-amplitude``) for ``sample_time`` seconds (0.04 s as in §4.2), on the node clock
 (``use_sim_time``: the plant's sim time).
 
@@ -23,12 +23,12 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
 from mip_control.conventions import stamp_ns
+from mip_control.identify.prbs import LfsrBits
 from mip_control.parameters.tables import PRBS
 from mip_control.ros.lifecycle import run_node
 from mip_control.ros.messages import wheel_message
 from mip_control.ros.parameters import declare_table
 from mip_control.ros.qos import COMMAND_QOS, SENSOR_QOS
-from mip_control.tools.identify.prbs import LfsrBits
 
 __all__ = ['PrbsNode', 'main']
 

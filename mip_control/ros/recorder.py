@@ -2,7 +2,7 @@
 
 The recorder subscribes with ``raw=True``, so the serialized CDR bytes go into the bag
 unchanged (no deserialisation, no re-serialisation), and writes them through
-:class:`mip_control.tools.bag.BagWriter`. Bag timestamps are the node clock at reception (sim time
+:class:`mip_control.bags.writer.BagWriter`. Bag timestamps are the node clock at reception (sim time
 when ``use_sim_time`` is true, as ``ros2 bag record --use-sim-time``). Each topic is added
 to the bag when its first message arrives, with the QoS its publishers offer (from the ROS
 graph), as ``ros2 bag record`` does.
@@ -15,8 +15,8 @@ under lockstep the sim-time latency is zero by construction.
 
 A killed recorder (SIGKILL, power cut of the process) loses at most the last
 :data:`FLUSH_PERIOD`: a timer on the steady clock calls
-:meth:`mip_control.tools.bag.BagWriter.flush` (MCAP: close the chunk; sqlite3: commit), and
-:mod:`mip_control.tools.bag_salvage` reads or repairs the unclosed bag.
+:meth:`mip_control.bags.writer.BagWriter.flush` (MCAP: close the chunk; sqlite3: commit), and
+:mod:`mip_control.bags.salvage` reads or repairs the unclosed bag.
 """
 from __future__ import annotations
 
@@ -30,11 +30,17 @@ from typing import Sequence
 import numpy as np
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
-from rclpy.qos import (DurabilityPolicy, HistoryPolicy, LivelinessPolicy, QoSProfile,
-                       ReliabilityPolicy, qos_profile_sensor_data)
+from rclpy.qos import (
+    DurabilityPolicy,
+    HistoryPolicy,
+    LivelinessPolicy,
+    QoSProfile,
+    ReliabilityPolicy,
+    qos_profile_sensor_data,
+)
 
-from mip_control.tools.bag import TOPIC_TYPES, BagWriter, header_stamp_ns
-from mip_control.tools.metrics import percentiles
+from mip_control.analysis.metrics import percentiles
+from mip_control.bags.writer import TOPIC_TYPES, BagWriter, header_stamp_ns
 
 __all__ = ['BagRecorder', 'DEFAULT_TOPICS', 'SENSOR_TOPICS', 'FLUSH_PERIOD', 'parse_topics',
            'qos_to_dict']

@@ -23,10 +23,16 @@ from mip_control.control.pairing import StampPairer
 from mip_control.conventions import WHEEL_JOINTS, quaternion_yaw_pitch
 from mip_control.models.registry import make_model
 from mip_control.parameters.tables import STATE_ESTIMATOR
-from mip_control.ros.diagnostics import (ThrottledWarning, decoded, diagnostic_array,
-                                         pair_checked, sibling_id, status_values)
-from mip_control.ros.lifecycle import run_node
 from mip_control.ros.cdr import OdometryWriter, read_imu, read_joint_state
+from mip_control.ros.diagnostics import (
+    ThrottledWarning,
+    decoded,
+    diagnostic_array,
+    pair_checked,
+    sibling_id,
+    status_values,
+)
+from mip_control.ros.lifecycle import run_node
 from mip_control.ros.parameters import ParameterTable
 from mip_control.ros.qos import COMMAND_QOS, DIAGNOSTICS_DEPTH, SENSOR_QOS
 from mip_control.ros.taps import Tap

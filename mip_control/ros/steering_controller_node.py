@@ -19,10 +19,10 @@ from mip_control.control.steering import SteeringController, steering_config, wh
 from mip_control.conventions import WHEEL_JOINTS
 from mip_control.models.registry import make_model
 from mip_control.parameters.tables import STEERING_CONTROLLER
-from mip_control.ros.cmd_vel import subscribe_cmd_vel
-from mip_control.ros.diagnostics import ThrottledWarning, diagnostic_array, decoded, pair_checked
-from mip_control.ros.lifecycle import run_node
 from mip_control.ros.cdr import JointStateWriter, read_odometry
+from mip_control.ros.cmd_vel import subscribe_cmd_vel
+from mip_control.ros.diagnostics import ThrottledWarning, decoded, diagnostic_array, pair_checked
+from mip_control.ros.lifecycle import run_node
 from mip_control.ros.parameters import ParameterTable
 from mip_control.ros.qos import COMMAND_QOS, DIAGNOSTICS_DEPTH
 

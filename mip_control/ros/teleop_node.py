@@ -1,11 +1,11 @@
 """Node ``mip_teleop``: cmd_vel from the keyboard or from a scenario (``mip teleop``).
 
 Interactive: a wall-clock timer polls the terminal with ``select(timeout=0)`` (never
-blocking the executor) and feeds :class:`mip_control.tools.teleop_keys.KeyTeleop`;
+blocking the executor) and feeds :class:`mip_control.ros.teleop_keys.KeyTeleop`;
 another wall-clock timer publishes ``cmd_vel`` at ``rate``, the held command or zero, all
 the time. Messages are stamped with the node clock (sim time with ``use_sim_time``).
 
-Scripted (a :class:`~mip_control.tools.scenario.Scenario`): the steps are timed on the
+Scripted (a :class:`~mip_control.scenario.Scenario`): the steps are timed on the
 node clock from the first tick at which ``cmd_vel`` has a subscriber (so discovery does
 not eat the first steps); ``arm`` steps call ``balance_controller/arm``, ``push`` steps
 publish ``disturbance``. :attr:`Teleop.done` is set when the scenario has ended
@@ -28,7 +28,7 @@ from mip_control.ros.clients import ArmRequest
 from mip_control.ros.messages import cmd_vel_message, push_message
 from mip_control.ros.parameters import declare_table
 from mip_control.ros.qos import COMMAND_QOS
-from mip_control.tools.teleop_keys import KeyTeleop, status_line
+from mip_control.ros.teleop_keys import KeyTeleop, status_line
 
 __all__ = ['Teleop', 'NODE_NAME']
 

@@ -43,8 +43,7 @@ from foxglove import Channel, MessageSchema, Schema, Service, ServiceSchema, Sta
 from foxglove.channels import FrameTransformsChannel, SceneUpdateChannel
 from foxglove.websocket import Capability, ServerListener
 
-from mip_control.view.geometry import (RobotGeometry, base_pose, wheel_joint_angles,
-                                       wheel_poses)
+from mip_control.view.geometry import RobotGeometry, base_pose, wheel_joint_angles, wheel_poses
 from mip_control.view.scene import frame_transforms, scene_update
 
 __all__ = ['CHANNELS', 'SERVICES', 'TWIST_SCHEMAS', 'ClientInputError', 'parse_twist',

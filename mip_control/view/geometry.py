@@ -20,8 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from mip_control.conventions import WHEEL_JOINTS, quaternion_yaw_pitch
-from mip_sim.sensors import chassis_wheel_angles
+from mip_control.conventions import WHEEL_JOINTS, chassis_wheel_angles, quaternion_yaw_pitch
 
 __all__ = ['RobotGeometry', 'Pose', 'WHEEL_FRAMES', 'COLORS', 'ONTO_AXLE', 'base_pose',
            'wheel_poses',

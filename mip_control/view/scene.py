@@ -8,10 +8,22 @@ Sizes and frames: :mod:`mip_control.view.geometry`.
 """
 from __future__ import annotations
 
-
-from foxglove.messages import (Color, CubePrimitive, CylinderPrimitive, FrameTransform,
-                               FrameTransforms, LinePrimitive, LinePrimitiveLineType, Point3,
-                               Pose, Quaternion, SceneEntity, SceneUpdate, Timestamp, Vector3)
+from foxglove.messages import (
+    Color,
+    CubePrimitive,
+    CylinderPrimitive,
+    FrameTransform,
+    FrameTransforms,
+    LinePrimitive,
+    LinePrimitiveLineType,
+    Point3,
+    Pose,
+    Quaternion,
+    SceneEntity,
+    SceneUpdate,
+    Timestamp,
+    Vector3,
+)
 
 from mip_control.view.geometry import COLORS, ONTO_AXLE, WHEEL_FRAMES, RobotGeometry
 from mip_control.view.geometry import Pose as FramePose

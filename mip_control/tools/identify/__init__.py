@@ -1,9 +1,0 @@
-"""``mip identify``: the DC motor of document 000, section 4.2, identified from an experiment.
-
-- :mod:`~mip_control.tools.identify.prbs`: the PRBS input;
-- :mod:`~mip_control.tools.identify.fit`: the output-error prediction error method;
-- :mod:`~mip_control.tools.identify.data`: experiments from bags;
-- :mod:`~mip_control.tools.identify.report`: the fits beside (4.14) and section 4.2;
-- :mod:`~mip_control.tools.identify.experiment`: a PRBS run on the held simulator (ROS);
-- :mod:`~mip_control.tools.identify.command`: the subcommand.
-"""
