@@ -58,6 +58,7 @@ setup(
             'websockets',       # the tests' Foxglove client
             'protobuf',         # ... decodes the protobuf channels with their schemas
             'hypothesis',       # generated messages against rclpy's serialisation
+            'ruff',             # test/test_lint.py: lint as a test
         ],
         'profile': ['pyinstrument', 'py-spy'],   # profiling mip run, README "Speed"
     },

@@ -1,8 +1,9 @@
 """The closed loop without ROS: plant, sensors, estimator and both controllers as one diagram.
 
-:class:`ClosedLoop` wires the same blocks the four nodes run -- :class:`~mip_sim.integrator.Plant`
-and :class:`~mip_sim.sensors.Sensors` (plant_sim), :class:`~mip_control.control.estimator.StateEstimator`
-(state_estimator), :class:`~mip_control.control.steering.SteeringController` and
+:class:`ClosedLoop` wires the same blocks the four nodes run --
+:class:`~mip_sim.integrator.Plant` and :class:`~mip_sim.sensors.Sensors` (plant_sim),
+:class:`~mip_control.control.estimator.StateEstimator` (state_estimator),
+:class:`~mip_control.control.steering.SteeringController` and
 :class:`~mip_control.control.balance.BalanceController` -- in the order a lockstep ROS
 graph runs them, with the same parameter snapshots (:meth:`ClosedLoop.from_config` takes
 them from a :class:`~mip_control.config.Config` as the nodes would get them)::

@@ -10,7 +10,8 @@ checkout's ``estimator.py`` against this one in the same process, alternately (t
 machine's load is shared alike)::
 
     .venv/bin/python test/bench_batch_loop.py [--config twsbt.yaml] [--single]
-    .venv/bin/python test/bench_batch_loop.py --single --against /tmp/base/mip_control/control/estimator.py
+    .venv/bin/python test/bench_batch_loop.py --single \
+        --against /tmp/base/mip_control/control/estimator.py
 """
 from __future__ import annotations
 

@@ -81,7 +81,7 @@ def test_gif_has_one_frame_per_20th_of_a_second_of_the_bag(short_bag, tmp_path, 
 
 
 def test_mp4_with_imageio_ffmpeg(short_bag, tmp_path):
-    imageio_ffmpeg = pytest.importorskip('imageio_ffmpeg')
+    import imageio_ffmpeg
     out = tmp_path / 'run.mp4'
     assert _analyze(short_bag, '--animate', str(out)) == 0
     frames, seconds = imageio_ffmpeg.count_frames_and_secs(str(out))

@@ -346,8 +346,7 @@ def test_cli_errors(tmp_path, capsys):
 
 def test_mip_cli_registration(tmp_path, capsys):
     from mip_control.cli import main as cli
-    if 'identify' not in cli.SUBCOMMANDS:
-        pytest.skip('mip identify is not registered in mip_control.cli yet')
+    assert 'identify' in cli.SUBCOMMANDS
     _write_experiment_bag(tmp_path / 'bag')
     assert cli.main(['identify', str(tmp_path / 'bag'), '--json']) == 0
     assert json.loads(capsys.readouterr().out)['fits']['both']['a'] == pytest.approx(
@@ -460,8 +459,7 @@ def _plant_has_held(ctx) -> bool:
 
 @pytest.mark.slow
 def test_experiment_with_held_plant_recovers_4_14(ros_context, tmp_path):
-    if not _plant_has_held(ros_context):
-        pytest.skip("plant_sim has no 'held' mode yet")
+    assert _plant_has_held(ros_context)
     bag = run_experiment(config_path('mip.yaml'), duration=20.0, out=tmp_path,
                            context=ros_context, wall_timeout=120.0)
     params = read_params_file(config_path('mip.yaml'))

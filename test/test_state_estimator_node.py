@@ -6,21 +6,18 @@ import os
 from pathlib import Path
 
 import pytest
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from nav_msgs.msg import Odometry
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import Parameter
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import Imu, JointState
 
-pytest.importorskip('rclpy')
-
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus  # noqa: E402
-from nav_msgs.msg import Odometry  # noqa: E402
-from rclpy.executors import SingleThreadedExecutor  # noqa: E402
-from rclpy.parameter import Parameter  # noqa: E402
-from rosgraph_msgs.msg import Clock  # noqa: E402
-from sensor_msgs.msg import Imu, JointState  # noqa: E402
-
-from mip_control.conventions import WHEEL_JOINTS, odom_state  # noqa: E402
-from mip_control.conventions import stamp_ns as stamp_to_ns  # noqa: E402
-from mip_control.parameters.spec import ParameterError  # noqa: E402
-from mip_control.ros.qos import COMMAND_QOS, SENSOR_QOS  # noqa: E402
-from mip_control.ros.state_estimator_node import StateEstimatorNode as StateEstimator  # noqa: E402
+from mip_control.conventions import WHEEL_JOINTS, odom_state
+from mip_control.conventions import stamp_ns as stamp_to_ns
+from mip_control.parameters.spec import ParameterError
+from mip_control.ros.qos import COMMAND_QOS, SENSOR_QOS
+from mip_control.ros.state_estimator_node import StateEstimatorNode as StateEstimator
 
 G = 9.81
 CONFIG = Path(__file__).resolve().parents[1] / 'config'

@@ -147,7 +147,7 @@ def test_bad_arguments_are_one_line_errors(capsys):
 
 @pytest.mark.slow
 def test_two_worker_processes_on_loopback_give_the_in_process_numbers(client):
-    psutil = pytest.importorskip('psutil')
+    import psutil
     plan = _small_mc()
     here = run_plan(plan, client, progress=False, batch=4, chunk_seconds=0.1)
     with open_client(2) as cluster:

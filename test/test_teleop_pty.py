@@ -1,9 +1,10 @@
 """``mip teleop`` end to end: the keyboard teleop in a pseudo-terminal, and ``--script``.
 
-The teleop runs as ``python -m mip_control.teleop_node`` in a child process with its
+The teleop runs as ``python -m mip_control.cli.main teleop`` in a child process with its
 stdin/stdout on a pty slave; this process writes keys to the master and listens to
-cmd_vel in a private rclpy context (domains 70-73). CLOCK_MONOTONIC is system-wide, so
-the key write times here and the release times in the child are comparable.
+cmd_vel in a private rclpy context (each test on its worker's own domain).
+CLOCK_MONOTONIC is system-wide, so the key write times here and the release times in the
+child are comparable.
 """
 from __future__ import annotations
 
@@ -116,8 +117,9 @@ def _until(listener, pty, cond, timeout, what):
             pty.drain()
 
 
-@pytest.mark.parametrize('stamped, domain', [(False, 70), (True, 71)])
-def test_keyboard_teleop_in_a_pty(stamped, domain):
+@pytest.mark.parametrize('stamped', [False, True])
+def test_keyboard_teleop_in_a_pty(stamped, domain_id):
+    domain = domain_id
     listener = Listener(domain, stamped)
     pty = PtyTeleop(domain, *(['--stamped'] if stamped else []))
     try:
@@ -200,8 +202,8 @@ class ArmService:
         listener.node.create_service(SetBool, name, on_arm)
 
 
-def test_script_arms_drives_and_exits(tmp_path):
-    domain = 72
+def test_script_arms_drives_and_exits(tmp_path, domain_id):
+    domain = domain_id
     script = tmp_path / 'drive.yaml'
     script.write_text('steps:\n  - {arm: true}\n  - {duration: 0.5, linear: 0.3}\n'
                       '  - {duration: 0.3, angular: -0.4}\n')
@@ -234,11 +236,11 @@ def test_script_arms_drives_and_exits(tmp_path):
         listener.close()
 
 
-def test_script_follows_sim_time():
+def test_script_follows_sim_time(domain_id):
     """--use-sim-time: a 1 s scenario takes 1 s of /clock (here 5x faster than real)."""
     from rosgraph_msgs.msg import Clock
 
-    domain = 73
+    domain = domain_id
     with tempfile.NamedTemporaryFile('w', suffix='.yaml', delete=False) as f:
         f.write('steps:\n  - {duration: 1.0, linear: 0.2}\n')
     listener = Listener(domain, True)

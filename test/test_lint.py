@@ -1,0 +1,14 @@
+"""The source passes ruff (pyflakes, pycodestyle, import order; ``ruff.toml``)."""
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_ruff_finds_nothing():
+    proc = subprocess.run([sys.executable, '-m', 'ruff', 'check', '--output-format', 'concise',
+                           str(ROOT)], capture_output=True, text=True, cwd=ROOT)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
