@@ -12,6 +12,7 @@ from __future__ import annotations
 import json
 import os
 import signal
+import sys
 
 import numpy as np
 import pytest
@@ -143,6 +144,24 @@ def test_files_are_written_whole_and_once(tmp_path, capsys):
 def test_bad_arguments_are_one_line_errors(capsys):
     assert main(['sweep', 'montecarlo', '--runs', '0', '--no-progress']) == 2
     assert 'mip: error: --runs must be within' in capsys.readouterr().err
+
+
+@pytest.mark.parametrize('module, argv', [('distributed', ['--no-progress']), ('tqdm', [])])
+def test_without_the_sweep_extra_one_line_names_it(module, argv, monkeypatch, capsys):
+    import builtins
+    real_import = builtins.__import__
+
+    def no_such_module(name, *args, **kwargs):
+        if name.split('.')[0] == module:
+            raise ModuleNotFoundError(f"No module named '{module}'", name=module)
+        return real_import(name, *args, **kwargs)
+    monkeypatch.setattr(builtins, '__import__', no_such_module)
+    monkeypatch.delitem(sys.modules, module, raising=False)
+    assert main(['sweep', 'roa', '--grid', '3', *argv]) == 2
+    captured = capsys.readouterr()
+    lines = captured.err.splitlines()
+    assert len(lines) == 1 and "pip install 'mip_balance[sweep]'" in lines[0]
+    assert f"No module named '{module}'" in lines[0] and not captured.out
 
 
 @pytest.mark.slow

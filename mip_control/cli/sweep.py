@@ -4,7 +4,8 @@ Builds the plan (:mod:`.plan`), runs it on Dask (:mod:`.runner`: in this process
 default, ``--workers N`` a local cluster on 127.0.0.1, ``--scheduler tcp://HOST:PORT``
 an existing one), prints the summary (``--json``: as JSON) and with ``--out DIR`` writes
 the table, the summary and the figure (:mod:`.report`). Ctrl-C stops the sweep and keeps
-the runs that finished (exit status 130).
+the runs that finished (exit status 130). Without the ``sweep`` extra (Dask, tqdm) it says
+which to install, in one line, and returns 2.
 """
 from __future__ import annotations
 
@@ -13,7 +14,10 @@ import sys
 
 from mip_control.parameters.spec import ParameterError
 
-__all__ = ['add_sweep_arguments', 'sweep_main']
+__all__ = ['SWEEP_EXTRA', 'add_sweep_arguments', 'sweep_main']
+
+#: What ``pip`` installs for ``mip sweep`` (setup.py's ``sweep`` extra: Dask, tqdm).
+SWEEP_EXTRA = "pip install 'mip_balance[sweep]'"
 
 
 def _common(p: argparse.ArgumentParser) -> None:
@@ -115,8 +119,24 @@ def _raw(step) -> dict:
     return out or {'duration': 0.0}
 
 
+def _missing_extra(progress: bool) -> str | None:
+    """The import error of a module of the ``sweep`` extra this run needs, or ``None``."""
+    for module in ('distributed',) + (('tqdm',) if progress else ()):
+        try:
+            __import__(module)
+        except ImportError as exc:
+            return str(exc)
+    return None
+
+
 def sweep_main(args, config) -> int:
-    """Run the sweep; 0, or 130 after Ctrl-C (what finished is kept and written)."""
+    """Run the sweep; 0, 130 after Ctrl-C (what finished is kept and written), 2 without
+    the ``sweep`` extra (one line naming it)."""
+    missing = _missing_extra(not args.no_progress)
+    if missing is not None:
+        print(f"mip sweep: error: the sweep runs on Dask, and the 'sweep' extra (Dask, tqdm) "
+              f'is not installed here ({missing}): {SWEEP_EXTRA}', file=sys.stderr)
+        return 2
     from mip_control.sweep.report import format_summary, summarise, to_json, write_outputs
     from mip_control.sweep.runner import open_client, run_plan
     plan = build_plan(args, config)
