@@ -7,6 +7,7 @@ import math
 
 import numpy as np
 import pytest
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Twist
 from nav_msgs.msg import Odometry
 from sensor_msgs.msg import JointState
@@ -39,8 +40,10 @@ def _odom(t_ns, phi, delta, v, w):
     return m
 
 
-def write_bag(path, offset_ns=0, storage='mcap', custom=None):
-    """The synthetic run; bag times = stamps + ``offset_ns`` (a different bag clock)."""
+def write_bag(path, offset_ns=0, storage='mcap', custom=None, lag_ns=0, statuses=()):
+    """The synthetic run; bag times = stamps + ``offset_ns`` (a different bag clock),
+    ``wheel_cmd`` ``lag_ns`` later again; ``statuses``: ``(t_s, hardware_id, values)`` of
+    plant_sim diagnostics to write."""
     v = REF_V + NOISE
     v[int(2.5 * RATE)] = 0.6                    # overshoot 0.2 of the step, in the grace s
     with writer.BagWriter(path, storage) as bag:
@@ -49,6 +52,13 @@ def write_bag(path, offset_ns=0, storage='mcap', custom=None):
                            ('/wheel_cmd', 'sensor_msgs/msg/JointState'),
                            ('/cmd_vel', 'geometry_msgs/msg/Twist')):
             bag.add_topic(topic, typ)
+        if statuses:
+            bag.add_topic('/diagnostics', 'diagnostic_msgs/msg/DiagnosticArray')
+        for t_s, hardware_id, values in statuses:
+            status = DiagnosticStatus(name='mip_balance/plant_sim', hardware_id=hardware_id,
+                                      values=[KeyValue(key=k, value=v) for k, v in values.items()])
+            bag.write('/diagnostics', int(t_s * 1e9) + offset_ns,
+                      writer.serialize(DiagnosticArray(status=[status])))
         for k in range(N):
             t = k * 1_000_000_000 // RATE
             if k % 10 == 0:                      # cmd_vel at 20 Hz, no stamp
@@ -63,7 +73,8 @@ def write_bag(path, offset_ns=0, storage='mcap', custom=None):
             _stamp(w, t)
             w.name = list(WHEEL_JOINTS)
             w.effort = [12.0 if k % 10 == 0 else 1.0, -1.0]
-            bag.write('/wheel_cmd', t + offset_ns + 1_000_000 * (k % 4), writer.serialize(w))
+            bag.write('/wheel_cmd', t + offset_ns + lag_ns + 1_000_000 * (k % 4),
+                      writer.serialize(w))
         for key, value in (custom or {}).items():
             bag.set_custom_data(key, value)
     return path
@@ -108,6 +119,10 @@ def test_wall_clock_bag_and_recorded_wall_latency(tmp_path):
     assert res['clock'] == 'wall'
     assert res['loop_latency_ms']['bag_clock'] is None   # stamps and bag times not comparable
     assert res['loop_latency_ms']['wall'] == wall
+    # no plant_sim diagnostics: the loop's latency is the recorder's view of the round trip
+    assert res['loop_latency_ms']['plant'] is None
+    assert res['loop_latency_ms']['loop'] == {'p50': 0.4, 'p99': 1.0, 'max': 1.2,
+                                              'source': 'mip record'}
 
 
 def _args(*argv):
@@ -141,8 +156,55 @@ def test_text_and_plot(synthetic, tmp_path, capsys):
     dm = design_delay_margins()
     assert dm['loop'] == min(dm['balance'], dm['steering']) > 3.0
     assert f"balance {dm['balance']:.2f} ms" in text
-    assert 'the worst p99 latency above is 3.000 ms' in text   # 0..3 ms in equal shares
+    # 0..3 ms of arrival lag in equal shares: shown as what it is, not compared with the margin
+    assert 'recorder arrival lag, wheel_cmd bag time - stamp (bag clock): p50 1.500' in text
+    margin = next(line for line in text.splitlines() if 'delay margin' in line)
+    assert '3.000' not in margin and 'holds no loop latency to compare' in margin
     assert png.read_bytes()[:8] == b'\x89PNG\r\n\x1a\n' and png.stat().st_size > 20_000
+
+
+def _latency(p50, p99, top):
+    return {'loop_latency_p50_ms': f'{p50:.3f}', 'loop_latency_p99_ms': f'{p99:.3f}',
+            'loop_latency_max_ms': f'{top:.3f}', 'resets': '0'}
+
+
+def test_the_delay_margin_is_compared_with_the_loops_own_latency(tmp_path, capsys):
+    """A bag whose commands reach the recorder 80-83 ms after their stamps (beyond the 47 ms
+    margin) from a loop that answers in 1.9 ms (p99, plant_sim's diagnostics)."""
+    statuses = [(1.0, '/plant_sim', _latency(0.5, 60.0, 70.0)),      # superseded
+                (9.0, '/plant_sim', _latency(0.8, 1.9, 4.2)),        # the last: the run's
+                (9.5, '/robot2/plant_sim', _latency(30.0, 40.0, 50.0))]   # another robot
+    path = write_bag(tmp_path / 'lag', lag_ns=80_000_000, statuses=statuses)
+    run = load_run(path)
+    res = analyze_run(run, limit=12.0)
+    assert 'diagnostics' not in res['topics']
+    lat = res['loop_latency_ms']
+    assert lat['plant'] == {'p50': 0.8, 'p99': 1.9, 'max': 4.2}
+    assert lat['loop'] == {'p50': 0.8, 'p99': 1.9, 'max': 4.2, 'source': 'plant_sim'}
+    assert lat['bag_clock']['p50'] == pytest.approx(81.5)
+    assert lat['bag_clock']['max'] == pytest.approx(83.0)
+    assert analyze_main(_args(str(path))) == 0
+    text = capsys.readouterr().out
+    margin = next(line for line in text.splitlines() if 'delay margin' in line)
+    assert "the loop's p99 latency is 1.900 ms (plant_sim)" in margin
+    assert '83.000' not in margin and '60.000' not in margin and '40.000' not in margin
+    assert ('loop latency, a sample out to its wheel_cmd back (plant_sim, wall): p50 0.800  '
+            'p99 1.900  max 4.200 ms') in text
+    assert 'recorder arrival lag, wheel_cmd bag time - stamp (bag clock): p50 81.500' in text
+    # the same robot read under its namespace finds its own plant
+    ns = tmp_path / 'ns'
+    with writer.BagWriter(ns, 'mcap') as bag:
+        bag.add_topic('/robot2/wheel_cmd', 'sensor_msgs/msg/JointState')
+        bag.add_topic('/robot2/diagnostics', 'diagnostic_msgs/msg/DiagnosticArray')
+        w = JointState(name=list(WHEEL_JOINTS), effort=[0.0, 0.0])
+        bag.write('/robot2/wheel_cmd', 0, writer.serialize(w))
+        for t_s, hardware_id, values in statuses:
+            status = DiagnosticStatus(name='mip_balance/plant_sim', hardware_id=hardware_id,
+                                      values=[KeyValue(key=k, value=v) for k, v in values.items()])
+            bag.write('/robot2/diagnostics', int(t_s * 1e9),
+                      writer.serialize(DiagnosticArray(status=[status])))
+    lat = analyze_run(load_run(ns, 'robot2'), limit=12.0)['loop_latency_ms']
+    assert lat['loop'] == {'p50': 30.0, 'p99': 40.0, 'max': 50.0, 'source': 'plant_sim'}
 
 
 def test_bad_bag(tmp_path, capsys):

@@ -1,21 +1,29 @@
 """Closed-loop metrics of a recorded run, read from its bag (no rclpy; ``mip analyze BAG``).
 
 Reads any rosbag2 bag (``mip record``, ``mip run``, ``ros2 bag record``) with rosbags and
-reports the :func:`mip_control.metrics.summary` table (computed on ``ground_truth/odom``
-when the bag has it, else on ``odom``), the speed-step overshoot, the estimator error
-(``odom`` vs ``ground_truth/odom`` at equal stamps), the share of saturated wheel commands
-and the loop latency.
+reports the :func:`mip_control.analysis.metrics.summary` table (computed on
+``ground_truth/odom`` when the bag has it, else on ``odom``), the speed-step overshoot, the
+estimator error (``odom`` vs ``ground_truth/odom`` at equal stamps), the share of saturated
+wheel commands and the latencies.
 
-Loop latency: each ``wheel_cmd`` carries the stamp of the ``odom`` (hence of the sensor
-samples) it was computed from (SPEC.md). Its bag timestamp (arrival at the recorder, on the
-recorder's clock) minus that stamp is the time from sensing to the command reaching the
-recorder, i.e. the plant side. On sim time under lockstep this is 0 by construction (the
-plant does not advance until the command arrives); in a free-running simulation it is
-the delay in sim seconds. The wall-clock latency, measured by ``mip record`` as arrival of
-the first ``imu``/``joint_states`` of a stamp to arrival of its ``wheel_cmd``, is read
-from the bag's ``custom_data`` when present. Beside it: the delay margin of the loops as
-designed from ``--config``/``--set`` (:mod:`mip_control.analysis.margins`, as ``mip model``
-reports it), the latency the loop tolerates.
+Latencies, three of them, and only the first is the loop's own:
+
+- **loop latency**: plant_sim's diagnostics (``loop_latency_p50_ms``, ``_p99_ms``,
+  ``_max_ms``, the last status in the bag): the wall time from a sample going out to its
+  ``wheel_cmd`` coming back, over the last 60 s, as ``mip run`` reports it. A bag without
+  them falls back on ``mip record``'s own measure of the same round trip
+  (``mip_record.loop_latency_wall`` in the bag's ``custom_data``: the first
+  ``imu``/``joint_states`` of a stamp arriving at the recorder to the ``wheel_cmd`` of that
+  stamp arriving, wall clock), which sees the loop from outside.
+- **recorder latency**: that ``mip record`` measure, shown on its own line.
+- **recorder arrival lag**: a ``wheel_cmd``'s bag timestamp (its arrival at the recorder, on
+  the recorder's clock: ``/clock`` for ``mip run``'s bags) minus its stamp (that of the
+  samples it answers, ``docs/interface.md``). It adds how late ``/clock`` and the command
+  reach the recorder to the loop, so it is not the loop's latency.
+
+The loop latency is compared with the delay margin of the loops as designed from
+``--config``/``--set`` (:mod:`mip_control.analysis.margins`, as ``mip model`` reports it),
+the latency the loop tolerates.
 """
 from __future__ import annotations
 
@@ -28,10 +36,12 @@ import numpy as np
 from mip_control.analysis.metrics import format_summary, percentiles, step_overshoot, summary
 from mip_control.bags import reader
 
-__all__ = ['ANALYZE_TOPICS', 'load_run', 'analyze_run', 'jsonable', 'design_delay_margins',
+__all__ = ['ANALYZE_TOPICS', 'load_run', 'plant_loop_latency', 'analyze_run', 'jsonable',
+           'design_delay_margins',
            'format_analysis']
 
 ANALYZE_TOPICS = ('ground_truth/odom', 'odom', 'cmd_vel', 'wheel_cmd')
+_STATUS_TOPIC = 'diagnostics'        # plant_sim's loop latency (read, not counted)
 _METRIC_TOPICS = ('ground_truth/odom', 'odom', 'wheel_cmd')    # at least one of these
 _SAME_CLOCK_S = 60.0     # |receive - stamp| below this: bag time and stamps share a clock
 
@@ -46,9 +56,31 @@ def _clock_kind(meta: dict, stamped: dict | None) -> str:
     return 'unknown'
 
 
+def _plant_status(msgs, namespace: str) -> dict[str, str] | None:
+    """The values of the last plant_sim status (of this namespace) in ``diagnostics``."""
+    ns = namespace.strip('/')
+    plant = ('/' + ns if ns else '') + '/plant_sim'
+    found = None
+    for _, msg in msgs:
+        for status in msg.status:
+            if status.name == 'mip_balance/plant_sim' and status.hardware_id == plant:
+                found = {kv.key: kv.value for kv in status.values}
+    return found
+
+
+def plant_loop_latency(values: dict[str, str] | None) -> dict[str, float] | None:
+    """``{'p50', 'p99', 'max'}`` (ms) of plant_sim's diagnostics values, if it measured
+    any (``none`` before the first answered sample)."""
+    try:
+        return {k: float(values[f'loop_latency_{k}_ms']) for k in ('p50', 'p99', 'max')}
+    except (KeyError, TypeError, ValueError):
+        return None
+
+
 def load_run(bag_path: str | Path, namespace: str = '') -> dict:
     """The bag's series as dicts of arrays: ``truth``, ``estimate``, ``command``, ``wheel``
-    (``None`` when the topic is absent), plus ``counts``, ``metadata``, ``clock`` and
+    (``None`` when the topic is absent), plus ``counts``, ``metadata``, ``clock``,
+    ``plant_status`` (the values of plant_sim's last diagnostics, or ``None``) and
     ``salvaged`` (``None``, or the line of what was read from a bag that was not closed:
     :mod:`mip_control.bags.salvage`).
 
@@ -64,13 +96,15 @@ def load_run(bag_path: str | Path, namespace: str = '') -> dict:
     from mip_control.bags import salvage as bag_salvage
     salvaged = None
     if bag_salvage.needs_salvage(bag_path):
-        data, report = bag_salvage.read_salvaged(bag_path, ANALYZE_TOPICS, namespace)
+        data, report = bag_salvage.read_salvaged(bag_path, ANALYZE_TOPICS + (_STATUS_TOPIC,),
+                                                 namespace)
         meta, salvaged, present = {}, report.line(), list(report.topics)
     else:
-        data = reader.read_topics(bag_path, ANALYZE_TOPICS, namespace)
+        data = reader.read_topics(bag_path, ANALYZE_TOPICS + (_STATUS_TOPIC,), namespace)
         meta = reader.read_metadata(bag_path)
         present = [t['topic_metadata']['name'] for t in meta.get('topics_with_message_count', [])
                    if t['message_count']]
+    plant_status = _plant_status(data.pop(_STATUS_TOPIC, None) or (), namespace)
     if not any(data.get(t) for t in _METRIC_TOPICS):
         ns = f" under namespace '{namespace}'" if namespace else ''
         raise reader.BagError(f'{bag_path}: no ground_truth/odom, odom or wheel_cmd messages{ns} '
@@ -90,11 +124,17 @@ def load_run(bag_path: str | Path, namespace: str = '') -> dict:
         command['t'] = np.interp(command['t_rx'], ref['t_rx'], ref['t'])
     return {'truth': truth, 'estimate': estimate, 'command': command, 'wheel': wheel,
             'counts': {t: len(v) for t, v in data.items()}, 'metadata': meta, 'clock': clock,
-            'salvaged': salvaged}
+            'plant_status': plant_status, 'salvaged': salvaged}
 
 
 def analyze_run(run: dict, limit: float, settle_band: float = 0.01) -> dict:
-    """Metrics of :func:`load_run`'s result (JSON-ready, NaN as ``None``)."""
+    """Metrics of :func:`load_run`'s result (JSON-ready, NaN as ``None``).
+
+    ``loop_latency_ms`` holds ``loop`` (the loop's own latency, ``{'p50', 'p99', 'max',
+    'source'}``: plant_sim's, else mip record's; what the delay margin is compared with),
+    ``plant`` (plant_sim's), ``wall`` (mip record's percentiles) and ``bag_clock`` (the
+    recorder arrival lag's percentiles), each ``None`` when the bag lacks it.
+    """
     truth, estimate = run['truth'], run['estimate']
     primary = truth if truth is not None else estimate
     out = {'topics': run['counts'], 'clock': run['clock'], 'limit': limit,
@@ -110,7 +150,8 @@ def analyze_run(run: dict, limit: float, settle_band: float = 0.01) -> dict:
     elif run['wheel'] is not None:
         m = summary({'t': np.zeros(0)}, None, None, run['wheel'], limit)
     out['metrics'] = m
-    lat = {'bag_clock': None, 'wall': None}
+    lat = {'loop': None, 'plant': plant_loop_latency(run.get('plant_status')),
+           'wall': None, 'bag_clock': None}
     wheel = run['wheel']
     if wheel is not None and len(wheel['t']):
         d = wheel['t_rx'] - wheel['t']
@@ -119,6 +160,11 @@ def analyze_run(run: dict, limit: float, settle_band: float = 0.01) -> dict:
     custom = run['metadata'].get('custom_data') or {}
     if 'mip_record.loop_latency_wall' in custom:
         lat['wall'] = json.loads(custom['mip_record.loop_latency_wall'])
+    if lat['plant'] is not None:
+        lat['loop'] = {**lat['plant'], 'source': 'plant_sim'}
+    elif lat['wall'] and lat['wall'].get('count'):
+        lat['loop'] = {**{k: lat['wall'][k] for k in ('p50', 'p99', 'max')},
+                       'source': 'mip record'}
     out['loop_latency_ms'] = lat
     return jsonable(out)
 
@@ -167,8 +213,13 @@ def design_delay_margins(config=None, sets=()) -> dict | None:
 
 
 def _fmt_margin(dm: dict, lat: dict) -> str:
-    worst = [d['p99'] for d in (lat['bag_clock'], lat['wall']) if d and d.get('count')]
-    seen = f'; the worst p99 latency above is {max(worst):.3f} ms' if worst else ''
+    loop = lat.get('loop')
+    if loop is None:
+        seen = ("; the bag holds no loop latency to compare (plant_sim's diagnostics or "
+                "mip record's)")
+    else:
+        seen = f"; the loop's p99 latency is {loop['p99']:.3f} ms ({loop['source']})"
+
     def ms(v):
         return 'none (no crossover)' if v is None else f'{v:.2f} ms'
     return (f"balance {ms(dm['balance'])}, steering {ms(dm['steering'])}: the loop "
@@ -187,10 +238,15 @@ def format_analysis(result: dict) -> str:
         lines.append(f"  {'speed step overshoot':<26} " + (
             f'{value:>10.4f} fraction' if math.isfinite(value) else 'no speed step in this run'))
     lat = result['loop_latency_ms']
-    lines.append('  loop latency, stamp -> wheel_cmd on the bag clock: '
+    plant = lat.get('plant')
+    lines.append('  loop latency, a sample out to its wheel_cmd back (plant_sim, wall): ' + (
+        'n/a' if plant is None else
+        f"p50 {plant['p50']:.3f}  p99 {plant['p99']:.3f}  max {plant['max']:.3f} ms"))
+    lines.append('  recorder latency, sensor -> wheel_cmd arrival (mip record, wall): '
+                 + _fmt_lat(lat['wall']))
+    lines.append('  recorder arrival lag, wheel_cmd bag time - stamp (bag clock): '
                  + _fmt_lat(lat['bag_clock']))
-    lines.append('  loop latency, sensor -> wheel_cmd arrival, wall:  ' + _fmt_lat(lat['wall']))
     if result.get('delay_margin_ms'):
-        lines.append('  delay margin of the design (mip model):            '
+        lines.append('  delay margin of the design (mip model): '
                      + _fmt_margin(result['delay_margin_ms'], lat))
     return '\n'.join(lines)
