@@ -16,7 +16,7 @@ from mip_control.config import BUILTIN_PARAMETERS, load_config, node_specs
 from mip_control.parameters.files import params_file_sections
 from mip_control.parameters.spec import coerce
 from mip_control.parameters.tables import NODE_NAMES
-from mip_control.reference import parameters_markdown
+from mip_control.reference import interface_markdown, parameters_markdown
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIGS = sorted((ROOT / 'config').glob('*.yaml'))
@@ -91,3 +91,9 @@ def test_parameter_reference_is_generated():
     doc = ROOT / 'docs' / 'parameters.md'
     assert doc.read_text() == parameters_markdown(), \
         'docs/parameters.md is stale: mip params --markdown > docs/parameters.md'
+
+
+def test_interface_reference_is_generated():
+    doc = ROOT / 'docs' / 'interface.md'
+    assert doc.read_text() == interface_markdown(), \
+        'docs/interface.md is stale: mip params --interface > docs/interface.md'

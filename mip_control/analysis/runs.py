@@ -9,10 +9,11 @@ wheel commands and the latencies.
 Latencies, three of them, and only the first is the loop's own:
 
 - **loop latency**: plant_sim's diagnostics (``loop_latency_p50_ms``, ``_p99_ms``,
-  ``_max_ms``, the last status in the bag): the wall time from a sample going out to its
-  ``wheel_cmd`` coming back, over the last 60 s, as ``mip run`` reports it. A bag without
-  them falls back on ``mip record``'s own measure of the same round trip
-  (``mip_record.loop_latency_wall`` in the bag's ``custom_data``: the first
+  ``_max_ms``, the last status in the bag:
+  :func:`~mip_control.conventions.interface.plant_loop_latency`): the wall time from a
+  sample going out to its ``wheel_cmd`` coming back, over the last 60 s, as ``mip run``
+  reports it. A bag without them falls back on ``mip record``'s own measure of the same
+  round trip (``mip_record.loop_latency_wall`` in the bag's ``custom_data``: the first
   ``imu``/``joint_states`` of a stamp arriving at the recorder to the ``wheel_cmd`` of that
   stamp arriving, wall clock), which sees the loop from outside.
 - **recorder latency**: that ``mip record`` measure, shown on its own line.
@@ -35,9 +36,9 @@ import numpy as np
 
 from mip_control.analysis.metrics import format_summary, percentiles, step_overshoot, summary
 from mip_control.bags import reader
+from mip_control.conventions.interface import plant_loop_latency
 
-__all__ = ['ANALYZE_TOPICS', 'load_run', 'plant_loop_latency', 'analyze_run', 'jsonable',
-           'design_delay_margins',
+__all__ = ['ANALYZE_TOPICS', 'load_run', 'analyze_run', 'jsonable', 'design_delay_margins',
            'format_analysis']
 
 ANALYZE_TOPICS = ('ground_truth/odom', 'odom', 'cmd_vel', 'wheel_cmd')
@@ -66,15 +67,6 @@ def _plant_status(msgs, namespace: str) -> dict[str, str] | None:
             if status.name == 'mip_balance/plant_sim' and status.hardware_id == plant:
                 found = {kv.key: kv.value for kv in status.values}
     return found
-
-
-def plant_loop_latency(values: dict[str, str] | None) -> dict[str, float] | None:
-    """``{'p50', 'p99', 'max'}`` (ms) of plant_sim's diagnostics values, if it measured
-    any (``none`` before the first answered sample)."""
-    try:
-        return {k: float(values[f'loop_latency_{k}_ms']) for k in ('p50', 'p99', 'max')}
-    except (KeyError, TypeError, ValueError):
-        return None
 
 
 def load_run(bag_path: str | Path, namespace: str = '') -> dict:

@@ -16,23 +16,15 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
+from mip_control.conventions.interface import RECORDED_TOPICS
+
 __all__ = ['STORAGES', 'TOPIC_TYPES', 'typestore', 'unique_bag_path', 'new_bag_path',
            'make_qos', 'BagWriter', 'serialize', 'header_stamp_ns']
 
 STORAGES = ('mcap', 'sqlite3')
-# The project's topics (docs/interface.md) and their types; cmd_vel may be TwistStamped instead.
-TOPIC_TYPES = {
-    'cmd_vel': 'geometry_msgs/msg/Twist',
-    'imu': 'sensor_msgs/msg/Imu',
-    'joint_states': 'sensor_msgs/msg/JointState',
-    'odom': 'nav_msgs/msg/Odometry',
-    'ground_truth/odom': 'nav_msgs/msg/Odometry',
-    'wheel_cmd': 'sensor_msgs/msg/JointState',
-    'steering_cmd': 'sensor_msgs/msg/JointState',
-    'disturbance': 'geometry_msgs/msg/WrenchStamped',
-    'clock': 'rosgraph_msgs/msg/Clock',
-    'diagnostics': 'diagnostic_msgs/msg/DiagnosticArray',
-}
+#: The project's topics and their types (:data:`mip_control.conventions.interface.TOPICS`,
+#: ``docs/interface.md``): what ``mip record`` records; cmd_vel may be TwistStamped instead.
+TOPIC_TYPES = dict(RECORDED_TOPICS)
 _INFINITE = (2147483647, 4294967295)        # how rosbag2 writes an infinite QoS duration
 
 

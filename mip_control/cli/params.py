@@ -3,7 +3,9 @@
 ``mip params`` lists what each node runs with for ``--config``/``--set`` (value, and the
 default where it differs); ``mip params --markdown`` prints the reference of all tables
 and model parameters (:func:`mip_control.reference.parameters_markdown`), which is
-``docs/parameters.md``.
+``docs/parameters.md``; ``mip params --interface`` the interface reference (topics,
+services, frames, QoS, conventions, diagnostics keys:
+:func:`mip_control.reference.interface_markdown`), which is ``docs/interface.md``.
 """
 from __future__ import annotations
 
@@ -11,7 +13,7 @@ import argparse
 
 from mip_control.config import format_value, load_config, node_specs
 from mip_control.parameters.tables import NODE_TABLES
-from mip_control.reference import parameters_markdown, value_text
+from mip_control.reference import interface_markdown, parameters_markdown, value_text
 
 __all__ = ['add_params_arguments', 'params_main']
 
@@ -23,11 +25,17 @@ def add_params_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--markdown', action='store_true',
                         help='the reference of every table (defaults, units, ranges) as '
                              'Markdown: docs/parameters.md')
+    parser.add_argument('--interface', action='store_true',
+                        help='the interface reference (topics, types, QoS, services, frames, '
+                             'conventions, diagnostics keys) as Markdown: docs/interface.md')
 
 def params_main(args: argparse.Namespace) -> int:
     """Handler of ``mip params``."""
     if args.markdown:
         print(parameters_markdown(), end='')
+        return 0
+    if args.interface:
+        print(interface_markdown(), end='')
         return 0
     cfg = load_config(args.config, args.set)
     nodes = [args.node] if args.node else list(NODE_TABLES)

@@ -23,6 +23,7 @@ from pathlib import Path
 from typing import Any, Callable, Mapping
 
 from mip_control.config import Config, format_value, load_config
+from mip_control.conventions.interface import plant_loop_latency
 from mip_control.parameters.tables import NODE_NAMES
 from mip_control.ros.dds import apply_dds_defaults
 from mip_control.ros.run_lock import claim_run
@@ -179,11 +180,9 @@ def run_loop(ros, director, duration: float, *, procs=(), wall_timeout: float | 
 
 
 def loop_latency(plant_status: Mapping[str, str]) -> dict[str, float] | None:
-    """``{'p50', 'p99', 'max'}`` (ms) of plant_sim's diagnostics values, if it sent them."""
-    try:
-        return {k: float(plant_status[f'loop_latency_{k}_ms']) for k in ('p50', 'p99', 'max')}
-    except (KeyError, ValueError):
-        return None
+    """``{'p50', 'p99', 'max'}`` (ms) of plant_sim's diagnostics values, if it sent them
+    (:func:`~mip_control.conventions.interface.plant_loop_latency`)."""
+    return plant_loop_latency(plant_status)
 
 
 @dataclass(frozen=True)

@@ -7,11 +7,16 @@ when ``use_sim_time`` is true, as ``ros2 bag record --use-sim-time``). Each topi
 to the bag when its first message arrives, with the QoS its publishers offer (from the ROS
 graph), as ``ros2 bag record`` does.
 
-Loop latency in wall time: the recorder also notes the wall-clock (monotonic) arrival of
-the first ``imu``/``joint_states`` message of each stamp and of the ``wheel_cmd`` answering
-that stamp (same ``header.stamp``, SPEC.md); the percentiles of the difference are stored
-in the bag's ``custom_data`` (``mip_record.loop_latency_wall``, JSON, milliseconds), since
-under lockstep the sim-time latency is zero by construction.
+Loop latency in wall time, as the recorder sees it: it also notes the wall-clock
+(monotonic) arrival of the first ``imu``/``joint_states`` message of each stamp and of the
+``wheel_cmd`` answering that stamp (same ``header.stamp``, ``docs/interface.md``); the
+percentiles of the difference are stored in the bag's ``custom_data``
+(``mip_record.loop_latency_wall``, JSON, milliseconds), since under lockstep the sim-time
+latency is zero by construction. It is the loop's round trip seen from outside; plant_sim
+measures its own (diagnostics ``loop_latency_*_ms``).
+
+The topics, their types and QoS are the interface's
+(:mod:`mip_control.conventions.interface`).
 
 A killed recorder (SIGKILL, power cut of the process) loses at most the last
 :data:`FLUSH_PERIOD`: a timer on the steady clock calls
@@ -36,24 +41,25 @@ from rclpy.qos import (
     LivelinessPolicy,
     QoSProfile,
     ReliabilityPolicy,
-    qos_profile_sensor_data,
 )
 
 from mip_control.analysis.metrics import percentiles
 from mip_control.bags.writer import TOPIC_TYPES, BagWriter, header_stamp_ns
+from mip_control.conventions import interface
+from mip_control.ros.qos import topic_qos
 
 __all__ = ['BagRecorder', 'DEFAULT_TOPICS', 'SENSOR_TOPICS', 'FLUSH_PERIOD', 'parse_topics',
            'qos_to_dict']
 
 DEFAULT_TOPICS = tuple(TOPIC_TYPES)
-SENSOR_TOPICS = ('imu', 'joint_states', 'ground_truth/odom')     # best effort (SENSOR_QOS)
+SENSOR_TOPICS = interface.SENSOR_TOPICS     # best effort (SENSOR_QOS)
 _DEPTH = 1000                # deep queues: the recorder must not drop what it is sent
 _LATENCY_FROM = ('imu', 'joint_states')
 FLUSH_PERIOD = 0.5           # s of wall time between flushes: what a SIGKILL may lose
 
 
 def qos_to_dict(q) -> dict:
-    """An rclpy QoS profile as the mapping :func:`mip_control.bag.make_qos` takes."""
+    """An rclpy QoS profile as the mapping :func:`mip_control.bags.writer.make_qos` takes."""
     return {'history': HistoryPolicy(q.history).name, 'depth': int(q.depth),
             'reliability': ReliabilityPolicy(q.reliability).name,
             'durability': DurabilityPolicy(q.durability).name,
@@ -69,21 +75,24 @@ def _message_class(msgtype: str):
 
 
 def _subscription_qos(topic: str):
-    """Matches the publishers of SPEC.md: SENSOR_QOS (best effort) or reliable."""
+    """Matches the interface's publishers: best effort on the sensor topics, else reliable."""
     rel = ReliabilityPolicy.BEST_EFFORT if topic in SENSOR_TOPICS else ReliabilityPolicy.RELIABLE
     return QoSProfile(depth=_DEPTH, reliability=rel, history=HistoryPolicy.KEEP_LAST)
 
 
-def _spec_publisher_qos(topic: str):
-    """What the SPEC.md publishers offer (stored when the graph no longer shows them)."""
-    if topic in SENSOR_TOPICS:
-        return qos_profile_sensor_data
-    return QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
-                      history=HistoryPolicy.KEEP_LAST)
+def _interface_publisher_qos(topic: str):
+    """What the interface's publishers offer (stored when the graph no longer shows them);
+    reliable, depth 10, for a topic outside it."""
+    try:
+        return topic_qos(topic)
+    except KeyError:
+        return QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
+                          history=HistoryPolicy.KEEP_LAST)
 
 
 def parse_topics(items: Sequence[str] | None, cmd_vel_stamped: bool = False) -> dict[str, str]:
-    """``{relative name: msgtype}``; an item is ``name`` (a SPEC.md topic) or ``name:pkg/msg/T``."""
+    """``{relative name: msgtype}``; an item is ``name`` (a topic of the interface) or
+    ``name:pkg/msg/T``."""
     types = dict(TOPIC_TYPES)
     if cmd_vel_stamped:
         types['cmd_vel'] = 'geometry_msgs/msg/TwistStamped'
@@ -94,7 +103,8 @@ def parse_topics(items: Sequence[str] | None, cmd_vel_stamped: bool = False) -> 
         if not name:
             continue
         if not msgtype and name not in types:
-            raise ValueError(f"topic '{name}' is not a topic of SPEC.md; give its type as "
+            raise ValueError(f"topic '{name}' is not a recorded topic of docs/interface.md; "
+                             f"give its type as "
                              f"'{name}:pkg/msg/Type'")
         out[name] = msgtype.strip() or types[name]
     return out
@@ -106,11 +116,11 @@ class BagRecorder(Node):
     Parameters
     ----------
     bag_path : str or Path
-        New bag directory (see :func:`mip_control.bag.unique_bag_path`).
+        New bag directory (see :func:`mip_control.bags.writer.unique_bag_path`).
     storage : {'mcap', 'sqlite3'}
     topics : sequence of str, optional
-        Relative names (default: every topic of SPEC.md); ``name:pkg/msg/Type`` for
-        others.
+        Relative names (default: every recorded topic of ``docs/interface.md``);
+        ``name:pkg/msg/Type`` for others.
     cmd_vel_stamped : bool, optional
         Record ``cmd_vel`` as TwistStamped; default the ``cmd_vel_stamped`` parameter.
     **kwargs
@@ -147,7 +157,7 @@ class BagRecorder(Node):
         infos = self.get_publishers_info_by_topic(self._subs[name].topic_name)
         if infos:
             return [qos_to_dict(i.qos_profile) for i in infos]
-        return [qos_to_dict(_spec_publisher_qos(name))]
+        return [qos_to_dict(_interface_publisher_qos(name))]
 
     def _on_message(self, name: str, data: bytes) -> None:
         if not self.bag.is_open:
