@@ -1,7 +1,7 @@
 """Fixed-step RK4 integration of the nonlinear plant, disturbances, ground contact (no rclpy).
 
-Plant state, 8 wide (SPEC.md state order plus the world position of document 003,
-eq. 4)::
+Plant state, 8 wide (the state order of ``docs/interface.md`` plus the world position of
+document 003, eq. 4)::
 
     [x, x_dot, phi, phi_dot, delta, delta_dot, X, Y]
 

@@ -1,4 +1,4 @@
-"""`mip model`: JSON layout of SPEC.md, the side-by-side with the documents, error exits."""
+"""`mip model`: its JSON layout, the side-by-side with the documents, error exits."""
 from __future__ import annotations
 
 import json

@@ -15,7 +15,7 @@ import pytest
 
 PACKAGE = 'mip_balance'
 
-# executable -> entry point, as in setup.py (and SPEC.md, "Executables")
+# executable -> entry point, as in setup.py's console_scripts
 EXECUTABLES = {
     'plant_sim': 'mip_sim.plant_sim:main',
     'state_estimator': 'mip_control.ros.state_estimator_node:main',

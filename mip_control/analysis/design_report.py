@@ -40,8 +40,9 @@ def _origin(cfg, node: str, keys) -> dict[str, str]:
 
 
 def loop_report(cfg, model, *, nonlinear: bool = True) -> tuple[dict, dict]:
-    """``(gains, extras)``: the ``gains`` entry of SPEC.md's ``mip model --json`` and
-    ``{'margins': ..., 'steps': ...}``; designs that fail are listed in ``gains['errors']``.
+    """``(gains, extras)``: the ``gains`` entry of ``mip model --json``
+    (:func:`~mip_control.analysis.model_report.model_report`) and ``{'margins': ...,
+    'steps': ...}``; designs that fail are listed in ``gains['errors']``.
     """
     bp = cfg.node_params('balance_controller')
     sp = cfg.node_params('steering_controller')

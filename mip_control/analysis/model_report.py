@@ -6,8 +6,8 @@ balance and steering subsystems with their controllability, the discrete LQR gai
 :mod:`mip_control.control.design` from the controllers' own parameters (their node
 tables, the params file and ``--set``), and the model's comparison with its source
 document (the model's :meth:`~mip_control.models.base.PlantModel.document_report` hook).
-:func:`format_report` turns it into text. The dictionary is JSON-ready, laid out as
-SPEC.md describes for ``mip model --json``. No rclpy.
+:func:`format_report` turns it into text. The dictionary is JSON-ready: it is what
+``mip model --json`` prints (its keys: :func:`model_report`). No rclpy.
 """
 from __future__ import annotations
 
@@ -54,7 +54,7 @@ def model_report(cfg: Config, *, nonlinear: bool = True) -> dict:
     Returns
     -------
     dict
-        JSON-ready; the keys of SPEC.md (``model``, ``upright``, ``hanging``,
+        JSON-ready; the keys (``model``, ``upright``, ``hanging``,
         ``balance``, ``steering``, ``controllable``, ``gains``, ``document``) and more:
         ``margins`` of the designed loops, ``steps`` (step metrics, linear and nonlinear).
         Matrices in our coordinates ``[x, x_dot, phi, phi_dot, delta, delta_dot]``,

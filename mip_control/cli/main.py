@@ -35,7 +35,9 @@ PACKAGE = 'mip_balance'
 
 def _model_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--json', action='store_true',
-                        help='machine-readable output (layout in SPEC.md)')
+                        help='machine-readable output: the report as JSON (model, upright, '
+                             'hanging, balance, steering, controllable, gains, document, '
+                             'margins, steps)')
     parser.add_argument('--urdf', action='store_true',
                         help='print a URDF of the robot instead (for robot_state_publisher)')
     parser.add_argument('--plot', default=None, metavar='DIR',

@@ -22,7 +22,8 @@ def add_record_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--storage', choices=STORAGES, default='mcap',
                         help='rosbag2 storage plugin (default: mcap)')
     parser.add_argument('--topics', default=None, metavar='T1,T2',
-                        help='comma-separated relative topic names (default: all of SPEC.md: '
+                        help='comma-separated relative topic names (default: the recorded '
+                             'topics of docs/interface.md: '
                              f"{','.join(TOPIC_TYPES)}); name:pkg/msg/Type for others")
     parser.add_argument('--duration', type=duration_seconds, default=None, metavar='SECONDS',
                         help='stop after this long on the node clock: SIM seconds with '

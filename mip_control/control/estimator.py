@@ -7,7 +7,7 @@ The estimator turns one synchronised sample ``k`` of
   rest ``(0, 0, +g)``),
 - the two wheel angles relative to the chassis ``[theta_L, theta_R]`` (rad),
 
-into the state of SPEC.md ``[x, x_dot, phi, phi_dot, delta, delta_dot]`` plus the world
+into the state ``[x, x_dot, phi, phi_dot, delta, delta_dot]`` (``docs/interface.md``) plus the world
 position ``(X, Y)`` and covariances for ``nav_msgs/Odometry``. Two small Kalman filters:
 
 1. pitch/travel, an extended Kalman filter on ``[phi, b_y, w, p]``: the gyro y minus its
@@ -58,7 +58,8 @@ GATE_REPEATS = 2
 
 @dataclass
 class Estimate:
-    """One estimate at sample ``k`` (SI units, SPEC.md state and Odometry layout).
+    """One estimate at sample ``k`` (SI units; the state and ``odom`` layout of
+    ``docs/interface.md``).
 
     ``pose_cov`` and ``twist_cov`` are 6x6 row-major in the ``nav_msgs/Odometry`` order
     ``(x, y, z, rot_x, rot_y, rot_z)`` and ``(v_x, v_y, v_z, w_x, w_y, w_z)``

@@ -56,7 +56,7 @@ def steering_config(model: PlantModel, params: Mapping[str, Any]) -> SteeringCon
 
 
 def wheel_split(u_delta: float) -> tuple[float, float]:
-    """Per-wheel differential effort ``[-u/2, +u/2]`` of ``steering_cmd`` (SPEC.md).
+    """Per-wheel differential effort ``[-u/2, +u/2]`` of ``steering_cmd`` (``docs/interface.md``).
 
     The balance controller reads ``u_delta = right - left`` back, exactly ``u``.
     """

@@ -1,4 +1,6 @@
-"""The message conventions of SPEC.md in one place (REP-103/REP-105; no rclpy).
+"""The message conventions in one place (REP-103/REP-105; no rclpy), as
+``docs/interface.md`` states them; the interface itself (topics, services, frames, QoS,
+diagnostics keys) is tabled in :mod:`mip_control.conventions.interface`.
 
 - Wheel joints ``left_wheel_joint``, ``right_wheel_joint``.
 - ``odom`` orientation: the quaternion of ``R = R_z(delta) R_y(phi)`` (yaw, then pitch;
@@ -57,7 +59,7 @@ def quaternion_yaw_pitch(delta: float, phi: float) -> tuple[float, float, float,
 
 
 def odom_state(msg) -> tuple[float, float, float, float, float]:
-    """``(v, phi, phi_dot, delta, delta_dot)`` of one ``nav_msgs/Odometry`` (SPEC.md)."""
+    """``(v, phi, phi_dot, delta, delta_dot)`` of one ``nav_msgs/Odometry`` (``odom``)."""
     q = msg.pose.pose.orientation
     delta, phi = yaw_pitch_of(q.x, q.y, q.z, q.w)
     tw = msg.twist.twist

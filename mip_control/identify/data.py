@@ -1,7 +1,7 @@
 """Identification experiments from bags: wheel_cmd (volts) and joint_states (no rclpy).
 
 ``wheel_cmd`` (JointState ``effort``, volts) and ``joint_states`` (JointState
-``position``, wheel angle relative to the chassis, rad), as SPEC.md lays them out; the
+``position``, wheel angle relative to the chassis, rad), as ``docs/interface.md`` lays them out; the
 command is held (zero-order hold) from its ``header.stamp`` to each ``joint_states``
 stamp.
 """

@@ -1,10 +1,10 @@
 """The model interface shared by both documents, and the model factory (no rclpy).
 
-State (SPEC.md, REP-103): ``[x, x_dot, phi, phi_dot, delta, delta_dot]`` with ``x`` the
-distance rolled forward (m), ``phi`` the pitch (rad, 0 upright, positive leaning forward,
-a rotation about +y) and ``delta`` the yaw (rad, counter-clockwise positive seen from
-above). Inputs: ``[left, right]`` per-wheel actuator command, volts for the voltage-driven
-model of document 000 and motor torque (N m) for document 003.
+State (``docs/interface.md``, REP-103): ``[x, x_dot, phi, phi_dot, delta, delta_dot]``
+with ``x`` the distance rolled forward (m), ``phi`` the pitch (rad, 0 upright, positive
+leaning forward, a rotation about +y) and ``delta`` the yaw (rad, counter-clockwise
+positive seen from above). Inputs: ``[left, right]`` per-wheel actuator command, volts
+for the voltage-driven model of document 000 and motor torque (N m) for document 003.
 
 Every array argument may carry leading batch dimensions: ``x`` of shape ``(..., 6)`` and
 ``u`` of shape ``(..., 2)`` give a derivative of shape ``(..., 6)``, so one robot is the

@@ -59,7 +59,8 @@ SENSORS = (
       0.0, 10.0, read_only=True),
 )
 
-#: Plant state components of ``initial_state.*`` (SPEC.md order plus world X, Y).
+#: Plant state components of ``initial_state.*`` (the state order of docs/interface.md
+#: plus world X, Y).
 STATE8_NAMES = ('x', 'x_dot', 'phi', 'phi_dot', 'delta', 'delta_dot', 'X', 'Y')
 _STATE_UNITS = {'x': 'm', 'x_dot': 'm/s', 'phi': 'rad', 'phi_dot': 'rad/s', 'delta': 'rad',
                 'delta_dot': 'rad/s', 'X': 'm', 'Y': 'm'}

@@ -3,7 +3,7 @@
 A shell around :class:`mip_control.control.balance.BalanceController`: parameters from the
 balance_controller table, ``odom`` paired with ``steering_cmd`` by stamp
 (:class:`~mip_control.control.pairing.StampPairer`), one controller step per pair,
-``wheel_cmd`` stamped with the odom it answers (SPEC.md).
+``wheel_cmd`` stamped with the odom it answers (``docs/interface.md``).
 """
 from __future__ import annotations
 
@@ -41,7 +41,7 @@ _LEVEL = {SafetyState.ARMED: DiagnosticStatus.OK, SafetyState.DISARMED: Diagnost
 
 
 class BalanceControllerNode(Node):
-    """Balance controller node (SPEC.md: odom, cmd_vel, steering_cmd -> wheel_cmd)."""
+    """Balance controller node (odom, cmd_vel, steering_cmd -> wheel_cmd)."""
 
     def __init__(self, **kwargs):
         super().__init__('balance_controller', **kwargs)

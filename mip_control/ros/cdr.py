@@ -298,7 +298,7 @@ class ClockWriter(_Writer):
 
 
 class OdometryWriter(_Writer):
-    """``nav_msgs/Odometry`` bytes in the layout of SPEC.md (frame odom, child base_link).
+    """``nav_msgs/Odometry`` bytes in the ``odom`` layout (frame odom, child base_link).
 
     Parameters
     ----------

@@ -1,4 +1,5 @@
-"""Messages of SPEC.md built from the pure blocks' values (and read back)."""
+"""Messages of the interface (``docs/interface.md``) built from the pure blocks' values
+(and read back)."""
 from __future__ import annotations
 
 import numpy as np
@@ -32,8 +33,8 @@ def cmd_vel_message(speed: float, yaw_rate: float, stamp=None, frame_id: str = '
 def odometry(stamp_ns: int, X: float, Y: float, delta: float, phi: float, x_dot: float,
              phi_dot: float, delta_dot: float, pose_covariance=None,
              twist_covariance=None, out: Odometry | None = None) -> Odometry:
-    """``odom`` layout of SPEC.md: frame odom, child base_link, pose (X, Y, q(yaw, pitch)),
-    twist in base_link (linear.x, angular.y pitch rate, angular.z yaw rate).
+    """``odom`` layout (``docs/interface.md``): frame odom, child base_link, pose (X, Y,
+    q(yaw, pitch)), twist in base_link (linear.x, angular.y pitch rate, angular.z yaw rate).
 
     Covariances are 36 floats row-major (a 6x6 array or a flat sequence). ``out``: a
     message made by this function before, filled again in place (a node's one message per

@@ -1,4 +1,4 @@
-"""state_estimator: imu + joint_states of the same stamp -> odom (SPEC.md).
+"""state_estimator: imu + joint_states of the same stamp -> odom (``docs/interface.md``).
 
 A shell around :class:`mip_control.control.estimator.StateEstimator`: pairs the two
 sensor streams by ``header.stamp`` (:class:`~mip_control.control.pairing.StampPairer`,
@@ -47,7 +47,7 @@ def odometry_of(est, stamp: int, writer: OdometryWriter) -> bytes:
 
 
 class StateEstimatorNode(Node):
-    """State estimator node (SPEC.md: imu, joint_states -> odom, diagnostics)."""
+    """State estimator node (imu, joint_states -> odom, diagnostics)."""
 
     def __init__(self, **kwargs):
         super().__init__('state_estimator', **kwargs)

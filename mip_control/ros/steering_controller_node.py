@@ -32,7 +32,7 @@ JUMP_BACK_NS = 500_000_000      # a stamp this far behind the last: the time bas
 
 
 class SteeringControllerNode(Node):
-    """Steering controller node (SPEC.md: odom, cmd_vel -> steering_cmd)."""
+    """Steering controller node (odom, cmd_vel -> steering_cmd)."""
 
     def __init__(self, **kwargs):
         super().__init__('steering_controller', **kwargs)

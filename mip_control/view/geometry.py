@@ -10,7 +10,7 @@ picture, not a model.
 Frames: ``base_link`` at the axle centre, ``r`` above the ground, oriented
 ``q(yaw, pitch)`` in ``odom`` (:func:`~mip_control.conventions.quaternion_yaw_pitch`);
 ``left_wheel`` and ``right_wheel`` at ``(0, +-D/2, 0)`` in ``base_link``, turned about
-``y`` by the joint angle (relative to the chassis, as SPEC.md gives it). The Foxglove
+``y`` by the joint angle (relative to the chassis, as ``docs/interface.md`` gives it). The Foxglove
 scene, the RViz markers, the URDF and the animation all draw this one description.
 """
 from __future__ import annotations

@@ -2,7 +2,7 @@
 
 ``base_link`` (the axle centre) carries the body box; ``left_wheel_joint`` and
 ``right_wheel_joint`` are continuous joints about ``y`` at ``+-D/2``, so the
-``joint_states`` of plant_sim (wheel angles relative to the chassis, SPEC.md) turn the
+``joint_states`` of plant_sim (wheel angles relative to the chassis, ``docs/interface.md``) turn the
 wheels; ``odom -> base_link`` comes from plant_sim's ``tf`` (``publish_markers``) or from
 the estimator's ``odom``. Visual only: the documents' masses and inertias are the
 model's business, not the picture's. Sizes: :mod:`mip_control.view.geometry`.
