@@ -1,4 +1,5 @@
-"""mip_control.bag: rosbag2 write/read round trip, naming, metadata (no ROS graph)."""
+"""mip_control.bags (writer, reader): rosbag2 write/read round trip, naming, metadata (no
+ROS graph)."""
 from __future__ import annotations
 
 import math

@@ -1,4 +1,5 @@
-"""Tests of mip_control.estimator against synthetic sensors from a known trajectory (no rclpy)."""
+"""Tests of mip_control.control.estimator against synthetic sensors from a known trajectory
+(no rclpy)."""
 from __future__ import annotations
 
 import math

@@ -1,4 +1,4 @@
-"""Motor identification, document 000 section 4.2 (mip_control.identify, mip_control.prbs_node).
+"""Motor identification, document 000 section 4.2 (mip_control.identify, mip_control.ros.prbs_node).
 
 Synthetic experiments with known ``a``, ``b``: the tables' (4.14) motor (``a = -2.2991``,
 ``b = 3.0019``) sampled at 5 ms, and section 4.2's identified motor (``a = -368.93``,

@@ -1,4 +1,4 @@
-"""mip_control.recorder: raw recording in one executor, and clean stop on SIGINT/SIGTERM."""
+"""mip_control.ros.recorder: raw recording in one executor, and clean stop on SIGINT/SIGTERM."""
 from __future__ import annotations
 
 import contextlib

@@ -1,5 +1,5 @@
-"""Pure tests of the keyboard teleop logic (mip_control.teleop) and of how the
-controllers' cmd_vel shaping (controller.CommandFilter) behaves with a stock
+"""Pure tests of the keyboard teleop logic (mip_control.ros.teleop_keys) and of how the
+controllers' cmd_vel shaping (control.laws.CommandFilter) behaves with a stock
 teleop_twist_keyboard, which publishes one plain Twist per key event."""
 from __future__ import annotations
 

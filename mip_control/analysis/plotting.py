@@ -31,9 +31,9 @@ def plot_run(path: str | Path, truth: dict | None, estimate: dict | None = None,
     """One figure of a run: pitch, speed, yaw rate (with references), wheel commands
     (with the supply limit) and estimator error.
 
-    Arguments are dicts of arrays as :func:`mip_control.bag.odometry_arrays` (``truth``,
-    ``estimate``), :func:`~mip_control.bag.twist_arrays` (``command``) and
-    :func:`~mip_control.bag.wheel_command_arrays` (``wheel``); any may be ``None``.
+    Arguments are dicts of arrays as :func:`mip_control.bags.reader.odometry_arrays` (``truth``,
+    ``estimate``), :func:`~mip_control.bags.reader.twist_arrays` (``command``) and
+    :func:`~mip_control.bags.reader.wheel_command_arrays` (``wheel``); any may be ``None``.
     Returns the path written.
     """
     plt = _pyplot()
@@ -85,7 +85,8 @@ def plot_run(path: str | Path, truth: dict | None, estimate: dict | None = None,
 
 def plot_validation(path: str | Path, report: dict) -> Path:
     """Figs. 4.7/4.8 analog: nonlinear vs linear zero-input responses, per parameter set
-    (rows) and initial angle (columns), from :func:`mip_control.validate.validation_report`.
+    (rows) and initial angle (columns), from
+    :func:`mip_control.analysis.validate.validation_report`.
     """
     plt = _pyplot()
     sets = report['sets']

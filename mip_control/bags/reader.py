@@ -113,7 +113,7 @@ def odometry_arrays(msgs: Sequence[tuple[int, Any]]) -> dict[str, np.ndarray]:
     dict
         ``t`` (header stamp, s), ``t_rx`` (bag time, s), ``X``, ``Y`` (m, odom frame),
         ``v`` (forward speed, m/s), ``phi`` (pitch), ``delta`` (yaw), ``yaw_rate``,
-        ``phi_dot`` (rad, rad/s) -- the keys :func:`mip_control.metrics.summary` reads.
+        ``phi_dot`` (rad, rad/s) -- the keys :func:`mip_control.analysis.metrics.summary` reads.
     """
     a = np.zeros((len(msgs), 10))
     for i, (_, m) in enumerate(msgs):

@@ -252,7 +252,7 @@ def salvage_messages(bag_path: str | Path,
 def read_salvaged(bag_path: str | Path, topics: Iterable[str] | None = None,
                   namespace: str = '') -> tuple[dict[str, list[tuple[int, object]]],
                                                 SalvageReport]:
-    """:func:`mip_control.bags.writer.read_topics` for a bag that was not closed.
+    """:func:`mip_control.bags.reader.read_topics` for a bag that was not closed.
 
     Returns the same ``{relative topic: [(t_ns, message), ...]}`` (each list in time
     order) and the :class:`SalvageReport`.

@@ -7,7 +7,7 @@ The motor with its gearbox and the wheel as load, eq. (4.14)/(4.15), is::
 (``a = -(B_eq + eta_g eta_m K_m K_g^2 K_e / R_a) / J_eq``, ``b = eta_g eta_m K_m K_g /
 (J_eq R_a)``). Section 4.2 identifies it from a PRBS voltage experiment (robot held in the
 air, wheels free) sampled at 0.04 s with a recursive prediction error method and prints
-``a = -368.9291``, ``b = 180.4475`` (:data:`mip_control.motor.IDENTIFIED_4_2`); Fig. 4.3
+``a = -368.9291``, ``b = 180.4475`` (:data:`mip_control.models.motor.IDENTIFIED_4_2`); Fig. 4.3
 compares measured and predicted angle and speed.
 
 Method (:func:`fit_motor`)

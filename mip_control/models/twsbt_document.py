@@ -59,7 +59,7 @@ def _document(model, balance, steering) -> dict:
 
 def _fit(params) -> dict:
     assumed = {k: params[k] for k in TWSBT_ASSUMED_KEYS}
-    out = {'method': 'closed form, mip_control.twsbt_fit.fit_twsbt: the balance '
+    out = {'method': 'closed form, mip_control.models.twsbt_fit.fit_twsbt: the balance '
                      'characteristic polynomial (27) gives J_theta_P, J_m/rho^2 and psi/rho^2; '
                      'the steering gain (28) gives rho, its pole J_delta_P',
            'assumed': assumed, 'fitted': {}, 'error': None}

@@ -25,7 +25,7 @@ longer repeat delay configured in the desktop, raise ``--release-timeout`` accor
 The teleop keeps publishing at its rate after the release too (zero commands), so the
 controllers' own ``cmd_vel_timeout`` (0.5 s) never fires in between and the robot does not
 stutter; a plain ``teleop_twist_keyboard``, which publishes only on key events, relies on
-that timeout instead (see :class:`mip_control.controller.CommandFilter`).
+that timeout instead (see :class:`mip_control.control.laws.CommandFilter`).
 
 There is no acceleration ramp here: the controllers shape the reference themselves
 (``max_accel`` / ``max_yaw_accel``), whatever the source of ``cmd_vel``.
