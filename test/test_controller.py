@@ -188,7 +188,7 @@ def test_safety_auto_arm_after_hold():
     assert s2.update(0.01, 1.5, False) is SafetyState.DISARMED
 
 
-# --------------------------------------------------------------------------- issue 9 maths
+# --------------------------------------------------- reference and feed-forward maths
 
 def test_bryson_weights_are_inverse_squares(model):
     from mip_control.control.design import bryson

@@ -1,5 +1,5 @@
 """Faults on bags: a SIGKILLed recorder, truncated files, bags without the needed topics,
-bad durations, two bags in the same second (issue 8)."""
+bad durations, two bags in the same second."""
 from __future__ import annotations
 
 import subprocess

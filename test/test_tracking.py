@@ -1,4 +1,4 @@
-"""Tracking and stability targets of issue 9 on the ROS-free loop, both robots, defaults.
+"""Tracking and stability targets on the ROS-free loop, both robots, defaults.
 
 From rest at the default limits: the 0.5 m/s step (settled within 5 % in 1.5 s, overshoot
 and backward excursion bounded, peak lean bounded), the 1 rad/s yaw-rate step, station

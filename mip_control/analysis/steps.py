@@ -36,7 +36,7 @@ SPEED_STEP = 0.5           # m/s
 YAW_STEP = 1.0             # rad/s
 BAND = 0.05                # settled: within 5 % of the step
 STEP_START = 2.0           # s of hold (armed at once) before a step on the nonlinear loop
-TARGET_SETTLE = 1.5        # s: the settling time asked of the speed step (issue 9)
+TARGET_SETTLE = 1.5        # s: the settling time asked of the speed step
 SPEED_WINDOW = 4.0         # s after the step that the metrics look at
 YAW_WINDOW = 2.0
 

@@ -1,8 +1,8 @@
 """DDS defaults of mip_balance's processes: quick rediscovery on Fast DDS (no rclpy here).
 
 A participant that joins a running graph late is sometimes found only at the running
-participants' next periodic announcement (every 3 s by default in Fast DDS), which made a
-restarted node take up to 3.4 s longer to be heard here. :func:`apply_dds_defaults` points
+participants' next periodic announcement, every 3 s by default in Fast DDS (a restarted
+node, ``mip record`` or ``mip view`` beside a run). :func:`apply_dds_defaults` points
 Fast DDS at ``config/fastdds_discovery.xml`` (announce every 0.25 s) before the process
 creates its participant -- unless the user configured DDS already: a profiles file named
 in ``FASTRTPS_DEFAULT_PROFILES_FILE`` or ``FASTDDS_DEFAULT_PROFILES_FILE`` (even empty), or
