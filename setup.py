@@ -60,7 +60,7 @@ setup(
             'hypothesis',       # generated messages against rclpy's serialisation
             'ruff',             # test/test_lint.py: lint as a test
         ],
-        'profile': ['pyinstrument', 'py-spy'],   # profiling mip run, README "Speed"
+        'profile': ['pyinstrument', 'py-spy'],   # profiling mip run, docs/speed.md
     },
     zip_safe=False,
     maintainer='mip_balance maintainers',

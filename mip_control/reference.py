@@ -78,6 +78,11 @@ def _names(names: Iterable[str]) -> str:
     return ', '.join(names) if names else ''
 
 
+def _cells(*cells: str) -> str:
+    """One Markdown table row; a ``|`` inside a cell is escaped."""
+    return '| ' + ' | '.join(c.replace('|', '\\|') for c in cells) + ' |'
+
+
 def interface_markdown() -> str:
     """The interface reference: conventions, topics, QoS profiles, services, frames and
     each node's diagnostics keys."""
@@ -100,20 +105,20 @@ def interface_markdown() -> str:
         if t.condition:
             notes.append(f'only with {t.condition}')
         qos = t.qos + (f' (subscribers: {t.subscriber_qos})' if t.subscriber_qos else '')
-        lines.append(f'| `{t.name}` | {t.type} | {qos} | {_names(t.publishers)} | '
-                     f'{_names(t.subscribers)} | {t.frame} | {t.meaning} '
-                     f'({"; ".join(notes)}) |')
+        lines.append(_cells(f'`{t.name}`', t.type, qos, _names(t.publishers),
+                            _names(t.subscribers), t.frame,
+                            f'{t.meaning} ({"; ".join(notes)})'))
     lines += ['', '### QoS profiles', '',
               'All keep the last *depth* messages, volatile.', '',
               '| profile | reliability | depth | why |', '|---|---|---|---|']
-    lines += [f'| {q.name} | {q.reliability} | {q.depth} | {q.meaning} |'
+    lines += [_cells(q.name, q.reliability, str(q.depth), q.meaning)
               for q in interface.QOS.values()]
     lines += ['', '## Services', '', '| service | type | served by | called by | what it does |',
               '|---|---|---|---|---|']
-    lines += [f'| `{v.name}` | {v.type} | {v.server} | {_names(v.clients)} | {v.meaning} |'
+    lines += [_cells(f'`{v.name}`', v.type, v.server, _names(v.clients), v.meaning)
               for v in interface.SERVICES]
     lines += ['', '## Frames', '', '| frame | parent | what it is |', '|---|---|---|']
-    lines += [f'| `{f.name}` | {f"`{f.parent}`" if f.parent else "(root)"} | {f.meaning} |'
+    lines += [_cells(f'`{f.name}`', f'`{f.parent}`' if f.parent else '(root)', f.meaning)
               for f in interface.FRAMES]
     lines += ['', '## Diagnostics', '',
               'Each node of the loop publishes one `diagnostic_msgs/DiagnosticStatus` named '
@@ -122,7 +127,7 @@ def interface_markdown() -> str:
               'order:', '']
     for node, keys in interface.DIAGNOSTICS.items():
         lines += [f'### {node}', '', '| key | unit | meaning |', '|---|---|---|']
-        lines += [f'| `{d.key}` | {d.unit} | {d.meaning}'
-                  + (f' (only {d.condition})' if d.condition else '') + ' |' for d in keys]
+        lines += [_cells(f'`{d.key}`', d.unit, d.meaning
+                         + (f' (only {d.condition})' if d.condition else '')) for d in keys]
         lines.append('')
     return '\n'.join(lines)

@@ -161,3 +161,14 @@ def test_no_import_cycles():
 def test_module_size(name):
     lines = MODULES[name].read_text().count('\n')
     assert lines <= MAX_LINES, f'{name}: {lines} lines'
+
+
+def test_the_layout_page_tables_the_rooms():
+    """docs/layout.md's table of rooms is LAYERS, bottom to top."""
+    import re
+    rows = [line.split('|') for line in (ROOT / 'docs' / 'layout.md').read_text().splitlines()
+            if re.match(r'^\| `\w+` \|', line)]
+    table = {re.fullmatch(r' `(\w+)` ', r[1]).group(1): set(re.findall(r'`(\w+)`', r[3]))
+             for r in rows}
+    assert list(table) == list(LAYERS)
+    assert table == LAYERS

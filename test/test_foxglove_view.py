@@ -32,6 +32,30 @@ from mip_control.view.geometry import RobotGeometry
 
 # -- pure parts -----------------------------------------------------------------------------
 
+def test_without_foxglove_sdk_the_view_says_so_in_one_line(monkeypatch, capsys):
+    import argparse
+    import builtins
+
+    from mip_control.cli.live import view_node
+    from mip_control.config import load_config
+    real_import = builtins.__import__
+
+    def no_foxglove(name, *args, **kwargs):
+        if name.split('.')[0] == 'foxglove':
+            raise ModuleNotFoundError("No module named 'foxglove'", name='foxglove')
+        return real_import(name, *args, **kwargs)
+    monkeypatch.setattr(builtins, '__import__', no_foxglove)
+    for name in [m for m in sys.modules if m.split('.')[0] == 'foxglove'
+                 or m in ('mip_control.ros.view_node', 'mip_control.view.foxglove_view')]:
+        monkeypatch.delitem(sys.modules, name)
+    args = argparse.Namespace(foxglove_host='127.0.0.1', foxglove_port=0)
+    assert view_node(args, load_config('mip.yaml')) is None
+    captured = capsys.readouterr()
+    lines = captured.err.splitlines()
+    assert len(lines) == 1 and "pip install 'foxglove-sdk>=0.30'" in lines[0]
+    assert "No module named 'foxglove'" in lines[0] and not captured.out
+
+
 def test_parse_twist_reads_what_the_teleop_panel_sends():
     msg = {'linear': {'x': 0.4, 'y': 0.0, 'z': 0.0}, 'angular': {'x': 0, 'y': 0, 'z': -1}}
     assert parse_twist(json.dumps(msg).encode()) == (0.4, -1.0)

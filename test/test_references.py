@@ -34,7 +34,7 @@ PY_FILES += [ROOT / 'setup.py']
 MD_FILES = [ROOT / 'README.md', *sorted((ROOT / 'docs').glob('*.md'))]
 TOP = sorted(p.name for p in ROOT.iterdir() if p.is_dir() and not p.name.startswith('.')
              and p.name not in ('build', 'install', 'log', 'runs'))
-SUBPACKAGES = sorted(p.parent.name for p in (ROOT / 'mip_control').glob('*/__init__.py'))
+SUBPACKAGES = sorted({p.parent.name for p in (ROOT / 'mip_control').glob('*/*.py')})
 
 DOTTED = re.compile(r'(?<![\w./-])(?:mip_control|mip_sim)(?:\.[A-Za-z_]\w*)+')
 REPO_PATH = re.compile(r'(?<![\w./<$-])(?:' + '|'.join(map(re.escape, TOP)) +
@@ -103,7 +103,8 @@ def test_the_scan_sees_the_prose():
     joined = '\n'.join(t for _, _, t in TEXTS)
     assert 'mip_control.conventions.interface' in joined and 'docs/interface.md' in joined
     assert len(DOTTED.findall(joined)) > 100 and len(REPO_PATH.findall(joined)) > 100
-    assert 'mip_control' in TOP and 'docs' in TOP and 'control' in SUBPACKAGES
+    assert 'mip_control' in TOP and 'docs' in TOP
+    assert {'control', 'bags', 'analysis', 'cli'} <= set(SUBPACKAGES)
     # the checks see through a wrong name
     assert resolves('mip_control.bags.writer.BagWriter.flush')
     assert not resolves('mip_control.bags.writer.BagWriter.no_such_method')

@@ -195,8 +195,8 @@ DIAGNOSTICS: dict[str, tuple[DiagnosticKey, ...]] = {
         DiagnosticKey('real_time_factor_achieved', 'x', 'sim time over wall time since the '
                       'last status'),
         DiagnosticKey('lockstep', '', '`lockstep`'),
-        DiagnosticKey('fallen', '', 'the body lies on the ground'),
-        DiagnosticKey('on_ground', '', 'the body touches the ground'),
+        DiagnosticKey('fallen', '', 'the true pitch is beyond `fall_pitch_limit`'),
+        DiagnosticKey('on_ground', '', 'the body rests on the ground (`ground_pitch_limit`)'),
         DiagnosticKey('pitch', 'rad', 'true pitch'),
         DiagnosticKey('lockstep_timeouts', 'count', 'periods advanced after '
                       '`lockstep_timeout` without their `wheel_cmd`'),
