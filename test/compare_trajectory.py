@@ -6,8 +6,8 @@ Runs the default drive plus a 60 N push (11 s) on both configs, in this interpre
 this checkout and in a child interpreter with the other checkout first on ``sys.path``,
 and prints the largest difference of each logged column of the truth and the estimate.
 A speed-up that keeps the behaviour gives differences at rounding level; with the
-transporter's quantised encoders one last-bit change can move a tick (see README,
-"Speed"), and ``--perturb 1e-13`` shows that resolution: the other checkout with the
+transporter's quantised encoders one last-bit change can move a tick (see
+``docs/speed.md``), and ``--perturb 1e-13`` shows that resolution: the other checkout with the
 initial pitch moved by that much.
 """
 from __future__ import annotations

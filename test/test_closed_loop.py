@@ -58,7 +58,7 @@ def test_default_demo_leans_forward_to_accelerate_and_tracks_with_rep103_signs(c
 
 
 # Push: 0.1 s horizontal force at the centre of mass, below the largest one each model
-# recovered from (settled within 3 s) in a scan of this set-up (README, "Measured"):
+# recovered from (settled within 3 s) in a scan of this set-up (``docs/running.md``):
 # 125 N for the MIP (9.6 kg body; 200 N still balances, 250 N tips it), 2000 N for the
 # transporter (80 kg rider; 2200 N tips it).
 @pytest.mark.parametrize('config,force', [('mip.yaml', 100.0), ('twsbt.yaml', 1100.0)])

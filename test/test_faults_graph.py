@@ -5,7 +5,7 @@ The four nodes run as separate processes at real-time pacing (``lockstep: false`
 ``real_time_factor: 1``), as on a robot; a test client in this process plays the operator:
 it watches ``ground_truth/odom`` and the balance controller's diagnostics, calls
 ``plant_sim/reset`` and ``balance_controller/arm``, and pushes with ``disturbance``.
-Each test prints what it measured (the README's reliability table is these lines).
+Each test prints what it measured (the table of ``docs/reliability.md`` is these lines).
 """
 from __future__ import annotations
 

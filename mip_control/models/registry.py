@@ -3,7 +3,7 @@
 Every module of :mod:`mip_control.models` that defines a subclass of
 :class:`~mip_control.models.base.PlantModel` with a ``name`` is a model; nothing else
 has to be edited to add one. A third robot is one new module (its equations, its
-``PARAMETERS``) plus a params file with ``model: <name>`` (README, "Adding a model").
+``PARAMETERS``) plus a params file with ``model: <name>`` (``docs/layout.md``, "Adding a model").
 """
 from __future__ import annotations
 
