@@ -79,6 +79,10 @@
 /**/balance_controller:
   ros__parameters:
     balance:
+      law: lqr                   # 'lqr', 'pid' (balance.pid.*) or 'mpc' (balance.mpc.*); another
+                                 #   law at run time only while disarmed
+      mpc:
+        lean_limit: 0.06         # override: rad, the MPC's soft lean bound: the rider's 0.06 rad
       gain_mode: bryson          # LQR weights by Bryson's rule from the deviations below
       max_deviation: [0.5, 0.5, 0.15, 5.0]
                                  # [position m, speed m/s, pitch rad, pitch rate rad/s] that may

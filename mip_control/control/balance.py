@@ -15,6 +15,7 @@ No rclpy.
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 from typing import Any, Mapping
@@ -23,7 +24,10 @@ import numpy as np
 
 from mip_control.control.design import (BalanceDesign, bryson, design_balance,
                                         lean_acceleration, manual_balance)
-from mip_control.control.laws import BalanceLaw, CommandFilter, ReinitWatch, mix
+from mip_control.control.law_choice import law_designs, make_law
+from mip_control.control.laws import CommandFilter, ReinitWatch, mix
+from mip_control.control.mpc import MpcDesign
+from mip_control.control.pid import PidDesign
 from mip_control.control.ops import namespace
 from mip_control.control.reference import ReferenceLimits, ShapedReference, reference_limits
 from mip_control.control.safety import SafetyMonitor, SafetyState
@@ -35,13 +39,22 @@ __all__ = ['BalanceConfig', 'balance_config', 'balance_weights', 'BalanceOutput'
 
 @dataclass(frozen=True)
 class BalanceConfig:
-    """Settings of the balance controller built from one parameter snapshot."""
+    """Settings of the balance controller built from one parameter snapshot.
+
+    ``design``: the linear state feedback the law applies where no limit binds (the LQR
+    for ``law`` 'lqr' and 'mpc', the cascade's equivalent gain for 'pid'), on the model
+    the reference and the gap prediction use; ``pid``, ``mpc``: the design of that law
+    (``None`` for the others).
+    """
 
     design: BalanceDesign
     dt: float
     max_position_error: float
     limits: ReferenceLimits
     params: Mapping[str, Any]
+    law: str = 'lqr'
+    pid: PidDesign | None = None
+    mpc: MpcDesign | None = None
 
 
 def balance_weights(model: PlantModel, params: Mapping[str, Any]):
@@ -60,17 +73,25 @@ def balance_config(model: PlantModel, params: Mapping[str, Any]) -> BalanceConfi
     Raises
     ------
     DesignError
-        The weights or manual gains give no stabilising controller (the reason says why).
+        The weights or manual gains give no stabilising controller, or the chosen law's
+        design is not possible (the reason says why).
+    ParameterError
+        An unknown ``balance.law`` (with the nearest names).
     """
     dt = 1.0 / params['sensor_rate']
     if params['balance.gain_mode'] == 'manual':
         design = manual_balance(model, params['balance.K'], dt)
     else:
         design = design_balance(model, *balance_weights(model, params), dt)
+    pid, mpc = law_designs(model, params, design)
+    if pid is not None:
+        design = dataclasses.replace(design, K=pid.K_eq, closed_loop_poles=pid.closed_loop_poles,
+                                     spectral_radius=pid.spectral_radius, Q=None, R=None)
     limits = reference_limits(design, params['max_accel'], params['max_jerk'],
                               lean_acceleration(model, params['max_lean']),
                               params['max_rollback'], params['reference_smoothing'])
-    return BalanceConfig(design, dt, params['max_position_error'], limits, dict(params))
+    return BalanceConfig(design, dt, params['max_position_error'], limits, dict(params),
+                         params['balance.law'], pid, mpc)
 
 
 @dataclass(frozen=True)
@@ -115,7 +136,7 @@ class BalanceController:
         self.robots = robots
         self.xp = namespace(robots)
         self.config = balance_config(model, params)
-        self.law = BalanceLaw(self.config.design, self.config.max_position_error, robots)
+        self.law = make_law(self.config, robots)
         self.safety = SafetyMonitor(robots=robots)
         # the filter limits and times out the target; the shaped reference moves to it
         self.speed = CommandFilter(params['max_speed'], math.inf, params['cmd_vel_timeout'],
@@ -139,11 +160,17 @@ class BalanceController:
         return self.config.dt
 
     def apply(self, config: BalanceConfig) -> None:
-        """Take new settings; the state (armed, integrator, reference motion) is kept."""
+        """Take new settings; the state (armed, integrator, reference motion) is kept.
+
+        Another ``balance.law`` starts that law afresh (the node allows it only while
+        disarmed).
+        """
         p = config.params
         self.config = config
-        self.law.design = config.design
-        self.law.max_position_error = config.max_position_error
+        if config.law != self.law.name:
+            self.law = make_law(config, self.robots)
+        else:
+            self.law.configure(config)
         self.reference.limits = config.limits
         self.safety.configure(p)
         self.speed.max_value = p['max_speed']

@@ -11,6 +11,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numpy as np
+
 from mip_control.control.design import BalanceDesign, SteeringDesign
 from mip_control.control.ops import FLOAT, full, namespace
 from mip_control.control.reference import Reference
@@ -100,16 +102,30 @@ class BalanceLaw:
     saturation is not caught up as a large overshoot.
     """
 
+    #: ``balance.law`` of this law (:mod:`mip_control.control.law_choice` has the others).
+    name = 'lqr'
+
     def __init__(self, design: BalanceDesign, max_position_error: float = 0.1,
                  robots: int | None = None):
         self.design = design
         self.max_position_error = max_position_error
+        self.robots = robots
         self.xp = namespace(robots)
         self.position_error = full(robots, 0.0)
+
+    def configure(self, config) -> None:
+        """Take the design and limits of a new :class:`~mip_control.control.balance.BalanceConfig`
+        of the same law (the state is kept)."""
+        self.design = config.design
+        self.max_position_error = config.max_position_error
 
     def reset(self, mask=None):
         """Forget the accumulated position error (where ``mask``)."""
         self.xp.assign(self, mask, position_error=0.0)
+
+    def diagnostics(self) -> dict:
+        """The law's entries of the balance controller's diagnostics."""
+        return {'law': self.name, 'K': np.round(self.design.K, 4).tolist()}
 
     def command(self, v, phi, phi_dot, ref: Reference, dt: float):
         """Common-mode command ``u_theta`` for one period."""

@@ -21,7 +21,7 @@ from mip_control.parameters.spec import REQUIRED, ParamSpec, by_name
 
 __all__ = ['MODEL', 'SENSORS', 'CONTROL_RATE', 'STAMP_TOLERANCE', 'CMD_VEL_TIMEOUT', 'CMD_VEL_STAMPED', 'PLANT_SIM', 'STATE_ESTIMATOR',
            'BALANCE_CONTROLLER', 'STEERING_CONTROLLER', 'PRBS', 'TELEOP', 'NODE_TABLES', 'NODE_NAMES',
-           'STATE8_NAMES', 'group', 'node_table', 'uses_model']
+           'STATE8_NAMES', 'BALANCE_LAWS', 'group', 'node_table', 'uses_model']
 
 P = ParamSpec
 
@@ -151,8 +151,52 @@ def _cmd_vel(limit: ParamSpec, rate: ParamSpec) -> tuple[ParamSpec, ...]:
     return (limit, rate, CMD_VEL_TIMEOUT, CMD_VEL_STAMPED)
 
 
+#: The balance laws of ``balance.law`` (:mod:`mip_control.control.law_choice` builds them).
+BALANCE_LAWS = ('lqr', 'pid', 'mpc')
+
+_LAWS = (
+    P('balance.law', 'lqr', "balance law: 'lqr', the discrete LQR of balance.gain_mode; "
+      "'pid', the cascade of a pitch PD loop (D on the gyro rate) inside a speed PI loop "
+      "(balance.pid.*); 'mpc', a constrained MPC on the LQR's model and weights with hard "
+      'input limits and a soft lean bound (balance.mpc.*; falls back to the LQR command '
+      'for a period the solver fails). All three track the shaped speed reference with '
+      'its feed-forward. Set at start-up, or at run time while disarmed (refused while '
+      'armed)', kind='string'),
+    P('balance.pid.gain_mode', 'rule', "'rule': gains shaped on the linear model by "
+      "balance.pid.crossover and balance.pid.phase_margin; 'manual': balance.pid.gains as "
+      'given (must stabilise the model)', choices=('rule', 'manual')),
+    P('balance.pid.crossover', [3.0, 10.0], 'rule: [inner crossover per unstable pole of '
+      'the balance subsystem, inner crossover / outer crossover]', '', 0.0, 1e3, length=2,
+      low_open=True),
+    P('balance.pid.phase_margin', [75.0, 50.0], 'rule: phase margin of [the inner pitch '
+      'loop, the outer speed loop] at its crossover', 'deg', 0.0, 89.0, length=2,
+      low_open=True),
+    P('balance.pid.gains', [0.0, 0.0, 0.0, 0.0], "manual gains [kp (per rad of pitch "
+      'error), kd (per rad/s of pitch rate), kp_v (rad of pitch target per m/s of speed '
+      "error), ki_v (rad per m of its integral)], each >= 0 (gain_mode 'manual'; the law "
+      "applies the model's signs)", '', 0.0, 1e12, length=4),
+    P('balance.pid.max_pitch_target', 0.3, 'output limit of the speed loop: the largest '
+      'pitch target it sets (the speed integral stops while it holds there)', 'rad', 0.0,
+      math.pi / 2, low_open=True),
+    P('balance.mpc.horizon', 0.3, 'prediction horizon (at least one control period)', 's',
+      0.0, 10.0, low_open=True),
+    P('balance.mpc.moves', 8, 'free input corrections over the horizon, on blocks growing '
+      'quadratically from one period (the constraints are imposed at their boundaries)', '',
+      1, 1000),
+    P('balance.mpc.lean_limit', 0.15, 'soft bound on |pitch| over the horizon', 'rad', 0.0,
+      math.pi / 2, low_open=True),
+    P('balance.mpc.lean_weight', 100.0, 'price of exceeding balance.mpc.lean_limit per '
+      'period: this many times the cost of the whole input range, per lean_limit of excess '
+      '(linear plus quadratic)', '', 0.0, 1e9, low_open=True),
+    P('balance.mpc.max_iter', 400, 'OSQP iterations per period; beyond them the LQR command '
+      'is used for the period and counted', '', 1, 100000),
+    P('balance.mpc.time_limit', 0.0, 'OSQP wall-time limit per period, beyond which the LQR '
+      'command is used and counted (0: none; a limit makes runs depend on the machine, '
+      'so simulations leave it at 0)', 's', 0.0, 1.0),
+)
+
 BALANCE_CONTROLLER = (
-    MODEL, CONTROL_RATE,
+    MODEL, CONTROL_RATE, *_LAWS,
     P('balance.gain_mode', 'bryson', "'bryson': LQR with Bryson's weights from "
       "balance.max_deviation and the actuator's range; 'lqr': LQR from balance.Q and "
       "balance.R; 'manual': balance.K as given (must stabilise the model)",

@@ -85,11 +85,17 @@ class BalanceControllerNode(Node):
     # -- parameters --------------------------------------------------------------------
     def _build(self, snapshot):
         model = getattr(self, 'model', None) or make_model(snapshot)
+        ctrl = getattr(self, 'ctrl', None)
+        if ctrl is not None and snapshot['balance.law'] != ctrl.law.name and ctrl.safety.armed:
+            raise ValueError(f"balance.law: switching from '{ctrl.law.name}' to "
+                             f"'{snapshot['balance.law']}' is refused while armed; disarm "
+                             'first (the arm service with false)')
         return balance_config(model, snapshot)
 
     def _apply(self, config):
         self.ctrl.apply(config)
-        self.get_logger().info(f'balance gains now K = {np.round(config.design.K, 4)}')
+        self.get_logger().info(f'balance law {config.law}, gains now K = '
+                               f'{np.round(config.design.K, 4)}')
 
     # -- inputs ------------------------------------------------------------------------
     def _now(self) -> float:
@@ -217,8 +223,7 @@ class BalanceControllerNode(Node):
             **{f'dropped_{k}': n for k, n in self.pairer.dropped.items()},
             'time_restarts': self.pairer.restarts, 'estimate_restarts': c.restarts,
             'pitch_std': 'none' if c.pitch_std is None else f'{c.pitch_std:.4f}',
-            'manual_disarm': c.safety.held_disarmed,
-            'K': np.round(c.law.design.K, 4).tolist()}))
+            'manual_disarm': c.safety.held_disarmed, **c.law.diagnostics()}))
 
 
 def main(args=None):
