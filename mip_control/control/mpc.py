@@ -44,10 +44,13 @@ from mip_control.control.laws import BalanceLaw
 
 __all__ = ['MpcDesign', 'design_mpc', 'block_ends', 'MpcLaw', 'SOLVER_SETTINGS']
 
-#: OSQP settings (``max_iter`` and ``time_limit`` come from the parameters).
-SOLVER_SETTINGS = dict(verbose=False, eps_abs=1e-3, eps_rel=1e-3, polishing=True,
-                       warm_starting=True, adaptive_rho=False, rho=0.2,
+#: OSQP settings (``max_iter`` and ``time_limit`` come from the parameters). ``rho`` adapts
+#: within a solve (every 25 iterations: a count, not a time, so a run repeats exactly) and
+#: starts from :data:`RHO` at every solve, so a solve depends only on its data and warm start.
+SOLVER_SETTINGS = dict(verbose=False, eps_abs=2e-3, eps_rel=2e-3, polishing=True,
+                       warm_starting=True, adaptive_rho=True, adaptive_rho_interval=25,
                        check_termination=5)
+RHO = 0.2
 
 
 def block_ends(periods: int, moves: int) -> tuple[int, ...]:
@@ -180,14 +183,17 @@ class _Problem:
         P = np.r_[2 * d.move_cost * um ** 2, 2 * d.slack_cost * lm]
         self.q = np.r_[np.zeros(M), d.slack_cost * lm]
         self.solver = osqp.OSQP()
-        settings = dict(SOLVER_SETTINGS, max_iter=d.max_iter)
+        settings = dict(SOLVER_SETTINGS, rho=RHO, max_iter=d.max_iter)
         if d.time_limit > 0:
             settings['time_limit'] = d.time_limit
-        inf = np.full(M, np.inf)
-        self.inf = inf
+        inf = np.full(M, osqp.constant('OSQP_INFTY'))        # OSQP's "no bound"
+        self.lower = np.r_[-inf, -inf, -inf, np.zeros(M)]      # filled in per solve
+        self.upper = np.r_[inf, inf, inf, inf]
         self.solver.setup(sp.diags(P, format='csc'), self.q, sp.csc_matrix(A),
-                          np.r_[-inf, -inf, -inf, np.zeros(M)], np.r_[inf, inf, inf, inf],
-                          **settings)
+                          self.lower.copy(), self.upper.copy(), **settings)
+        # the solver object of OSQP's extension: its wrapper's update(), update_settings()
+        # and solve() cost 120 us a period more here (checks, copies, a results namespace)
+        self.raw = self.solver._solver
         self.solved = osqp.SolverStatus.OSQP_SOLVED
 
     def solve(self, e, u_ff: float, phi_ref: float, x, y):
@@ -195,13 +201,26 @@ class _Problem:
         d, M = self.d, self.d.moves
         cu = (d.Ue @ e + u_ff) / d.input_limit
         cp = (d.Pe @ e + phi_ref) / d.lean_limit
-        self.solver.update(l=np.r_[-1.0 - cu, -self.inf, -1.0 - cp, np.zeros(M)],
-                           u=np.r_[1.0 - cu, 1.0 - cp, self.inf, self.inf])
-        self.solver.warm_start(x=x, y=y)
-        r = self.solver.solve(raise_error=False)
-        if r.info.status_val != self.solved:
-            return None, r.info.status, None, None
-        return float(r.x[0]) * d.input_limit, r.info.status, r.x, r.y
+        lo, up = self.lower, self.upper
+        lo[:M] = -1.0 - cu
+        up[:M] = 1.0 - cu
+        up[M:2 * M] = 1.0 - cp
+        lo[2 * M:3 * M] = -1.0 - cp
+        raw = self.raw
+        raw.update_data_vec(q=None, l=lo, u=up)
+        raw.update_rho(RHO)
+        raw.warm_start(x, y)
+        raw.solve()
+        info = raw.info
+        if info.status_val != self.solved:
+            return None, _status(info), None, None
+        sol = raw.solution
+        x, y = np.array(sol.x), np.array(sol.y)
+        return float(x[0]) * d.input_limit, 'solved', x, y
+
+
+def _status(info) -> str:
+    return str(getattr(info, 'status', info.status_val))
 
 
 class MpcLaw(BalanceLaw):

@@ -20,8 +20,8 @@ it is clamped like the LQR's position error; the inner loop has no integrator (t
 integral removes a steady pitch offset), so the actuator limit of the mix is its output
 limit. Without the clamps the law is the state feedback ``u = u_ff - K_eq e`` on the
 LQR's error ``e = [p, x_dot - x_dot_r, phi - phi_r, phi_dot - phi_dot_r]`` with ``K_eq =
--s_i [s_o kp ki_v, s_o kp kp_v, kp, kd]``: its closed-loop poles are those of ``A_d - B_d
-K_eq`` (:attr:`PidDesign.closed_loop_poles`).
+-s_i [s_o kp ki_v, s_o kp kp_v, kp, kd]`` (:attr:`PidDesign.closed_loop_poles`: the
+poles of that loop on the ZOH model).
 
 Gains by loop shaping at one frequency per loop (:func:`design_pid`, the rule of
 ``balance.pid.gain_mode: rule``): the inner loop (broken at the plant input, outer loop
@@ -36,6 +36,7 @@ equations solved exactly on the ZOH model (numpy: the nodes need no python-contr
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -69,7 +70,8 @@ class PidDesign:
     K_eq : (4,) array
         The equivalent state feedback on the LQR's error.
     closed_loop_poles : array
-        Eigenvalues of ``A_d - B_d K_eq``.
+        Eigenvalues of the cascade on the ZOH model as the law runs it (the speed
+        integral summed per sample; :func:`pid_loops` ``'plant_input'`` closed).
     spectral_radius : float
     dt : float
     Ad, Bd : arrays
@@ -116,9 +118,12 @@ def _build(design: BalanceDesign, gains, max_pitch_target, rule=None) -> PidDesi
     s_i, s_o = _signs(design)
     kp, kd, kp_v, ki_v = (float(g) for g in gains)
     K = _equivalent(kp, kd, kp_v, ki_v, s_i, s_o)
-    poles = np.linalg.eigvals(design.Ad - design.Bd @ K[None, :])
-    return PidDesign(kp, kd, kp_v, ki_v, s_i, s_o, float(max_pitch_target), K, poles,
-                     float(np.max(np.abs(poles))), design.dt, design.Ad, design.Bd, rule)
+    out = PidDesign(kp, kd, kp_v, ki_v, s_i, s_o, float(max_pitch_target), K, np.zeros(4),
+                    0.0, design.dt, design.Ad, design.Bd, rule)
+    A, B, C = pid_loops(out)['plant_input']
+    poles = np.linalg.eigvals(A - B @ C)
+    return dataclasses.replace(out, closed_loop_poles=poles,
+                               spectral_radius=float(np.max(np.abs(poles))))
 
 
 def pid_loops(d: PidDesign) -> dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]]:

@@ -17,6 +17,7 @@ import numpy as np
 
 from mip_control.control.balance import balance_config
 from mip_control.control.design import DesignError
+from mip_control.control.pid import pid_margins
 from mip_control.control.steering import steering_config
 from mip_control.models.reporting import eig_line, eig_list, fmt, mat
 from mip_control.tools.margins import design_margins
@@ -48,7 +49,8 @@ def loop_report(cfg, model, *, nonlinear: bool = True) -> tuple[dict, dict]:
     rate = bp['sensor_rate']
     out: dict[str, Any] = {
         'balance': None, 'steering': None, 'dt': 1.0 / rate, 'sensor_rate': rate,
-        'balance_gain_mode': bp['balance.gain_mode'],
+        'balance_gain_mode': bp['balance.gain_mode'], 'balance_law': bp['balance.law'],
+        'pid': None, 'mpc': None,
         'steering_gain_mode': sp['steering.gain_mode'],
         'weights_from': {**_origin(cfg, 'balance_controller',
                                    WEIGHT_KEYS['balance_controller', bp['balance.gain_mode']]),
@@ -64,7 +66,16 @@ def loop_report(cfg, model, *, nonlinear: bool = True) -> tuple[dict, dict]:
         'steering_input': 'u_delta = u_R - u_L', 'errors': []}
     bal = st = None
     try:
-        bal = balance_config(model, bp).design
+        bc = balance_config(model, bp)
+        bal = bc.design
+        if bc.pid is not None:
+            out['pid'] = {**pid_margins(bc.pid), 'max_pitch_target': bc.pid.max_pitch_target}
+        if bc.mpc is not None:
+            m = bc.mpc
+            out['mpc'] = {'horizon_s': m.horizon, 'periods': m.periods, 'moves': m.moves,
+                          'block_ends': list(m.ends), 'input_limit': m.input_limit,
+                          'lean_limit': m.lean_limit, 'lean_weight': bp['balance.mpc.lean_weight'],
+                          'max_iter': m.max_iter, 'time_limit_s': m.time_limit}
         out.update(balance=mat(bal.K), balance_spectral_radius=bal.spectral_radius,
                    balance_closed_loop_poles=eig_list(bal.closed_loop_poles),
                    balance_Q=None if bal.Q is None else mat(bal.Q), balance_R=bal.R,
@@ -105,12 +116,12 @@ def _gain_lines(g: Mapping) -> list[str]:
         'node defaults' if all(v == 'default' for v in src.values())
         else 'params file/node defaults')
     how = {'bryson': "Bryson's rule, Q = diag(1/e^2), R = 1/u_max^2", 'lqr': 'Q and R as given',
-           'manual': 'manual gains'}
+           'manual': 'manual gains', 'pid': 'the cascade of balance.law pid as a state feedback'}
     out = [f"Designed gains (discrete LQR on the ZOH model, dt = {g['dt']:g} s = 1/"
            f"sensor_rate; {', '.join(src)} from the {origin})"]
     p = g['parameters']
     if g['balance'] is not None:
-        mode = g['balance_gain_mode']
+        mode = 'pid' if g.get('balance_law') == 'pid' else g['balance_gain_mode']
         weights = (f"e_max = {p['balance.max_deviation']}, " if mode == 'bryson' else '')
         if g['balance_Q'] is not None:
             weights += (f"Q = [{', '.join(fmt(q) for q in g['balance_Q'])}], "
@@ -130,9 +141,39 @@ def _gain_lines(g: Mapping) -> list[str]:
                    f"spectral radius {g['steering_spectral_radius']:.5f}; feed-forward "
                    f"{_f(g['steering_feedforward'])} per rad/s, "
                    f"{fmt(g['steering_accel_feedforward'])} per rad/s^2")
+    out += _law_lines(g)
     for err in g['errors']:
         out.append(f'  DESIGN FAILED: {err}')
     return out
+
+
+def _law_lines(g: Mapping) -> list[str]:
+    """The balance law's own lines (``balance.law`` 'pid' or 'mpc'; the LQR's are above)."""
+    p, m = g.get('pid'), g.get('mpc')
+    if p is not None:
+        k = p['gains']
+        rule = (f"rule: inner crossover {p['rule'][0]:.4g} rad/s at {p['rule'][2]:g} deg, outer "
+                f"{p['rule'][1]:.4g} rad/s at {p['rule'][3]:g} deg" if p['rule'] else 'manual gains')
+        out = [f"  balance.law pid: kp = {fmt(k['kp'])}, kd = {fmt(k['kd'])} (pitch PD, D on the "
+               f"gyro rate), kp_v = {fmt(k['kp_v'])} rad per m/s, ki_v = {fmt(k['ki_v'])} rad per m "
+               f"(speed PI, pitch target within +-{p['max_pitch_target']:g} rad); {rule}; the K "
+               'above is its equivalent state feedback']
+        for name, label in (('inner', 'pitch loop (outer open)'), ('outer', 'speed loop (inner '
+                            'closed)'), ('plant_input', 'both closed, at the plant input')):
+            x = p[name]
+            out.append(f"    {label}: gain {_gm(x)}; phase margin {_num(x['phase_margin_deg'], '.4g')} "
+                       f"deg at {_num(x['crossover_rad_s'], '.4g')} rad/s; delay margin "
+                       f"{_num(x['delay_margin_ms'], '.4g')} ms" + ('' if x['stable'] else
+                       ' (closed alone: not stable, the speed mode needs the outer loop)'))
+        return out
+    if m is not None:
+        limit = 'none' if not m['time_limit_s'] else f"{m['time_limit_s']:g} s"
+        return [f"  balance.law mpc: horizon {m['horizon_s']:g} s ({m['periods']} periods), "
+                f"{m['moves']} correction blocks ending at {m['block_ends']} periods; |u_theta| <= "
+                f"{m['input_limit']:g} (hard), |pitch| <= {m['lean_limit']:g} rad (soft, weight "
+                f"{m['lean_weight']:g}); OSQP, at most {m['max_iter']} iterations, time limit "
+                f"{limit}, else the LQR command; unconstrained it is the LQR above"]
+    return []
 
 
 def _gm(m: Mapping) -> str:
