@@ -8,6 +8,7 @@ import copy
 import pytest
 
 from mip_control.tools.bench.command import TARGETS, format_table
+from mip_control.tools.bench.mpc import mpc_solve_times
 from mip_control.tools.bench.plant import plant_figures
 from mip_control.tools.config import load_config
 
@@ -42,6 +43,13 @@ def test_plant_figures_compare_the_same_periods_and_are_accurate():
     assert f['vs_solve_ivp'] == pytest.approx(f['solve_ivp_period_us'] / f['period_us'])
 
 
+def test_mpc_solve_times_are_those_of_the_periods_that_solved():
+    f = mpc_solve_times(load_config('mip.yaml'))
+    assert f['mpc_periods'] == 1800 and 100 < f['mpc_solves'] < f['mpc_periods']
+    assert 0 <= f['mpc_fallbacks'] <= 0.01 * f['mpc_solves']
+    assert 0 < f['mpc_solve_p50_us'] <= f['mpc_solve_p99_us'] <= f['mpc_solve_max_us']
+
+
 def _result(**over):
     config = {'substeps': 5, 'rk4_step_us': 7.0, 'period_us': 40.0, 'solve_ivp_period_us': 400.0,
               'control_period_us': 180.0, 'vs_solve_ivp': 10.0, 'vs_control': 4.5,
@@ -50,7 +58,9 @@ def _result(**over):
               'plant_us': 45.0, 'loop_rtf': 40.0, 'lockstep_rtf': 10.0, 'ratio_bare': 0.62,
               'ratio_bare_raw': 0.2, 'processes_rtf': 3.4, 'latency_p50_ms': 0.9,
               'latency_p99_ms': 2.5, 'latency_max_ms': 400.0, 'startup_s': 0.9,
-              'latency_vs_bare': 1.1, 'latency_vs_bare_raw': 1.3}
+              'latency_vs_bare': 1.1, 'latency_vs_bare_raw': 1.3, 'mpc_solve_p50_us': 150.0,
+              'mpc_solve_p99_us': 600.0, 'mpc_solve_max_us': 900.0, 'mpc_solves': 600,
+              'mpc_fallbacks': 0, 'mpc_periods': 1800}
     bare = {'p50': 0.8, 'p99': 1.7, 'max': 3.5, 'mean': 0.85, 'count': 2000, 'periods': 2000,
             'lost': 0, 'late': 0, 'window_s': 10.0, 'startup_s': 0.05}
     result = {'machine': {'cpu': 'test cpu', 'cores': 2, 'python': '3.11', 'rclpy': '7',

@@ -118,3 +118,53 @@ def test_gain_change_through_parameter_service(loop):
     lp.director.scenario = Scenario([{'duration': 30.0}])
     truth, *_ = lp.run(2.5)
     assert np.abs(truth['phi'][truth['t'] > 2.0]).max() < 0.01    # still balancing
+
+
+def test_law_switch_is_refused_while_armed_and_the_mpc_fallbacks_are_on_diagnostics(loop):
+    """balance.law through the parameter service: refused armed (with the reason), taken
+    disarmed; the MPC's fallbacks (one OSQP iteration a period: every solve stops short)
+    are counted on the balance controller's diagnostics, and it balances on the LQR command
+    through a push meanwhile."""
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rclpy.parameter_client import AsyncParameterClient
+    from std_srvs.srv import SetBool
+
+    from mip_control.ros.diagnostics import status_values
+
+    lp = loop('mip.yaml', [{'arm': True}, {'duration': 1.5}, {'push': [120.0, 0.0, 0.0]},
+                           {'duration': 30.0}])
+    seen = []
+    lp.director.create_subscription(DiagnosticArray, 'diagnostics', seen.append, 10)
+    lp.run(0.5)
+    ctrl = lp.balance.ctrl
+    assert ctrl.safety.armed and ctrl.law.name == 'lqr'
+    client = AsyncParameterClient(lp.director, 'balance_controller')
+    assert client.wait_for_services(timeout_sec=10.0)
+
+    def set_params(params):
+        fut = client.set_parameters_atomically(params)
+        lp.executor.spin_until_future_complete(fut, timeout_sec=10.0)
+        return fut.result().result
+
+    switch = [Parameter('balance.law', value='mpc'), Parameter('balance.mpc.max_iter', value=1)]
+    res = set_params(switch)
+    assert not res.successful and 'refused while armed' in res.reason
+    assert ctrl.law.name == 'lqr' and lp.balance.get_parameter('balance.law').value == 'lqr'
+    assert lp.balance._on_arm(SetBool.Request(data=False), SetBool.Response()).success
+    res = set_params(switch)
+    assert res.successful, res.reason
+    assert ctrl.law.name == 'mpc' and ctrl.law.mpc.max_iter == 1
+    assert lp.balance._on_arm(SetBool.Request(data=True), SetBool.Response()).success
+    truth, *_ = lp.run(5.0)
+    assert ctrl.safety.armed and np.abs(truth['phi'][truth['t'] > 4.5]).max() < 0.02
+    assert ctrl.law.solves > 10 and ctrl.law.fallbacks == ctrl.law.solves
+    seen.clear()
+    lp.balance._publish_diagnostics()
+    for _ in range(50):
+        values = [v for v in (status_values(m, 'balance_controller') for m in seen) if v]
+        if values:
+            break
+        lp.executor.spin_once(timeout_sec=0.1)
+    assert values[-1]['law'] == 'mpc'
+    assert int(values[-1]['mpc_fallbacks']) == ctrl.law.fallbacks
+    assert int(values[-1]['mpc_solves']) == ctrl.law.solves

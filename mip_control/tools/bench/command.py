@@ -35,6 +35,8 @@ TARGETS = {
     'latency_p50_ms': ('real-time pacing across processes: loop latency p50 (ms)', '<=', 1.0),
     'latency_p99_ms': ('... p99 (ms)', '<=', 3.0),
     'startup_s': ('mip run: command to the first simulated sample (s)', '<=', 3.0),
+    'mpc_solve_p99_us': ('balance.law mpc: one OSQP solve at the control rate, p99 (us)',
+                         '<=', 1000.0),
 }
 
 
@@ -74,6 +76,7 @@ def _median(values):
 def measure(quick: bool, rounds: int, progress=print) -> dict:
     """All figures (see the module docstring); ``progress`` gets a line per step."""
     from mip_control.tools.bench.graph import run_task
+    from mip_control.tools.bench.mpc import mpc_solve_times
     from mip_control.tools.bench.plant import block_figures, plant_figures
     from mip_control.tools.config import load_config
 
@@ -84,7 +87,8 @@ def measure(quick: bool, rounds: int, progress=print) -> dict:
     for name in CONFIGS:
         progress(f'  {name}: plant and blocks ...', flush=True)
         cfg = load_config(name)
-        out['configs'][name] = {**plant_figures(cfg, quick), **block_figures(cfg)}
+        out['configs'][name] = {**plant_figures(cfg, quick), **block_figures(cfg),
+                                **mpc_solve_times(cfg)}
     progress(f'  lockstep in one process against the bare loop, {rounds} round(s) ...',
              flush=True)
     runs = {name: [] for name in CONFIGS}
@@ -179,6 +183,11 @@ def format_table(r: dict) -> str:
     for key in ('estimator', 'steering', 'balance', 'sensors', 'plant'):
         row(key, f'{key}_us', '{:.1f}')
     row('the whole ROS-free loop (x real time)', 'loop_rtf', '{:.1f}')
+    lines.append('balance.law mpc, constraints binding (0.2 rad start, pushes; us per solve)')
+    row('OSQP solve p50 (us)', 'mpc_solve_p50_us', '{:.0f}')
+    row('... p99 (us)', 'mpc_solve_p99_us', '{:.0f}')
+    row(f"periods solved, of {mip['mpc_periods']}", 'mpc_solves', '{:.0f}')
+    row('... that took the LQR command (solver stopped short)', 'mpc_fallbacks', '{:.0f}')
     lines.append('ROS graph')
     row('mip run --no-record, lockstep, one process (x real time, median)', 'lockstep_rtf',
         '{:.2f}')
