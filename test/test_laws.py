@@ -140,6 +140,23 @@ def test_pid_rule_shapes_each_loop_where_it_says(config):
     assert not report['inner']['stable']     # the pitch loop alone leaves the speed drifting
 
 
+def test_pid_speed_loop_holds_its_integral_while_the_pitch_target_is_at_its_limit():
+    """A speed error the pitch target cannot follow: the target sits at its limit and the
+    integral does not wind up, so the target leaves the limit the period the error turns."""
+    _, _, bc = setup('mip.yaml', 'pid')
+    law, d = make_law(bc), bc.pid
+    assert d.kp_v * 2.0 > d.max_pitch_target                 # 2 m/s saturates the target
+    for _ in range(200):                                     # 1 s: unheld, p would reach 0.1 m
+        u = law.command(2.0, 0.0, 0.0, ZERO, bc.dt)
+    assert law.pitch_target == -d.max_pitch_target and law.position_error == 0.0
+    assert u == pytest.approx(d.s_i * d.kp * d.max_pitch_target)
+    u = law.command(-0.2, 0.0, 0.0, ZERO, bc.dt)
+    p = -0.2 * bc.dt
+    assert law.position_error == pytest.approx(p, rel=1e-12)
+    assert law.pitch_target == pytest.approx(d.s_o * (0.2 * d.kp_v - d.ki_v * p), rel=1e-12)
+    assert u == pytest.approx(-d.s_i * d.kp * law.pitch_target, rel=1e-12)
+
+
 # --------------------------------------------------------------------------- the MPC's QP
 
 @pytest.mark.parametrize('config', CONFIGS)

@@ -12,7 +12,7 @@ the whole common mode) and the soft lean bound ``|phi_r + e_k,phi| <= lean_limit
 eps_k`` (``eps_k >= 0``), holding the reference's ``u_ff`` and ``phi_r`` over the horizon.
 
 The input is written as the LQR's plus a correction, ``du_k = -K e_k + c_k`` (the closed-
-loop paradigm: Rossiter, *Model-Based Predictive Control*, 2003, chapter 8): with the
+loop paradigm of Rossiter, *Model-Based Predictive Control: A Practical Approach*): with the
 terminal cost ``P`` the cost is then ``e_0' P e_0 + sum_k (R + B_d' P B_d) c_k^2`` exactly
 (completing the square with the Riccati equation), so the unconstrained optimum is ``c =
 0``: where no constraint binds the MPC *is* the LQR, and the QP has a diagonal Hessian.
@@ -24,11 +24,12 @@ period, linear plus quadratic: an exact penalty for moderate violations).
 
 Each period the prediction of ``c = 0`` is checked first: if it meets every constraint it
 is the QP's optimum and the LQR command is the answer with no solver call. Otherwise OSQP
-(version 1, fixed ``rho``, warm-started from the robot's previous solution, polished)
-solves the QP; a status other than solved (iteration or time limit, an error) gives the
-LQR command for that period and is counted (``fallbacks``). The solver's iterates are
-each robot's own, so robot ``k`` of a batch computes what one robot does; a batch solves
-only the robots whose constraints bind, one at a time on one solver.
+(version 1; warm-started from the robot's previous solution, ``rho`` from the same start
+each time, polished) solves the QP; a status other than solved (iteration or time limit,
+an error) gives the LQR command for that period and is counted (``fallbacks``). A solve
+depends only on its data and the robot's own previous iterates (kept in arrays, so the
+law pickles), so robot ``k`` of a batch computes what one robot does; a batch solves only
+the robots whose constraints bind, one at a time on one solver.
 """
 from __future__ import annotations
 

@@ -25,11 +25,13 @@ poles of that loop on the ZOH model).
 
 Gains by loop shaping at one frequency per loop (:func:`design_pid`, the rule of
 ``balance.pid.gain_mode: rule``): the inner loop (broken at the plant input, outer loop
-open) crosses over at ``omega_i = crossover[0] p`` (``p`` the unstable pole of the balance
-subsystem; Astrom and Murray, *Feedback Systems*, section 14.3: a loop around an unstable
-pole ``p`` needs its crossover well above ``p``) with phase margin ``phase_margin[0]``; the
-outer loop (broken at the pitch target, inner loop closed) at ``omega_o = omega_i /
-crossover[1]`` with ``phase_margin[1]``. Each condition ``L(e^{j omega dt}) =
+open) crosses over at ``omega_i = crossover[0] p`` with phase margin ``phase_margin[0]``
+(``p`` the unstable pole of the balance subsystem: a loop around an unstable pole needs
+its crossover well above it, one of the fundamental limits in Astrom and Murray's
+*Feedback Systems*); the outer loop (broken at the pitch target, inner loop closed) at
+``omega_o = omega_i / crossover[1]`` with ``phase_margin[1]``, well below the wheel
+speed's non-minimum-phase zero ``1/sqrt(c)`` (4.5 rad/s for the MIP, 2.1 for the
+transporter: the defaults put it at 1.2 and 0.7 rad/s). Each condition ``L(e^{j omega dt}) =
 -e^{j PM}`` is linear in the loop's two gains (``kp, kd``; ``kp_v, ki_v``), two real
 equations solved exactly on the ZOH model (numpy: the nodes need no python-control);
 :func:`pid_margins` measures what the loops then have with python-control.
@@ -44,6 +46,7 @@ import numpy as np
 
 from mip_control.control.design import BalanceDesign, DesignError
 from mip_control.control.laws import BalanceLaw
+from mip_control.control.ops import full
 from mip_control.models.base import PlantModel
 
 __all__ = ['PidDesign', 'design_pid', 'manual_pid', 'pid_loops', 'pid_margins', 'PidLaw',
@@ -289,7 +292,7 @@ class PidLaw(BalanceLaw):
                  max_position_error: float = 0.1, robots: int | None = None):
         super().__init__(design, max_position_error, robots)
         self.pid = pid
-        self.pitch_target = 0.0 if robots is None else np.zeros(robots)
+        self.pitch_target = full(robots, 0.0)     # the speed loop's output, last period
 
     def configure(self, config) -> None:
         super().configure(config)
