@@ -151,6 +151,8 @@ def test_law_switch_is_refused_while_armed_and_the_mpc_fallbacks_are_on_diagnost
     assert not res.successful and 'refused while armed' in res.reason
     assert ctrl.law.name == 'lqr' and lp.balance.get_parameter('balance.law').value == 'lqr'
     assert lp.balance._on_arm(SetBool.Request(data=False), SetBool.Response()).success
+    res = set_params([Parameter('balance.law', value='mcp')])
+    assert not res.successful and "did you mean 'mpc'" in res.reason
     res = set_params(switch)
     assert res.successful, res.reason
     assert ctrl.law.name == 'mpc' and ctrl.law.mpc.max_iter == 1
