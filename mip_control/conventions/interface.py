@@ -90,6 +90,9 @@ class DiagnosticKey:
     condition: str = ''         # present only when this holds
 
 
+#: The condition of the MPC's diagnostics keys.
+MPC = '`balance.law: mpc`'
+
 QOS: dict[str, QosProfile] = {q.name: q for q in (
     QosProfile('sensor', 'best_effort', 5, "rclpy's sensor-data profile: a sample late is "
                'a sample lost, never a queue'),
@@ -260,7 +263,14 @@ DIAGNOSTICS: dict[str, tuple[DiagnosticKey, ...]] = {
         DiagnosticKey('pitch_std', 'rad', "the estimate's pitch standard deviation (`none` "
                       'before the first)'),
         DiagnosticKey('manual_disarm', '', 'disarmed by request, held until the next arm'),
-        DiagnosticKey('K', '', 'the designed gains'),
+        DiagnosticKey('law', '', 'the balance law: `lqr`, `pid` or `mpc` (`balance.law`)'),
+        DiagnosticKey('K', '', "the designed gains (the PID cascade's equivalent state "
+                      'feedback)'),
+        DiagnosticKey('mpc_solves', 'count', 'periods the MPC solved a QP (a constraint bound)',
+                      condition=MPC),
+        DiagnosticKey('mpc_fallbacks', 'count', 'periods the LQR command stood in for a '
+                      'failed or late solve', condition=MPC),
+        DiagnosticKey('mpc_status', '', "the last solve's OSQP status", condition=MPC),
     ),
 }
 
@@ -318,9 +328,10 @@ def node_name(endpoint: str) -> str:
     return endpoint.split(' ', 1)[0]
 
 
-def diagnostic_keys(node: str) -> tuple[str, ...]:
-    """The keys of ``node``'s diagnostics values, in table order."""
-    return tuple(d.key for d in DIAGNOSTICS[node])
+def diagnostic_keys(node: str, absent: tuple[str, ...] = (MPC,)) -> tuple[str, ...]:
+    """The keys of ``node``'s diagnostics values, in table order, less those whose condition
+    is in ``absent`` (by default what the packaged configs leave off: the MPC's keys)."""
+    return tuple(d.key for d in DIAGNOSTICS[node] if d.condition not in absent)
 
 
 def plant_loop_latency(values: Mapping[str, str] | None) -> dict[str, float] | None:
