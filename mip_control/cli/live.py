@@ -56,8 +56,11 @@ def view_node(args, config: Config, **kwargs):
               "'foxglove-sdk>=0.30'", file=sys.stderr)
         return None
     stamped = bool(config.node_params('balance_controller')['cmd_vel_stamped'])
+    timeouts = tuple(config.node_params(n)['cmd_vel_timeout']
+                     for n in ('balance_controller', 'steering_controller'))
     try:
-        node = ViewNode(view_options(args, config), stamped=stamped, **kwargs)
+        node = ViewNode(view_options(args, config), stamped=stamped, cmd_vel_timeout=timeouts,
+                        **kwargs)
     except RuntimeError as exc:
         print(f'mip: error: Foxglove server on {args.foxglove_host}:{args.foxglove_port}: '
               f'{exc}', file=sys.stderr)

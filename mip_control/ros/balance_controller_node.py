@@ -26,7 +26,7 @@ from mip_control.conventions import WHEEL_JOINTS
 from mip_control.models.registry import make_model
 from mip_control.parameters.tables import BALANCE_CONTROLLER
 from mip_control.ros.cdr import JointStateWriter, OdomFields, read_joint_state, read_odometry
-from mip_control.ros.cmd_vel import subscribe_cmd_vel
+from mip_control.ros.cmd_vel import CmdVelInbox
 from mip_control.ros.diagnostics import ThrottledWarning, decoded, diagnostic_array, pair_checked
 from mip_control.ros.lifecycle import run_node
 from mip_control.ros.parameters import ParameterTable
@@ -59,8 +59,10 @@ class BalanceControllerNode(Node):
                                                       self._on_steering, COMMAND_QOS,
                                                       raw=True)
         self.create_service(SetBool, '~/arm', self._on_arm)
-        subscribe_cmd_vel(self, 'linear.x', values['cmd_vel_stamped'],
-                          self.ctrl.set_speed_target, self._time_base, self.warn)
+        # taken by the control step, never dispatched: a flood cannot delay odom
+        self.cmd_vel = CmdVelInbox(self, 'linear.x', values['cmd_vel_stamped'],
+                                   self.ctrl.set_speed_target, lambda: self.ctrl.speed.timeout,
+                                   int(values['stamp_tolerance'] * 1e9), self.warn)
         self.pairer = StampPairer(('odom', 'steering'), capacity=20,
                                   jump_back_ns=JUMP_BACK_NS,
                                   tolerance_ns=int(values['stamp_tolerance'] * 1e9))
@@ -171,6 +173,8 @@ class BalanceControllerNode(Node):
 
     # -- the control step --------------------------------------------------------------
     def _control(self, odom: OdomFields, u_delta: float, dt: float):
+        self.cmd_vel.take(self.ctrl.now(odom.stamp_ns * 1e-9),
+                          self.get_clock().now().nanoseconds)
         v, phi, phi_dot, _, _ = odom.state()
         out = self.ctrl.step(odom.stamp_ns * 1e-9, dt, v, phi, phi_dot, u_delta, odom.pitch_var)
         if not out.valid:
@@ -184,6 +188,7 @@ class BalanceControllerNode(Node):
         if self._coast_period_ns != self._gap_ns:
             self._coast_timer.timer_period_ns = self._coast_period_ns = self._gap_ns
         now = self._now()
+        self.cmd_vel.take(self.ctrl.now(now), int(now * 1e9))
         if self.ctrl.time is not None and now < self.ctrl.time - JUMP_BACK_NS * 1e-9:
             # the clock went back (plant restarted) before any new odom came: not armed
             self.ctrl.restart(now, 'sim time jumped back (plant restarted)')
@@ -217,8 +222,12 @@ class BalanceControllerNode(Node):
             **{f'dropped_{k}': n for k, n in self.pairer.dropped.items()},
             'time_restarts': self.pairer.restarts, 'estimate_restarts': c.restarts,
             'pitch_std': 'none' if c.pitch_std is None else f'{c.pitch_std:.4f}',
-            'manual_disarm': c.safety.held_disarmed,
+            'manual_disarm': c.safety.held_disarmed, **self.cmd_vel.diagnostics(),
             'K': np.round(c.law.design.K, 4).tolist()}))
+
+    def destroy_node(self):
+        self.cmd_vel.close()
+        return super().destroy_node()
 
 
 def main(args=None):

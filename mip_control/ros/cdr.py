@@ -30,7 +30,7 @@ from mip_control.conventions import yaw_pitch_of
 
 __all__ = ['CdrError', 'OdomFields', 'ImuFields', 'JointFields', 'read_odometry', 'read_imu',
            'read_joint_state', 'odometry_table', 'OdometryWriter', 'ImuWriter',
-           'JointStateWriter', 'ClockWriter', 'stamp_of']
+           'JointStateWriter', 'ClockWriter', 'stamp_of', 'TwistFields', 'read_twist']
 
 _LE = b'\x00\x01'
 _U32 = struct.Struct('<I')
@@ -41,6 +41,7 @@ _D7 = struct.Struct('<7d')
 _ODOM_BLOCK = struct.Struct('<85d')   # pose (7), its covariance (36), twist (6), covariance
 _IMU_BLOCK = struct.Struct('<37d')    # orientation (4) + cov (9), gyro (3) + cov, accel + cov
 _COV = struct.Struct('<36d')
+_TWIST = struct.Struct('<6d')         # linear (3), angular (3)
 
 
 class CdrError(ValueError):
@@ -75,6 +76,14 @@ class ImuFields(NamedTuple):
     stamp_ns: int
     gyro: tuple
     accel: tuple
+
+
+class TwistFields(NamedTuple):
+    """What the controllers read of a ``geometry_msgs/Twist`` or ``TwistStamped``."""
+
+    stamp_ns: int | None    # header.stamp of a TwistStamped; None for a Twist
+    linear_x: float
+    angular_z: float
 
 
 class JointFields(NamedTuple):
@@ -219,6 +228,28 @@ def read_imu(buf) -> ImuFields:
     except struct.error as exc:
         raise CdrError(f'not an Imu: {exc}') from None
     return ImuFields(stamp, d[13:16], d[25:28])
+
+
+def read_twist(buf, stamped: bool = False) -> TwistFields:
+    """:class:`TwistFields` of a serialised ``geometry_msgs/Twist`` (``stamped``:
+    ``TwistStamped``)."""
+    if bytes(buf[:2]) != _LE:
+        from geometry_msgs.msg import Twist, TwistStamped
+        m = _fallback(buf, TwistStamped if stamped else Twist)
+        if not stamped:
+            return TwistFields(None, m.linear.x, m.angular.z)
+        return TwistFields(m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec,
+                           m.twist.linear.x, m.twist.angular.z)
+    try:
+        if stamped:
+            stamp, pos = _header(buf)
+            pos = _align(pos, 8)
+        else:
+            stamp, pos = None, 4
+        d = _TWIST.unpack_from(buf, pos)
+    except struct.error as exc:
+        raise CdrError(f"not a {'TwistStamped' if stamped else 'Twist'}: {exc}") from None
+    return TwistFields(stamp, d[0], d[5])
 
 
 # the name sequence of the JointStates read last, by where it starts: senders repeat it, so

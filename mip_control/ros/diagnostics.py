@@ -1,6 +1,7 @@
 """Diagnostics and throttled warnings shared by the nodes."""
 from __future__ import annotations
 
+import time
 from typing import Any, Iterable
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -46,17 +47,37 @@ def sibling_id(node: Node, name: str) -> str:
 
 
 class ThrottledWarning:
-    """Count dropped messages and warn at most once per ``period`` seconds of node time."""
+    """Count dropped messages and warn at most once per ``period`` wall seconds per cause.
+
+    A cause is what went wrong (``cause``; by default the text up to its first colon, e.g.
+    the topic): a burst of one cause writes one line per period, with how many it stood
+    for, and never hides the first line of another cause.
+    """
 
     def __init__(self, node: Node, period: float = 5.0):
         self.node = node
         self.period = period
         self.count = 0
+        self._last: dict[str, list] = {}     # cause -> [monotonic s of its line, held back]
 
-    def __call__(self, text: str):
-        self.count += 1
-        self.node.get_logger().warning(f'{text} (dropped {self.count} so far)',
-                                       throttle_duration_sec=self.period)
+    def __call__(self, text: str, cause: str | None = None, count: bool = True):
+        if count:
+            self.count += 1
+            text = f'{text} (dropped {self.count} so far)'
+        self.log(text, text.split(':')[0] if cause is None else cause)
+
+    def log(self, text: str, cause: str) -> bool:
+        """Warn ``text`` unless ``cause`` had its line within ``period``; True if written."""
+        now = time.monotonic()
+        last = self._last.get(cause)
+        if last is not None and now - last[0] < self.period:
+            last[1] += 1
+            return False
+        held = 0 if last is None else last[1]
+        self._last[cause] = [now, 0]
+        more = f' [{held} more like it in the last {self.period:g} s]' if held else ''
+        self.node.get_logger().warning(text + more)
+        return True
 
 
 def pair_checked(node: Node, pairer, warn: ThrottledWarning, stream: str, stamp: int,
@@ -68,8 +89,9 @@ def pair_checked(node: Node, pairer, warn: ThrottledWarning, stream: str, stamp:
         now = node.get_clock().now().nanoseconds
     result = pairer.add(stream, stamp, value, now)
     if result.kind == 'bad':
-        warn(f'{stream}: stamp {stamp * 1e-9:.3f} s is {pairer.check(stamp, now)} against the '
-             f'clock ({now * 1e-9:.3f} s): dropped')
+        why = pairer.check(stamp, now)
+        warn(f'{stream}: stamp {stamp * 1e-9:.3f} s is {why} against the clock '
+             f'({now * 1e-9:.3f} s): dropped', cause=f'{stream} {why}')
         return None
     return result
 

@@ -20,7 +20,7 @@ from mip_control.conventions import WHEEL_JOINTS
 from mip_control.models.registry import make_model
 from mip_control.parameters.tables import STEERING_CONTROLLER
 from mip_control.ros.cdr import JointStateWriter, read_odometry
-from mip_control.ros.cmd_vel import subscribe_cmd_vel
+from mip_control.ros.cmd_vel import CmdVelInbox
 from mip_control.ros.diagnostics import ThrottledWarning, decoded, diagnostic_array, pair_checked
 from mip_control.ros.lifecycle import run_node
 from mip_control.ros.parameters import ParameterTable
@@ -44,8 +44,10 @@ class SteeringControllerNode(Node):
         self.pub = self.create_publisher(JointState, 'steering_cmd', COMMAND_QOS)
         self.diag_pub = self.create_publisher(DiagnosticArray, 'diagnostics', DIAGNOSTICS_DEPTH)
         self.create_subscription(Odometry, 'odom', self._on_odom, COMMAND_QOS, raw=True)
-        subscribe_cmd_vel(self, 'angular.z', values['cmd_vel_stamped'],
-                          self.ctrl.set_rate_target, self._time_base, self.warn)
+        # taken by the control step, never dispatched: a flood cannot delay odom
+        self.cmd_vel = CmdVelInbox(self, 'angular.z', values['cmd_vel_stamped'],
+                                   self.ctrl.set_rate_target, lambda: self.ctrl.rate.timeout,
+                                   int(values['stamp_tolerance'] * 1e9), self.warn)
         self.pairer = StampPairer(('odom',), jump_back_ns=JUMP_BACK_NS,
                                   tolerance_ns=int(values['stamp_tolerance'] * 1e9))
         self._cmd = JointStateWriter(WHEEL_JOINTS, ('effort',), 'base_link')
@@ -58,9 +60,6 @@ class SteeringControllerNode(Node):
 
     def _apply(self, config):
         self.ctrl.apply(config)
-
-    def _time_base(self) -> float:
-        return self.ctrl.now(self.get_clock().now().nanoseconds * 1e-9)
 
     def _on_odom(self, raw: bytes):
         msg = decoded(read_odometry, raw, self.warn, 'odom')
@@ -79,6 +78,7 @@ class SteeringControllerNode(Node):
             return
         if result.kind != 'paired':
             return
+        self.cmd_vel.take(self.ctrl.now(stamp * 1e-9), self.get_clock().now().nanoseconds)
         dt = self.ctrl.dt if result.previous is None else (stamp - result.previous) * 1e-9
         u, valid = self.ctrl.step(stamp * 1e-9, dt, msg.delta_dot, msg.pitch_var)
         if not valid:
@@ -92,7 +92,12 @@ class SteeringControllerNode(Node):
             'yaw_rate': f'{yaw_rate:.4f}', 'reference': f'{ref:.4f}', 'u_delta': f'{u:.4f}',
             'integral': f'{self.ctrl.law.integral:.4f}',
             'cmd_vel_timed_out': self.ctrl.rate.timed_out, 'dropped': self.warn.count,
+            **self.cmd_vel.diagnostics(),
             'K': np.round(self.ctrl.law.design.K, 4).tolist()}))
+
+    def destroy_node(self):
+        self.cmd_vel.close()
+        return super().destroy_node()
 
 
 def main(args=None):

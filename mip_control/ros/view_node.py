@@ -11,6 +11,11 @@ are queued and handled on the executor by a steady timer, so rclpy is only ever 
 from the executor. A ``cmd_vel`` goes to ``drive(speed, yaw_rate)``: by
 default this node's own ``cmd_vel`` publisher, once per client message (the
 controllers' ``cmd_vel_timeout`` and limits apply as to any publisher).
+
+The ``cmd_vel`` signal shows the command as sent and as the controllers obey it: the
+effective command is zero once the last one is older than ``cmd_vel_timeout`` (their
+watchdog). ``cmd_vel`` is taken with each ground-truth sample, never dispatched per message
+(:class:`~mip_control.ros.cmd_vel.CmdVelInbox`), so a flood of it cannot hold up the view.
 """
 from __future__ import annotations
 
@@ -28,8 +33,10 @@ from sensor_msgs.msg import JointState
 from std_srvs.srv import SetBool, Trigger
 
 from mip_control.conventions import WHEEL_JOINTS
-from mip_control.ros.cdr import CdrError, OdomFields, read_joint_state, read_odometry
-from mip_control.ros.diagnostics import status_values
+from mip_control.parameters.tables import CMD_VEL_TIMEOUT, STAMP_TOLERANCE
+from mip_control.ros.cdr import CdrError, OdomFields, read_joint_state, read_odometry, stamp_of
+from mip_control.ros.cmd_vel import CmdVelInbox
+from mip_control.ros.diagnostics import ThrottledWarning, status_values
 from mip_control.ros.messages import cmd_vel_message
 from mip_control.ros.qos import COMMAND_QOS, DIAGNOSTICS_DEPTH, SENSOR_QOS
 from mip_control.view.foxglove_view import FoxgloveView
@@ -61,10 +68,15 @@ class ViewNode(Node):
         Subscribe the topics of :attr:`callbacks` (default); without, another node that
         subscribes them anyway hands their messages over (``Director.listen``), which
         spares the loop a second deserialisation of each.
+    cmd_vel_timeout : (float, float)
+        The controllers' ``cmd_vel_timeout`` (s; 0: none) of the speed and of the yaw
+        rate, for the effective command.
     """
 
     def __init__(self, view_options: dict, *, drive: Callable[[float, float], None] | None = None,
-                 stamped: bool = False, subscribe: bool = True, **kwargs):
+                 stamped: bool = False, subscribe: bool = True,
+                 cmd_vel_timeout: tuple[float, float] = (CMD_VEL_TIMEOUT.default,) * 2,
+                 **kwargs):
         self._inbox: queue.SimpleQueue = queue.SimpleQueue()
         self._latest = dict.fromkeys(('odom', 'cmd_vel', 'wheel_cmd', 'safety'))
         # the server first: a busy port fails before any ROS entity exists
@@ -77,6 +89,8 @@ class ViewNode(Node):
             self.view.close()
             raise
         self._stamped = stamped
+        self._timeouts = tuple(float(t) for t in cmd_vel_timeout)
+        self._truth_ns = 0                 # stamp of the last ground-truth sample
         twist = TwistStamped if stamped else Twist
         self._cmd_pub = None
         if drive is None:
@@ -87,13 +101,15 @@ class ViewNode(Node):
             SetBool, 'balance_controller/arm'), SetBool.Request),
             'plant_sim/reset': (self.create_client(Trigger, 'plant_sim/reset'),
                                 Trigger.Request)}
+        self._inbox_cmd_vel = None
         if subscribe:           # odom, truth and wheel_cmd as bytes (mip_control.ros.cdr)
             for topic, (kind, qos) in {'ground_truth/odom': (Odometry, SENSOR_QOS),
                                        'odom': (Odometry, COMMAND_QOS),
-                                       'cmd_vel': (twist, COMMAND_QOS),
                                        'wheel_cmd': (JointState, COMMAND_QOS)}.items():
-                self.create_subscription(kind, topic, self.callbacks[topic], qos,
-                                         raw=topic != 'cmd_vel')
+                self.create_subscription(kind, topic, self.callbacks[topic], qos, raw=True)
+            self._inbox_cmd_vel = CmdVelInbox(
+                self, None, stamped, self._take_cmd_vel, lambda: max(self._timeouts),
+                int(STAMP_TOLERANCE.default * 1e9), ThrottledWarning(self))
         self.create_subscription(DiagnosticArray, 'diagnostics', self._on_diagnostics,
                                  DIAGNOSTICS_DEPTH)
         self.create_timer(_INBOX_PERIOD, self._drain,
@@ -102,6 +118,8 @@ class ViewNode(Node):
     def destroy_node(self):
         """Stop the server, then the node."""
         self.view.close()
+        if self._inbox_cmd_vel is not None:
+            self._inbox_cmd_vel.close()
         super().destroy_node()
 
     # -- graph -> view -------------------------------------------------------------------
@@ -113,12 +131,17 @@ class ViewNode(Node):
 
     def _on_truth(self, msg: bytes) -> None:
         """Each ground-truth sample may go out: then convert it and the latest others."""
+        try:
+            self._truth_ns = stamp_of(msg)
+        except CdrError:
+            return                       # not ours to judge: the nodes warn about it
+        if self._inbox_cmd_vel is not None:
+            self._inbox_cmd_vel.take(self._truth_ns * 1e-9, self._truth_ns)
         if not self.view.wants():
             return
         latest = self._latest
-        estimate, command, wheel = latest['odom'], latest['cmd_vel'], latest['wheel_cmd']
-        if command is not None:
-            command = (command.linear.x, command.angular.z)
+        estimate, wheel = latest['odom'], latest['wheel_cmd']
+        command = self.effective_command(self._truth_ns)
         try:
             truth = read_odometry(msg)
             if estimate is not None:
@@ -136,7 +159,23 @@ class ViewNode(Node):
         self._latest['odom'] = msg
 
     def _on_cmd_vel(self, msg) -> None:
-        self._latest['cmd_vel'] = msg.twist if self._stamped else msg
+        """A ``cmd_vel`` message handed over (``Director.listen``), arriving now."""
+        twist = getattr(msg, 'twist', msg)
+        self._take_cmd_vel((twist.linear.x, twist.angular.z), self._truth_ns * 1e-9)
+
+    def _take_cmd_vel(self, value: tuple[float, float], now: float) -> bool:
+        self._latest['cmd_vel'] = (now, *value)
+        return True
+
+    def effective_command(self, t_ns: int) -> tuple[float, float, float, float] | None:
+        """``(speed, yaw_rate)`` last sent and as the controllers obey it at ``t_ns``:
+        zero once older than their ``cmd_vel_timeout``; ``None`` before any."""
+        if self._latest['cmd_vel'] is None:
+            return None
+        t, speed, yaw_rate = self._latest['cmd_vel']
+        age = t_ns * 1e-9 - t
+        held = [timeout <= 0 or age <= timeout for timeout in self._timeouts]
+        return (speed, yaw_rate, speed if held[0] else 0.0, yaw_rate if held[1] else 0.0)
 
     def _on_wheel(self, msg: bytes) -> None:
         self._latest['wheel_cmd'] = msg

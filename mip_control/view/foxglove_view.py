@@ -8,9 +8,12 @@ channels (:data:`CHANNELS`):
 ``/scene``    foxglove.SceneUpdate        body, wheels, the estimate's twin, ground grid
 ``/tf``       foxglove.FrameTransforms    odom -> base_link -> wheels, odom ->
                                           base_link_estimate
-``/signals``  JSON                        ``truth`` and ``estimate`` (pitch, speed,
-                                          yaw_rate, yaw, x, y), ``cmd_vel`` (speed,
-                                          yaw_rate), ``wheel_cmd`` (left, right, limit,
+``/signals``  JSON (schema                ``truth`` and ``estimate`` (pitch, speed,
+              ``mip_balance.Signals``)    yaw_rate, yaw, x, y), ``cmd_vel`` (speed,
+                                          yaw_rate as sent; effective_speed,
+                                          effective_yaw_rate as the controllers obey
+                                          them, zero after their cmd_vel_timeout),
+                                          ``wheel_cmd`` (left, right, limit,
                                           limit_negative, unit), ``safety`` (state,
                                           reason, armed 0/1): the latest of each
 ============  ==========================  ================================================
@@ -60,7 +63,8 @@ def _object(**properties: str) -> dict:
 
 _ODOM = ('pitch', 'speed', 'yaw_rate', 'yaw', 'x', 'y')
 _SIGNALS = {'truth': dict.fromkeys(_ODOM, 'number'), 'estimate': dict.fromkeys(_ODOM, 'number'),
-            'cmd_vel': {'speed': 'number', 'yaw_rate': 'number'},
+            'cmd_vel': {'speed': 'number', 'yaw_rate': 'number', 'effective_speed': 'number',
+                        'effective_yaw_rate': 'number'},
             'wheel_cmd': {'left': 'number', 'right': 'number', 'limit': 'number',
                           'limit_negative': 'number', 'unit': 'string'},
             'safety': {'state': 'string', 'reason': 'string', 'armed': 'number'}}
@@ -68,8 +72,8 @@ _SIGNALS = {'truth': dict.fromkeys(_ODOM, 'number'), 'estimate': dict.fromkeys(_
 CHANNELS: dict[str, Any] = {
     '/scene': 'foxglove.SceneUpdate',
     '/tf': 'foxglove.FrameTransforms',
-    '/signals': {'type': 'object', 'properties': {k: _object(**v)
-                                                  for k, v in _SIGNALS.items()}},
+    '/signals': {'title': 'mip_balance.Signals', 'type': 'object',
+                 'properties': {k: _object(**v) for k, v in _SIGNALS.items()}},
 }
 #: ``(X, Y, yaw, pitch, speed, yaw_rate)`` of an odometry (m, rad, m/s, rad/s).
 Odom = tuple[float, float, float, float, float, float]
@@ -286,10 +290,11 @@ class FoxgloveView:
         return distance, turned
 
     def update(self, t_ns: int, truth: Odom, estimate: Odom | None = None,
-               command: tuple[float, float] | None = None,
+               command: tuple[float, ...] | None = None,
                wheel: tuple[float, float] | None = None,
                safety: tuple[str, str] | None = None) -> None:
-        """A ground-truth sample with the latest estimate, ``cmd_vel`` (speed, yaw rate),
+        """A ground-truth sample with the latest estimate, ``cmd_vel`` (speed, yaw rate
+        as sent, then optionally as obeyed: effective speed, effective yaw rate),
         ``wheel_cmd`` (left, right) and safety state (state, reason) seen by then: the
         transforms at most ``scene_rate``, the signals at most ``signal_rate``."""
         X, Y, yaw, pitch, speed, _ = truth
@@ -322,7 +327,10 @@ class FoxgloveView:
         if estimate is not None:
             out['estimate'] = odom(estimate)
         if command is not None:
-            out['cmd_vel'] = {'speed': command[0], 'yaw_rate': command[1]}
+            effective = command[2:4] if len(command) >= 4 else command[:2]
+            out['cmd_vel'] = {'speed': command[0], 'yaw_rate': command[1],
+                              'effective_speed': effective[0],
+                              'effective_yaw_rate': effective[1]}
         if wheel is not None:
             out['wheel_cmd'] = {'left': wheel[0], 'right': wheel[1], 'limit': self.limit,
                                 'limit_negative': -self.limit, 'unit': self.unit}

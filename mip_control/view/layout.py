@@ -2,7 +2,8 @@
 
 Left: the 3D panel (``/scene`` and ``/tf``, following ``base_link``). Right: plots of
 ``/signals``: pitch
-(true and estimated), speed and yaw rate (true, estimated, commanded), the wheel efforts
+(true and estimated), speed and yaw rate (true, estimated, commanded as sent and as the
+controllers obey it: zero after their ``cmd_vel_timeout``), the wheel efforts
 with the limit, the safety state; under them the Teleop panel (``cmd_vel`` at 10 Hz, so
 the controllers' 0.5 s watchdog never stops a held button) and buttons for arm, disarm
 and reset. The repository keeps the result as ``config/foxglove_layout.json``
@@ -44,10 +45,16 @@ def layout() -> fl.Layout:
               _series('estimate.pitch', 'estimate', _ESTIMATE, line_style='dashed')),
         _plot('speed (m/s)', _series('truth.speed', 'true', _TRUE),
               _series('estimate.speed', 'estimate', _ESTIMATE, line_style='dashed'),
-              _series('cmd_vel.speed', 'cmd_vel', _COMMAND, line_interpolation='step')),
+              _series('cmd_vel.speed', 'cmd_vel sent', _COMMAND, line_style='dotted',
+                      line_interpolation='step'),
+              _series('cmd_vel.effective_speed', 'cmd_vel obeyed', _COMMAND,
+                      line_interpolation='step')),
         _plot('yaw rate (rad/s)', _series('truth.yaw_rate', 'true', _TRUE),
               _series('estimate.yaw_rate', 'estimate', _ESTIMATE, line_style='dashed'),
-              _series('cmd_vel.yaw_rate', 'cmd_vel', _COMMAND, line_interpolation='step')),
+              _series('cmd_vel.yaw_rate', 'cmd_vel sent', _COMMAND, line_style='dotted',
+                      line_interpolation='step'),
+              _series('cmd_vel.effective_yaw_rate', 'cmd_vel obeyed', _COMMAND,
+                      line_interpolation='step')),
         _plot('wheel_cmd', _series('wheel_cmd.left', 'left', '#2ca02c'),
               _series('wheel_cmd.right', 'right', '#d62728'),
               _series('wheel_cmd.limit', 'limit', _COMMAND, line_style='dotted'),
