@@ -236,7 +236,7 @@ class BalanceController:
 
     # -- one period --------------------------------------------------------------------
     def step(self, stamp: float, dt: float, v, phi, phi_dot, u_delta,
-             pitch_var=None) -> BalanceOutput:
+             pitch_var=None, clock: float | None = None) -> BalanceOutput:
         """The command for the odom sample stamped ``stamp`` (s), ``dt`` after the last.
 
         ``v, phi, phi_dot`` as read from ``odom``, ``pitch_var`` its pitch variance (the
@@ -245,7 +245,8 @@ class BalanceController:
         soft start limits the output after arming; steering gets what balance leaves. When
         the estimator has started over (its covariance jumped back to the prior: the
         robot was moved or reset), the position integrator and the reference motion
-        restart from the present.
+        restart from the present. ``clock``: the node clock (s); an estimate older than
+        ``stale_timeout`` on it never arms automatically.
         """
         xp = self.xp
         self.time = stamp
@@ -262,7 +263,8 @@ class BalanceController:
             self.law.reset(restart)
             self.reference.reset(v, restart)
         before = self.safety.armed
-        self.safety.update(phi, stamp, stale=False, pitch_std=self.pitch_std)
+        fresh = clock is None or clock - stamp <= self.config.params['stale_timeout']
+        self.safety.update(phi, stamp, stale=False, pitch_std=self.pitch_std, fresh=fresh)
         armed = self.safety.armed & valid
         target = self.speed.step(stamp, dt)
         if not xp.any(armed):

@@ -49,7 +49,11 @@ class SafetyMonitor:
     (``auto_arm``) -- either only on a converged estimate, pitch std at most
     ``arm_max_pitch_std`` (a (re-)initialised estimator starts at its prior std and comes
     below it after a few tenths of a second of consistent samples). An explicit disarm
-    holds: automatic arming resumes only after an explicit arm. Disarms when
+    holds: automatic arming resumes only after an explicit arm. Automatic arming needs a
+    fresh estimate too (``fresh``: recent on the node clock): while the cause of a
+    staleness disarm persists, the hold does not even start, so after a fault the robot
+    re-arms at the earliest ``arm_hold_time`` after the first fresh, converged, upright
+    sample. Disarms when
     ``|phi| > tip_over_angle`` (state TIPPED), when the balance command stays saturated for
     ``saturation_timeout`` or when the estimate is stale. After arming, the output limit
     ramps from 0 to full over ``soft_start_time`` while the body is within
@@ -155,14 +159,17 @@ class SafetyMonitor:
         """The time base started over (a restarted plant): disarm, forget the timers."""
         self._disarm(True, _DISARMED, reason, now)
 
-    def update(self, phi, now: float, stale: bool, pitch_std=None):
-        """Supervise one period given the pitch estimate (and its std, for arming)."""
+    def update(self, phi, now: float, stale: bool, pitch_std=None, fresh: bool = True):
+        """Supervise one period given the pitch estimate (and its std, for arming);
+        ``fresh``: the estimate is recent on the node clock (else no automatic arming)."""
         xp = self.xp
         armed = self.armed
         tipped = armed & (xp.abs(phi) > self.tip_over_angle)
         self._disarm(tipped, _TIPPED, lambda: f'tipped over (|pitch| {abs(phi):.2f} rad)', now)
         if stale:
             self._disarm(armed & xp.not_(tipped), _DISARMED, 'state estimate stale', now)
+        if stale or not fresh:                   # the hold starts again on fresh samples
+            self._upright_since = xp.where(xp.not_(self.armed), _NONE, self._upright_since)
         elif self.auto_arm:
             waiting = xp.not_(armed) & xp.not_(self.held_disarmed)
             if xp.any(waiting):

@@ -31,6 +31,7 @@ from mip_control.ros.diagnostics import ThrottledWarning, decoded, diagnostic_ar
 from mip_control.ros.lifecycle import run_node
 from mip_control.ros.parameters import ParameterTable
 from mip_control.ros.qos import COMMAND_QOS, DIAGNOSTICS_DEPTH
+from mip_control.ros.sim_clock import clock_values, guard_sim_clock
 from mip_control.ros.taps import Tap
 
 __all__ = ['BalanceControllerNode', 'main']
@@ -50,6 +51,9 @@ class BalanceControllerNode(Node):
         self.model = make_model(values)
         self.ctrl = BalanceController(self.model, values)
         self.warn = ThrottledWarning(self)
+        # /clock an hour ahead (or behind) is dropped, not believed (mip_control.ros.sim_clock)
+        self.clock_guard = guard_sim_clock(self, int(values['stamp_tolerance'] * 1e9),
+                                           self.warn)
 
         self.pub = Tap(self.create_publisher(JointState, 'wheel_cmd', COMMAND_QOS))
         self.diag_pub = self.create_publisher(DiagnosticArray, 'diagnostics', DIAGNOSTICS_DEPTH)
@@ -173,10 +177,11 @@ class BalanceControllerNode(Node):
 
     # -- the control step --------------------------------------------------------------
     def _control(self, odom: OdomFields, u_delta: float, dt: float):
-        self.cmd_vel.take(self.ctrl.now(odom.stamp_ns * 1e-9),
-                          self.get_clock().now().nanoseconds)
+        clock_ns = self.get_clock().now().nanoseconds
+        self.cmd_vel.take(self.ctrl.now(odom.stamp_ns * 1e-9), clock_ns)
         v, phi, phi_dot, _, _ = odom.state()
-        out = self.ctrl.step(odom.stamp_ns * 1e-9, dt, v, phi, phi_dot, u_delta, odom.pitch_var)
+        out = self.ctrl.step(odom.stamp_ns * 1e-9, dt, v, phi, phi_dot, u_delta, odom.pitch_var,
+                             clock_ns * 1e-9)
         if not out.valid:
             self.warn('odom not finite: answered with zero effort')
         self._last_msg = self._cmd.write(odom.stamp_ns, effort=(out.left, out.right))
@@ -223,6 +228,7 @@ class BalanceControllerNode(Node):
             'time_restarts': self.pairer.restarts, 'estimate_restarts': c.restarts,
             'pitch_std': 'none' if c.pitch_std is None else f'{c.pitch_std:.4f}',
             'manual_disarm': c.safety.held_disarmed, **self.cmd_vel.diagnostics(),
+            **clock_values(self.clock_guard),
             'K': np.round(c.law.design.K, 4).tolist()}))
 
     def destroy_node(self):

@@ -14,6 +14,11 @@ its generated parameter library: a pre-set callback converts integers to doubles
 on-set callback checks every changed value and *builds* the node's new configuration
 from the whole snapshot (``build(snapshot)``; a ``ValueError`` refuses the change with
 its message), the post-set callback swaps it in (``apply(built)``).
+
+``use_sim_time`` is fixed for the node's life: a change at run time is refused with the
+reason (rclpy's time source would switch the clock under the running loop: every stamp
+"jumped back", the controller disarmed). A parameter the node does not declare is refused
+naming it (rclpy 7.1 loses the name and says ``undeclared parameter(s): []``).
 """
 from __future__ import annotations
 
@@ -26,6 +31,7 @@ from rcl_interfaces.msg import (
     ParameterDescriptor,
     SetParametersResult,
 )
+from rclpy.exceptions import ParameterNotDeclaredException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
@@ -140,6 +146,10 @@ class ParameterTable:
         node.add_post_set_parameters_callback(self._post)
 
     def _convert(self, params: list[Parameter]) -> list[Parameter]:
+        unknown = [p.name for p in params if not self.node.has_parameter(p.name)]
+        if unknown:         # (the parameter service answers this exception with its text)
+            raise ParameterNotDeclaredException(
+                f"{self.node.get_name()} has no parameter {', '.join(map(repr, unknown))}")
         out = []
         for p in params:
             spec = self.specs.get(p.name)
@@ -154,6 +164,11 @@ class ParameterTable:
     def _validate(self, params: list[Parameter]) -> SetParametersResult:
         changes = {}
         for p in params:
+            if p.name == 'use_sim_time' and \
+                    p.value != self.node.get_parameter('use_sim_time').value:
+                return SetParametersResult(successful=False, reason=(
+                    f'{self.node.get_name()}: use_sim_time is fixed at start-up (the node '
+                    'clock cannot change its time base under the running loop)'))
             spec = self.specs.get(p.name)
             if spec is None:
                 continue

@@ -35,6 +35,7 @@ from mip_control.ros.diagnostics import (
 from mip_control.ros.lifecycle import run_node
 from mip_control.ros.parameters import ParameterTable
 from mip_control.ros.qos import COMMAND_QOS, DIAGNOSTICS_DEPTH, SENSOR_QOS
+from mip_control.ros.sim_clock import clock_values, guard_sim_clock
 from mip_control.ros.taps import Tap
 
 __all__ = ['StateEstimatorNode', 'odometry_of', 'main']
@@ -68,6 +69,9 @@ class StateEstimatorNode(Node):
         self._stale = True
         self.updates = 0
         self.warn = ThrottledWarning(self)
+        # /clock an hour ahead (or behind) is dropped, not believed (mip_control.ros.sim_clock)
+        self.clock_guard = guard_sim_clock(self, int(values['stamp_tolerance'] * 1e9),
+                                           self.warn)
 
         self.odom_pub = Tap(self.create_publisher(Odometry, 'odom', COMMAND_QOS))
         self.diag_pub = self.create_publisher(DiagnosticArray, 'diagnostics', DIAGNOSTICS_DEPTH)
@@ -199,7 +203,8 @@ class StateEstimatorNode(Node):
                   'reinit_reason': self.filter.reinit_reason or '',
                   'gated_samples': self.filter.gated,
                   'stale_timeout': self.stale_timeout,
-                  'input_age': 'none' if age is None else f'{age:.3f}'}
+                  'input_age': 'none' if age is None else f'{age:.3f}',
+                  **clock_values(self.clock_guard)}
         if est is not None:
             values.update(gyro_bias_y=f'{est.gyro_bias[0]:.5f}',
                           gyro_bias_z=f'{est.gyro_bias[1]:.5f}',

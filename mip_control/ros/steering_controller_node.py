@@ -25,6 +25,7 @@ from mip_control.ros.diagnostics import ThrottledWarning, decoded, diagnostic_ar
 from mip_control.ros.lifecycle import run_node
 from mip_control.ros.parameters import ParameterTable
 from mip_control.ros.qos import COMMAND_QOS, DIAGNOSTICS_DEPTH
+from mip_control.ros.sim_clock import clock_values, guard_sim_clock
 
 __all__ = ['SteeringControllerNode', 'main']
 
@@ -41,6 +42,9 @@ class SteeringControllerNode(Node):
         self.model = make_model(values)
         self.ctrl = SteeringController(self.model, values)
         self.warn = ThrottledWarning(self)
+        # /clock an hour ahead (or behind) is dropped, not believed (mip_control.ros.sim_clock)
+        self.clock_guard = guard_sim_clock(self, int(values['stamp_tolerance'] * 1e9),
+                                           self.warn)
         self.pub = self.create_publisher(JointState, 'steering_cmd', COMMAND_QOS)
         self.diag_pub = self.create_publisher(DiagnosticArray, 'diagnostics', DIAGNOSTICS_DEPTH)
         self.create_subscription(Odometry, 'odom', self._on_odom, COMMAND_QOS, raw=True)
@@ -93,6 +97,7 @@ class SteeringControllerNode(Node):
             'integral': f'{self.ctrl.law.integral:.4f}',
             'cmd_vel_timed_out': self.ctrl.rate.timed_out, 'dropped': self.warn.count,
             **self.cmd_vel.diagnostics(),
+            **clock_values(self.clock_guard),
             'K': np.round(self.ctrl.law.design.K, 4).tolist()}))
 
     def destroy_node(self):
