@@ -149,3 +149,64 @@ def test_bad_bag(tmp_path, capsys):
     assert analyze_main(_args(str(tmp_path / 'missing'))) == 2
     assert 'cannot read' in capsys.readouterr().err
     assert analyze_main(_args()) == 2
+
+
+# -- tracking against the command as the controllers obey it --------------------------------
+
+def _stopped_client_run():
+    """The ROS-free loop of mip.yaml: armed, a client sends 0.4 m/s at 20 Hz for 3 s, then
+    stops publishing (its last command is 0.4); 4 s more."""
+    from mip_control.config import load_config
+    from mip_sim.closed_loop import ClosedLoop
+    loop = ClosedLoop.from_config(load_config('mip.yaml'))
+    while not loop.request_arm(True)[0]:          # (once the estimate has converged)
+        loop.step()
+    armed_at = loop.t
+    k = 0
+    while loop.t < armed_at + 8.0:
+        if 1.0 <= loop.t - armed_at < 4.0 and k % 10 == 0:
+            loop.set_cmd_vel(0.4, 0.0)
+        loop.step()
+        k += 1
+    return loop.trace.arrays()
+
+
+def test_tracking_rms_is_against_the_command_the_watchdog_left():
+    from mip_control.analysis.metrics import CommandRules, effective_command, summary, tracking_rms
+    truth, est, command, wheel = _stopped_client_run()
+    stop = command['t'][-1]
+    assert command['v'][-1] == 0.4                     # the last command sent: 0.4 m/s
+    t_eff, v_eff = effective_command(command['t'], command['v'], 0.5)
+    assert t_eff[-1] == pytest.approx(stop + 0.5) and v_eff[-1] == 0.0
+    assert np.all(v_eff[:-1] == 0.4)
+    # the robot stopped: the controllers' watchdog zeroed their target 0.5 s after it; at
+    # rest the obeyed command is tracked to the sensor noise, the held one is 0.4 m/s off
+    late = truth['t'] > stop + 2.5
+    at_rest = tracking_rms(truth['t'][late], truth['v'][late], t_eff, v_eff)
+    held_at_rest = tracking_rms(truth['t'][late], truth['v'][late], command['t'],
+                                command['v'])
+    assert at_rest < 0.003 and held_at_rest == pytest.approx(0.4, abs=0.003)
+    m = summary(truth, est, command, wheel, 12.0)      # rules: the tables' (0.5 s)
+    held = summary(truth, est, command, wheel, 12.0, rules=CommandRules(speed_timeout=0.0))
+    print(f"\nspeed tracking RMS: {m['speed_rms_mps']:.4f} m/s against the effective command, "
+          f"{held['speed_rms_mps']:.4f} m/s against the command held forever; at rest "
+          f'{at_rest:.4f} vs {held_at_rest:.4f} m/s')
+    # what is left is the shaped ramps (1.5 s for 0.4 m/s) outside the 1 s of grace
+    assert held['speed_rms_mps'] > 0.25 and m['speed_rms_mps'] < 0.6 * held['speed_rms_mps']
+
+
+def test_a_huge_command_is_clipped_as_the_controllers_clip_it():
+    import warnings
+
+    from mip_control.analysis.metrics import summary
+    t = np.arange(0, 4, 0.005)
+    truth = {'t': t, 'v': np.where(t >= 2.0, 1.0, 0.0), 'phi': 0 * t, 'delta': 0 * t,
+             'yaw_rate': 0 * t}
+    tc = np.arange(0, 4, 0.05)
+    command = {'t': tc, 'v': np.where(tc >= 1.0, 1e308, 0.0), 'w': 0 * tc}
+    with warnings.catch_warnings():
+        warnings.simplefilter('error')                 # no RuntimeWarning: overflow
+        m = summary(truth, None, command, None, 12.0)
+    # max_speed 1.0 (the table's): the robot at 1.0 m/s from 2 s tracks it exactly; from
+    # 1 s (grace) to 2 s it is 1 m/s short
+    assert m['speed_rms_mps'] == pytest.approx(0.0, abs=1e-12)

@@ -122,6 +122,9 @@ def test_a_client_sees_the_robot_and_drives_it(graph):
         assert ch['/scene']['schemaName'] == 'foxglove.SceneUpdate'
         schema = json.loads(ch['/signals']['schema'])['properties']
         assert ch['/signals']['encoding'] == 'json'
+        assert ch['/signals']['schemaName'] == 'mip_balance.Signals'     # not a hash
+        assert {'speed', 'effective_speed', 'effective_yaw_rate'} <= set(
+            schema['cmd_vel']['properties'])
         assert {'truth', 'estimate', 'cmd_vel', 'wheel_cmd', 'safety'} <= set(schema)
         assert {'pitch', 'speed', 'yaw_rate'} <= set(schema['truth']['properties'])
         client.subscribe('/tf', '/scene', '/signals')
@@ -237,6 +240,16 @@ def _drive(client, ros, director, view):
     t, v, phi = np.array([(r[0], r[1], r[2]) for r in director.log['truth']]).T
     assert np.abs(v[t > stop + 2.5]).max() < 0.05
     assert np.abs(phi[t > start]).max() < 0.2                 # and it kept its balance
+    # the signals: the command as sent (the client's last 0.3 m/s) and as obeyed (0 once
+    # older than cmd_vel_timeout, 0.5 s)
+    ros.spin_until(lambda: client.messages['/signals'][-1][0] * 1e-9 > stop + 2.0,
+                   wall_timeout=20)
+    rows = [(t_ns * 1e-9, json.loads(p).get('cmd_vel')) for t_ns, p in
+            client.messages['/signals']]            # (none before the first command)
+    driving = [c for t, c in rows if start + 1.0 < t < stop - 0.1]
+    stopped = [c for t, c in rows if t > stop + 1.0]
+    assert driving and all(c['speed'] == c['effective_speed'] == 0.3 for c in driving)
+    assert stopped and all((c['speed'], c['effective_speed']) == (0.3, 0.0) for c in stopped)
 
 
 def _services(client, ros, director):

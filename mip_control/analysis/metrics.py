@@ -1,10 +1,63 @@
-"""Closed-loop metrics from logged time series (no rclpy); shared by ``mip run``/``analyze``."""
+"""Closed-loop metrics from logged time series (no rclpy); shared by ``mip run``/``analyze``.
+
+The tracking metrics compare the robot with the command as the controllers obey it
+(:func:`effective_command`): limited to ``max_speed``/``max_yaw_rate``, a non-finite
+value ignored, and zero once the last command is older than ``cmd_vel_timeout`` (their
+watchdog). A client that stops publishing is not held to its last command forever.
+"""
 from __future__ import annotations
+
+import math
+from dataclasses import dataclass
 
 import numpy as np
 
+from mip_control.parameters.spec import defaults
+from mip_control.parameters.tables import BALANCE_CONTROLLER, STEERING_CONTROLLER
+
 __all__ = ['settling_time', 'tracking_rms', 'wrap_angle', 'matched_rms', 'summary',
-           'format_summary', 'step_overshoot', 'percentiles']
+           'format_summary', 'step_overshoot', 'percentiles', 'CommandRules',
+           'effective_command']
+
+_B, _S = defaults(BALANCE_CONTROLLER), defaults(STEERING_CONTROLLER)
+
+
+@dataclass(frozen=True)
+class CommandRules:
+    """How the controllers obey ``cmd_vel`` (their parameters; defaults: the tables').
+
+    Timeouts in s (0: none), limits in m/s and rad/s.
+    """
+
+    speed_timeout: float = _B['cmd_vel_timeout']
+    yaw_rate_timeout: float = _S['cmd_vel_timeout']
+    max_speed: float = _B['max_speed']
+    max_yaw_rate: float = _S['max_yaw_rate']
+
+    @classmethod
+    def of(cls, balance: dict, steering: dict) -> 'CommandRules':
+        """From the two controllers' parameter snapshots."""
+        return cls(balance['cmd_vel_timeout'], steering['cmd_vel_timeout'],
+                   balance['max_speed'], steering['max_yaw_rate'])
+
+
+def effective_command(t, value, timeout: float, limit: float = math.inf):
+    """``(t, value)`` of a command series as a controller obeys it.
+
+    Non-finite values are dropped (the controller ignores them), the rest clipped to
+    ``+-limit``, and a zero is inserted ``timeout`` after each command the next one does
+    not follow within ``timeout`` (the watchdog: a target older than the timeout is 0).
+    """
+    t, value = np.asarray(t, float), np.asarray(value, float)
+    keep = np.isfinite(value) & np.isfinite(t)
+    t, value = t[keep], np.clip(value[keep], -limit, limit)
+    if timeout <= 0 or t.size == 0:
+        return t, value
+    lapse = np.append(np.diff(t) > timeout, True)
+    t_all = np.concatenate([t, t[lapse] + timeout])
+    v_all = np.concatenate([value, np.zeros(int(lapse.sum()))])
+    order = np.argsort(t_all, kind='stable')
+    return t_all[order], v_all[order]
 
 
 def wrap_angle(a):
@@ -53,13 +106,16 @@ def matched_rms(t_a, a, t_b, b, angle: bool = False) -> float:
 
 
 def summary(truth: dict, estimate: dict | None, command: dict | None, wheel: dict | None,
-            limit: float, settle_band: float = 0.01, wall_time: float | None = None) -> dict:
+            limit: float, settle_band: float = 0.01, wall_time: float | None = None,
+            rules: CommandRules | None = None) -> dict:
     """The table printed at the end of ``mip run`` and by ``mip analyze``.
 
     Each argument is a dict of equal-length arrays: ``truth``/``estimate`` with ``t, v,
-    phi, delta, yaw_rate`` (stamps in s), ``command`` with ``t, v, w`` (cmd_vel),
-    ``wheel`` with ``t, left, right``.
+    phi, delta, yaw_rate`` (stamps in s), ``command`` with ``t, v, w`` (cmd_vel as sent),
+    ``wheel`` with ``t, left, right``. ``rules``: how the controllers obey the command
+    (default: the tables' defaults); tracking is measured against the effective command.
     """
+    rules = CommandRules() if rules is None else rules
     out = {}
     t = np.asarray(truth['t'])
     out['duration_s'] = float(t[-1] - t[0]) if t.size else 0.0
@@ -70,13 +126,16 @@ def summary(truth: dict, estimate: dict | None, command: dict | None, wheel: dic
         notes['settling_time_s'] = f'not settled within the run (|pitch| >= {settle_band:g} rad ' \
                                    'at the end)'
     if command is not None and len(command['t']):
-        for key, series, ref, what in (('speed_rms_mps', 'v', 'v', 'speed'),
-                                       ('yaw_rate_rms_radps', 'yaw_rate', 'w', 'yaw-rate')):
-            if not np.any(np.asarray(command[ref]) != 0):
+        for key, series, ref, what, timeout, cap in (
+                ('speed_rms_mps', 'v', 'v', 'speed', rules.speed_timeout, rules.max_speed),
+                ('yaw_rate_rms_radps', 'yaw_rate', 'w', 'yaw-rate', rules.yaw_rate_timeout,
+                 rules.max_yaw_rate)):
+            t_ref, obeyed = effective_command(command['t'], command[ref], timeout, cap)
+            if not np.any(obeyed != 0):
                 out[key] = float('nan')
                 notes[key] = f'no {what} command in this run'
                 continue
-            out[key] = tracking_rms(t, truth[series], command['t'], command[ref])
+            out[key] = tracking_rms(t, truth[series], t_ref, obeyed)
             if not np.isfinite(out[key]):
                 notes[key] = 'no steady stretch to measure (1 s of grace after each change)'
     else:

@@ -25,7 +25,13 @@ from pathlib import Path
 
 import numpy as np
 
-from mip_control.analysis.metrics import format_summary, percentiles, step_overshoot, summary
+from mip_control.analysis.metrics import (
+    CommandRules,
+    format_summary,
+    percentiles,
+    step_overshoot,
+    summary,
+)
 from mip_control.bags import reader
 
 __all__ = ['ANALYZE_TOPICS', 'load_run', 'analyze_run', 'jsonable', 'design_delay_margins',
@@ -93,8 +99,10 @@ def load_run(bag_path: str | Path, namespace: str = '') -> dict:
             'salvaged': salvaged}
 
 
-def analyze_run(run: dict, limit: float, settle_band: float = 0.01) -> dict:
-    """Metrics of :func:`load_run`'s result (JSON-ready, NaN as ``None``)."""
+def analyze_run(run: dict, limit: float, settle_band: float = 0.01,
+                rules: CommandRules | None = None) -> dict:
+    """Metrics of :func:`load_run`'s result (JSON-ready, NaN as ``None``); ``rules``: how
+    the controllers of the run obeyed ``cmd_vel`` (``CommandRules.of`` its config)."""
     truth, estimate = run['truth'], run['estimate']
     primary = truth if truth is not None else estimate
     out = {'topics': run['counts'], 'clock': run['clock'], 'limit': limit,
@@ -103,7 +111,7 @@ def analyze_run(run: dict, limit: float, settle_band: float = 0.01) -> dict:
     m = {}
     if primary is not None and len(primary['t']):
         m = summary(primary, estimate if truth is not None else None, run['command'],
-                    run['wheel'], limit, settle_band=settle_band)
+                    run['wheel'], limit, settle_band=settle_band, rules=rules)
         if run['command'] is not None:
             m['speed_overshoot'] = step_overshoot(primary['t'], primary['v'],
                                                   run['command']['t'], run['command']['v'])

@@ -83,7 +83,11 @@ def analyze_main(args: argparse.Namespace) -> int:
         if run['salvaged']:
             print(f"mip analyze: {args.bag} is incomplete (no metadata.yaml or MCAP footer): "
                   f"{run['salvaged']}", file=sys.stderr)
-        result = {'bag': str(args.bag), **analyze_run(run, float(limit), args.settle_band)}
+        from mip_control.analysis.metrics import CommandRules
+        rules = CommandRules.of(cfg.node_params('balance_controller'),
+                                cfg.node_params('steering_controller'))
+        result = {'bag': str(args.bag), **analyze_run(run, float(limit), args.settle_band,
+                                                      rules)}
         result['delay_margin_ms'] = design_delay_margins(cfg)
         if args.plot:
             from mip_control.analysis.plotting import plot_run

@@ -269,7 +269,7 @@ def run_graph(config: Config, scenario, options: RunOptions, *,
     from rclpy.executors import ExternalShutdownException
     from rclpy.parameter import Parameter
 
-    from mip_control.analysis.metrics import summary
+    from mip_control.analysis.metrics import CommandRules, summary
     from mip_control.ros.director import Director
     from mip_control.ros.lifecycle import RosSession
 
@@ -318,8 +318,10 @@ def run_graph(config: Config, scenario, options: RunOptions, *,
                          f'{o.executor} executor')
             wall = run_loop(ros, director, o.duration, procs=procs, progress=progress)
             truth, est, cmd, wheel = director.arrays()
+            rules = CommandRules.of(config.node_params('balance_controller'),
+                                    config.node_params('steering_controller'))
             result = RunResult(summary(truth, est, cmd, wheel, model.input_limit,
-                                       wall_time=wall),
+                                       wall_time=wall, rules=rules),
                                truth, est, cmd, wheel, loop_latency(director.plant_status),
                                wall, bag=bag_path)
             if recorder is not None:
