@@ -92,10 +92,11 @@ def test_metrics_are_the_known_values(synthetic):
     assert res['topics'] == {'ground_truth/odom': N, 'odom': N, 'cmd_vel': N // 10,
                              'wheel_cmd': N}
     _check(res['metrics'])
-    lat = res['loop_latency_ms']['bag_clock']          # 0, 1, 2, 3 ms in equal shares
+    lat = res['command_delay_ms']['bag_clock']         # 0, 1, 2, 3 ms in equal shares
     assert lat['count'] == N and lat['p50'] == pytest.approx(1.5)
     assert lat['max'] == pytest.approx(3.0)
-    assert res['loop_latency_ms']['wall'] is None
+    assert res['command_delay_ms']['sensor_to_command_wall'] is None
+    assert res['loop_latency_ms'] is None              # no plant_sim diagnostics in it
 
 
 def test_wall_clock_bag_and_recorded_wall_latency(tmp_path):
@@ -106,8 +107,9 @@ def test_wall_clock_bag_and_recorded_wall_latency(tmp_path):
     res = analyze_run(load_run(path), limit=12.0)
     _check(res['metrics'])          # cmd_vel times mapped onto the stamps through odom
     assert res['clock'] == 'wall'
-    assert res['loop_latency_ms']['bag_clock'] is None   # stamps and bag times not comparable
-    assert res['loop_latency_ms']['wall'] == wall
+    assert res['command_delay_ms']['bag_clock'] is None  # stamps, bag times not comparable
+    # (a bag of before the rename: the key said loop latency, it was sensor to command)
+    assert res['command_delay_ms']['sensor_to_command_wall'] == wall
 
 
 def _args(*argv):
@@ -210,3 +212,23 @@ def test_a_huge_command_is_clipped_as_the_controllers_clip_it():
     # max_speed 1.0 (the table's): the robot at 1.0 m/s from 2 s tracks it exactly; from
     # 1 s (grace) to 2 s it is 1 m/s short
     assert m['speed_rms_mps'] == pytest.approx(0.0, abs=1e-12)
+
+
+# -- one loop latency: the summary's and the bag's -------------------------------------------
+
+def test_the_bag_gives_the_loop_latency_the_run_printed(tmp_path, domain_id, monkeypatch):
+    """``mip run``'s summary and ``mip analyze`` of its bag report the same loop latency
+    (plant_sim's: a sample out to its wheel_cmd back), from the same diagnostics."""
+    from mip_control.config import load_config
+    from mip_control.ros.graph import RunOptions, run_graph
+    from mip_control.scenario import Scenario
+    monkeypatch.setenv('ROS_DOMAIN_ID', str(domain_id))
+    config = load_config('mip.yaml')
+    result = run_graph(config, Scenario([{'arm': True}, {'duration': 2.5, 'linear': 0.2}]),
+                       RunOptions(duration=2.5, record_dir=tmp_path))
+    analysed = analyze_run(load_run(result.bag), limit=12.0)
+    print(f"\nloop latency: summary {result.loop_latency_ms}, bag {analysed['loop_latency_ms']}, "
+          f"sensor -> command at the recorder {analysed['command_delay_ms']}")
+    assert result.loop_latency_ms is not None
+    assert analysed['loop_latency_ms'] == result.loop_latency_ms
+    assert analysed['command_delay_ms']['sensor_to_command_wall']['count'] > 400

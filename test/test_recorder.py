@@ -95,7 +95,7 @@ def test_records_in_one_executor_with_sim_time(ros_context, tmp_path, kind):
 
     meta = reader.read_metadata(tmp_path / 'bag')
     assert meta['custom_data']['mip_record.clock'] == 'sim'
-    lat = json.loads(meta['custom_data']['mip_record.loop_latency_wall'])
+    lat = json.loads(meta['custom_data']['mip_record.sensor_to_command_wall'])
     assert lat['count'] == n and 0 <= lat['p50'] < 1000
     qos = {t['topic_metadata']['name']: t['topic_metadata']['offered_qos_profiles'][0]
            for t in meta['topics_with_message_count']}

@@ -6,16 +6,25 @@ when the bag has it, else on ``odom``), the speed-step overshoot, the estimator 
 (``odom`` vs ``ground_truth/odom`` at equal stamps), the share of saturated wheel commands
 and the loop latency.
 
-Loop latency: each ``wheel_cmd`` carries the stamp of the ``odom`` (hence of the sensor
-samples) it was computed from (SPEC.md). Its bag timestamp (arrival at the recorder, on the
-recorder's clock) minus that stamp is the time from sensing to the command reaching the
-recorder, i.e. the plant side. On sim time under lockstep this is 0 by construction (the
-plant does not advance until the command arrives); in a free-running simulation it is
-the delay in sim seconds. The wall-clock latency, measured by ``mip record`` as arrival of
-the first ``imu``/``joint_states`` of a stamp to arrival of its ``wheel_cmd``, is read
-from the bag's ``custom_data`` when present. Beside it: the delay margin of the loops as
-designed from ``--config``/``--set`` (:mod:`mip_control.analysis.margins`, as ``mip model``
-reports it), the latency the loop tolerates.
+Loop latency has one meaning, the one ``mip run`` prints: plant_sim's wall time from a
+sample going out to the first ``wheel_cmd`` stamped with it coming back, over the last
+60 s (its diagnostics ``loop_latency_*_ms``; here the last plant_sim status in the bag's
+``diagnostics``). Two command delays beside it, each under its own name:
+
+- on the bag clock: each ``wheel_cmd`` carries the stamp of the ``odom`` (hence of the
+  sensor samples) it was computed from (SPEC.md); its bag timestamp (arrival at the
+  recorder, on the recorder's clock) minus that stamp. On sim time under lockstep this is
+  0 by construction (the plant does not advance until the command arrives); in a
+  free-running simulation it is the delay in sim seconds;
+- sensor to command at the recorder, wall: ``mip record``'s arrival of the first
+  ``imu``/``joint_states`` of a stamp to arrival of its ``wheel_cmd`` (``custom_data``
+  ``mip_record.sensor_to_command_wall``; older bags: ``mip_record.loop_latency_wall``).
+  It leaves out the plant's legs (the sample's way out, the command's way back), so it is
+  shorter than the loop latency.
+
+Beside them: the delay margin of the loops as designed from ``--config``/``--set``
+(:mod:`mip_control.analysis.margins`, as ``mip model`` reports it), the latency the loop
+tolerates.
 """
 from __future__ import annotations
 
@@ -34,10 +43,10 @@ from mip_control.analysis.metrics import (
 )
 from mip_control.bags import reader
 
-__all__ = ['ANALYZE_TOPICS', 'load_run', 'analyze_run', 'jsonable', 'design_delay_margins',
-           'format_analysis']
+__all__ = ['ANALYZE_TOPICS', 'load_run', 'plant_loop_latency', 'analyze_run', 'jsonable',
+           'design_delay_margins', 'format_analysis']
 
-ANALYZE_TOPICS = ('ground_truth/odom', 'odom', 'cmd_vel', 'wheel_cmd')
+ANALYZE_TOPICS = ('ground_truth/odom', 'odom', 'cmd_vel', 'wheel_cmd', 'diagnostics')
 _METRIC_TOPICS = ('ground_truth/odom', 'odom', 'wheel_cmd')    # at least one of these
 _SAME_CLOCK_S = 60.0     # |receive - stamp| below this: bag time and stamps share a clock
 
@@ -95,8 +104,24 @@ def load_run(bag_path: str | Path, namespace: str = '') -> dict:
             and np.median(np.abs(ref['t_rx'] - ref['t'])) >= _SAME_CLOCK_S):
         command['t'] = np.interp(command['t_rx'], ref['t_rx'], ref['t'])
     return {'truth': truth, 'estimate': estimate, 'command': command, 'wheel': wheel,
-            'counts': {t: len(v) for t, v in data.items()}, 'metadata': meta, 'clock': clock,
-            'salvaged': salvaged}
+            'counts': {t: len(v) for t, v in data.items() if t != 'diagnostics' or v},
+            'metadata': meta, 'clock': clock, 'salvaged': salvaged,
+            'loop_latency': plant_loop_latency(data.get('diagnostics') or ())}
+
+
+def plant_loop_latency(diagnostics) -> dict | None:
+    """``{'p50', 'p99', 'max'}`` (ms) of the last plant_sim status in ``diagnostics``
+    (``[(t, DiagnosticArray), ...]``) that reports them, or ``None``."""
+    for _, msg in reversed(list(diagnostics)):
+        for status in msg.status:
+            if status.name.endswith('/plant_sim'):
+                values = {kv.key: kv.value for kv in status.values}
+                try:
+                    return {k: float(values[f'loop_latency_{k}_ms'])
+                            for k in ('p50', 'p99', 'max')}
+                except (KeyError, ValueError):
+                    continue
+    return None
 
 
 def analyze_run(run: dict, limit: float, settle_band: float = 0.01,
@@ -118,16 +143,19 @@ def analyze_run(run: dict, limit: float, settle_band: float = 0.01,
     elif run['wheel'] is not None:
         m = summary({'t': np.zeros(0)}, None, None, run['wheel'], limit)
     out['metrics'] = m
-    lat = {'bag_clock': None, 'wall': None}
+    out['loop_latency_ms'] = run.get('loop_latency')
+    delay = {'bag_clock': None, 'sensor_to_command_wall': None}
     wheel = run['wheel']
     if wheel is not None and len(wheel['t']):
         d = wheel['t_rx'] - wheel['t']
         if np.median(np.abs(d)) < _SAME_CLOCK_S:
-            lat['bag_clock'] = percentiles(d * 1e3)
+            delay['bag_clock'] = percentiles(d * 1e3)
     custom = run['metadata'].get('custom_data') or {}
-    if 'mip_record.loop_latency_wall' in custom:
-        lat['wall'] = json.loads(custom['mip_record.loop_latency_wall'])
-    out['loop_latency_ms'] = lat
+    for key in ('mip_record.sensor_to_command_wall', 'mip_record.loop_latency_wall'):
+        if key in custom:                 # (the second: bags of before the rename)
+            delay['sensor_to_command_wall'] = json.loads(custom[key])
+            break
+    out['command_delay_ms'] = delay
     return jsonable(out)
 
 
@@ -174,8 +202,12 @@ def design_delay_margins(config=None, sets=()) -> dict | None:
     return out
 
 
-def _fmt_margin(dm: dict, lat: dict) -> str:
-    worst = [d['p99'] for d in (lat['bag_clock'], lat['wall']) if d and d.get('count')]
+def _fmt_margin(dm: dict, result: dict) -> str:
+    delay = result['command_delay_ms']
+    worst = [d['p99'] for d in (delay['bag_clock'], delay['sensor_to_command_wall'])
+             if d and d.get('count')]
+    if result.get('loop_latency_ms'):
+        worst.append(result['loop_latency_ms']['p99'])
     seen = f'; the worst p99 latency above is {max(worst):.3f} ms' if worst else ''
     def ms(v):
         return 'none (no crossover)' if v is None else f'{v:.2f} ms'
@@ -194,11 +226,16 @@ def format_analysis(result: dict) -> str:
         value = m['speed_overshoot']
         lines.append(f"  {'speed step overshoot':<26} " + (
             f'{value:>10.4f} fraction' if math.isfinite(value) else 'no speed step in this run'))
-    lat = result['loop_latency_ms']
-    lines.append('  loop latency, stamp -> wheel_cmd on the bag clock: '
-                 + _fmt_lat(lat['bag_clock']))
-    lines.append('  loop latency, sensor -> wheel_cmd arrival, wall:  ' + _fmt_lat(lat['wall']))
+    lat, delay = result.get('loop_latency_ms'), result['command_delay_ms']
+    lines.append('  loop latency p50/p99/max:                          ' + (
+        'n/a (no plant_sim diagnostics in the bag)' if not lat else
+        f"{lat['p50']:.3f} / {lat['p99']:.3f} / {lat['max']:.3f} ms (plant_sim: a sample out "
+        'to its wheel_cmd back, wall time, the last 60 s)'))
+    lines.append('  command delay, stamp -> wheel_cmd on the bag clock: '
+                 + _fmt_lat(delay['bag_clock']))
+    lines.append('  sensor -> wheel_cmd at the recorder, wall:         '
+                 + _fmt_lat(delay['sensor_to_command_wall']))
     if result.get('delay_margin_ms'):
         lines.append('  delay margin of the design (mip model):            '
-                     + _fmt_margin(result['delay_margin_ms'], lat))
+                     + _fmt_margin(result['delay_margin_ms'], result))
     return '\n'.join(lines)

@@ -7,11 +7,13 @@ when ``use_sim_time`` is true, as ``ros2 bag record --use-sim-time``). Each topi
 to the bag when its first message arrives, with the QoS its publishers offer (from the ROS
 graph), as ``ros2 bag record`` does.
 
-Loop latency in wall time: the recorder also notes the wall-clock (monotonic) arrival of
-the first ``imu``/``joint_states`` message of each stamp and of the ``wheel_cmd`` answering
-that stamp (same ``header.stamp``, SPEC.md); the percentiles of the difference are stored
-in the bag's ``custom_data`` (``mip_record.loop_latency_wall``, JSON, milliseconds), since
-under lockstep the sim-time latency is zero by construction.
+Sensor to command in wall time: the recorder also notes the wall-clock (monotonic)
+arrival of the first ``imu``/``joint_states`` message of each stamp and of the
+``wheel_cmd`` answering that stamp (same ``header.stamp``, SPEC.md); the percentiles of the
+difference are stored in the bag's ``custom_data`` (``mip_record.sensor_to_command_wall``,
+JSON, milliseconds), since under lockstep the sim-time delay is zero by construction. It
+is not the loop latency (plant_sim's sample out -> wheel_cmd back, in its diagnostics,
+which the bag records): the plant's legs are left out.
 
 A killed recorder (SIGKILL, power cut of the process) loses at most the last
 :data:`FLUSH_PERIOD`: a timer on the steady clock calls
@@ -177,7 +179,7 @@ class BagRecorder(Node):
         """Messages written per bag topic so far."""
         return dict(self.bag.counts)
 
-    def loop_latency_wall(self) -> dict | None:
+    def sensor_to_command_wall(self) -> dict | None:
         """Percentiles (ms) of wall time sensor arrival -> wheel_cmd arrival, or None."""
         if not self._latency_ns:
             return None
@@ -189,9 +191,9 @@ class BagRecorder(Node):
             return
         use_sim = bool(self.get_parameter('use_sim_time').value)
         self.bag.set_custom_data('mip_record.clock', 'sim' if use_sim else 'wall')
-        lat = self.loop_latency_wall()
+        lat = self.sensor_to_command_wall()
         if lat is not None:
-            self.bag.set_custom_data('mip_record.loop_latency_wall', json.dumps(lat))
+            self.bag.set_custom_data('mip_record.sensor_to_command_wall', json.dumps(lat))
         self.bag.close()
 
     def drain(self, executor, bound: float = 1.0) -> int:
