@@ -113,8 +113,8 @@ class PlantSimNode(Node):
         self.pub_joints = self.create_publisher(JointState, 'joint_states', SENSOR_QOS)
         self.pub_truth = Tap(self.create_publisher(Odometry, 'ground_truth/odom', SENSOR_QOS))
         self.pub_diag = self.create_publisher(DiagnosticArray, 'diagnostics', DIAGNOSTICS_DEPTH)
-        self.create_subscription(JointState, 'wheel_cmd', self._on_wheel_cmd, COMMAND_QOS,
-                                 raw=True)
+        self._wheel_sub = self.create_subscription(JointState, 'wheel_cmd', self._on_wheel_cmd,
+                                                   COMMAND_QOS, raw=True)
         self.create_subscription(WrenchStamped, 'disturbance', self._on_disturbance, 10)
         self.create_service(Trigger, 'plant_sim/reset', self._on_reset)
         self.markers = None
@@ -381,6 +381,12 @@ class PlantSimNode(Node):
             problems.append('no wheel_cmd (zero input)')
         if self.lockstep_timeouts:
             problems.append(f'{self.lockstep_timeouts} lockstep timeouts')
+        writers = self._wheel_sub.get_publisher_count()
+        if writers > 1:                   # a second commander: name them (a graph query)
+            problems.append(f'{writers} publishers on wheel_cmd: ' + ', '.join(
+                sorted(f"{i.node_namespace.rstrip('/')}/{i.node_name}" for i in
+                       self.get_publishers_info_by_topic(self._wheel_sub.topic_name))))
+            self.get_logger().warning(problems[-1], throttle_duration_sec=5.0)
         level = DiagnosticStatus.WARN if problems else DiagnosticStatus.OK
         message = ', '.join(problems) if problems else 'running'
         s = self.plant.state
@@ -397,6 +403,7 @@ class PlantSimNode(Node):
             'command_stale': self.plant.timed_out,
             'saturated': self.plant.saturated,
             'dropped_messages': self.dropped_commands,
+            'wheel_cmd_publishers': writers,
             'steps': self.steps,
             'resets': self.resets,
             'reset_first_stamp': self._reset_first_ns,

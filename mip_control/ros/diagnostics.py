@@ -66,8 +66,9 @@ class ThrottledWarning:
             text = f'{text} (dropped {self.count} so far)'
         self.log(text, text.split(':')[0] if cause is None else cause)
 
-    def log(self, text: str, cause: str) -> bool:
-        """Warn ``text`` unless ``cause`` had its line within ``period``; True if written."""
+    def log(self, text: str, cause: str, info: bool = False) -> bool:
+        """Warn (``info``: inform) ``text`` unless ``cause`` had its line within ``period``;
+        True if written."""
         now = time.monotonic()
         last = self._last.get(cause)
         if last is not None and now - last[0] < self.period:
@@ -76,7 +77,11 @@ class ThrottledWarning:
         held = 0 if last is None else last[1]
         self._last[cause] = [now, 0]
         more = f' [{held} more like it in the last {self.period:g} s]' if held else ''
-        self.node.get_logger().warning(text + more)
+        logger = self.node.get_logger()
+        if info:                              # (rclpy wants one severity per call site)
+            logger.info(text + more)
+        else:
+            logger.warning(text + more)
         return True
 
 

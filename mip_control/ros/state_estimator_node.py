@@ -175,8 +175,9 @@ class StateEstimatorNode(Node):
         self._last_pair_ns = now
         if self._stale:
             self._stale = False
-            if self.updates > 1:
-                self.get_logger().info('imu/joint_states pairs again: estimate recovered')
+            if self.updates > 1:          # (at most one line per 5 s, as for going stale)
+                self.warn.log('imu/joint_states pairs again: estimate recovered', 'recovered',
+                              info=True)
             self._publish_diagnostics()
 
     # ------------------------------------------------------------ health
@@ -190,7 +191,7 @@ class StateEstimatorNode(Node):
         stale = age is None or age > self.stale_timeout
         if stale and not self._stale:
             self._stale = True
-            self.get_logger().warning(f'no imu/joint_states pair for {age:.3f} s: estimate stale')
+            self.warn.log(f'no imu/joint_states pair for {age:.3f} s: estimate stale', 'stale')
             self._publish_diagnostics()
 
     def _publish_diagnostics(self):
