@@ -237,7 +237,13 @@ def test_script_arms_drives_and_exits(tmp_path, domain_id):
 
 
 def test_script_follows_sim_time(domain_id):
-    """--use-sim-time: a 1 s scenario takes 1 s of /clock (here 5x faster than real)."""
+    """--use-sim-time: a 1 s scenario takes 1 s of /clock, one cmd_vel per 50 ms of it.
+
+    The test is the time source, in lockstep with the teleop: each /clock advances 50 ms
+    once the teleop has answered the last one (a wall-clock loop of /clock outran a loaded
+    teleop, whose time source keeps only the newest /clock: 14 messages instead of 20).
+    While the clock stands still for 0.3 s of wall time nothing is published (a wall-clock
+    timer would send six)."""
     from rosgraph_msgs.msg import Clock
 
     domain = domain_id
@@ -251,24 +257,54 @@ def test_script_follows_sim_time(domain_id):
         stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
         env=_env(domain), cwd=REPO)
     sim = [100.0]
+
+    def tick():
+        sim[0] += 0.05
+        msg = Clock()
+        msg.clock.sec, msg.clock.nanosec = int(sim[0]), int(round(sim[0] % 1 * 1e9))
+        clock_pub.publish(msg)
+
+    def driving():
+        return sum(1 for _, v, _, _ in listener.msgs if v == 0.2)
+    held = None
     try:
+        deadline = time.monotonic() + STARTUP
+        while proc.poll() is None and not driving():      # until its first step is out
+            assert time.monotonic() < deadline, 'the scripted teleop did not start'
+            tick()
+            listener.spin(0.01)
         deadline = time.monotonic() + STARTUP
         while proc.poll() is None:
             assert time.monotonic() < deadline, 'the scripted teleop did not end'
-            sim[0] += 0.05                                    # 50 ms of sim time / 10 ms
-            msg = Clock()
-            msg.clock.sec, msg.clock.nanosec = int(sim[0]), int(round(sim[0] % 1 * 1e9))
-            clock_pub.publish(msg)
-            listener.spin(0.01)
+            n = len(listener.msgs)
+            if held is None and driving() >= 10:           # half way: the clock stands still
+                quiet = time.monotonic() + 0.1             # (what is still on its way)
+                while time.monotonic() < quiet:
+                    m = len(listener.msgs)
+                    listener.spin(0.01)
+                    if len(listener.msgs) > m:
+                        quiet = time.monotonic() + 0.1
+                n = len(listener.msgs)
+                end = time.monotonic() + 0.3
+                while time.monotonic() < end:
+                    listener.spin(0.01)
+                held = len(listener.msgs) - n
+                n = len(listener.msgs)
+            tick()
+            answer = time.monotonic() + 2.0                # lost /clock: the next one goes
+            while len(listener.msgs) == n and proc.poll() is None and \
+                    time.monotonic() < answer:
+                listener.spin(0.005)
         assert proc.returncode == 0, proc.stderr.read().decode()
-        drive = [(t, h.stamp.sec + h.stamp.nanosec * 1e-9) for t, v, _, h in listener.msgs
+        drive = [h.stamp.sec + h.stamp.nanosec * 1e-9 for t, v, _, h in listener.msgs
                  if v == 0.2]
+        assert held == 0                                   # no wall-clock publishing
         assert len(drive) == pytest.approx(RATE, abs=3)
-        sim_span = drive[-1][1] - drive[0][1]
-        wall_span = drive[-1][0] - drive[0][0]
-        assert 0.85 <= sim_span < 1.0                          # 1 s of sim time
-        assert wall_span < 0.6                                 # not 1 s of wall time
-        assert all(100.0 < s <= sim[0] for _, s in drive)      # stamped with sim time
+        assert 0.85 <= drive[-1] - drive[0] < 1.0          # 1 s of sim time
+        assert all(100.0 < s <= sim[0] for s in drive)     # stamped with sim time
+        # each stamp a tick of the test's clock: 50 ms steps of sim time
+        assert all(abs((s - 100.0) / 0.05 - round((s - 100.0) / 0.05)) < 1e-6
+                   for s in drive)
     finally:
         if proc.poll() is None:
             proc.kill()
