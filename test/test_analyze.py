@@ -103,10 +103,11 @@ def test_metrics_are_the_known_values(synthetic):
     assert res['topics'] == {'ground_truth/odom': N, 'odom': N, 'cmd_vel': N // 10,
                              'wheel_cmd': N}
     _check(res['metrics'])
-    lat = res['loop_latency_ms']['bag_clock']          # 0, 1, 2, 3 ms in equal shares
+    lat = res['command_delay_ms']['bag_clock']         # 0, 1, 2, 3 ms in equal shares
     assert lat['count'] == N and lat['p50'] == pytest.approx(1.5)
     assert lat['max'] == pytest.approx(3.0)
-    assert res['loop_latency_ms']['wall'] is None
+    assert res['command_delay_ms']['sensor_to_command_wall'] is None
+    assert res['loop_latency_ms'] is None              # no plant_sim diagnostics in it
 
 
 def test_wall_clock_bag_and_recorded_wall_latency(tmp_path):
@@ -117,12 +118,12 @@ def test_wall_clock_bag_and_recorded_wall_latency(tmp_path):
     res = analyze_run(load_run(path), limit=12.0)
     _check(res['metrics'])          # cmd_vel times mapped onto the stamps through odom
     assert res['clock'] == 'wall'
-    assert res['loop_latency_ms']['bag_clock'] is None   # stamps and bag times not comparable
-    assert res['loop_latency_ms']['wall'] == wall
-    # no plant_sim diagnostics: the loop's latency is the recorder's view of the round trip
-    assert res['loop_latency_ms']['plant'] is None
-    assert res['loop_latency_ms']['loop'] == {'p50': 0.4, 'p99': 1.0, 'max': 1.2,
-                                              'source': 'mip record'}
+    assert res['command_delay_ms']['bag_clock'] is None  # stamps, bag times not comparable
+    # (a bag of before the rename: the key said loop latency, it was sensor to command)
+    assert res['command_delay_ms']['sensor_to_command_wall'] == wall
+    # no plant_sim diagnostics: no loop latency (the recorder's figure leaves the plant's
+    # legs out, so it is not taken for the loop's)
+    assert res['loop_latency_ms'] is None
 
 
 def _args(*argv):
@@ -178,18 +179,17 @@ def test_the_delay_margin_is_compared_with_the_loops_own_latency(tmp_path, capsy
     run = load_run(path)
     res = analyze_run(run, limit=12.0)
     assert 'diagnostics' not in res['topics']
-    lat = res['loop_latency_ms']
-    assert lat['plant'] == {'p50': 0.8, 'p99': 1.9, 'max': 4.2}
-    assert lat['loop'] == {'p50': 0.8, 'p99': 1.9, 'max': 4.2, 'source': 'plant_sim'}
-    assert lat['bag_clock']['p50'] == pytest.approx(81.5)
-    assert lat['bag_clock']['max'] == pytest.approx(83.0)
+    assert res['loop_latency_ms'] == {'p50': 0.8, 'p99': 1.9, 'max': 4.2}
+    lag = res['command_delay_ms']['bag_clock']
+    assert lag['p50'] == pytest.approx(81.5)
+    assert lag['max'] == pytest.approx(83.0)
     assert analyze_main(_args(str(path))) == 0
     text = capsys.readouterr().out
     margin = next(line for line in text.splitlines() if 'delay margin' in line)
     assert "the loop's p99 latency is 1.900 ms (plant_sim)" in margin
     assert '83.000' not in margin and '60.000' not in margin and '40.000' not in margin
-    assert ('loop latency, a sample out to its wheel_cmd back (plant_sim, wall): p50 0.800  '
-            'p99 1.900  max 4.200 ms') in text
+    assert ('loop latency p50/p99/max:                          0.800 / 1.900 / 4.200 ms '
+            '(plant_sim: a sample out to its wheel_cmd back') in text
     assert 'recorder arrival lag, wheel_cmd bag time - stamp (bag clock): p50 81.500' in text
     # the same robot read under its namespace finds its own plant
     ns = tmp_path / 'ns'
@@ -204,10 +204,91 @@ def test_the_delay_margin_is_compared_with_the_loops_own_latency(tmp_path, capsy
             bag.write('/robot2/diagnostics', int(t_s * 1e9),
                       writer.serialize(DiagnosticArray(status=[status])))
     lat = analyze_run(load_run(ns, 'robot2'), limit=12.0)['loop_latency_ms']
-    assert lat['loop'] == {'p50': 30.0, 'p99': 40.0, 'max': 50.0, 'source': 'plant_sim'}
+    assert lat == {'p50': 30.0, 'p99': 40.0, 'max': 50.0}
 
 
 def test_bad_bag(tmp_path, capsys):
     assert analyze_main(_args(str(tmp_path / 'missing'))) == 2
     assert 'cannot read' in capsys.readouterr().err
     assert analyze_main(_args()) == 2
+
+
+# -- tracking against the command as the controllers obey it --------------------------------
+
+def _stopped_client_run():
+    """The ROS-free loop of mip.yaml: armed, a client sends 0.4 m/s at 20 Hz for 3 s, then
+    stops publishing (its last command is 0.4); 4 s more."""
+    from mip_control.config import load_config
+    from mip_sim.closed_loop import ClosedLoop
+    loop = ClosedLoop.from_config(load_config('mip.yaml'))
+    while not loop.request_arm(True)[0]:          # (once the estimate has converged)
+        loop.step()
+    armed_at = loop.t
+    k = 0
+    while loop.t < armed_at + 8.0:
+        if 1.0 <= loop.t - armed_at < 4.0 and k % 10 == 0:
+            loop.set_cmd_vel(0.4, 0.0)
+        loop.step()
+        k += 1
+    return loop.trace.arrays()
+
+
+def test_tracking_rms_is_against_the_command_the_watchdog_left():
+    from mip_control.analysis.metrics import CommandRules, effective_command, summary, tracking_rms
+    truth, est, command, wheel = _stopped_client_run()
+    stop = command['t'][-1]
+    assert command['v'][-1] == 0.4                     # the last command sent: 0.4 m/s
+    t_eff, v_eff = effective_command(command['t'], command['v'], 0.5)
+    assert t_eff[-1] == pytest.approx(stop + 0.5) and v_eff[-1] == 0.0
+    assert np.all(v_eff[:-1] == 0.4)
+    # the robot stopped: the controllers' watchdog zeroed their target 0.5 s after it; at
+    # rest the obeyed command is tracked to the sensor noise, the held one is 0.4 m/s off
+    late = truth['t'] > stop + 2.5
+    at_rest = tracking_rms(truth['t'][late], truth['v'][late], t_eff, v_eff)
+    held_at_rest = tracking_rms(truth['t'][late], truth['v'][late], command['t'],
+                                command['v'])
+    assert at_rest < 0.003 and held_at_rest == pytest.approx(0.4, abs=0.003)
+    m = summary(truth, est, command, wheel, 12.0)      # rules: the tables' (0.5 s)
+    held = summary(truth, est, command, wheel, 12.0, rules=CommandRules(speed_timeout=0.0))
+    print(f"\nspeed tracking RMS: {m['speed_rms_mps']:.4f} m/s against the effective command, "
+          f"{held['speed_rms_mps']:.4f} m/s against the command held forever; at rest "
+          f'{at_rest:.4f} vs {held_at_rest:.4f} m/s')
+    # what is left is the shaped ramps (1.5 s for 0.4 m/s) outside the 1 s of grace
+    assert held['speed_rms_mps'] > 0.25 and m['speed_rms_mps'] < 0.6 * held['speed_rms_mps']
+
+
+def test_a_huge_command_is_clipped_as_the_controllers_clip_it():
+    import warnings
+
+    from mip_control.analysis.metrics import summary
+    t = np.arange(0, 4, 0.005)
+    truth = {'t': t, 'v': np.where(t >= 2.0, 1.0, 0.0), 'phi': 0 * t, 'delta': 0 * t,
+             'yaw_rate': 0 * t}
+    tc = np.arange(0, 4, 0.05)
+    command = {'t': tc, 'v': np.where(tc >= 1.0, 1e308, 0.0), 'w': 0 * tc}
+    with warnings.catch_warnings():
+        warnings.simplefilter('error')                 # no RuntimeWarning: overflow
+        m = summary(truth, None, command, None, 12.0)
+    # max_speed 1.0 (the table's): the robot at 1.0 m/s from 2 s tracks it exactly; from
+    # 1 s (grace) to 2 s it is 1 m/s short
+    assert m['speed_rms_mps'] == pytest.approx(0.0, abs=1e-12)
+
+
+# -- one loop latency: the summary's and the bag's -------------------------------------------
+
+def test_the_bag_gives_the_loop_latency_the_run_printed(tmp_path, domain_id, monkeypatch):
+    """``mip run``'s summary and ``mip analyze`` of its bag report the same loop latency
+    (plant_sim's: a sample out to its wheel_cmd back), from the same diagnostics."""
+    from mip_control.config import load_config
+    from mip_control.ros.graph import RunOptions, run_graph
+    from mip_control.scenario import Scenario
+    monkeypatch.setenv('ROS_DOMAIN_ID', str(domain_id))
+    config = load_config('mip.yaml')
+    result = run_graph(config, Scenario([{'arm': True}, {'duration': 2.5, 'linear': 0.2}]),
+                       RunOptions(duration=2.5, record_dir=tmp_path))
+    analysed = analyze_run(load_run(result.bag), limit=12.0)
+    print(f"\nloop latency: summary {result.loop_latency_ms}, bag {analysed['loop_latency_ms']}, "
+          f"sensor -> command at the recorder {analysed['command_delay_ms']}")
+    assert result.loop_latency_ms is not None
+    assert analysed['loop_latency_ms'] == result.loop_latency_ms
+    assert analysed['command_delay_ms']['sensor_to_command_wall']['count'] > 400

@@ -2,29 +2,29 @@
 
 Reads any rosbag2 bag (``mip record``, ``mip run``, ``ros2 bag record``) with rosbags and
 reports the :func:`mip_control.analysis.metrics.summary` table (computed on
-``ground_truth/odom`` when the bag has it, else on ``odom``), the speed-step overshoot, the
+``ground_truth/odom`` when the bag has it, else on ``odom``; the tracking against the
+effective command, the one the controllers obeyed), the speed-step overshoot, the
 estimator error (``odom`` vs ``ground_truth/odom`` at equal stamps), the share of saturated
 wheel commands and the latencies.
 
-Latencies, three of them, and only the first is the loop's own:
+Loop latency has one meaning, the one ``mip run`` prints: plant_sim's wall time from a
+sample going out to the first ``wheel_cmd`` stamped with it coming back, over the last
+60 s (its diagnostics ``loop_latency_*_ms``; here the last plant_sim status of the robot's
+namespace in the bag's ``diagnostics``:
+:func:`~mip_control.conventions.interface.plant_loop_latency`). It alone is compared with
+the delay margin of the loops as designed from ``--config``/``--set``
+(:mod:`mip_control.analysis.margins`, as ``mip model`` reports it), the latency the loop
+tolerates. Two command delays beside it, each under its own name and never compared with
+the margin:
 
-- **loop latency**: plant_sim's diagnostics (``loop_latency_p50_ms``, ``_p99_ms``,
-  ``_max_ms``, the last status in the bag:
-  :func:`~mip_control.conventions.interface.plant_loop_latency`): the wall time from a
-  sample going out to its ``wheel_cmd`` coming back, over the last 60 s, as ``mip run``
-  reports it. A bag without them falls back on ``mip record``'s own measure of the same
-  round trip (``mip_record.loop_latency_wall`` in the bag's ``custom_data``: the first
-  ``imu``/``joint_states`` of a stamp arriving at the recorder to the ``wheel_cmd`` of that
-  stamp arriving, wall clock), which sees the loop from outside.
-- **recorder latency**: that ``mip record`` measure, shown on its own line.
-- **recorder arrival lag**: a ``wheel_cmd``'s bag timestamp (its arrival at the recorder, on
-  the recorder's clock: ``/clock`` for ``mip run``'s bags) minus its stamp (that of the
-  samples it answers, ``docs/interface.md``). It adds how late ``/clock`` and the command
-  reach the recorder to the loop, so it is not the loop's latency.
-
-The loop latency is compared with the delay margin of the loops as designed from
-``--config``/``--set`` (:mod:`mip_control.analysis.margins`, as ``mip model`` reports it),
-the latency the loop tolerates.
+- the recorder's arrival lag on the bag clock: each ``wheel_cmd`` carries the stamp of the
+  samples it answers (``docs/interface.md``); its bag timestamp (arrival at the recorder,
+  on the recorder's clock: ``/clock`` for ``mip run``'s bags) minus that stamp. It adds how
+  late ``/clock`` and the command reach the recorder;
+- sensor to command at the recorder, wall: ``mip record``'s arrival of the first
+  ``imu``/``joint_states`` of a stamp to arrival of its ``wheel_cmd`` (``custom_data``
+  ``mip_record.sensor_to_command_wall``; older bags: ``mip_record.loop_latency_wall``). It
+  leaves out the plant's legs (the sample's way out, the command's way back).
 """
 from __future__ import annotations
 
@@ -34,7 +34,13 @@ from pathlib import Path
 
 import numpy as np
 
-from mip_control.analysis.metrics import format_summary, percentiles, step_overshoot, summary
+from mip_control.analysis.metrics import (
+    CommandRules,
+    format_summary,
+    percentiles,
+    step_overshoot,
+    summary,
+)
 from mip_control.bags import reader
 from mip_control.conventions.interface import plant_loop_latency
 
@@ -119,14 +125,10 @@ def load_run(bag_path: str | Path, namespace: str = '') -> dict:
             'plant_status': plant_status, 'salvaged': salvaged}
 
 
-def analyze_run(run: dict, limit: float, settle_band: float = 0.01) -> dict:
-    """Metrics of :func:`load_run`'s result (JSON-ready, NaN as ``None``).
-
-    ``loop_latency_ms`` holds ``loop`` (the loop's own latency, ``{'p50', 'p99', 'max',
-    'source'}``: plant_sim's, else mip record's; what the delay margin is compared with),
-    ``plant`` (plant_sim's), ``wall`` (mip record's percentiles) and ``bag_clock`` (the
-    recorder arrival lag's percentiles), each ``None`` when the bag lacks it.
-    """
+def analyze_run(run: dict, limit: float, settle_band: float = 0.01,
+                rules: CommandRules | None = None) -> dict:
+    """Metrics of :func:`load_run`'s result (JSON-ready, NaN as ``None``); ``rules``: how
+    the controllers of the run obeyed ``cmd_vel`` (``CommandRules.of`` its config)."""
     truth, estimate = run['truth'], run['estimate']
     primary = truth if truth is not None else estimate
     out = {'topics': run['counts'], 'clock': run['clock'], 'limit': limit,
@@ -135,29 +137,26 @@ def analyze_run(run: dict, limit: float, settle_band: float = 0.01) -> dict:
     m = {}
     if primary is not None and len(primary['t']):
         m = summary(primary, estimate if truth is not None else None, run['command'],
-                    run['wheel'], limit, settle_band=settle_band)
+                    run['wheel'], limit, settle_band=settle_band, rules=rules)
         if run['command'] is not None:
             m['speed_overshoot'] = step_overshoot(primary['t'], primary['v'],
                                                   run['command']['t'], run['command']['v'])
     elif run['wheel'] is not None:
         m = summary({'t': np.zeros(0)}, None, None, run['wheel'], limit)
     out['metrics'] = m
-    lat = {'loop': None, 'plant': plant_loop_latency(run.get('plant_status')),
-           'wall': None, 'bag_clock': None}
+    out['loop_latency_ms'] = plant_loop_latency(run.get('plant_status'))
+    delay = {'bag_clock': None, 'sensor_to_command_wall': None}
     wheel = run['wheel']
     if wheel is not None and len(wheel['t']):
         d = wheel['t_rx'] - wheel['t']
         if np.median(np.abs(d)) < _SAME_CLOCK_S:
-            lat['bag_clock'] = percentiles(d * 1e3)
+            delay['bag_clock'] = percentiles(d * 1e3)
     custom = run['metadata'].get('custom_data') or {}
-    if 'mip_record.loop_latency_wall' in custom:
-        lat['wall'] = json.loads(custom['mip_record.loop_latency_wall'])
-    if lat['plant'] is not None:
-        lat['loop'] = {**lat['plant'], 'source': 'plant_sim'}
-    elif lat['wall'] and lat['wall'].get('count'):
-        lat['loop'] = {**{k: lat['wall'][k] for k in ('p50', 'p99', 'max')},
-                       'source': 'mip record'}
-    out['loop_latency_ms'] = lat
+    for key in ('mip_record.sensor_to_command_wall', 'mip_record.loop_latency_wall'):
+        if key in custom:                 # (the second: bags of before the rename)
+            delay['sensor_to_command_wall'] = json.loads(custom[key])
+            break
+    out['command_delay_ms'] = delay
     return jsonable(out)
 
 
@@ -204,13 +203,12 @@ def design_delay_margins(config=None, sets=()) -> dict | None:
     return out
 
 
-def _fmt_margin(dm: dict, lat: dict) -> str:
-    loop = lat.get('loop')
+def _fmt_margin(dm: dict, result: dict) -> str:
+    loop = result.get('loop_latency_ms')
     if loop is None:
-        seen = ("; the bag holds no loop latency to compare (plant_sim's diagnostics or "
-                "mip record's)")
+        seen = "; the bag holds no loop latency to compare (plant_sim's diagnostics)"
     else:
-        seen = f"; the loop's p99 latency is {loop['p99']:.3f} ms ({loop['source']})"
+        seen = f"; the loop's p99 latency is {loop['p99']:.3f} ms (plant_sim)"
 
     def ms(v):
         return 'none (no crossover)' if v is None else f'{v:.2f} ms'
@@ -229,16 +227,16 @@ def format_analysis(result: dict) -> str:
         value = m['speed_overshoot']
         lines.append(f"  {'speed step overshoot':<26} " + (
             f'{value:>10.4f} fraction' if math.isfinite(value) else 'no speed step in this run'))
-    lat = result['loop_latency_ms']
-    plant = lat.get('plant')
-    lines.append('  loop latency, a sample out to its wheel_cmd back (plant_sim, wall): ' + (
-        'n/a' if plant is None else
-        f"p50 {plant['p50']:.3f}  p99 {plant['p99']:.3f}  max {plant['max']:.3f} ms"))
-    lines.append('  recorder latency, sensor -> wheel_cmd arrival (mip record, wall): '
-                 + _fmt_lat(lat['wall']))
+    lat, delay = result.get('loop_latency_ms'), result['command_delay_ms']
+    lines.append('  loop latency p50/p99/max:                          ' + (
+        'n/a (no plant_sim diagnostics in the bag)' if not lat else
+        f"{lat['p50']:.3f} / {lat['p99']:.3f} / {lat['max']:.3f} ms (plant_sim: a sample out "
+        'to its wheel_cmd back, wall time, the last 60 s)'))
     lines.append('  recorder arrival lag, wheel_cmd bag time - stamp (bag clock): '
-                 + _fmt_lat(lat['bag_clock']))
+                 + _fmt_lat(delay['bag_clock']))
+    lines.append('  sensor -> wheel_cmd at the recorder, wall:         '
+                 + _fmt_lat(delay['sensor_to_command_wall']))
     if result.get('delay_margin_ms'):
-        lines.append('  delay margin of the design (mip model): '
-                     + _fmt_margin(result['delay_margin_ms'], lat))
+        lines.append('  delay margin of the design (mip model):            '
+                     + _fmt_margin(result['delay_margin_ms'], result))
     return '\n'.join(lines)

@@ -190,6 +190,26 @@ _DROPPED = tuple(DiagnosticKey(f'dropped_{kind}', 'count', f'messages dropped: s
                                    ('future', 'ahead of the clock'),
                                    ('old', 'older than the last pair')))
 
+#: The controllers' cmd_vel input (:class:`mip_control.ros.cmd_vel.CmdVelInbox`).
+_CMD_VEL = tuple(DiagnosticKey(f'cmd_vel_{kind}', 'count', f'`cmd_vel` messages {what}')
+                 for kind, what in (
+                     ('taken', 'taken by the control loop'),
+                     ('used', 'obeyed (the newest valid one of a period)'),
+                     ('superseded', 'replaced by a newer one within the period'),
+                     ('full_queue', '(periods) found with the queue full: the middleware '
+                      'dropped more unseen'),
+                     ('malformed', 'dropped: not a Twist/TwistStamped'),
+                     ('not_finite', 'dropped: a value not finite'),
+                     ('stale_stamp', 'dropped: stamped older than `cmd_vel_timeout`'),
+                     ('future_stamp', 'dropped: stamped beyond `stamp_tolerance` ahead')))
+#: The guard of a sim-time node's clock (:class:`mip_control.ros.sim_clock.ClockGuard`).
+_CLOCK = (DiagnosticKey('dropped_clock_future', 'count', '`clock` messages dropped: a jump '
+                        'ahead beyond `stamp_tolerance`'),
+          DiagnosticKey('dropped_clock_past', 'count', '`clock` messages dropped: a jump '
+                        'back not (yet) a new time line'),
+          DiagnosticKey('clock_restarts', 'count', 'new time lines adopted (consistent '
+                        '`clock` messages after a jump)'))
+
 DIAGNOSTICS: dict[str, tuple[DiagnosticKey, ...]] = {
     'plant_sim': (
         DiagnosticKey('sim_time', 's', 'simulated time'),
@@ -209,6 +229,8 @@ DIAGNOSTICS: dict[str, tuple[DiagnosticKey, ...]] = {
         DiagnosticKey('saturated', '', 'the last command was clipped at the actuator limit'),
         DiagnosticKey('dropped_messages', 'count', '`wheel_cmd` dropped (NaN, unknown joints, '
                       'undecodable) and non-finite `disturbance`'),
+        DiagnosticKey('wheel_cmd_publishers', 'count', 'publishers on `wheel_cmd` (more than '
+                      'one: a rogue commander, warned once)'),
         DiagnosticKey('steps', 'count', 'sample periods simulated'),
         DiagnosticKey('resets', 'count', '`plant_sim/reset` calls served'),
         DiagnosticKey('reset_first_stamp', 'ns', 'stamp of the first sample after the last '
@@ -232,6 +254,7 @@ DIAGNOSTICS: dict[str, tuple[DiagnosticKey, ...]] = {
         DiagnosticKey('stale_timeout', 's', '`stale_timeout`'),
         DiagnosticKey('input_age', 's', 'node time since the last imu/joint_states pair '
                       '(`none` before the first)'),
+        *_CLOCK,
         DiagnosticKey('gyro_bias_y', 'rad/s', 'learnt gyro bias about y', 'once estimating'),
         DiagnosticKey('gyro_bias_z', 'rad/s', 'learnt gyro bias about z', 'once estimating'),
         DiagnosticKey('pitch_std', 'rad', 'standard deviation of the pitch estimate',
@@ -244,6 +267,8 @@ DIAGNOSTICS: dict[str, tuple[DiagnosticKey, ...]] = {
         DiagnosticKey('integral', '', 'integral state of the yaw loop'),
         DiagnosticKey('cmd_vel_timed_out', '', 'no `cmd_vel` for `cmd_vel_timeout`'),
         DiagnosticKey('dropped', 'count', 'messages dropped'),
+        *_CMD_VEL,
+        *_CLOCK,
         DiagnosticKey('K', '', 'the designed gains'),
     ),
     'balance_controller': (
@@ -263,6 +288,8 @@ DIAGNOSTICS: dict[str, tuple[DiagnosticKey, ...]] = {
         DiagnosticKey('pitch_std', 'rad', "the estimate's pitch standard deviation (`none` "
                       'before the first)'),
         DiagnosticKey('manual_disarm', '', 'disarmed by request, held until the next arm'),
+        *_CMD_VEL,
+        *_CLOCK,
         DiagnosticKey('law', '', 'the balance law: `lqr`, `pid` or `mpc` (`balance.law`)'),
         DiagnosticKey('K', '', "the designed gains (the PID cascade's equivalent state "
                       'feedback)'),

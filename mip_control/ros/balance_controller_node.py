@@ -26,11 +26,12 @@ from mip_control.conventions import WHEEL_JOINTS
 from mip_control.models.registry import make_model
 from mip_control.parameters.tables import BALANCE_CONTROLLER
 from mip_control.ros.cdr import JointStateWriter, OdomFields, read_joint_state, read_odometry
-from mip_control.ros.cmd_vel import subscribe_cmd_vel
+from mip_control.ros.cmd_vel import CmdVelInbox
 from mip_control.ros.diagnostics import ThrottledWarning, decoded, diagnostic_array, pair_checked
 from mip_control.ros.lifecycle import run_node
 from mip_control.ros.parameters import ParameterTable
 from mip_control.ros.qos import COMMAND_QOS, DIAGNOSTICS_DEPTH
+from mip_control.ros.sim_clock import clock_values, guard_sim_clock
 from mip_control.ros.taps import Tap
 
 __all__ = ['BalanceControllerNode', 'main']
@@ -50,6 +51,9 @@ class BalanceControllerNode(Node):
         self.model = make_model(values)
         self.ctrl = BalanceController(self.model, values)
         self.warn = ThrottledWarning(self)
+        # /clock an hour ahead (or behind) is dropped, not believed (mip_control.ros.sim_clock)
+        self.clock_guard = guard_sim_clock(self, int(values['stamp_tolerance'] * 1e9),
+                                           self.warn)
 
         self.pub = Tap(self.create_publisher(JointState, 'wheel_cmd', COMMAND_QOS))
         self.diag_pub = self.create_publisher(DiagnosticArray, 'diagnostics', DIAGNOSTICS_DEPTH)
@@ -59,8 +63,10 @@ class BalanceControllerNode(Node):
                                                       self._on_steering, COMMAND_QOS,
                                                       raw=True)
         self.create_service(SetBool, '~/arm', self._on_arm)
-        subscribe_cmd_vel(self, 'linear.x', values['cmd_vel_stamped'],
-                          self.ctrl.set_speed_target, self._time_base, self.warn)
+        # taken by the control step, never dispatched: a flood cannot delay odom
+        self.cmd_vel = CmdVelInbox(self, 'linear.x', values['cmd_vel_stamped'],
+                                   self.ctrl.set_speed_target, lambda: self.ctrl.speed.timeout,
+                                   int(values['stamp_tolerance'] * 1e9), self.warn)
         self.pairer = StampPairer(('odom', 'steering'), capacity=20,
                                   jump_back_ns=JUMP_BACK_NS,
                                   tolerance_ns=int(values['stamp_tolerance'] * 1e9))
@@ -177,8 +183,11 @@ class BalanceControllerNode(Node):
 
     # -- the control step --------------------------------------------------------------
     def _control(self, odom: OdomFields, u_delta: float, dt: float):
+        clock_ns = self.get_clock().now().nanoseconds
+        self.cmd_vel.take(self.ctrl.now(odom.stamp_ns * 1e-9), clock_ns)
         v, phi, phi_dot, _, _ = odom.state()
-        out = self.ctrl.step(odom.stamp_ns * 1e-9, dt, v, phi, phi_dot, u_delta, odom.pitch_var)
+        out = self.ctrl.step(odom.stamp_ns * 1e-9, dt, v, phi, phi_dot, u_delta, odom.pitch_var,
+                             clock_ns * 1e-9)
         if not out.valid:
             self.warn('odom not finite: answered with zero effort')
         self._last_msg = self._cmd.write(odom.stamp_ns, effort=(out.left, out.right))
@@ -190,6 +199,7 @@ class BalanceControllerNode(Node):
         if self._coast_period_ns != self._gap_ns:
             self._coast_timer.timer_period_ns = self._coast_period_ns = self._gap_ns
         now = self._now()
+        self.cmd_vel.take(self.ctrl.now(now), int(now * 1e9))
         if self.ctrl.time is not None and now < self.ctrl.time - JUMP_BACK_NS * 1e-9:
             # the clock went back (plant restarted) before any new odom came: not armed
             self.ctrl.restart(now, 'sim time jumped back (plant restarted)')
@@ -223,7 +233,12 @@ class BalanceControllerNode(Node):
             **{f'dropped_{k}': n for k, n in self.pairer.dropped.items()},
             'time_restarts': self.pairer.restarts, 'estimate_restarts': c.restarts,
             'pitch_std': 'none' if c.pitch_std is None else f'{c.pitch_std:.4f}',
-            'manual_disarm': c.safety.held_disarmed, **c.law.diagnostics()}))
+            'manual_disarm': c.safety.held_disarmed, **self.cmd_vel.diagnostics(),
+            **clock_values(self.clock_guard), **c.law.diagnostics()}))
+
+    def destroy_node(self):
+        self.cmd_vel.close()
+        return super().destroy_node()
 
 
 def main(args=None):
