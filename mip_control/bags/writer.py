@@ -5,19 +5,30 @@ message definitions embedded, so ``ros2 bag info/play`` and any rosbags reader o
 (:mod:`mip_control.bags.reader` reads them back; :mod:`mip_control.bags.salvage` reads and
 repairs a bag left unclosed). The topics and their types are those of the interface
 (``docs/interface.md``).
+
+When the disk fails under a bag being written (full, an I/O error), :class:`BagWriter`
+goes back to what its last flush put on disk (:mod:`mip_control.bags.durable`), closes the
+bag with that if it can (else leaves it unclosed, for :mod:`mip_control.bags.salvage`),
+and raises :class:`BagWriteError`, whose text is the one line to show the user: what was
+kept, up to when, what was lost.
 """
 from __future__ import annotations
 
+import datetime
 import functools
 import os
+import shutil
 import time
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
 import numpy as np
 
+from mip_control.bags import durable
+
 __all__ = ['STORAGES', 'TOPIC_TYPES', 'typestore', 'unique_bag_path', 'new_bag_path',
-           'make_qos', 'BagWriter', 'serialize', 'header_stamp_ns']
+           'make_qos', 'BagWriter', 'BagWriteError', 'format_bag_time', 'serialize',
+           'header_stamp_ns']
 
 STORAGES = ('mcap', 'sqlite3')
 # The project's topics (docs/interface.md) and their types; cmd_vel may be TwistStamped instead.
@@ -102,6 +113,51 @@ def _as_qos(profile):
     raise TypeError(f'offered QoS must be a rosbags Qos or a mapping, got {profile!r}')
 
 
+def format_bag_time(t_ns: int) -> str:
+    """A bag timestamp for people: seconds (sim time), or a UTC date and time for the
+    timestamps of wall-clock bags (after 2001)."""
+    if t_ns >= 10**18:
+        t = datetime.datetime.fromtimestamp(t_ns * 1e-9, datetime.timezone.utc)
+        return t.strftime('%Y-%m-%d %H:%M:%S.%f')[:-3] + ' UTC'
+    return f'{t_ns * 1e-9:.3f} s'
+
+
+class BagWriteError(OSError):
+    """Writing a bag failed (disk full, I/O error); ``str()`` is the line for the user.
+
+    Attributes: ``path`` (bag directory), ``cause`` (the storage's exception), ``kept``
+    (messages on disk), ``last_ns`` (bag time of the last message kept, or ``None``),
+    ``lost`` (messages received but not on disk), ``closed`` (the bag has its index and
+    ``metadata.yaml``; else it is left unclosed, for :mod:`mip_control.bags.salvage`).
+    """
+
+    def __init__(self, path: Path, cause: BaseException, kept: int = 0,
+                 first_ns: int | None = None, last_ns: int | None = None, lost: int = 0,
+                 closed: bool = False, created: bool = True):
+        self.path, self.cause, self.kept, self.lost = path, cause, kept, lost
+        self.first_ns, self.last_ns, self.closed, self.created = first_ns, last_ns, closed, created
+        super().__init__(getattr(cause, 'errno', None), self._line())
+
+    def _line(self) -> str:
+        why = durable.reason(self.cause)
+        if not self.created:
+            return f'{self.path}: cannot create the bag: {why}'
+        if self.kept and self.last_ns is not None:
+            span = (self.last_ns - self.first_ns) * 1e-9
+            kept = (f'kept {self.kept} messages, up to bag time {format_bag_time(self.last_ns)} '
+                    f'({span:.2f} s after the first)')
+        else:
+            kept = 'kept no messages'
+        lost = f', lost the last {self.lost} received' if self.lost else ''
+        end = ('the bag is closed and reads as any other' if self.closed else
+               'the bag is left unclosed (no room for its index): mip analyze reads it, '
+               f'mip record --repair {self.path} --out DIR completes it elsewhere')
+        return f'{self.path}: {why}: {kept}{lost}; {end}'
+
+    def __str__(self) -> str:
+        return self.strerror
+
+
 class BagWriter:
     """Context manager writing serialized (CDR) messages to a new rosbag2 bag.
 
@@ -112,6 +168,10 @@ class BagWriter:
     storage : {'mcap', 'sqlite3'}
     version : int
         rosbag2 metadata version (9 = Jazzy).
+
+    When the disk fails (full, I/O error), :meth:`write`, :meth:`flush` or :meth:`close`
+    raise :class:`BagWriteError` once the bag holds what the last flush put on disk (closed
+    if the disk leaves room for that); ``failure`` keeps it and the writer is closed.
 
     Examples
     --------
@@ -132,17 +192,40 @@ class BagWriter:
         self._connections: dict[str, Any] = {}
         self.counts: dict[str, int] = {}
         self._open = False
+        self.failure: BagWriteError | None = None
+        self._times = [None, None]                  # first, last bag time written
+        self._mark = durable.Mark()
+        self._mark_times = [None, None]
 
     def open(self) -> 'BagWriter':
-        """Create the bag directory and storage file (its header on disk)."""
-        self._writer.open()
+        """Create the bag directory and storage file (its header on disk).
+
+        Raises
+        ------
+        BagWriteError
+            The disk has no room for the storage file (the directory is removed again).
+        """
+        try:
+            self._writer.open()
+            if self.storage == 'mcap':
+                store = self._writer.storage
+                offset = store.bio.tell()
+                store.bio.flush()
+                fd = os.dup(store.bio.fileno())
+                store.bio.close()
+                store.bio = durable.DurableFile(fd, offset)
+        except durable.STORAGE_ERRORS as exc:
+            if self._writer.storage is not None:
+                self._writer.abort()
+            shutil.rmtree(self.path, ignore_errors=True)
+            raise BagWriteError(self.path, exc, created=False) from None
         self._open = True
         self.flush()
         return self
 
     @property
     def is_open(self) -> bool:
-        """True between :meth:`open` and :meth:`close`."""
+        """True between :meth:`open` and :meth:`close` (or a failure)."""
         return self._open
 
     def add_topic(self, name: str, msgtype: str,
@@ -154,11 +237,15 @@ class BagWriter:
         """
         if name in self._connections:
             raise ValueError(f'topic {name!r} already added')
+        self._check()
         if self._typestore is None:
             self._typestore = typestore()
-        self._connections[name] = self._writer.add_connection(
-            name, msgtype, typestore=self._typestore,
-            offered_qos_profiles=[_as_qos(p) for p in offered_qos_profiles])
+        try:
+            self._connections[name] = self._writer.add_connection(
+                name, msgtype, typestore=self._typestore,
+                offered_qos_profiles=[_as_qos(p) for p in offered_qos_profiles])
+        except durable.STORAGE_ERRORS as exc:
+            self._fail(exc)
         self.counts[name] = 0
 
     def has_topic(self, name: str) -> bool:
@@ -167,38 +254,105 @@ class BagWriter:
 
     def write(self, topic: str, timestamp_ns: int, data: bytes | memoryview) -> None:
         """Append one serialized message received at ``timestamp_ns``."""
-        self._writer.write(self._connections[topic], int(timestamp_ns), data)
+        self._check()
+        t = int(timestamp_ns)
+        try:
+            self._writer.write(self._connections[topic], t, data)
+        except durable.STORAGE_ERRORS as exc:
+            self._fail(exc)
         self.counts[topic] += 1
+        first, last = self._times
+        self._times = [t if first is None else min(first, t), t if last is None else max(last, t)]
 
     def flush(self) -> None:
         """Put what was written so far on disk, so that a killed process loses nothing older.
 
-        MCAP: close the pending chunk (rosbags closes one only past 1 MiB) and flush the
-        file buffer; the file then ends in complete chunks, which
-        :mod:`mip_control.bags.salvage` reads without the footer. SQLite 3: commit the
-        transaction (rosbags commits only on close). Uses the storage objects of rosbags
-        0.11 (``Writer.storage``: ``McapWriter.chunk``, ``close_chunk``, ``bio``;
-        ``Sqlite3Writer.conn``), pinned in setup.py; test_bag checks the behaviour.
+        MCAP: close the pending chunk (rosbags closes one only past 1 MiB) and write the
+        file's bytes (:class:`mip_control.bags.durable.DurableFile`); the file then ends in
+        complete chunks, which :mod:`mip_control.bags.salvage` reads without the footer.
+        SQLite 3: commit the transaction (rosbags commits only on close). Uses the storage
+        objects of rosbags 0.11 (``Writer.storage``: ``McapWriter.chunk``, ``close_chunk``,
+        ``bio``; ``Sqlite3Writer.conn``), pinned in setup.py; test_bag checks the behaviour.
         """
         if not self._open:
             return
         store = self._writer.storage
-        if self.storage == 'mcap':
-            if store.chunk.msgs:                # schema/channel records wait for a message
-                store.close_chunk()
-            store.bio.flush()
-        else:
-            store.conn.commit()
+        try:
+            if self.storage == 'mcap':
+                if store.chunk.msgs:                # schema/channel records wait for a message
+                    store.close_chunk()
+                store.bio.flush()
+            else:
+                store.conn.commit()
+        except durable.STORAGE_ERRORS as exc:
+            self._fail(exc)
+        self._mark = durable.take_mark(self._writer, self.counts)
+        self._mark_times = list(self._times)
 
     def set_custom_data(self, key: str, value: str) -> None:
         """A ``custom_data`` entry of ``metadata.yaml`` (written on close)."""
         self._writer.set_custom_data(key, str(value))
 
     def close(self) -> None:
-        """Write the index and ``metadata.yaml``; idempotent."""
-        if self._open:
-            self._open = False
+        """Write the index and ``metadata.yaml``; idempotent.
+
+        Raises
+        ------
+        BagWriteError
+            The disk failed (the bag is closed, or left unclosed, with what was on disk).
+        """
+        if not self._open:
+            return
+        self.flush()
+        self._open = False
+        try:
             self._writer.close()
+        except durable.STORAGE_ERRORS as exc:
+            self._open = True
+            self._fail(exc)
+
+    def _check(self) -> None:
+        if self.failure is not None:
+            raise self.failure
+        if not self._open:
+            raise ValueError(f'{self.path}: the bag is not open')
+
+    def _fail(self, exc: BaseException) -> None:
+        """Back to the last flush, close with that if the disk lets us, raise BagWriteError."""
+        written = sum(self.counts.values())
+        self._open = False
+        closed = False
+        if self._writer.storage is None:           # storage file complete, metadata.yaml not
+            self._abandon()
+        else:
+            durable.restore(self._writer, self._mark)
+            self.counts = {t: self._mark.counts.get(t, 0) for t in self.counts}
+            self._times = list(self._mark_times)
+            try:
+                self._writer.close()
+                closed = True
+            except durable.STORAGE_ERRORS:
+                self._abandon()
+        kept = sum(self.counts.values())
+        first, last = self._times
+        self.failure = BagWriteError(self.path, exc, kept, first, last, written - kept, closed)
+        raise self.failure from None
+
+    def _abandon(self) -> None:
+        """After a failed close: the storage file as the last flush left it, no metadata."""
+        store = self._writer.storage
+        self._writer.storage = None
+        if store is not None:
+            if self.storage == 'mcap':
+                store.bio.truncate(self._mark.offset)
+                store.bio.abandon()
+            else:
+                try:
+                    store.abort()
+                except durable.STORAGE_ERRORS:
+                    pass
+        for name in ('metadata.yaml.tmp', 'metadata.yaml'):
+            (self.path / name).unlink(missing_ok=True)
 
     def __enter__(self) -> 'BagWriter':
         return self.open()

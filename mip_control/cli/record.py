@@ -8,7 +8,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from mip_control.bags.writer import STORAGES, TOPIC_TYPES, new_bag_path
+from mip_control.bags.writer import STORAGES, TOPIC_TYPES, BagWriteError, new_bag_path
 from mip_control.cli.arguments import duration_seconds
 
 __all__ = ['add_record_arguments', 'record_main']
@@ -58,7 +58,9 @@ def record_main(args: argparse.Namespace) -> int:
     On a signal it stops spinning, takes the messages already queued, and closes the bag,
     so every message received before the signal is in it; a SIGKILL loses at most the
     last flush period (:data:`mip_control.ros.recorder.FLUSH_PERIOD`). ``--repair BAG``
-    rewrites such a bag. Returns 0 (2: bad topics, a bag that cannot be repaired).
+    rewrites such a bag. When the disk fails (full) it stops and says in one line what the
+    bag kept (:class:`mip_control.bags.writer.BagWriteError`). Returns 0; 1: the disk failed
+    (full) under the bag; 2: bad topics, a bag that cannot be repaired.
     """
     if args.repair is not None:
         return _repair(args.repair)
@@ -82,9 +84,14 @@ def record_main(args: argparse.Namespace) -> int:
         return 2
     path = new_bag_path(args.out, 'mip_record')
     with RosSession() as ros:
-        node = BagRecorder(path, storage=args.storage, topics=topics,
-                           cmd_vel_stamped=args.cmd_vel_stamped, context=ros.context,
-                           cli_args=cli, parameter_overrides=overrides)
+        try:
+            node = BagRecorder(path, storage=args.storage, topics=topics,
+                               cmd_vel_stamped=args.cmd_vel_stamped, context=ros.context,
+                               cli_args=cli, parameter_overrides=overrides,
+                               on_failure=lambda line: None)
+        except BagWriteError as exc:
+            print(f'mip record: error: {exc}', file=sys.stderr)
+            return 1
         ros.add(node)
         sim = bool(node.get_parameter('use_sim_time').value)
         print(f'mip record: {len(node.topics)} topics -> {path} ({args.storage}), '
@@ -96,7 +103,8 @@ def record_main(args: argparse.Namespace) -> int:
             if clock['t0'] is None and now > 0:
                 clock['t0'] = now
             clock['elapsed'] = 0.0 if clock['t0'] is None else (now - clock['t0']) * 1e-9
-            return args.duration is not None and clock['elapsed'] >= args.duration
+            return node.failure is not None or (
+                args.duration is not None and clock['elapsed'] >= args.duration)
 
         def progress(wall: float) -> None:
             print(f"  recorded {node.message_count} messages, {clock['elapsed']:.1f} s",
@@ -108,8 +116,11 @@ def record_main(args: argparse.Namespace) -> int:
             ros.spin_until(done, progress=progress, poll=0.1)
         except KeyboardInterrupt as exc:
             how = f'stopped by {exc}'
-        taken = node.drain(ros.executor)
+        taken = node.drain(ros.executor) if node.failure is None else 0
         node.close()
+        if node.failure is not None:
+            print(f'mip record: error: {node.failure}', file=sys.stderr)
+            return 1
         print(f'mip record: {node.message_count} messages in {path} ({how}; '
               f'{taken} taken from the queues after it)', flush=True)
         for topic, n in node.counts().items():

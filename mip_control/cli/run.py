@@ -104,9 +104,12 @@ def run_main(args, config: Config) -> int:
             if view is None:
                 raise _ViewFailed
             return view
+    def warn(line: str) -> None:
+        print(f'mip run: error: {line}; the run goes on without recording', file=sys.stderr,
+              flush=True)
     try:
         result = run_graph(config, scenario, options, chosen_domain=chosen_domain,
-                           add_view=add_view, progress=print)
+                           add_view=add_view, progress=print, warn=warn)
     except _ViewFailed:
         return 2
     except RunInterrupted as exc:
@@ -116,12 +119,13 @@ def run_main(args, config: Config) -> int:
     except RuntimeError as exc:          # another robot in the way, or a node process died
         print(f'mip run: error: {exc}', file=sys.stderr)
         return 2
-    print_result(args, config, model, result, differences)
-    return 0
+    written = print_result(args, config, model, result, differences)
+    return 0 if written and result.recording_failure is None else 1
 
 
-def print_result(args, config: Config, model, result, differences=()) -> None:
-    """The summary of a run, then its bag, plot and animation (written here)."""
+def print_result(args, config: Config, model, result, differences=()) -> bool:
+    """The summary of a run, then its bag, plot and animation (written here); False if
+    the disk would not take the plot or the animation (said in one line each)."""
     from mip_control.analysis.metrics import format_summary
     print('summary:')
     print(format_summary(result.metrics))
@@ -132,14 +136,26 @@ def print_result(args, config: Config, model, result, differences=()) -> None:
         print(f"  {'loop latency p50/p99/max':<30} {latency['p50']:.3f} / "
               f"{latency['p99']:.3f} / {latency['max']:.3f} ms (a sample out to its "
               'wheel_cmd back, wall time, the last 60 s)')
+    ok = True
     if result.bag is not None:
         from mip_control.analysis.plotting import plot_run
-        png = plot_run(result.bag.with_name(result.bag.name + '.png'), result.truth,
-                       result.estimate, result.command, result.wheel, limit=model.input_limit,
-                       unit=model.input_unit, title=f'mip run: {model.name}, {config.path.name}')
-        print(f'bag:  {result.bag} ({result.messages} messages, MCAP)\n'
-              f'plot: {png}\n'
-              f'again from the bag: mip analyze {result.bag} --plot {png}')
+        kept = (' kept before the disk failed' if result.recording_failure is not None
+                else '')
+        print(f'bag:  {result.bag} ({result.messages} messages{kept}, MCAP)')
+        try:
+            png = plot_run(result.bag.with_name(result.bag.name + '.png'), result.truth,
+                           result.estimate, result.command, result.wheel,
+                           limit=model.input_limit, unit=model.input_unit,
+                           title=f'mip run: {model.name}, {config.path.name}')
+            print(f'plot: {png}\nagain from the bag: mip analyze {result.bag} --plot {png}')
+        except OSError as exc:
+            print(f'mip run: error: the plot was not written: {exc}', file=sys.stderr)
+            ok = False
     if args.animate:
-        path = _animate(args, config, result.bag, result.truth, result.command, model)
-        print(f'animation: {path}')
+        try:
+            path = _animate(args, config, result.bag, result.truth, result.command, model)
+            print(f'animation: {path}')
+        except OSError as exc:
+            print(f'mip run: error: the animation was not written: {exc}', file=sys.stderr)
+            ok = False
+    return ok

@@ -207,7 +207,9 @@ class RunResult:
     ``truth``, ``estimate``, ``command``, ``wheel`` are the director's arrays
     (:meth:`~mip_control.ros.director.Director.arrays`); ``loop_latency_ms`` the plant's
     ``{'p50', 'p99', 'max'}`` (a sample out to its ``wheel_cmd`` back, wall time), if it
-    sent them; ``bag`` the bag directory (closed) and ``messages`` its message count.
+    sent them; ``bag`` the bag directory (closed) and ``messages`` its message count;
+    ``recording_failure`` the line of a disk failure under the bag (``None`` if none):
+    the run went on without recording from then on.
     """
 
     metrics: dict
@@ -220,6 +222,7 @@ class RunResult:
     bag: Path | None = None
     messages: int = 0
     extra: dict = field(default_factory=dict)
+    recording_failure: str | None = None
 
 
 class RunInterrupted(Exception):
@@ -239,7 +242,8 @@ def _spawn_processes(config: Config, options: RunOptions):
 def run_graph(config: Config, scenario, options: RunOptions, *,
               chosen_domain: bool = False,
               add_view: Callable[[Any, Any], Any] | None = None,
-              progress: Callable[..., None] | None = None) -> RunResult:
+              progress: Callable[..., None] | None = None,
+              warn: Callable[[str], None] | None = None) -> RunResult:
     """Run the closed loop for ``options.duration`` s of sim time and summarise it.
 
     Parameters
@@ -258,6 +262,10 @@ def run_graph(config: Config, scenario, options: RunOptions, *,
         before it starts.
     progress : callable, optional
         Called like ``print`` with one line when the run starts and each wall second.
+    warn : callable, optional
+        ``warn(line)`` when the disk fails under the bag (full): the run goes on without
+        recording, since the loop and its summary do not need the disk; the bag keeps what
+        was on disk (:class:`~mip_control.bags.writer.BagWriteError`).
 
     Raises
     ------
@@ -302,14 +310,25 @@ def run_graph(config: Config, scenario, options: RunOptions, *,
                 view = add_view(ros.context, director)
                 director.listen(view.callbacks)
                 ros.add(view)
+            failure = []
+
+            def recording_failed(line: str) -> None:
+                failure.append(line)
+                if warn is not None:
+                    warn(line)
             if o.record_dir is not None:
-                from mip_control.bags.writer import new_bag_path
+                from mip_control.bags.writer import BagWriteError, new_bag_path
                 from mip_control.ros.recorder import BagRecorder
                 bag_path = new_bag_path(o.record_dir, f'mip_run_{model.name}')
-                recorder = BagRecorder(bag_path, storage='mcap', context=ros.context,
-                                       cli_args=ns_args, parameter_overrides=[
-                                           Parameter('use_sim_time', value=True)])
-                ros.add(recorder)
+                try:
+                    recorder = BagRecorder(bag_path, storage='mcap', context=ros.context,
+                                           cli_args=ns_args, on_failure=recording_failed,
+                                           parameter_overrides=[
+                                               Parameter('use_sim_time', value=True)])
+                    ros.add(recorder)
+                except BagWriteError as exc:
+                    recording_failed(str(exc))
+                    bag_path = None
             if progress is not None:
                 progress(f'mip run: model {model.name} ({config.source}), {o.duration:.1f} s '
                          f"sim time, {'lockstep' if o.lockstep else 'free-running'}, rtf "
@@ -325,6 +344,7 @@ def run_graph(config: Config, scenario, options: RunOptions, *,
             if recorder is not None:
                 recorder.close()
                 result.messages = recorder.message_count
+            result.recording_failure = failure[0] if failure else None
             return result
     except (KeyboardInterrupt, ExternalShutdownException):
         raise RunInterrupted(bag_path if recorder is not None else None) from None

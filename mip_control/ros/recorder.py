@@ -17,6 +17,11 @@ A killed recorder (SIGKILL, power cut of the process) loses at most the last
 :data:`FLUSH_PERIOD`: a timer on the steady clock calls
 :meth:`mip_control.bags.writer.BagWriter.flush` (MCAP: close the chunk; sqlite3: commit), and
 :mod:`mip_control.bags.salvage` reads or repairs the unclosed bag.
+
+When the disk fails (full, an I/O error) the bag keeps what its last flush put on disk
+(:class:`mip_control.bags.writer.BagWriteError`): the recorder stops recording, keeps the
+error's line in :attr:`BagRecorder.failure` and hands it to ``on_failure`` (default: the
+node's error log); later messages are ignored.
 """
 from __future__ import annotations
 
@@ -40,7 +45,13 @@ from rclpy.qos import (
 )
 
 from mip_control.analysis.metrics import percentiles
-from mip_control.bags.writer import TOPIC_TYPES, BagWriter, header_stamp_ns
+from mip_control.bags.writer import (
+    TOPIC_TYPES,
+    BagWriteError,
+    BagWriter,
+    header_stamp_ns,
+    typestore,
+)
 
 __all__ = ['BagRecorder', 'DEFAULT_TOPICS', 'SENSOR_TOPICS', 'FLUSH_PERIOD', 'parse_topics',
            'qos_to_dict']
@@ -113,15 +124,22 @@ class BagRecorder(Node):
         others.
     cmd_vel_stamped : bool, optional
         Record ``cmd_vel`` as TwistStamped; default the ``cmd_vel_stamped`` parameter.
+    on_failure : callable, optional
+        ``on_failure(line)`` when the disk fails under the bag (default: the error log).
     **kwargs
         For :class:`rclpy.node.Node` (``context``, ``parameter_overrides``, ``cli_args``).
 
     Call :meth:`close` (or ``destroy_node``) to finish the bag.
+
+    Raises
+    ------
+    BagWriteError
+        The bag cannot be created (the disk is full).
     """
 
     def __init__(self, bag_path: str | Path, *, storage: str = 'mcap',
                  topics: Sequence[str] | None = None,
-                 cmd_vel_stamped: bool | None = None, **kwargs):
+                 cmd_vel_stamped: bool | None = None, on_failure=None, **kwargs):
         super().__init__('mip_record', **kwargs)
         self.declare_parameter('cmd_vel_stamped', False)
         if cmd_vel_stamped is None:
@@ -129,7 +147,10 @@ class BagRecorder(Node):
         self.topics = parse_topics(topics, cmd_vel_stamped)
         self.bag = BagWriter(bag_path, storage).open()
         self.path = self.bag.path
+        typestore()              # loaded now, not at the first message (a stall past a flush)
         self.message_count = 0
+        self.failure: str | None = None
+        self._on_failure = on_failure
         self._sensor_wall: OrderedDict[int, int] = OrderedDict()
         self._latency_ns: list[int] = []
         self._subs = {}
@@ -140,7 +161,7 @@ class BagRecorder(Node):
                 raw=True)
             self._subs[name] = sub
         # steady clock: flushes also while sim time stands still (paused plant, no /clock)
-        self._flush_timer = self.create_timer(FLUSH_PERIOD, self.bag.flush,
+        self._flush_timer = self.create_timer(FLUSH_PERIOD, self._flush,
                                               clock=Clock(clock_type=ClockType.STEADY_TIME))
 
     def _offered_qos(self, name: str) -> list[dict]:
@@ -153,6 +174,12 @@ class BagRecorder(Node):
         if not self.bag.is_open:
             return
         t = self.get_clock().now().nanoseconds
+        try:
+            self._write(name, t, data)
+        except BagWriteError as exc:
+            self._failed(exc)
+
+    def _write(self, name: str, t: int, data: bytes) -> None:
         topic = self._subs[name].topic_name
         if not self.bag.has_topic(topic):
             self.bag.add_topic(topic, self.topics[name], self._offered_qos(name))
@@ -160,6 +187,24 @@ class BagRecorder(Node):
         self.message_count += 1
         if name in _LATENCY_FROM or name == 'wheel_cmd':
             self._note_latency(name, data)
+
+    def _flush(self) -> None:
+        if not self.bag.is_open:
+            return
+        try:
+            self.bag.flush()
+        except BagWriteError as exc:
+            self._failed(exc)
+
+    def _failed(self, exc: BagWriteError) -> None:
+        if self.failure is not None:
+            return
+        self.failure = str(exc)
+        self.message_count = exc.kept
+        if self._on_failure is not None:
+            self._on_failure(self.failure)
+        else:
+            self.get_logger().error(self.failure)
 
     def _note_latency(self, name: str, data: bytes) -> None:
         stamp = header_stamp_ns(data)
@@ -184,7 +229,8 @@ class BagRecorder(Node):
         return percentiles(np.asarray(self._latency_ns, float) * 1e-6)
 
     def close(self) -> None:
-        """Finish the bag (index, ``metadata.yaml``); later messages are ignored."""
+        """Finish the bag (index, ``metadata.yaml``); later messages are ignored. A disk
+        failure ends in :attr:`failure`, never raises."""
         if not self.bag.is_open:
             return
         use_sim = bool(self.get_parameter('use_sim_time').value)
@@ -192,7 +238,10 @@ class BagRecorder(Node):
         lat = self.loop_latency_wall()
         if lat is not None:
             self.bag.set_custom_data('mip_record.loop_latency_wall', json.dumps(lat))
-        self.bag.close()
+        try:
+            self.bag.close()
+        except BagWriteError as exc:
+            self._failed(exc)
 
     def drain(self, executor, bound: float = 1.0) -> int:
         """Take what is already queued: spin ``executor`` until two idle rounds (at most
