@@ -1,5 +1,5 @@
 """Faults on bags: the disk fills up under a bag being written (BagWriter, ``mip record``,
-``mip run``). The full disk is injected where
+``mip run``) and under its repair (``mip record --repair``). The full disk is injected where
 the storages write (test/full_disk.py); by hand on a 2 MiB tmpfs the same happens."""
 from __future__ import annotations
 
@@ -8,6 +8,7 @@ import re
 import sqlite3
 import subprocess
 import sys
+from collections import namedtuple
 from pathlib import Path
 
 import pytest
@@ -203,6 +204,57 @@ def test_mip_run_on_a_full_disk_goes_on_without_recording(domain_id, tmp_path):
     last = max(t for msgs in data.values() for t, _ in msgs) * 1e-9
     assert 0 < last < 2.0                                            # stopped recording
     assert f'up to bag time {last:.3f} s' in mine[0]
+
+
+def _unclosed(tmp_path, storage, n=400):
+    """A bag as a SIGKILL leaves it: flushed every 100 messages, never closed."""
+    path = tmp_path / 'bag'
+    bag = writer.BagWriter(path, storage).open()
+    bag.add_topic('/odom', 'nav_msgs/msg/Odometry')
+    for k in range(n):
+        bag.write('/odom', _t(k), writer.serialize(_odom(_t(k), 0.0, 0.0, v=float(k))))
+        if k % 100 == 99:
+            bag.flush()
+    return path
+
+
+Usage = namedtuple('Usage', 'total used free')
+
+
+@pytest.mark.parametrize('storage', writer.STORAGES)
+def test_repair_without_room_names_the_room_and_out(tmp_path, monkeypatch, capsys, storage):
+    from mip_control.bags import repair
+    bag = _unclosed(tmp_path, storage)
+    before = sorted(p.name for p in tmp_path.iterdir())
+    other = tmp_path / 'other'
+    monkeypatch.setattr(repair.shutil, 'disk_usage', lambda p: Usage(
+        10**9, 0, 10**9 if Path(p) == other else 1000))
+    need = repair.room_needed(bag)
+    assert main(['record', '--repair', str(bag)]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1, err
+    assert f'needs about {need / 2**20:.1f} MB, 0.0 MB are free' in err[0]
+    assert 'give --out DIR on a disk with room' in err[0]
+    assert sorted(p.name for p in tmp_path.iterdir()) == before      # nothing touched
+    assert main(['record', '--repair', str(bag), '--out', str(other)]) == 0
+    assert 'the original left as it is' in capsys.readouterr().out
+    assert not (tmp_path / 'bag.orig').exists() and not (bag / 'metadata.yaml').exists()
+    v = reader.odometry_arrays(reader.read_topics(other / 'bag')['odom'])['v']
+    assert list(v) == [float(k) for k in range(400)]
+
+
+@pytest.mark.parametrize('storage', writer.STORAGES)
+def test_repair_that_fills_the_disk_is_one_line_and_leaves_nothing(tmp_path, monkeypatch,
+                                                                   capsys, storage):
+    from full_disk import limited_connect
+    bag = _unclosed(tmp_path, storage)
+    before = sorted(p.name for p in tmp_path.iterdir())
+    Device(60_000).install(monkeypatch)
+    monkeypatch.setattr(sqlite3, 'connect', limited_connect(12))
+    assert main(['record', '--repair', str(bag)]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and 'no room to repair it in' in err[0] and '--out DIR' in err[0], err
+    assert sorted(p.name for p in tmp_path.iterdir()) == before      # no .orig, no leftovers
 
 
 def test_time_of_a_wall_clock_bag_is_a_date():

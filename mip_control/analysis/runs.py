@@ -46,11 +46,26 @@ def _clock_kind(meta: dict, stamped: dict | None) -> str:
     return 'unknown'
 
 
+def _has_storage_file(bag_path) -> bool:
+    from mip_control.bags.salvage import storage_file
+    try:
+        storage_file(bag_path)
+        return True
+    except reader.BagError:
+        return False
+
+
+def _why_salvage(bag_path) -> str:
+    if not (Path(bag_path) / 'metadata.yaml').exists():
+        return 'no metadata.yaml'
+    return 'its MCAP file has no footer'
+
+
 def load_run(bag_path: str | Path, namespace: str = '') -> dict:
     """The bag's series as dicts of arrays: ``truth``, ``estimate``, ``command``, ``wheel``
     (``None`` when the topic is absent), plus ``counts``, ``metadata``, ``clock`` and
-    ``salvaged`` (``None``, or the line of what was read from a bag that was not closed:
-    :mod:`mip_control.bags.salvage`).
+    ``salvaged`` (``None``, or why and what was read of a bag that was not closed, or that
+    the normal reader cannot read: :mod:`mip_control.bags.salvage`).
 
     Unstamped ``cmd_vel`` times are the bag times; when the bag clock differs from the
     message stamps (e.g. a wall-clock bag of a sim-time run), they are mapped onto the
@@ -63,14 +78,20 @@ def load_run(bag_path: str | Path, namespace: str = '') -> dict:
     """
     from mip_control.bags import salvage as bag_salvage
     salvaged = None
-    if bag_salvage.needs_salvage(bag_path):
+    why = _why_salvage(bag_path) if bag_salvage.needs_salvage(bag_path) else None
+    if why is None:
+        try:
+            data = reader.read_topics(bag_path, ANALYZE_TOPICS, namespace)
+            meta = reader.read_metadata(bag_path)
+            present = [t['topic_metadata']['name']
+                       for t in meta.get('topics_with_message_count', []) if t['message_count']]
+        except (reader.BagError, KeyError, TypeError, AttributeError) as exc:
+            if not _has_storage_file(bag_path):
+                raise reader.BagError(str(exc)) from None       # nothing to salvage from
+            why = f'the normal reader failed ({str(exc).removeprefix(f"{bag_path}: ")})'
+    if why is not None:
         data, report = bag_salvage.read_salvaged(bag_path, ANALYZE_TOPICS, namespace)
-        meta, salvaged, present = {}, report.line(), list(report.topics)
-    else:
-        data = reader.read_topics(bag_path, ANALYZE_TOPICS, namespace)
-        meta = reader.read_metadata(bag_path)
-        present = [t['topic_metadata']['name'] for t in meta.get('topics_with_message_count', [])
-                   if t['message_count']]
+        meta, salvaged, present = {}, f'{why}: {report.line()}', list(report.topics)
     if not any(data.get(t) for t in _METRIC_TOPICS):
         ns = f" under namespace '{namespace}'" if namespace else ''
         raise reader.BagError(f'{bag_path}: no ground_truth/odom, odom or wheel_cmd messages{ns} '

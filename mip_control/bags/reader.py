@@ -79,7 +79,8 @@ def read_topics(bag_path: str | Path, topics: Iterable[str] | None = None,
     Raises
     ------
     BagError
-        The bag cannot be read (the message says why).
+        The bag cannot be read (the message says why; damaged content included:
+        :mod:`mip_control.bags.salvage` reads what it can of such a bag).
     """
     from rosbags.highlevel import AnyReader
     wanted = None if topics is None else {t.lstrip('/') for t in topics}
@@ -98,6 +99,9 @@ def read_topics(bag_path: str | Path, topics: Iterable[str] | None = None,
                     (t_ns, reader.deserialize(raw, conn.msgtype)))
     except _bag_errors() as exc:
         raise BagError(f'{bag_path}: cannot read the bag: {exc}') from None
+    except Exception as exc:          # what rosbags raises on damaged content, of any kind
+        raise BagError(f'{bag_path}: cannot read the bag ({type(exc).__name__}: {exc})') \
+            from None
     return out
 
 

@@ -81,8 +81,7 @@ def analyze_main(args: argparse.Namespace) -> int:
             print(f'mip analyze: error: {exc}', file=sys.stderr)
             return 2
         if run['salvaged']:
-            print(f"mip analyze: {args.bag} is incomplete (no metadata.yaml or MCAP footer): "
-                  f"{run['salvaged']}", file=sys.stderr)
+            print(f"mip analyze: {args.bag}: {run['salvaged']}", file=sys.stderr)
         result = {'bag': str(args.bag), **analyze_run(run, float(limit), args.settle_band)}
         result['delay_margin_ms'] = design_delay_margins(cfg)
         if args.plot:

@@ -16,9 +16,11 @@ __all__ = ['add_record_arguments', 'record_main']
 
 def add_record_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of ``mip record`` (``--config`` comes from the CLI's common options)."""
-    parser.add_argument('--out', default='runs', metavar='DIR',
+    parser.add_argument('--out', default=None, metavar='DIR',
                         help='directory for the bag (default: runs/); the bag is a new '
-                             'subdirectory mip_record_<date>_<time>[_N], never overwritten')
+                             'subdirectory mip_record_<date>_<time>[_N], never overwritten. '
+                             'With --repair: write the repaired bag as DIR/<name> and leave '
+                             'the original as it is (e.g. on another disk)')
     parser.add_argument('--storage', choices=STORAGES, default='mcap',
                         help='rosbag2 storage plugin (default: mcap)')
     parser.add_argument('--topics', default=None, metavar='T1,T2',
@@ -35,20 +37,27 @@ def add_record_arguments(parser: argparse.ArgumentParser) -> None:
                         default=None, help='record cmd_vel as TwistStamped (default: '
                                            'parameter cmd_vel_stamped, false)')
     parser.add_argument('--repair', default=None, metavar='BAG',
-                        help='do not record: rewrite BAG, left unclosed by a killed recorder, '
-                             'as a complete bag (summary, footer, metadata.yaml) from what '
-                             'is on disk; the original is kept as BAG.orig')
+                        help='do not record: rewrite BAG, left unclosed by a killed recorder '
+                             'or damaged, as a complete bag (summary, footer, metadata.yaml) '
+                             'from the messages that read; the original is kept as BAG.orig '
+                             '(or left as it is with --out DIR). Exit 1 when the disk has no '
+                             'room for the repaired bag, 2 when BAG is complete or unreadable')
 
 
-def _repair(bag: str) -> int:
+def _repair(bag: str, out: str | None) -> int:
     from mip_control.bags.reader import BagError
-    from mip_control.bags.salvage import repair_bag
+    from mip_control.bags.repair import NoRoomError, repair_bag
     try:
-        report, keep = repair_bag(bag)
+        report, keep, dest = repair_bag(bag, out)
+    except NoRoomError as exc:
+        print(f'mip record: error: {exc}', file=sys.stderr)
+        return 1
     except BagError as exc:
         print(f'mip record: error: {exc}', file=sys.stderr)
         return 2
-    print(f'mip record: repaired {bag}: {report.line()}; the original is {keep}')
+    where = (f'the original is {keep}' if keep is not None else
+             f'written to {dest}, the original left as it is')
+    print(f'mip record: repaired {bag}: {report.line()}; {where}')
     return 0
 
 
@@ -60,10 +69,10 @@ def record_main(args: argparse.Namespace) -> int:
     last flush period (:data:`mip_control.ros.recorder.FLUSH_PERIOD`). ``--repair BAG``
     rewrites such a bag. When the disk fails (full) it stops and says in one line what the
     bag kept (:class:`mip_control.bags.writer.BagWriteError`). Returns 0; 1: the disk failed
-    (full) under the bag; 2: bad topics, a bag that cannot be repaired.
+    (full) under the bag or under its repair; 2: bad topics, a bag that cannot be repaired.
     """
     if args.repair is not None:
-        return _repair(args.repair)
+        return _repair(args.repair, args.out)
     from mip_control.ros.graph import ros_environment
     ros_environment(private_domain=False)
     from rclpy.parameter import Parameter
@@ -82,7 +91,7 @@ def record_main(args: argparse.Namespace) -> int:
     except ValueError as exc:
         print(f'mip record: error: {exc}', file=sys.stderr)
         return 2
-    path = new_bag_path(args.out, 'mip_record')
+    path = new_bag_path(args.out or 'runs', 'mip_record')
     with RosSession() as ros:
         try:
             node = BagRecorder(path, storage=args.storage, topics=topics,
