@@ -191,14 +191,16 @@ def test_mip_record_on_a_full_disk_stops_with_one_line(ros_context, domain_id, t
 
 @pytest.mark.slow
 def test_mip_run_on_a_full_disk_goes_on_without_recording(domain_id, tmp_path):
-    proc = _launch(['run', '--out', str(tmp_path), '--duration', '2'], domain_id, 200_000, 50)
+    # real time: a flush (0.5 s) holds about 260 kB, the disk takes about 1.1 s of the run
+    proc = _launch(['run', '--out', str(tmp_path), '--duration', '3', '--rtf', '1'], domain_id,
+                   600_000, 50)
     out, err = proc.communicate(timeout=240)
     assert proc.returncode == 1, err
     mine = [line for line in err.splitlines() if line.startswith('mip run')]
     assert len(mine) == 1 and 'Traceback' not in err, err
     assert 'the disk is full' in mine[0] and mine[0].endswith('the run goes on without recording')
     bag = re.search(r'bag:  (\S+) \((\d+) messages kept before the disk failed', out)
-    assert re.search(r'sim time\s+2\.0\d+ s', out), out               # the whole run
+    assert re.search(r'sim time\s+3\.0\d+ s', out), out               # the whole run
     data = reader.read_topics(bag.group(1))
     assert sum(len(v) for v in data.values()) == int(bag.group(2)) > 0
     last = max(t for msgs in data.values() for t, _ in msgs) * 1e-9
