@@ -233,3 +233,42 @@ def test_drain_takes_what_is_queued(ros_context, domain_id, tmp_path, kind):
     data = reader.read_topics(tmp_path / 'bag')
     assert list(reader.odometry_arrays(data['odom'])['v']) == [float(k) for k in range(n)]
     assert len(data['wheel_cmd']) == n
+
+
+@pytest.mark.parametrize('first', [10, 0])
+def test_messages_before_the_first_clock_get_its_time(ros_context, tmp_path, first):
+    """Under sim time the node clock reads 0 until the first /clock: what comes before is
+    written at that first clock's time, in order (was: at 0 whatever the clock then said);
+    a first clock of 0 (mip run's plant) leaves them at 0, their true time."""
+    from rclpy.parameter import Parameter
+
+    from mip_control.ros.lifecycle import make_executor
+    from mip_control.ros.recorder import BagRecorder
+    pub = Publisher(ros_context, ('imu', 'clock'))
+    rec = BagRecorder(tmp_path / 'bag', topics=['imu'], context=ros_context,
+                      parameter_overrides=[Parameter('use_sim_time', value=True)])
+    ex = make_executor('single', ros_context)
+    ex.add_node(pub.node)
+    ex.add_node(rec)
+    assert _spin_until(ex, pub.matched)
+    for k in (1, 2, 3):                              # no /clock yet: the node clock is 0
+        pub.publish('imu', k)
+    assert _spin_until(ex, lambda: rec.held == 3)
+    assert rec.message_count == 0
+    pub.publish('clock', first)                      # first * 5 ms: the held are written
+    assert _spin_until(ex, lambda: rec.message_count == 3 and rec.held == 0)
+    pub.publish('imu', 4)
+    assert _spin_until(ex, lambda: rec.message_count == 4)
+    pub.publish('clock', first + 1)
+    assert _spin_until(ex, lambda: rec.get_clock().now().nanoseconds == 5_000_000 * (first + 1))
+    pub.publish('imu', 5)
+    assert _spin_until(ex, lambda: rec.message_count == 5)
+    rec.close()
+    ex.shutdown()
+    rec.destroy_node()
+    pub.node.destroy_node()
+    imu = reader.imu_arrays(reader.read_topics(tmp_path / 'bag')['imu'])
+    assert list(imu['gyro'][:, 1]) == [1.0, 2.0, 3.0, 4.0, 5.0]        # arrival order
+    t0 = 5 * first
+    assert [round(t * 1e3) for t in imu['t_rx']] == [t0, t0, t0, t0, t0 + 5]
+    assert [round(t * 1e3) for t in imu['t']] == [5, 10, 15, 20, 25]  # stamps untouched

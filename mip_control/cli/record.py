@@ -134,4 +134,7 @@ def record_main(args: argparse.Namespace) -> int:
               f'{taken} taken from the queues after it)', flush=True)
         for topic, n in node.counts().items():
             print(f'  {topic:<24} {n}')
+        if node.dropped_before_clock:
+            print(f'  {node.dropped_before_clock} messages dropped before the first /clock '
+                  '(more than the recorder holds)')
     return 0

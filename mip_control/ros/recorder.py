@@ -18,6 +18,20 @@ A killed recorder (SIGKILL, power cut of the process) loses at most the last
 :meth:`mip_control.bags.writer.BagWriter.flush` (MCAP: close the chunk; sqlite3: commit), and
 :mod:`mip_control.bags.salvage` reads or repairs the unclosed bag.
 
+Before the first ``/clock`` (``use_sim_time`` on) the node clock reads 0, the same as a
+clock that says 0: a message then has no time to be stamped with. The recorder listens to
+``/clock`` itself (as the node's time source does, remapped alike) and holds what comes
+before the first one (at most :data:`HOLD_BYTES`; past that the oldest are dropped and
+counted), then writes it, in the order it came, stamped with that first clock time; if no
+``/clock`` ever comes, with 0 when the bag is closed. From then on a message is stamped
+with the node clock, or the last ``/clock`` heard if the time source has not taken it in
+yet, so the bag time never goes back. Header stamps are left alone: the bag time stays the
+recorder's clock. (The header stamp in place of the clock was the other way; it was not
+taken: ``cmd_vel`` and other unstamped types have none, and the bag time would mix the
+senders' clocks with the recorder's.) ``mip run``'s plant starts its clock at 0, so there
+the held messages get 0, their true time; a recorder that joins a running simulation
+(``mip record --use-sim-time``) wrote them at 0 before, seconds before the rest.
+
 When the disk fails (full, an I/O error) the bag keeps what its last flush put on disk
 (:class:`mip_control.bags.writer.BagWriteError`): the recorder stops recording, keeps the
 error's line in :attr:`BagRecorder.failure` and hands it to ``on_failure`` (default: the
@@ -28,7 +42,7 @@ from __future__ import annotations
 import importlib
 import json
 import time
-from collections import OrderedDict
+from collections import OrderedDict, deque
 from pathlib import Path
 from typing import Sequence
 
@@ -43,6 +57,7 @@ from rclpy.qos import (
     ReliabilityPolicy,
     qos_profile_sensor_data,
 )
+from rosgraph_msgs.msg import Clock as RosClock
 
 from mip_control.analysis.metrics import percentiles
 from mip_control.bags.writer import (
@@ -53,14 +68,15 @@ from mip_control.bags.writer import (
     typestore,
 )
 
-__all__ = ['BagRecorder', 'DEFAULT_TOPICS', 'SENSOR_TOPICS', 'FLUSH_PERIOD', 'parse_topics',
-           'qos_to_dict']
+__all__ = ['BagRecorder', 'DEFAULT_TOPICS', 'SENSOR_TOPICS', 'FLUSH_PERIOD', 'HOLD_BYTES',
+           'parse_topics', 'qos_to_dict']
 
 DEFAULT_TOPICS = tuple(TOPIC_TYPES)
 SENSOR_TOPICS = ('imu', 'joint_states', 'ground_truth/odom')     # best effort (SENSOR_QOS)
 _DEPTH = 1000                # deep queues: the recorder must not drop what it is sent
 _LATENCY_FROM = ('imu', 'joint_states')
 FLUSH_PERIOD = 0.5           # s of wall time between flushes: what a SIGKILL may lose
+HOLD_BYTES = 64 * 2**20      # messages held before the first /clock, at most
 
 
 def qos_to_dict(q) -> dict:
@@ -151,6 +167,13 @@ class BagRecorder(Node):
         self.message_count = 0
         self.failure: str | None = None
         self._on_failure = on_failure
+        self._held: deque[tuple[str, bytes]] = deque()
+        self._held_bytes = 0
+        self.dropped_before_clock = 0
+        self._clock_ns: int | None = None            # the last /clock heard
+        self._clock_sub = self.create_subscription(
+            RosClock, '/clock', self._on_clock,
+            QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT), raw=True)
         self._sensor_wall: OrderedDict[int, int] = OrderedDict()
         self._latency_ns: list[int] = []
         self._subs = {}
@@ -170,11 +193,35 @@ class BagRecorder(Node):
             return [qos_to_dict(i.qos_profile) for i in infos]
         return [qos_to_dict(_spec_publisher_qos(name))]
 
+    def _stamp(self) -> int | None:
+        """Bag time for a message arriving now; ``None`` before the first /clock."""
+        clock = self.get_clock()
+        now = clock.now().nanoseconds
+        if not clock.ros_time_is_active:
+            return now
+        return None if self._clock_ns is None else max(now, self._clock_ns)
+
+    def _on_clock(self, data: bytes) -> None:
+        t = header_stamp_ns(data)
+        if t is None:
+            return
+        self._clock_ns = t
+        if self._held and self.bag.is_open:
+            try:
+                self._release(self._stamp())
+            except BagWriteError as exc:
+                self._failed(exc)
+
     def _on_message(self, name: str, data: bytes) -> None:
         if not self.bag.is_open:
             return
-        t = self.get_clock().now().nanoseconds
+        t = self._stamp()
+        if t is None:                               # before the first /clock: hold it
+            self._hold(name, data)
+            return
         try:
+            if self._held:
+                self._release(t)
             self._write(name, t, data)
         except BagWriteError as exc:
             self._failed(exc)
@@ -188,15 +235,32 @@ class BagRecorder(Node):
         if name in _LATENCY_FROM or name == 'wheel_cmd':
             self._note_latency(name, data)
 
+    def _hold(self, name: str, data: bytes) -> None:
+        self._held.append((name, bytes(data)))
+        self._held_bytes += len(data)
+        while self._held_bytes > HOLD_BYTES and len(self._held) > 1:
+            self._held_bytes -= len(self._held.popleft()[1])
+            self.dropped_before_clock += 1
+
+    def _release(self, t: int) -> None:
+        """Write the held messages, in order, at node-clock time ``t``."""
+        held, self._held, self._held_bytes = self._held, deque(), 0
+        for name, data in held:
+            self._write(name, t, data)
+
     def _flush(self) -> None:
         if not self.bag.is_open:
             return
         try:
+            t = self._stamp()
+            if self._held and t is not None:
+                self._release(t)
             self.bag.flush()
         except BagWriteError as exc:
             self._failed(exc)
 
     def _failed(self, exc: BagWriteError) -> None:
+        self._held, self._held_bytes = deque(), 0
         if self.failure is not None:
             return
         self.failure = str(exc)
@@ -217,6 +281,11 @@ class BagRecorder(Node):
             self._sensor_wall[stamp] = wall
             if len(self._sensor_wall) > 1000:
                 self._sensor_wall.popitem(last=False)
+
+    @property
+    def held(self) -> int:
+        """Messages waiting for the first ``/clock`` (module docstring)."""
+        return len(self._held)
 
     def counts(self) -> dict[str, int]:
         """Messages written per bag topic so far."""
@@ -239,6 +308,8 @@ class BagRecorder(Node):
         if lat is not None:
             self.bag.set_custom_data('mip_record.loop_latency_wall', json.dumps(lat))
         try:
+            if self._held:                                # no /clock ever came: 0
+                self._release(self._stamp() or 0)
             self.bag.close()
         except BagWriteError as exc:
             self._failed(exc)
