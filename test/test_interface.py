@@ -128,11 +128,13 @@ def test_every_endpoint_has_the_qos_of_its_topics_profile(every_node):
                 continue
             row = interface.topic(name)
             profile = interface.QOS[row.qos]
-            if kind == 'subscriber' and row.subscriber_qos and node.get_name() != 'mip_record':
+            if kind == 'subscriber' and row.subscriber_qos and (
+                    node.get_name() != 'mip_record' or end is node.clock_listener):
                 profile = interface.QOS[row.subscriber_qos]
             q = end.qos_profile
             assert _reliability(q.reliability) == profile.reliability, (name, node.get_name())
-            if not (kind == 'subscriber' and node.get_name() == 'mip_record'):  # deep on purpose
+            if not (kind == 'subscriber' and node.get_name() == 'mip_record'
+                    and end is not node.clock_listener):                   # deep on purpose
                 assert q.depth == profile.depth, (name, node.get_name(), kind)
             checked += 1
     assert checked > 30

@@ -81,8 +81,7 @@ def analyze_main(args: argparse.Namespace) -> int:
             print(f'mip analyze: error: {exc}', file=sys.stderr)
             return 2
         if run['salvaged']:
-            print(f"mip analyze: {args.bag} is incomplete (no metadata.yaml or MCAP footer): "
-                  f"{run['salvaged']}", file=sys.stderr)
+            print(f"mip analyze: {args.bag}: {run['salvaged']}", file=sys.stderr)
         from mip_control.analysis.metrics import CommandRules
         rules = CommandRules.of(cfg.node_params('balance_controller'),
                                 cfg.node_params('steering_controller'))
