@@ -16,11 +16,29 @@ loop and ``mip run --processes`` take their parameters from the resulting
   controllers were designed on.
 
 Values are YAML and converted to the declared type (``1`` for a double, ``[10, 20, 10,
-1]`` for a double array); a misspelled key is refused with the nearest names. No rclpy.
+1]`` for a double array); a misspelled key is refused with the nearest names.
+
+The params file itself is checked as the nodes would read it (:func:`check_sections`,
+also run by every node at start-up, :func:`mip_control.ros.lifecycle.run_node`): rclpy
+ignores a key no node declares, so a misspelled one would leave its node on the default.
+
+- A key under a node's section must be one that node declares (its table, the physical
+  parameters of the model it reads, rclpy's own :data:`BUILTIN_PARAMETERS`).
+- A key under ``/**`` (or another wildcard section, ``/**/*``) must be declared by at
+  least one node of the package, each with the model it reads.
+- A section must name a node of the package (:data:`~mip_control.parameters.tables.
+  PACKAGE_NODES`), or be so far from every one of their names that it is another
+  package's node in a shared file (``/**/teleop_twist_keyboard``): a name that close
+  (:data:`SECTION_CUTOFF`) to one of ours is a misspelling and refused; any other is left
+  to its node with a warning (:class:`ParamsFileWarning`).
+
+Every refusal is one :class:`ParameterError` naming the file, the section and the key,
+with the nearest names. No rclpy.
 """
 from __future__ import annotations
 
 import difflib
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Sequence
@@ -29,16 +47,31 @@ import yaml
 
 from mip_control.models.base import PlantModel
 from mip_control.models.registry import make_model, model_names, model_parameters
-from mip_control.parameters.files import config_path, params_file_sections
+from mip_control.parameters.files import PACKAGE_NAME, config_path, params_file_sections
 from mip_control.parameters.spec import ParameterError, ParamSpec, coerce, defaults
-from mip_control.parameters.tables import MODEL, NODE_NAMES, NODE_TABLES
+from mip_control.parameters.tables import (
+    MODEL,
+    NODE_NAMES,
+    NODE_TABLES,
+    PACKAGE_NODES,
+    uses_model,
+)
 
-__all__ = ['DEFAULT_CONFIG', 'BUILTIN_PARAMETERS', 'Override', 'Config', 'resolve_config',
-           'load_config', 'parse_set', 'node_specs', 'format_value']
+__all__ = ['DEFAULT_CONFIG', 'BUILTIN_PARAMETERS', 'SECTION_CUTOFF', 'ParamsFileWarning',
+           'Override', 'Config', 'resolve_config', 'load_config', 'parse_set', 'node_specs',
+           'check_sections', 'format_value']
 
 DEFAULT_CONFIG = 'mip.yaml'
-#: Parameters every rclpy node declares itself.
-BUILTIN_PARAMETERS = ('use_sim_time',)
+#: Parameters every rclpy node declares itself (rclpy's Node and its TimeSource).
+BUILTIN_PARAMETERS = ('use_sim_time', 'start_type_description_service')
+#: A section name at least this similar (difflib ratio) to one of the package's nodes is
+#: a misspelling of it (``balance_controler``: 0.97); below, another package's node
+#: (``controller_manager`` against ``balance_controller``: 0.61).
+SECTION_CUTOFF = 0.8
+
+
+class ParamsFileWarning(UserWarning):
+    """A params file section for a node of another package (left to that node)."""
 
 
 def resolve_config(config: str | Path | None) -> Path:
@@ -218,16 +251,102 @@ def _unknown(key, node, name, tables) -> str:
     return f"--set: unknown parameter '{key}' (not {where}){hint}"
 
 
+def _declared(node: str, sections: dict[str, dict[str, Any]]) -> tuple[set[str], str | None]:
+    """What ``node`` declares reading ``sections``, and the model it reads (``None``: not
+    one of the registry; then every model's parameters count, the node refuses the
+    model itself)."""
+    table = PACKAGE_NODES[node]
+    names = set(BUILTIN_PARAMETERS) | {s.name for s in table}
+    if not uses_model(table):
+        return names, None
+    model = {**sections.get('/**', {}), **sections.get(node, {})}.get('model')
+    known = model if isinstance(model, str) and model in model_names() else None
+    for m in [known] if known else model_names():
+        names.update(s.name for s in model_parameters(m))
+    return names, known
+
+
+def _nearest(word: str, pool) -> str:
+    near = difflib.get_close_matches(word, sorted(pool), n=3, cutoff=0.6)
+    return f"; did you mean {', '.join(near)}?" if near else ''
+
+
+def _other_model(key: str, models) -> str:
+    """``'; <key> is a parameter of model X'`` for a model not among ``models``."""
+    owners = [m for m in model_names() if m not in models
+              and any(s.name == key for s in model_parameters(m))]
+    return (f"; '{key}' is a parameter of model {' or '.join(repr(m) for m in owners)}"
+            if owners else '')
+
+
+def check_sections(sections: dict[str, dict[str, Any]], source: str) -> list[str]:
+    """Refuse what no node of mip_balance would read from a params file (module doc).
+
+    Parameters
+    ----------
+    sections : dict
+        :func:`~mip_control.parameters.files.params_file_sections` of the file (of every
+        file a node is given, merged).
+    source : str
+        The file, for the messages.
+
+    Returns
+    -------
+    list of str
+        One line per section left to another package's node.
+
+    Raises
+    ------
+    ParameterError
+        A misspelled section, a key its node does not declare, a ``/**`` key no node
+        declares: one line with the nearest names.
+    """
+    declared = {n: _declared(n, sections) for n in PACKAGE_NODES}
+    notes = []
+    for section, body in sections.items():
+        if section == '/**':
+            pool = set().union(*(names for names, _ in declared.values()))
+            models = {m for _, m in declared.values()}
+            for key in body:
+                if key not in pool:
+                    hint = _other_model(key, models) or _nearest(key, pool)
+                    raise ParameterError(
+                        f"{source}: unknown parameter '{key}' under '/**' (no node of "
+                        f'{PACKAGE_NAME} declares it){hint}')
+            continue
+        if section not in PACKAGE_NODES:
+            near = difflib.get_close_matches(section, PACKAGE_NODES, n=1, cutoff=SECTION_CUTOFF)
+            if near:
+                raise ParameterError(f"{source}: section '{section}' names no node of "
+                                     f'{PACKAGE_NAME}; did you mean {near[0]}?')
+            notes.append(f"{source}: section '{section}' names no node of {PACKAGE_NAME}: "
+                         "left to that node (another package's)")
+            continue
+        names, model = declared[section]
+        for key in body:
+            if key not in names:
+                with_model = f" with model '{model}'" if model else ''
+                hint = _other_model(key, {model}) or _nearest(key, names)
+                raise ParameterError(
+                    f"{source}: unknown parameter '{key}' in section '{section}' (not a "
+                    f'parameter of {section}{with_model}){hint}')
+    return notes
+
+
 def load_config(config: str | Path | None = None, sets: Sequence[str] = ()) -> Config:
     """Read the params file ``config`` (default the packaged mip.yaml) and apply ``sets``.
 
     Raises
     ------
     ParameterError
-        An unreadable file, or a bad ``--set`` item (see :func:`parse_set`).
+        An unreadable file, a key or section no node reads (:func:`check_sections`; a
+        section of another package's node is a :class:`ParamsFileWarning`), or a bad
+        ``--set`` item (see :func:`parse_set`).
     """
     path = resolve_config(config)
     cfg = Config(path, params_file_sections(path))
+    for note in check_sections(cfg.sections, str(path)):
+        warnings.warn(note, ParamsFileWarning, stacklevel=2)
     if sets:
         overrides = parse_set(list(sets), cfg)
         # a --set model=... changes what the other keys resolve against: resolve again

@@ -49,7 +49,7 @@ from mip_control.ros.cdr import (
     read_joint_state,
 )
 from mip_control.ros.diagnostics import diagnostic_array
-from mip_control.ros.lifecycle import run_node
+from mip_control.ros.lifecycle import node_usage, run_node
 from mip_control.ros.parameters import ParameterTable
 from mip_control.ros.qos import CLOCK_QOS, COMMAND_QOS, DIAGNOSTICS_DEPTH, SENSOR_QOS
 from mip_control.ros.taps import Tap
@@ -405,9 +405,22 @@ class PlantSimNode(Node):
         self.pub_diag.publish(diagnostic_array(self, level, message, values, stamp=stamp))
 
 
+USAGE = node_usage(
+    'plant_sim', 'plant_sim (mip_balance): the simulated robot and the time source -- the '
+    'nonlinear model of\nthe params file\'s `model` (RK4 at physics_rate), its sensors at '
+    'sensor_rate, stamped with\nthe simulated time.',
+    subscribes=['wheel_cmd (sensor_msgs/JointState)',
+                'disturbance (geometry_msgs/WrenchStamped)'],
+    publishes=['clock (rosgraph_msgs/Clock)', 'imu (sensor_msgs/Imu)',
+               'joint_states (sensor_msgs/JointState)', 'ground_truth/odom (nav_msgs/Odometry)',
+               'diagnostics (diagnostic_msgs/DiagnosticArray)',
+               'robot_markers, tf (with publish_markers)'],
+    services=['plant_sim/reset (std_srvs/Trigger)'])
+
+
 def main(args=None):
     """Console script ``plant_sim``."""
-    sys.exit(run_node(PlantSimNode, args))
+    sys.exit(run_node(PlantSimNode, args, usage=USAGE))
 
 
 if __name__ == '__main__':

@@ -11,18 +11,20 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import warnings
 from pathlib import Path
 from typing import Callable, Sequence
 
 from mip_control.cli.analyze import add_analyze_arguments
 from mip_control.cli.arguments import add_config_arguments
 from mip_control.cli.bench import add_bench_arguments
+from mip_control.cli.extras import extra_hint
 from mip_control.cli.identify import add_identify_arguments
 from mip_control.cli.params import add_params_arguments
 from mip_control.cli.record import add_record_arguments
 from mip_control.cli.run import add_run_arguments
 from mip_control.cli.view import add_view_arguments
-from mip_control.config import load_config
+from mip_control.config import ParamsFileWarning, load_config
 from mip_control.parameters.spec import ParameterError
 
 __all__ = ['main', 'build_parser', 'SUBCOMMANDS']
@@ -35,7 +37,7 @@ PACKAGE = 'mip_balance'
 
 def _model_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--json', action='store_true',
-                        help='machine-readable output (layout in SPEC.md)')
+                        help='machine-readable output (layout in docs/interface.md)')
     parser.add_argument('--urdf', action='store_true',
                         help='print a URDF of the robot instead (for robot_state_publisher)')
     parser.add_argument('--plot', default=None, metavar='DIR',
@@ -202,11 +204,32 @@ def main(argv: Sequence[str] | None = None) -> int:
     """
     args = build_parser().parse_args(argv)
     try:
-        return int(args.handler(args) or 0)
+        with warnings.catch_warnings():
+            warnings.simplefilter('default', ParamsFileWarning)     # each text once
+            warnings.showwarning = _show_warning
+            return int(args.handler(args) or 0)
     except (ParameterError, FileNotFoundError) as exc:
         message = ' '.join(str(exc).split())          # one line, whatever the message
         print(f'{PROG}: error: {message}', file=sys.stderr)
         return 2
+    except ModuleNotFoundError as exc:                # an optional part not installed
+        hint = extra_hint(exc, f'{PROG} {args.command}')
+        if hint is None:
+            raise
+        print(f'{PROG} {args.command}: error: {hint}', file=sys.stderr)
+        return 2
+
+
+_SHOW_WARNING = warnings.showwarning
+
+
+def _show_warning(message, category, filename, lineno, file=None, line=None):
+    """A params file warning as one line ``mip: warning: ...``; others as Python shows
+    them."""
+    if issubclass(category, ParamsFileWarning):
+        print(f"{PROG}: warning: {' '.join(str(message).split())}", file=sys.stderr)
+    else:
+        _SHOW_WARNING(message, category, filename, lineno, file, line)
 
 
 if __name__ == '__main__':

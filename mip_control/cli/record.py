@@ -22,8 +22,9 @@ def add_record_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--storage', choices=STORAGES, default='mcap',
                         help='rosbag2 storage plugin (default: mcap)')
     parser.add_argument('--topics', default=None, metavar='T1,T2',
-                        help='comma-separated relative topic names (default: all of SPEC.md: '
-                             f"{','.join(TOPIC_TYPES)}); name:pkg/msg/Type for others")
+                        help='comma-separated relative topic names (default: every topic of the '
+                             'interface, docs/interface.md: '
+                             f"{', '.join(TOPIC_TYPES)}); name:pkg/msg/Type for others")
     parser.add_argument('--duration', type=duration_seconds, default=None, metavar='SECONDS',
                         help='stop after this long on the node clock: SIM seconds with '
                              'use_sim_time (counted from the first /clock), else wall '
@@ -66,11 +67,12 @@ def record_main(args: argparse.Namespace) -> int:
     ros_environment(private_domain=False)
     from rclpy.parameter import Parameter
 
-    from mip_control.config import resolve_config
+    from mip_control.config import load_config
     from mip_control.ros.lifecycle import RosSession
     from mip_control.ros.recorder import BagRecorder, parse_topics
 
-    cli = ['--ros-args', '--params-file', str(resolve_config(getattr(args, 'config', None)))]
+    # checked like every params file (a misspelled key refused: mip_control.config)
+    cli = ['--ros-args', '--params-file', str(load_config(getattr(args, 'config', None)).path)]
     overrides = []
     if args.use_sim_time is not None:
         overrides.append(Parameter('use_sim_time', value=bool(args.use_sim_time)))

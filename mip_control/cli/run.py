@@ -10,6 +10,7 @@ import sys
 from pathlib import Path
 
 from mip_control.cli.arguments import duration_seconds
+from mip_control.cli.extras import missing_extra
 from mip_control.cli.live import add_foxglove_arguments
 from mip_control.config import Config, format_value
 
@@ -28,7 +29,10 @@ def add_run_arguments(parser: argparse.ArgumentParser) -> None:
                         help='advance the plant only after the wheel command of the '
                              'current stamp arrived (default: lockstep)')
     parser.add_argument('--rtf', type=float, default=None, metavar='FACTOR',
-                        help='real-time factor for pacing (default: as fast as possible)')
+                        help='real-time factor for pacing, 0 = as fast as possible '
+                             '(default: 0 with --lockstep, 1 with --no-lockstep: free-running '
+                             'as fast as possible would leave the controllers behind the '
+                             'plant)')
     parser.add_argument('--processes', action='store_true',
                         help='one process per node instead of all nodes in one process')
     parser.add_argument('--executor', choices=('events', 'single'), default='events',
@@ -67,6 +71,10 @@ class _ViewFailed(Exception):
 
 def run_main(args, config: Config) -> int:
     """Handler of ``mip run`` (see ``mip run --help``); ``config`` is already loaded."""
+    missing = missing_extra('foxglove', 'mip run --foxglove') if args.foxglove else None
+    if missing:                                  # before anything starts
+        print(f'mip run: error: {missing}', file=sys.stderr)
+        return 2
     from mip_control.ros.graph import RunInterrupted, RunOptions, ros_environment, run_graph
     from mip_control.scenario import load_scenario
     chosen_domain = ros_environment()

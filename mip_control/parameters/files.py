@@ -88,7 +88,9 @@ def params_file_sections(path: str | Path) -> dict[str, dict[str, Any]]:
     """Every section of a params file, flattened: ``{'/**': {...}, 'plant_sim': {...}}``.
 
     Node sections are keyed by the bare node name however they are written (``node``,
-    ``/node``, ``/**/node``; later spellings merge over earlier ones).
+    ``/node``, ``/**/node``; later spellings merge over earlier ones); a section whose
+    node name is a wildcard (``/**/*``, ``/*``) is one of every node's, merged into
+    ``/**``.
     """
     path = Path(path)
     doc = _load(path)
@@ -96,7 +98,8 @@ def params_file_sections(path: str | Path) -> dict[str, dict[str, Any]]:
     for section, body in doc.items():
         if not isinstance(body, Mapping) or 'ros__parameters' not in body:
             raise ParameterError(f"{path}: section '{section}' has no 'ros__parameters'")
-        key = '/**' if section == '/**' else str(section).rsplit('/', 1)[-1]
+        key = str(section).rsplit('/', 1)[-1]
+        key = '/**' if key in ('*', '**') else key
         out.setdefault(key, {}).update(flatten(body['ros__parameters'] or {}))
     return out
 

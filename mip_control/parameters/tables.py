@@ -22,7 +22,8 @@ from mip_control.parameters.spec import REQUIRED, ParamSpec, by_name
 __all__ = ['MODEL', 'SENSORS', 'CONTROL_RATE', 'STAMP_TOLERANCE', 'CMD_VEL_TIMEOUT',
            'CMD_VEL_STAMPED', 'PLANT_SIM', 'STATE_ESTIMATOR', 'BALANCE_CONTROLLER',
            'STEERING_CONTROLLER', 'PRBS', 'TELEOP', 'NODE_TABLES', 'NODE_NAMES',
-           'STATE8_NAMES', 'group', 'node_table', 'uses_model']
+           'HELPER_TABLES', 'PACKAGE_NODES', 'STATE8_NAMES', 'group', 'node_table',
+           'uses_model']
 
 P = ParamSpec
 
@@ -255,6 +256,20 @@ NODE_TABLES: dict[str, tuple[ParamSpec, ...]] = {
     'balance_controller': BALANCE_CONTROLLER,
 }
 NODE_NAMES = tuple(NODE_TABLES)
+
+#: The package's other nodes that may read a params file, and what they declare: the PRBS
+#: source of ``mip identify --experiment``, ``mip teleop``, ``mip record`` (its
+#: ``cmd_vel_stamped``), the live view and ``mip run``'s director (rclpy's own only).
+HELPER_TABLES: dict[str, tuple[ParamSpec, ...]] = {
+    'mip_prbs': PRBS,
+    'mip_teleop': TELEOP,
+    'mip_record': (CMD_VEL_STAMPED,),
+    'mip_view': (),
+    'mip_run': (),
+}
+#: Every node of mip_balance by name: a params file section naming none of them is another
+#: package's (:func:`mip_control.config.check_sections`).
+PACKAGE_NODES: dict[str, tuple[ParamSpec, ...]] = {**NODE_TABLES, **HELPER_TABLES}
 
 for _table in NODE_TABLES.values():          # names unique within a node
     by_name(_table)

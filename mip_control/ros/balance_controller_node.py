@@ -28,7 +28,7 @@ from mip_control.parameters.tables import BALANCE_CONTROLLER
 from mip_control.ros.cdr import JointStateWriter, OdomFields, read_joint_state, read_odometry
 from mip_control.ros.cmd_vel import subscribe_cmd_vel
 from mip_control.ros.diagnostics import ThrottledWarning, decoded, diagnostic_array, pair_checked
-from mip_control.ros.lifecycle import run_node
+from mip_control.ros.lifecycle import node_usage, run_node
 from mip_control.ros.parameters import ParameterTable
 from mip_control.ros.qos import COMMAND_QOS, DIAGNOSTICS_DEPTH
 from mip_control.ros.taps import Tap
@@ -221,9 +221,20 @@ class BalanceControllerNode(Node):
             'K': np.round(c.law.design.K, 4).tolist()}))
 
 
+USAGE = node_usage(
+    'balance_controller', 'balance_controller (mip_balance): the balance loop -- odom, the '
+    'steering share and cmd_vel\n-> wheel_cmd stamped with the odom it answers; arms and '
+    'disarms itself (safety).',
+    subscribes=['odom (nav_msgs/Odometry)', 'steering_cmd (sensor_msgs/JointState)',
+                'cmd_vel (geometry_msgs/Twist, or TwistStamped with cmd_vel_stamped)'],
+    publishes=['wheel_cmd (sensor_msgs/JointState)',
+               'diagnostics (diagnostic_msgs/DiagnosticArray)'],
+    services=['~/arm (std_srvs/SetBool)'])
+
+
 def main(args=None):
     """Entry point of ``ros2 run mip_balance balance_controller``."""
-    sys.exit(run_node(BalanceControllerNode, args))
+    sys.exit(run_node(BalanceControllerNode, args, usage=USAGE))
 
 
 if __name__ == '__main__':

@@ -29,11 +29,13 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
+from mip_control.config import check_sections
 from mip_control.parameters.files import params_file_sections
 from mip_control.parameters.spec import ParameterError
 from mip_control.ros.dds import apply_dds_defaults
 
-__all__ = ['EXECUTORS', 'make_executor', 'RosSession', 'run_node', 'params_files']
+__all__ = ['EXECUTORS', 'make_executor', 'RosSession', 'run_node', 'params_files',
+           'node_usage', 'wants_help']
 
 EXECUTORS = ('events', 'single')
 
@@ -185,17 +187,65 @@ def params_files(argv: Sequence[str]) -> list[str]:
     return [argv[i + 1] for i, a in enumerate(argv[:-1]) if a == '--params-file']
 
 
-def run_node(factory: Callable[..., Node], args: Sequence[str] | None = None) -> int:
+def wants_help(argv: Sequence[str]) -> bool:
+    """``-h`` or ``--help`` among the program's own arguments (before ``--ros-args``)."""
+    own = list(argv)[1:]
+    if '--ros-args' in own:
+        own = own[:own.index('--ros-args')]
+    return '-h' in own or '--help' in own
+
+
+def node_usage(executable: str, summary: str, subscribes: Sequence[str],
+               publishes: Sequence[str], services: Sequence[str] = ()) -> str:
+    """The ``--help`` text of a node executable: what it is, its topics, how to give it
+    parameters and where they are documented."""
+    lines = [f'usage: {executable} [-h] [--ros-args [--params-file FILE] '
+             '[-p NAME:=VALUE ...] [-r FROM:=TO ...]]', '', summary, '',
+             'topics (relative names: -r __ns:=/NS puts them in a namespace):']
+    for what, names in (('subscribes', subscribes), ('publishes', publishes),
+                        ('services', services)):
+        if names:
+            lines += [f'  {what}:'] + [f'    {n}' for n in names]
+    lines += ['', 'parameters:',
+              '  --ros-args --params-file FILE  a ROS 2 params file, e.g. the packaged mip.yaml',
+              '      or twsbt.yaml (<prefix>/share/mip_balance/config/; `mip params --config',
+              '      FILE` prints what each node gets from it); a key or a section that no',
+              '      node of mip_balance reads is refused',
+              '  --ros-args -p NAME:=VALUE  one parameter',
+              '  every parameter with its unit, range and default: docs/parameters.md',
+              '  (`mip params --markdown`)', '',
+              'options:', '  -h, --help  show this help and exit', '']
+    return '\n'.join(lines)
+
+
+def _check_params_files(paths: Sequence[str]) -> None:
+    """Read every params file (rcl's own error would be a traceback) and check them
+    together as this node reads them (:func:`mip_control.config.check_sections`)."""
+    merged: dict[str, dict] = {}
+    for path in paths:
+        for section, body in params_file_sections(path).items():
+            merged.setdefault(section, {}).update(body)
+    if paths:
+        for note in check_sections(merged, ', '.join(paths)):
+            print('warning: ' + ' '.join(note.split()), file=sys.stderr)
+
+
+def run_node(factory: Callable[..., Node], args: Sequence[str] | None = None, *,
+             usage: str | None = None) -> int:
     """The ``main()`` of every node: init, build, spin until a signal, clean shutdown.
 
-    Returns the exit status: 0 after SIGINT/SIGTERM, 2 (one line on stderr) when a
-    ``--params-file`` cannot be read or the node refuses its parameters
+    Returns the exit status: 0 after SIGINT/SIGTERM, or after printing ``usage`` for
+    ``-h``/``--help``; 2 (one line on stderr) when a ``--params-file`` cannot be read,
+    holds a key or section no node reads, or the node refuses its parameters
     (:class:`~mip_control.parameters.spec.ParameterError`).
     """
+    argv = sys.argv if args is None else args
+    if usage is not None and wants_help(argv):
+        sys.stdout.write(usage)
+        return 0
     apply_dds_defaults()                         # quick rediscovery (mip_control.ros.dds)
     try:
-        for path in params_files(sys.argv if args is None else args):
-            params_file_sections(path)          # rcl's own error would be a traceback
+        _check_params_files(params_files(argv))
         with RosSession(args) as ros:
             ros.add(factory(context=ros.context))
             ros.spin()

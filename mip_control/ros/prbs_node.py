@@ -25,7 +25,7 @@ from sensor_msgs.msg import JointState
 from mip_control.conventions import stamp_ns
 from mip_control.identify.prbs import LfsrBits
 from mip_control.parameters.tables import PRBS
-from mip_control.ros.lifecycle import run_node
+from mip_control.ros.lifecycle import node_usage, run_node
 from mip_control.ros.messages import wheel_message
 from mip_control.ros.parameters import declare_table
 from mip_control.ros.qos import COMMAND_QOS, SENSOR_QOS
@@ -75,9 +75,16 @@ class PrbsNode(Node):
         self._publish(msg.header.stamp, self.level(k))
 
 
+USAGE = node_usage(
+    'mip_prbs', 'mip_prbs (mip_balance): a PRBS voltage on both wheels for motor '
+    'identification\n(document 000 section 4.2).',
+    subscribes=['joint_states (sensor_msgs/JointState; lockstep only)'],
+    publishes=['wheel_cmd (sensor_msgs/JointState)'])
+
+
 def main(args=None):
     """Console script ``mip_prbs``."""
-    sys.exit(run_node(PrbsNode, args))
+    sys.exit(run_node(PrbsNode, args, usage=USAGE))
 
 
 if __name__ == '__main__':

@@ -32,7 +32,7 @@ from mip_control.ros.diagnostics import (
     sibling_id,
     status_values,
 )
-from mip_control.ros.lifecycle import run_node
+from mip_control.ros.lifecycle import node_usage, run_node
 from mip_control.ros.parameters import ParameterTable
 from mip_control.ros.qos import COMMAND_QOS, DIAGNOSTICS_DEPTH, SENSOR_QOS
 from mip_control.ros.taps import Tap
@@ -213,9 +213,17 @@ class StateEstimatorNode(Node):
         self.diag_pub.publish(diagnostic_array(self, level, message, values))
 
 
+USAGE = node_usage(
+    'state_estimator', 'state_estimator (mip_balance): imu and joint_states of the same '
+    'stamp -> the state estimate\n(odom), one filter update per pair.',
+    subscribes=['imu (sensor_msgs/Imu)', 'joint_states (sensor_msgs/JointState)',
+                'diagnostics (diagnostic_msgs/DiagnosticArray: plant_sim resets)'],
+    publishes=['odom (nav_msgs/Odometry)', 'diagnostics (diagnostic_msgs/DiagnosticArray)'])
+
+
 def main(args=None):
     """Entry point of ``ros2 run mip_balance state_estimator``."""
-    sys.exit(run_node(StateEstimatorNode, args))
+    sys.exit(run_node(StateEstimatorNode, args, usage=USAGE))
 
 
 if __name__ == '__main__':

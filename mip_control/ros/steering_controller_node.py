@@ -22,7 +22,7 @@ from mip_control.parameters.tables import STEERING_CONTROLLER
 from mip_control.ros.cdr import JointStateWriter, read_odometry
 from mip_control.ros.cmd_vel import subscribe_cmd_vel
 from mip_control.ros.diagnostics import ThrottledWarning, decoded, diagnostic_array, pair_checked
-from mip_control.ros.lifecycle import run_node
+from mip_control.ros.lifecycle import node_usage, run_node
 from mip_control.ros.parameters import ParameterTable
 from mip_control.ros.qos import COMMAND_QOS, DIAGNOSTICS_DEPTH
 
@@ -95,9 +95,18 @@ class SteeringControllerNode(Node):
             'K': np.round(self.ctrl.law.design.K, 4).tolist()}))
 
 
+USAGE = node_usage(
+    'steering_controller', 'steering_controller (mip_balance): yaw-rate tracking -- odom '
+    'and cmd_vel.angular.z ->\nsteering_cmd, stamped with the odom it answers.',
+    subscribes=['odom (nav_msgs/Odometry)',
+                'cmd_vel (geometry_msgs/Twist, or TwistStamped with cmd_vel_stamped)'],
+    publishes=['steering_cmd (sensor_msgs/JointState)',
+               'diagnostics (diagnostic_msgs/DiagnosticArray)'])
+
+
 def main(args=None):
     """Entry point of ``ros2 run mip_balance steering_controller``."""
-    sys.exit(run_node(SteeringControllerNode, args))
+    sys.exit(run_node(SteeringControllerNode, args, usage=USAGE))
 
 
 if __name__ == '__main__':
