@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import sys
 
 import numpy as np
 import pytest
@@ -87,6 +88,15 @@ def test_mp4_with_imageio_ffmpeg(short_bag, tmp_path):
     frames, seconds = imageio_ffmpeg.count_frames_and_secs(str(out))
     assert frames == int(SPAN * 25) + 1
     assert seconds == pytest.approx(frames / 25, abs=0.05)
+
+
+def test_mp4_without_imageio_ffmpeg_names_the_extra(short_bag, tmp_path, capsys,
+                                                    monkeypatch):
+    monkeypatch.setitem(sys.modules, 'imageio_ffmpeg', None)       # not installed
+    assert _analyze(short_bag, '--animate', str(tmp_path / 'run.mp4')) == 2
+    assert capsys.readouterr().err == ("mip analyze: error: an MP4 needs imageio-ffmpeg: pip "
+                                       "install 'mip_balance[view]' (or write a .gif)\n")
+    assert not (tmp_path / 'run.mp4').exists()
 
 
 def test_bad_suffix_is_one_line(short_bag, tmp_path, capsys):

@@ -63,8 +63,8 @@ class _Mp4:
         try:
             import imageio_ffmpeg
         except ImportError:
-            raise AnimationError('an MP4 needs imageio-ffmpeg (pip install imageio-ffmpeg); '
-                                 'or write a .gif') from None
+            raise AnimationError("an MP4 needs imageio-ffmpeg: pip install "
+                                 "'mip_balance[view]' (or write a .gif)") from None
         self.path, self.fps, self.writer, self._new = path, fps, None, imageio_ffmpeg
 
     def add(self, rgb: np.ndarray) -> None:

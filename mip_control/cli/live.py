@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import sys
 
+from mip_control.cli.extras import missing_extra
 from mip_control.config import Config
 
 __all__ = ['DEFAULT_HOST', 'DEFAULT_PORT', 'add_foxglove_arguments', 'view_options',
@@ -49,12 +50,11 @@ def view_options(args, config: Config) -> dict:
 def view_node(args, config: Config, **kwargs):
     """The :class:`~mip_control.ros.view_node.ViewNode` of these options, or ``None`` with
     one line on stderr when foxglove-sdk is missing or the server cannot listen there."""
-    try:
-        from mip_control.ros.view_node import ViewNode
-    except ImportError as exc:
-        print(f"mip: error: the live view needs foxglove-sdk ({exc}): pip install "
-              "'foxglove-sdk>=0.30'", file=sys.stderr)
+    missing = missing_extra('foxglove', 'the live view')
+    if missing:
+        print(f'mip: error: {missing}', file=sys.stderr)
         return None
+    from mip_control.ros.view_node import ViewNode
     stamped = bool(config.node_params('balance_controller')['cmd_vel_stamped'])
     try:
         node = ViewNode(view_options(args, config), stamped=stamped, **kwargs)

@@ -8,8 +8,10 @@ writes the Foxglove layout (:mod:`mip_control.view.layout`) and exits.
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 
+from mip_control.cli.extras import missing_extra
 from mip_control.cli.live import add_foxglove_arguments, view_node
 from mip_control.config import load_config
 
@@ -27,6 +29,10 @@ def add_view_arguments(parser: argparse.ArgumentParser) -> None:
 
 def view_main(args) -> int:
     """Handler of ``mip view``: 0 after Ctrl-C, 2 when the server cannot start."""
+    missing = missing_extra('foxglove', 'mip view --layout' if args.layout else 'mip view')
+    if missing:
+        print(f'mip view: error: {missing}', file=sys.stderr)
+        return 2
     if args.layout:
         from mip_control.view.layout import layout_json
         Path(args.layout).write_text(layout_json())

@@ -7,6 +7,7 @@ first, then the node's own section, written ``node``, ``/node`` or ``/**/node``)
 from __future__ import annotations
 
 import os
+import sys
 from pathlib import Path
 from typing import Any, Mapping
 
@@ -14,10 +15,44 @@ import yaml
 
 from mip_control.parameters.spec import ParameterError
 
-__all__ = ['PACKAGE_NAME', 'config_path', 'read_params_file', 'params_file_sections',
+__all__ = ['PACKAGE_NAME', 'config_dirs', 'config_path', 'read_params_file', 'params_file_sections',
            'flatten']
 
 PACKAGE_NAME = 'mip_balance'
+
+
+def config_dirs() -> list[Path]:
+    """Where the packaged config files may be, in the order :func:`config_path` looks.
+
+    1. ``<source tree>/config``: a checkout, a pip editable install or a colcon
+       ``--symlink-install`` (the tree that holds this module and the package's
+       ``package.xml``);
+    2. ``<prefix>/share/mip_balance/config`` of the installation this module was imported
+       from (``<prefix>/lib/pythonX.Y/site-packages/mip_control``): a plain ``pip
+       install``, ``--user`` or ``--prefix``, a colcon install, a Debian package;
+    3. ``sys.prefix/share/mip_balance/config`` (the running environment's);
+    4. ``<prefix>/share/mip_balance/config`` of every prefix of the ament index
+       (``AMENT_PREFIX_PATH``: a sourced ROS 2 install or colcon workspace), the prefixes
+       ``ament_index_python`` searches.
+    """
+    here = Path(__file__).resolve()
+    source = here.parents[2]
+    dirs = []
+    if (source / 'package.xml').is_file() and (source / 'config').is_dir():
+        dirs.append(source / 'config')
+    share = Path('share') / PACKAGE_NAME / 'config'
+    site = here.parents[2]
+    if site.parent.name.startswith('python') and site.parent.parent.name in ('lib', 'lib64'):
+        dirs.append(site.parents[2] / share)
+    dirs.append(Path(sys.prefix) / share)
+    for prefix in os.environ.get('AMENT_PREFIX_PATH', '').split(os.pathsep):
+        if prefix:
+            dirs.append(Path(prefix) / share)
+    unique = []
+    for d in dirs:
+        if d not in unique:
+            unique.append(d)
+    return unique
 
 
 def config_path(name: str = 'mip.yaml') -> Path:
@@ -32,10 +67,8 @@ def config_path(name: str = 'mip.yaml') -> Path:
     Returns
     -------
     pathlib.Path
-        The first existing candidate, in this order: ``name`` itself;
-        ``<prefix>/share/mip_balance/config/<name>`` for each prefix of
-        ``AMENT_PREFIX_PATH`` (a colcon build or a ROS 2 install); ``<source
-        tree>/config/<name>`` (a pip editable install or a plain checkout).
+        ``name`` itself if it is a file, else ``<dir>/<name>`` for the first of
+        :func:`config_dirs` that has it.
 
     Raises
     ------
@@ -44,20 +77,17 @@ def config_path(name: str = 'mip.yaml') -> Path:
 
     Notes
     -----
-    This does not use ``ament_index_python`` so that it works without ROS 2.
+    This does not use ``ament_index_python`` so that it works without ROS 2; it reads
+    the same ``AMENT_PREFIX_PATH``.
     """
     given = Path(name).expanduser()
     if given.is_file():
         return given
-    candidates = [given]
-    for prefix in os.environ.get('AMENT_PREFIX_PATH', '').split(os.pathsep):
-        if prefix:
-            candidates.append(Path(prefix) / 'share' / PACKAGE_NAME / 'config' / name)
-    candidates.append(Path(__file__).resolve().parents[2] / 'config' / name)
-    for candidate in candidates[1:]:
+    candidates = [d / name for d in config_dirs()]
+    for candidate in candidates:
         if candidate.is_file():
             return candidate
-    looked = ', '.join(str(c) for c in candidates)
+    looked = ', '.join(str(c) for c in [given, *candidates])
     raise FileNotFoundError(f'config file {name!r} not found; looked at: {looked}')
 
 

@@ -1,0 +1,1 @@
+"""rosbag2 bags: writing, reading and salvaging them (no rclpy)."""

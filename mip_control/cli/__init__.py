@@ -1,0 +1,1 @@
+"""The ``mip`` commands: argument parsing and printing, above the libraries."""
