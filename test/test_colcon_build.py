@@ -15,7 +15,7 @@ import pytest
 
 PACKAGE = 'mip_balance'
 
-# executable -> entry point, as in setup.py (and SPEC.md, "Executables")
+# executable -> entry point, as in setup.py
 EXECUTABLES = {
     'plant_sim': 'mip_sim.plant_sim:main',
     'state_estimator': 'mip_control.ros.state_estimator_node:main',
@@ -169,3 +169,23 @@ def test_config_path_resolves_installed_copy(colcon_build):
     found = json.loads(result.stdout.strip().splitlines()[-1])
     assert Path(found['module']).is_relative_to(prefix), found['module']
     assert Path(found['config']) == prefix / 'share' / PACKAGE / 'config' / 'mip.yaml'
+
+
+def test_sourced_install_runs_from_anywhere(colcon_build, tmp_path):
+    """The README's flow on a PyPI-only colcon (colcon-core and colcon-ros, the test
+    extra): it writes install/setup.sh, not setup.bash (colcon-bash, in
+    colcon-common-extensions); sourced, the installed `mip` (lib/mip_balance/mip, what
+    `ros2 run mip_balance mip` starts) finds the installed config from any directory, and
+    a node executable prints its usage."""
+    setup = colcon_build['work'] / 'install' / 'setup.sh'
+    assert setup.is_file()
+    lib = colcon_build['prefix'] / 'lib' / PACKAGE
+    env = {k: v for k, v in os.environ.items()
+           if k not in ('PYTHONPATH', 'AMENT_PREFIX_PATH', 'COLCON_PREFIX_PATH')}
+    result = subprocess.run(
+        ['sh', '-c', f'. "{setup}" && "{lib}/mip" params && "{lib}/plant_sim" --help'],
+        cwd=tmp_path, env=env, capture_output=True, text=True, timeout=60)
+    assert result.returncode == 0, result.stderr
+    config = colcon_build['prefix'] / 'share' / PACKAGE / 'config' / 'mip.yaml'
+    assert result.stdout.splitlines()[0] == f'mip params: {config}'
+    assert 'usage: plant_sim [-h] [--ros-args [--params-file FILE]' in result.stdout
