@@ -9,9 +9,15 @@ what finished, a killed worker loses no chunk, the files are written whole, once
 """
 from __future__ import annotations
 
+import csv
 import json
 import os
 import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -179,3 +185,89 @@ def test_a_worker_killed_mid_sweep_loses_no_chunk(client):
         assert killed and killed[0] not in cluster.run(os.getpid).values()
     assert there.done.all() and not there.interrupted
     _same(here, there)
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(('127.0.0.1', 0))
+        return s.getsockname()[1]
+
+
+def test_a_scheduler_nobody_runs_is_one_line_at_once(capsys):
+    """Nothing listens there: refused at once (distributed itself retried it for its 30 s
+    connect timeout, then printed two chained tracebacks)."""
+    address = f'tcp://127.0.0.1:{_free_port()}'
+    start = time.monotonic()
+    assert main(['sweep', 'roa', '--grid', '3', '--duration', '0.5', '--scheduler', address,
+                 '--no-progress']) == 2
+    assert time.monotonic() - start < 5.0
+    assert capsys.readouterr().err == (f'mip sweep roa: error: no Dask scheduler at '
+                                       f'{address}: [Errno 111] Connection refused\n')
+
+
+def test_a_scheduler_that_never_answers_gives_up_after_the_timeout(capsys):
+    """A listener that accepts and says nothing kept distributed's Client waiting for
+    ever; --scheduler-timeout bounds the whole question."""
+    with socket.socket() as silent:
+        silent.bind(('127.0.0.1', 0))
+        silent.listen(4)
+        address = 'tcp://127.0.0.1:%d' % silent.getsockname()[1]
+        start = time.monotonic()
+        assert main(['sweep', 'roa', '--grid', '3', '--duration', '0.5', '--scheduler',
+                     address, '--scheduler-timeout', '0.5', '--no-progress']) == 2
+        assert time.monotonic() - start < 5.0
+    err = capsys.readouterr().err
+    assert err.startswith(f'mip sweep roa: error: no Dask scheduler at {address}: no answer '
+                          'within 0.5 s') and err.count('\n') == 1, err
+
+
+def _table(path):
+    with open(path) as f:
+        return list(csv.DictReader(f))
+
+
+@pytest.mark.faults
+def test_ctrl_c_after_the_first_block_keeps_it_in_the_files(tmp_path, capsys, monkeypatch):
+    """A real SIGINT once the first block has finished: exit status 130, one line, and
+    the table and the summary hold the finished runs, each as the whole sweep gives it."""
+    from mip_control.sweep import runner
+    argv = ['sweep', 'roa', '--grid', '6', '--duration', '1.0', '--batch', '6',
+            '--chunk-seconds', '0.1', '--no-progress']
+    assert main([*argv, '--out', str(tmp_path / 'full')]) == 0
+    capsys.readouterr()
+    sent, real = [], runner.run_plan
+
+    def interrupted(plan, client, **kw):
+        def on_chunk(chunks, total, runs):
+            if runs and not sent:                     # the first block is in
+                sent.append(runs)
+                os.kill(os.getpid(), signal.SIGINT)
+        return real(plan, client, on_chunk=on_chunk, **kw)
+    monkeypatch.setattr(runner, 'run_plan', interrupted)
+    assert main([*argv, '--out', str(tmp_path / 'part')]) == 130
+    full, part = _table(tmp_path / 'full' / 'roa.csv'), _table(tmp_path / 'part' / 'roa.csv')
+    kept = [row for row in part if row['finished'] == '1']
+    summary = json.loads((tmp_path / 'part' / 'roa_summary.json').read_text())
+    assert sent == [6] and 6 <= len(kept) < 36 and len(kept) % 6 == 0
+    assert summary['interrupted'] is True and summary['finished'] == len(kept)
+    assert kept == [full[int(row['run'])] for row in kept]
+    assert {row['max_pitch'] for row in part if row['finished'] == '0'} == {'nan'}
+    err = capsys.readouterr().err
+    assert err == f'mip sweep roa: interrupted; {len(kept)} of 36 runs finished and kept\n'
+
+
+@pytest.mark.slow
+@pytest.mark.faults
+@pytest.mark.parametrize('after', [0.2, 1.5, 4.0])
+def test_ctrl_c_at_any_moment_is_one_line_and_130(tmp_path, after):
+    """A terminal's Ctrl-C (SIGINT to the process group) while mip starts, plans or runs:
+    one line, no traceback (a KeyboardInterrupt traceback in 2 of 3 tries at 3 s)."""
+    proc = subprocess.Popen([str(Path(sys.executable).parent / 'mip'), 'sweep', 'montecarlo',
+                             '--runs', '2000', '--no-progress'], cwd=tmp_path,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
+    time.sleep(after)
+    os.killpg(proc.pid, signal.SIGINT)
+    out, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, (out, err)
+    assert err.count('\n') == 1 and 'interrupted' in err and 'Traceback' not in err, err

@@ -15,17 +15,21 @@ import warnings
 from pathlib import Path
 from typing import Callable, Sequence
 
-from mip_control.cli.analyze import add_analyze_arguments
-from mip_control.cli.arguments import add_config_arguments
-from mip_control.cli.bench import add_bench_arguments
-from mip_control.cli.extras import extra_hint
-from mip_control.cli.identify import add_identify_arguments
-from mip_control.cli.params import add_params_arguments
-from mip_control.cli.record import add_record_arguments
-from mip_control.cli.run import add_run_arguments
-from mip_control.cli.view import add_view_arguments
-from mip_control.config import ParamsFileWarning, load_config
-from mip_control.parameters.spec import ParameterError
+try:                                    # a Ctrl-C while mip starts: one line, no traceback
+    from mip_control.cli.analyze import add_analyze_arguments
+    from mip_control.cli.arguments import add_config_arguments
+    from mip_control.cli.bench import add_bench_arguments
+    from mip_control.cli.extras import extra_hint
+    from mip_control.cli.identify import add_identify_arguments
+    from mip_control.cli.params import add_params_arguments
+    from mip_control.cli.record import add_record_arguments
+    from mip_control.cli.run import add_run_arguments
+    from mip_control.cli.view import add_view_arguments
+    from mip_control.config import ParamsFileWarning, load_config
+    from mip_control.parameters.spec import ParameterError
+except KeyboardInterrupt:
+    sys.stderr.write('mip: interrupted\n')
+    raise SystemExit(130) from None
 
 __all__ = ['main', 'build_parser', 'SUBCOMMANDS']
 
@@ -200,9 +204,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``mip`` console script; returns the exit status.
 
     0 on success, 2 for a bad parameter (one line ``mip: error: <message>`` on stderr)
-    or a bad command line (argparse exits itself).
+    or a bad command line (argparse exits itself), 130 after Ctrl-C (one line; a command
+    that keeps what it did so far says so itself).
     """
-    args = build_parser().parse_args(argv)
+    try:
+        args = build_parser().parse_args(argv)
+    except KeyboardInterrupt:
+        print(f'{PROG}: interrupted', file=sys.stderr)
+        return 130
     try:
         with warnings.catch_warnings():
             warnings.simplefilter('default', ParamsFileWarning)     # each text once
@@ -218,6 +227,9 @@ def main(argv: Sequence[str] | None = None) -> int:
             raise
         print(f'{PROG} {args.command}: error: {hint}', file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print(f'{PROG} {args.command}: interrupted', file=sys.stderr)
+        return 130
 
 
 _SHOW_WARNING = warnings.showwarning

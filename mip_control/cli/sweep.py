@@ -3,13 +3,19 @@
 Builds the plan (:mod:`.plan`), runs it on Dask (:mod:`.runner`: in this process by
 default, ``--workers N`` a local cluster on 127.0.0.1, ``--scheduler tcp://HOST:PORT``
 an existing one), prints the summary (``--json``: as JSON) and with ``--out DIR`` writes
-the table, the summary and the figure (:mod:`.report`). Ctrl-C stops the sweep and keeps
-the runs that finished (exit status 130).
+the table, the summary and the figure (:mod:`.report`). Ctrl-C (SIGINT) at any moment
+stops the sweep with one line and exit status 130, and keeps the runs that finished: it
+interrupts the runs themselves only (:class:`_CtrlC`); starting or closing a cluster and
+writing the files are not cut short, and a sweep interrupted before it ran stops there.
 """
 from __future__ import annotations
 
 import argparse
+import contextlib
+import logging
+import signal
 import sys
+import threading
 
 from mip_control.parameters.spec import ParameterError
 
@@ -36,6 +42,9 @@ def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument('--scheduler', default=None, metavar='tcp://HOST:PORT',
                    help='run on an existing Dask cluster (dask-scheduler / dask-worker, or '
                         'any Dask deployment whose workers have mip_balance installed)')
+    p.add_argument('--scheduler-timeout', type=float, default=5.0, metavar='SECONDS',
+                   help='give up on --scheduler after this long without an answer '
+                        '(default 5 s)')
     p.add_argument('--batch', type=int, default=1000, metavar='ROBOTS',
                    help='most robots in one vectorised block (default 1000)')
     p.add_argument('--chunk-seconds', type=float, default=1.0, metavar='S',
@@ -115,25 +124,99 @@ def _raw(step) -> dict:
     return out or {'duration': 0.0}
 
 
+class _CtrlC:
+    """SIGINT during a sweep: a ``KeyboardInterrupt`` (once) while ``armed`` -- the runs,
+    whose runner keeps what finished -- otherwise only noted (``hit``), so that starting
+    or stopping a cluster and writing the files are never cut in half."""
+
+    _QUIET = ('distributed', 'asyncio', 'tornado')
+
+    def __init__(self):
+        self.hit = False
+        self.armed = False
+        self._levels = {name: logging.getLogger(name).level for name in self._QUIET}
+
+    def __call__(self, signum, frame) -> None:
+        if not self.hit:           # what Dask logs of the connections closed under it: noise
+            for name in self._QUIET:
+                logging.getLogger(name).setLevel(logging.CRITICAL)
+        self.hit = True
+        if self.armed:
+            self.armed = False                 # a second Ctrl-C does not cut the keeping
+            raise KeyboardInterrupt
+
+    @contextlib.contextmanager
+    def installed(self):
+        if threading.current_thread() is not threading.main_thread():
+            yield self
+            return
+        previous = signal.signal(signal.SIGINT, self)
+        try:
+            yield self
+        finally:
+            signal.signal(signal.SIGINT, previous)
+            for name, level in self._levels.items():
+                logging.getLogger(name).setLevel(level)
+
+    @contextlib.contextmanager
+    def interruptible(self):
+        if self.hit:
+            raise KeyboardInterrupt
+        self.armed = True
+        try:
+            yield
+        finally:
+            self.armed = False
+
+
+def _interrupted(kind: str) -> int:
+    print(f'mip sweep {kind}: interrupted before any run finished', file=sys.stderr)
+    return 130
+
+
 def sweep_main(args, config) -> int:
-    """Run the sweep; 0, or 130 after Ctrl-C (what finished is kept and written)."""
+    """Run the sweep; 0, or 130 after Ctrl-C (what finished is kept and written), 2 when
+    the scheduler does not answer."""
     from mip_control.sweep.report import format_summary, summarise, to_json, write_outputs
-    from mip_control.sweep.runner import open_client, run_plan
-    plan = build_plan(args, config)
+    from mip_control.sweep.runner import SchedulerUnreachable, open_client, run_plan
     if args.workers < 0:
         raise ParameterError(f'--workers must be >= 0, got {args.workers}')
     if args.batch < 1 or not args.chunk_seconds > 0:
         raise ParameterError('--batch must be >= 1 and --chunk-seconds > 0')
-    with open_client(args.workers, args.scheduler) as client:
-        run = run_plan(plan, client, batch=args.batch, chunk_seconds=args.chunk_seconds,
-                       progress=not args.no_progress)
-    summary = summarise(plan, run)
-    if args.out:
-        summary['files'] = [str(p) for p in write_outputs(plan, run, summary, args.out)]
-    if args.json:
-        print(to_json(summary))
-    else:
-        sys.stdout.write(format_summary(summary))
-        for path in summary.get('files', ()):
-            print(f'wrote {path}')
-    return 130 if run.interrupted else 0
+    if not args.scheduler_timeout > 0:
+        raise ParameterError(f'--scheduler-timeout must be > 0, got {args.scheduler_timeout}')
+    ctrl_c = _CtrlC()
+    with ctrl_c.installed():
+        try:
+            with ctrl_c.interruptible():
+                plan = build_plan(args, config)
+        except KeyboardInterrupt:
+            return _interrupted(args.kind)
+        run = None
+        try:
+            with open_client(args.workers, args.scheduler, args.scheduler_timeout) as client:
+                with ctrl_c.interruptible():
+                    run = run_plan(plan, client, batch=args.batch,
+                                   chunk_seconds=args.chunk_seconds,
+                                   progress=not args.no_progress)
+        except SchedulerUnreachable as exc:
+            print(f'mip sweep {args.kind}: error: {exc}', file=sys.stderr)
+            return 2
+        except KeyboardInterrupt:              # before the runner was running
+            pass
+        if run is None or not run.done.any():
+            return _interrupted(args.kind)
+        run.interrupted = run.interrupted or ctrl_c.hit
+        summary = summarise(plan, run)
+        if args.out:
+            summary['files'] = [str(p) for p in write_outputs(plan, run, summary, args.out)]
+        if args.json:
+            print(to_json(summary))
+        else:
+            sys.stdout.write(format_summary(summary))
+            for path in summary.get('files', ()):
+                print(f'wrote {path}')
+        if run.interrupted:
+            print(f'mip sweep {args.kind}: interrupted; {int(run.done.sum())} of {plan.runs} '
+                  'runs finished and kept', file=sys.stderr)
+        return 130 if run.interrupted else 0

@@ -8,18 +8,23 @@ previous chunk left it and returns it advanced, the last one its per-robot resul
 ``dask.distributed`` does the rest: it places the chunks on the workers, ships a block
 between them if it must, and recomputes the chunks of a worker that died from the chunk
 before (the lineage), so no chunk is lost. The results do not depend on where a chunk
-ran: every robot's numbers come from its own parameters and seed.
+ran: every robot's numbers come from its own parameters and seed. The plan itself is a
+task too (not scattered data, which has no lineage: the active memory manager keeps one
+replica of it, and the worker holding that one may be the one that dies).
 
 :func:`open_client` gives the client: this process (``workers=0``, one worker thread, no
 network), a local cluster of ``workers`` processes on 127.0.0.1 (no dashboard), or an
-existing cluster at ``scheduler``. No rclpy.
+existing cluster at ``scheduler`` (:class:`SchedulerUnreachable` after ``timeout``
+seconds). No rclpy.
 """
 from __future__ import annotations
 
+import asyncio
 import contextlib
 import logging
 import math
 import signal
+import socket
 import threading
 import time
 import uuid
@@ -30,13 +35,20 @@ import numpy as np
 from mip_control.scenario import Scenario
 from mip_sim.batch_loop import BatchLoop, RunMetrics
 
-__all__ = ['open_client', 'run_plan', 'SweepRun', 'block_size', 'slice_length']
+__all__ = ['open_client', 'run_plan', 'SweepRun', 'SchedulerUnreachable', 'block_size',
+           'slice_length', 'SCHEDULER_TIMEOUT']
 
 # the cost of one control period of a block, measured on this project's 2-core machine
 # (test/bench_batch_loop.py): a fixed part and a part per robot; only used to size chunks
 PERIOD_COST = 1.2e-3
 LOOPBACK = '127.0.0.1'
 ROBOT_STEP_COST = 1.7e-6
+#: Seconds to wait for an existing scheduler to answer (distributed's own default is 30).
+SCHEDULER_TIMEOUT = 5.0
+
+
+class SchedulerUnreachable(ConnectionError):
+    """No Dask scheduler answered at the address in time."""
 
 
 @dataclass
@@ -57,19 +69,40 @@ class SweepRun:
 
 
 @contextlib.contextmanager
-def open_client(workers: int = 0, scheduler: str | None = None):
+def open_client(workers: int = 0, scheduler: str | None = None,
+                timeout: float = SCHEDULER_TIMEOUT):
     """A ``distributed.Client`` (module docstring); closed (and a local cluster stopped)
-    on exit."""
+    on exit.
+
+    Raises
+    ------
+    SchedulerUnreachable
+        Nothing answered at ``scheduler`` within ``timeout`` seconds (or it is no
+        scheduler address).
+    """
     from distributed import Client, LocalCluster
     if scheduler:
-        with Client(scheduler) as client:
+        try:
+            _ask_scheduler(scheduler, timeout)
+        except (OSError, ValueError, TypeError) as exc:
+            reason = ' '.join(str(exc).split()) or type(exc).__name__
+            raise SchedulerUnreachable(f'no Dask scheduler at {scheduler}: {reason}') from None
+        try:
+            client = Client(scheduler, timeout=timeout)
+        except (OSError, TimeoutError) as exc:
+            reason = ' '.join(str(exc).split()) or type(exc).__name__
+            raise SchedulerUnreachable(f'no Dask scheduler answered at {scheduler} within '
+                                       f'{timeout:g} s ({reason})') from None
+        with client:
             yield client
         return
     # every socket on loopback: the scheduler's and the workers' HTTP servers (health
     # routes; no dashboard) on 127.0.0.1 at a free port, the workers' comms on 127.0.0.1
     # (or in this process, inproc://)
     local = dict(threads_per_worker=1, memory_limit=0, dashboard_address=None,
-                 silence_logs=logging.ERROR,   # not the cancelled chunks of a Ctrl-C
+                 # not the cancelled chunks, nor the closed connections, of a Ctrl-C (a chunk
+                 # that fails raises in the client)
+                 silence_logs=logging.CRITICAL,
                  worker_dashboard_address=f'{LOOPBACK}:0',
                  scheduler_kwargs={'dashboard': False, 'dashboard_address': f'{LOOPBACK}:0'})
     if workers <= 0:
@@ -77,14 +110,61 @@ def open_client(workers: int = 0, scheduler: str | None = None):
     else:
         with _ctrl_c_to_this_process_only():
             cluster = LocalCluster(n_workers=workers, processes=True, host=LOOPBACK, **local)
-    with cluster, Client(cluster) as client:
-        yield client
+    with cluster:
+        try:
+            with Client(cluster) as client:
+                yield client
+        finally:
+            if workers <= 0:
+                _leave_running_chunks(cluster)
+
+
+def _leave_running_chunks(cluster) -> None:
+    """Close the in-process worker without waiting for a chunk still running (cancelled
+    by a Ctrl-C: its thread, a daemon, ends with it or with the process), which closing
+    the cluster would wait for (seconds: a chunk is not interruptible)."""
+    for worker in list(cluster.workers.values()):
+        with contextlib.suppress(Exception):
+            cluster.sync(worker.close, executor_wait=False)
+
+
+def _ask_scheduler(address: str, timeout: float) -> None:
+    """Ask ``address`` who it is, within ``timeout`` seconds; raise ``OSError`` (refused,
+    no answer in time, not a scheduler). ``Client(address, timeout=...)`` bounds only the
+    connection: a listener that never answers kept it waiting for ever (measured)."""
+    from distributed.comm import connect, parse_address, parse_host_port
+    scheme, location = parse_address(address)
+    if scheme in ('tcp', 'tls'):           # refused: at once (distributed retries it)
+        with socket.create_connection(parse_host_port(location), timeout=timeout):
+            pass
+
+    async def ask():
+        comm = await connect(address, timeout=timeout)
+        try:
+            await comm.write({'op': 'identity'})
+            return await comm.read()
+        finally:
+            comm.abort()
+
+    async def bounded():
+        return await asyncio.wait_for(ask(), timeout)
+
+    try:
+        reply = asyncio.run(bounded())
+    except (asyncio.TimeoutError, TimeoutError):
+        raise TimeoutError(f'no answer within {timeout:g} s') from None
+    if not isinstance(reply, dict) or reply.get('type') != 'Scheduler':
+        raise OSError(f'it answers, but not as a Dask scheduler ({str(reply)[:60]})')
 
 
 @contextlib.contextmanager
 def _ctrl_c_to_this_process_only():
     """Worker processes started in here ignore SIGINT (a terminal's Ctrl-C reaches the
-    whole process group): the sweep takes the Ctrl-C, keeps what finished and stops them."""
+    whole process group): the sweep takes the Ctrl-C, keeps what finished and stops them.
+
+    Ignored here, so a Ctrl-C during the start itself is not seen. Blocking it instead
+    (inherited by the threads and processes started meanwhile, and delivered after) did
+    not reach the workers: they caught it (measured, /proc/PID/status)."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
@@ -124,6 +204,11 @@ def advance_block(loop: BatchLoop, until: float) -> BatchLoop:
     return loop
 
 
+def the_plan(plan):
+    """The plan as a task's result (a lost copy is recomputed from the graph)."""
+    return plan
+
+
 def block_results(loop: BatchLoop) -> dict:
     """The per-robot results of a finished block."""
     return loop.metrics.results()
@@ -143,7 +228,8 @@ def run_plan(plan, client, *, batch: int = 1000, chunk_seconds: float = 1.0,
     blocks = [np.arange(i, min(i + size, plan.runs)) for i in range(0, plan.runs, size)]
     period = 1.0 / plan.config.node_params('plant_sim')['sensor_rate']
     tag = uuid.uuid4().hex[:8]
-    plan_future = client.scatter(plan, broadcast=True, hash=False)
+    # a task, not client.scatter: scattered data is lost with its last replica
+    plan_future = client.submit(the_plan, plan, key=f'sweep-{tag}-plan', pure=False)
     chunks, finals = [], {}
     for b, index in enumerate(blocks):
         step = slice_length(len(index), period, plan.duration, chunk_seconds)
