@@ -31,7 +31,13 @@ def test_bare_loop_across_processes_counts_every_answered_period(domain_id, monk
     assert out['count'] + out['lost'] == 200 and out['count'] >= 180   # best effort: a few
     assert 0 <= out['late'] <= out['count']
     assert 0.02 < out['p50'] <= out['p99'] <= out['max'] < 1000       # ms: not ns, not s
-    assert 199 * 0.005 - 1e-3 <= out['window_s'] - 0.005 < 1.5        # paced, not lockstep
+    # paced, not lockstep: the 200 samples were due 199 periods of the 5 ms steady timer
+    # apart (more if it skipped some), counted on the timer's schedule. The callbacks'
+    # wall times come each its dispatch delay after that, which nothing bounds: a first
+    # callback 1.6 ms later than the last gave a wall window of 0.99838 s < 199 * 5 ms
+    # - 1 ms, which failed here on a quiet machine
+    assert 199 <= out['window_periods'] - 1 < 1.5 / 0.005
+    assert out['window_s'] - 0.005 < 1.5
     assert out['startup_s'] > 0
 
 
@@ -52,7 +58,7 @@ def _result(**over):
               'latency_p99_ms': 2.5, 'latency_max_ms': 400.0, 'startup_s': 0.9,
               'latency_vs_bare': 1.1, 'latency_vs_bare_raw': 1.3}
     bare = {'p50': 0.8, 'p99': 1.7, 'max': 3.5, 'mean': 0.85, 'count': 2000, 'periods': 2000,
-            'lost': 0, 'late': 0, 'window_s': 10.0, 'startup_s': 0.05}
+            'lost': 0, 'late': 0, 'window_s': 10.0, 'window_periods': 2000, 'startup_s': 0.05}
     result = {'machine': {'cpu': 'test cpu', 'cores': 2, 'python': '3.11', 'rclpy': '7',
                           'load_average': [0.5, 0.5, 0.5]},
               'quick': True, 'rounds': 1, 'bare_rtf': 16.0, 'bare_raw_rtf': 48.0,

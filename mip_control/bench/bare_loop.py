@@ -180,18 +180,23 @@ def _classes(context, period_ns: int, raw: bool = False) -> dict:
             self.latencies: list[int] = []
             self.published = 0               # measured samples out
             self.first_ns = self.last_ns = 0
+            self.first_due_ns = self.last_due_ns = 0   # when the timer had them due
             self.late = 0
-            self.create_timer(period_ns * 1e-9, self.tick,
-                              clock=NodeClock(clock_type=ClockType.STEADY_TIME))
+            self.timer = self.create_timer(period_ns * 1e-9, self.tick,
+                                           clock=NodeClock(clock_type=ClockType.STEADY_TIME))
 
         def tick(self):
             if self.published >= self.periods:
                 return
             wall = time.monotonic_ns()
             if self.answered_ns is not None:
+                # due on the timer's grid (rcl moves the next call on by whole periods);
+                # the callback itself runs its dispatch delay after that
+                due = wall + self.timer.time_until_next_call() - period_ns
                 self.sent[self.t_ns] = wall
                 self.first_ns = self.first_ns or wall
-                self.last_ns = wall
+                self.first_due_ns = self.first_due_ns or due
+                self.last_ns, self.last_due_ns = wall, due
                 self.published += 1
             self.publish()
             self.t_ns += period_ns
@@ -222,6 +227,10 @@ def _classes(context, period_ns: int, raw: bool = False) -> dict:
                     'count': len(self.latencies), 'periods': self.published,
                     'lost': len(self.sent), 'late': self.late,
                     'window_s': (self.last_ns - self.first_ns) * 1e-9 + period_ns * 1e-9,
+                    # whole periods: the due times are exact multiples apart, read to
+                    # within the few us between the clock read and the timer's
+                    'window_periods': round((self.last_due_ns - self.first_due_ns)
+                                            / period_ns) + 1,
                     'startup_s': (self.answered_ns - self.started_ns) * 1e-9}
 
     return {'plant': Plant, 'paced_plant': PacedPlant, 'estimator': Estimator,
@@ -325,7 +334,10 @@ def run_bare_realtime(seconds: float, raw: bool = False, period: float = 0.005,
         first ``wheel_cmd``), ``count`` (samples answered, one latency each),
         ``periods`` (samples measured: ``round(seconds / period)``), ``lost``
         (unanswered), ``late`` (answered after the next sample went out), ``window_s``
-        (wall seconds the measured samples took), ``startup_s`` (the time source's
+        (wall seconds the measured samples took, from the first one's publishing to one
+        period after the last one's), ``window_periods`` (the timer's periods from the
+        one the first was due in to the one the last was due in, both included: the
+        window without the callbacks' dispatch delays), ``startup_s`` (the time source's
         start to the first answer).
     """
     from mip_control.ros.graph import stop_processes
