@@ -59,7 +59,16 @@ def parameters_markdown() -> str:
              'refused); *run time*: `ros2 param set` applies it after validating the whole '
              'new set. Every node also has rclpy\'s own `' + '`, `'.join(BUILTIN_PARAMETERS) +
              '`. `model` selects one of the models below, whose physical parameters every '
-             'node then declares.', '']
+             'node then declares.', '',
+             'A params file is checked as the nodes read it, by every `mip` command and by '
+             'every node at start-up (exit status 2, one line with the nearest names): a key '
+             'under a node\'s section must be one of that node\'s (with the physical '
+             'parameters of the model it reads), a key under `/**` one of at least one '
+             'node\'s, and a section must name a node of mip_balance (the four below, '
+             '`mip_prbs`, `mip_teleop`, `mip_record`, `mip_view`, `mip_run`). A section name '
+             'far from all of them (`/**/teleop_twist_keyboard` in a file shared with other '
+             'packages) is another package\'s node: left to it, with one warning line; one '
+             'close to one of them (`balance_controler`) is a misspelling and refused.', '']
     for node, table in NODE_TABLES.items():
         lines += [f'## {node}', '']
         lines += _rows(table)
