@@ -52,8 +52,8 @@ def test_without_foxglove_sdk_the_view_says_so_in_one_line(monkeypatch, capsys):
     assert view_node(args, load_config('mip.yaml')) is None
     captured = capsys.readouterr()
     lines = captured.err.splitlines()
-    assert len(lines) == 1 and "pip install 'foxglove-sdk>=0.30'" in lines[0]
-    assert "No module named 'foxglove'" in lines[0] and not captured.out
+    assert len(lines) == 1 and "pip install 'mip_balance[view]'" in lines[0]
+    assert 'foxglove-sdk' in lines[0] and not captured.out
 
 
 def test_parse_twist_reads_what_the_teleop_panel_sends():
