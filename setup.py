@@ -18,7 +18,8 @@ setup(
         ('share/ament_index/resource_index/packages',
             ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
-        ('share/' + package_name + '/config', glob('config/*.yaml') + glob('config/*.json') + glob('config/*.xml')),
+        ('share/' + package_name + '/config',
+            glob('config/*.yaml') + glob('config/*.json') + glob('config/*.xml')),
     ],
     # Only what a ROS 2 install does not provide through rosdep is listed here
     # as a hard requirement. The ROS 2 wheels (rclpy and the messages) live in
@@ -29,6 +30,10 @@ setup(
         'numpy',
         'scipy',
         'control',
+        # balance.law 'mpc': a law the parameter service may switch to at run time must not
+        # hang on an optional extra; imported only by a controller that runs it (~0.3 s).
+        # >= 1: the 1.0 API (SolverStatus, solve(raise_error=), 'polishing').
+        'osqp>=1.0',
         'rosbags~=0.11.9',           # bag.BagWriter.flush uses its storage internals
         'PyYAML',
         'matplotlib',
@@ -57,8 +62,9 @@ setup(
             'websockets',       # the tests' Foxglove client
             'protobuf',         # ... decodes the protobuf channels with their schemas
             'hypothesis',       # generated messages against rclpy's serialisation
+            'ruff',             # test/test_lint.py: lint as a test
         ],
-        'profile': ['pyinstrument', 'py-spy'],   # profiling mip run, README "Speed"
+        'profile': ['pyinstrument', 'py-spy'],   # profiling mip run, docs/speed.md
     },
     zip_safe=False,
     maintainer='mip_balance maintainers',
@@ -75,7 +81,7 @@ setup(
             'state_estimator = mip_control.ros.state_estimator_node:main',
             'balance_controller = mip_control.ros.balance_controller_node:main',
             'steering_controller = mip_control.ros.steering_controller_node:main',
-            'mip = mip_control.tools.cli:main',
+            'mip = mip_control.cli.main:main',
         ],
     },
 )

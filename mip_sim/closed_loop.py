@@ -6,7 +6,7 @@
 :class:`~mip_control.control.steering.SteeringController` and
 :class:`~mip_control.control.balance.BalanceController` -- in the order a lockstep ROS
 graph runs them, with the same parameter snapshots (:meth:`ClosedLoop.from_config` takes
-them from a :class:`~mip_control.tools.config.Config` as the nodes would get them)::
+them from a :class:`~mip_control.config.Config` as the nodes would get them)::
 
     plant --imu, joint_states--> estimator --odom--> steering --steering_cmd--> balance
       ^                                         \\_____________________odom______/  |
@@ -27,7 +27,7 @@ one-robot loop runs for its parameters, seed and scenario (the same lines on flo
 arrays; ``test/test_batch_loop.py``). Scenario events are taken per robot (a refused arm
 request blocks that robot's later events until it is granted); :class:`RunMetrics` keeps
 what a sweep wants of each run as it goes. The loop pickles between :meth:`advance` calls:
-a sweep runs it in time slices (:mod:`mip_control.tools.sweep`). No rclpy.
+a sweep runs it in time slices (:mod:`mip_control.sweep`). No rclpy.
 """
 from __future__ import annotations
 
@@ -177,7 +177,7 @@ class ClosedLoop:
     @classmethod
     def from_config(cls, config, robots: int | None = None, *, seed=0, plant=None,
                     overrides: Mapping[str, Mapping] = (), **kw) -> 'ClosedLoop':
-        """The loop of ``mip run`` for a :class:`~mip_control.tools.config.Config`.
+        """The loop of ``mip run`` for a :class:`~mip_control.config.Config`.
 
         ``overrides[node]`` (``{parameter: value}``) goes over the node's snapshot, as
         ``node_extra`` does for the ROS nodes; the plant's ``seed`` is ``seed``.

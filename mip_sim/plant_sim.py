@@ -39,10 +39,16 @@ from std_srvs.srv import Trigger
 from mip_control.conventions import WHEEL_JOINTS, quaternion_yaw_pitch
 from mip_control.parameters.spec import ParameterError
 from mip_control.parameters.tables import PLANT_SIM, STATE8_NAMES
+from mip_control.ros.cdr import (
+    CdrError,
+    ClockWriter,
+    ImuWriter,
+    JointStateWriter,
+    OdometryWriter,
+    read_joint_state,
+)
 from mip_control.ros.diagnostics import diagnostic_array
-from mip_control.ros.lifecycle import run_node
-from mip_control.ros.cdr import (CdrError, ClockWriter, ImuWriter, JointStateWriter,
-                                 OdometryWriter, read_joint_state)
+from mip_control.ros.lifecycle import node_usage, run_node
 from mip_control.ros.parameters import ParameterTable
 from mip_control.ros.qos import CLOCK_QOS, COMMAND_QOS, DIAGNOSTICS_DEPTH, SENSOR_QOS
 from mip_control.ros.taps import Tap
@@ -95,8 +101,8 @@ class PlantSimNode(Node):
         self.pub_joints = self.create_publisher(JointState, 'joint_states', SENSOR_QOS)
         self.pub_truth = Tap(self.create_publisher(Odometry, 'ground_truth/odom', SENSOR_QOS))
         self.pub_diag = self.create_publisher(DiagnosticArray, 'diagnostics', DIAGNOSTICS_DEPTH)
-        self.create_subscription(JointState, 'wheel_cmd', self._on_wheel_cmd, COMMAND_QOS,
-                                 raw=True)
+        self._wheel_sub = self.create_subscription(JointState, 'wheel_cmd', self._on_wheel_cmd,
+                                                   COMMAND_QOS, raw=True)
         self.create_subscription(WrenchStamped, 'disturbance', self._on_disturbance, 10)
         self.create_service(Trigger, 'plant_sim/reset', self._on_reset)
         self.markers = None
@@ -357,6 +363,12 @@ class PlantSimNode(Node):
             problems.append('no wheel_cmd (zero input)')
         if self.lockstep_timeouts:
             problems.append(f'{self.lockstep_timeouts} lockstep timeouts')
+        writers = self._wheel_sub.get_publisher_count()
+        if writers > 1:                   # a second commander: name them (a graph query)
+            problems.append(f'{writers} publishers on wheel_cmd: ' + ', '.join(
+                sorted(f"{i.node_namespace.rstrip('/')}/{i.node_name}" for i in
+                       self.get_publishers_info_by_topic(self._wheel_sub.topic_name))))
+            self.get_logger().warning(problems[-1], throttle_duration_sec=5.0)
         level = DiagnosticStatus.WARN if problems else DiagnosticStatus.OK
         message = ', '.join(problems) if problems else 'running'
         s = self.plant.state
@@ -373,6 +385,7 @@ class PlantSimNode(Node):
             'command_stale': self.plant.timed_out,
             'saturated': self.plant.saturated,
             'dropped_messages': self.dropped_commands,
+            'wheel_cmd_publishers': writers,
             'steps': self.steps,
             'resets': self.resets,
             'reset_first_stamp': self._reset_first_ns,
@@ -381,9 +394,22 @@ class PlantSimNode(Node):
         self.pub_diag.publish(diagnostic_array(self, level, message, values, stamp=stamp))
 
 
+USAGE = node_usage(
+    'plant_sim', 'plant_sim (mip_balance): the simulated robot and the time source -- the '
+    'nonlinear model of\nthe params file\'s `model` (RK4 at physics_rate), its sensors at '
+    'sensor_rate, stamped with\nthe simulated time.',
+    subscribes=['wheel_cmd (sensor_msgs/JointState)',
+                'disturbance (geometry_msgs/WrenchStamped)'],
+    publishes=['clock (rosgraph_msgs/Clock)', 'imu (sensor_msgs/Imu)',
+               'joint_states (sensor_msgs/JointState)', 'ground_truth/odom (nav_msgs/Odometry)',
+               'diagnostics (diagnostic_msgs/DiagnosticArray)',
+               'robot_markers, tf (with publish_markers)'],
+    services=['plant_sim/reset (std_srvs/Trigger)'])
+
+
 def main(args=None):
     """Console script ``plant_sim``."""
-    sys.exit(run_node(PlantSimNode, args))
+    sys.exit(run_node(PlantSimNode, args, usage=USAGE))
 
 
 if __name__ == '__main__':

@@ -10,7 +10,8 @@ checkout's ``estimator.py`` against this one in the same process, alternately (t
 machine's load is shared alike)::
 
     .venv/bin/python test/bench_batch_loop.py [--config twsbt.yaml] [--single]
-    .venv/bin/python test/bench_batch_loop.py --single --against /tmp/base/mip_control/control/estimator.py
+    .venv/bin/python test/bench_batch_loop.py --single \
+        --against /tmp/base/mip_control/control/estimator.py
 """
 from __future__ import annotations
 
@@ -21,8 +22,8 @@ import sys
 import time
 import timeit
 
-from mip_control.tools.config import load_config
-from mip_control.tools.scenario import DEFAULT_SCENARIO, Scenario
+from mip_control.config import load_config
+from mip_control.scenario import DEFAULT_SCENARIO, Scenario
 from mip_sim.closed_loop import ClosedLoop
 
 

@@ -15,12 +15,12 @@ import pickle
 import numpy as np
 import pytest
 
+from mip_control.config import load_config
 from mip_control.control.ops import ARRAY, FLOAT
 from mip_control.control.safety import STATE_CODES
 from mip_control.conventions import odom_readback
 from mip_control.models.sensors import SensorConfig
-from mip_control.tools.config import load_config
-from mip_control.tools.scenario import Scenario
+from mip_control.scenario import Scenario
 from mip_sim.closed_loop import ClosedLoop
 from mip_sim.sensors import Sensors
 from mip_sim.simulator import Simulator

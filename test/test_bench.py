@@ -7,14 +7,15 @@ import copy
 
 import pytest
 
-from mip_control.tools.bench.command import TARGETS, format_table
-from mip_control.tools.bench.plant import plant_figures
-from mip_control.tools.config import load_config
+from mip_control.bench.mpc import mpc_solve_times
+from mip_control.bench.plant import plant_figures
+from mip_control.cli.bench import TARGETS, format_table
+from mip_control.config import load_config
 
 
 @pytest.mark.parametrize('raw', [False, True], ids=['objects', 'bytes'])
 def test_bare_loop_answers_every_period(raw, domain_id, monkeypatch):
-    from mip_control.tools.bench.bare_loop import run_bare_loop
+    from mip_control.bench.bare_loop import run_bare_loop
     monkeypatch.setenv('ROS_DOMAIN_ID', str(domain_id))
     out = run_bare_loop(0.2, raw=raw, wall_timeout=30)
     assert out['periods'] == 40 and out['rtf'] > 0
@@ -24,14 +25,20 @@ def test_bare_loop_answers_every_period(raw, domain_id, monkeypatch):
 def test_bare_loop_across_processes_counts_every_answered_period(domain_id, monkeypatch):
     """Four processes, 1 s of real-time pacing after the chain answered: 200 samples
     measured, each answered one a latency (ms), paced at one sample per 5 ms of wall time."""
-    from mip_control.tools.bench.bare_loop import run_bare_realtime
+    from mip_control.bench.bare_loop import run_bare_realtime
     monkeypatch.setenv('ROS_DOMAIN_ID', str(domain_id))
     out = run_bare_realtime(1.0, raw=True, wall_timeout=20)
     assert out['periods'] == 200
     assert out['count'] + out['lost'] == 200 and out['count'] >= 180   # best effort: a few
     assert 0 <= out['late'] <= out['count']
     assert 0.02 < out['p50'] <= out['p99'] <= out['max'] < 1000       # ms: not ns, not s
-    assert 199 * 0.005 - 1e-3 <= out['window_s'] - 0.005 < 1.5        # paced, not lockstep
+    # paced, not lockstep: the 200 samples were due 199 periods of the 5 ms steady timer
+    # apart (more if it skipped some), counted on the timer's schedule. The callbacks'
+    # wall times come each its dispatch delay after that, which nothing bounds: a first
+    # callback 1.6 ms later than the last gave a wall window of 0.99838 s < 199 * 5 ms
+    # - 1 ms, which failed here on a quiet machine
+    assert 199 <= out['window_periods'] - 1 < 1.5 / 0.005
+    assert out['window_s'] - 0.005 < 1.5
     assert out['startup_s'] > 0
 
 
@@ -42,6 +49,13 @@ def test_plant_figures_compare_the_same_periods_and_are_accurate():
     assert f['vs_solve_ivp'] == pytest.approx(f['solve_ivp_period_us'] / f['period_us'])
 
 
+def test_mpc_solve_times_are_those_of_the_periods_that_solved():
+    f = mpc_solve_times(load_config('mip.yaml'))
+    assert f['mpc_periods'] == 1800 and 100 < f['mpc_solves'] < f['mpc_periods']
+    assert 0 <= f['mpc_fallbacks'] <= 0.01 * f['mpc_solves']
+    assert 0 < f['mpc_solve_p50_us'] <= f['mpc_solve_p99_us'] <= f['mpc_solve_max_us']
+
+
 def _result(**over):
     config = {'substeps': 5, 'rk4_step_us': 7.0, 'period_us': 40.0, 'solve_ivp_period_us': 400.0,
               'control_period_us': 180.0, 'vs_solve_ivp': 10.0, 'vs_control': 4.5,
@@ -50,9 +64,11 @@ def _result(**over):
               'plant_us': 45.0, 'loop_rtf': 40.0, 'lockstep_rtf': 10.0, 'ratio_bare': 0.62,
               'ratio_bare_raw': 0.2, 'processes_rtf': 3.4, 'latency_p50_ms': 0.9,
               'latency_p99_ms': 2.5, 'latency_max_ms': 400.0, 'startup_s': 0.9,
-              'latency_vs_bare': 1.1, 'latency_vs_bare_raw': 1.3}
+              'latency_vs_bare': 1.1, 'latency_vs_bare_raw': 1.3, 'mpc_solve_p50_us': 150.0,
+              'mpc_solve_p99_us': 600.0, 'mpc_solve_max_us': 900.0, 'mpc_solves': 600,
+              'mpc_fallbacks': 0, 'mpc_periods': 1800}
     bare = {'p50': 0.8, 'p99': 1.7, 'max': 3.5, 'mean': 0.85, 'count': 2000, 'periods': 2000,
-            'lost': 0, 'late': 0, 'window_s': 10.0, 'startup_s': 0.05}
+            'lost': 0, 'late': 0, 'window_s': 10.0, 'window_periods': 2000, 'startup_s': 0.05}
     result = {'machine': {'cpu': 'test cpu', 'cores': 2, 'python': '3.11', 'rclpy': '7',
                           'load_average': [0.5, 0.5, 0.5]},
               'quick': True, 'rounds': 1, 'bare_rtf': 16.0, 'bare_raw_rtf': 48.0,

@@ -1,4 +1,5 @@
-"""Tests of mip_control.estimator against synthetic sensors from a known trajectory (no rclpy)."""
+"""Tests of mip_control.control.estimator against synthetic sensors from a known trajectory
+(no rclpy)."""
 from __future__ import annotations
 
 import math
@@ -6,10 +7,9 @@ import math
 import numpy as np
 import pytest
 
-from mip_sim.sensors import specific_force
-
 from mip_control.control.estimator import StateEstimator, accel_pitch
 from mip_control.control.estimator_config import EstimatorConfig
+from mip_sim.sensors import specific_force
 
 G = 9.81
 R_WHEEL, TRACK, H_IMU = 0.093, 0.35, 0.1          # the MIP of config/mip.yaml

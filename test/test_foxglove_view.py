@@ -18,15 +18,43 @@ import time
 import numpy as np
 import pytest
 import websockets
-
 from foxglove_client import FoxgloveClient
+
 from mip_control.conventions import yaw_pitch
-from mip_control.view.foxglove_view import (CHANNELS, SERVICES, ClientInputError, is_loopback,
-                                            parse_twist)
+from mip_control.view.foxglove_view import (
+    CHANNELS,
+    SERVICES,
+    ClientInputError,
+    is_loopback,
+    parse_twist,
+)
 from mip_control.view.geometry import RobotGeometry
 
-
 # -- pure parts -----------------------------------------------------------------------------
+
+def test_without_foxglove_sdk_the_view_says_so_in_one_line(monkeypatch, capsys):
+    import argparse
+    import builtins
+
+    from mip_control.cli.live import view_node
+    from mip_control.config import load_config
+    real_import = builtins.__import__
+
+    def no_foxglove(name, *args, **kwargs):
+        if name.split('.')[0] == 'foxglove':
+            raise ModuleNotFoundError("No module named 'foxglove'", name='foxglove')
+        return real_import(name, *args, **kwargs)
+    monkeypatch.setattr(builtins, '__import__', no_foxglove)
+    for name in [m for m in sys.modules if m.split('.')[0] == 'foxglove'
+                 or m in ('mip_control.ros.view_node', 'mip_control.view.foxglove_view')]:
+        monkeypatch.delitem(sys.modules, name)
+    args = argparse.Namespace(foxglove_host='127.0.0.1', foxglove_port=0)
+    assert view_node(args, load_config('mip.yaml')) is None
+    captured = capsys.readouterr()
+    lines = captured.err.splitlines()
+    assert len(lines) == 1 and "pip install 'mip_balance[view]'" in lines[0]
+    assert 'foxglove-sdk' in lines[0] and not captured.out
+
 
 def test_parse_twist_reads_what_the_teleop_panel_sends():
     msg = {'linear': {'x': 0.4, 'y': 0.0, 'z': 0.0}, 'angular': {'x': 0, 'y': 0, 'z': -1}}
@@ -61,8 +89,8 @@ def test_layout_file_is_the_generated_one(repo_root):
 
 
 def test_the_view_is_not_imported_when_off():
-    code = ('import sys; from mip_control.tools.cli import build_parser; '
-            "build_parser().parse_args(['run']); import mip_control.tools.run; "
+    code = ('import sys; from mip_control.cli.main import build_parser; '
+            "build_parser().parse_args(['run']); import mip_control.cli.run; "
             "print(sorted(m for m in sys.modules if m.split('.')[0] == 'foxglove' "
             "or m.startswith('mip_control.view')))")
     out = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
@@ -75,12 +103,12 @@ def test_the_view_is_not_imported_when_off():
 @pytest.fixture
 def graph(ros_context, repo_root):
     """The four nodes (lockstep), a logger that arms and never commands, and the view."""
+    from mip_control.config import load_config
     from mip_control.ros.director import Director
+    from mip_control.ros.graph import build_nodes
     from mip_control.ros.lifecycle import RosSession
     from mip_control.ros.view_node import ViewNode
-    from mip_control.tools.config import load_config
-    from mip_control.tools.run import build_nodes
-    from mip_control.tools.scenario import Scenario
+    from mip_control.scenario import Scenario
 
     config = load_config(repo_root / 'config' / 'mip.yaml')
     model = config.model()
@@ -118,6 +146,9 @@ def test_a_client_sees_the_robot_and_drives_it(graph):
         assert ch['/scene']['schemaName'] == 'foxglove.SceneUpdate'
         schema = json.loads(ch['/signals']['schema'])['properties']
         assert ch['/signals']['encoding'] == 'json'
+        assert ch['/signals']['schemaName'] == 'mip_balance.Signals'     # not a hash
+        assert {'speed', 'effective_speed', 'effective_yaw_rate'} <= set(
+            schema['cmd_vel']['properties'])
         assert {'truth', 'estimate', 'cmd_vel', 'wheel_cmd', 'safety'} <= set(schema)
         assert {'pitch', 'speed', 'yaw_rate'} <= set(schema['truth']['properties'])
         client.subscribe('/tf', '/scene', '/signals')
@@ -233,6 +264,16 @@ def _drive(client, ros, director, view):
     t, v, phi = np.array([(r[0], r[1], r[2]) for r in director.log['truth']]).T
     assert np.abs(v[t > stop + 2.5]).max() < 0.05
     assert np.abs(phi[t > start]).max() < 0.2                 # and it kept its balance
+    # the signals: the command as sent (the client's last 0.3 m/s) and as obeyed (0 once
+    # older than cmd_vel_timeout, 0.5 s)
+    ros.spin_until(lambda: client.messages['/signals'][-1][0] * 1e-9 > stop + 2.0,
+                   wall_timeout=20)
+    rows = [(t_ns * 1e-9, json.loads(p).get('cmd_vel')) for t_ns, p in
+            client.messages['/signals']]            # (none before the first command)
+    driving = [c for t, c in rows if start + 1.0 < t < stop - 0.1]
+    stopped = [c for t, c in rows if t > stop + 1.0]
+    assert driving and all(c['speed'] == c['effective_speed'] == 0.3 for c in driving)
+    assert stopped and all((c['speed'], c['effective_speed']) == (0.3, 0.0) for c in stopped)
 
 
 def _services(client, ros, director):
@@ -260,13 +301,14 @@ def _free_port() -> int:
 @pytest.mark.slow
 def test_mip_run_foxglove_hands_cmd_vel_to_the_client(tmp_path, domain_id, monkeypatch):
     """``mip run --foxglove``: the scenario's commands stop at the client's first."""
-    from mip_control.tools.cli import build_parser
+    from mip_control.cli.main import build_parser
     monkeypatch.setenv('ROS_DOMAIN_ID', str(domain_id))
     port = _free_port()
     (tmp_path / 'hold.yaml').write_text('steps: [{arm: true}, {duration: 4.0}]\n')
     # at twice real time: the client (connected in wall time) drives most of the 4 s
     args = build_parser().parse_args(['run', '--foxglove', '--foxglove-port', str(port),
-                                      '--no-record', '--scenario', str(tmp_path / 'hold.yaml'),
+                                      '--out', str(tmp_path / 'runs'),
+                                      '--scenario', str(tmp_path / 'hold.yaml'),
                                       '--rtf', '2'])
     stop = threading.Event()
     errors = []
@@ -292,7 +334,10 @@ def test_mip_run_foxglove_hands_cmd_vel_to_the_client(tmp_path, domain_id, monke
         stop.set()
         thread.join(10)
     assert not errors
-    truth, command = args.result['truth'], args.result['command']
+    from mip_control.analysis.runs import load_run
+    (bag,) = (p for p in (tmp_path / 'runs').iterdir() if p.is_dir())
+    run = load_run(bag)                      # what the run recorded, as mip analyze reads it
+    truth, command = run['truth'], run['command']
     client_rows = command['v'] == -0.25
     assert client_rows.sum() > 10
     first = np.argmax(client_rows)
@@ -304,7 +349,7 @@ def test_mip_run_foxglove_hands_cmd_vel_to_the_client(tmp_path, domain_id, monke
 
 
 def test_mip_view_layout_and_a_busy_port(tmp_path, capfd, domain_id, monkeypatch):
-    from mip_control.tools.cli import main
+    from mip_control.cli.main import main
     out = tmp_path / 'layout.json'
     assert main(['view', '--layout', str(out)]) == 0
     from mip_control.view.layout import layout_json
@@ -321,8 +366,9 @@ def test_mip_view_layout_and_a_busy_port(tmp_path, capfd, domain_id, monkeypatch
 
 def test_listening_beyond_loopback_warns(capsys):
     import argparse
-    from mip_control.tools.config import load_config
-    from mip_control.tools.live import view_options
+
+    from mip_control.cli.live import view_options
+    from mip_control.config import load_config
     config = load_config('twsbt.yaml')
     opts = view_options(argparse.Namespace(foxglove_host='0.0.0.0', foxglove_port=0), config)
     assert 'listens on 0.0.0.0' in capsys.readouterr().err

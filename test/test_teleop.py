@@ -1,5 +1,5 @@
-"""Pure tests of the keyboard teleop logic (mip_control.teleop) and of how the
-controllers' cmd_vel shaping (controller.CommandFilter) behaves with a stock
+"""Pure tests of the keyboard teleop logic (mip_control.ros.teleop_keys) and of how the
+controllers' cmd_vel shaping (control.laws.CommandFilter) behaves with a stock
 teleop_twist_keyboard, which publishes one plain Twist per key event."""
 from __future__ import annotations
 
@@ -9,11 +9,17 @@ import termios
 
 import pytest
 
+from mip_control.cli.teleop import add_teleop_arguments, teleop_main
 from mip_control.control.laws import CommandFilter
-from mip_control.tools.teleop_keys import (DEFAULT_RELEASE_TIMEOUT, DEFAULT_SPEED, DEFAULT_TURN,
-                                KeyTeleop, help_text, raw_attributes, status_line)
-from mip_control.tools.teleop import add_teleop_arguments, teleop_main
-
+from mip_control.ros.teleop_keys import (
+    DEFAULT_RELEASE_TIMEOUT,
+    DEFAULT_SPEED,
+    DEFAULT_TURN,
+    KeyTeleop,
+    help_text,
+    raw_attributes,
+    status_line,
+)
 
 # ----------------------------------------------------------------------------- key map
 

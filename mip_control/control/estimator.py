@@ -7,7 +7,7 @@ The estimator turns one synchronised sample ``k`` of
   rest ``(0, 0, +g)``),
 - the two wheel angles relative to the chassis ``[theta_L, theta_R]`` (rad),
 
-into the state of SPEC.md ``[x, x_dot, phi, phi_dot, delta, delta_dot]`` plus the world
+into the state ``[x, x_dot, phi, phi_dot, delta, delta_dot]`` (``docs/interface.md``) plus the world
 position ``(X, Y)`` and covariances for ``nav_msgs/Odometry``. Two small Kalman filters:
 
 1. pitch/travel, an extended Kalman filter on ``[phi, b_y, w, p]``: the gyro y minus its
@@ -42,9 +42,10 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from mip_control.control.estimator_config import EstimatorConfig
-from mip_control.control.filter_algebra import (diag as _diag, kf_update as _kf_update,
-                                                pitch_covariance_predict
-                                                as _pitch_covariance_predict, zeros as _zeros)
+from mip_control.control.filter_algebra import diag as _diag
+from mip_control.control.filter_algebra import kf_update as _kf_update
+from mip_control.control.filter_algebra import pitch_covariance_predict as _pitch_covariance_predict
+from mip_control.control.filter_algebra import zeros as _zeros
 from mip_control.control.ops import FLOAT, namespace
 
 __all__ = ['Estimate', 'StateEstimator', 'accel_pitch', 'GATE_REPEATS']
@@ -57,7 +58,8 @@ GATE_REPEATS = 2
 
 @dataclass
 class Estimate:
-    """One estimate at sample ``k`` (SI units, SPEC.md state and Odometry layout).
+    """One estimate at sample ``k`` (SI units; the state and ``odom`` layout of
+    ``docs/interface.md``).
 
     ``pose_cov`` and ``twist_cov`` are 6x6 row-major in the ``nav_msgs/Odometry`` order
     ``(x, y, z, rot_x, rot_y, rot_z)`` and ``(v_x, v_y, v_z, w_x, w_y, w_z)``
@@ -106,7 +108,8 @@ def accel_pitch(f_x: float, f_z: float, a_f: float = 0.0, G: float = 9.81, xp=FL
 
     The specific force at the IMU (:func:`mip_sim.sensors.specific_force`) is ``(a_f,
     G)`` -- the IMU's forward acceleration and ``g`` minus its vertical acceleration, in
-    the heading frame -- rotated by ``+phi`` in the x-z plane, so ``(f_x, f_z)``, so ``phi = atan2(f_z, f_x) - atan2(G, a_f)`` (wrapped to (-pi, pi]).
+    the heading frame -- rotated by ``+phi`` in the x-z plane, so ``(f_x, f_z)``, so
+    ``phi = atan2(f_z, f_x) - atan2(G, a_f)`` (wrapped to (-pi, pi]).
     At rest (``a_f = 0``, ``G = g``) this is ``atan2(-f_x, f_z)``: leaning forward the
     accelerometer's x axis points partly down and reads ``f_x = -g sin(phi)``.
     """

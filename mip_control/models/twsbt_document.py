@@ -59,7 +59,7 @@ def _document(model, balance, steering) -> dict:
 
 def _fit(params) -> dict:
     assumed = {k: params[k] for k in TWSBT_ASSUMED_KEYS}
-    out = {'method': 'closed form, mip_control.twsbt_fit.fit_twsbt: the balance '
+    out = {'method': 'closed form, mip_control.models.twsbt_fit.fit_twsbt: the balance '
                      'characteristic polynomial (27) gives J_theta_P, J_m/rho^2 and psi/rho^2; '
                      'the steering gain (28) gives rho, its pole J_delta_P',
            'assumed': assumed, 'fitted': {}, 'error': None}
@@ -99,8 +99,8 @@ def format_lines(r: Mapping[str, Any]) -> list[str]:
     for row in d['balance_poles_27']['comparison']:
         rel = row['relative_error']
         rel_s = f'{rel:.2e}' if rel is not None else f"(abs {row['abs_error']:.1e})"
-        out.append(f"    {fmt_complex(row['printed'], 6):>10} | {fmt_complex(row['computed'], 6):>12} | "
-                   f'{rel_s}')
+        out.append(f"    {fmt_complex(row['printed'], 6):>10} | "
+                   f"{fmt_complex(row['computed'], 6):>12} | {rel_s}")
     s = d['steering_tf_28']
     out.append(f"  steering (28) delta/tau_delta = gain / (s (s - pole)): printed gain "
                f"{s['printed']['gain']:g}, pole {s['printed']['pole']:g} | computed gain "

@@ -3,7 +3,7 @@
 A shell around :class:`mip_control.control.balance.BalanceController`: parameters from the
 balance_controller table, ``odom`` paired with ``steering_cmd`` by stamp
 (:class:`~mip_control.control.pairing.StampPairer`), one controller step per pair,
-``wheel_cmd`` stamped with the odom it answers (SPEC.md).
+``wheel_cmd`` stamped with the odom it answers (``docs/interface.md``).
 """
 from __future__ import annotations
 
@@ -25,12 +25,13 @@ from mip_control.control.safety import SafetyState
 from mip_control.conventions import WHEEL_JOINTS
 from mip_control.models.registry import make_model
 from mip_control.parameters.tables import BALANCE_CONTROLLER
-from mip_control.ros.cmd_vel import subscribe_cmd_vel
-from mip_control.ros.diagnostics import ThrottledWarning, diagnostic_array, decoded, pair_checked
-from mip_control.ros.lifecycle import run_node
 from mip_control.ros.cdr import JointStateWriter, OdomFields, read_joint_state, read_odometry
+from mip_control.ros.cmd_vel import CmdVelInbox
+from mip_control.ros.diagnostics import ThrottledWarning, decoded, diagnostic_array, pair_checked
+from mip_control.ros.lifecycle import node_usage, run_node
 from mip_control.ros.parameters import ParameterTable
 from mip_control.ros.qos import COMMAND_QOS, DIAGNOSTICS_DEPTH
+from mip_control.ros.sim_clock import clock_values, guard_sim_clock
 from mip_control.ros.taps import Tap
 
 __all__ = ['BalanceControllerNode', 'main']
@@ -41,7 +42,7 @@ _LEVEL = {SafetyState.ARMED: DiagnosticStatus.OK, SafetyState.DISARMED: Diagnost
 
 
 class BalanceControllerNode(Node):
-    """Balance controller node (SPEC.md: odom, cmd_vel, steering_cmd -> wheel_cmd)."""
+    """Balance controller node (odom, cmd_vel, steering_cmd -> wheel_cmd)."""
 
     def __init__(self, **kwargs):
         super().__init__('balance_controller', **kwargs)
@@ -50,6 +51,9 @@ class BalanceControllerNode(Node):
         self.model = make_model(values)
         self.ctrl = BalanceController(self.model, values)
         self.warn = ThrottledWarning(self)
+        # /clock an hour ahead (or behind) is dropped, not believed (mip_control.ros.sim_clock)
+        self.clock_guard = guard_sim_clock(self, int(values['stamp_tolerance'] * 1e9),
+                                           self.warn)
 
         self.pub = Tap(self.create_publisher(JointState, 'wheel_cmd', COMMAND_QOS))
         self.diag_pub = self.create_publisher(DiagnosticArray, 'diagnostics', DIAGNOSTICS_DEPTH)
@@ -59,8 +63,10 @@ class BalanceControllerNode(Node):
                                                       self._on_steering, COMMAND_QOS,
                                                       raw=True)
         self.create_service(SetBool, '~/arm', self._on_arm)
-        subscribe_cmd_vel(self, 'linear.x', values['cmd_vel_stamped'],
-                          self.ctrl.set_speed_target, self._time_base, self.warn)
+        # taken by the control step, never dispatched: a flood cannot delay odom
+        self.cmd_vel = CmdVelInbox(self, 'linear.x', values['cmd_vel_stamped'],
+                                   self.ctrl.set_speed_target, lambda: self.ctrl.speed.timeout,
+                                   int(values['stamp_tolerance'] * 1e9), self.warn)
         self.pairer = StampPairer(('odom', 'steering'), capacity=20,
                                   jump_back_ns=JUMP_BACK_NS,
                                   tolerance_ns=int(values['stamp_tolerance'] * 1e9))
@@ -85,11 +91,17 @@ class BalanceControllerNode(Node):
     # -- parameters --------------------------------------------------------------------
     def _build(self, snapshot):
         model = getattr(self, 'model', None) or make_model(snapshot)
+        ctrl = getattr(self, 'ctrl', None)
+        if ctrl is not None and snapshot['balance.law'] != ctrl.law.name and ctrl.safety.armed:
+            raise ValueError(f"balance.law: switching from '{ctrl.law.name}' to "
+                             f"'{snapshot['balance.law']}' is refused while armed; disarm "
+                             'first (the arm service with false)')
         return balance_config(model, snapshot)
 
     def _apply(self, config):
         self.ctrl.apply(config)
-        self.get_logger().info(f'balance gains now K = {np.round(config.design.K, 4)}')
+        self.get_logger().info(f'balance law {config.law}, gains now K = '
+                               f'{np.round(config.design.K, 4)}')
 
     # -- inputs ------------------------------------------------------------------------
     def _now(self) -> float:
@@ -171,8 +183,11 @@ class BalanceControllerNode(Node):
 
     # -- the control step --------------------------------------------------------------
     def _control(self, odom: OdomFields, u_delta: float, dt: float):
+        clock_ns = self.get_clock().now().nanoseconds
+        self.cmd_vel.take(self.ctrl.now(odom.stamp_ns * 1e-9), clock_ns)
         v, phi, phi_dot, _, _ = odom.state()
-        out = self.ctrl.step(odom.stamp_ns * 1e-9, dt, v, phi, phi_dot, u_delta, odom.pitch_var)
+        out = self.ctrl.step(odom.stamp_ns * 1e-9, dt, v, phi, phi_dot, u_delta, odom.pitch_var,
+                             clock_ns * 1e-9)
         if not out.valid:
             self.warn('odom not finite: answered with zero effort')
         self._last_msg = self._cmd.write(odom.stamp_ns, effort=(out.left, out.right))
@@ -184,6 +199,7 @@ class BalanceControllerNode(Node):
         if self._coast_period_ns != self._gap_ns:
             self._coast_timer.timer_period_ns = self._coast_period_ns = self._gap_ns
         now = self._now()
+        self.cmd_vel.take(self.ctrl.now(now), int(now * 1e9))
         if self.ctrl.time is not None and now < self.ctrl.time - JUMP_BACK_NS * 1e-9:
             # the clock went back (plant restarted) before any new odom came: not armed
             self.ctrl.restart(now, 'sim time jumped back (plant restarted)')
@@ -217,13 +233,28 @@ class BalanceControllerNode(Node):
             **{f'dropped_{k}': n for k, n in self.pairer.dropped.items()},
             'time_restarts': self.pairer.restarts, 'estimate_restarts': c.restarts,
             'pitch_std': 'none' if c.pitch_std is None else f'{c.pitch_std:.4f}',
-            'manual_disarm': c.safety.held_disarmed,
-            'K': np.round(c.law.design.K, 4).tolist()}))
+            'manual_disarm': c.safety.held_disarmed, **self.cmd_vel.diagnostics(),
+            **clock_values(self.clock_guard), **c.law.diagnostics()}))
+
+    def destroy_node(self):
+        self.cmd_vel.close()
+        return super().destroy_node()
+
+
+USAGE = node_usage(
+    'balance_controller', 'balance_controller (mip_balance): the balance loop -- odom, the '
+    'steering share and cmd_vel\n-> wheel_cmd stamped with the odom it answers; arms and '
+    'disarms itself (safety).',
+    subscribes=['odom (nav_msgs/Odometry)', 'steering_cmd (sensor_msgs/JointState)',
+                'cmd_vel (geometry_msgs/Twist, or TwistStamped with cmd_vel_stamped)'],
+    publishes=['wheel_cmd (sensor_msgs/JointState)',
+               'diagnostics (diagnostic_msgs/DiagnosticArray)'],
+    services=['~/arm (std_srvs/SetBool)'])
 
 
 def main(args=None):
     """Entry point of ``ros2 run mip_balance balance_controller``."""
-    sys.exit(run_node(BalanceControllerNode, args))
+    sys.exit(run_node(BalanceControllerNode, args, usage=USAGE))
 
 
 if __name__ == '__main__':

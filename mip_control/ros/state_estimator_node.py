@@ -1,4 +1,4 @@
-"""state_estimator: imu + joint_states of the same stamp -> odom (SPEC.md).
+"""state_estimator: imu + joint_states of the same stamp -> odom (``docs/interface.md``).
 
 A shell around :class:`mip_control.control.estimator.StateEstimator`: pairs the two
 sensor streams by ``header.stamp`` (:class:`~mip_control.control.pairing.StampPairer`,
@@ -23,12 +23,19 @@ from mip_control.control.pairing import StampPairer
 from mip_control.conventions import WHEEL_JOINTS, quaternion_yaw_pitch
 from mip_control.models.registry import make_model
 from mip_control.parameters.tables import STATE_ESTIMATOR
-from mip_control.ros.diagnostics import (ThrottledWarning, decoded, diagnostic_array,
-                                         pair_checked, sibling_id, status_values)
-from mip_control.ros.lifecycle import run_node
 from mip_control.ros.cdr import OdometryWriter, read_imu, read_joint_state
+from mip_control.ros.diagnostics import (
+    ThrottledWarning,
+    decoded,
+    diagnostic_array,
+    pair_checked,
+    sibling_id,
+    status_values,
+)
+from mip_control.ros.lifecycle import node_usage, run_node
 from mip_control.ros.parameters import ParameterTable
 from mip_control.ros.qos import COMMAND_QOS, DIAGNOSTICS_DEPTH, SENSOR_QOS
+from mip_control.ros.sim_clock import clock_values, guard_sim_clock
 from mip_control.ros.taps import Tap
 
 __all__ = ['StateEstimatorNode', 'odometry_of', 'main']
@@ -41,7 +48,7 @@ def odometry_of(est, stamp: int, writer: OdometryWriter) -> bytes:
 
 
 class StateEstimatorNode(Node):
-    """State estimator node (SPEC.md: imu, joint_states -> odom, diagnostics)."""
+    """State estimator node (imu, joint_states -> odom, diagnostics)."""
 
     def __init__(self, **kwargs):
         super().__init__('state_estimator', **kwargs)
@@ -62,6 +69,9 @@ class StateEstimatorNode(Node):
         self._stale = True
         self.updates = 0
         self.warn = ThrottledWarning(self)
+        # /clock an hour ahead (or behind) is dropped, not believed (mip_control.ros.sim_clock)
+        self.clock_guard = guard_sim_clock(self, int(values['stamp_tolerance'] * 1e9),
+                                           self.warn)
 
         self.odom_pub = Tap(self.create_publisher(Odometry, 'odom', COMMAND_QOS))
         self.diag_pub = self.create_publisher(DiagnosticArray, 'diagnostics', DIAGNOSTICS_DEPTH)
@@ -165,8 +175,9 @@ class StateEstimatorNode(Node):
         self._last_pair_ns = now
         if self._stale:
             self._stale = False
-            if self.updates > 1:
-                self.get_logger().info('imu/joint_states pairs again: estimate recovered')
+            if self.updates > 1:          # (at most one line per 5 s, as for going stale)
+                self.warn.log('imu/joint_states pairs again: estimate recovered', 'recovered',
+                              info=True)
             self._publish_diagnostics()
 
     # ------------------------------------------------------------ health
@@ -180,7 +191,7 @@ class StateEstimatorNode(Node):
         stale = age is None or age > self.stale_timeout
         if stale and not self._stale:
             self._stale = True
-            self.get_logger().warning(f'no imu/joint_states pair for {age:.3f} s: estimate stale')
+            self.warn.log(f'no imu/joint_states pair for {age:.3f} s: estimate stale', 'stale')
             self._publish_diagnostics()
 
     def _publish_diagnostics(self):
@@ -193,7 +204,8 @@ class StateEstimatorNode(Node):
                   'reinit_reason': self.filter.reinit_reason or '',
                   'gated_samples': self.filter.gated,
                   'stale_timeout': self.stale_timeout,
-                  'input_age': 'none' if age is None else f'{age:.3f}'}
+                  'input_age': 'none' if age is None else f'{age:.3f}',
+                  **clock_values(self.clock_guard)}
         if est is not None:
             values.update(gyro_bias_y=f'{est.gyro_bias[0]:.5f}',
                           gyro_bias_z=f'{est.gyro_bias[1]:.5f}',
@@ -207,9 +219,17 @@ class StateEstimatorNode(Node):
         self.diag_pub.publish(diagnostic_array(self, level, message, values))
 
 
+USAGE = node_usage(
+    'state_estimator', 'state_estimator (mip_balance): imu and joint_states of the same '
+    'stamp -> the state estimate\n(odom), one filter update per pair.',
+    subscribes=['imu (sensor_msgs/Imu)', 'joint_states (sensor_msgs/JointState)',
+                'diagnostics (diagnostic_msgs/DiagnosticArray: plant_sim resets)'],
+    publishes=['odom (nav_msgs/Odometry)', 'diagnostics (diagnostic_msgs/DiagnosticArray)'])
+
+
 def main(args=None):
     """Entry point of ``ros2 run mip_balance state_estimator``."""
-    sys.exit(run_node(StateEstimatorNode, args))
+    sys.exit(run_node(StateEstimatorNode, args, usage=USAGE))
 
 
 if __name__ == '__main__':
