@@ -170,3 +170,19 @@ def test_law_switch_is_refused_while_armed_and_the_mpc_fallbacks_are_on_diagnost
     assert values[-1]['law'] == 'mpc'
     assert int(values[-1]['mpc_fallbacks']) == ctrl.law.fallbacks
     assert int(values[-1]['mpc_solves']) == ctrl.law.solves
+
+
+def test_mip_run_with_stamped_cmd_vel_drives(domain_id, monkeypatch):
+    """``cmd_vel_stamped: true`` in one process: the scripted teleop publishes TwistStamped
+    (one participant cannot hold a Twist and a TwistStamped endpoint on one topic), stamped
+    with the sample's sim time, and the controllers obey it."""
+    from mip_control.config import load_config
+    from mip_control.ros.graph import RunOptions, run_graph
+    monkeypatch.setenv('ROS_DOMAIN_ID', str(domain_id))
+    config = load_config('mip.yaml', ['cmd_vel_stamped=true'])
+    steps = [{'arm': True}, {'duration': 1.0}, {'duration': 4.0, 'linear': 0.3}]
+    result = run_graph(config, Scenario(steps), RunOptions(5.0, record_dir=None))
+    truth = result.truth
+    late = truth['t'] > 4.0
+    assert late.sum() > 100
+    assert truth['v'][late].mean() == pytest.approx(0.3, abs=0.02)

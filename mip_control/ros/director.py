@@ -17,7 +17,7 @@ import time
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
-from geometry_msgs.msg import Twist, WrenchStamped
+from geometry_msgs.msg import Twist, TwistStamped, WrenchStamped
 from nav_msgs.msg import Odometry
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
@@ -30,7 +30,7 @@ from mip_control.conventions import WHEEL_JOINTS, yaw_pitch
 from mip_control.ros.cdr import odometry_table, read_joint_state, stamp_of
 from mip_control.ros.clients import ArmRequest
 from mip_control.ros.diagnostics import sibling_id, status_values
-from mip_control.ros.messages import push_message
+from mip_control.ros.messages import cmd_vel_message, push_message
 from mip_control.ros.qos import COMMAND_QOS, SENSOR_QOS
 from mip_control.ros.run_lock import conflict_message
 from mip_control.ros.taps import taps_of
@@ -49,11 +49,15 @@ class Director(Node):
     """Scripted teleop (cmd_vel, arm, pushes) and in-memory logger of the run."""
 
     def __init__(self, scenario, cmd_rate: float = 20.0, cmd_until: float = float('inf'),
-                 start_plant: bool = False, subscribe: bool = True, **kwargs):
+                 start_plant: bool = False, subscribe: bool = True, stamped: bool = False,
+                 **kwargs):
         super().__init__('mip_run', **kwargs)
         self.scenario = scenario
         self.cmd_until = cmd_until          # stop publishing cmd_vel after this sim time
-        self.cmd_pub = self.create_publisher(Twist, 'cmd_vel', COMMAND_QOS)
+        # the controllers' type (cmd_vel_stamped): one participant cannot hold both types
+        self.stamped = stamped
+        self.cmd_pub = self.create_publisher(TwistStamped if stamped else Twist, 'cmd_vel',
+                                             COMMAND_QOS)
         self.push_pub = self.create_publisher(WrenchStamped, 'disturbance', 10)
         self.arm = ArmRequest(self)
         self.events = list(scenario.events())
@@ -183,8 +187,8 @@ class Director(Node):
         self._tell('wheel_cmd', raw)
 
     def _publish_cmd_vel(self, t, v, w):
-        msg = Twist()
-        msg.linear.x, msg.angular.z = float(v), float(w)
+        stamp = Time(nanoseconds=round(t * 1e9)).to_msg() if self.stamped else None
+        msg = cmd_vel_message(v, w, stamp)          # stamped with the sample's sim time
         self.cmd_pub.publish(msg)
         self._rows['command'].append((t, v, w))
         self._tell('cmd_vel', msg)

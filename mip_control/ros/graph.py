@@ -301,7 +301,9 @@ def run_graph(config: Config, scenario, options: RunOptions, *,
                 ros.add(*nodes)
             # in one process the log taps the nodes' publishers (no DDS round trip)
             director = Director(scenario, context=ros.context, start_plant=True,
-                                cli_args=ns_args, subscribe=not nodes)
+                                cli_args=ns_args, subscribe=not nodes,
+                                stamped=config.node_params('balance_controller')[
+                                    'cmd_vel_stamped'])
             if nodes:
                 director.attach(nodes)
             ros.add(director)
