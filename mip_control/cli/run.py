@@ -112,6 +112,7 @@ def run_main(args, config: Config) -> int:
             if view is None:
                 raise _ViewFailed
             return view
+
     def warn(line: str) -> None:
         print(f'mip run: error: {line}; the run goes on without recording', file=sys.stderr,
               flush=True)
