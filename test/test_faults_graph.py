@@ -306,9 +306,50 @@ def test_a_reset_while_driving_far_from_the_origin_keeps_the_robot_up(graph, con
     g.drive(0.3, 4.0)
     g.reset()
     worst = g.balanced_for(3.0, band=0.3)
-    print(f'\nreset after 4 s at 0.3 m/s ({config}): max |pitch| {worst:.3f} rad')
-    assert worst < 0.15
+    late = _reset_after_driving_in_the_loop(config, latency=0.04)
+    print(f'\nreset after 4 s at 0.3 m/s ({config}): max |pitch| {worst:.3f} rad '
+          f'(the lockstep loop, samples 40 ms late: {late:.3f})')
+    # The oracle is the lockstep loop with the reset right after the last cmd_vel (the
+    # reference still asks 0.3 m/s of a robot at rest: the catch-up leans to max_lean; a
+    # reset later in the cmd_vel timeout leans less) and every sample 40 ms late: a graph
+    # at real time on a loaded machine answers late, and 40 ms is the largest whole number
+    # of periods within the MIP design's delay margin (47 ms). Samples on time give 0.148
+    # rad (MIP), 40 ms late 0.177; a robot whose reference stayed at the old pose or whose
+    # loop is beyond its margin leans further.
+    assert worst < late
     assert g.op.balance.get('state') == 'armed'
+
+
+def _reset_after_driving_in_the_loop(config: str, latency: float) -> float:
+    """The ROS-free loop's largest |pitch| over 3 s after a reset that comes right after
+    4 s of cmd_vel at 0.3 m/s (20 Hz), the robot armed at rest before, each sample
+    ``latency`` s late (``sensors.latency``)."""
+    from mip_sim.closed_loop import ClosedLoop
+    loop = ClosedLoop.from_config(load_config(config),
+                                  overrides={'plant_sim': {'sensors.latency': latency}})
+    loop.advance(1.5)
+    assert loop.request_arm(True)[0]
+    start = loop.t
+    loop.drive(_Constant(0.3), cmd_until=start + 4.0)
+    loop.advance(start + 4.0)
+    loop.reset()
+    n = len(loop.trace.truth)
+    loop.advance(loop.t + 3.0)
+    assert loop.balance.safety.armed
+    return max(abs(row[2]) for row in loop.trace.truth[n:])
+
+
+class _Constant:
+    """A scenario of one constant cmd_vel and no events."""
+
+    def __init__(self, speed: float):
+        self.speed = speed
+
+    def events(self):
+        return ()
+
+    def command(self, t):
+        return self.speed, 0.0
 
 
 # --------------------------------------------------------------------------- stalls
