@@ -121,6 +121,16 @@ def _sweep(args: argparse.Namespace) -> int:
     return sweep_main(args, load_config(args.config, args.set))
 
 
+def _trials_arguments(parser: argparse.ArgumentParser) -> None:
+    from mip_control.cli.trials import add_trials_arguments
+    add_trials_arguments(parser)
+
+
+def _trials(args: argparse.Namespace) -> int:
+    from mip_control.cli.trials import trials_main
+    return trials_main(args)
+
+
 def _identify(args: argparse.Namespace) -> int:
     from mip_control.cli.identify import identify_main
     return identify_main(args)
@@ -157,6 +167,9 @@ SUBCOMMANDS: dict[str, tuple[str, Callable[[argparse.ArgumentParser], None],
     'sweep': ('robustness at scale on the vectorised closed loop, run on Dask: Monte Carlo '
               'over the plant parameters, region of attraction, push map',
               _sweep_arguments, _sweep),
+    'trials': ('the real-robot trials (standstill, demo, slope, battery, grip, crooked IMU) '
+               'on the ideal robot and a real-robot profile with its compensations off and '
+               'on, side by side', _trials_arguments, _trials),
     'params': ("every node's parameters: the values for --config/--set, or the reference "
                '(--markdown)', add_params_arguments, _params),
     'bench': ('speed figures side by side: the plant against solve_ivp and python-control, '
