@@ -188,6 +188,32 @@ def test_safety_auto_arm_after_hold():
     assert s2.update(0.01, 1.5, False) is SafetyState.DISARMED
 
 
+def test_auto_arm_never_rearms_while_the_disarm_cause_persists():
+    """A staleness disarm: while the estimate stays stale (or arrives but is not fresh on
+    the node clock, e.g. a clock an hour ahead) the upright hold does not start; after the
+    first fresh, converged, upright sample it takes the whole arm_hold_time again; an
+    unconverged estimate (a re-initialised filter) holds it off too."""
+    s = SafetyMonitor(auto_arm=True, arm_hold_angle=0.05, arm_hold_time=1.0,
+                      arm_max_pitch_std=0.02)
+    s.update(0.0, 0.0, False, pitch_std=0.001)
+    assert s.update(0.0, 1.0, False, pitch_std=0.001) is SafetyState.ARMED
+    assert s.update(0.0, 1.1, True, pitch_std=0.001) is SafetyState.DISARMED
+    assert s.reason == 'state estimate stale'
+    for k in range(1, 40):                          # 3.9 s of the cause persisting
+        now = 1.1 + 0.1 * k
+        stale = k < 20                              # stale, then arriving but not fresh
+        assert s.update(0.0, now, stale, pitch_std=0.001, fresh=False) \
+            is SafetyState.DISARMED
+    t_fresh = 5.1
+    assert s.update(0.0, t_fresh, False, pitch_std=0.05) is SafetyState.DISARMED
+    assert s.update(0.0, t_fresh + 1.5, False, pitch_std=0.05) is SafetyState.DISARMED
+    t_conv = t_fresh + 1.6                          # converged from here
+    assert s.update(0.0, t_conv, False, pitch_std=0.01) is SafetyState.DISARMED
+    assert s.update(0.0, t_conv + 0.99, False, pitch_std=0.01) is SafetyState.DISARMED
+    assert s.update(0.0, t_conv + 1.0, False, pitch_std=0.01) is SafetyState.ARMED
+    assert [e[1:] for e in s.events][-1] == (SafetyState.ARMED, 'armed: held upright for 1 s')
+
+
 # --------------------------------------------------- reference and feed-forward maths
 
 def test_bryson_weights_are_inverse_squares(model):
