@@ -24,7 +24,8 @@ pytestmark = pytest.mark.slow
 REPO = Path(__file__).resolve().parents[1]
 RATE = 20.0
 RELEASE = 0.6
-STARTUP = 30.0          # s, bound for the child to come up (rclpy import + discovery)
+STARTUP = 60.0          # s, a hang bound for the child to come up (rclpy import + discovery:
+#                         about 4 s on a free core, over 30 s at a load average of 15)
 
 
 def _env(domain: int) -> dict:
