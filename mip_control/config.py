@@ -38,6 +38,7 @@ with the nearest names. No rclpy.
 from __future__ import annotations
 
 import difflib
+import math
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -109,7 +110,7 @@ def format_value(value: Any) -> str:
     if isinstance(value, bool):
         return 'true' if value else 'false'
     if isinstance(value, float):
-        return repr(value)
+        return repr(value) if math.isfinite(value) else ('.inf' if value > 0 else '-.inf')
     if isinstance(value, (list, tuple)):
         return '[' + ', '.join(format_value(v) for v in value) + ']'
     if isinstance(value, str):

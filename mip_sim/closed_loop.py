@@ -43,6 +43,7 @@ from mip_control.control.estimator_config import estimator_config
 from mip_control.control.steering import SteeringController, wheel_split
 from mip_control.conventions import odom_readback
 from mip_control.models.registry import make_model
+from mip_control.parameters.spec import ParameterError
 from mip_control.parameters.tables import NODE_NAMES, STATE8_NAMES
 from mip_sim.simulator import Simulator, initial_state
 
@@ -158,6 +159,10 @@ class ClosedLoop:
         self.plant, self.sensors = self.sim.plant, self.sim.sensors
         self.plant_model = self.plant.model
         n = self.robots = self.plant.robots
+        if n is not None and self.sensors.drop_rate is not None:
+            raise ParameterError('plant_sim: sensors.drop_rate needs one robot per loop (a '
+                                 'lost sample makes the balance controller coast, which a '
+                                 'batch does not)')
         self.xp = self.plant.xp
         e = self.params['state_estimator']
         self.estimator = StateEstimator(estimator_config(make_model(e, 'state_estimator'), e),
@@ -269,11 +274,12 @@ class ClosedLoop:
         m = self.measurement
         stamp = m.t_ns
         t = stamp * 1e-9
-        if self._stalled > 0:
-            # the estimator is stalled (a frozen process, a busy CPU): no odom this period;
+        if self._stalled > 0 or (self.robots is None and m.imu_lost):
+            # the estimator is stalled (a frozen process, a busy CPU), or the IMU sample is
+            # lost (sensors.drop_rate: no imu + joint_states pair): no odom this period;
             # the balance controller's timer bridges the gap, the plant holds a command it
             # is not sent again (until its command_timeout)
-            self._stalled -= 1
+            self._stalled = max(0, self._stalled - 1)
             out = self.balance.coast(t)
             if out is not None:
                 self.plant.set_command((out.left, out.right))

@@ -117,14 +117,18 @@ def generalized_wrench(phi, wrench: Wrench, L: float, xp=np):
 
 
 def rates(xp, model: PlantModel, z, u_l, u_r, wrench: Optional[Wrench], mass: 'MassMatrix',
-          L: float, ground_pitch_limit: Optional[float]):
+          L: float, ground_pitch_limit: Optional[float], ground=None):
     """Derivative of the 8-wide state ``z`` as 8 components (floats, or arrays of a batch).
 
     The model's :meth:`~PlantModel.accelerations`, the world position of document 003
     eq. (4), an external wrench through ``M(phi)^-1 Q`` and the ground contact (module
     docstring); ``xp`` is :data:`~mip_control.control.ops.FLOAT` for one robot on floats
     (five to ten times faster than numpy on 8 elements), ``ARRAY`` (or numpy) for arrays.
+    ``ground``: a slope or a traction limit (:class:`mip_sim.ground.Ground`; with
+    traction ``z`` has 10 components, the wheel's last).
     """
+    if ground is not None:
+        return ground.rates(xp, model, z, u_l, u_r, wrench, mass, L, ground_pitch_limit)
     x_dot, phi, phi_dot, delta, delta_dot = z[1], z[2], z[3], z[4], z[5]
     x_dd, phi_dd, delta_dd = model.accelerations(xp, x_dot, phi, phi_dot, delta_dot,
                                                  u_l, u_r)
@@ -229,15 +233,15 @@ def _rk4(f, z, dt: float) -> list:
 
 def rk4_step_components(xp, model: PlantModel, z, u_l, u_r, dt: float,
                         wrench: Optional[Wrench], mass: 'MassMatrix', L: float,
-                        ground_pitch_limit: Optional[float]) -> list:
+                        ground_pitch_limit: Optional[float], ground=None) -> list:
     """One RK4 step of :func:`rates` on the 8 state components ``z``.
 
     ``xp`` is ``FLOAT`` with 8 floats (one robot) or ``ARRAY`` with 8 arrays of ``N``
     robots (contiguous columns: faster than ``(N, 8)`` rows and their slices): one text of
     the integrator for both paths.
     """
-    new = _rk4(lambda s: rates(xp, model, s, u_l, u_r, wrench, mass, L, ground_pitch_limit),
-               z, dt)
+    new = _rk4(lambda s: rates(xp, model, s, u_l, u_r, wrench, mass, L, ground_pitch_limit,
+                               ground), z, dt)
     if ground_pitch_limit is not None:
         new[2], new[3] = _clamp(xp, new[2], new[3], ground_pitch_limit)
     return new
@@ -333,11 +337,14 @@ class Plant:
         The body is held upright in the air and the wheels spin free (a motor
         identification experiment, document 000 section 4.2); ``x`` and ``delta`` then
         carry the wheel angles (:meth:`PlantModel.held_derivative`).
+    slope, grip : float or (N,) array
+        ``ground.slope``, ``ground.grip`` (:class:`mip_sim.ground.Ground`, ``ground``).
     """
 
     def __init__(self, model, physics_rate: float = 1000.0, sensor_rate: float = 200.0,
                  command_timeout: float = 0.1, ground_pitch_limit: float = 1.55,
-                 disturbance_duration=0.1, initial_state=None, held: bool = False):
+                 disturbance_duration=0.1, initial_state=None, held: bool = False,
+                 slope=0.0, grip=math.inf):
         state = np.zeros(8) if initial_state is None else np.asarray(initial_state, float)
         self.robots = None if state.ndim == 1 else len(state)
         self.xp = namespace(self.robots)
@@ -357,6 +364,10 @@ class Plant:
         self.t_ns = 0
         self.command_timeouts = 0       # transitions fresh -> timed out
         self.saturated = False
+        self.ground = None
+        if not held and (np.any(np.asarray(slope) != 0) or np.any(np.isfinite(grip))):
+            from mip_sim.ground import Ground      # (lazily: it imports this module)
+            self.ground = Ground(self.model, self.mass, slope, grip, self.robots)
         self.reset(state)
 
     @property
@@ -378,6 +389,8 @@ class Plant:
         self.wrench_end_ns = -1 if self.robots is None else np.full(shape, -1, np.int64)
         self._u = (0.0, 0.0)
         self.accel = self.model.derivative(self.state[..., :6], np.zeros(shape + (2,)))
+        if self.ground is not None:
+            self.accel = self.ground.reset(self.xp, self, rates)
 
     def set_command(self, u) -> None:
         """New actuator command ``(left, right)`` (model units), received at the current
@@ -459,14 +472,16 @@ class Plant:
         xp, model = self.xp, self.model
         args = (self.mass, self.L, self.ground_pitch_limit)
         pushed = xp.any(t0 < self.wrench_end_ns)   # else no wrench in the whole period
-        z = xp.unstack(self.state)
+        g = self.ground                            # slope, traction: mip_sim.ground
+        z = xp.unstack(self.state) if g is None else g.components(xp, self.state)
         for i in range(self.substeps):
             wrench = self.active_wrench(t0 + i * step_ns) if pushed else None
-            z = rk4_step_components(xp, model, z, u_l, u_r, self.dt, wrench, *args)
+            step = (rk4_step_components if g is None else g.step)
+            z = step(xp, model, z, u_l, u_r, self.dt, wrench, *args)
         self.t_ns = t0 + self.period_ns
         wrench = self.active_wrench(self.t_ns) if pushed else None
-        now = rates(xp, model, z, u_l, u_r, wrench, *args)[:6]
-        self.state, self.accel = xp.stack(z), xp.stack(now)
+        now = rates(xp, model, z, u_l, u_r, wrench, *args, g)[:6]
+        self.state, self.accel = xp.stack(z[:8]), xp.stack(now)
 
     def on_ground(self):
         """True where the body rests on the ground."""

@@ -27,6 +27,23 @@ Encoders (document 003, eq. 1, yaw sign of REP-103): ground-referenced wheel ang
 encoder reads the angle relative to the chassis, ``alpha - phi``, quantised to
 ``ticks_per_rev``; the velocity is the quantised difference over the sample period.
 
+Ground slope (``ground.slope`` ``alpha``, :mod:`mip_sim.ground`): ``H`` is then the slope
+frame (pitched by ``-alpha``), ``x`` runs along the slope and the state's ``phi`` is the
+pitch against the vertical, so the body is pitched by ``psi = phi + alpha`` in ``H``. The
+kinematic terms above take ``psi`` (the gyro too: ``omega_b = (-delta' sin psi, phi',
+delta' cos psi)``, the yaw turning about the slope normal) and gravity in ``H`` is
+``(-g sin alpha, 0, -g cos alpha)``: ``a_1`` gains ``g sin alpha`` and ``a_3`` has ``g cos
+alpha`` for ``g``, so at rest upright on the slope (``phi = 0``) ``f_b = (0, 0, g)``.
+
+IMU non-idealities (``sensors.*``, each off by default), in the order they act: the
+mounting misalignment ``[roll, pitch]`` rotates both readings into the IMU frame,
+``v_imu = R_x(roll)^T R_y(pitch)^T v_b`` (at rest upright the accelerometer then reads
+``(-g sin pitch, g cos pitch sin roll, g cos pitch cos roll)``: its pitch is the offset);
+each axis reads ``(1 + e)`` times that (scale errors); bias and noise are added; the gyro
+is clipped at ``+-gyro_range``. A sample is lost with probability ``drop_rate``
+(:attr:`Measurement.imu_lost`), drawn from a generator of its own (seeded from the noise
+seed, so the noise is the same with or without drops).
+
 Latency: measurements are delayed by ``round(latency / period)`` samples (a ring buffer);
 the consumer receives them stamped with the delivery time, unaware of the delay.
 
@@ -46,19 +63,21 @@ from mip_control.conventions import wheel_angles, wheel_rates
 from mip_control.models.sensors import SensorConfig
 
 __all__ = ['SensorConfig', 'Measurement', 'body_rates', 'specific_force', 'quantise',
-           'Sensors']
+           'misalignment_matrix', 'Sensors']
 
 
 @dataclass
 class Measurement:
     """One sample: gyro (3), accel (3), chassis-relative wheel angle and rate (2 each),
-    as tuples of floats (one robot) or of ``(N,)`` arrays (``N`` robots)."""
+    as tuples of floats (one robot) or of ``(N,)`` arrays (``N`` robots); ``imu_lost``:
+    the IMU part did not arrive (``sensors.drop_rate``; a bool, or an ``(N,)`` mask)."""
 
     t_ns: int
     gyro: tuple
     accel: tuple
     wheel_pos: tuple
     wheel_vel: tuple
+    imu_lost: object = False
 
 
 # The equations once, on components, for ``xp`` = FLOAT (one robot, Python floats) or
@@ -74,6 +93,28 @@ def _specific_force(xp, x_dot, phi, phi_dot, delta_dot, x_dd, phi_dd, delta_dd, 
     a2 = x_dot * delta_dot + h * delta_dd * s + 2 * h * delta_dot * phi_dot * c
     a3 = -h * phi_dd * s - h * (phi_dot * phi_dot) * c + g
     return c * a1 - s * a3, a2, s * a1 + c * a3
+
+
+def _specific_force_slope(xp, x_dot, psi, phi_dot, delta_dot, x_dd, phi_dd, delta_dd, h, g,
+                          sin_a, cos_a):
+    s, c = xp.sin(psi), xp.cos(psi)
+    a1 = (x_dd + h * phi_dd * c - h * (phi_dot * phi_dot) * s - h * (delta_dot * delta_dot) * s
+          + g * sin_a)
+    a2 = x_dot * delta_dot + h * delta_dd * s + 2 * h * delta_dot * phi_dot * c
+    a3 = -h * phi_dd * s - h * (phi_dot * phi_dot) * c + g * cos_a
+    return c * a1 - s * a3, a2, s * a1 + c * a3
+
+
+def _rotate(r, v):
+    """``R v`` for a 3x3 ``r`` of components (floats or arrays) and a 3-vector ``v``."""
+    return [row[0] * v[0] + row[1] * v[1] + row[2] * v[2] for row in r]
+
+
+def misalignment_matrix(roll, pitch, xp=np):
+    """``R_x(roll)^T R_y(pitch)^T``: a ``base_link`` vector in the IMU frame (rows of
+    components; floats, or arrays of robots)."""
+    cr, sr, cp, sp = xp.cos(roll), xp.sin(roll), xp.cos(pitch), xp.sin(pitch)
+    return [[cp, 0.0 * cp, -sp], [sr * sp, cr, sr * cp], [cr * sp, -sr, cr * cp]]
 
 
 def _quantise(xp, angle, ticks_per_rev):
@@ -135,10 +176,12 @@ class Sensors:
         Seed of each robot's ``numpy.random.Generator`` (same seed, same noise).
     block : int
         Samples of noise drawn at a time.
+    slope : float or (N,) array
+        Ground slope ``ground.slope`` (rad; module docstring).
     """
 
     def __init__(self, config, wheel_radius, track, gravity, period: float, seed=0,
-                 block: int = 64):
+                 block: int = 64, slope=0.0):
         one = isinstance(config, SensorConfig)
         configs, seeds = ([config], [seed]) if one else (list(config), list(seed))
         if len(seeds) != len(configs):
@@ -164,7 +207,28 @@ class Sensors:
         self.delay = int(delay[0]) if one else delay.astype(int)
         self.block, self._draws, self._drawn = int(block), (9 if self.walk > 0 else 6), 0
         self._history = int(np.max(self.delay)) + 1
+        self._imu_options(configs, each, seeds, slope)
         self.reset_history()
+
+    def _imu_options(self, configs, each, seeds, slope) -> None:
+        """The slope and the IMU non-idealities, each ``None`` where no robot has it."""
+        slope = np.broadcast_to(np.asarray(slope, float), (len(configs),))
+        self.slope = None if not slope.any() else each(list(slope))
+        if self.slope is not None:
+            self._sin_a, self._cos_a = self.xp.sin(self.slope), self.xp.cos(self.slope)
+        tilt = [list(c.imu_misalignment) for c in configs]
+        self.mount = None if not np.any(tilt) else misalignment_matrix(
+            each([t[0] for t in tilt]), each([t[1] for t in tilt]), self.xp)
+
+        def scale(name):
+            e = np.array([getattr(c, name) for c in configs], float)
+            return None if not e.any() else [each(list(1.0 + e[:, i])) for i in range(3)]
+        self.gyro_scale, self.accel_scale = scale('gyro_scale_error'), scale('accel_scale_error')
+        rng = np.array([c.gyro_range for c in configs], float)
+        self.gyro_range = None if not rng.any() else each(list(np.where(rng > 0, rng, np.inf)))
+        rate = np.array([c.drop_rate for c in configs], float)
+        self.drop_rate = None if not rate.any() else each(list(rate))
+        self._drop_rngs = [np.random.default_rng([int(s), 0x64726F70]) for s in seeds]
 
     def reset_history(self) -> None:
         """Forget the encoder history and the latency buffer (after a plant reset)."""
@@ -200,11 +264,20 @@ class Sensors:
         if imu_state is not None:
             body = tuple(xp.unstack(imu_state)[i] for i in (1, 2, 3, 5))
         _, x_dd, _, phi_dd, _, delta_dd = xp.unstack(accel)[:6]
+        if self.slope is None:
+            rate = _body_rates(xp, *body[1:])
+            force = _specific_force(xp, *body, x_dd, phi_dd, delta_dd, self.h, self.g)
+        else:
+            tilted = (body[0], body[1] + self.slope, body[2], body[3])
+            rate = _body_rates(xp, *tilted[1:])
+            force = _specific_force_slope(xp, *tilted, x_dd, phi_dd, delta_dd, self.h,
+                                          self.g, self._sin_a, self._cos_a)
+        rate, force = self._imu_frame(rate, force)
         gyro = [w + b + self.g_std * n for w, b, n in
-                zip(_body_rates(xp, *body[1:]), self.gyro_bias, noise[:3])]
-        acc = [f + b + self.a_std * n for f, b, n in zip(
-            _specific_force(xp, *body, x_dd, phi_dd, delta_dd, self.h, self.g),
-            self.accel_bias, noise[3:6])]
+                zip(rate, self.gyro_bias, noise[:3])]
+        if self.gyro_range is not None:
+            gyro = [xp.minimum(xp.maximum(w, -self.gyro_range), self.gyro_range) for w in gyro]
+        acc = [f + b + self.a_std * n for f, b, n in zip(force, self.accel_bias, noise[3:6])]
         pos = [_quantise(xp, a, self.ticks) for a in
                wheel_angles(x, phi, delta, self.r, self.D)]
         if self._prev_pos is None:
@@ -213,7 +286,26 @@ class Sensors:
             vel = [(p - q) / self.period for p, q in zip(pos, self._prev_pos)]
         self._prev_pos = pos
         out = self._delayed((*gyro, *acc, *pos, *vel))
-        return Measurement(t_ns, out[0:3], out[3:6], out[6:8], out[8:10])
+        return Measurement(t_ns, out[0:3], out[3:6], out[6:8], out[8:10], self._lost())
+
+    def _imu_frame(self, rate, force):
+        """True rate and specific force in the IMU frame, scaled (module docstring)."""
+        if self.mount is not None:
+            rate, force = _rotate(self.mount, rate), _rotate(self.mount, force)
+        if self.gyro_scale is not None:
+            rate = [k * w for k, w in zip(self.gyro_scale, rate)]
+        if self.accel_scale is not None:
+            force = [k * f for k, f in zip(self.accel_scale, force)]
+        return rate, force
+
+    def _lost(self):
+        """Whether this sample's IMU part is lost (a bool, or a mask of robots)."""
+        if self.drop_rate is None:
+            return False if self.robots is None else np.zeros(self.robots, bool)
+        draws = [rng.random() for rng in self._drop_rngs]
+        if self.robots is None:
+            return draws[0] < self.drop_rate
+        return np.array(draws) < self.drop_rate
 
     def _delayed(self, sample: tuple) -> tuple:
         """The sample of ``delay`` samples ago (each robot its own), from a ring buffer."""

@@ -8,6 +8,7 @@ ROS-free closed loop (:mod:`mip_sim.closed_loop`) and the sweeps build it here. 
 """
 from __future__ import annotations
 
+import math
 from typing import Any, Mapping, Sequence
 
 import numpy as np
@@ -15,6 +16,7 @@ import numpy as np
 from mip_control.models.registry import make_model
 from mip_control.models.sensors import SensorConfig
 from mip_control.parameters.tables import STATE8_NAMES
+from mip_sim.ground import check_ground
 from mip_sim.integrator import Plant
 from mip_sim.sensors import Measurement, Sensors
 
@@ -57,26 +59,34 @@ class Simulator:
             raise ValueError('a batch has no held body (plant_sim held: false)')
         models = [make_model(q, 'plant_sim' if one else f'plant_sim (robot {k})')
                   for k, q in enumerate(snaps)]
+        for k, (q, m) in enumerate(zip(snaps, models)):
+            check_ground(q, m, 'plant_sim' if one else f'plant_sim (robot {k})')
 
-        def each(key):
-            return p[key] if one else [q[key] for q in snaps]
+        def each(key, default=None):
+            return p.get(key, default) if one else [q.get(key, default) for q in snaps]
         self.plant = Plant(models[0] if one else models, p['physics_rate'], p['sensor_rate'],
                            p['command_timeout'], p['ground_pitch_limit'],
-                           each('disturbance_duration'), initial_state(params), held=p['held'])
+                           each('disturbance_duration'), initial_state(params), held=p['held'],
+                           slope=each('ground.slope', 0.0), grip=each('ground.grip', math.inf))
         model = self.model = self.plant.model
         configs = [SensorConfig.from_params(q) for q in snaps]
         self.sensors = Sensors(configs[0] if one else configs, model.wheel_radius, model.track,
-                               model.gravity, self.plant.period_ns * 1e-9, each('seed'))
+                               model.gravity, self.plant.period_ns * 1e-9, each('seed'),
+                               slope=0.0 if p['held'] else each('ground.slope', 0.0))
 
     def sample(self) -> Measurement:
         """The sensors' sample of the plant now (a held body: the IMU sees it at rest while
         ``x`` and ``delta`` carry the spinning wheels' angles)."""
         p = self.plant
-        body = None
+        body, wheels = None, p.state
         if p.held:
             body = p.state.copy()
             body[..., [1, 3, 5]] = 0.0
-        return self.sensors.sample(p.t_ns, p.state, p.accel, imu_state=body)
+        elif p.ground is not None and p.ground.wheel is not None:
+            # the encoders read the wheels, which may slip: s, s' for x, x'
+            body, wheels = p.state, p.state.copy()
+            wheels[..., 0], wheels[..., 1] = p.ground.wheel
+        return self.sensors.sample(p.t_ns, wheels, p.accel, imu_state=body)
 
     def reset(self, state) -> None:
         """The plant to ``state`` (sim time running on), the sensors' history forgotten."""

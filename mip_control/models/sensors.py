@@ -35,6 +35,14 @@ class SensorConfig:
         Encoder resolution at the wheel (counts per wheel revolution); 0 = no quantisation.
     latency : float
         Measurement delay (s), rounded to whole sample periods.
+    imu_misalignment : sequence of 2 floats
+        ``[roll, pitch]`` of the IMU frame in ``base_link`` (rad, Z-Y-X angles).
+    gyro_scale_error, accel_scale_error : sequence of 3 floats
+        Scale-factor error per IMU axis (the reading is ``1 + e`` times the signal).
+    gyro_range : float
+        Gyro saturation per axis (rad/s); 0 = unlimited.
+    drop_rate : float
+        Fraction of IMU samples lost (seeded draws); 0 = none.
     """
 
     imu_height: float = _D['imu_height']
@@ -45,12 +53,18 @@ class SensorConfig:
     gyro_bias_random_walk: float = _D['gyro_bias_random_walk']
     encoder_ticks_per_rev: float = _D['encoder_ticks_per_rev']
     latency: float = _D['latency']
+    imu_misalignment: Sequence[float] = tuple(_D['imu_misalignment'])
+    gyro_scale_error: Sequence[float] = tuple(_D['gyro_scale_error'])
+    accel_scale_error: Sequence[float] = tuple(_D['accel_scale_error'])
+    gyro_range: float = _D['gyro_range']
+    drop_rate: float = _D['drop_rate']
 
     @classmethod
     def from_params(cls, params: Mapping[str, Any]) -> 'SensorConfig':
         """From a node's parameter snapshot (``sensors.*`` keys; missing ones default)."""
         values = {k: params[f'sensors.{k}'] for k in _D if f'sensors.{k}' in params}
-        for k in ('gyro_bias', 'accel_bias'):
+        for k in ('gyro_bias', 'accel_bias', 'imu_misalignment', 'gyro_scale_error',
+                  'accel_scale_error'):
             if k in values:
                 values[k] = tuple(values[k])
         return cls(**values)

@@ -85,6 +85,9 @@ class ParamSpec:
         One of :data:`KINDS`; inferred from ``default`` when omitted.
     length : int, optional
         Required length of an array parameter.
+    infinite : bool
+        ``+inf`` (``.inf`` in YAML) is admissible, e.g. an unlimited friction coefficient
+        (other doubles must be finite).
     """
 
     name: str
@@ -98,6 +101,7 @@ class ParamSpec:
     read_only: bool = False
     kind: str = ''
     length: int | None = None
+    infinite: bool = False
     extra: Mapping[str, Any] = field(default_factory=dict, compare=False, repr=False)
 
     def __post_init__(self):
@@ -126,7 +130,8 @@ class ParamSpec:
         if lo is None and hi is None:
             return ''
         if hi is None or math.isinf(hi):
-            return f"{'>' if self.low_open else '>='} {lo:g}"
+            return f"{'>' if self.low_open else '>='} {lo:g}" + (', or .inf' if self.infinite
+                                                                   else '')
         if lo is None or math.isinf(lo):
             return f'<= {hi:g}'
         return f"in {'(' if self.low_open else '['}{lo:g}, {hi:g}]"
@@ -155,7 +160,7 @@ def _number(spec: ParamSpec, value: Any, where: str, integer: bool) -> float | i
         value = int(value)
     else:
         value = float(value)
-        if not math.isfinite(value):
+        if not math.isfinite(value) and not (spec.infinite and value == math.inf):
             raise ParameterError(f'{where} must be finite, got {value}')
     if spec.low is not None and (value < spec.low or (spec.low_open and value <= spec.low)):
         op = '>' if spec.low_open else '>='

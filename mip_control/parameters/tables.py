@@ -58,6 +58,20 @@ SENSORS = (
       '(0: no quantisation)', 'counts', 0.0, 1e9, read_only=True),
     P('sensors.latency', 0.0, 'measurement delay, rounded to whole sample periods', 's',
       0.0, 10.0, read_only=True),
+    P('sensors.imu_misalignment', [0.0, 0.0], 'mounting misalignment [roll, pitch] of the '
+      'IMU frame against base_link (Z-Y-X angles); gyro and accelerometer read in the '
+      'rotated frame', 'rad', -0.5, 0.5, read_only=True, length=2),
+    P('sensors.gyro_scale_error', [0.0, 0.0, 0.0], 'gyro scale-factor error per IMU axis '
+      '[x, y, z]: reads (1 + e) times the rate (0: none)', '', -0.5, 0.5, read_only=True,
+      length=3),
+    P('sensors.accel_scale_error', [0.0, 0.0, 0.0], 'accelerometer scale-factor error per '
+      'IMU axis [x, y, z]: reads (1 + e) times the specific force (0: none)', '', -0.5, 0.5,
+      read_only=True, length=3),
+    P('sensors.gyro_range', 0.0, 'gyro full-scale range: each axis reads within +-range '
+      '(saturation; 0: unlimited)', 'rad/s', 0.0, 1e4, read_only=True),
+    P('sensors.drop_rate', 0.0, 'fraction of IMU samples lost (seeded Bernoulli draws, '
+      'independent of the noise): plant_sim does not publish them and the closed loop '
+      'has no estimate that period (0: none)', '', 0.0, 0.5, read_only=True),
 )
 
 #: Plant state components of ``initial_state.*`` (the state order of docs/interface.md
@@ -84,6 +98,13 @@ PLANT_SIM = (
     P('seed', 0, 'seed of the sensor noise', '', 0, 2 ** 31 - 1, read_only=True),
     *(P(f'initial_state.{n}', 0.0, f'initial {n} (REP-103), at start-up and on '
         'plant_sim/reset', _STATE_UNITS[n]) for n in STATE8_NAMES),
+    P('ground.slope', 0.0, 'constant ground slope along the heading (+ uphill ahead): '
+      'gravity tilted in the sagittal plane, x measured along the slope, pitch against the '
+      'vertical; refused where the robot cannot stand (mip_sim.ground)', 'rad', -1.0, 1.0,
+      read_only=True),
+    P('ground.grip', math.inf, 'friction coefficient mu of the wheel-ground contact: beyond '
+      'mu times the weight the wheels slip (wheel rotation apart from travel); .inf: the '
+      "no-slip model of the documents; 0: ice", '', 0.0, None, read_only=True, infinite=True),
     P('ground_pitch_limit', 1.55, '|pitch| where the body rests on the ground; >= pi: no '
       "ground (a free pendulum, for the document's hanging experiments)", 'rad', 0.01, 10.0,
       read_only=True),
