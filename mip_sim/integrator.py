@@ -366,7 +366,7 @@ class Plant:
         self.saturated = False
         self.ground = None
         if not held and (np.any(np.asarray(slope) != 0) or np.any(np.isfinite(grip))):
-            from mip_sim.ground import Ground      # (lazily: it imports this module)
+            from mip_sim.ground import Ground  # (lazily: it imports this module)
             self.ground = Ground(self.model, self.mass, slope, grip, self.robots)
         self.reset(state)
 
