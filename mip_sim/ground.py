@@ -67,7 +67,8 @@ import numpy as np
 from mip_control.parameters.spec import ParameterError
 from mip_sim.integrator import generalized_wrench, rk4_step_components
 
-__all__ = ['ground_masses', 'stall_torque', 'standing_lean', 'check_ground', 'Ground']
+__all__ = ['ground_masses', 'stall_torque', 'standing_lean', 'check_ground', 'Ground',
+           'attach_ground']
 
 
 def ground_masses(model) -> tuple[Any, Any]:
@@ -167,8 +168,11 @@ class Ground:
         self.mass = mass
         self.j_s = mass.m11 - self.m_t                        # wheels and rotors turning
         self.friction = self.grip * self.m_t * g * np.cos(self.slope)   # mu N
+        # the friction a slipping wheel feels (a robot without a limit never slips)
+        self.sliding = np.where(np.isfinite(self.friction), self.friction, 0.0)
         if one:
             self.j_s, self.friction = float(self.j_s), float(self.friction)
+            self.sliding = float(self.sliding)
         shape = () if one else (robots,)
         self.slipping = False if one else np.zeros(shape, bool)
         self.direction = 0.0 if one else np.zeros(shape)     # sign of F while slipping
@@ -225,7 +229,7 @@ class Ground:
         if xp.any(self.slipping):
             f1 = mass.m11 * x_dd0 + m12 * phi_dd0          # the model's forces, no wrench
             f2 = m12 * x_dd0 + mass.m22 * phi_dd0
-            F = self.direction * self.friction
+            F = self.direction * self.sliding
             fx = s_psi + qx + F
             fw = f1 - s_psi - F                            # C / r - F
             fp = f2 + qp
@@ -336,3 +340,14 @@ class Ground:
         T = (0.5 * self.m_t * z[1] ** 2 + 0.5 * self.j_s * v_w ** 2 + ac * z[1] * z[3]
              + self.mass.b * v_w * z[3] + 0.5 * self.mass.m22 * z[3] ** 2)
         return T + rest + self.mgl * np.cos(z[2]) - self.gx * z[0]
+
+
+def attach_ground(plant, slope=0.0, grip=math.inf):
+    """Give ``plant`` (:class:`~mip_sim.integrator.Plant`) the slope and grip (floats, or
+    ``(N,)`` arrays), and reset it to its state; without either (slope 0, grip ``inf``)
+    or for a held body it keeps the documents' ground. Returns ``plant``."""
+    if plant.held or not (np.any(np.asarray(slope) != 0) or np.any(np.isfinite(grip))):
+        return plant
+    plant.ground = Ground(plant.model, plant.mass, slope, grip, plant.robots)
+    plant.reset(plant.state)
+    return plant

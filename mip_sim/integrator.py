@@ -337,14 +337,14 @@ class Plant:
         The body is held upright in the air and the wheels spin free (a motor
         identification experiment, document 000 section 4.2); ``x`` and ``delta`` then
         carry the wheel angles (:meth:`PlantModel.held_derivative`).
-    slope, grip : float or (N,) array
-        ``ground.slope``, ``ground.grip`` (:class:`mip_sim.ground.Ground`, ``ground``).
+
+    A slope or a traction limit is attached by :func:`mip_sim.ground.attach_ground`
+    (``ground``; ``None``: the flat, no-slip ground of the documents).
     """
 
     def __init__(self, model, physics_rate: float = 1000.0, sensor_rate: float = 200.0,
                  command_timeout: float = 0.1, ground_pitch_limit: float = 1.55,
-                 disturbance_duration=0.1, initial_state=None, held: bool = False,
-                 slope=0.0, grip=math.inf):
+                 disturbance_duration=0.1, initial_state=None, held: bool = False):
         state = np.zeros(8) if initial_state is None else np.asarray(initial_state, float)
         self.robots = None if state.ndim == 1 else len(state)
         self.xp = namespace(self.robots)
@@ -365,9 +365,6 @@ class Plant:
         self.command_timeouts = 0       # transitions fresh -> timed out
         self.saturated = False
         self.ground = None
-        if not held and (np.any(np.asarray(slope) != 0) or np.any(np.isfinite(grip))):
-            from mip_sim.ground import Ground  # (lazily: it imports this module)
-            self.ground = Ground(self.model, self.mass, slope, grip, self.robots)
         self.reset(state)
 
     @property

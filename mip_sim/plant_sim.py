@@ -116,6 +116,8 @@ class PlantSimNode(Node):
         self.resets = 0
         self._reset_first_ns = 0       # stamp of the first sample after the last reset
         self.dropped_commands = 0
+        self.imu_lost = 0               # IMU samples lost (sensors.drop_rate)
+        self._sample_lost = False
         self.steps = 0
         self.fallen_since_ns = None
         self.chain_started = False     # a matching lockstep wheel_cmd has arrived once
@@ -328,6 +330,8 @@ class PlantSimNode(Node):
         if not resend or self._sample is None:
             self._sent = (p.t_ns, self._published_wall)
             m = self.sim.sample()
+            self._sample_lost = bool(m.imu_lost)
+            self.imu_lost += self._sample_lost
             t = p.t_ns
             x, x_dot, phi, phi_dot, delta, delta_dot, X, Y = p.state.tolist()
             self._sample = (
@@ -338,7 +342,8 @@ class PlantSimNode(Node):
                                     phi_dot, delta_dot))
         clock, imu, joints, truth = self._sample
         self.pub_clock.publish(clock)
-        self.pub_imu.publish(imu)
+        if not self._sample_lost:                  # sensors.drop_rate: this imu is lost
+            self.pub_imu.publish(imu)
         self.pub_joints.publish(joints)
         self.pub_truth.publish(truth)
         diagnostics = self.steps % self._diag_every == 0 or resend
@@ -349,6 +354,14 @@ class PlantSimNode(Node):
             if self.markers is not None:
                 x, _, phi, _, delta, _, X, Y = p.state.tolist()
                 self.markers.publish(stamp, p.t_ns, X, Y, delta, phi, x)
+
+    def _ground_values(self) -> dict:
+        """The truth of the wheel-ground contact (``ground.grip``) and the lost IMU samples."""
+        g = self.plant.ground
+        slipping = g is not None and g.traction and bool(g.slipping)
+        speed = (self.plant.state[1] - g.wheel[1]) if g is not None and g.traction else 0.0
+        return {'wheel_slipping': slipping, 'wheel_slip_speed': f'{speed:.4f}',
+                'imu_samples_lost': self.imu_lost}
 
     def _publish_diagnostics(self, stamp) -> None:
         wall = self._wall()
@@ -390,6 +403,7 @@ class PlantSimNode(Node):
             'resets': self.resets,
             'reset_first_stamp': self._reset_first_ns,
             **_latency_values(self.loop_latencies),
+            **self._ground_values(),
         }
         self.pub_diag.publish(diagnostic_array(self, level, message, values, stamp=stamp))
 

@@ -16,7 +16,7 @@ import numpy as np
 from mip_control.models.registry import make_model
 from mip_control.models.sensors import SensorConfig
 from mip_control.parameters.tables import STATE8_NAMES
-from mip_sim.ground import check_ground
+from mip_sim.ground import attach_ground, check_ground
 from mip_sim.integrator import Plant
 from mip_sim.sensors import Measurement, Sensors
 
@@ -64,10 +64,11 @@ class Simulator:
 
         def each(key, default=None):
             return p.get(key, default) if one else [q.get(key, default) for q in snaps]
-        self.plant = Plant(models[0] if one else models, p['physics_rate'], p['sensor_rate'],
-                           p['command_timeout'], p['ground_pitch_limit'],
-                           each('disturbance_duration'), initial_state(params), held=p['held'],
-                           slope=each('ground.slope', 0.0), grip=each('ground.grip', math.inf))
+        self.plant = attach_ground(
+            Plant(models[0] if one else models, p['physics_rate'], p['sensor_rate'],
+                  p['command_timeout'], p['ground_pitch_limit'], each('disturbance_duration'),
+                  initial_state(params), held=p['held']),
+            each('ground.slope', 0.0), each('ground.grip', math.inf))
         model = self.model = self.plant.model
         configs = [SensorConfig.from_params(q) for q in snaps]
         self.sensors = Sensors(configs[0] if one else configs, model.wheel_radius, model.track,

@@ -241,6 +241,12 @@ DIAGNOSTICS: dict[str, tuple[DiagnosticKey, ...]] = {
         DiagnosticKey('loop_latency_p99_ms', 'ms', 'the same, 99th percentile: what '
                       '`mip run` and `mip analyze` set beside the delay margin'),
         DiagnosticKey('loop_latency_max_ms', 'ms', 'the same, largest (start-up included)'),
+        DiagnosticKey('wheel_slipping', '', 'the wheels slip on the ground (true contact, '
+                      '`ground.grip`; always false with the default no-slip ground)'),
+        DiagnosticKey('wheel_slip_speed', 'm/s', 'travel speed minus the wheel surface speed '
+                      '(true; 0 while the wheels grip)'),
+        DiagnosticKey('imu_samples_lost', 'count', 'IMU samples not published '
+                      '(`sensors.drop_rate`)'),
     ),
     'state_estimator': (
         DiagnosticKey('updates', 'count', 'estimates published'),

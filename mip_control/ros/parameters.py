@@ -51,7 +51,9 @@ def descriptor(spec: ParamSpec) -> ParameterDescriptor:
         d.additional_constraints = 'one of ' + ', '.join(spec.choices)
     lo = -_BIG if spec.low is None or math.isinf(spec.low) else spec.low
     hi = _BIG if spec.high is None or math.isinf(spec.high) else spec.high
-    if spec.kind == 'double' and (spec.low is not None or spec.high is not None):
+    if spec.infinite:               # (no finite range holds .inf: coerce checks it)
+        d.additional_constraints = spec.range_text()
+    elif spec.kind == 'double' and (spec.low is not None or spec.high is not None):
         d.floating_point_range = [FloatingPointRange(from_value=float(lo), to_value=float(hi),
                                                      step=0.0)]
     elif spec.kind == 'integer' and (spec.low is not None or spec.high is not None):
