@@ -203,7 +203,8 @@ class PlantSimNode(Node):
                 self._publish_sample(resend=True)
             return
         if self._lockstep:
-            if self.ready:
+            # a lost imu (sensors.drop_rate) gets no wheel_cmd: hold the last command
+            if self.ready or (self._sample_lost and self.chain_started):
                 self._try_advance()
             elif not self.chain_started and wall - self._published_wall > min(
                     _STARTUP_RESEND, self._lockstep_timeout) * 1e9:
