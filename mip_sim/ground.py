@@ -59,6 +59,7 @@ rolling resistance.
 """
 from __future__ import annotations
 
+import copy
 import math
 from typing import Any, Mapping
 
@@ -165,6 +166,10 @@ class Ground:
         self.gx = -self.m_t * g * np.sin(self.slope)          # Q_x of the slope
         if one:
             self.gx = float(self.gx)
+        if one:                     # Python floats on the one-robot path (numpy's scalars
+            mass = copy.copy(mass)  # are slower, the same doubles)
+            for name in ('m11', 'm22', 'a', 'b', 'j0', 'jh'):
+                setattr(mass, name, float(getattr(mass, name)))
         self.mass = mass
         self.j_s = mass.m11 - self.m_t                        # wheels and rotors turning
         self.friction = self.grip * self.m_t * g * np.cos(self.slope)   # mu N
@@ -193,6 +198,7 @@ class Ground:
 
     def rates(self, xp, model, z, u_l, u_r, wrench, mass, L, limit):
         """Derivative of ``z`` (8 components, 10 with traction: the wheel's ``s, s'``)."""
+        mass = self.mass
         x_dot, phi, phi_dot, delta, delta_dot = z[1], z[2], z[3], z[4], z[5]
         psi = phi + self.slope if self.sloped else phi
         v_w = z[9] if self.traction else x_dot
