@@ -359,3 +359,34 @@ def test_todays_lqr_on_a_5_degree_slope_leans_at_the_standing_lean_and_drifts_do
     late = truth['t'] > 5.0
     assert np.mean(truth['phi'][late]) == pytest.approx(lean, rel=0.15)
     assert truth['X'][-1] < -0.3 and np.mean(truth['v'][late]) < -0.02
+
+
+@pytest.mark.parametrize('config', CONFIGS)
+def test_the_accelerometer_on_a_slope_is_the_imu_s_world_acceleration_minus_gravity(config):
+    """A robot falling on a slope (constant input, no ground contact, no yaw): the
+    accelerometer reads ``R^T (a_w + (0, g))`` of the IMU's world position ``(x cos(alpha) +
+    h sin(phi), x sin(alpha) + h cos(phi))`` (horizontal, up), differentiated twice from the
+    trajectory -- an independent route through the world frame."""
+    alpha = 0.1
+    sim = Simulator({**snapshot(config, *QUIET, f'ground.slope={alpha!r}',
+                                'ground_pitch_limit=4.0', 'sensor_rate=1000.0'),
+                     'initial_state.phi': 0.2})
+    h, g = sim.sensors.h, sim.model.gravity
+    u = 0.05 * sim.model.input_limit
+    states, reads = [], []
+    for _ in range(600):
+        sim.plant.set_command((u, u))
+        sim.plant.step_control_period()
+        states.append(sim.plant.state.copy())
+        reads.append(sim.sample().accel)
+    states, reads = np.array(states), np.array(reads)
+    x, phi = states[:, 0], states[:, 2]
+    pos = np.stack([x * math.cos(alpha) + h * np.sin(phi), x * math.sin(alpha) + h * np.cos(phi)])
+    dt = 1e-3
+    acc = (pos[:, 2:] - 2 * pos[:, 1:-1] + pos[:, :-2]) / dt ** 2
+    f_fwd, f_up = acc[0], acc[1] + g
+    c, s = np.cos(phi[1:-1]), np.sin(phi[1:-1])
+    expect_x, expect_z = c * f_fwd - s * f_up, s * f_fwd + c * f_up
+    assert np.abs(phi[-1] - phi[0]) > 0.15               # it really falls
+    assert np.abs(reads[1:-1, 0] - expect_x).max() < 1e-4 * g      # (second differences)
+    assert np.abs(reads[1:-1, 2] - expect_z).max() < 1e-4 * g
