@@ -390,3 +390,28 @@ def test_the_accelerometer_on_a_slope_is_the_imu_s_world_acceleration_minus_grav
     assert np.abs(phi[-1] - phi[0]) > 0.15               # it really falls
     assert np.abs(reads[1:-1, 0] - expect_x).max() < 1e-4 * g      # (second differences)
     assert np.abs(reads[1:-1, 2] - expect_z).max() < 1e-4 * g
+
+
+@pytest.mark.parametrize('config', CONFIGS)
+def test_the_parked_robot_slides_exactly_when_the_grip_is_below_tan_slope(config):
+    """Parked on the slope at the standing lean with the holding torque, the contact must
+    carry ``m_t g sin(alpha)`` against ``mu N = mu m_t g cos(alpha)``: 1 % above ``tan(alpha)``
+    the robot stays put (to 1e-9), 1 % below it the wheels slip at once and it slides down."""
+    model = model_of(config)
+    alpha = math.radians(5.0)
+    lean, C = standing_lean(model, alpha)
+    u = per_wheel_input(model, C)
+    state = np.zeros(8)
+    state[2] = lean
+    for factor, slides in ((1.01, False), (0.99, True)):
+        plant = attach_ground(Plant(model, 1000.0, 200.0, 0.0, 1.55, initial_state=state),
+                              alpha, factor * math.tan(alpha))
+        plant.set_command((u, u))
+        plant.step_control_period()
+        assert plant.ground.slipping == slides
+        for _ in range(99):
+            plant.step_control_period()
+        if slides:
+            assert plant.state[1] < -1e-3 and plant.ground.wheel[1] != plant.state[1]
+        else:
+            assert np.abs(plant.state - state).max() < 1e-9
