@@ -12,8 +12,9 @@ sagittal plane; its yaw turns about the slope normal). ``x`` is the distance rol
 the slope, ``phi`` stays the pitch against the vertical (what the IMU, the estimator and
 the controllers mean by pitch), so the body is pitched by ``psi = phi + alpha`` against
 the slope normal. Everything kinematic -- the mass matrix, the centrifugal and yaw terms,
-the motor, a pushing wrench, the ground contact at ``|psi| = ground_pitch_limit`` -- is the
-model's own in the slope frame, evaluated at ``psi``; only gravity turns. With the
+the motor, a pushing wrench -- is the model's own in the slope frame, evaluated at
+``psi``; only gravity turns (the fallen body's ground contact stays at ``|phi| =
+ground_pitch_limit``, the integrator's fall model, not the slope's surface). With the
 potential ``U = m_t g sin(alpha) x + m g L cos(phi)`` (document 003, eq. 14, with ``g``
 rotated; document 000's Newtonian (4.38)-(4.39) with the weight resolved along and across
 the slope give the same) the generalised forces on ``q = [x, phi]`` beyond the flat
