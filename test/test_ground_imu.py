@@ -415,3 +415,57 @@ def test_the_parked_robot_slides_exactly_when_the_grip_is_below_tan_slope(config
             assert plant.state[1] < -1e-3 and plant.ground.wheel[1] != plant.state[1]
         else:
             assert np.abs(plant.state - state).max() < 1e-9
+
+
+@pytest.mark.slow
+def test_plant_sim_drops_imu_samples_and_lockstep_runs_on(ros_context, repo_root):
+    """plant_sim with a drop rate publishes no ``imu`` for a lost sample, counts it on
+    diagnostics, and in lockstep advances on the held command (the wheel_cmd of a lost
+    sample never comes: here a tester answers each ``imu``, as the estimator pairs them)
+    instead of waiting out ``lockstep_timeout``."""
+    import time
+
+    from rclpy.node import Node
+    from rclpy.parameter import Parameter
+    from sensor_msgs.msg import Imu, JointState
+
+    from mip_control.conventions import WHEEL_JOINTS
+    from mip_control.ros.lifecycle import make_executor
+    from mip_control.ros.qos import COMMAND_QOS, SENSOR_QOS
+    from mip_sim.plant_sim import PlantSimNode
+    plant = PlantSimNode(context=ros_context, cli_args=[
+        '--ros-args', '--params-file', str(repo_root / 'config' / 'mip.yaml')],
+        parameter_overrides=[Parameter('lockstep', value=True),
+                             Parameter('real_time_factor', value=0.0),
+                             Parameter('lockstep_timeout', value=5.0),
+                             Parameter('sensors.drop_rate', value=0.2)])
+    tester = Node('drop_tester', context=ros_context)
+    pub = tester.create_publisher(JointState, 'wheel_cmd', COMMAND_QOS)
+    stamps = []
+
+    def on_imu(msg):
+        stamps.append(msg.header.stamp.sec * 10 ** 9 + msg.header.stamp.nanosec)
+        cmd = JointState()
+        cmd.header.stamp = msg.header.stamp
+        cmd.name, cmd.effort = list(WHEEL_JOINTS), [0.0, 0.0]
+        pub.publish(cmd)
+    tester.create_subscription(Imu, 'imu', on_imu, SENSOR_QOS)
+    ex = make_executor('events', ros_context)
+    ex.add_node(plant)
+    ex.add_node(tester)
+    try:
+        end = time.monotonic() + 20.0
+        while plant.steps < 200 and time.monotonic() < end:
+            ex.spin_once(timeout_sec=0.05)
+        assert plant.steps >= 200 and plant.lockstep_timeouts == 0
+        assert 20 <= plant.imu_lost <= 70                 # 0.2 of about 200
+        period = plant.plant.period_ns
+        heard = {s // period for s in stamps}
+        assert len(heard) <= plant.steps + 1 - plant.imu_lost + 1
+        assert plant._ground_values()['imu_samples_lost'] == plant.imu_lost
+    finally:
+        ex.remove_node(plant)
+        ex.remove_node(tester)
+        plant.destroy_node()
+        tester.destroy_node()
+        ex.shutdown()
