@@ -34,6 +34,9 @@ kinematic terms above take ``psi`` (the gyro too: ``omega_b = (-delta' sin psi, 
 delta' cos psi)``, the yaw turning about the slope normal) and gravity in ``H`` is
 ``(-g sin alpha, 0, -g cos alpha)``: ``a_1`` gains ``g sin alpha`` and ``a_3`` has ``g cos
 alpha`` for ``g``, so at rest upright on the slope (``phi = 0``) ``f_b = (0, 0, g)``.
+The encoders keep ``x / r - phi``: the wheel against the chassis up to the constant
+``alpha`` (an incremental encoder's zero); with a traction limit they read the wheel's
+own ``s, s'`` for ``x, x'`` (:class:`~mip_sim.simulator.Simulator`).
 
 IMU non-idealities (``sensors.*``, each off by default), in the order they act: the
 mounting misalignment ``[roll, pitch]`` rotates both readings into the IMU frame,
