@@ -333,11 +333,15 @@ class Plant:
         The body is held upright in the air and the wheels spin free (a motor
         identification experiment, document 000 section 4.2); ``x`` and ``delta`` then
         carry the wheel angles (:meth:`PlantModel.held_derivative`).
+    drive : DriveConfig, optional
+        The non-ideal drive (friction, battery, PWM: :mod:`mip_sim.drive`), kept in
+        :attr:`drive` beside the 8-wide state; ``None`` (default) is the ideal drive.
     """
 
     def __init__(self, model, physics_rate: float = 1000.0, sensor_rate: float = 200.0,
                  command_timeout: float = 0.1, ground_pitch_limit: float = 1.55,
-                 disturbance_duration=0.1, initial_state=None, held: bool = False):
+                 disturbance_duration=0.1, initial_state=None, held: bool = False,
+                 drive=None):
         state = np.zeros(8) if initial_state is None else np.asarray(initial_state, float)
         self.robots = None if state.ndim == 1 else len(state)
         self.xp = namespace(self.robots)
@@ -357,6 +361,10 @@ class Plant:
         self.t_ns = 0
         self.command_timeouts = 0       # transitions fresh -> timed out
         self.saturated = False
+        self.drive = None
+        if drive is not None:
+            from mip_sim.drive import Drive
+            self.drive = Drive(drive, self.model, self.xp, self.robots)
         self.reset(state)
 
     @property
@@ -378,6 +386,8 @@ class Plant:
         self.wrench_end_ns = -1 if self.robots is None else np.full(shape, -1, np.int64)
         self._u = (0.0, 0.0)
         self.accel = self.model.derivative(self.state[..., :6], np.zeros(shape + (2,)))
+        if self.drive is not None:
+            self.drive.reset(self.xp.unstack(self.state))
 
     def set_command(self, u) -> None:
         """New actuator command ``(left, right)`` (model units), received at the current
@@ -452,7 +462,8 @@ class Plant:
         if self.held:
             u = self.u_applied
             for _ in range(self.substeps):
-                self.state = rk4_step(self.model, self.state, u, self.dt, held=True)
+                self.state = (rk4_step(self.model, self.state, u, self.dt, held=True)
+                              if self.drive is None else self.drive.held_step(self, u_l, u_r))
             self.t_ns = t0 + self.period_ns
             self.accel = np.zeros(self.state.shape[:-1] + (6,))  # the body rests: the IMU too
             return
@@ -460,13 +471,17 @@ class Plant:
         args = (self.mass, self.L, self.ground_pitch_limit)
         pushed = xp.any(t0 < self.wrench_end_ns)   # else no wrench in the whole period
         z = xp.unstack(self.state)
+        drive, dt = self.drive, self.dt
         for i in range(self.substeps):
             wrench = self.active_wrench(t0 + i * step_ns) if pushed else None
-            z = rk4_step_components(xp, model, z, u_l, u_r, self.dt, wrench, *args)
+            z = (rk4_step_components(xp, model, z, u_l, u_r, dt, wrench, *args)
+                 if drive is None else drive.free_step(z, u_l, u_r, dt, wrench, args))
         self.t_ns = t0 + self.period_ns
         wrench = self.active_wrench(self.t_ns) if pushed else None
-        now = rates(xp, model, z, u_l, u_r, wrench, *args)[:6]
+        ul, ur = (u_l, u_r) if drive is None else drive.applied
+        now = rates(xp, model, z, ul, ur, wrench, *args)[:6]
         self.state, self.accel = xp.stack(z), xp.stack(now)
+
 
     def on_ground(self):
         """True where the body rests on the ground."""

@@ -15,6 +15,7 @@ import numpy as np
 from mip_control.models.registry import make_model
 from mip_control.models.sensors import SensorConfig
 from mip_control.parameters.tables import STATE8_NAMES
+from mip_sim.drive import drive_config
 from mip_sim.integrator import Plant
 from mip_sim.sensors import Measurement, Sensors
 
@@ -60,9 +61,11 @@ class Simulator:
 
         def each(key):
             return p[key] if one else [q[key] for q in snaps]
+        drive = drive_config(p if one else snaps, models[0])
         self.plant = Plant(models[0] if one else models, p['physics_rate'], p['sensor_rate'],
                            p['command_timeout'], p['ground_pitch_limit'],
-                           each('disturbance_duration'), initial_state(params), held=p['held'])
+                           each('disturbance_duration'), initial_state(params), held=p['held'],
+                           drive=drive)
         model = self.model = self.plant.model
         configs = [SensorConfig.from_params(q) for q in snaps]
         self.sensors = Sensors(configs[0] if one else configs, model.wheel_radius, model.track,

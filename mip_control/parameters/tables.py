@@ -19,7 +19,7 @@ import math
 
 from mip_control.parameters.spec import REQUIRED, ParamSpec, by_name
 
-__all__ = ['MODEL', 'SENSORS', 'CONTROL_RATE', 'STAMP_TOLERANCE', 'CMD_VEL_TIMEOUT',
+__all__ = ['MODEL', 'SENSORS', 'DRIVE', 'CONTROL_RATE', 'STAMP_TOLERANCE', 'CMD_VEL_TIMEOUT',
            'CMD_VEL_STAMPED', 'PLANT_SIM', 'STATE_ESTIMATOR', 'BALANCE_CONTROLLER',
            'STEERING_CONTROLLER', 'PRBS', 'TELEOP', 'NODE_TABLES', 'NODE_NAMES',
            'STATE8_NAMES', 'BALANCE_LAWS', 'HELPER_TABLES', 'PACKAGE_NODES', 'group',
@@ -66,6 +66,28 @@ STATE8_NAMES = ('x', 'x_dot', 'phi', 'phi_dot', 'delta', 'delta_dot', 'X', 'Y')
 _STATE_UNITS = {'x': 'm', 'x_dot': 'm/s', 'phi': 'rad', 'phi_dot': 'rad/s', 'delta': 'rad',
                 'delta_dot': 'rad/s', 'X': 'm', 'Y': 'm'}
 
+#: The non-ideal drive of plant_sim (:mod:`mip_sim.drive`), every entry off by default.
+DRIVE = (
+    P('drive.coulomb_torque', 0.0, 'Coulomb friction torque of each drive, motor/gear side '
+      '(relative wheel-body motion), referred to the wheel; 0 = none', 'N m', 0.0, 1e3,
+      read_only=True),
+    P('drive.breakaway_torque', 0.0, 'static (break-away) friction torque of each drive, '
+      '>= drive.coulomb_torque; 0 = equal to the Coulomb torque', 'N m', 0.0, 1e3,
+      read_only=True),
+    P('battery.capacity', 0.0, 'battery capacity (voltage-driven model); 0 = ideal source, '
+      'the requested volts are delivered', 'A h', 0.0, 1e4, read_only=True),
+    P('battery.full_voltage', 12.6, 'open-circuit voltage at full charge', 'V', 0.0, 1e3,
+      low_open=True, read_only=True),
+    P('battery.empty_voltage', 9.9, 'open-circuit voltage at empty (below full_voltage); '
+      'linear in the charge between', 'V', 0.0, 1e3, read_only=True),
+    P('battery.internal_resistance', 0.0, 'battery internal resistance (sag = current x '
+      'resistance)', 'ohm', 0.0, 1e3, read_only=True),
+    P('battery.initial_charge', 1.0, 'state of charge at start-up and on plant_sim/reset',
+      '', 0.0, 1.0, read_only=True),
+    P('driver.pwm_bits', 0, 'PWM resolution of the motor driver (voltage-driven model); '
+      '0 = continuous', 'bits', 0, 24, read_only=True),
+)
+
 PLANT_SIM = (
     MODEL, CONTROL_RATE, *SENSORS,
     P('physics_rate', 1000.0, 'fixed-step RK4 rate, an integer multiple of sensor_rate',
@@ -99,6 +121,7 @@ PLANT_SIM = (
     P('publish_markers', False, 'publish robot_markers (visualization_msgs/MarkerArray, '
       'frame odom, 30 per sim second) for RViz, and tf odom -> base_link where tf2_msgs '
       'is installed', read_only=True),
+    *DRIVE,
 )
 
 _FILTER = (

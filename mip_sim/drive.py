@@ -1,0 +1,362 @@
+"""The non-ideal drive: stick-slip friction per wheel, a battery and a PWM driver (no rclpy).
+
+Everything here is off by default (:func:`drive_config` returns ``None`` and
+:class:`~mip_sim.integrator.Plant` runs the ideal equations untouched). It acts on the
+model's own equations only through its input: a torque ``T`` between wheel and body
+(referred to the wheel) is the input offset ``T / k`` with ``k`` the wheel torque per unit
+of input (``eta_g eta_m K_m K_g / R_a`` of document 000 eq. (4.12) for the voltage-driven
+model, ``1 / rho`` of document 003 eq. (16) for the torque-driven one), so the reaction
+on the body and the coupling to pitch and yaw are the model's. One text serves one robot
+(Python floats, ``xp = FLOAT``) and ``N`` robots (``(N,)`` arrays, ``xp = ARRAY``), the
+same operations in the same order (robot ``k`` of ``N`` is its one-robot run).
+
+Friction (per wheel, relative wheel-body speed ``w = theta' - phi'``, ``theta'`` the
+wheel's own speed ``(x' -+ D delta' / 2) / r``): Coulomb ``T_c`` while slipping, a
+break-away torque ``T_s >= T_c`` while stuck, a switching (stick-slip) model for the
+fixed-step RK4 of the plant, evaluated once per physics step:
+
+* a stuck wheel gets the constraint torque that keeps ``w'`` at zero, solved from the
+  affine response of the relative accelerations to the two wheel torques,
+  ``w'' = a_0 + W T`` (``W`` the 2x2 inverse effective inertia, from the model's own
+  accelerations at the step's start); while ``|T| <= T_s`` it stays stuck and ``w`` is set
+  back to ``0.0`` after the step by an impulse pair between wheel and body
+  (``P = -W^-1 w``, exact zero when both wheels stick); beyond, it breaks away with
+  ``T_c`` opposing the coming motion;
+* a slipping wheel gets ``-T_c sign(w)``, held over the step; when ``w`` reaches zero or
+  changes sign within the step it is stopped by the same impulse (an inelastic stop in
+  the mass metric: the kinetic energy changes by ``-w^T W^-1 w / 2 <= 0``) and sticks.
+
+Friction therefore never adds energy: its work (:attr:`Drive.friction_work`, J, ``<= 0``)
+is accumulated as the held torque times the mean relative speed of the step plus each
+impulse times half the speed it removes.
+
+Battery and driver (voltage-driven model only): open-circuit voltage linear in the state
+of charge, ``V_oc = V_empty + (V_full - V_empty) s``, ``s = s_0 - q / (3600 C)`` with
+``q`` the charge drawn (A s); duty ``d = u / u_max`` clipped to ``[-1, 1]`` (the driver
+maps the request onto its nominal supply ``actuator.limit``, so a sagging battery
+delivers less than asked), quantised to ``pwm_bits`` (``round(d n) / n``,
+``n = 2^bits - 1``); each motor gets ``d V_t`` with the terminal voltage ``V_t`` solved
+with the armature currents ``I_k = (d_k V_t - K_e K_g w_k) / R_a``:
+``V_t = V_oc - R_i I``, ``I = sum d_k I_k`` the battery current (the averaged H-bridge:
+``V_t I = sum d_k V_t I_k``; at full duty the sum of the motor currents), hence
+``V_t = (V_oc + R_i sum d_k e_k / R_a) / (1 + R_i sum d_k^2 / R_a)``; ``q' = I``
+(a regenerating drive charges it back). Held over each physics step.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+
+from mip_control.parameters.spec import ParameterError
+
+__all__ = ['DRIVE_KEYS', 'DriveConfig', 'drive_config', 'wheel_torque_per_input', 'Drive']
+
+#: The plant_sim parameters of the non-ideal drive (all off by default).
+DRIVE_KEYS = ('drive.coulomb_torque', 'drive.breakaway_torque', 'battery.capacity',
+              'battery.full_voltage', 'battery.empty_voltage', 'battery.internal_resistance',
+              'battery.initial_charge', 'driver.pwm_bits')
+
+
+@dataclass
+class DriveConfig:
+    """The drive's parameters, floats (one robot) or ``(N,)`` arrays (one value a robot)."""
+
+    coulomb: Any
+    breakaway: Any
+    capacity: Any
+    full_voltage: Any
+    empty_voltage: Any
+    internal_resistance: Any
+    initial_charge: Any
+    pwm_bits: Any
+
+    @property
+    def friction(self) -> bool:
+        """Some robot has friction."""
+        return bool(np.any(np.asarray(self.breakaway) > 0))
+
+    @property
+    def battery(self) -> bool:
+        """Some robot has a battery."""
+        return bool(np.any(np.asarray(self.capacity) > 0))
+
+    @property
+    def pwm(self) -> bool:
+        """Some robot has a quantised PWM."""
+        return bool(np.any(np.asarray(self.pwm_bits) > 0))
+
+
+def _check_one(p: Mapping[str, Any], model, source: str) -> None:
+    """Refuse the drive parameters of one snapshot that cannot hold together (one line)."""
+    tc, ts = p['drive.coulomb_torque'], p['drive.breakaway_torque']
+    if 0 < ts < tc:
+        raise ParameterError(f"{source}: parameter 'drive.breakaway_torque' ({ts:g} N m) must "
+                             f"be >= 'drive.coulomb_torque' ({tc:g} N m), or 0 (= Coulomb)")
+    if p['battery.capacity'] > 0:
+        if model.input_unit != 'V':
+            raise ParameterError(f"{source}: parameter 'battery.capacity' applies to a "
+                                 f"voltage-driven model; model {model.name!r} is driven by "
+                                 f"{model.input_unit} (set battery.capacity: 0)")
+        full, empty = p['battery.full_voltage'], p['battery.empty_voltage']
+        if empty >= full:
+            raise ParameterError(f"{source}: parameter 'battery.empty_voltage' ({empty:g} V) "
+                                 f"must be below 'battery.full_voltage' ({full:g} V)")
+    if p['driver.pwm_bits'] > 0 and model.input_unit != 'V':
+        raise ParameterError(f"{source}: parameter 'driver.pwm_bits' applies to a "
+                             f"voltage-driven model; model {model.name!r} is driven by "
+                             f"{model.input_unit} (set driver.pwm_bits: 0)")
+
+
+def drive_config(params, model, source: str = 'plant_sim') -> DriveConfig | None:
+    """The drive of one plant_sim snapshot or of ``N`` (``None`` when all is off).
+
+    Raises :class:`~mip_control.parameters.spec.ParameterError` (one line) for a
+    break-away torque below the Coulomb torque, an empty voltage not below the full one,
+    or a battery or PWM on a model that is not voltage-driven.
+    """
+    one = isinstance(params, Mapping)
+    snaps: Sequence[Mapping[str, Any]] = [params] if one else list(params)
+    for k, p in enumerate(snaps):
+        _check_one(p, model, source if one else f'{source} (robot {k})')
+
+    def value(key, f=float):
+        vals = [f(p[key]) for p in snaps]
+        return vals[0] if one else np.array(vals, float)
+
+    coulomb = value('drive.coulomb_torque')
+    breakaway = [max(float(p['drive.breakaway_torque']), float(p['drive.coulomb_torque']))
+                 for p in snaps]
+    cfg = DriveConfig(coulomb, breakaway[0] if one else np.array(breakaway),
+                      value('battery.capacity'), value('battery.full_voltage'),
+                      value('battery.empty_voltage'), value('battery.internal_resistance'),
+                      value('battery.initial_charge'), value('driver.pwm_bits'))
+    if not (cfg.friction or cfg.battery or cfg.pwm):
+        return None
+    return cfg
+
+
+def wheel_torque_per_input(model) -> Any:
+    """Torque at the wheel (N m) per unit of the model's input: ``torque_per_volt`` of
+    eq. (4.12) (document 000) or ``1 / rho`` (document 003, eq. 16)."""
+    if model.input_unit == 'V':
+        return model.motor.torque_per_volt
+    return 1.0 / model.params['drive.rho']
+
+
+def _rel(xp, a, r, h):
+    """Relative wheel-body ``(left, right)`` of generalised ``(x, phi, delta)`` rates."""
+    ax, ap, ad = a
+    return (ax - h * ad) / r - ap, (ax + h * ad) / r - ap
+
+
+class Drive:
+    """State and step of the non-ideal drive of a :class:`~mip_sim.integrator.Plant`.
+
+    Parameters
+    ----------
+    config : DriveConfig
+    model : PlantModel
+        The plant's (stacked) model.
+    xp : namespace
+        :data:`~mip_control.control.ops.FLOAT` or ``ARRAY``.
+    robots : int or None
+    """
+
+    def __init__(self, config: DriveConfig, model, xp, robots):
+        self.config, self.model, self.xp, self.robots = config, model, xp, robots
+        c = config
+        self.k = wheel_torque_per_input(model)
+        self.r, self.h = model.wheel_radius, 0.5 * model.track
+        self.limit = model.input_limit
+        self.friction = c.friction
+        self.battery = c.battery
+        self.pwm = c.pwm
+        self.on = (c.breakaway > 0) if robots is None else np.asarray(c.breakaway) > 0
+        if self.battery or self.pwm:
+            p = model.params
+            self.R_a = p['motor.R_a']
+            self.emf = p['motor.K_e'] * p['gear.K_g']           # V per rad/s at the wheel
+            # back-emf on the speed relative to the body ('physical') or on x'/r (printed)
+            physical = p.get('reaction_torque', 'physical') == 'physical'
+            self.emf_pitch = 1.0 if physical else 0.0
+            bits = np.asarray(c.pwm_bits, float)
+            self.levels = np.where(bits > 0, 2.0 ** bits - 1.0, 0.0)
+            if robots is None:
+                self.levels = float(self.levels)
+            self.charge_full = np.asarray(c.capacity, float) * 3600.0      # A s
+            if robots is None:
+                self.charge_full = float(self.charge_full)
+        self.reset(None)
+
+    def reset(self, z) -> None:
+        """Wheels stuck where they are at rest relative to the body; the battery as
+        configured (initial charge), the friction work zero."""
+        zero = 0.0 if self.robots is None else np.zeros(self.robots)
+        self.friction_work = zero
+        self.charge_drawn = zero                # A s
+        self.current = zero                     # A, battery
+        self.voltage = self._open_circuit() if self.battery else zero
+        self.stuck = (False, False) if self.robots is None else (
+            np.zeros(self.robots, bool), np.zeros(self.robots, bool))
+        if z is not None and self.friction:
+            wl, wr = self.rel_speeds(z)
+            self.stuck = (self.on & (wl == 0.0), self.on & (wr == 0.0))
+        self.applied = (zero, zero)
+
+    # -- helpers ------------------------------------------------------------------------
+    def rel_speeds(self, z):
+        """Relative wheel-body speeds ``(w_L, w_R)`` (rad/s) of the state components."""
+        return _rel(self.xp, (z[1], z[3], z[5]), self.r, self.h)
+
+    def state_of_charge(self):
+        """Fraction of the capacity left (clipped to ``[0, 1]``)."""
+        xp, c = self.xp, self.config
+        s = c.initial_charge - self.charge_drawn / xp.maximum(self.charge_full, 1e-300)
+        return xp.minimum(xp.maximum(s, 0.0), 1.0)
+
+    def _open_circuit(self):
+        c = self.config
+        return c.empty_voltage + (c.full_voltage - c.empty_voltage) * self.state_of_charge()
+
+    # -- driver -------------------------------------------------------------------------
+    def deliver(self, z, u_l, u_r, dt: float):
+        """The volts the driver puts on each motor for requests ``u_l, u_r`` (and, with a
+        battery, the charge drawn over ``dt``)."""
+        xp = self.xp
+        if not (self.battery or self.pwm):
+            return u_l, u_r
+        dl, dr = (xp.minimum(xp.maximum(u / self.limit, -1.0), 1.0) for u in (u_l, u_r))
+        if self.pwm:
+            n = self.levels
+            q = xp.maximum(n, 1.0)
+            dl = xp.where(n > 0, xp.floor(dl * q + 0.5) / q, dl)
+            dr = xp.where(n > 0, xp.floor(dr * q + 0.5) / q, dr)
+        if not self.battery:
+            return (xp.where(self.levels > 0, dl * self.limit, u_l),
+                    xp.where(self.levels > 0, dr * self.limit, u_r))
+        tl, tr = _rel(xp, (z[1], self.emf_pitch * z[3], z[5]), self.r, self.h)
+        el, er = self.emf * tl, self.emf * tr
+        c, Ra = self.config, self.R_a
+        Ri = c.internal_resistance
+        voc = self._open_circuit()
+        vt = (voc + Ri * (dl * el + dr * er) / Ra) / (1.0 + Ri * (dl * dl + dr * dr) / Ra)
+        current = (dl * (dl * vt - el) + dr * (dr * vt - er)) / Ra
+        on = c.capacity > 0
+        self.voltage = xp.where(on, vt, 0.0)
+        self.current = xp.where(on, current, 0.0)
+        self.charge_drawn = self.charge_drawn + self.current * dt
+        pwm = self.levels > 0
+        vl = xp.where(on, dl * vt, xp.where(pwm, dl * self.limit, u_l))
+        vr = xp.where(on, dr * vt, xp.where(pwm, dr * self.limit, u_r))
+        return vl, vr
+
+    # -- one physics step ---------------------------------------------------------------
+    def _response(self, z, ul, ur, accel):
+        """``(a_L, a_R, W, gL, gR)``: relative accelerations at ``ul, ur``, the 2x2 ``W``
+        and the generalised accelerations per N m of wheel torque (left, right)."""
+        r, h, k = self.r, self.h, self.k
+        a0 = accel(z, ul, ur)
+        al = accel(z, ul + 1.0 / k, ur)
+        ar = accel(z, ul, ur + 1.0 / k)
+        gl = [b - a for a, b in zip(a0, al)]
+        gr = [b - a for a, b in zip(a0, ar)]
+        a_l, a_r = _rel(self.xp, a0, r, h)
+        w11, w21 = _rel(self.xp, gl, r, h)
+        w12, w22 = _rel(self.xp, gr, r, h)
+        return a_l, a_r, (w11, w12, w21, w22), gl, gr
+
+    def step(self, z, u_l, u_r, dt: float, advance, accel):
+        """One physics step: ``advance(z, u_l, u_r)`` (the plant's RK4 step with those
+        inputs held) with the driver and the friction; ``accel(z, u_l, u_r)`` gives the
+        generalised accelerations ``(x'', phi'', delta'')`` at ``z``."""
+        xp = self.xp
+        ul, ur = self.deliver(z, u_l, u_r, dt)
+        if not self.friction:
+            self.applied = (ul, ur)
+            return advance(z, ul, ur)
+        c, k, on = self.config, self.k, self.on
+        tc, ts = c.coulomb, c.breakaway
+        sl, sr = self.stuck
+        wl, wr = self.rel_speeds(z)
+        # slipping: Coulomb against the relative motion
+        fl = xp.where(on & xp.not_(sl), -tc * xp.sign(wl), 0.0)
+        fr = xp.where(on & xp.not_(sr), -tc * xp.sign(wr), 0.0)
+        dirl, dirr = xp.sign(wl), xp.sign(wr)
+        u0l, u0r = ul + fl / k, ur + fr / k
+        resp = None
+        if xp.any(sl | sr):
+            resp = self._response(z, u0l, u0r, accel)
+            a_l, a_r, (w11, w12, w21, w22), _, _ = resp
+            det = w11 * w22 - w12 * w21
+            both = sl & sr
+            # the constraint torques: both stuck (2x2), or one (the other's torque in a_0)
+            tl = xp.where(both, (w12 * a_r - w22 * a_l) / det, -a_l / w11)
+            tr = xp.where(both, (w21 * a_l - w11 * a_r) / det, -a_r / w22)
+            bl, br = sl & (xp.abs(tl) > ts), sr & (xp.abs(tr) > ts)
+            kl, kr = tc * xp.sign(tl), tc * xp.sign(tr)
+            # one of a stuck pair breaks away: the other holds against its kinetic torque
+            only_l, only_r = both & bl & xp.not_(br), both & br & xp.not_(bl)
+            tr = xp.where(only_l, -(a_r + w21 * kl) / w22, tr)
+            tl = xp.where(only_r, -(a_l + w12 * kr) / w11, tl)
+            br = br | (only_l & (xp.abs(tr) > ts))
+            bl = bl | (only_r & (xp.abs(tl) > ts))
+            kl, kr = tc * xp.sign(tl), tc * xp.sign(tr)
+            fl = xp.where(sl, xp.where(bl, kl, tl), fl)
+            fr = xp.where(sr, xp.where(br, kr, tr), fr)
+            dirl = xp.where(sl, xp.where(bl, -xp.sign(tl), 0.0), dirl)
+            dirr = xp.where(sr, xp.where(br, -xp.sign(tr), 0.0), dirr)
+        ul, ur = ul + fl / k, ur + fr / k
+        self.applied = (ul, ur)
+        new = advance(z, ul, ur)
+        nl, nr = self.rel_speeds(new)
+        self.friction_work = self.friction_work + 0.5 * dt * (fl * (wl + nl) + fr * (wr + nr))
+        # stop: held stuck, or reached zero / reversed within the step
+        stop_l = on & (dirl * nl <= 0.0)
+        stop_r = on & (dirr * nr <= 0.0)
+        self.stuck = (stop_l, stop_r)
+        if not xp.any(stop_l | stop_r):
+            return new
+        if resp is None:
+            resp = self._response(z, u0l, u0r, accel)
+        _, _, (w11, w12, w21, w22), gl, gr = resp
+        both = stop_l & stop_r
+        det = w11 * w22 - w12 * w21
+        pl = xp.where(both, (w12 * nr - w22 * nl) / det, xp.where(stop_l, -nl / w11, 0.0))
+        pr = xp.where(both, (w21 * nl - w11 * nr) / det, xp.where(stop_r, -nr / w22, 0.0))
+        self.friction_work = self.friction_work + 0.5 * (pl * nl + pr * nr)
+        out = list(new)
+        for i, j in ((1, 0), (3, 1), (5, 2)):
+            out[i] = new[i] + gl[j] * pl + gr[j] * pr
+        # both wheels stuck: the relative speeds exactly zero (x' = r phi', delta' = 0)
+        out[1] = xp.where(both, self.r * out[3], out[1])
+        out[5] = xp.where(both, 0.0 * out[5], out[5])
+        return out
+
+    def free_step(self, z, u_l, u_r, dt: float, wrench, args):
+        """:meth:`step` of the free robot: the plant's RK4 step and rates
+        (:func:`~mip_sim.integrator.rk4_step_components`, ``args = (mass, L, ground)``)."""
+        from mip_sim.integrator import rates, rk4_step_components
+        xp, model = self.xp, self.model
+        return self.step(
+            z, u_l, u_r, dt,
+            lambda s, a, b: rk4_step_components(xp, model, s, a, b, dt, wrench, *args),
+            lambda s, a, b: rates(xp, model, s, a, b, wrench, *args)[1:6:2])
+
+    def held_step(self, plant, u_l, u_r):
+        """:meth:`step` of the held body (:meth:`PlantModel.held_derivative`): the new
+        8-wide state of ``plant``."""
+        from mip_sim.integrator import rk4_step
+        xp, model, dt = self.xp, self.model, plant.dt
+
+        def inputs(a, b):
+            return np.stack(np.broadcast_arrays(a, b), axis=-1)
+
+        def advance(s, a, b):
+            return xp.unstack(rk4_step(model, xp.stack(s), inputs(a, b), dt, held=True))
+
+        def accel(s, a, b):
+            d = model.held_derivative(xp.stack(s)[..., :6], inputs(a, b))
+            return [d[..., 1], d[..., 3], d[..., 5]]
+        return xp.stack(self.step(xp.unstack(plant.state), u_l, u_r, dt, advance, accel))
