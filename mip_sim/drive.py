@@ -162,10 +162,14 @@ class Drive:
     xp : namespace
         :data:`~mip_control.control.ops.FLOAT` or ``ARRAY``.
     robots : int or None
+    integrator : tuple
+        The plant's ``(rk4_step_components, rates, rk4_step)`` of
+        :mod:`mip_sim.integrator` (passed in: that module builds the drive).
     """
 
-    def __init__(self, config: DriveConfig, model, xp, robots):
+    def __init__(self, config: DriveConfig, model, xp, robots, integrator):
         self.config, self.model, self.xp, self.robots = config, model, xp, robots
+        self._rk4_components, self._rates, self._rk4_step = integrator
         c = config
         self.k = wheel_torque_per_input(model)
         self.r, self.h = model.wheel_radius, 0.5 * model.track
@@ -337,8 +341,8 @@ class Drive:
     def free_step(self, z, u_l, u_r, dt: float, wrench, args):
         """:meth:`step` of the free robot: the plant's RK4 step and rates
         (:func:`~mip_sim.integrator.rk4_step_components`, ``args = (mass, L, ground)``)."""
-        from mip_sim.integrator import rates, rk4_step_components
         xp, model = self.xp, self.model
+        rk4_step_components, rates = self._rk4_components, self._rates
         return self.step(
             z, u_l, u_r, dt,
             lambda s, a, b: rk4_step_components(xp, model, s, a, b, dt, wrench, *args),
@@ -347,8 +351,7 @@ class Drive:
     def held_step(self, plant, u_l, u_r):
         """:meth:`step` of the held body (:meth:`PlantModel.held_derivative`): the new
         8-wide state of ``plant``."""
-        from mip_sim.integrator import rk4_step
-        xp, model, dt = self.xp, self.model, plant.dt
+        xp, model, dt, rk4_step = self.xp, self.model, plant.dt, self._rk4_step
 
         def inputs(a, b):
             return np.stack(np.broadcast_arrays(a, b), axis=-1)

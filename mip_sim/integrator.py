@@ -44,6 +44,7 @@ import numpy as np
 from mip_control.control.ops import ARRAY, FLOAT, namespace
 from mip_control.models.base import PlantModel
 from mip_control.parameters.tables import STATE8_NAMES
+from mip_sim.drive import Drive
 
 __all__ = ['STATE8_NAMES', 'MassMatrix', 'Wrench', 'generalized_wrench', 'rates',
            'rate_inputs', 'derivative8', 'rk4_step', 'rk4_step_floats', 'ground_clamp',
@@ -363,8 +364,8 @@ class Plant:
         self.saturated = False
         self.drive = None
         if drive is not None:
-            from mip_sim.drive import Drive
-            self.drive = Drive(drive, self.model, self.xp, self.robots)
+            self.drive = Drive(drive, self.model, self.xp, self.robots,
+                               (rk4_step_components, rates, rk4_step))
         self.reset(state)
 
     @property

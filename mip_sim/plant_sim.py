@@ -3,7 +3,8 @@
 Integrates the nonlinear model (mip_sim.integrator.Plant, RK4 at ``physics_rate``),
 samples the sensors (mip_sim.sensors) at ``sensor_rate`` (both built by
 mip_sim.simulator.Simulator, as the ROS-free closed loop builds them), publishes
-``clock``, ``imu``, ``joint_states``, ``ground_truth/odom`` and ``diagnostics``; takes
+``clock``, ``imu``, ``joint_states``, ``ground_truth/odom``, ``diagnostics`` and, with a
+battery (``battery.capacity > 0``, :mod:`mip_sim.drive`), ``battery_state``; takes
 ``wheel_cmd`` and ``disturbance``; serves ``plant_sim/reset``; with ``publish_markers``
 also publishes ``robot_markers`` (and ``tf``) for RViz (:mod:`mip_control.ros.markers`).
 Parameters: the plant_sim table (:data:`mip_control.parameters.tables.PLANT_SIM`).
@@ -33,7 +34,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.time import Time
 from rosgraph_msgs.msg import Clock as ClockMsg
-from sensor_msgs.msg import Imu, JointState
+from sensor_msgs.msg import BatteryState, Imu, JointState
 from std_srvs.srv import Trigger
 
 from mip_control.conventions import WHEEL_JOINTS, quaternion_yaw_pitch
@@ -101,6 +102,10 @@ class PlantSimNode(Node):
         self.pub_joints = self.create_publisher(JointState, 'joint_states', SENSOR_QOS)
         self.pub_truth = Tap(self.create_publisher(Odometry, 'ground_truth/odom', SENSOR_QOS))
         self.pub_diag = self.create_publisher(DiagnosticArray, 'diagnostics', DIAGNOSTICS_DEPTH)
+        self.pub_battery = self.create_publisher(BatteryState, 'battery_state', 10)
+        drive = self.plant.drive
+        self._battery = drive if drive is not None and drive.battery else None
+        self._battery_every = max(1, int(s['sensor_rate'] // 20))      # 20 Hz of sim time
         self._wheel_sub = self.create_subscription(JointState, 'wheel_cmd', self._on_wheel_cmd,
                                                    COMMAND_QOS, raw=True)
         self.create_subscription(WrenchStamped, 'disturbance', self._on_disturbance, 10)
@@ -341,6 +346,8 @@ class PlantSimNode(Node):
         self.pub_imu.publish(imu)
         self.pub_joints.publish(joints)
         self.pub_truth.publish(truth)
+        if self._battery is not None and not resend and self.steps % self._battery_every == 0:
+            self._publish_battery()
         diagnostics = self.steps % self._diag_every == 0 or resend
         if diagnostics or self.markers is not None:
             stamp = Time(nanoseconds=p.t_ns).to_msg()
@@ -349,6 +356,28 @@ class PlantSimNode(Node):
             if self.markers is not None:
                 x, _, phi, _, delta, _, X, Y = p.state.tolist()
                 self.markers.publish(stamp, p.t_ns, X, Y, delta, phi, x)
+
+    def _publish_battery(self) -> None:
+        """``battery_state``: terminal voltage, current (negative discharging, as
+        sensor_msgs/BatteryState has it), charge left, capacity, percentage."""
+        d, c = self._battery, self._battery.config
+        msg = BatteryState()
+        msg.header.stamp = Time(nanoseconds=self.plant.t_ns).to_msg()
+        msg.header.frame_id = 'base_link'
+        soc = float(d.state_of_charge())
+        msg.voltage = float(d.voltage)
+        msg.current = -float(d.current)
+        msg.charge = soc * float(c.capacity)
+        msg.capacity = msg.design_capacity = float(c.capacity)
+        msg.percentage = soc
+        msg.temperature = math.nan
+        msg.power_supply_status = (BatteryState.POWER_SUPPLY_STATUS_DISCHARGING
+                                   if d.current > 0 else BatteryState.POWER_SUPPLY_STATUS_CHARGING
+                                   if d.current < 0 else
+                                   BatteryState.POWER_SUPPLY_STATUS_NOT_CHARGING)
+        msg.power_supply_health = BatteryState.POWER_SUPPLY_HEALTH_GOOD
+        msg.present = True
+        self.pub_battery.publish(msg)
 
     def _publish_diagnostics(self, stamp) -> None:
         wall = self._wall()
@@ -403,6 +432,7 @@ USAGE = node_usage(
     publishes=['clock (rosgraph_msgs/Clock)', 'imu (sensor_msgs/Imu)',
                'joint_states (sensor_msgs/JointState)', 'ground_truth/odom (nav_msgs/Odometry)',
                'diagnostics (diagnostic_msgs/DiagnosticArray)',
+               'battery_state (sensor_msgs/BatteryState, with battery.capacity > 0)',
                'robot_markers, tf (with publish_markers)'],
     services=['plant_sim/reset (std_srvs/Trigger)'])
 

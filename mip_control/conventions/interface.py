@@ -155,6 +155,11 @@ TOPICS: tuple[Topic, ...] = (
           ('state_estimator', 'mip_run', 'mip_view'),
           'one status per node, `mip_balance/<node>`, hardware_id its full name; the keys '
           'are tabled below'),
+    Topic('battery_state', 'sensor_msgs/msg/BatteryState', 'default', ('plant_sim',), (),
+          'the simulated battery, 20 a sim second: terminal `voltage` (V), `current` (A, '
+          'negative discharging), `charge` left and `capacity` (A h), `percentage` (0..1); '
+          'the publisher always exists, messages only with a battery',
+          frame='base_link', condition='`battery.capacity > 0`'),
     Topic('robot_markers', 'visualization_msgs/msg/MarkerArray', 'default', ('plant_sim',),
           ('RViz',), 'body, wheels and spokes placed in `odom`, 30 a sim second',
           frame='odom', recorded=False, condition='`publish_markers: true`'),
