@@ -88,21 +88,21 @@
     # size: 12 V brushed gear motors (K_m = 0.0333 N m/A, K_g = 23, eta 0.85 x 0.80) on a
     # 3-cell LiPo through an 8-bit PWM H-bridge.
     drive:
-      coulomb_torque: 0.15     # N m at the wheel: a no-load current of ~0.25 A, typical of a
+      coulomb_torque: 0.15     # override: N m at the wheel: a no-load current of ~0.25 A, typical of a
                                #   12 V brushed gear motor of this class, times K_m K_g eta_g
                                #   (0.25 x 0.0333 x 23 x 0.80 = 0.15); about 0.18 V of deadzone
-      breakaway_torque: 0.22   # N m: static ~1.5 x Coulomb, the usual stiction ratio of a
+      breakaway_torque: 0.22   # override: N m: static ~1.5 x Coulomb, the usual stiction ratio of a
                                #   brushed motor with a spur gearbox (grease, brush friction)
     battery:
-      capacity: 2.2            # A h: a common 3S 2200 mAh LiPo pack
+      capacity: 2.2            # override: A h: a common 3S 2200 mAh LiPo pack
       full_voltage: 12.6       # V: 3 cells x 4.2 V at full charge
       empty_voltage: 9.9       # V: 3 cells x 3.3 V, the usual cut-off under load (the curve
                                #   between is taken as linear)
-      internal_resistance: 0.08  # ohm: ~20 mohm a cell of a consumer 2200 mAh pack, plus the
+      internal_resistance: 0.08  # override: ohm: ~20 mohm a cell of a consumer 2200 mAh pack, plus the
                                #   connector and wiring (~20 mohm)
       initial_charge: 1.0      # fraction: a freshly charged pack
     driver:
-      pwm_bits: 8              # bits: 8-bit PWM, as an Arduino-class motor shield
+      pwm_bits: 8              # override: bits: 8-bit PWM, as an Arduino-class motor shield
                                #   (analogWrite, 255 steps of 12 V: 47 mV)
     # ground and IMU: (helper 'ground' adds its block here)
 

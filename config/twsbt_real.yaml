@@ -82,10 +82,10 @@
     # drive and battery (issue 19; mip_sim/drive.py). document 003's transporter is
     # torque-driven (the input is the motor torque): a battery and PWM do not apply.
     drive:
-      coulomb_torque: 2.0      # N m at the wheel: ~2.5 % of the 84 N m peak, the running
+      coulomb_torque: 2.0      # override: N m at the wheel: ~2.5 % of the 84 N m peak, the running
                                #   friction of a hoverboard-class hub/gear drive (bearing,
                                #   seals, gear mesh)
-      breakaway_torque: 3.0    # N m: static ~1.5 x Coulomb (grease and seals at rest)
+      breakaway_torque: 3.0    # override: N m: static ~1.5 x Coulomb (grease and seals at rest)
     # ground and IMU: (helper 'ground' adds its block here)
 
 /**/balance_controller:
