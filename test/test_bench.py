@@ -8,7 +8,7 @@ import copy
 import pytest
 
 from mip_control.bench.mpc import mpc_solve_times
-from mip_control.bench.plant import plant_figures
+from mip_control.bench.plant import drive_figures, plant_figures
 from mip_control.cli.bench import TARGETS, format_table
 from mip_control.config import load_config
 
@@ -49,6 +49,14 @@ def test_plant_figures_compare_the_same_periods_and_are_accurate():
     assert f['vs_solve_ivp'] == pytest.approx(f['solve_ivp_period_us'] / f['period_us'])
 
 
+def test_drive_figures_time_the_real_profile_against_the_ideal_plant():
+    f = drive_figures(load_config('mip_real.yaml'), quick=True)
+    assert f['nonideal_period_us'] > 0 and f['ideal_period_us'] > 0
+    assert f['nonideal_vs_ideal'] == pytest.approx(f['nonideal_period_us']
+                                                   / f['ideal_period_us'])
+    assert f['nonideal_vs_ideal'] > 1.0            # friction and battery cost something
+
+
 def test_mpc_solve_times_are_those_of_the_periods_that_solved():
     f = mpc_solve_times(load_config('mip.yaml'))
     assert f['mpc_periods'] == 1800 and 100 < f['mpc_solves'] < f['mpc_periods']
@@ -66,7 +74,8 @@ def _result(**over):
               'latency_p99_ms': 2.5, 'latency_max_ms': 400.0, 'startup_s': 0.9,
               'latency_vs_bare': 1.1, 'latency_vs_bare_raw': 1.3, 'mpc_solve_p50_us': 150.0,
               'mpc_solve_p99_us': 600.0, 'mpc_solve_max_us': 900.0, 'mpc_solves': 600,
-              'mpc_fallbacks': 0, 'mpc_periods': 1800}
+              'mpc_fallbacks': 0, 'mpc_periods': 1800, 'ideal_period_us': 40.0,
+              'nonideal_period_us': 52.0, 'nonideal_vs_ideal': 1.3}
     bare = {'p50': 0.8, 'p99': 1.7, 'max': 3.5, 'mean': 0.85, 'count': 2000, 'periods': 2000,
             'lost': 0, 'late': 0, 'window_s': 10.0, 'window_periods': 2000, 'startup_s': 0.05}
     result = {'machine': {'cpu': 'test cpu', 'cores': 2, 'python': '3.11', 'rclpy': '7',

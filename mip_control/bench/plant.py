@@ -14,7 +14,10 @@ same control periods.
   them (:class:`mip_sim.simulator.Simulator` of ``N`` plant_sim snapshots; the config's
   parameters, as a region-of-attraction or push sweep has them), numpy columns,
   robot-steps per second;
-- the per-period cost of the estimator and the two controllers in the ROS-free loop.
+- the per-period cost of the estimator and the two controllers in the ROS-free loop;
+- the non-ideal plant (the ``*_real.yaml`` profile's friction, battery, PWM:
+  :mod:`mip_sim.drive`) against the ideal one, one period each from the same states and
+  inputs of the real profile's demo run.
 """
 from __future__ import annotations
 
@@ -23,7 +26,7 @@ import timeit
 
 import numpy as np
 
-__all__ = ['plant_figures', 'block_figures', 'closed_loop_samples']
+__all__ = ['plant_figures', 'block_figures', 'closed_loop_samples', 'drive_figures']
 
 
 def closed_loop_samples(config, seconds: float = 2.0):
@@ -145,6 +148,35 @@ def plant_figures(config, quick: bool = False) -> dict:
         'batch_n': n,
         'batch_msteps': n * steps / batch_period / 1e6,
     }
+
+
+def drive_figures(real, quick: bool = False) -> dict:
+    """One control period of the non-ideal plant of the profile ``real`` (a config with
+    the drive's parameters) against the same robot's ideal plant, from the same states
+    and held inputs of ``real``'s demo run, replayed in order (wheels that stick, stick)."""
+    from mip_sim.integrator import Plant
+    from mip_sim.simulator import Simulator
+
+    loop, states, inputs = closed_loop_samples(real, 1.0 if quick else 2.0)
+    k = len(states)
+    ideal = loop.plant
+    nonideal = Simulator({**real.node_params('plant_sim'), 'command_timeout': 0.0}).plant
+    plain = Plant(ideal.model, 1.0 / ideal.dt, 1e9 / ideal.period_ns, 0.0,
+                  ideal.ground_pitch_limit, 0.1, states[0])
+
+    def timed(plant):
+        cursor = iter(range(10**9))
+
+        def period():
+            i = next(cursor) % k
+            plant.state = states[i]
+            plant.set_command(inputs[i])
+            plant.step_control_period()
+        return _best(period, number=k, repeat=3 if quick else 5)
+
+    a, b = timed(plain), timed(nonideal)
+    return {'ideal_period_us': a * 1e6, 'nonideal_period_us': b * 1e6,
+            'nonideal_vs_ideal': b / a}
 
 
 def block_figures(config, seconds: float = 4.0, repeat: int = 3) -> dict:

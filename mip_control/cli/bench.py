@@ -37,6 +37,7 @@ TARGETS = {
     'startup_s': ('mip run: command to the first simulated sample (s)', '<=', 3.0),
     'mpc_solve_p99_us': ('balance.law mpc: one OSQP solve at the control rate, p99 (us)',
                          '<=', 1000.0),
+    'nonideal_vs_ideal': ('non-ideal plant (*_real.yaml) / ideal, one period', '<=', 1.5),
 }
 
 
@@ -77,7 +78,7 @@ def measure(quick: bool, rounds: int, progress=print) -> dict:
     """All figures (see the module docstring); ``progress`` gets a line per step."""
     from mip_control.bench.graph import run_task
     from mip_control.bench.mpc import mpc_solve_times
-    from mip_control.bench.plant import block_figures, plant_figures
+    from mip_control.bench.plant import block_figures, drive_figures, plant_figures
     from mip_control.config import load_config
 
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
@@ -88,7 +89,9 @@ def measure(quick: bool, rounds: int, progress=print) -> dict:
         progress(f'  {name}: plant and blocks ...', flush=True)
         cfg = load_config(name)
         out['configs'][name] = {**plant_figures(cfg, quick), **block_figures(cfg),
-                                **mpc_solve_times(cfg)}
+                                **mpc_solve_times(cfg),
+                                **drive_figures(load_config(name.replace('.yaml', '_real.yaml')),
+                                                quick)}
     progress(f'  lockstep in one process against the bare loop, {rounds} round(s) ...',
              flush=True)
     runs = {name: [] for name in CONFIGS}
@@ -179,6 +182,10 @@ def format_table(r: dict) -> str:
     row('python-control / ours', 'vs_control', '{:.1f}x')
     row('error of one period against DOP853 rtol 1e-12 (max abs)', 'max_error', '{:.1e}')
     row(f"batch of {mip['batch_n']}: M robot-steps/s", 'batch_msteps')
+    row('*_real.yaml demo states: ideal plant, one period (us)', 'ideal_period_us', '{:.1f}')
+    row('... non-ideal plant (friction, battery, PWM), one period (us)', 'nonideal_period_us',
+        '{:.1f}')
+    row('non-ideal / ideal', 'nonideal_vs_ideal', '{:.2f}x')
     lines.append('blocks in the ROS-free loop (us per period)')
     for key in ('estimator', 'steering', 'balance', 'sensors', 'plant'):
         row(key, f'{key}_us', '{:.1f}')
