@@ -40,7 +40,8 @@ with the armature currents ``I_k = (d_k V_t - K_e K_g w_k) / R_a``:
 ``V_t = V_oc - R_i I``, ``I = sum d_k I_k`` the battery current (the averaged H-bridge:
 ``V_t I = sum d_k V_t I_k``; at full duty the sum of the motor currents), hence
 ``V_t = (V_oc + R_i sum d_k e_k / R_a) / (1 + R_i sum d_k^2 / R_a)``; ``q' = I``
-(a regenerating drive charges it back). Held over each physics step.
+(a regenerating drive charges it back). Evaluated at the start of each control period
+and held over it, as the driver holds its duty.
 """
 from __future__ import annotations
 
@@ -263,31 +264,31 @@ class Drive:
         r, h, k = self.r, self.h, self.k
         a0 = accel(z, ul, ur)
         al = accel(z, ul + 1.0 / k, ur)
-        ar = accel(z, ul, ur + 1.0 / k)
         gl = [b - a for a, b in zip(a0, al)]
-        gr = [b - a for a, b in zip(a0, ar)]
+        gr = [gl[0], gl[1], -gl[2]]          # a symmetric robot (document 003, eq. 24)
         a_l, a_r = _rel(self.xp, a0, r, h)
         w11, w21 = _rel(self.xp, gl, r, h)
         w12, w22 = _rel(self.xp, gr, r, h)
         return a_l, a_r, (w11, w12, w21, w22), gl, gr
 
     def step(self, z, u_l, u_r, dt: float, advance, accel):
-        """One physics step: ``advance(z, u_l, u_r)`` (the plant's RK4 step with those
-        inputs held) with the driver and the friction; ``accel(z, u_l, u_r)`` gives the
-        generalised accelerations ``(x'', phi'', delta'')`` at ``z``."""
-        xp = self.xp
-        ul, ur = self.deliver(z, u_l, u_r, dt)
+        """One physics step with the friction: ``advance(z, u_l, u_r)`` (the plant's RK4
+        step with those inputs held; ``u_l, u_r`` the volts :meth:`deliver` gave);
+        ``accel(z, u_l, u_r)`` gives the generalised accelerations
+        ``(x'', phi'', delta'')`` at ``z``."""
+        xp, ul, ur = self.xp, u_l, u_r
         if not self.friction:
             self.applied = (ul, ur)
             return advance(z, ul, ur)
-        c, k, on = self.config, self.k, self.on
+        c, k, on, r, h = self.config, self.k, self.on, self.r, self.h
         tc, ts = c.coulomb, c.breakaway
         sl, sr = self.stuck
-        wl, wr = self.rel_speeds(z)
-        # slipping: Coulomb against the relative motion
-        fl = xp.where(on & xp.not_(sl), -tc * xp.sign(wl), 0.0)
-        fr = xp.where(on & xp.not_(sr), -tc * xp.sign(wr), 0.0)
+        x1, p1, d1 = z[1], z[3], z[5]
+        wl, wr = (x1 - h * d1) / r - p1, (x1 + h * d1) / r - p1
+        # slipping: Coulomb against the relative motion (a robot without: 0 N m, u kept)
         dirl, dirr = xp.sign(wl), xp.sign(wr)
+        fl = xp.where(sl, 0.0, -tc * dirl)
+        fr = xp.where(sr, 0.0, -tc * dirr)
         u0l, u0r = ul + fl / k, ur + fr / k
         resp = None
         if xp.any(sl | sr):
@@ -302,11 +303,12 @@ class Drive:
             kl, kr = tc * xp.sign(tl), tc * xp.sign(tr)
             # one of a stuck pair breaks away: the other holds against its kinetic torque
             only_l, only_r = both & bl & xp.not_(br), both & br & xp.not_(bl)
-            tr = xp.where(only_l, -(a_r + w21 * kl) / w22, tr)
-            tl = xp.where(only_r, -(a_l + w12 * kr) / w11, tl)
-            br = br | (only_l & (xp.abs(tr) > ts))
-            bl = bl | (only_r & (xp.abs(tl) > ts))
-            kl, kr = tc * xp.sign(tl), tc * xp.sign(tr)
+            if xp.any(only_l | only_r):
+                tr = xp.where(only_l, -(a_r + w21 * kl) / w22, tr)
+                tl = xp.where(only_r, -(a_l + w12 * kr) / w11, tl)
+                br = br | (only_l & (xp.abs(tr) > ts))
+                bl = bl | (only_r & (xp.abs(tl) > ts))
+                kl, kr = tc * xp.sign(tl), tc * xp.sign(tr)
             fl = xp.where(sl, xp.where(bl, kl, tl), fl)
             fr = xp.where(sr, xp.where(br, kr, tr), fr)
             dirl = xp.where(sl, xp.where(bl, -xp.sign(tl), 0.0), dirl)
@@ -314,7 +316,8 @@ class Drive:
         ul, ur = ul + fl / k, ur + fr / k
         self.applied = (ul, ur)
         new = advance(z, ul, ur)
-        nl, nr = self.rel_speeds(new)
+        x1, p1, d1 = new[1], new[3], new[5]
+        nl, nr = (x1 - h * d1) / r - p1, (x1 + h * d1) / r - p1
         self.friction_work = self.friction_work + 0.5 * dt * (fl * (wl + nl) + fr * (wr + nr))
         # stop: held stuck, or reached zero / reversed within the step
         stop_l = on & (dirl * nl <= 0.0)
@@ -334,7 +337,7 @@ class Drive:
         for i, j in ((1, 0), (3, 1), (5, 2)):
             out[i] = new[i] + gl[j] * pl + gr[j] * pr
         # both wheels stuck: the relative speeds exactly zero (x' = r phi', delta' = 0)
-        out[1] = xp.where(both, self.r * out[3], out[1])
+        out[1] = xp.where(both, r * out[3], out[1])
         out[5] = xp.where(both, 0.0 * out[5], out[5])
         return out
 

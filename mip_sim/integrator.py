@@ -460,6 +460,9 @@ class Plant:
         u_l, u_r = self._u = self.current_input()
         t0 = self.t_ns
         step_ns = self.period_ns // self.substeps
+        if self.drive is not None:          # the driver's volts, held over the period
+            u_l, u_r = self.drive.deliver(self.xp.unstack(self.state), u_l, u_r,
+                                          self.period_ns * 1e-9)
         if self.held:
             u = self.u_applied
             for _ in range(self.substeps):
