@@ -84,3 +84,21 @@ def test_battery_state_arrives_at_20_hz_with_consistent_numbers(ros_context, rep
         plant.destroy_node()
         test.destroy_node()
         ex.shutdown()
+
+
+@pytest.mark.parametrize('items, message', [
+    (['drive.coulomb_torque=0.3', 'drive.breakaway_torque=0.1'], "'drive.breakaway_torque'"),
+    (['battery.capacity=1', 'battery.empty_voltage=13'], "'battery.empty_voltage'"),
+    (['drive.coulomb_torque=-1'], "'drive.coulomb_torque' must be >= 0"),
+])
+def test_mip_run_refuses_bad_drive_values_in_one_line(capfd, domain_id, monkeypatch, items,
+                                                      message):
+    from mip_control.cli.main import main
+
+    monkeypatch.setenv('ROS_DOMAIN_ID', str(domain_id))
+    argv = ['run', '--no-record', '--duration', '0.1']
+    for item in items:
+        argv += ['--set', item]
+    assert main(argv) == 2
+    err = [ln for ln in capfd.readouterr().err.strip().splitlines() if ln]
+    assert len(err) == 1 and message in err[0], err
