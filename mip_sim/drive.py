@@ -51,11 +51,13 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from mip_control.parameters.spec import ParameterError
+from mip_sim.backlash import Backlash
 
 __all__ = ['DRIVE_KEYS', 'DriveConfig', 'drive_config', 'wheel_torque_per_input', 'Drive']
 
 #: The plant_sim parameters of the non-ideal drive (all off by default).
-DRIVE_KEYS = ('drive.coulomb_torque', 'drive.breakaway_torque', 'battery.capacity',
+DRIVE_KEYS = ('drive.coulomb_torque', 'drive.breakaway_torque', 'drive.backlash',
+              'battery.capacity',
               'battery.full_voltage', 'battery.empty_voltage', 'battery.internal_resistance',
               'battery.initial_charge', 'driver.pwm_bits')
 
@@ -72,6 +74,12 @@ class DriveConfig:
     internal_resistance: Any
     initial_charge: Any
     pwm_bits: Any
+    backlash: Any = 0.0
+
+    @property
+    def gear(self) -> bool:
+        """Some robot has gear backlash."""
+        return bool(np.any(np.asarray(self.backlash) > 0))
 
     @property
     def friction(self) -> bool:
@@ -132,8 +140,9 @@ def drive_config(params, model, source: str = 'plant_sim') -> DriveConfig | None
     cfg = DriveConfig(coulomb, breakaway[0] if one else np.array(breakaway),
                       value('battery.capacity'), value('battery.full_voltage'),
                       value('battery.empty_voltage'), value('battery.internal_resistance'),
-                      value('battery.initial_charge'), value('driver.pwm_bits'))
-    if not (cfg.friction or cfg.battery or cfg.pwm):
+                      value('battery.initial_charge'), value('driver.pwm_bits'),
+                      value('drive.backlash'))
+    if not (cfg.friction or cfg.battery or cfg.pwm or cfg.gear):
         return None
     return cfg
 
@@ -176,6 +185,8 @@ class Drive:
         self.r, self.h = model.wheel_radius, 0.5 * model.track
         self.limit = model.input_limit
         self.friction = c.friction
+        self.mechanical = c.friction or c.gear          # the step's own logic runs
+        self.bk = Backlash(c.backlash, model, xp, robots, self.k) if c.gear else None
         self.battery = c.battery
         self.pwm = c.pwm
         self.on = (c.breakaway > 0) if robots is None else np.asarray(c.breakaway) > 0
@@ -205,9 +216,13 @@ class Drive:
         self.voltage = self._open_circuit() if self.battery else zero
         self.stuck = (False, False) if self.robots is None else (
             np.zeros(self.robots, bool), np.zeros(self.robots, bool))
-        if z is not None and self.friction:
+        wl = wr = zero
+        if z is not None:
             wl, wr = self.rel_speeds(z)
+        if z is not None and self.friction:
             self.stuck = (self.on & (wl == 0.0), self.on & (wr == 0.0))
+        if self.bk is not None:
+            self.bk.reset(wl, wr)
         self.applied = (zero, zero)
 
     # -- helpers ------------------------------------------------------------------------
@@ -242,6 +257,8 @@ class Drive:
             return (xp.where(self.levels > 0, dl * self.limit, u_l),
                     xp.where(self.levels > 0, dr * self.limit, u_r))
         tl, tr = _rel(xp, (z[1], self.emf_pitch * z[3], z[5]), self.r, self.h)
+        if self.bk is not None:                 # the back-emf of the motors' own speeds
+            tl, tr = self.bk.motor_speed
         el, er = self.emf * tl, self.emf * tr
         c, Ra = self.config, self.R_a
         Ri = c.internal_resistance
@@ -277,7 +294,7 @@ class Drive:
         ``accel(z, u_l, u_r)`` gives the generalised accelerations
         ``(x'', phi'', delta'')`` at ``z``."""
         xp, ul, ur = self.xp, u_l, u_r
-        if not self.friction:
+        if not self.mechanical:
             self.applied = (ul, ur)
             return advance(z, ul, ur)
         c, k, on, r, h = self.config, self.k, self.on, self.r, self.h
@@ -285,15 +302,22 @@ class Drive:
         sl, sr = self.stuck
         x1, p1, d1 = z[1], z[3], z[5]
         wl, wr = (x1 - h * d1) / r - p1, (x1 + h * d1) / r - p1
+        bk = self.bk
+        if bk is not None:
+            ul, ur = bk.wheel_inputs(ul, ur, wl, wr)
         # slipping: Coulomb against the relative motion (a robot without: 0 N m, u kept)
         dirl, dirr = xp.sign(wl), xp.sign(wr)
         fl = xp.where(sl, 0.0, -tc * dirl)
         fr = xp.where(sr, 0.0, -tc * dirr)
         u0l, u0r = ul + fl / k, ur + fr / k
         resp = None
-        if xp.any(sl | sr):
+        if bk is not None or xp.any(sl | sr):
             resp = self._response(z, u0l, u0r, accel)
             a_l, a_r, (w11, w12, w21, w22), _, _ = resp
+        if bk is not None:
+            dl, dr, a_l, a_r = bk.before(a_l, a_r, resp[2], (sl, sr))
+            ul, ur = ul + dl, ur + dr
+        if xp.any(sl | sr):
             det = w11 * w22 - w12 * w21
             both = sl & sr
             # the constraint torques: both stuck (2x2), or one (the other's torque in a_0)
@@ -319,11 +343,15 @@ class Drive:
         x1, p1, d1 = new[1], new[3], new[5]
         nl, nr = (x1 - h * d1) / r - p1, (x1 + h * d1) / r - p1
         self.friction_work = self.friction_work + 0.5 * dt * (fl * (wl + nl) + fr * (wr + nr))
+        if bk is not None:
+            new, nl, nr = bk.after(new, nl, nr, dt, resp, r, h)
         # stop: held stuck, or reached zero / reversed within the step
         stop_l = on & (dirl * nl <= 0.0)
         stop_r = on & (dirr * nr <= 0.0)
         self.stuck = (stop_l, stop_r)
         if not xp.any(stop_l | stop_r):
+            if bk is not None:
+                bk.sync(new, r, h)
             return new
         if resp is None:
             resp = self._response(z, u0l, u0r, accel)
@@ -339,6 +367,8 @@ class Drive:
         # both wheels stuck: the relative speeds exactly zero (x' = r phi', delta' = 0)
         out[1] = xp.where(both, r * out[3], out[1])
         out[5] = xp.where(both, 0.0 * out[5], out[5])
+        if bk is not None:
+            bk.sync(out, r, h)
         return out
 
     def free_step(self, z, u_l, u_r, dt: float, wrench, args):

@@ -169,7 +169,8 @@ def _batch_runs(model_names, repo_root, plants):
 @pytest.mark.parametrize('name', ['mip.yaml', 'twsbt.yaml'])
 def test_off_is_the_ideal_plant_and_robot_k_is_its_own_run(repo_root, name):
     volts = name == 'mip.yaml'
-    drive = {'drive.coulomb_torque': 0.004, 'drive.breakaway_torque': 0.006}
+    drive = {'drive.coulomb_torque': 0.004, 'drive.breakaway_torque': 0.006,
+             'drive.backlash': 0.02}
     if volts:
         drive.update({'battery.capacity': 0.5, 'battery.internal_resistance': 0.4,
                       'battery.initial_charge': 0.6, 'driver.pwm_bits': 8})
@@ -188,6 +189,75 @@ def test_off_is_the_ideal_plant_and_robot_k_is_its_own_run(repo_root, name):
     if volts:
         assert batch.plant.drive.charge_drawn[1] == one[1].plant.drive.charge_drawn
         assert batch.plant.drive.charge_drawn[0] == 0.0
+
+
+@pytest.mark.parametrize('name', ['mip.yaml', 'twsbt.yaml'])
+def test_backlash_the_wheel_does_not_move_over_the_free_play(repo_root, name):
+    """Held body with friction, the motor driven forward, then reversed slowly: from the
+    last sample in contact at one wall to the first at the other the motor turns by the
+    free play relative to the wheel (within 2 %), the wheel by less than 2 % of it."""
+    model = _model(repo_root, name)
+    k = wheel_torque_per_input(model)
+    lim, b = model.input_limit, 0.05
+    cfg = _drive(model, drive__coulomb_torque=0.1 * k * lim,
+                 drive__breakaway_torque=0.15 * k * lim, drive__backlash=b)
+    plant = _held(model, cfg)
+    T = 8.0
+    r, h = model.wheel_radius, model.track / 2
+    rows = []
+    for _ in range(int(2 * T * RATE)):
+        t = plant.t
+        u = 0.3 * lim * max(1 - 2 * t / T, -1.0)
+        plant.set_command((u, u))
+        plant.step_control_period()
+        bk = plant.drive.bk
+        wheel = (plant.state[0] - h * plant.state[4]) / r
+        rows.append((wheel, bk.motor_angle[0], bool(bk.free[0])))
+    wheel, motor, free = np.array(rows).T
+    changes = np.flatnonzero(np.diff(free) != 0)
+    assert len(changes) == 3                        # engaged, apart at u ~ 0, engaged again
+    j0, j1 = changes[1], changes[2] + 1             # in contact before / after the gap
+    assert not free[j0] and not free[j1]
+    relative = (motor[j1] - wheel[j1]) - (motor[j0] - wheel[j0])
+    assert relative == pytest.approx(-b, rel=0.02)
+    assert abs(wheel[j1] - wheel[j0]) < 0.02 * b
+
+
+def test_backlash_contact_conserves_momentum_and_loses_energy(repo_root):
+    """Held transporter wheels without viscous friction: a torque pulse spins the motors
+    through the gap, they hit the wheels with no torque applied; the angular momentum of
+    wheel side plus motor side (referred to the wheel) is the same after the impact, the
+    kinetic energy less."""
+    params = dict(_model(repo_root, 'twsbt.yaml').params)
+    params['drive.psi'] = 0.0
+    model = make_model({'model': 'twsbt', **params})
+    b = 0.05
+    plant = _held(model, _drive(model, drive__backlash=b))
+    bk = plant.drive.bk
+    J = bk.J
+    a, bb = model.held_wheel_dynamics()
+    J_wheel = 1.0 / (params['drive.rho'] * bb) - J      # the wheel side alone
+
+    def momentum_energy():
+        w = plant.state[1] / model.wheel_radius
+        m = bk.motor_speed[0]
+        return J_wheel * w + J * m, 0.5 * J_wheel * w * w + 0.5 * J * m * m
+    plant.set_command((1.0, 1.0))
+    plant.step_control_period()
+    plant.set_command((0.0, 0.0))
+    before = None
+    for _ in range(int(0.2 * RATE)):
+        was_free = bool(bk.free[0])
+        p0, e0 = momentum_energy()
+        plant.step_control_period()
+        if was_free and not bk.free[0]:
+            before = (p0, e0)
+            break
+    assert before is not None                      # the impact happened
+    p1, e1 = momentum_energy()
+    assert p1 == pytest.approx(before[0], rel=1e-9)
+    assert e1 < before[1] * (1 - 1e-3)
+    assert bk.motor_speed[0] == pytest.approx(plant.state[1] / model.wheel_radius, rel=1e-12)
 
 
 def test_battery_sag_charge_and_delivered_volts(repo_root):

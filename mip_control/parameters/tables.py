@@ -74,6 +74,8 @@ DRIVE = (
     P('drive.breakaway_torque', 0.0, 'static (break-away) friction torque of each drive, '
       '>= drive.coulomb_torque; 0 = equal to the Coulomb torque', 'N m', 0.0, 1e3,
       read_only=True),
+    P('drive.backlash', 0.0, 'gear backlash of each drive: total free play between motor '
+      'and wheel, referred to the wheel; 0 = none', 'rad', 0.0, 1.0, read_only=True),
     P('battery.capacity', 0.0, 'battery capacity (voltage-driven model); 0 = ideal source, '
       'the requested volts are delivered', 'A h', 0.0, 1e4, read_only=True),
     P('battery.full_voltage', 12.6, 'open-circuit voltage at full charge', 'V', 0.0, 1e3,

@@ -1,0 +1,136 @@
+"""Gear backlash of the non-ideal drive (:mod:`mip_sim.drive`): free play between motor and
+wheel (no rclpy).
+
+Per wheel, referred to the wheel: the motor side has the reflected rotor inertia
+``J = eta_g K_g^2 J_m`` (document 000 eq. 4.13) or ``J_m / rho^2`` (document 003 eq. 12) and
+its own speed ``w_m`` relative to the body; ``g`` is the motor angle less the wheel's,
+within ``[-b/2, b/2]`` (``b`` = ``drive.backlash``). The model's equations lump the motor
+inertia into the wheel, which is exact while the gear is in contact (``w_m = w``):
+
+* **in contact** at the wall ``s = sign(g)`` while the motor pushes the wheel that way:
+  the transmitted torque ``F = tau_m - J w'`` (``tau_m = k u - c_m w_m`` the motor's torque,
+  ``c_m`` its back-emf or viscous coefficient) has the sign of ``s``; when it changes sign
+  the gear separates;
+* **in the gap** the wheel gets no motor torque (the model's motor term is cancelled
+  through its input, ``u = c_m w / k``) and not the motor's inertia (a torque ``J w'`` on
+  the lumped wheel, solved with the wheel's own response: ``T = J a / (1 - J W_ii)``, held
+  over the physics step); the motor spins on its own, ``J w_m' = k u - c_m w_m``,
+  integrated exactly over the step, ``g`` with the trapezoid of ``w_m - w``;
+* **contact restored** when ``|g|`` reaches ``b/2``: an inelastic, momentum-conserving
+  impact, an impulse pair ``P = (w_m - w) / (W'_ii + 1/J)`` between motor and wheel
+  (``W'_ii = W_ii / (1 - J W_ii)`` the wheel's inverse effective inertia without the
+  motor), after which both turn at one speed; it removes
+  ``(w_m - w)^2 / (2 (W'_ii + 1/J))`` of kinetic energy and adds none. The other wheel's
+  freedom is not taken into the impact's effective inertia (its response is the model's).
+
+The wheels start in the middle of the gap with the motor at the wheel's speed. One text
+for one robot (floats) and ``N`` (arrays).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ['Backlash', 'motor_side']
+
+
+def motor_side(model):
+    """``(J, c_m)``: reflected motor inertia (kg m^2) and the motor's speed coefficient
+    (N m s/rad) at the wheel: back-emf ``kt K_g K_e`` for document 000 (eq. 4.12), the
+    motor's viscous friction ``psi / rho^2`` for document 003 (eq. 6)."""
+    p = model.params
+    if model.input_unit == 'V':
+        return p['gear.eta_g'] * p['gear.K_g'] ** 2 * p['motor.J_m'], model.motor.damping
+    rho = p['drive.rho']
+    return p['drive.J_m'] / rho ** 2, p['drive.psi'] / rho ** 2
+
+
+class Backlash:
+    """The backlash state of a :class:`~mip_sim.drive.Drive` (one robot or ``N``)."""
+
+    def __init__(self, width, model, xp, robots, k):
+        self.xp, self.robots, self.k = xp, robots, k
+        self.half = 0.5 * (width if robots is None else np.asarray(width, float))
+        self.on = self.half > 0
+        self.J, self.c = motor_side(model)
+
+    def reset(self, wl, wr) -> None:
+        """Both gears in the middle of their gap, the motors at the wheels' speeds."""
+        xp = self.xp
+        zero = 0.0 * wl
+        self.gap = [zero, zero]
+        self.free = [xp.where(self.on, True, False) for _ in range(2)]
+        self.motor_speed = [wl, wr]
+        self.motor_angle = [zero, zero]
+        self.u = (zero, zero)
+
+    def wheel_inputs(self, u_l, u_r, wl, wr):
+        """The input the wheels' equations see: the motor's where in contact, the
+        cancellation of the model's motor term where in the gap."""
+        xp, k, c = self.xp, self.k, self.c
+        self.u, self.w = (u_l, u_r), (wl, wr)
+        fl, fr = self.free
+        return xp.where(fl, c * wl / k, u_l), xp.where(fr, c * wr / k, u_r)
+
+    def before(self, a_l, a_r, W, stuck):
+        """Separation and the gap's inertia: ``(du_l, du_r, a_l, a_r)``, the input changes
+        of the wheels (model units) and their relative accelerations with them."""
+        xp, k, J, c = self.xp, self.k, self.J, self.c
+        w11, w12, w21, w22 = W
+        (ul, ur), (wl, wr), (ml, mr) = self.u, self.w, self.motor_speed
+        out = []
+        for i, (u, w, m, a, wii) in enumerate(((ul, wl, ml, a_l, w11), (ur, wr, mr, a_r, w22))):
+            s = xp.sign(self.gap[i])
+            force = k * u - c * m - J * xp.where(stuck[i], 0.0, a)
+            apart = self.on & xp.not_(self.free[i]) & (s * force < 0.0)
+            self.free[i] = self.free[i] | apart
+            # a gear just apart: the wheel's input becomes the cancellation
+            du = xp.where(apart, c * w / k - u, 0.0)
+            out.append(du)
+        dl, dr = out
+        a_l, a_r = a_l + k * (w11 * dl + w12 * dr), a_r + k * (w21 * dl + w22 * dr)
+        # in the gap (and slipping): the lumped wheel less the motor's inertia
+        fl = self.free[0] & xp.not_(stuck[0])
+        fr = self.free[1] & xp.not_(stuck[1])
+        til = xp.where(fl, J * a_l / (1.0 - J * w11), 0.0)
+        tir = xp.where(fr, J * a_r / (1.0 - J * w22), 0.0)
+        return (dl + til / k, dr + tir / k, a_l + w11 * til + w12 * tir,
+                a_r + w21 * til + w22 * tir)
+
+    def after(self, new, nl, nr, dt: float, resp, r: float, h: float):
+        """The motors over the step, the gap, and the impacts: the new state components
+        and relative speeds."""
+        xp, k, J, c = self.xp, self.k, self.J, self.c
+        _, _, (w11, _, _, w22), gl, gr = resp
+        decay = xp.exp(-c * dt / J)
+        gain = xp.where(c > 0, (1.0 - decay) / xp.maximum(c, 1e-300), dt / J)   # of k u
+        out = list(new)
+        pulses = []
+        for i, (u, w0, n, wii) in enumerate(((self.u[0], self.w[0], nl, w11),
+                                              (self.u[1], self.w[1], nr, w22))):
+            m0 = self.motor_speed[i]
+            m1 = xp.where(self.free[i], m0 * decay + k * u * gain, n)
+            gap = self.gap[i] + xp.where(self.free[i], 0.5 * dt * (m0 + m1 - w0 - n), 0.0)
+            hit = self.free[i] & (xp.abs(gap) >= self.half)
+            wall = xp.where(hit, xp.sign(gap) * self.half, gap)
+            # the motor stops at the wall within the step (no penetration)
+            self.motor_angle[i] = self.motor_angle[i] + 0.5 * dt * (m0 + m1) + (wall - gap)
+            self.gap[i] = wall
+            wreal = wii / (1.0 - J * wii)
+            p = xp.where(hit, (m1 - n) / (wreal + 1.0 / J), 0.0)
+            self.motor_speed[i] = xp.where(hit, m1 - p / J, m1)
+            self.free[i] = self.free[i] & xp.not_(hit)
+            pulses.append(p / (1.0 - J * wii))
+        pl, pr = pulses
+        if xp.any((pl != 0.0) | (pr != 0.0)):
+            for i, j in ((1, 0), (3, 1), (5, 2)):
+                out[i] = new[i] + gl[j] * pl + gr[j] * pr
+        x1, p1, d1 = out[1], out[3], out[5]
+        return out, (x1 - h * d1) / r - p1, (x1 + h * d1) / r - p1
+
+    def sync(self, new, r: float, h: float) -> None:
+        """Motors in contact turn with their wheels (after friction's stops)."""
+        xp = self.xp
+        x1, p1, d1 = new[1], new[3], new[5]
+        wl, wr = (x1 - h * d1) / r - p1, (x1 + h * d1) / r - p1
+        self.motor_speed = [xp.where(self.free[0], self.motor_speed[0], wl),
+                            xp.where(self.free[1], self.motor_speed[1], wr)]
