@@ -86,6 +86,8 @@
                                #   friction of a hoverboard-class hub/gear drive (bearing,
                                #   seals, gear mesh)
       breakaway_torque: 3.0    # override: N m: static ~1.5 x Coulomb (grease and seals at rest)
+      backlash: 0.01           # override: rad at the wheel (~0.6 deg): a single-stage
+                               #   planetary reduction of this ratio (1:5.6), 0.3-1 deg
     # ground and IMU: (helper 'ground' adds its block here)
 
 /**/balance_controller:

@@ -8,20 +8,27 @@ within ``[-b/2, b/2]`` (``b`` = ``drive.backlash``). The model's equations lump 
 inertia into the wheel, which is exact while the gear is in contact (``w_m = w``):
 
 * **in contact** at the wall ``s = sign(g)`` while the motor pushes the wheel that way:
-  the transmitted torque ``F = tau_m - J w'`` (``tau_m = k u - c_m w_m`` the motor's torque,
-  ``c_m`` its back-emf or viscous coefficient) has the sign of ``s``; when it changes sign
-  the gear separates;
+  the transmitted torque ``F = tau_m - J a_rotor`` (``tau_m = k u - c_m w_m`` the motor's
+  torque, ``c_m`` its back-emf or viscous coefficient, ``a_rotor`` the rotor's acceleration
+  as the model lumps it: ``w'`` for document 003, ``x''/r`` for document 000) has the sign
+  of ``s``; when it changes sign the gear separates;
 * **in the gap** the wheel gets no motor torque (the model's motor term is cancelled
-  through its input, ``u = c_m w / k``) and not the motor's inertia (a torque ``J w'`` on
-  the lumped wheel, solved with the wheel's own response: ``T = J a / (1 - J W_ii)``, held
-  over the physics step); the motor spins on its own, ``J w_m' = k u - c_m w_m``,
-  integrated exactly over the step, ``g`` with the trapezoid of ``w_m - w``;
+  through its inputs, in the common mode and in the yaw equation) and not the motor's
+  inertia (a torque ``J w'`` on the lumped wheel, solved with the wheel's own response:
+  ``T = J a / (1 - J W_ii)``, held over the physics step); the rotor spins on its own in space,
+  ``J (w_m + phi')' = k u - c_m w_m``, integrated exactly over the step with the step's mean
+  pitch rate, ``g`` with the trapezoid of ``w_m - w``;
 * **contact restored** when ``|g|`` reaches ``b/2``: an inelastic, momentum-conserving
   impact, an impulse pair ``P = (w_m - w) / (W'_ii + 1/J)`` between motor and wheel
   (``W'_ii = W_ii / (1 - J W_ii)`` the wheel's inverse effective inertia without the
   motor), after which both turn at one speed; it removes
   ``(w_m - w)^2 / (2 (W'_ii + 1/J))`` of kinetic energy and adds none. The other wheel's
   freedom is not taken into the impact's effective inertia (its response is the model's).
+
+Document 000 lumps the rotor inertia on the wheel's absolute angle (``J_eq`` of eq. 4.13 in
+``beta`` of 4.44), not on its motion relative to the body, so for ``mip`` the wheel keeps
+the lumped inertia in the gap (``W'_ii = W_ii``) and the motor side's own inertia only
+times the motor's free motion and the impact.
 
 The wheels start in the middle of the gap with the motor at the wheel's speed. One text
 for one robot (floats) and ``N`` (arrays).
@@ -52,6 +59,11 @@ class Backlash:
         self.half = 0.5 * (width if robots is None else np.asarray(width, float))
         self.on = self.half > 0
         self.J, self.c = motor_side(model)
+        self.c_yaw = 0.0 if model.input_unit == 'V' else self.c
+        # document 003 lumps the rotor on the wheel's motion relative to the body (eq. 13),
+        # which the gap can take off again; document 000 lumps it on the wheel's absolute
+        # angle (J_eq of eq. 4.13 in beta of 4.44): there the wheel keeps it in the gap
+        self.relative = model.input_unit != 'V'
 
     def reset(self, wl, wr) -> None:
         """Both gears in the middle of their gap, the motors at the wheels' speeds."""
@@ -63,34 +75,49 @@ class Backlash:
         self.motor_angle = [zero, zero]
         self.u = (zero, zero)
 
-    def wheel_inputs(self, u_l, u_r, wl, wr):
-        """The input the wheels' equations see: the motor's where in contact, the
-        cancellation of the model's motor term where in the gap."""
-        xp, k, c = self.xp, self.k, self.c
-        self.u, self.w = (u_l, u_r), (wl, wr)
-        fl, fr = self.free
-        return xp.where(fl, c * wl / k, u_l), xp.where(fr, c * wr / k, u_r)
+    def _inputs(self, fl, fr):
+        """The inputs that give the wheels in contact their motor's torque and the free
+        ones none, in the model's common mode (with the motor's speed term) and in its
+        yaw equation (document 000's (4.40) has no back-emf: ``c_yaw = 0``)."""
+        xp, k, c, cy = self.xp, self.k, self.c, self.c_yaw
+        (ul, ur), (wl, wr) = self.u, self.w
+        cl = xp.where(fl, 0.0, k * ul - c * wl)
+        cr = xp.where(fr, 0.0, k * ur - c * wr)
+        yl = xp.where(fl, 0.0, k * ul - cy * wl)
+        yr = xp.where(fr, 0.0, k * ur - cy * wr)
+        total = (cl + cr + c * (wl + wr)) / k
+        diff = (yr - yl + cy * (wr - wl)) / k
+        both = xp.not_(fl) & xp.not_(fr)         # in contact: the motors' own inputs
+        return xp.where(both, ul, 0.5 * (total - diff)), xp.where(both, ur, 0.5 * (total + diff))
 
-    def before(self, a_l, a_r, W, stuck):
+    def wheel_inputs(self, u_l, u_r, wl, wr, pitch_rate):
+        """The input the wheels' equations see (:meth:`_inputs`)."""
+        self.u, self.w, self.pitch_rate = (u_l, u_r), (wl, wr), pitch_rate
+        self.wheel_u = self._inputs(*self.free)
+        return self.wheel_u
+
+    def before(self, a_l, a_r, W, stuck, pitch_acc):
         """Separation and the gap's inertia: ``(du_l, du_r, a_l, a_r)``, the input changes
         of the wheels (model units) and their relative accelerations with them."""
         xp, k, J, c = self.xp, self.k, self.J, self.c
         w11, w12, w21, w22 = W
-        (ul, ur), (wl, wr), (ml, mr) = self.u, self.w, self.motor_speed
-        out = []
-        for i, (u, w, m, a, wii) in enumerate(((ul, wl, ml, a_l, w11), (ur, wr, mr, a_r, w22))):
+        (ul, ur), (ml, mr) = self.u, self.motor_speed
+        # the rotor's acceleration in the model's lumping: relative to the body (document
+        # 003), or the wheel's absolute one (document 000: x''/r = w'' + phi'')
+        body = 0.0 if self.relative else pitch_acc
+        for i, (u, m, a) in enumerate(((ul, ml, a_l), (ur, mr, a_r))):
             s = xp.sign(self.gap[i])
-            force = k * u - c * m - J * xp.where(stuck[i], 0.0, a)
-            apart = self.on & xp.not_(self.free[i]) & (s * force < 0.0)
-            self.free[i] = self.free[i] | apart
-            # a gear just apart: the wheel's input becomes the cancellation
-            du = xp.where(apart, c * w / k - u, 0.0)
-            out.append(du)
-        dl, dr = out
+            force = k * u - c * m - J * (xp.where(stuck[i], 0.0, a) + body)
+            self.free[i] = self.free[i] | (self.on & (s * force < 0.0))
+        # gears just apart: the wheels' inputs change
+        nl, nr = self._inputs(*self.free)
+        dl, dr = nl - self.wheel_u[0], nr - self.wheel_u[1]
         a_l, a_r = a_l + k * (w11 * dl + w12 * dr), a_r + k * (w21 * dl + w22 * dr)
         # in the gap (and slipping): the lumped wheel less the motor's inertia
         fl = self.free[0] & xp.not_(stuck[0])
         fr = self.free[1] & xp.not_(stuck[1])
+        if not self.relative:
+            return dl, dr, a_l, a_r
         til = xp.where(fl, J * a_l / (1.0 - J * w11), 0.0)
         tir = xp.where(fr, J * a_r / (1.0 - J * w22), 0.0)
         return (dl + til / k, dr + tir / k, a_l + w11 * til + w12 * tir,
@@ -105,21 +132,27 @@ class Backlash:
         gain = xp.where(c > 0, (1.0 - decay) / xp.maximum(c, 1e-300), dt / J)   # of k u
         out = list(new)
         pulses = []
+        q0, q1 = self.pitch_rate, new[3]
         for i, (u, w0, n, wii) in enumerate(((self.u[0], self.w[0], nl, w11),
                                               (self.u[1], self.w[1], nr, w22))):
             m0 = self.motor_speed[i]
-            m1 = xp.where(self.free[i], m0 * decay + k * u * gain, n)
+            # the rotor turns in space: J (w_m + phi')' = k u - c w_m, phi' over the step
+            # taken as its mean
+            q = 0.5 * (q0 + q1)
+            free = (m0 + q0) * decay + (k * u + c * q) * gain - q1
+            m1 = xp.where(self.free[i], free, n)
             gap = self.gap[i] + xp.where(self.free[i], 0.5 * dt * (m0 + m1 - w0 - n), 0.0)
             hit = self.free[i] & (xp.abs(gap) >= self.half)
             wall = xp.where(hit, xp.sign(gap) * self.half, gap)
             # the motor stops at the wall within the step (no penetration)
             self.motor_angle[i] = self.motor_angle[i] + 0.5 * dt * (m0 + m1) + (wall - gap)
             self.gap[i] = wall
-            wreal = wii / (1.0 - J * wii)
+            lumped = 1.0 - J * wii if self.relative else 1.0
+            wreal = wii / lumped
             p = xp.where(hit, (m1 - n) / (wreal + 1.0 / J), 0.0)
             self.motor_speed[i] = xp.where(hit, m1 - p / J, m1)
             self.free[i] = self.free[i] & xp.not_(hit)
-            pulses.append(p / (1.0 - J * wii))
+            pulses.append(p / lumped)
         pl, pr = pulses
         if xp.any((pl != 0.0) | (pr != 0.0)):
             for i, j in ((1, 0), (3, 1), (5, 2)):

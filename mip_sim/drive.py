@@ -284,6 +284,7 @@ class Drive:
         gl = [b - a for a, b in zip(a0, al)]
         gr = [gl[0], gl[1], -gl[2]]          # a symmetric robot (document 003, eq. 24)
         a_l, a_r = _rel(self.xp, a0, r, h)
+        self.pitch_acc = a0[1]
         w11, w21 = _rel(self.xp, gl, r, h)
         w12, w22 = _rel(self.xp, gr, r, h)
         return a_l, a_r, (w11, w12, w21, w22), gl, gr
@@ -304,7 +305,7 @@ class Drive:
         wl, wr = (x1 - h * d1) / r - p1, (x1 + h * d1) / r - p1
         bk = self.bk
         if bk is not None:
-            ul, ur = bk.wheel_inputs(ul, ur, wl, wr)
+            ul, ur = bk.wheel_inputs(ul, ur, wl, wr, p1)
         # slipping: Coulomb against the relative motion (a robot without: 0 N m, u kept)
         dirl, dirr = xp.sign(wl), xp.sign(wr)
         fl = xp.where(sl, 0.0, -tc * dirl)
@@ -315,7 +316,7 @@ class Drive:
             resp = self._response(z, u0l, u0r, accel)
             a_l, a_r, (w11, w12, w21, w22), _, _ = resp
         if bk is not None:
-            dl, dr, a_l, a_r = bk.before(a_l, a_r, resp[2], (sl, sr))
+            dl, dr, a_l, a_r = bk.before(a_l, a_r, resp[2], (sl, sr), self.pitch_acc)
             ul, ur = ul + dl, ur + dr
         if xp.any(sl | sr):
             det = w11 * w22 - w12 * w21
