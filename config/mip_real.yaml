@@ -93,8 +93,11 @@
                                #   (0.25 x 0.0333 x 23 x 0.80 = 0.15); about 0.18 V of deadzone
       breakaway_torque: 0.22   # override: N m: static ~1.5 x Coulomb, the usual stiction ratio of a
                                #   brushed motor with a spur gearbox (grease, brush friction)
-      backlash: 0.02           # override: rad at the wheel (~1.1 deg): the output free play of
-                               #   a hobby spur gearbox of this size is 1-2 deg
+      backlash: 0.0            # rad at the wheel: a hobby spur gearbox of this size has 1-2 deg
+                               #   (0.02-0.035 rad) of output free play, but document 000's yaw
+                               #   equation (4.40) has no wheel/rotor inertia or back-emf, so the
+                               #   gap's impacts kick the yaw (up to 3.3 rad/s in the demo):
+                               #   left off here (docs/real_robot.md)
     battery:
       capacity: 2.2            # override: A h: a common 3S 2200 mAh LiPo pack
       full_voltage: 12.6       # V: 3 cells x 4.2 V at full charge

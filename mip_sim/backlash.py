@@ -81,6 +81,8 @@ class Backlash:
         yaw equation (document 000's (4.40) has no back-emf: ``c_yaw = 0``)."""
         xp, k, c, cy = self.xp, self.k, self.c, self.c_yaw
         (ul, ur), (wl, wr) = self.u, self.w
+        if not xp.any(fl | fr):
+            return ul, ur
         cl = xp.where(fl, 0.0, k * ul - c * wl)
         cr = xp.where(fr, 0.0, k * ur - c * wr)
         yl = xp.where(fl, 0.0, k * ul - cy * wl)
@@ -105,18 +107,21 @@ class Backlash:
         # the rotor's acceleration in the model's lumping: relative to the body (document
         # 003), or the wheel's absolute one (document 000: x''/r = w'' + phi'')
         body = 0.0 if self.relative else pitch_acc
+        apart = []
         for i, (u, m, a) in enumerate(((ul, ml, a_l), (ur, mr, a_r))):
             s = xp.sign(self.gap[i])
             force = k * u - c * m - J * (xp.where(stuck[i], 0.0, a) + body)
-            self.free[i] = self.free[i] | (self.on & (s * force < 0.0))
-        # gears just apart: the wheels' inputs change
-        nl, nr = self._inputs(*self.free)
-        dl, dr = nl - self.wheel_u[0], nr - self.wheel_u[1]
+            apart.append(self.on & xp.not_(self.free[i]) & (s * force < 0.0))
+        dl = dr = 0.0
+        if xp.any(apart[0] | apart[1]):            # teeth just apart: the inputs change
+            self.free = [self.free[0] | apart[0], self.free[1] | apart[1]]
+            nl, nr = self._inputs(*self.free)
+            dl, dr = nl - self.wheel_u[0], nr - self.wheel_u[1]
         a_l, a_r = a_l + k * (w11 * dl + w12 * dr), a_r + k * (w21 * dl + w22 * dr)
         # in the gap (and slipping): the lumped wheel less the motor's inertia
         fl = self.free[0] & xp.not_(stuck[0])
         fr = self.free[1] & xp.not_(stuck[1])
-        if not self.relative:
+        if not (self.relative and xp.any(fl | fr)):
             return dl, dr, a_l, a_r
         til = xp.where(fl, J * a_l / (1.0 - J * w11), 0.0)
         tir = xp.where(fr, J * a_r / (1.0 - J * w22), 0.0)
@@ -127,9 +132,18 @@ class Backlash:
         """The motors over the step, the gap, and the impacts: the new state components
         and relative speeds."""
         xp, k, J, c = self.xp, self.k, self.J, self.c
+        if not xp.any(self.free[0] | self.free[1]):          # all in contact
+            ml, mr = self.motor_speed
+            self.motor_angle = [self.motor_angle[0] + 0.5 * dt * (ml + nl),
+                                self.motor_angle[1] + 0.5 * dt * (mr + nr)]
+            self.motor_speed = [nl, nr]
+            return new, nl, nr
         _, _, (w11, _, _, w22), gl, gr = resp
-        decay = xp.exp(-c * dt / J)
-        gain = xp.where(c > 0, (1.0 - decay) / xp.maximum(c, 1e-300), dt / J)   # of k u
+        if getattr(self, '_dt', None) != dt:
+            self._dt = dt
+            self._decay = xp.exp(-c * dt / J)
+            self._gain = xp.where(c > 0, (1.0 - self._decay) / xp.maximum(c, 1e-300), dt / J)
+        decay, gain = self._decay, self._gain        # of the rotor's speed and of k u
         out = list(new)
         pulses = []
         q0, q1 = self.pitch_rate, new[3]
