@@ -175,10 +175,9 @@ def run_trial(trial: Trial, cfg: Config) -> dict:
         if not cfg.node_params(node).get(name):
             return {'n/a': f'{key} is 0 or absent (no battery)'}
     try:
-        run_cfg = _with(cfg, trial.sets)
-    except ParameterError as exc:
-        return {'n/a': str(exc)}
-    return trial.measure(run_cfg)
+        return trial.measure(_with(cfg, trial.sets))
+    except ParameterError as exc:           # a condition this robot cannot take
+        return {'n/a': ' '.join(str(exc).split())}
 
 
 def trials_table(ideal: Config, real: Config, names: Sequence[str] | None = None,
