@@ -1,0 +1,62 @@
+"""``mip trials``: the real-robot trials side by side (mip_control/analysis/trials.py)."""
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from mip_control.analysis.trials import TRIALS, run_trial, standstill, trials_table
+from mip_control.cli.main import main
+from mip_control.config import load_config
+
+BY_NAME = {t.name: t for t in TRIALS}
+
+
+def test_standstill_is_the_truth_of_the_loop_after_arming():
+    """The standstill figures are the plant's truth over the window after the settle: the
+    same run by hand gives the same numbers."""
+    from mip_sim.closed_loop import ClosedLoop
+    cfg = load_config('mip.yaml')
+    out = standstill(cfg, settle=1.0, seconds=3.0)
+    loop = ClosedLoop.from_config(cfg)
+    while not loop.request_arm(True)[0]:
+        loop.advance(loop.t + 0.05)
+    t_arm = loop.t
+    loop.advance(t_arm + 4.0)
+    truth = loop.trace.arrays()[0]
+    phi = truth['phi'][truth['t'] >= t_arm + 1.0]
+    assert out['pitch_rms_rad'] == pytest.approx(math.sqrt(np.mean(phi ** 2)), rel=1e-12)
+    assert out['pitch_p2p_rad'] == pytest.approx(np.ptp(phi), rel=1e-12)
+    assert out['armed_at_end']
+
+
+def test_each_condition_reaches_the_plant():
+    """A slope and a crooked IMU move the ideal robot away from where it armed far more than
+    standing still does: the condition's --set reaches plant_sim (a setting lost on the way,
+    or given to the estimator too, would leave it standing)."""
+    cfg = load_config('mip.yaml')
+    still = standstill(cfg, settle=0.0, seconds=5.0)['drift_m']
+    slope = run_trial(BY_NAME['slope_hold'], cfg)['drift_m']
+    assert still < 0.02
+    assert slope > 10 * still
+
+
+def test_a_condition_the_robot_cannot_take_is_not_applicable_with_the_reason():
+    ideal = load_config('mip.yaml')
+    out = run_trial(BY_NAME['battery'], ideal)
+    assert set(out) == {'n/a'} and 'battery.capacity' in out['n/a']
+    table = trials_table(ideal, ideal, [])
+    assert table == {}
+
+
+def test_mip_trials_json_has_every_robot_of_each_trial(capsys):
+    assert main(['trials', '--trial', 'battery', '--json']) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out['real'].endswith('mip_real.yaml') and out['ideal'].endswith('mip.yaml')
+    row = out['trials']['battery']
+    assert set(row) == {'what', 'sets', 'ideal', 'real_off', 'real_on'}
+    assert 'n/a' in row['ideal']
+    real = row['real_on']
+    assert real['settle_full_s'] > 0 and math.isfinite(real['ratio'])
