@@ -4,13 +4,15 @@
   that RMS against the most sensitive input (runs that fell in red);
 - region of attraction: recovered or not over initial pitch x pitch rate, its boundary,
   the largest recoverable pitch at zero rate marked (runs a Ctrl-C left out blank);
-- push map: recovered or not over push force x duration, its boundary.
+- push map: recovered or not over push force x duration, its boundary;
+- ``mip sweep compare`` (:func:`compare_figure`): each law's boundary on one map, or
+  each law's Monte Carlo shares and speed-tracking RMS.
 """
 from __future__ import annotations
 
 import numpy as np
 
-__all__ = ['figure']
+__all__ = ['figure', 'compare_figure', 'recovered_grid', 'LAW_COLOURS']
 
 
 def figure(plan, run, verdicts: dict, summary: dict):
@@ -82,3 +84,77 @@ def _map(fig, plan, recovered, summary, title):
     ax.set_ylabel(label[1])
     ax.set_title(title + f"recovered (green) {100 * summary['share_recovered']:.1f} %; "
                  + what, fontsize=9)
+
+
+#: A colour per balance law in the comparison figures.
+LAW_COLOURS = {'lqr': 'tab:blue', 'pid': 'tab:orange', 'mpc': 'tab:green'}
+
+
+def compare_figure(kind: str, plans: dict, runs: dict, verdicts: dict, comparison: dict):
+    """The figure of ``mip sweep compare``: each law's boundary on one map (region of
+    attraction, push), or each law's shares and speed-tracking RMS (Monte Carlo)."""
+    from matplotlib.figure import Figure
+    from matplotlib.lines import Line2D
+
+    laws = comparison['compare']
+    first = plans[laws[0]]
+    title = f"{first.config.model_name('plant_sim')}: "
+    if kind == 'montecarlo':
+        fig = Figure(figsize=(10, 4.5), layout='constrained')
+        a, b = fig.subplots(1, 2)
+        rows = {r['key']: r['values'] for r in comparison['rows']}
+        x = np.arange(len(laws))
+        a.bar(x - 0.2, [rows['share_balanced'][law] for law in laws], 0.4,
+              color='tab:gray', label='balanced throughout')
+        a.bar(x + 0.2, [rows['share_ok'][law] for law in laws], 0.4,
+              color=[LAW_COLOURS.get(law, 'k') for law in laws], label='and tracking')
+        a.set_xticks(x, laws)
+        a.set_ylim(0, 1.05)
+        a.set_ylabel('share of the runs')
+        a.legend(loc='lower right')
+        a.set_title(title + f'{first.runs} runs per law, the same plants', fontsize=9)
+        for law in laws:
+            rms = runs[law].results['speed_rms'][verdicts[law]['balanced']]
+            rms = rms[np.isfinite(rms)]
+            if rms.size:
+                b.hist(rms, bins=40, histtype='step', lw=1.5, color=LAW_COLOURS.get(law, 'k'),
+                       label=law)
+        b.set_xlabel('speed-tracking RMS of the balanced runs (m/s)')
+        b.set_ylabel('runs')
+        b.legend()
+        return fig
+    fig = Figure(figsize=(6.5, 5.2), layout='constrained')
+    ax = fig.subplots()
+    handles = []
+    for law in laws:
+        xs, ys, grid = recovered_grid(plans[law], runs[law], verdicts[law])
+        colour = LAW_COLOURS.get(law, 'k')
+        if np.isfinite(grid).all() and 0 < grid.mean() < 1 and min(grid.shape) > 1:
+            ax.contour(xs, ys, grid, levels=[0.5], colors=colour, linewidths=1.6)
+        elif min(grid.shape) == 1:                    # one axis: the recovered points
+            ok = np.nan_to_num(grid.ravel()) > 0.5
+            line = xs if len(xs) > 1 else ys
+            ax.plot(line[ok], np.full(ok.sum(), laws.index(law)), '.', color=colour)
+        handles.append(Line2D([], [], color=colour, lw=1.6, label=law))
+    if kind == 'roa':
+        ax.set_xlabel('initial pitch (rad)')
+        ax.set_ylabel('initial pitch rate (rad/s)')
+        key = 'recovered_area'
+    else:
+        ax.set_xlabel('push force at the centre of mass (N)')
+        ax.set_ylabel('push duration (s)')
+        key = 'largest_impulse_ns'
+    values = next(r for r in comparison['rows'] if r['key'] == key)
+    ax.legend(handles=handles, title='balance.law: boundary of the recovered runs')
+    what = 'recovered area' if kind == 'roa' else 'largest impulse'
+    ax.set_title(title + f'{what}: ' + ', '.join(f'{law} {values["values"][law]:.3g}'
+                                                 for law in laws), fontsize=9)
+    return fig
+
+
+def recovered_grid(plan, run, verdict) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(x, y, grid)`` of a map's recovered runs (NaN: not finished), ``grid[y, x]``."""
+    x, y = ('pitch', 'rate') if plan.kind == 'roa' else ('force', 'push_duration')
+    xs, ys = np.unique(plan.inputs[x]), np.unique(plan.inputs[y])
+    grid = np.where(run.done, verdict['recovered'], np.nan).astype(float)
+    return xs, ys, grid.reshape(len(xs), len(ys)).T

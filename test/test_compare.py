@@ -1,0 +1,198 @@
+"""``mip sweep compare``: the same sweep for several balance laws, and their tracking table.
+
+Oracles: the plain sweep of one law (``mip sweep KIND --set balance.law=LAW``: a column of
+the comparison is that sweep), the grid's rectangle (the recovered area), the LP bound of
+:func:`~mip_control.analysis.steps.least_peak_lean` (the least step time), the one-robot
+loop's trace (the recovery time), the PID design's own margins (``mip model``'s lines).
+"""
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from mip_control.analysis.steps import closed_loop_steps, least_peak_lean
+from mip_control.cli.main import main
+from mip_control.config import load_config
+from mip_control.control.balance import balance_config
+from mip_control.control.pid import pid_margins
+from mip_control.parameters.spec import ParameterError
+from mip_control.scenario import Scenario
+from mip_control.sweep.compare import parse_laws
+from mip_control.sweep.tracking import (
+    RECOVERY_BAND,
+    RECOVERY_PITCH,
+    least_settle_time,
+    tracking_row,
+)
+from mip_sim.closed_loop import ClosedLoop
+
+ROA = ['roa', '--grid', '3', '--rate-max', '0', '--pitch-max', '0.3', '--duration', '1.5',
+       '--no-progress']
+
+
+def run_json(capsys, *argv) -> dict:
+    assert main(list(argv) + ['--json']) == 0
+    return json.loads(capsys.readouterr().out)
+
+
+def strip(summary: dict) -> dict:
+    """A summary without what depends on the machine (wall time, rates)."""
+    if isinstance(summary, dict):
+        return {k: strip(v) for k, v in summary.items()
+                if k not in ('wall_s', 'runs_per_s', 'robot_steps_per_s', 'files')}
+    if isinstance(summary, list):
+        return [strip(v) for v in summary]
+    return summary
+
+
+# --------------------------------------------------------------------------- maps
+
+def test_compare_roa_columns_are_each_laws_own_sweep_and_repeat(capsys, tmp_path):
+    """Each column is the plain sweep with that law; the same seed gives the same numbers;
+    the recovered area is the recovered share of the grid's rectangle."""
+    argv = ['sweep', 'compare', '--laws', 'lqr,mpc', *ROA, '--seed', '3']
+    a = run_json(capsys, *argv, '--out', str(tmp_path / 'a'))
+    b = run_json(capsys, *argv)
+    assert strip(a) == strip(b)
+    assert a['compare'] == ['lqr', 'mpc'] and a['baseline'] == 'lqr'
+    rows = {r['key']: r for r in a['rows']}
+    for law in ('lqr', 'mpc'):
+        own = run_json(capsys, 'sweep', *ROA, '--seed', '3', '--set', f'balance.law={law}')
+        assert strip(a['laws'][law])['settings'] == {**strip(own)['settings'], 'law': law}
+        for key in ('share_recovered', 'largest_recoverable_pitch_rad',
+                    'largest_recoverable_pitch_forward_rad'):
+            assert a['laws'][law][key] == own[key]
+            assert rows[key]['values'][law] == own[key]
+        # pitch axis alone: the "area" is the recovered length of [-0.3, 0.3] rad
+        assert rows['recovered_area']['values'][law] == pytest.approx(
+            own['share_recovered'] * 0.6, rel=1e-12)
+    r = rows['share_recovered']
+    assert r['ratio_to_lqr']['mpc'] == pytest.approx(r['values']['mpc'] / r['values']['lqr'])
+    names = sorted(p.name for p in (tmp_path / 'a').iterdir())
+    assert names == ['compare_roa.csv', 'compare_roa.png', 'compare_roa_summary.json', 'lqr',
+                     'mpc']
+    assert sorted(p.name for p in (tmp_path / 'a' / 'mpc').iterdir()) == [
+        'roa.csv', 'roa.png', 'roa_summary.json']
+    table = (tmp_path / 'a' / 'compare_roa.csv').read_text().splitlines()
+    assert table[0] == 'key,unit,lqr,mpc,mpc/lqr' and len(table) == 1 + len(a['rows'])
+
+
+def test_compare_push_and_montecarlo_tables(capsys):
+    push = run_json(capsys, 'sweep', 'compare', '--laws', 'pid,lqr', 'push', '--forces', '3',
+                    '--force-max', '200', '--durations', '2', '--duration-min', '0.05',
+                    '--duration-max', '0.1', '--no-progress')
+    rows = {r['key']: r for r in push['rows']}
+    assert push['baseline'] == 'pid'
+    for law in ('pid', 'lqr'):
+        per = push['laws'][law]['largest_force_by_duration']
+        assert [p['duration_s'] for p in per] == pytest.approx([0.05, 0.1])
+        assert rows['largest_force_n@0.1']['values'][law] == per[1]['largest_force_n']
+        assert rows['largest_force_n@0.1']['values'][law] in (0.0, 100.0, 200.0)
+    mc = run_json(capsys, 'sweep', 'compare', 'montecarlo', '--laws', 'lqr,pid', '--runs', '2',
+                  '--duration', '2', '--no-progress')
+    rows = {r['key']: r for r in mc['rows']}
+    assert mc['compare'] == ['lqr', 'pid']            # --laws after the kind as well
+    for law in ('lqr', 'pid'):
+        assert rows['share_balanced']['values'][law] == mc['laws'][law]['share_balanced'] == 1.0
+        assert rows['share_ok']['values'][law] == mc['laws'][law]['share_ok']
+
+
+# --------------------------------------------------------------------------- bad input
+
+@pytest.mark.parametrize('laws, message', [
+    ('lqr,mcp', "--laws: 'mcp' is not a balance law (one of lqr, pid, mpc); did you mean "
+                "'mpc'"),
+    ('lqr,,pid', 'give balance laws separated by commas'),
+    ('lqr,lqr', '--laws: lqr given more than once'),
+])
+def test_bad_laws_are_one_line_and_rc_2(capsys, laws, message):
+    with pytest.raises(ParameterError, match='--laws'):
+        parse_laws(laws)
+    assert main(['sweep', 'compare', '--laws', laws, *ROA]) == 2
+    captured = capsys.readouterr()
+    err = captured.err.splitlines()
+    assert len(err) == 1 and message in err[0] and not captured.out
+
+
+def test_a_law_that_cannot_be_designed_is_one_line(capsys):
+    assert main(['sweep', 'compare', '--laws', 'lqr,mpc', *ROA, '--set',
+                 'balance.mpc.horizon=0.001']) == 2
+    err = capsys.readouterr().err.splitlines()
+    assert len(err) == 1 and 'balance.law mpc' in err[0] and 'below one control period' in err[0]
+
+
+# --------------------------------------------------------------------------- tracking
+
+def test_least_settle_time_is_where_the_lp_bound_meets_the_lean():
+    cfg = load_config('mip.yaml')
+    bal = balance_config(cfg.model('balance_controller'), cfg.node_params('balance_controller'))
+    t = least_settle_time(bal.design, 0.15)
+    assert least_peak_lean(bal.design, t) <= 0.15 < least_peak_lean(bal.design, t - 0.002)
+    assert 1.75 < t < 1.85
+    assert math.isnan(least_settle_time(bal.design, 0.01))
+
+
+def test_tracking_row_is_the_one_robot_loops_numbers():
+    """The LQR's row: the steps of ``mip model``'s nonlinear column (no law override is
+    the LQR), the recovery time where the trace enters the 0.01 rad band for good."""
+    cfg = load_config('twsbt.yaml')
+    row = tracking_row(cfg, 'lqr')
+    steps = closed_loop_steps(cfg)
+    assert row['speed_settle_s'] == steps['speed']['settle_s']
+    assert row['speed_overshoot'] == steps['speed']['overshoot']
+    assert row['speed_peak_pitch_rad'] == steps['speed']['peak_pitch_rad']
+    assert row['yaw_settle_s'] == steps['yaw']['settle_s']
+    assert row['demo_armed'] and 0 < row['demo_peak_pitch_rad'] < 0.12
+    assert 0 < row['drift_m'] < 0.02
+    loop = ClosedLoop.from_config(cfg, overrides={'plant_sim': {'initial_state.phi':
+                                                                RECOVERY_PITCH}})
+    truth, _, _, wheel = loop.run(4.0, Scenario([{'arm': True}, {'duration': 4.0}])).arrays()
+    armed = wheel['t'][np.argmax(wheel['left'] != 0.0)]
+    t, phi = truth['t'] - armed, np.abs(truth['phi'])
+    assert 0.5 < row['recovery_s'] < 2.0
+    assert phi[t >= row['recovery_s'] - 1e-9].max() < RECOVERY_BAND
+    assert phi[t < row['recovery_s'] - 1e-9][-1] >= RECOVERY_BAND
+
+
+def test_compare_tracking_command(capsys, tmp_path):
+    """The command runs the rows of each law (here the PID on the transporter) and the
+    bound; the text has a line per row."""
+    t = run_json(capsys, 'sweep', 'compare', '--laws', 'pid', 'tracking', '--config',
+                 'twsbt.yaml', '--no-progress', '--out', str(tmp_path))
+    row = t['rows']['pid']
+    assert row['law'] == 'pid' and row['demo_armed'] is True
+    assert t['bound']['lean_bound_rad'] == 0.06
+    assert t['settle_over_least']['pid'] == pytest.approx(
+        row['speed_settle_s'] / t['bound']['least_settle_s'])
+    lines = (tmp_path / 'compare_tracking.csv').read_text().splitlines()
+    assert lines[0] == 'key,unit,pid' and lines[1].startswith('speed_settle_s,s,')
+
+
+# --------------------------------------------------------------------------- mip model
+
+def test_mip_model_prints_the_pid_gains_and_each_loops_margins(capsys):
+    """``mip model --set balance.law=pid``: the four gains, the rule, and gain, phase and
+    delay margins of each loop as pid_margins computes them."""
+    assert main(['model', '--linear-only', '--set', 'balance.law=pid']) == 0
+    text = capsys.readouterr().out
+    cfg = load_config(None, ['balance.law=pid'])
+    bc = balance_config(cfg.model('balance_controller'), cfg.node_params('balance_controller'))
+    m = pid_margins(bc.pid)
+    line = next(ln for ln in text.splitlines() if 'balance.law pid:' in ln)
+    for name, value in m['gains'].items():
+        assert f'{name} = ' in line
+        shown = float(line.split(f'{name} = ')[1].split()[0].rstrip(','))
+        assert shown == pytest.approx(value, rel=1e-3)
+    assert f"inner crossover {m['rule'][0]:.4g} rad/s at 75 deg" in line
+    for name, label in (('inner', 'pitch loop'), ('outer', 'speed loop'),
+                        ('plant_input', 'both closed')):
+        loop = next(ln for ln in text.splitlines() if ln.strip().startswith(label))
+        assert f"phase margin {m[name]['phase_margin_deg']:.4g} deg" in loop
+        assert f"delay margin {m[name]['delay_margin_ms']:.4g} ms" in loop
+        assert 'gain ' in loop and ('up to x' in loop or 'no upper limit' in loop)
+    r = run_json(capsys, 'model', '--linear-only', '--set', 'balance.law=pid')
+    assert r['gains']['pid']['gains'] == pytest.approx(m['gains'])
+    assert r['gains']['pid']['plant_input']['phase_margin_deg'] >= 45.0
