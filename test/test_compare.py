@@ -20,7 +20,8 @@ from mip_control.control.balance import balance_config
 from mip_control.control.pid import pid_margins
 from mip_control.parameters.spec import ParameterError
 from mip_control.scenario import Scenario
-from mip_control.sweep.compare import parse_laws
+from mip_control.sweep.compare import parse_laws, unstable_mode_bound
+from mip_control.sweep.plan import roa_plan
 from mip_control.sweep.tracking import (
     RECOVERY_BAND,
     RECOVERY_PITCH,
@@ -59,6 +60,8 @@ def test_compare_roa_columns_are_each_laws_own_sweep_and_repeat(capsys, tmp_path
     assert strip(a) == strip(b)
     assert a['compare'] == ['lqr', 'mpc'] and a['baseline'] == 'lqr'
     rows = {r['key']: r for r in a['rows']}
+    assert a['linear_bound']['pitch_at_zero_rate_rad'] > 0.3     # the whole grid within it
+    assert a['linear_bound']['share'] == 1.0 and a['linear_bound']['area'] == pytest.approx(0.6)
     for law in ('lqr', 'mpc'):
         own = run_json(capsys, 'sweep', *ROA, '--seed', '3', '--set', f'balance.law={law}')
         assert strip(a['laws'][law])['settings'] == {**strip(own)['settings'], 'law': law}
@@ -98,6 +101,37 @@ def test_compare_push_and_montecarlo_tables(capsys):
     for law in ('lqr', 'pid'):
         assert rows['share_balanced']['values'][law] == mc['laws'][law]['share_balanced'] == 1.0
         assert rows['share_ok']['values'][law] == mc['laws'][law]['share_ok']
+
+
+@pytest.mark.parametrize('config', ['mip.yaml', 'twsbt.yaml'])
+def test_the_unstable_mode_bound_is_where_full_input_stops_catching_the_fall(config):
+    """From rest at a pitch just inside the bound, the whole input against the fall brings
+    the linear model's unstable mode back (it crosses zero); just outside, the same input
+    lets it run away: a simulation of the linear balance subsystem (scipy)."""
+    from scipy.integrate import solve_ivp
+    cfg = load_config(config)
+    model = cfg.model('balance_controller')
+    balance, _, _ = model.subsystems('upright')
+    A, B = np.asarray(balance.A), np.asarray(balance.B)[:, 0]
+    b = unstable_mode_bound(cfg)
+    values, vectors = np.linalg.eig(A.T)
+    w = vectors[:, np.argmax(values.real)].real
+    u_max = 2.0 * model.input_limit
+    for factor, back in ((0.99, True), (1.01, False)):
+        x0 = np.array([0.0, 0.0, factor * b['pitch_at_zero_rate_rad'], 0.0])
+        u = -np.sign(w @ B) * np.sign(w @ x0) * u_max
+        # z = zc - (zc - z0) e^{p t} with zc the bound: zero at t = ln(100) / p from 0.99
+        end = solve_ivp(lambda t, x: A @ x + B * u, (0.0, 2.5 * np.log(100) / b['unstable_pole']),
+                        x0, rtol=1e-10, atol=1e-12).y[:, -1]
+        assert bool(np.sign(w @ end) != np.sign(w @ x0)) is back, factor
+    # a rate along the strip's edge: the same z, the same verdict
+    x0 = np.array([0.0, 0.0, 0.0, 0.99 * b['pitch_at_zero_rate_rad'] / b['slope_s']])
+    assert w @ x0 == pytest.approx(0.99 * b['pitch_at_zero_rate_rad'] * w[2], rel=1e-9)
+    plan = roa_plan(cfg, pitch_max=1.0, rate_max=4.0, grid=5)
+    share = unstable_mode_bound(cfg, plan)['share']
+    inside = np.abs(plan.inputs['pitch'] + b['slope_s'] * plan.inputs['rate']) < \
+        b['pitch_at_zero_rate_rad']
+    assert share == inside.mean() and 0 < share < 1
 
 
 # --------------------------------------------------------------------------- bad input

@@ -26,11 +26,13 @@ import difflib
 import math
 from pathlib import Path
 
+import numpy as np
+
 from mip_control.parameters.spec import ParameterError
 from mip_control.parameters.tables import BALANCE_LAWS
 
 __all__ = ['parse_laws', 'check_designs', 'law_plan', 'compare_summary', 'compare_rows',
-           'format_compare', 'write_compare']
+           'format_compare', 'write_compare', 'unstable_mode_bound']
 
 
 def parse_laws(text: str) -> list[str]:
@@ -83,6 +85,34 @@ def law_plan(plan, law: str):
     overrides.setdefault('balance_controller', {})['balance.law'] = law
     return dataclasses.replace(plan, overrides=overrides,
                                settings={**plan.settings, 'law': law})
+
+
+def unstable_mode_bound(config, plan=None) -> dict:
+    """What no balance law can recover from on the linear model, whatever it commands.
+
+    The balance subsystem's unstable mode ``z = w' x`` (``w' A = p w'``, ``p > 0``) obeys
+    ``z' = p z + (w' B) u``; with ``|u| <= u_max`` (the whole common mode) it can be
+    brought back only from ``|z| < |w' B| u_max / p``. At rest in position and speed that
+    is the strip ``|phi + (w_phi_dot / w_phi) phi_dot| < pitch_at_zero_rate`` of the
+    (pitch, pitch rate) plane. Returns ``slope`` (``w_phi_dot / w_phi``, s),
+    ``pitch_at_zero_rate_rad`` and, with a region-of-attraction ``plan``, the strip's
+    ``share`` of its grid and ``area`` (the plan's units).
+    """
+    model = config.model('balance_controller')
+    balance, _, _ = model.subsystems('upright')
+    A, B = np.asarray(balance.A, float), np.asarray(balance.B, float)
+    values, vectors = np.linalg.eig(A.T)
+    i = int(np.argmax(values.real))
+    p, w = float(values[i].real), vectors[:, i].real
+    out = {'unstable_pole': p, 'slope_s': float(w[3] / w[2]),
+           'pitch_at_zero_rate_rad': float(abs(w @ B[:, 0]) * 2.0 * model.input_limit / p
+                                           / abs(w[2]))}
+    if plan is not None and plan.kind == 'roa':
+        pitch, rate = plan.inputs['pitch'], plan.inputs['rate']
+        inside = np.abs(pitch + out['slope_s'] * rate) < out['pitch_at_zero_rate_rad']
+        out['share'] = float(inside.mean())
+        out['area'] = out['share'] * _area(plan)
+    return out
 
 
 def _area(plan) -> float:
@@ -150,9 +180,12 @@ def compare_summary(kind: str, plan, summaries: dict, interrupted: bool = False)
     for r in rows:
         r['ratio_to_' + base] = {law: _ratio(v, r['values'][base])
                                  for law, v in r['values'].items()}
-    return {'kind': kind, 'compare': list(summaries), 'baseline': base,
-            'config': str(plan.config.source), 'settings': plan.settings,
-            'interrupted': interrupted, 'rows': rows, 'laws': summaries}
+    out = {'kind': kind, 'compare': list(summaries), 'baseline': base,
+           'config': str(plan.config.source), 'settings': plan.settings,
+           'interrupted': interrupted, 'rows': rows, 'laws': summaries}
+    if kind == 'roa':
+        out['linear_bound'] = unstable_mode_bound(plan.config, plan)
+    return out
 
 
 def _cell(v: float, unit: str) -> str:
@@ -180,6 +213,12 @@ def format_compare(c: dict) -> str:
         rat = ''.join(f"{_cell(r['ratio_to_' + base][law], ''):>12}" for law in laws
                       if law != base)
         lines.append(f'  {label:<{width}}{cells}{rat}')
+    b = c.get('linear_bound')
+    if b is not None:
+        lines.append(f"  no law recovers beyond the linear model's unstable mode under the input "
+                     f"limit: |pitch + {b['slope_s']:.4g} s x rate| < "
+                     f"{b['pitch_at_zero_rate_rad']:.4g} rad, {100 * b['share']:.1f} % of the "
+                     f"grid (area {b['area']:.4g})")
     for law in laws:
         s = c['laws'][law]
         lines.append(f"  {law}: {s['finished']} of {s['runs']} runs, {s['wall_s']:.1f} s on "

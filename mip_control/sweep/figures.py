@@ -136,6 +136,17 @@ def compare_figure(kind: str, plans: dict, runs: dict, verdicts: dict, compariso
             line = xs if len(xs) > 1 else ys
             ax.plot(line[ok], np.full(ok.sum(), laws.index(law)), '.', color=colour)
         handles.append(Line2D([], [], color=colour, lw=1.6, label=law))
+    bound = comparison.get('linear_bound')
+    if kind == 'roa' and bound is not None:
+        xs, ys, _ = recovered_grid(first, runs[laws[0]], verdicts[laws[0]])
+        rate = np.array([ys.min(), ys.max()])
+        for side in (1.0, -1.0):
+            ax.plot(side * bound['pitch_at_zero_rate_rad'] - bound['slope_s'] * rate, rate,
+                    'k--', lw=1.0)
+        ax.set_xlim(xs.min(), xs.max())
+        ax.set_ylim(ys.min(), ys.max())
+        handles.append(Line2D([], [], color='k', ls='--', lw=1.0,
+                              label='linear model: the most any law can recover'))
     if kind == 'roa':
         ax.set_xlabel('initial pitch (rad)')
         ax.set_ylabel('initial pitch rate (rad/s)')
@@ -145,7 +156,8 @@ def compare_figure(kind: str, plans: dict, runs: dict, verdicts: dict, compariso
         ax.set_ylabel('push duration (s)')
         key = 'largest_impulse_ns'
     values = next(r for r in comparison['rows'] if r['key'] == key)
-    ax.legend(handles=handles, title='balance.law: boundary of the recovered runs')
+    ax.legend(handles=handles, title='balance.law: boundary of the recovered runs',
+              loc='best', fontsize=8, title_fontsize=8)
     what = 'recovered area' if kind == 'roa' else 'largest impulse'
     ax.set_title(title + f'{what}: ' + ', '.join(f'{law} {values["values"][law]:.3g}'
                                                  for law in laws), fontsize=9)
