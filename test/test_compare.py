@@ -25,6 +25,7 @@ from mip_control.sweep.plan import roa_plan
 from mip_control.sweep.tracking import (
     RECOVERY_BAND,
     RECOVERY_PITCH,
+    RECOVERY_SECONDS,
     least_settle_time,
     tracking_row,
 )
@@ -183,7 +184,8 @@ def test_tracking_row_is_the_one_robot_loops_numbers():
     assert 0 < row['drift_m'] < 0.02
     loop = ClosedLoop.from_config(cfg, overrides={'plant_sim': {'initial_state.phi':
                                                                 RECOVERY_PITCH}})
-    truth, _, _, wheel = loop.run(4.0, Scenario([{'arm': True}, {'duration': 4.0}])).arrays()
+    truth, _, _, wheel = loop.run(RECOVERY_SECONDS, Scenario([{'arm': True}, {
+        'duration': RECOVERY_SECONDS}])).arrays()
     armed = wheel['t'][np.argmax(wheel['left'] != 0.0)]
     t, phi = truth['t'] - armed, np.abs(truth['phi'])
     assert 0.5 < row['recovery_s'] < 2.0

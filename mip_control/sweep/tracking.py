@@ -10,7 +10,7 @@ nodes' blocks, the config's sensor noise and gyro bias, seed 0) exactly as
 - drift: auto-armed (held upright, the default), then 10 s at zero ``cmd_vel``: the
   largest distance from where it armed;
 - from 0.2 rad: armed at the first scripted tick, the time from arming after which
-  ``|pitch|`` stays below 0.01 rad;
+  ``|pitch|`` stays below 0.01 rad (watched for 8 s; ``nan``: not within them);
 - the demo scenario (:data:`~mip_control.scenario.DEFAULT_SCENARIO`): still armed at
   its end, and its largest ``|pitch|``.
 
@@ -29,12 +29,13 @@ from mip_control.analysis.steps import closed_loop_steps, least_peak_lean
 from mip_control.scenario import DEFAULT_SCENARIO, Scenario
 
 __all__ = ['TRACKING_ROWS', 'tracking_row', 'least_settle_time', 'tracking_bound',
-           'tracking_table', 'DRIFT_SECONDS', 'RECOVERY_PITCH', 'RECOVERY_BAND']
+           'tracking_table', 'format_tracking', 'DRIFT_SECONDS', 'RECOVERY_PITCH',
+           'RECOVERY_BAND', 'RECOVERY_SECONDS']
 
 DRIFT_SECONDS = 10.0
 RECOVERY_PITCH = 0.2       # rad
 RECOVERY_BAND = 0.01       # rad
-RECOVERY_SECONDS = 4.0
+RECOVERY_SECONDS = 8.0
 
 #: ``(key, label, unit)`` of the table, in order.
 TRACKING_ROWS = (
