@@ -85,8 +85,10 @@ def test_compare_roa_columns_are_each_laws_own_sweep_and_repeat(capsys, tmp_path
 
 
 def test_compare_push_and_montecarlo_tables(capsys):
+    """The push table's rows are each law's summary; the largest push *kept balanced* is
+    the one-robot loop's: balanced through it, not through the next grid force."""
     push = run_json(capsys, 'sweep', 'compare', '--laws', 'pid,lqr', 'push', '--forces', '3',
-                    '--force-max', '200', '--durations', '2', '--duration-min', '0.05',
+                    '--force-max', '400', '--durations', '2', '--duration-min', '0.05',
                     '--duration-max', '0.1', '--no-progress')
     rows = {r['key']: r for r in push['rows']}
     assert push['baseline'] == 'pid'
@@ -94,7 +96,19 @@ def test_compare_push_and_montecarlo_tables(capsys):
         per = push['laws'][law]['largest_force_by_duration']
         assert [p['duration_s'] for p in per] == pytest.approx([0.05, 0.1])
         assert rows['largest_force_n@0.1']['values'][law] == per[1]['largest_force_n']
-        assert rows['largest_force_n@0.1']['values'][law] in (0.0, 100.0, 200.0)
+        assert rows['largest_force_n@0.1']['values'][law] in (0.0, 200.0, 400.0)
+    assert rows['largest_held_force_n@0.1']['values']['pid'] == 200.0
+    cfg = load_config('mip.yaml')
+    fall = cfg.node_params('plant_sim')['fall_pitch_limit']
+    for force, kept in ((200.0, True), (400.0, False)):
+        loop = ClosedLoop.from_config(cfg, overrides={
+            'balance_controller': {'balance.law': 'pid'},
+            'plant_sim': {'disturbance_duration': 0.1}})
+        steps = [{'arm': True}, {'duration': 1.5}, {'push': [force, 0.0, 0.0]},
+                 {'duration': 3.1}]
+        truth = loop.run(4.6, Scenario(steps)).arrays()[0]
+        balanced = loop.balance.safety.armed and np.abs(truth['phi']).max() < fall
+        assert bool(balanced) is kept, force
     mc = run_json(capsys, 'sweep', 'compare', 'montecarlo', '--laws', 'lqr,pid', '--runs', '2',
                   '--duration', '2', '--no-progress')
     rows = {r['key']: r for r in mc['rows']}

@@ -110,7 +110,7 @@ def _maps(args, plan, laws, ctrl_c) -> int:
         return interrupted(f'compare {kind}')
     stopped = ctrl_c.hit or any(r.interrupted for r in runs.values()) or len(runs) < len(laws)
     summaries = {law: summarise(plans[law], runs[law]) for law in runs}
-    c = compare_summary(kind, plan, summaries, stopped)
+    c = compare_summary(kind, plan, summaries, stopped, plans, runs)
     if args.out:
         c['files'] = [str(p) for p in write_compare(kind, plans, runs, c, args.out)]
     if args.json:

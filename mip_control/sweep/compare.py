@@ -13,8 +13,11 @@ The table (rows: what is compared; a column per law):
 
 - region of attraction: share of the grid recovered, *recovered area* (that share of the
   grid's rectangle, rad x rad/s; rad for the pitch axis alone), largest recoverable
-  pitch at zero rate (the lesser side, and each side);
-- push map: largest force recovered per push duration, largest impulse;
+  pitch at zero rate (the lesser side, and each side), the share kept balanced;
+- push map: largest force recovered per push duration, largest impulse, and the largest
+  force *kept balanced* per duration (never disarmed, below the plant's
+  ``fall_pitch_limit``, whether or not settled by the end: a law that holds a lean bound
+  may take longer to come back than the verdict's 3 s);
 - Monte Carlo: share balanced throughout, share balanced and tracking, median
   speed-tracking RMS, largest pitch.
 """
@@ -32,7 +35,7 @@ from mip_control.parameters.spec import ParameterError
 from mip_control.parameters.tables import BALANCE_LAWS
 
 __all__ = ['parse_laws', 'check_designs', 'law_plan', 'compare_summary', 'compare_rows',
-           'format_compare', 'write_compare', 'unstable_mode_bound']
+           'format_compare', 'write_compare', 'unstable_mode_bound', 'held', 'held_summary']
 
 
 def parse_laws(text: str) -> list[str]:
@@ -115,6 +118,30 @@ def unstable_mode_bound(config, plan=None) -> dict:
     return out
 
 
+def held(plan, run) -> np.ndarray:
+    """Runs *kept balanced*: armed, never disarmed, below ``fall_pitch_limit`` throughout
+    (finished ones only)."""
+    r = run.results
+    fall = plan.config.node_params('plant_sim')['fall_pitch_limit']
+    return np.asarray(r['armed'] & ~r['lost'] & (r['max_pitch'] < fall) & run.done, bool)
+
+
+def held_summary(plan, run) -> dict:
+    """The kept-balanced part of a law's entry: ``share_held`` and, for a push map,
+    ``largest_held_force_by_duration`` (as the summary's ``largest_force_by_duration``)."""
+    from mip_control.sweep.report import largest_contiguous
+    ok = held(plan, run)
+    out = {'share_held': float(ok[run.done].mean()) if run.done.any() else math.nan}
+    if plan.kind == 'push':
+        force, duration = np.unique(plan.inputs['force']), np.unique(plan.inputs['push_duration'])
+        grid = ok.reshape(len(force), len(duration))
+        done = run.done.reshape(len(force), len(duration)).all(axis=0)
+        out['largest_held_force_by_duration'] = [
+            {'duration_s': float(d), 'largest_force_n': largest_contiguous(force, grid[:, j])
+             if done[j] else math.nan} for j, d in enumerate(duration)]
+    return out
+
+
 def _area(plan) -> float:
     """The rectangle of a region-of-attraction grid (rad x rad/s; rad on one axis)."""
     s = plan.settings
@@ -142,17 +169,26 @@ def compare_rows(kind: str, summaries: dict, plan=None) -> list[dict]:
                 row('largest_recoverable_pitch_forward_rad', '... forward', 'rad',
                     lambda s: s['largest_recoverable_pitch_forward_rad']),
                 row('largest_recoverable_pitch_backward_rad', '... backward', 'rad',
-                    lambda s: s['largest_recoverable_pitch_backward_rad'])]
+                    lambda s: s['largest_recoverable_pitch_backward_rad']),
+                row('share_held', 'kept balanced to the end, settled or not', 'fraction',
+                    lambda s: s.get('share_held'))]
     if kind == 'push':
         first = summaries[laws[0]]['largest_force_by_duration']
         rows = [row(f"largest_force_n@{p['duration_s']:.4g}",
                     f"largest push recovered, {p['duration_s']:.3f} s", 'N',
                     lambda s, j=j: s['largest_force_by_duration'][j]['largest_force_n'])
                 for j, p in enumerate(first)]
+        held_rows = [row(f"largest_held_force_n@{p['duration_s']:.4g}",
+                         f"largest push kept balanced, {p['duration_s']:.3f} s", 'N',
+                         lambda s, j=j: s['largest_held_force_by_duration'][j]['largest_force_n']
+                         if 'largest_held_force_by_duration' in s else None)
+                     for j, p in enumerate(first)]
         return rows + [row('largest_impulse_ns', 'largest impulse recovered', 'N s',
                            lambda s: s['largest_impulse_ns']),
                        row('share_recovered', 'recovered share of the map', 'fraction',
-                           lambda s: s['share_recovered'])]
+                           lambda s: s['share_recovered'])] + held_rows + [
+                       row('share_held', 'kept balanced share of the map', 'fraction',
+                           lambda s: s.get('share_held'))]
     return [row('share_balanced', 'balanced throughout', 'fraction',
                 lambda s: s['share_balanced']),
             row('share_ok', f"balanced and tracking within "
@@ -172,9 +208,14 @@ def _ratio(a: float, b: float) -> float:
     return a / b if math.isfinite(a) and math.isfinite(b) and b != 0 else math.nan
 
 
-def compare_summary(kind: str, plan, summaries: dict, interrupted: bool = False) -> dict:
+def compare_summary(kind: str, plan, summaries: dict, interrupted: bool = False,
+                    plans=None, runs=None) -> dict:
     """The JSON-ready comparison: the rows, each law's ratio to the first law, and each
-    law's own summary (``laws``)."""
+    law's own summary (``laws``; with ``plans`` and ``runs``, ``{law: ...}``, its
+    :func:`held_summary` added to it)."""
+    if plans is not None and runs is not None and kind in ('roa', 'push'):
+        summaries = {law: {**s, **held_summary(plans[law], runs[law])}
+                     for law, s in summaries.items()}
     rows = compare_rows(kind, summaries, plan)
     base = next(iter(summaries))
     for r in rows:

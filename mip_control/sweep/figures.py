@@ -123,7 +123,7 @@ def compare_figure(kind: str, plans: dict, runs: dict, verdicts: dict, compariso
         b.set_ylabel('runs')
         b.legend()
         return fig
-    fig = Figure(figsize=(6.5, 5.2), layout='constrained')
+    fig = Figure(figsize=(6.5, 6.0), layout='constrained')
     ax = fig.subplots()
     handles = []
     for law in laws:
@@ -156,8 +156,8 @@ def compare_figure(kind: str, plans: dict, runs: dict, verdicts: dict, compariso
         ax.set_ylabel('push duration (s)')
         key = 'largest_impulse_ns'
     values = next(r for r in comparison['rows'] if r['key'] == key)
-    ax.legend(handles=handles, title='balance.law: boundary of the recovered runs',
-              loc='best', fontsize=8, title_fontsize=8)
+    fig.legend(handles=handles, title='balance.law: boundary of the recovered runs',
+               loc='outside lower center', ncols=2, fontsize=8, title_fontsize=8)
     what = 'recovered area' if kind == 'roa' else 'largest impulse'
     ax.set_title(title + f'{what}: ' + ', '.join(f'{law} {values["values"][law]:.3g}'
                                                  for law in laws), fontsize=9)
