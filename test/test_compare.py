@@ -184,11 +184,16 @@ def test_least_settle_time_is_where_the_lp_bound_meets_the_lean():
     assert math.isnan(least_settle_time(bal.design, 0.01))
 
 
-def test_tracking_row_is_the_one_robot_loops_numbers():
+@pytest.fixture(scope='module')
+def twsbt_lqr_row():
+    return tracking_row(load_config('twsbt.yaml'), 'lqr')
+
+
+def test_tracking_row_is_the_one_robot_loops_numbers(twsbt_lqr_row):
     """The LQR's row: the steps of ``mip model``'s nonlinear column (no law override is
     the LQR), the recovery time where the trace enters the 0.01 rad band for good."""
     cfg = load_config('twsbt.yaml')
-    row = tracking_row(cfg, 'lqr')
+    row = twsbt_lqr_row
     steps = closed_loop_steps(cfg)
     assert row['speed_settle_s'] == steps['speed']['settle_s']
     assert row['speed_overshoot'] == steps['speed']['overshoot']
@@ -207,18 +212,20 @@ def test_tracking_row_is_the_one_robot_loops_numbers():
     assert phi[t < row['recovery_s'] - 1e-9][-1] >= RECOVERY_BAND
 
 
-def test_compare_tracking_command(capsys, tmp_path):
-    """The command runs the rows of each law (here the PID on the transporter) and the
-    bound; the text has a line per row."""
-    t = run_json(capsys, 'sweep', 'compare', '--laws', 'pid', 'tracking', '--config',
-                 'twsbt.yaml', '--no-progress', '--out', str(tmp_path))
-    row = t['rows']['pid']
-    assert row['law'] == 'pid' and row['demo_armed'] is True
+def test_compare_tracking_command(capsys, tmp_path, twsbt_lqr_row):
+    """The command runs the rows of each law and the bound, with the sensor noise of
+    --seed (another seed: another drift); the CSV has a line per row."""
+    t = run_json(capsys, 'sweep', 'compare', '--laws', 'lqr', 'tracking', '--config',
+                 'twsbt.yaml', '--seed', '1', '--no-progress', '--out', str(tmp_path))
+    row = t['rows']['lqr']
+    assert t['seed'] == 1 and row['law'] == 'lqr' and row['demo_armed'] is True
+    assert row['drift_m'] != twsbt_lqr_row['drift_m'] and 0 < row['drift_m'] < 0.02
     assert t['bound']['lean_bound_rad'] == 0.06
-    assert t['settle_over_least']['pid'] == pytest.approx(
+    assert t['settle_over_least']['lqr'] == pytest.approx(
         row['speed_settle_s'] / t['bound']['least_settle_s'])
     lines = (tmp_path / 'compare_tracking.csv').read_text().splitlines()
-    assert lines[0] == 'key,unit,pid' and lines[1].startswith('speed_settle_s,s,')
+    assert lines[0] == 'key,unit,lqr' and lines[1].startswith('speed_settle_s,s,')
+    assert len(lines) == 1 + len(t['labels'])
 
 
 # --------------------------------------------------------------------------- mip model

@@ -50,7 +50,8 @@ def add_compare_arguments(sub) -> None:
     add_kind_parsers(kinds, _laws_again)
     tr = kinds.add_parser('tracking', help="each law's 0.5 m/s and yaw-rate steps, drift, "
                           'recovery from 0.2 rad and the demo scenario on the one-robot loop '
-                          '(seed 0), beside the least step time the lean bound allows')
+                          '(--seed: of the sensor noise), beside the least step time the lean '
+                          'bound allows')
     common_arguments(tr)
     _laws_again(tr)
 
@@ -138,7 +139,8 @@ def _tracking(args, config, laws) -> int:
     with ctrl_c.installed():
         try:
             with open_client(args.workers, args.scheduler, args.scheduler_timeout) as client:
-                futures = [client.submit(tracking_row, config, law, pure=False) for law in laws]
+                futures = [client.submit(tracking_row, config, law, args.seed, pure=False)
+                           for law in laws]
                 try:
                     with ctrl_c.interruptible():
                         rows = dict(zip(laws, client.gather(futures)))
@@ -149,6 +151,7 @@ def _tracking(args, config, laws) -> int:
             print(f'mip sweep compare tracking: error: {exc}', file=sys.stderr)
             return 2
     t = tracking_table(config, rows)
+    t['seed'] = args.seed
     if args.out:
         out = Path(args.out)
         out.mkdir(parents=True, exist_ok=True)

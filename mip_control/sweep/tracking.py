@@ -1,7 +1,7 @@
 """The tracking table of each balance law on the one-robot loop (no rclpy).
 
 :func:`tracking_row` measures one law on :class:`~mip_sim.closed_loop.ClosedLoop` (the
-nodes' blocks, the config's sensor noise and gyro bias, seed 0) exactly as
+nodes' blocks, the config's sensor noise and gyro bias, seed 0 unless given) exactly as
 ``docs/analysis.md`` (Step metrics) and ``test/test_tracking.py`` do for the LQR:
 
 - the 0.5 m/s step from rest (:func:`~mip_control.analysis.steps.closed_loop_steps`:
@@ -51,11 +51,9 @@ TRACKING_ROWS = (
 )
 
 
-def _law(law: str, extra=None) -> dict:
-    out = {'balance_controller': {'balance.law': law}}
-    if extra:
-        out['plant_sim'] = dict(extra)
-    return out
+def _law(law: str, seed: int, extra=None) -> dict:
+    return {'balance_controller': {'balance.law': law},
+            'plant_sim': {'seed': int(seed), **dict(extra or {})}}
 
 
 def _armed_at(wheel) -> float:
@@ -63,16 +61,17 @@ def _armed_at(wheel) -> float:
     return float(wheel['t'][moving[0]]) if moving.size else math.nan
 
 
-def tracking_row(config, law: str) -> dict:
-    """The rows of :data:`TRACKING_ROWS` for ``law`` on ``config`` (module docstring)."""
+def tracking_row(config, law: str, seed: int = 0) -> dict:
+    """The rows of :data:`TRACKING_ROWS` for ``law`` on ``config`` (module docstring), the
+    plant's sensor noise seeded by ``seed``."""
     from mip_sim.closed_loop import ClosedLoop
-    steps = closed_loop_steps(config, overrides=_law(law))
+    steps = closed_loop_steps(config, overrides=_law(law, seed))
     speed, yaw = steps['speed'], steps['yaw']
     out = {'law': law, 'speed_settle_s': speed['settle_s'], 'speed_overshoot':
            speed['overshoot'], 'speed_backward_mps': speed['backward'],
            'speed_peak_pitch_rad': speed['peak_pitch_rad'], 'yaw_settle_s': yaw['settle_s']}
 
-    loop = ClosedLoop.from_config(config, overrides=_law(law))
+    loop = ClosedLoop.from_config(config, overrides=_law(law, seed))
     truth, _, _, wheel = loop.run(DRIFT_SECONDS + 1.5,
                                   Scenario([{'duration': DRIFT_SECONDS + 1.5}])).arrays()
     armed = _armed_at(wheel)
@@ -80,8 +79,8 @@ def tracking_row(config, law: str) -> dict:
     out['drift_m'] = (float(np.abs(truth['X'][sel] - truth['X'][sel][0]).max())
                       if sel.any() else math.nan)
 
-    loop = ClosedLoop.from_config(config, overrides=_law(law, {'initial_state.phi':
-                                                               RECOVERY_PITCH}))
+    loop = ClosedLoop.from_config(config, overrides=_law(law, seed, {'initial_state.phi':
+                                                                     RECOVERY_PITCH}))
     truth, _, _, wheel = loop.run(RECOVERY_SECONDS, Scenario([{'arm': True}, {
         'duration': RECOVERY_SECONDS}])).arrays()
     armed = _armed_at(wheel)
@@ -90,7 +89,7 @@ def tracking_row(config, law: str) -> dict:
     out['recovery_s'] = (float(truth['t'][outside[-1] + 1] - armed) if settled
                          and loop.balance.safety.armed else math.nan)
 
-    loop = ClosedLoop.from_config(config, overrides=_law(law))
+    loop = ClosedLoop.from_config(config, overrides=_law(law, seed))
     duration = Scenario(DEFAULT_SCENARIO).duration
     truth, *_ = loop.run(duration, Scenario(DEFAULT_SCENARIO)).arrays()
     out['demo_armed'] = bool(loop.balance.safety.armed)
@@ -143,7 +142,7 @@ def format_tracking(t: dict) -> str:
     """The table as the lines ``mip sweep compare ... tracking`` prints."""
     laws = t['compare']
     lines = [f"mip sweep compare tracking: balance.law {', '.join(laws)} on the one-robot "
-             f"loop, seed 0 ({t['config']})",
+             f"loop, seed {t.get('seed', 0)} ({t['config']})",
              f"  {'':<44}" + ''.join(f'{law:>10}' for law in laws)]
     for key, label, unit in TRACKING_ROWS:
         cells = []
