@@ -253,3 +253,28 @@ def test_mip_model_prints_the_pid_gains_and_each_loops_margins(capsys):
     r = run_json(capsys, 'model', '--linear-only', '--set', 'balance.law=pid')
     assert r['gains']['pid']['gains'] == pytest.approx(m['gains'])
     assert r['gains']['pid']['plant_input']['phase_margin_deg'] >= 45.0
+
+
+def test_ctrl_c_keeps_the_laws_that_finished(capsys, monkeypatch):
+    """A Ctrl-C during the second law's sweep (its runner returns what finished, as
+    run_plan does): the table has the first law whole and the second's finished runs, one
+    line on stderr says so, status 130."""
+    import mip_control.sweep.runner as runner
+    real = runner.run_plan
+    calls = []
+
+    def interrupted_second(plan, client, **kw):
+        run = real(plan, client, **kw)
+        calls.append(plan.settings['law'])
+        if len(calls) == 2:
+            run.done[1:] = False
+            run.interrupted = True
+        return run
+    monkeypatch.setattr(runner, 'run_plan', interrupted_second)
+    assert main(['sweep', 'compare', '--laws', 'lqr,pid,mpc', *ROA, '--json']) == 130
+    captured = capsys.readouterr()
+    c = json.loads(captured.out)
+    assert calls == ['lqr', 'pid'] and c['compare'] == ['lqr', 'pid'] and c['interrupted']
+    assert c['laws']['lqr']['finished'] == 3 and c['laws']['pid']['finished'] == 1
+    err = captured.err.splitlines()
+    assert err == ['mip sweep compare roa: interrupted; kept lqr, pid']
