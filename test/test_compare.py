@@ -278,3 +278,35 @@ def test_ctrl_c_keeps_the_laws_that_finished(capsys, monkeypatch):
     assert c['laws']['lqr']['finished'] == 3 and c['laws']['pid']['finished'] == 1
     err = captured.err.splitlines()
     assert err == ['mip sweep compare roa: interrupted; kept lqr, pid']
+
+
+def test_compare_figure_overlays_each_laws_boundary_and_the_linear_bound():
+    from types import SimpleNamespace
+
+    from matplotlib.colors import to_rgb
+
+    from mip_control.sweep.compare import compare_summary, law_plan
+    from mip_control.sweep.figures import LAW_COLOURS, compare_figure
+    cfg = load_config('mip.yaml')
+    base = roa_plan(cfg, pitch_max=1.5, rate_max=4.0, grid=5)
+    plans = {law: law_plan(base, law) for law in ('lqr', 'mpc')}
+    pitch = base.inputs['pitch']
+    ok = {'lqr': np.abs(pitch) < 0.5, 'mpc': np.abs(pitch) < 1.0}
+    runs = {law: SimpleNamespace(done=np.ones(base.runs, bool)) for law in plans}
+    summaries = {law: {'share_recovered': float(ok[law].mean()),
+                       'largest_recoverable_pitch_rad': 0.0,
+                       'largest_recoverable_pitch_forward_rad': 0.0,
+                       'largest_recoverable_pitch_backward_rad': 0.0} for law in plans}
+    c = compare_summary('roa', base, summaries)
+    fig = compare_figure('roa', plans, runs, {law: {'recovered': ok[law]} for law in plans}, c)
+    ax = fig.axes[0]
+    assert [t.get_text() for t in fig.legends[0].get_texts()] == [
+        'lqr', 'mpc', 'linear model: the most any law can recover']
+    colours = [tuple(np.round(cs.get_edgecolor()[0][:3], 3)) for cs in ax.collections]
+    assert colours == [tuple(np.round(to_rgb(LAW_COLOURS[law]), 3)) for law in ('lqr', 'mpc')]
+    b = c['linear_bound']
+    for line, side in zip(ax.lines, (1.0, -1.0)):
+        (x0, x1), (y0, y1) = line.get_xdata(), line.get_ydata()
+        # through (+-pitch_at_zero_rate, 0) with pitch + slope * rate constant
+        assert x0 + b['slope_s'] * y0 == pytest.approx(side * b['pitch_at_zero_rate_rad'])
+        assert x1 + b['slope_s'] * y1 == pytest.approx(side * b['pitch_at_zero_rate_rad'])

@@ -137,8 +137,8 @@ def compare_figure(kind: str, plans: dict, runs: dict, verdicts: dict, compariso
             ax.plot(line[ok], np.full(ok.sum(), laws.index(law)), '.', color=colour)
         handles.append(Line2D([], [], color=colour, lw=1.6, label=law))
     bound = comparison.get('linear_bound')
-    if kind == 'roa' and bound is not None:
-        xs, ys, _ = recovered_grid(first, runs[laws[0]], verdicts[laws[0]])
+    xs, ys, _ = recovered_grid(first, runs[laws[0]], verdicts[laws[0]])
+    if kind == 'roa' and bound is not None and min(len(xs), len(ys)) > 1:
         rate = np.array([ys.min(), ys.max()])
         for side in (1.0, -1.0):
             ax.plot(side * bound['pitch_at_zero_rate_rad'] - bound['slope_s'] * rate, rate,
