@@ -22,6 +22,11 @@ from typing import Any, Mapping
 
 import numpy as np
 
+from mip_control.control.compensation import (
+    Compensation,
+    CompensationConfig,
+    compensation_config,
+)
 from mip_control.control.design import (
     BalanceDesign,
     bryson,
@@ -60,6 +65,7 @@ class BalanceConfig:
     law: str = 'lqr'
     pid: PidDesign | None = None
     mpc: MpcDesign | None = None
+    compensation: CompensationConfig | None = None
 
 
 def balance_weights(model: PlantModel, params: Mapping[str, Any]):
@@ -96,7 +102,9 @@ def balance_config(model: PlantModel, params: Mapping[str, Any]) -> BalanceConfi
                               lean_acceleration(model, params['max_lean']),
                               params['max_rollback'], params['reference_smoothing'])
     return BalanceConfig(design, dt, params['max_position_error'], limits, dict(params),
-                         params['balance.law'], pid, mpc)
+                         params['balance.law'], pid, mpc,
+                         compensation_config(model.subsystems('upright')[0].eigenvalues,
+                                             design, params))
 
 
 @dataclass(frozen=True)
@@ -143,6 +151,7 @@ class BalanceController:
         self.config = balance_config(model, params)
         self.law = make_law(self.config, robots)
         self.safety = SafetyMonitor(robots=robots)
+        self.compensation = Compensation(self.config.compensation, robots)
         # the filter limits and times out the target; the shaped reference moves to it
         self.speed = CommandFilter(params['max_speed'], math.inf, params['cmd_vel_timeout'],
                                    robots)
@@ -177,6 +186,7 @@ class BalanceController:
         else:
             self.law.configure(config)
         self.reference.limits = config.limits
+        self.compensation.configure(config.compensation)
         self.safety.configure(p)
         self.speed.max_value = p['max_speed']
         self.speed.timeout = p['cmd_vel_timeout']
@@ -208,6 +218,7 @@ class BalanceController:
         ok, message = self.safety.request_arm(arm, self.phi, now, self.pitch_std, robots)
         if arm:
             self.law.reset(ok & xp.not_(was))
+            self.compensation.reset(ok & xp.not_(was))
         return ok, message
 
     def mark_stale(self, now: float) -> None:
@@ -219,6 +230,7 @@ class BalanceController:
         """The time base started over (a restarted plant): disarmed, state forgotten."""
         self.safety.restart(now, reason)
         self.law.reset()
+        self.compensation.reset()
         self.speed.reset()
         self.reference.reset()
         self.time = None
@@ -257,9 +269,11 @@ class BalanceController:
                                        self.reference.step(target, self.dt), self.dt)
         self._coast = [state, u_theta, done]
         decay = math.exp(-max(0.0, gap - p['prediction_horizon']) / p['command_decay'])
-        limit = self.model.input_limit * self.safety.limit_scale(now, float(state[2]))
+        comp = self.compensation
+        limit = comp.limit(self.model.input_limit * self.safety.limit_scale(now, float(state[2])))
         m = mix(u_theta * decay, u_delta * decay, limit)
-        return self._out(m.left, m.right, m.balance_saturated)
+        left, right = comp.wheels(m.left, m.right, self.model.input_limit)
+        return self._out(left, right, m.balance_saturated)
 
     # -- one period --------------------------------------------------------------------
     def step(self, stamp: float, dt: float, v, phi, phi_dot, u_delta,
@@ -288,6 +302,7 @@ class BalanceController:
         if xp.any(restart):
             self.restarts = self.restarts + restart
             self.law.reset(restart)
+            self.compensation.reset(restart)
             self.reference.reset(v, restart)
         before = self.safety.armed
         fresh = clock is None or clock - stamp <= self.config.params['stale_timeout']
@@ -300,11 +315,21 @@ class BalanceController:
             self._last = None
             return self._out(0.0, 0.0, False)
         self.law.reset(armed & xp.not_(before))
-        limit = self.model.input_limit * self.safety.limit_scale(stamp, phi)
-        u_theta = self.law.command(v, phi, phi_dot, self.reference.step(target, dt), dt)
+        comp = self.compensation
+        comp.reset(armed & xp.not_(before))
+        backoff = comp.observe(stamp, v, phi, phi_dot)     # trim, slip (compensation.*)
+        phi_c = comp.pitch(phi)                 # the pitch of the trimmed balance point
+        limit = comp.limit(self.model.input_limit * self.safety.limit_scale(stamp, phi))
+        u_theta = comp.command(self.law.command(v, phi_c, phi_dot,
+                                                self.reference.step(target, dt), dt))
+        if backoff is not None:                 # a slip: back off (compensation.slip_*)
+            u_theta, u_delta = u_theta * backoff, u_delta * backoff
         m = mix(u_theta, u_delta, limit, xp)
-        full = mix(u_theta, u_delta, self.model.input_limit, xp)
+        full = mix(u_theta, u_delta, comp.limit(self.model.input_limit), xp)
         self.safety.report_saturation(full.balance_saturated, stamp)
+        comp.update(self.law.position_error, full.balance_saturated, armed, v, phi, phi_dot,
+                    m.left + m.right)
+        left, right = comp.wheels(m.left, m.right, self.model.input_limit)
         if not xp.all(armed):               # some robots of a batch are not armed
             idle = xp.not_(armed)
             self.speed.reset(idle)
@@ -313,10 +338,10 @@ class BalanceController:
         if not xp.any(on):
             self._last = None
             return self._out(0.0, 0.0, full.balance_saturated)
-        self._last = (v, phi, phi_dot, u_theta, u_delta)
+        self._last = (v, phi_c, phi_dot, u_theta, u_delta)
         if xp.all(on):
-            return self._out(m.left, m.right, full.balance_saturated)
-        return self._out(xp.where(on, m.left, 0.0), xp.where(on, m.right, 0.0),
+            return self._out(left, right, full.balance_saturated)
+        return self._out(xp.where(on, left, 0.0), xp.where(on, right, 0.0),
                          full.balance_saturated, valid)
 
     def _out(self, left, right, saturated, valid=True) -> BalanceOutput:

@@ -198,8 +198,45 @@ _LAWS = (
       'so simulations leave it at 0)', 's', 0.0, 1.0),
 )
 
+#: The compensations of a real robot's non-idealities (:mod:`mip_control.control.compensation`).
+_COMPENSATION = (
+    P('compensation.trim', False, 'balance-point trim: the pitch the law balances on is the '
+      'estimate less a trim that integrates the position error (a crooked IMU or an '
+      'off-centre mass then leaves no position offset, and no run-away at the '
+      'max_position_error clamp); its time constant is compensation.trim_slowdown times '
+      "that of the design's slowest closed-loop pole"),
+    P('compensation.trim_slowdown', 10.0, 'time constant of the trim over that of the '
+      "balance design's slowest closed-loop pole", '', 1.0, 1e6),
+    P('compensation.trim_limit', 0.15, 'largest |trim|', 'rad', 0.0, math.pi / 2,
+      low_open=True),
+    P('compensation.integral_time', 0.0, 'integral action on the position error: u_i = '
+      '-(K_x / T_i) times its integral, added to the law\'s command (holds position '
+      'against a constant force along x, a slope); 0: off', 's', 0.0, 1e6),
+    P('compensation.integral_limit', 2.0, 'clamp of the integral command (model units: V '
+      'or N m)', '', 0.0, 1e6),
+    P('compensation.deadzone', 0.0, 'friction/deadzone compensation added to each wheel\'s '
+      'command, u0 sign(u) (u / band inside compensation.deadzone_band); 0: off', 'V', 0.0,
+      1e3),
+    P('compensation.deadzone_band', 0.1, 'command band about 0 where the deadzone '
+      'compensation rises linearly (no chatter at rest); 0: a bare sign', 'V', 0.0, 1e3),
+    P('compensation.battery_nominal', 0.0, 'battery compensation from battery_state: the '
+      'voltage at which the driver delivers the requested volts; commands are scaled by '
+      'nominal / measured and limited to actuator.limit times measured / nominal; 0: off',
+      'V', 0.0, 1e4),
+    P('compensation.slip_threshold', 0.0, 'slip detection: the wheel speed against the '
+      "design model's one-period prediction, as an acceleration (low-passed with "
+      'compensation.slip_filter); beyond this a slip (diagnostics), commands scaled by '
+      'compensation.slip_backoff; 0: off', 'm/s^2', 0.0, 1e6),
+    P('compensation.slip_filter', 0.02, 'time constant of the slip residual\'s low-pass',
+      's', 0.0, 10.0),
+    P('compensation.slip_hold', 0.2, 'the backoff lasts this long after the last slipping '
+      'sample', 's', 0.0, 3600.0),
+    P('compensation.slip_backoff', 0.5, 'factor on the commands while a slip is detected',
+      '', 0.0, 1.0),
+)
+
 BALANCE_CONTROLLER = (
-    MODEL, CONTROL_RATE, *_LAWS,
+    MODEL, CONTROL_RATE, *_LAWS, *_COMPENSATION,
     P('balance.gain_mode', 'bryson', "'bryson': LQR with Bryson's weights from "
       "balance.max_deviation and the actuator's range; 'lqr': LQR from balance.Q and "
       "balance.R; 'manual': balance.K as given (must stabilise the model)",

@@ -1,0 +1,302 @@
+"""Compensations of a real robot's non-idealities around the balance law (no rclpy).
+
+:class:`Compensation` sits between the balance controller's inputs and its law, and
+between the law and the wheels (:class:`~mip_control.control.balance.BalanceController`
+calls it every period, so the node, the ROS-free closed loop and a batch of ``N`` robots
+run it alike; every quantity a float or an ``(N,)`` array, :mod:`mip_control.control.ops`).
+Each part is a ``compensation.*`` parameter of the balance_controller table:
+
+- **balance-point trim** (``compensation.trim``): the robot finds its true upright from
+  its own motion. The pitch the law balances on is the estimate less a trim ``theta``,
+  an observer of a constant pitch offset on the design model: each sample's speed and
+  pitch rate against their one-period ZOH prediction (rows ``x_dot`` and ``phi_dot`` of
+  ``Ad, Bd``, from the last sample with its trimmed pitch and the command given) leave a
+  residual ``r = a (theta - b)`` (``a``: the pitch columns of those rows, ``b`` the true
+  offset), and ``theta -= gamma_k a.r / a.a``: after the ``k``-th sample since arming
+  ``gamma_k = max(dt / tau_trim, 1 / k)``, the mean of the offsets seen so far until the
+  memory reaches ``tau_trim``, then a forgetting time ``tau_trim``. The trim's error then
+  goes as ``prod (1 - gamma_k)`` whatever the loop does (from the first sample on, the
+  offset is known up to noise), and on the linear model the closed-loop poles are the
+  design's and ``1 - dt / tau_trim`` (``test/test_compensation.py``).
+  A crooked IMU (offset ``b``) and an off-centre mass (the robot at rest leans where the
+  body torque is balanced) both look like such an offset. Rule: ``tau_trim =
+  compensation.trim_slowdown`` (10) times the time constant ``1 / p`` of the model's
+  unstable open-loop pole ``p`` (the fall the balance loop masters), so the trim is ten
+  times slower than the fastest thing the loop must do (its noise, the estimate's
+  residual over ``sqrt(gamma / 2)``, stays small).
+- **integral action** (``compensation.integral_time``): a command ``u_i' = -(K_x / T_i)
+  e_x`` in the input's unit, clamped to ``compensation.integral_limit``: a constant force
+  along x (a slope) is then held with no position error (a type-1 loop in position).
+- **deadzone compensation** (``compensation.deadzone``, volts): each wheel's command gets
+  ``u0 s(u)``, ``s(u) = sign(u)`` for ``|u| >= band`` and ``u / band`` inside
+  (``compensation.deadzone_band``), so that through a deadzone of ``u0`` the delivered
+  command is the designed one outside the band, and it does not chatter about zero.
+- **battery compensation** (``compensation.battery_nominal``, volts): from the last
+  ``battery_state`` voltage ``V``, the wheel commands are scaled by ``V_nom / V`` (the
+  driver's duty cycle referred to ``V_nom`` then delivers the designed volts) and the
+  limit the law and the mixing work to is ``limit min(1, V / V_nom)`` (a duty above 1 is
+  impossible).
+- **slip detection** (``compensation.slip_threshold``, m/s^2): the wheel speed of each
+  sample against the one-period prediction of the design model from the last sample and
+  the command given (ZOH, the :class:`~mip_control.control.design.BalanceDesign`'s ``Ad,
+  Bd``): the residual over the period, as an acceleration, low-passed with
+  ``compensation.slip_filter``, beyond the threshold is a slip (wheels spinning or locked
+  without the body following: no IMU-consistent motion does that). While a slip is
+  detected and for ``compensation.slip_hold`` after it, the commands are scaled by
+  ``compensation.slip_backoff``.
+
+Every part is off at its zero value and then leaves the command untouched (bit for bit).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any, Mapping
+
+import numpy as np
+
+from mip_control.control.design import BalanceDesign, DesignError
+from mip_control.control.ops import full, namespace
+
+__all__ = ['CompensationConfig', 'compensation_config', 'trim_time', 'integral_loop',
+           'Compensation']
+
+
+def trim_time(model_poles, slowdown: float) -> float:
+    """``tau_trim`` (s): ``slowdown`` times ``1 / p``, ``p`` the fastest unstable
+    open-loop pole (1/s) of the balance subsystem (module docstring).
+
+    Raises
+    ------
+    DesignError
+        The subsystem has no unstable pole (nothing sets the rule's time scale).
+    """
+    p = np.real(np.asarray(model_poles, complex))
+    if not np.any(p > 0):
+        raise DesignError('compensation.trim: the balance subsystem has no unstable pole '
+                          'to set the trim time constant')
+    return float(slowdown / p.max())
+
+
+@dataclass(frozen=True)
+class CompensationConfig:
+    """The compensations' settings (module docstring), from one parameter snapshot.
+
+    ``trim_gain``: ``gamma = dt / tau_trim`` (0: no trim), ``trim_time`` ``tau_trim``;
+    ``integral_gain``: input units per (m s) of integrated position error (0: none);
+    ``rows``: rows ``x_dot`` and ``phi_dot`` of ``[Ad | Bd]`` of the design, columns
+    ``x_dot, phi, phi_dot, u``.
+    """
+
+    dt: float
+    trim_gain: float = 0.0
+    trim_time: float = math.inf
+    trim_limit: float = 0.0
+    integral_gain: float = 0.0
+    integral_limit: float = 0.0
+    deadzone: float = 0.0
+    deadzone_band: float = 0.0
+    battery_nominal: float = 0.0
+    slip_threshold: float = 0.0
+    slip_filter: float = 0.02
+    slip_hold: float = 0.2
+    slip_backoff: float = 0.5
+    rows: tuple = ((0.0,) * 4, (0.0,) * 4)
+
+    @property
+    def predicts(self) -> bool:
+        """The trim or the slip detection needs the one-period prediction."""
+        return bool(self.trim_gain) or self.slip_threshold > 0.0
+
+
+def compensation_config(model_poles, design: BalanceDesign,
+                        params: Mapping[str, Any]) -> CompensationConfig:
+    """The :class:`CompensationConfig` of a balance_controller snapshot for ``design``
+    (``model_poles``: the open-loop poles of the balance subsystem, 1/s).
+
+    Raises
+    ------
+    DesignError
+        The trim without an unstable pole, the integral without a position gain.
+    """
+    dt = design.dt
+    gamma, tau = 0.0, math.inf
+    if params['compensation.trim']:
+        tau = trim_time(model_poles, params['compensation.trim_slowdown'])
+        gamma = dt / tau
+    integral_gain = 0.0
+    if params['compensation.integral_time'] > 0:
+        k0 = design.gains[0]
+        if k0 == 0.0:
+            raise DesignError('compensation.integral_time needs a design with a position '
+                              f'gain (K = {list(design.gains)})')
+        integral_gain = -k0 / params['compensation.integral_time']
+    rows = tuple((*(float(a) for a in design.Ad[i, 1:]), float(design.Bd[i, 0]))
+                 for i in (1, 3))
+    return CompensationConfig(
+        dt, gamma, tau, params['compensation.trim_limit'], integral_gain,
+        params['compensation.integral_limit'], params['compensation.deadzone'],
+        params['compensation.deadzone_band'], params['compensation.battery_nominal'],
+        params['compensation.slip_threshold'], params['compensation.slip_filter'],
+        params['compensation.slip_hold'], params['compensation.slip_backoff'], rows)
+
+
+def integral_loop(design: BalanceDesign, integral_gain: float, dt: float):
+    """``(A, B, G)``: the balance loop on the ZOH model with the integral action.
+
+    State ``[x_dot, phi, phi_dot, p, z]``: ``p`` the law's position error (``p+ = p +
+    x_dot dt``, as the law sums the speed error), ``z`` its sum (``z+ = z + p+ dt``, as
+    :meth:`Compensation.update` sums it); the period's command is ``u = -K [p+, x_dot,
+    phi, phi_dot] + integral_gain z`` (``z`` before this period's sum), i.e. ``u = -G
+    x``; the closed loop is ``A - B G``.
+    """
+    k0, k1, k2, k3 = design.gains
+    A = np.zeros((5, 5))
+    A[:3, :3] = design.Ad[1:, 1:]
+    A[3] = [dt, 0.0, 0.0, 1.0, 0.0]
+    A[4] = [dt * dt, 0.0, 0.0, dt, 1.0]
+    B = np.zeros((5, 1))
+    B[:3, 0] = design.Bd[1:, 0]
+    G = np.array([[k0 * dt + k1, k2, k3, k0, -integral_gain]])
+    return A, B, G
+
+
+class Compensation:
+    """The compensations' state for one robot or ``robots`` (module docstring)."""
+
+    def __init__(self, config: CompensationConfig, robots: int | None = None):
+        self.config = config
+        self.robots = robots
+        self.xp = namespace(robots)
+        self.trim = full(robots, 0.0)              # rad, subtracted from the pitch
+        self.trim_samples = full(robots, 0.0)      # samples the trim has seen since a reset
+        self.integral = full(robots, 0.0)          # input units, added to u_theta
+        self.voltage = full(robots, math.nan)      # last battery_state voltage (NaN: none)
+        self.slip_accel = full(robots, 0.0)        # low-passed speed residual (m/s^2)
+        self.slip_until = full(robots, -math.inf)  # backing off until this time (s)
+        self.slipping = full(robots, 0.0) > 0.0
+        self.slips = full(robots, 0.0)             # slips detected (onsets)
+        self._previous = None                      # (v, phi, phi_dot, u) of the last period
+        self._valid = full(robots, 0.0) > 0.0      # where _previous is this run's
+
+    def configure(self, config: CompensationConfig) -> None:
+        """New settings, the state kept."""
+        self.config = config
+
+    def reset(self, mask=None) -> None:
+        """Forget the trim, the integral, the slip residual and the last sample (where
+        ``mask``); the battery voltage is kept."""
+        self.xp.assign(self, mask, trim=0.0, trim_samples=0.0, integral=0.0, slip_accel=0.0,
+                       _valid=False)
+
+    # -- the law's inputs ----------------------------------------------------------------
+    def set_battery(self, voltage: float) -> bool:
+        """A ``battery_state`` voltage (V); False (ignored) unless finite and positive."""
+        if not (math.isfinite(voltage) and voltage > 0.0):
+            return False
+        self.voltage = full(self.robots, float(voltage))
+        return True
+
+    def _battery_ratio(self):
+        """``V / V_nom`` (1 without a reading)."""
+        xp = self.xp
+        return xp.where(xp.isnan(self.voltage), 1.0, self.voltage / self.config.battery_nominal)
+
+    def limit(self, limit):
+        """The command limit (designed units) the battery can deliver."""
+        if self.config.battery_nominal <= 0.0:
+            return limit
+        return limit * self.xp.minimum(1.0, self._battery_ratio())
+
+    def observe(self, t: float, v, phi, phi_dot):
+        """This sample against the prediction from the last: update the trim and the slip
+        detection; returns the factor on the commands (``None`` with slip detection off;
+        else 1, or ``slip_backoff`` while a slip is detected and ``slip_hold`` after)."""
+        c, xp = self.config, self.xp
+        if not c.predicts:
+            return None
+        if self._previous is not None and xp.any(self._valid):
+            (a1, a2, a3, b1), (c1, c2, c3, d1) = c.rows
+            pv, pphi, pphi_dot, pu = self._previous
+            r_v = v - (a1 * pv + a2 * (pphi - self.trim) + a3 * pphi_dot + b1 * pu)
+            r_w = phi_dot - (c1 * pv + c2 * (pphi - self.trim) + c3 * pphi_dot + d1 * pu)
+            if c.trim_gain:
+                lim = c.trim_limit
+                # a growing-memory mean of the offset seen, then forgetting at tau_trim
+                self.trim_samples = self.trim_samples + self._valid
+                gain = xp.maximum(c.trim_gain, 1.0 / xp.maximum(self.trim_samples, 1.0))
+                step = gain * (a2 * r_v + c2 * r_w) / (a2 * a2 + c2 * c2)
+                trim = xp.maximum(-lim, xp.minimum(lim, self.trim - step))
+                self.trim = xp.where(self._valid, trim, self.trim)
+            if c.slip_threshold > 0.0:
+                alpha = c.dt / (c.dt + c.slip_filter)
+                accel = self.slip_accel + alpha * (r_v / c.dt - self.slip_accel)
+                self.slip_accel = xp.where(self._valid, accel, self.slip_accel)
+                now = self._valid & (xp.abs(self.slip_accel) > c.slip_threshold)
+                self.slips = self.slips + (now & xp.not_(self.slipping))
+                self.slip_until = xp.where(now, t + c.slip_hold, self.slip_until)
+        if c.slip_threshold <= 0.0:
+            return None
+        self.slipping = self.slip_until >= t
+        return xp.where(self.slipping, c.slip_backoff, 1.0)
+
+    def pitch(self, phi):
+        """The pitch the law balances on: the estimate less the trim."""
+        return phi - self.trim if self.config.trim_gain else phi
+
+    # -- the law's output -------------------------------------------------------------------
+    def command(self, u_theta):
+        """The law's common-mode command with the integral action."""
+        return u_theta + self.integral if self.config.integral_gain else u_theta
+
+    def update(self, position_error, saturated, armed, v, phi, phi_dot, u_theta) -> None:
+        """After the period's law and mixing: integrate the position error (not while
+        saturated or disarmed) and keep the sample for the prediction (``phi``: the
+        estimate; ``u_theta``: the common-mode command given, designed units). The
+        prediction is used only from an unsaturated, armed period."""
+        c, xp = self.config, self.xp
+        run = armed & xp.not_(saturated)
+        if c.integral_gain and xp.any(run):
+            lim = c.integral_limit
+            integral = xp.maximum(-lim, xp.minimum(lim, self.integral
+                                                   + c.integral_gain * position_error * c.dt))
+            self.integral = xp.where(run, integral, self.integral)
+        if c.predicts:
+            self._previous = (v, phi, phi_dot, u_theta)
+            self._valid = run
+
+    def wheels(self, left, right, limit):
+        """Per-wheel commands as sent: deadzone compensation, then the battery scaling,
+        clamped to ``limit`` (the driver's request range)."""
+        c, xp = self.config, self.xp
+        if c.deadzone <= 0.0 and c.battery_nominal <= 0.0:
+            return left, right
+        if c.deadzone > 0.0:
+            left, right = self._deadzone(left), self._deadzone(right)
+        if c.battery_nominal > 0.0:
+            scale = 1.0 / self._battery_ratio()
+            left, right = left * scale, right * scale
+        return (xp.maximum(-limit, xp.minimum(limit, left)),
+                xp.maximum(-limit, xp.minimum(limit, right)))
+
+    def _deadzone(self, u):
+        c, xp = self.config, self.xp
+        band = c.deadzone_band
+        s = xp.sign(u) if band <= 0.0 else xp.maximum(-1.0, xp.minimum(1.0, u / band))
+        return u + c.deadzone * s
+
+    def diagnostics(self) -> dict:
+        """The compensations' entries of the balance controller's diagnostics (one robot)."""
+        c, out = self.config, {}
+        if c.trim_gain:
+            out['pitch_trim'] = f'{float(np.mean(self.trim)):.4f}'
+        if c.integral_gain:
+            out['integral_command'] = f'{float(np.mean(self.integral)):.3f}'
+        if c.battery_nominal > 0.0:
+            v = float(np.mean(self.voltage))
+            out['battery_voltage'] = 'none' if math.isnan(v) else f'{v:.2f}'
+        if c.slip_threshold > 0.0:
+            out['slip'] = bool(np.any(self.slipping))
+            out['slips'] = int(np.sum(self.slips))
+            out['slip_accel'] = f'{float(np.max(np.abs(self.slip_accel))):.2f}'
+        return out
