@@ -222,6 +222,11 @@ class ClosedLoop:
         if self.metrics is not None:
             self.metrics.command_at(t, float(linear))
 
+    def set_battery(self, voltage: float) -> bool:
+        """A ``battery_state`` voltage (V) to the balance controller (every robot), as
+        plant_sim publishes it with ``battery.capacity > 0``."""
+        return self.balance.set_battery(voltage)
+
     def request_arm(self, arm: bool = True, robots=None) -> tuple[bool, str]:
         """The ``balance_controller/arm`` service; ``robots``: which of ``N`` ask (a mask;
         default all), success then a mask."""

@@ -41,7 +41,8 @@ except ImportError:
 
 def _expected(node: str) -> dict[str, set]:
     pubs = {('/' + t.name, t.type) for t in interface.TOPICS
-            if node in map(interface.node_name, t.publishers) and (t.name != 'tf' or HAVE_TF)}
+            if node in map(interface.node_name, t.publishers) and (t.name != 'tf' or HAVE_TF)
+            and t.name != 'battery_state'}      # (only with battery.capacity > 0: off here)
     subs = {('/' + t.name, t.type) for t in interface.TOPICS
             if node in map(interface.node_name, t.subscribers)}
     if node == 'mip_record':

@@ -221,6 +221,11 @@ class BalanceController:
             self.compensation.reset(ok & xp.not_(was))
         return ok, message
 
+    def set_battery(self, voltage: float) -> bool:
+        """A ``battery_state`` voltage (V) for ``compensation.battery_nominal``; False
+        (ignored) unless finite and positive."""
+        return self.compensation.set_battery(voltage)
+
     def mark_stale(self, now: float) -> None:
         """No odom for too long: disarm (if armed)."""
         if self.safety.state is SafetyState.ARMED:

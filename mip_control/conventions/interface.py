@@ -92,6 +92,12 @@ class DiagnosticKey:
 
 #: The condition of the MPC's diagnostics keys.
 MPC = '`balance.law: mpc`'
+#: The conditions of the compensations' diagnostics keys (all off in the packaged configs).
+TRIM = '`compensation.trim: true`'
+INTEGRAL = '`compensation.integral_time > 0`'
+BATTERY = '`compensation.battery_nominal > 0`'
+SLIP = '`compensation.slip_threshold > 0`'
+COMPENSATIONS = (TRIM, INTEGRAL, BATTERY, SLIP)
 
 QOS: dict[str, QosProfile] = {q.name: q for q in (
     QosProfile('sensor', 'best_effort', 5, "rclpy's sensor-data profile: a sample late is "
@@ -155,6 +161,12 @@ TOPICS: tuple[Topic, ...] = (
           ('state_estimator', 'mip_run', 'mip_view'),
           'one status per node, `mip_balance/<node>`, hardware_id its full name; the keys '
           'are tabled below'),
+    Topic('battery_state', 'sensor_msgs/msg/BatteryState', 'default', ('plant_sim',),
+          ('balance_controller',),
+          '`voltage` (V), `current` (A), `charge` (A h), `percentage` of the simulated '
+          'battery, at 10 Hz or more of sim time; the balance controller scales its commands '
+          'by it (`compensation.battery_nominal`)', recorded=False,
+          condition='`battery.capacity > 0` (plant_sim publishes it)'),
     Topic('robot_markers', 'visualization_msgs/msg/MarkerArray', 'default', ('plant_sim',),
           ('RViz',), 'body, wheels and spokes placed in `odom`, 30 a sim second',
           frame='odom', recorded=False, condition='`publish_markers: true`'),
@@ -298,6 +310,17 @@ DIAGNOSTICS: dict[str, tuple[DiagnosticKey, ...]] = {
         DiagnosticKey('mpc_fallbacks', 'count', 'periods the LQR command stood in for a '
                       'failed or late solve', condition=MPC),
         DiagnosticKey('mpc_status', '', "the last solve's OSQP status", condition=MPC),
+        DiagnosticKey('pitch_trim', 'rad', 'the balance-point trim: the pitch offset found '
+                      'from the motion, subtracted from the estimate', condition=TRIM),
+        DiagnosticKey('integral_command', 'V or N m', "the integral action's share of "
+                      'u_theta', condition=INTEGRAL),
+        DiagnosticKey('battery_voltage', 'V', 'the last `battery_state` voltage (`none` '
+                      'before the first)', condition=BATTERY),
+        DiagnosticKey('slip', '', 'a wheel slip is detected (the commands backed off)',
+                      condition=SLIP),
+        DiagnosticKey('slips', 'count', 'slips detected', condition=SLIP),
+        DiagnosticKey('slip_accel', 'm/s²', "the speed residual against the model's "
+                      'prediction, low-passed', condition=SLIP),
     ),
 }
 
@@ -355,9 +378,11 @@ def node_name(endpoint: str) -> str:
     return endpoint.split(' ', 1)[0]
 
 
-def diagnostic_keys(node: str, absent: tuple[str, ...] = (MPC,)) -> tuple[str, ...]:
+def diagnostic_keys(node: str, absent: tuple[str, ...] = (MPC, *COMPENSATIONS)
+                    ) -> tuple[str, ...]:
     """The keys of ``node``'s diagnostics values, in table order, less those whose condition
-    is in ``absent`` (by default what the packaged configs leave off: the MPC's keys)."""
+    is in ``absent`` (by default what the packaged configs leave off: the MPC's and the
+    compensations' keys)."""
     return tuple(d.key for d in DIAGNOSTICS[node] if d.condition not in absent)
 
 

@@ -16,7 +16,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from nav_msgs.msg import Odometry
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
-from sensor_msgs.msg import JointState
+from sensor_msgs.msg import BatteryState, JointState
 from std_srvs.srv import SetBool
 
 from mip_control.control.balance import BalanceController, balance_config
@@ -63,6 +63,8 @@ class BalanceControllerNode(Node):
                                                       self._on_steering, COMMAND_QOS,
                                                       raw=True)
         self.create_service(SetBool, '~/arm', self._on_arm)
+        # the battery's voltage for compensation.battery_nominal (mip_control.control.compensation)
+        self.create_subscription(BatteryState, 'battery_state', self._on_battery, 10)
         # taken by the control step, never dispatched: a flood cannot delay odom
         self.cmd_vel = CmdVelInbox(self, 'linear.x', values['cmd_vel_stamped'],
                                    self.ctrl.set_speed_target, lambda: self.ctrl.speed.timeout,
@@ -130,6 +132,10 @@ class BalanceControllerNode(Node):
                 self.get_logger().warning(text)
         self._events_logged = len(events)
         self._publish_diagnostics()
+
+    def _on_battery(self, msg):
+        if not self.ctrl.set_battery(msg.voltage):
+            self.warn(f'battery_state voltage {msg.voltage} is not a positive number: ignored')
 
     def _on_steering(self, raw: bytes):
         msg = decoded(read_joint_state, raw, self.warn, 'steering_cmd')
@@ -234,7 +240,8 @@ class BalanceControllerNode(Node):
             'time_restarts': self.pairer.restarts, 'estimate_restarts': c.restarts,
             'pitch_std': 'none' if c.pitch_std is None else f'{c.pitch_std:.4f}',
             'manual_disarm': c.safety.held_disarmed, **self.cmd_vel.diagnostics(),
-            **clock_values(self.clock_guard), **c.law.diagnostics()}))
+            **clock_values(self.clock_guard), **c.law.diagnostics(),
+            **c.compensation.diagnostics()}))
 
     def destroy_node(self):
         self.cmd_vel.close()
@@ -246,6 +253,7 @@ USAGE = node_usage(
     'steering share and cmd_vel\n-> wheel_cmd stamped with the odom it answers; arms and '
     'disarms itself (safety).',
     subscribes=['odom (nav_msgs/Odometry)', 'steering_cmd (sensor_msgs/JointState)',
+                'battery_state (sensor_msgs/BatteryState)',
                 'cmd_vel (geometry_msgs/Twist, or TwistStamped with cmd_vel_stamped)'],
     publishes=['wheel_cmd (sensor_msgs/JointState)',
                'diagnostics (diagnostic_msgs/DiagnosticArray)'],
