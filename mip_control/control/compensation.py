@@ -24,9 +24,12 @@ Each part is a ``compensation.*`` parameter of the balance_controller table:
   unstable open-loop pole ``p`` (the fall the balance loop masters), so the trim is ten
   times slower than the fastest thing the loop must do (its noise, the estimate's
   residual over ``sqrt(gamma / 2)``, stays small).
-- **integral action** (``compensation.integral_time``): a command ``u_i' = -(K_x / T_i)
-  e_x`` in the input's unit, clamped to ``compensation.integral_limit``: a constant force
-  along x (a slope) is then held with no position error (a type-1 loop in position).
+- **integral action** (``compensation.integral``): a command ``u_i' = -(K_x / T_i) e_x``
+  in the input's unit, clamped to ``compensation.integral_limit``: a constant force along
+  x (a slope) is then held with no position error (a type-1 loop in position). ``T_i``:
+  ``compensation.integral_time``, or by default the one that makes the slowest pole of
+  the loop with the integrator fastest (:func:`integral_time`; a faster integral is not
+  faster: the slow pair it makes with the position mode gets slower, then unstable).
 - **deadzone compensation** (``compensation.deadzone``, volts): each wheel's command gets
   ``u0 s(u)``, ``s(u) = sign(u)`` for ``|u| >= band`` and ``u / band`` inside
   (``compensation.deadzone_band``), so that through a deadzone of ``u0`` the delivered
@@ -54,12 +57,13 @@ from dataclasses import dataclass
 from typing import Any, Mapping
 
 import numpy as np
+import scipy.optimize
 
 from mip_control.control.design import BalanceDesign, DesignError
 from mip_control.control.ops import full, namespace
 
-__all__ = ['CompensationConfig', 'compensation_config', 'trim_time', 'integral_loop',
-           'Compensation']
+__all__ = ['CompensationConfig', 'compensation_config', 'trim_time', 'integral_time',
+           'integral_loop', 'Compensation']
 
 
 def trim_time(model_poles, slowdown: float) -> float:
@@ -125,12 +129,9 @@ def compensation_config(model_poles, design: BalanceDesign,
         tau = trim_time(model_poles, params['compensation.trim_slowdown'])
         gamma = dt / tau
     integral_gain = 0.0
-    if params['compensation.integral_time'] > 0:
-        k0 = design.gains[0]
-        if k0 == 0.0:
-            raise DesignError('compensation.integral_time needs a design with a position '
-                              f'gain (K = {list(design.gains)})')
-        integral_gain = -k0 / params['compensation.integral_time']
+    if params['compensation.integral']:
+        integral_gain = -design.gains[0] / integral_time(design,
+                                                         params['compensation.integral_time'])
     rows = tuple((*(float(a) for a in design.Ad[i, 1:]), float(design.Bd[i, 0]))
                  for i in (1, 3))
     return CompensationConfig(
@@ -139,6 +140,38 @@ def compensation_config(model_poles, design: BalanceDesign,
         params['compensation.deadzone_band'], params['compensation.battery_nominal'],
         params['compensation.slip_threshold'], params['compensation.slip_filter'],
         params['compensation.slip_hold'], params['compensation.slip_backoff'], rows)
+
+
+def _radius(design: BalanceDesign, ti: float) -> float:
+    A, B, G = integral_loop(design, -design.gains[0] / ti, design.dt)
+    return float(np.max(np.abs(np.linalg.eigvals(A - B @ G))))
+
+
+def integral_time(design: BalanceDesign, ti: float = 0.0) -> float:
+    """``T_i`` (s) of the integral action: ``ti``, or for ``ti = 0`` the one that makes the
+    slowest closed-loop pole of :func:`integral_loop` fastest (the spectral radius least:
+    a scan of 0.05 to 100 s, refined by Brent's method).
+
+    Raises
+    ------
+    DesignError
+        The design has no position gain, or the loop with ``T_i`` is not stable.
+    """
+    if design.gains[0] == 0.0:
+        raise DesignError('compensation.integral needs a design with a position gain '
+                          f'(K = {list(design.gains)})')
+    if ti <= 0.0:
+        grid = np.linspace(math.log(0.05), math.log(100.0), 200)
+        radii = [_radius(design, math.exp(g)) for g in grid]
+        i = int(np.clip(np.argmin(radii), 1, grid.size - 2))
+        best = scipy.optimize.minimize_scalar(lambda g: _radius(design, math.exp(g)),
+                                              bracket=(grid[i - 1], grid[i], grid[i + 1]))
+        ti = math.exp(float(best.x))
+    rho = _radius(design, ti)
+    if not rho < 1.0:
+        raise DesignError(f'compensation.integral_time {ti:g} s does not leave a stable '
+                          f'balance loop (spectral radius {rho:.4f} >= 1)')
+    return ti
 
 
 def integral_loop(design: BalanceDesign, integral_gain: float, dt: float):

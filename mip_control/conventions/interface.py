@@ -94,7 +94,7 @@ class DiagnosticKey:
 MPC = '`balance.law: mpc`'
 #: The conditions of the compensations' diagnostics keys (all off in the packaged configs).
 TRIM = '`compensation.trim: true`'
-INTEGRAL = '`compensation.integral_time > 0`'
+INTEGRAL = '`compensation.integral: true`'
 BATTERY = '`compensation.battery_nominal > 0`'
 SLIP = '`compensation.slip_threshold > 0`'
 COMPENSATIONS = (TRIM, INTEGRAL, BATTERY, SLIP)

@@ -209,16 +209,20 @@ _COMPENSATION = (
       "balance design's slowest closed-loop pole", '', 1.0, 1e6),
     P('compensation.trim_limit', 0.15, 'largest |trim|', 'rad', 0.0, math.pi / 2,
       low_open=True),
-    P('compensation.integral_time', 0.0, 'integral action on the position error: u_i = '
+    P('compensation.integral', False, 'integral action on the position error: u_i = '
       '-(K_x / T_i) times its integral, added to the law\'s command (holds position '
-      'against a constant force along x, a slope); 0: off', 's', 0.0, 1e6),
+      'against a constant force along x, a slope)'),
+    P('compensation.integral_time', 0.0, 'T_i of the integral action; 0: the T_i that makes '
+      'the slowest closed-loop pole fastest (a start-up error if the loop is not stable)',
+      's', 0.0, 1e6),
     P('compensation.integral_limit', 2.0, 'clamp of the integral command (model units: V '
       'or N m)', '', 0.0, 1e6),
     P('compensation.deadzone', 0.0, 'friction/deadzone compensation added to each wheel\'s '
-      'command, u0 sign(u) (u / band inside compensation.deadzone_band); 0: off', 'V', 0.0,
-      1e3),
+      'command, u0 sign(u) (u / band inside compensation.deadzone_band), in the model\'s '
+      'input unit (V for mip, N m for twsbt); 0: off', 'V or N m', 0.0, 1e3),
     P('compensation.deadzone_band', 0.1, 'command band about 0 where the deadzone '
-      'compensation rises linearly (no chatter at rest); 0: a bare sign', 'V', 0.0, 1e3),
+      'compensation rises linearly (no chatter at rest); 0: a bare sign', 'V or N m', 0.0,
+      1e3),
     P('compensation.battery_nominal', 0.0, 'battery compensation from battery_state: the '
       'voltage at which the driver delivers the requested volts; commands are scaled by '
       'nominal / measured and limited to actuator.limit times measured / nominal; 0: off',

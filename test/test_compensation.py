@@ -1,0 +1,397 @@
+"""The compensations of a real robot's non-idealities (``compensation.*``,
+:mod:`mip_control.control.compensation`), each against an oracle.
+
+- trim: on the linear ZOH model the trim's error goes exactly as ``prod (1 - gamma_k)``
+  (the observer's algebra); in the closed loop a crooked IMU (an accelerometer bias of 3
+  degrees of pitch) and an off-centre mass (a constant body torque) are held: the true
+  lean is the closed-form static balance ``sin(phi) = -tau / (M g L)``, the drift over 30 s
+  at most 5 cm, against the run-away without the trim;
+- integral action: the closed-loop poles of the blocks are python-control's of the
+  type-1 loop, and under a constant force along x the position error goes from the
+  linear model's steady offset (without) to 0 (with);
+- deadzone: through a deadzone of ``u0`` the delivered command is the designed one
+  outside the band, continuous inside; the robot's standstill limit cycle shrinks;
+- battery: the delivered volts (a driver's duty cycle on the battery) are the designed
+  ones and the limit follows the battery; the node takes ``battery_state``;
+- slip: a synthetic slip (the encoder speed jumps, nothing in the model's prediction
+  matches) is detected within a period and the commands are backed off, and the ideal
+  demo never trips it;
+- robot ``k`` of a batch with every compensation on is its one-robot loop.
+"""
+from __future__ import annotations
+
+import math
+
+import control as ct
+import numpy as np
+import pytest
+
+from mip_control.config import load_config
+from mip_control.control.balance import BalanceController, balance_config
+from mip_control.control.compensation import Compensation, integral_loop
+from mip_control.control.law_choice import make_law
+from mip_control.control.reference import Reference
+from mip_control.scenario import DEFAULT_SCENARIO, Scenario
+from mip_sim.closed_loop import ClosedLoop
+from mip_sim.integrator import Wrench, derivative8
+
+CONFIGS = ['mip.yaml', 'twsbt.yaml']
+G = 9.80665
+ZERO = Reference(0.0, 0.0, 0.0, 0.0)
+ALL_ON = {'compensation.trim': True, 'compensation.integral': True,
+          'compensation.deadzone': 0.3, 'compensation.slip_threshold': 5.0}
+
+
+def make(config, plant=(), balance=(), **kw):
+    return ClosedLoop.from_config(load_config(config), overrides={
+        'plant_sim': dict(plant), 'balance_controller': dict(balance)}, **kw)
+
+
+def standstill(loop, duration, push=None):
+    """Arm at the first command tick (and apply ``push`` then), stand for ``duration``."""
+    steps = [{'arm': True}] + ([{'push': list(push)}] if push else []) + [
+        {'duration': duration}]
+    return loop.run(duration, Scenario(steps)).arrays()
+
+
+def drift(truth, t0=1.0):
+    i = np.searchsorted(truth['t'], t0)
+    return truth['X'][-1] - truth['X'][i]
+
+
+def controller(config, **params):
+    cfg = load_config(config)
+    model = cfg.model('balance_controller')
+    p = {**cfg.node_params('balance_controller'), 'soft_start_time': 0.0, 'auto_arm': False,
+         **params}
+    return BalanceController(model, p), balance_config(model, p)
+
+
+# --------------------------------------------------------------------------- the trim
+
+@pytest.mark.parametrize('config', CONFIGS)
+def test_trim_error_follows_the_observer_recursion_on_the_linear_model(config):
+    """A pitch offset ``b`` in the estimate: the first sample gives it (gamma_1 = 1), and a
+    later jump ``db`` decays as ``(1 - dt / tau_trim)^j``, to 1e-9, while the loop runs."""
+    ctrl, bc = controller(config, **{'compensation.trim': True})
+    d, dt = bc.design, bc.dt
+    gamma = bc.compensation.trim_gain
+    assert gamma == pytest.approx(dt / bc.compensation.trim_time)
+    x = np.zeros(4)
+    b, db, jump = 0.02, 0.01, int(round(2 * bc.compensation.trim_time / dt))
+    ctrl.step(0.0, dt, 0.0, b, 0.0, 0.0)                      # a first estimate, disarmed
+    assert ctrl.request_arm(True, 0.0)[0]
+    errors, held = [], None
+    for k in range(1, jump + 400):
+        t = k * dt
+        offset = b if k < jump else b + db
+        held = x[0] if k == jump else held
+        out = ctrl.step(t, dt, x[1], x[2] + offset, x[3], 0.0)
+        errors.append(ctrl.compensation.trim - offset)
+        x = d.Ad @ x + d.Bd[:, 0] * (out.left + out.right)
+    errors = np.array(errors)
+    # the first armed sample has no prediction yet, the second gives the offset exactly
+    assert errors[0] == -b and abs(errors[1]) < 1e-12
+    assert np.abs(errors[1:jump - 1]).max() < 1e-12
+    after = errors[jump - 1:]
+    # the jump's own sample is predicted from the last one (old offset): no update yet
+    expected = -db * (1.0 - gamma) ** np.maximum(np.arange(after.size), 1)
+    expected[0] = -db
+    assert np.abs(after - expected).max() < 1e-9 * db
+    assert abs(held) < 1e-3                            # until the jump, the robot stood
+
+
+@pytest.mark.parametrize('config', CONFIGS)
+def test_trim_holds_a_robot_with_a_crooked_imu(config):
+    """An accelerometer bias of ``g sin 3 deg`` along x (a 3 deg IMU pitch offset): the
+    estimate is off by about 3 deg; without the trim the LQR's position offset ``K_phi b /
+    K_x`` is beyond max_position_error and the robot runs away, with it the drift over 30 s
+    is at most 5 cm, the true pitch is upright and the trim is the estimate's offset."""
+    offset = math.radians(3.0)
+    plant = {'sensors.accel_bias': [G * math.sin(offset), 0.0, 0.0]}
+    runs = {}
+    for trim in (False, True):
+        loop = make(config, plant, {'compensation.trim': trim})
+        truth, est, *_ = standstill(loop, 31.0)
+        runs[trim] = (truth, est, loop)
+    truth, est, loop = runs[True]
+    print(f'\n{config}: crooked IMU drift over 30 s: {drift(runs[False][0]):.3f} m without '
+          f'the trim, {drift(truth):.4f} m with (trim {loop.balance.compensation.trim:.4f} '
+          'rad)')
+    assert abs(drift(runs[False][0])) > 0.5
+    assert abs(drift(truth)) <= 0.05
+    late = truth['t'] > 21.0
+    assert abs(truth['phi'][late].mean()) < 1e-3
+    n = len(est['t'])                                  # (truth has the next sample too)
+    assert np.array_equal(est['t'], truth['t'][:n])
+    estimate_offset = (est['phi'] - truth['phi'][:n])[late[:n]].mean()
+    assert loop.balance.compensation.trim == pytest.approx(estimate_offset, abs=5e-4)
+    assert abs(estimate_offset) == pytest.approx(offset, rel=0.02)
+
+
+@pytest.mark.parametrize('config', CONFIGS)
+def test_trim_finds_the_lean_of_an_off_centre_mass(config):
+    """A constant body torque ``tau`` (an off-centre mass): at rest the motor gives no
+    torque and the body leans where gravity balances it, ``sin(phi) = -tau / (M g L)``
+    (``M g L`` the potential energy's amplitude, ``PlantModel.energy``); the trimmed robot
+    stands there with a drift over 30 s of at most 5 cm, the untrimmed one runs away."""
+    lean = 0.03
+    runs = {}
+    for trim in (False, True):
+        loop = make(config, {'disturbance_duration': 1000.0}, {'compensation.trim': trim})
+        model = loop.plant_model
+        up, side = np.zeros(6), np.zeros(6)
+        side[2] = math.pi / 2
+        mgl = float(model.energy(up) - model.energy(side))
+        tau = -mgl * math.sin(lean)
+        runs[trim] = standstill(loop, 31.0, push=[0.0, tau, 0.0])[0], loop
+    truth, loop = runs[True]
+    late = truth['t'] > 21.0
+    print(f'\n{config}: off-centre mass ({tau:.3f} N m): drift {drift(runs[False][0]):.3f} m '
+          f'without the trim, {drift(truth):.4f} m with; lean {truth["phi"][late].mean():.5f} '
+          f'rad (closed form {math.asin(-tau / mgl):.5f})')
+    assert truth['phi'][late].mean() == pytest.approx(math.asin(-tau / mgl), abs=3e-4)
+    assert abs(drift(truth)) <= 0.05
+    assert abs(drift(runs[False][0])) > 0.2
+
+
+# --------------------------------------------------------------------------- the integral
+
+def one_step_map(bc):
+    """The law and the integral's one-period map of ``[x_dot, phi, phi_dot, p, z]`` on the
+    ZOH model, measured column by column (``p`` the law's position error, ``z`` the sum
+    of it the integral holds: ``u_i = integral_gain z``)."""
+    law, comp, d, h = make_law(bc), Compensation(bc.compensation), bc.design, 1e-4
+    ki = bc.compensation.integral_gain
+    F = np.zeros((5, 5))
+    for j in range(5):
+        s = np.zeros(5)
+        s[j] = h
+        law.reset()
+        comp.reset()
+        law.position_error = s[3]
+        comp.integral = ki * s[4]
+        u = comp.command(law.command(s[0], s[1], s[2], ZERO, d.dt))
+        comp.update(law.position_error, False, True, s[0], s[1], s[2], u)
+        F[:3, j] = d.Ad[1:, 1:] @ s[:3] + d.Bd[1:, 0] * u
+        F[3, j] = law.position_error
+        F[4, j] = comp.integral / ki
+    return F / h
+
+
+@pytest.mark.parametrize('config', CONFIGS)
+def test_integral_loop_poles_are_python_controls(config):
+    """The blocks' one-period map has python-control's closed-loop poles of
+    :func:`integral_loop`; the automatic ``T_i`` is the fastest: 20 % either way is
+    slower."""
+    _, bc = controller(config, **{'compensation.integral': True})
+    A, B, Gain = integral_loop(bc.design, bc.compensation.integral_gain, bc.dt)
+    plant = ct.ss(A, B, np.eye(5), np.zeros((5, 1)), bc.dt)
+    poles = ct.feedback(plant, ct.ss([], [], [], Gain, bc.dt)).poles()
+    measured = np.linalg.eigvals(one_step_map(bc))
+    d = np.abs(np.sort_complex(measured)[:, None] - np.sort_complex(poles)[None, :])
+    assert max(d.min(0).max(), d.min(1).max()) < 1e-9
+    rho = np.abs(poles).max()
+    assert rho < 1.0
+    ti = -bc.design.gains[0] / bc.compensation.integral_gain
+    for other in (0.8 * ti, 1.2 * ti):
+        A, B, Gain = integral_loop(bc.design, -bc.design.gains[0] / other, bc.dt)
+        assert np.abs(np.linalg.eigvals(A - B @ Gain)).max() > rho
+
+
+@pytest.mark.parametrize('config', CONFIGS)
+def test_integral_action_holds_position_against_a_constant_force(config):
+    """A constant force ``F`` along x at the centre of mass: without the integral the
+    loop settles at the position offset of the linear model (``A x + B u + d = 0`` at rest
+    with ``u = -K x``), with it the offset goes to 0 (a type-1 loop in position). Each
+    against the same run (seed, noise) without the force: what the force did."""
+    cfg = load_config(config)
+    model = cfg.model('balance_controller')
+    bc = balance_config(model, cfg.node_params('balance_controller'))
+    sub = model.subsystems('upright')[0]
+    # the plant's own accelerations per N of the force, at rest upright
+    rest = np.zeros(8)
+    per_newton = (derivative8(model, rest, np.zeros(2), Wrench(np.array([1.0, 0.0, 0.0])))
+                  - derivative8(model, rest, np.zeros(2)))
+    accel = per_newton[[1, 3]]
+    k0, _, k2, _ = bc.design.gains
+    A, B = sub.A, sub.B[:, 0]
+    M = np.array([[A[1, 2], B[1]], [A[3, 2], B[3]]])
+    phi, u = np.linalg.solve(M, -accel)                # per N: at rest, x_dot = phi_dot = 0
+    offset_per_newton = -(u + k2 * phi) / k0
+    force = 0.02 / abs(offset_per_newton)     # a 2 cm offset: within the clamp, and its
+    # integral command within compensation.integral_limit
+    ends = {}
+    for on in (False, True):
+        for f in (0.0, force):
+            loop = make(config, {'disturbance_duration': 1000.0},
+                        {'compensation.integral': on})
+            truth = standstill(loop, 25.0, push=[f, 0.0, 0.0])[0]
+            i = np.searchsorted(truth['t'], 0.05)
+            ends[on, f] = truth['X'][-1] - truth['X'][i]
+        ends[on] = ends[on, force] - ends[on, 0.0]
+    ti = loop.balance.config.compensation.integral_gain
+    print(f'\n{config}: constant force {force:.2f} N: offset {ends[False]:.4f} m without '
+          f'the integral (linear model {offset_per_newton * force:.4f} m), {ends[True]:.5f} m '
+          f'with (T_i = {-k0 / ti:.2f} s)')
+    assert ends[False] == pytest.approx(offset_per_newton * force, rel=0.02)
+    assert abs(ends[True]) < 0.001
+
+
+# --------------------------------------------------------------------------- the deadzone
+
+def deadzone(u, u0):
+    return np.sign(u) * np.maximum(np.abs(u) - u0, 0.0)
+
+
+def test_deadzone_compensation_delivers_the_designed_command_outside_its_band():
+    _, bc = controller('mip.yaml', **{'compensation.deadzone': 0.8,
+                                      'compensation.deadzone_band': 0.1})
+    comp = Compensation(bc.compensation, robots=2001)
+    u = np.linspace(-11.0, 11.0, 2001)
+    left, right = comp.wheels(u, -u, 12.0)
+    delivered = deadzone(left, 0.8)
+    outside = np.abs(u) >= 0.1
+    assert np.abs(delivered[outside] - u[outside]).max() < 1e-12
+    assert np.array_equal(right, -left)
+    inside = ~outside
+    assert np.all(np.abs(delivered[inside]) <= np.abs(u[inside]) + 1e-15)
+    # continuous: the steepest slope is inside the band, 1 + u0 / band (no jump at 0)
+    assert np.abs(np.diff(left)).max() < (1.0 + 0.8 / 0.1) * (u[1] - u[0]) + 1e-9
+    assert left[1000] == 0.0                                              # u = 0: nothing
+
+
+def deadzone_plant(loop, u0):
+    """Every command through a deadzone of ``u0`` on the way to the plant."""
+    give = loop.plant.set_command
+
+    def set_command(u):
+        give((float(deadzone(u[0], u0)), float(deadzone(u[1], u0))))
+    loop.plant.set_command = set_command
+
+
+@pytest.mark.parametrize('config,u0', [('mip.yaml', 1.0), ('twsbt.yaml', 2.0)])
+def test_deadzone_compensation_shrinks_the_standstill_limit_cycle(config, u0):
+    rms = {}
+    for comp in (0.0, u0):
+        loop = make(config, {'initial_state.phi': 0.02}, {'compensation.deadzone': comp})
+        deadzone_plant(loop, u0)
+        truth = standstill(loop, 31.0)[0]
+        phi = truth['phi'][truth['t'] > 1.0]
+        rms[comp] = float(np.sqrt(np.mean(phi ** 2)))
+        assert loop.balance.safety.armed
+    print(f'\n{config}: deadzone {u0}: standstill pitch RMS {rms[0.0]:.5f} rad without, '
+          f'{rms[u0]:.5f} rad with the compensation')
+    assert rms[0.0] > 0.004
+    assert rms[u0] < 0.2 * rms[0.0]
+
+
+# --------------------------------------------------------------------------- the battery
+
+def test_battery_compensation_delivers_the_designed_volts_and_its_limit_follows():
+    nominal, battery = 12.0, 9.0
+    _, bc = controller('mip.yaml', **{'compensation.battery_nominal': nominal})
+    comp = Compensation(bc.compensation, robots=401)
+    u = np.linspace(-12.0, 12.0, 401)
+    assert np.all(comp.limit(12.0) == 12.0)           # no reading yet: as designed
+    assert np.array_equal(comp.wheels(u, u, 12.0)[0], u)
+    assert comp.set_battery(battery) and not comp.set_battery(math.nan)
+    assert not comp.set_battery(-1.0)
+    limit = comp.limit(12.0)
+    assert np.allclose(limit, battery)                # duty 1 on 9 V
+    requested, _ = comp.wheels(np.clip(u, -limit, limit), u, 12.0)
+    delivered = requested / nominal * battery         # the driver's duty on the battery
+    assert np.abs(delivered - np.clip(u, -battery, battery)).max() < 1e-12
+    assert np.abs(requested).max() == pytest.approx(12.0)
+
+
+def test_the_balance_node_takes_battery_state(ros_context, repo_root):
+    from rclpy.node import Node
+    from sensor_msgs.msg import BatteryState
+
+    from mip_control.ros.graph import build_nodes
+    from mip_control.ros.lifecycle import RosSession
+    nodes = build_nodes(repo_root / 'config' / 'mip.yaml', context=ros_context, node_extra={
+        'balance_controller': {'compensation.battery_nominal': 12.0}})
+    balance = nodes[-1]
+    with RosSession(context=ros_context, signals=False) as ros:
+        node = Node('battery_publisher', context=ros_context)
+        pub = node.create_publisher(BatteryState, 'battery_state', 10)
+        ros.add(balance, node)
+        ros.spin_until(lambda: pub.get_subscription_count() >= 1, wall_timeout=20)
+        for volts in (float('nan'), 9.5):
+            msg = BatteryState()
+            msg.voltage = volts
+            pub.publish(msg)
+        ros.spin_until(lambda: balance.ctrl.compensation.voltage == 9.5, wall_timeout=20)
+        assert balance.warn.count >= 1                  # the NaN: ignored with a warning
+        assert balance.ctrl.compensation.limit(12.0) == pytest.approx(9.5)
+        assert balance.ctrl.compensation.diagnostics()['battery_voltage'] == '9.50'
+    for n in nodes[:-1]:                                # (the session destroyed its own)
+        n.destroy_node()
+
+
+# --------------------------------------------------------------------------- slip
+
+def test_a_synthetic_slip_is_detected_and_backs_the_command_off():
+    """The linear model's own motion never trips the detector; an encoder speed jump of
+    0.05 m/s in one period (10 m/s^2 that neither the pitch nor the command explains)
+    trips it at once and the commands are halved (against the same controller without
+    detection) while it lasts and slip_hold after; the jump back is a second slip."""
+    ctrl, bc = controller('mip.yaml', **{'compensation.slip_threshold': 3.0,
+                                         'compensation.slip_filter': 0.0,
+                                         'compensation.slip_hold': 0.1})
+    ref, _ = controller('mip.yaml')
+    d, dt = bc.design, bc.dt
+    x = np.array([0.0, 0.0, 0.01, 0.0])
+    for c in (ctrl, ref):
+        c.step(0.0, dt, 0.0, x[2], 0.0, 0.0)
+        assert c.request_arm(True, 0.0)[0]
+    slip_at, seen = 300, []
+    for k in range(1, 500):
+        t = k * dt
+        v = x[1] + (0.05 if slip_at <= k < slip_at + 40 else 0.0)   # the encoders' speed
+        out = ctrl.step(t, dt, v, x[2], x[3], 0.2)
+        plain = ref.step(t, dt, v, x[2], x[3], 0.2)
+        seen.append((ctrl.compensation.slipping, out.left, plain.left, out.right, plain.right))
+        x = d.Ad @ x + d.Bd[:, 0] * (out.left + out.right)
+    slipping = np.array([s[0] for s in seen])
+    assert not slipping[:slip_at - 1].any()            # the model's own motion: no slip
+    assert slipping[slip_at - 1]                        # detected on the jump's sample
+    assert ctrl.compensation.slips == 2                 # the jump on and the jump off
+    row = seen[slip_at - 1]
+    assert row[1] == pytest.approx(0.5 * row[2]) and row[3] == pytest.approx(0.5 * row[4])
+    # after the jump off and slip_hold, no more slip
+    hold = int(round(0.1 / dt))
+    assert not slipping[slip_at + 40 + hold:].any()
+    diag = ctrl.compensation.diagnostics()
+    assert diag['slip'] is False and diag['slips'] == 2
+
+
+@pytest.mark.parametrize('config', CONFIGS)
+def test_the_ideal_demo_never_trips_the_slip_detector(config):
+    loop = make(config, balance={'compensation.slip_threshold': 3.0})
+    loop.run(9.0, Scenario(DEFAULT_SCENARIO))
+    assert loop.balance.compensation.slips == 0
+    assert loop.balance.safety.armed
+
+
+# --------------------------------------------------------------------------- a batch
+
+@pytest.mark.parametrize('config', CONFIGS)
+def test_robot_k_of_a_batch_with_every_compensation_is_its_single_robot_loop(config):
+    cfg = load_config(config)
+    steps = [{'arm': True}, {'duration': 1.0}, {'duration': 1.5, 'linear': 0.5},
+             {'duration': 0.5, 'angular': 1.0}]
+    plant = [{'initial_state.phi': 0.01 * k, 'sensors.accel_bias': [0.2 * k, 0.0, 0.0]}
+             for k in range(3)]
+    batch = ClosedLoop.from_config(cfg, plant=plant, seed=[5, 6, 7],
+                                   overrides={'balance_controller': ALL_ON})
+    truth = batch.run(3.0, Scenario(steps)).arrays()[0]
+    for k in (0, 2):
+        loop = ClosedLoop.from_config(cfg, seed=5 + k, overrides={
+            'plant_sim': plant[k], 'balance_controller': ALL_ON})
+        one = loop.run(3.0, Scenario(steps)).arrays()[0]
+        for key in ('v', 'phi', 'X'):
+            assert np.array_equal(truth[key][:, k], one[key]), (k, key)
+        assert batch.balance.compensation.trim[k] == loop.balance.compensation.trim
