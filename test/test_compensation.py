@@ -70,35 +70,36 @@ def controller(config, **params):
 # --------------------------------------------------------------------------- the trim
 
 @pytest.mark.parametrize('config', CONFIGS)
-def test_trim_error_follows_the_observer_recursion_on_the_linear_model(config):
-    """A pitch offset ``b`` in the estimate: the first sample gives it (gamma_1 = 1), and a
-    later jump ``db`` decays as ``(1 - dt / tau_trim)^j``, to 1e-9, while the loop runs."""
+def test_trim_follows_the_observer_recursion_on_the_linear_model(config):
+    """A pitch offset ``b`` in the estimate, jumping by ``db`` later, on the linear ZOH
+    model in closed loop: the trim is, to 1e-9, the recursion ``theta -= gamma_n (theta -
+    b)`` (``b`` of the sample predicted from) with ``gamma_n = max(dt / tau_trim, 1 / (n +
+    k0))``, whatever the loop does; ``tau_trim = 10 / p``, ``k0 dt = 1 / (10 p)``, ``p`` the
+    unstable open-loop pole."""
     ctrl, bc = controller(config, **{'compensation.trim': True})
-    d, dt = bc.design, bc.dt
-    gamma = bc.compensation.trim_gain
-    assert gamma == pytest.approx(dt / bc.compensation.trim_time)
+    model = load_config(config).model('balance_controller')
+    p = np.real(model.subsystems('upright')[0].eigenvalues).max()
+    d, dt, c = bc.design, bc.dt, bc.compensation
+    assert c.trim_time == pytest.approx(10.0 / p) and c.trim_gain == pytest.approx(dt * p / 10)
+    assert c.trim_prior * dt == pytest.approx(0.1 / p)
     x = np.zeros(4)
-    b, db, jump = 0.02, 0.01, int(round(2 * bc.compensation.trim_time / dt))
+    b, db, jump = 0.02, 0.01, int(round(2 * c.trim_time / dt))
     ctrl.step(0.0, dt, 0.0, b, 0.0, 0.0)                      # a first estimate, disarmed
     assert ctrl.request_arm(True, 0.0)[0]
-    errors, held = [], None
+    trims, offsets, held = [], [], None
     for k in range(1, jump + 400):
-        t = k * dt
-        offset = b if k < jump else b + db
+        offsets.append(b if k < jump else b + db)
         held = x[0] if k == jump else held
-        out = ctrl.step(t, dt, x[1], x[2] + offset, x[3], 0.0)
-        errors.append(ctrl.compensation.trim - offset)
+        out = ctrl.step(k * dt, dt, x[1], x[2] + offsets[-1], x[3], 0.0)
+        trims.append(ctrl.compensation.trim)
         x = d.Ad @ x + d.Bd[:, 0] * (out.left + out.right)
-    errors = np.array(errors)
-    # the first armed sample has no prediction yet, the second gives the offset exactly
-    assert errors[0] == -b and abs(errors[1]) < 1e-12
-    assert np.abs(errors[1:jump - 1]).max() < 1e-12
-    after = errors[jump - 1:]
-    # the jump's own sample is predicted from the last one (old offset): no update yet
-    expected = -db * (1.0 - gamma) ** np.maximum(np.arange(after.size), 1)
-    expected[0] = -db
-    assert np.abs(after - expected).max() < 1e-9 * db
-    assert abs(held) < 1e-3                            # until the jump, the robot stood
+    expected, theta = [0.0], 0.0           # the first armed sample has no prediction yet
+    for n in range(1, len(trims)):
+        theta -= max(c.trim_gain, 1.0 / (n + c.trim_prior)) * (theta - offsets[n - 1])
+        expected.append(theta)
+    assert np.abs(np.array(trims) - expected).max() < 1e-9 * b
+    assert abs(trims[jump - 2] - b) < 1e-2 * b         # found before the jump
+    assert abs(held) < 0.01                            # until the jump, the robot stood
 
 
 @pytest.mark.parametrize('config', CONFIGS)
@@ -225,7 +226,7 @@ def test_integral_action_holds_position_against_a_constant_force(config):
     for on in (False, True):
         for f in (0.0, force):
             loop = make(config, {'disturbance_duration': 1000.0},
-                        {'compensation.integral': on})
+                        {'compensation.integral': on, 'compensation.trim': False})
             truth = standstill(loop, 25.0, push=[f, 0.0, 0.0])[0]
             i = np.searchsorted(truth['t'], 0.05)
             ends[on, f] = truth['X'][-1] - truth['X'][i]
@@ -293,16 +294,60 @@ def test_battery_compensation_delivers_the_designed_volts_and_its_limit_follows(
     _, bc = controller('mip.yaml', **{'compensation.battery_nominal': nominal})
     comp = Compensation(bc.compensation, robots=401)
     u = np.linspace(-12.0, 12.0, 401)
-    assert np.all(comp.limit(12.0) == 12.0)           # no reading yet: as designed
+    assert np.all(comp.limit(12.0, 12.0) == 12.0)     # no reading yet: as designed
     assert np.array_equal(comp.wheels(u, u, 12.0)[0], u)
     assert comp.set_battery(battery) and not comp.set_battery(math.nan)
     assert not comp.set_battery(-1.0)
-    limit = comp.limit(12.0)
+    limit = comp.limit(12.0, 12.0)
     assert np.allclose(limit, battery)                # duty 1 on 9 V
     requested, _ = comp.wheels(np.clip(u, -limit, limit), u, 12.0)
     delivered = requested / nominal * battery         # the driver's duty on the battery
     assert np.abs(delivered - np.clip(u, -battery, battery)).max() < 1e-12
     assert np.abs(requested).max() == pytest.approx(12.0)
+
+
+def battery_driver(loop, volts, nominal):
+    """A driver on a battery of ``volts``: the request's duty cycle (over ``nominal``) of
+    the battery, as the plant receives it."""
+    give = loop.plant.set_command
+
+    def set_command(u):
+        duty = np.clip(np.asarray(u, float) / nominal, -1.0, 1.0)
+        give(tuple(float(d * volts) for d in duty))
+    loop.plant.set_command = set_command
+
+
+def step_time(truth, target=0.5, start=2.0):
+    """The first time after ``start`` from which the speed stays within 5 % of ``target``
+    (until 5 s, the end of the demo's speed step)."""
+    t, v = truth['t'], truth['v']
+    sel = (t >= start) & (t < 5.0)
+    out = np.nonzero(np.abs(v[sel] - target) > 0.05 * target)[0]
+    if out.size and out[-1] == sel.sum() - 1:
+        return math.inf                                 # not within 5 % at the end
+    return t[sel][out[-1] + 1] - start if out.size else 0.0
+
+
+def test_battery_compensation_keeps_the_demo_of_a_sagging_battery_as_designed():
+    """The demo on a 9 V battery behind a driver referred to 12 V: without the
+    compensation the loop gain is 3/4 of the design's and the run departs from the full
+    battery's; with it (battery_state 9 V) the run is the full battery's to 1e-9 (the
+    driver delivers exactly the designed volts, none beyond the 9 V limit)."""
+    ideal = make('mip.yaml').run(5.0, Scenario(DEFAULT_SCENARIO)).arrays()[0]
+    runs = {}
+    for nominal in (0.0, 12.0):
+        loop = make('mip.yaml', balance={'compensation.battery_nominal': nominal})
+        battery_driver(loop, 9.0, 12.0)
+        loop.set_battery(9.0)
+        runs[nominal] = loop.run(5.0, Scenario(DEFAULT_SCENARIO)).arrays()[0]
+        assert np.abs(loop.trace.arrays()[3]['left']).max() < 12.0
+    times = {k: step_time(r) for k, r in runs.items()}
+    print(f'\nmip.yaml on 9 V of 12: 0.5 m/s step within 5 % after {step_time(ideal):.3f} s '
+          f'(full battery), {times[0.0]:.3f} s uncompensated, {times[12.0]:.3f} s compensated')
+    for key in ('v', 'phi', 'X'):
+        assert np.abs(runs[12.0][key] - ideal[key]).max() < 1e-9
+    assert times[12.0] == step_time(ideal)
+    assert np.abs(runs[0.0]['v'] - ideal['v']).max() > 0.01
 
 
 def test_the_balance_node_takes_battery_state(ros_context, repo_root):
@@ -325,7 +370,7 @@ def test_the_balance_node_takes_battery_state(ros_context, repo_root):
             pub.publish(msg)
         ros.spin_until(lambda: balance.ctrl.compensation.voltage == 9.5, wall_timeout=20)
         assert balance.warn.count >= 1                  # the NaN: ignored with a warning
-        assert balance.ctrl.compensation.limit(12.0) == pytest.approx(9.5)
+        assert balance.ctrl.compensation.limit(12.0, 12.0) == pytest.approx(9.5)
         assert balance.ctrl.compensation.diagnostics()['battery_voltage'] == '9.50'
     for n in nodes[:-1]:                                # (the session destroyed its own)
         n.destroy_node()

@@ -275,7 +275,8 @@ class BalanceController:
         self._coast = [state, u_theta, done]
         decay = math.exp(-max(0.0, gap - p['prediction_horizon']) / p['command_decay'])
         comp = self.compensation
-        limit = comp.limit(self.model.input_limit * self.safety.limit_scale(now, float(state[2])))
+        limit = comp.limit(self.model.input_limit * self.safety.limit_scale(now, float(state[2])),
+                           self.model.input_limit)
         m = mix(u_theta * decay, u_delta * decay, limit)
         left, right = comp.wheels(m.left, m.right, self.model.input_limit)
         return self._out(left, right, m.balance_saturated)
@@ -322,15 +323,17 @@ class BalanceController:
         self.law.reset(armed & xp.not_(before))
         comp = self.compensation
         comp.reset(armed & xp.not_(before))
-        backoff = comp.observe(stamp, v, phi, phi_dot)     # trim, slip (compensation.*)
+        ref = self.reference.step(target, dt)
+        backoff = comp.observe(stamp, v, phi, phi_dot, ref.x_dot)   # trim, slip
         phi_c = comp.pitch(phi)                 # the pitch of the trimmed balance point
-        limit = comp.limit(self.model.input_limit * self.safety.limit_scale(stamp, phi))
-        u_theta = comp.command(self.law.command(v, phi_c, phi_dot,
-                                                self.reference.step(target, dt), dt))
+        limit = comp.limit(self.model.input_limit * self.safety.limit_scale(stamp, phi),
+                           self.model.input_limit)
+        u_theta = comp.command(self.law.command(v, phi_c, phi_dot, ref, dt))
         if backoff is not None:                 # a slip: back off (compensation.slip_*)
             u_theta, u_delta = u_theta * backoff, u_delta * backoff
         m = mix(u_theta, u_delta, limit, xp)
-        full = mix(u_theta, u_delta, comp.limit(self.model.input_limit), xp)
+        full = mix(u_theta, u_delta, comp.limit(self.model.input_limit, self.model.input_limit),
+                   xp)
         self.safety.report_saturation(full.balance_saturated, stamp)
         comp.update(self.law.position_error, full.balance_saturated, armed, v, phi, phi_dot,
                     m.left + m.right)

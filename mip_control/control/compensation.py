@@ -13,17 +13,22 @@ Each part is a ``compensation.*`` parameter of the balance_controller table:
   ``Ad, Bd``, from the last sample with its trimmed pitch and the command given) leave a
   residual ``r = a (theta - b)`` (``a``: the pitch columns of those rows, ``b`` the true
   offset), and ``theta -= gamma_k a.r / a.a``: after the ``k``-th sample since arming
-  ``gamma_k = max(dt / tau_trim, 1 / k)``, the mean of the offsets seen so far until the
-  memory reaches ``tau_trim``, then a forgetting time ``tau_trim``. The trim's error then
-  goes as ``prod (1 - gamma_k)`` whatever the loop does (from the first sample on, the
-  offset is known up to noise), and on the linear model the closed-loop poles are the
-  design's and ``1 - dt / tau_trim`` (``test/test_compensation.py``).
+  ``gamma_k = max(dt / tau_trim, 1 / (k + k0))``, the mean of the offsets seen so far
+  with a prior of ``k0`` samples at 0, until the memory reaches ``tau_trim``, then a
+  forgetting time ``tau_trim``. The trim's error then goes as ``prod (1 - gamma_k)``
+  (``k0 / (k0 + k)`` at first) whatever the loop does, and on the linear model the
+  closed-loop poles are the design's and ``1 - dt / tau_trim``
+  (``test/test_compensation.py``). The trim learns only while the reference stands
+  and the robot is near upright (:data:`TRIM_STILL_SPEED`, :data:`TRIM_PITCH_BAND`).
   A crooked IMU (offset ``b``) and an off-centre mass (the robot at rest leans where the
   body torque is balanced) both look like such an offset. Rule: ``tau_trim =
   compensation.trim_slowdown`` (10) times the time constant ``1 / p`` of the model's
   unstable open-loop pole ``p`` (the fall the balance loop masters), so the trim is ten
-  times slower than the fastest thing the loop must do (its noise, the estimate's
-  residual over ``sqrt(gamma / 2)``, stays small).
+  times slower than the fastest thing the loop must do, and its memory starts at ``k0 dt
+  = 1 / (slowdown p)``, ten times faster: one sample's residual is noisy (the pitch
+  rate's noise over ``|a|``, some 0.07 rad for the transporter), and the prior keeps
+  the first ones from throwing the trim, while a large offset is still found before the
+  position error it causes reaches ``max_position_error``.
 - **integral action** (``compensation.integral``): a command ``u_i' = -(K_x / T_i) e_x``
   in the input's unit, clamped to ``compensation.integral_limit``: a constant force along
   x (a slope) is then held with no position error (a type-1 loop in position). ``T_i``:
@@ -37,8 +42,8 @@ Each part is a ``compensation.*`` parameter of the balance_controller table:
 - **battery compensation** (``compensation.battery_nominal``, volts): from the last
   ``battery_state`` voltage ``V``, the wheel commands are scaled by ``V_nom / V`` (the
   driver's duty cycle referred to ``V_nom`` then delivers the designed volts) and the
-  limit the law and the mixing work to is ``limit min(1, V / V_nom)`` (a duty above 1 is
-  impossible).
+  limit the law and the mixing work to is at most ``actuator limit V / V_nom`` (a duty
+  above 1 is impossible).
 - **slip detection** (``compensation.slip_threshold``, m/s^2): the wheel speed of each
   sample against the one-period prediction of the design model from the last sample and
   the command given (ZOH, the :class:`~mip_control.control.design.BalanceDesign`'s ``Ad,
@@ -62,8 +67,18 @@ import scipy.optimize
 from mip_control.control.design import BalanceDesign, DesignError
 from mip_control.control.ops import full, namespace
 
-__all__ = ['CompensationConfig', 'compensation_config', 'trim_time', 'integral_time',
-           'integral_loop', 'Compensation']
+__all__ = ['TRIM_STILL_SPEED', 'TRIM_PITCH_BAND', 'CompensationConfig', 'compensation_config',
+           'trim_time', 'integral_time', 'integral_loop', 'Compensation']
+
+
+#: The trim learns only while the reference speed is below this (m/s): driving, the
+#: estimator's filtered samples follow the model's one-period map less closely than at rest
+#: (its corrections are larger), and the trim would take them for an offset.
+TRIM_STILL_SPEED = 0.01
+#: ... and while the trimmed pitch is within this (rad) of upright, where the linear
+#: model's prediction holds (at 0.2 rad its sin(phi) is 0.7 % off, a residual the trim would
+#: take for an offset).
+TRIM_PITCH_BAND = 0.05
 
 
 def trim_time(model_poles, slowdown: float) -> float:
@@ -86,7 +101,8 @@ def trim_time(model_poles, slowdown: float) -> float:
 class CompensationConfig:
     """The compensations' settings (module docstring), from one parameter snapshot.
 
-    ``trim_gain``: ``gamma = dt / tau_trim`` (0: no trim), ``trim_time`` ``tau_trim``;
+    ``trim_gain``: ``gamma = dt / tau_trim`` (0: no trim), ``trim_time`` ``tau_trim``,
+    ``trim_prior`` ``k0`` (samples);
     ``integral_gain``: input units per (m s) of integrated position error (0: none);
     ``rows``: rows ``x_dot`` and ``phi_dot`` of ``[Ad | Bd]`` of the design, columns
     ``x_dot, phi, phi_dot, u``.
@@ -95,6 +111,7 @@ class CompensationConfig:
     dt: float
     trim_gain: float = 0.0
     trim_time: float = math.inf
+    trim_prior: float = 1.0
     trim_limit: float = 0.0
     integral_gain: float = 0.0
     integral_limit: float = 0.0
@@ -124,10 +141,12 @@ def compensation_config(model_poles, design: BalanceDesign,
         The trim without an unstable pole, the integral without a position gain.
     """
     dt = design.dt
-    gamma, tau = 0.0, math.inf
+    gamma, tau, prior = 0.0, math.inf, 1.0
     if params['compensation.trim']:
-        tau = trim_time(model_poles, params['compensation.trim_slowdown'])
+        slowdown = params['compensation.trim_slowdown']
+        tau = trim_time(model_poles, slowdown)
         gamma = dt / tau
+        prior = tau / slowdown ** 2 / dt          # k0 dt = 1 / (slowdown p)
     integral_gain = 0.0
     if params['compensation.integral']:
         integral_gain = -design.gains[0] / integral_time(design,
@@ -135,7 +154,7 @@ def compensation_config(model_poles, design: BalanceDesign,
     rows = tuple((*(float(a) for a in design.Ad[i, 1:]), float(design.Bd[i, 0]))
                  for i in (1, 3))
     return CompensationConfig(
-        dt, gamma, tau, params['compensation.trim_limit'], integral_gain,
+        dt, gamma, tau, prior, params['compensation.trim_limit'], integral_gain,
         params['compensation.integral_limit'], params['compensation.deadzone'],
         params['compensation.deadzone_band'], params['compensation.battery_nominal'],
         params['compensation.slip_threshold'], params['compensation.slip_filter'],
@@ -235,16 +254,19 @@ class Compensation:
         xp = self.xp
         return xp.where(xp.isnan(self.voltage), 1.0, self.voltage / self.config.battery_nominal)
 
-    def limit(self, limit):
-        """The command limit (designed units) the battery can deliver."""
+    def limit(self, limit, full_scale):
+        """``limit`` (designed units), at most what the battery can deliver: the driver's
+        full scale ``full_scale`` (duty 1) times ``V / V_nom``."""
         if self.config.battery_nominal <= 0.0:
             return limit
-        return limit * self.xp.minimum(1.0, self._battery_ratio())
+        return self.xp.minimum(limit, full_scale * self._battery_ratio())
 
-    def observe(self, t: float, v, phi, phi_dot):
+    def observe(self, t: float, v, phi, phi_dot, ref_speed=0.0):
         """This sample against the prediction from the last: update the trim and the slip
         detection; returns the factor on the commands (``None`` with slip detection off;
-        else 1, or ``slip_backoff`` while a slip is detected and ``slip_hold`` after)."""
+        else 1, or ``slip_backoff`` while a slip is detected and ``slip_hold`` after).
+        ``ref_speed``: the reference's speed; the trim learns only where it is below
+        :data:`TRIM_STILL_SPEED` and the trimmed pitch within :data:`TRIM_PITCH_BAND`."""
         c, xp = self.config, self.xp
         if not c.predicts:
             return None
@@ -254,13 +276,15 @@ class Compensation:
             r_v = v - (a1 * pv + a2 * (pphi - self.trim) + a3 * pphi_dot + b1 * pu)
             r_w = phi_dot - (c1 * pv + c2 * (pphi - self.trim) + c3 * pphi_dot + d1 * pu)
             if c.trim_gain:
+                learn = self._valid & (xp.abs(ref_speed) < TRIM_STILL_SPEED) & (
+                    xp.abs(pphi - self.trim) < TRIM_PITCH_BAND)
                 lim = c.trim_limit
                 # a growing-memory mean of the offset seen, then forgetting at tau_trim
-                self.trim_samples = self.trim_samples + self._valid
-                gain = xp.maximum(c.trim_gain, 1.0 / xp.maximum(self.trim_samples, 1.0))
+                self.trim_samples = self.trim_samples + learn
+                gain = xp.maximum(c.trim_gain, 1.0 / (self.trim_samples + c.trim_prior))
                 step = gain * (a2 * r_v + c2 * r_w) / (a2 * a2 + c2 * c2)
                 trim = xp.maximum(-lim, xp.minimum(lim, self.trim - step))
-                self.trim = xp.where(self._valid, trim, self.trim)
+                self.trim = xp.where(learn, trim, self.trim)
             if c.slip_threshold > 0.0:
                 alpha = c.dt / (c.dt + c.slip_filter)
                 accel = self.slip_accel + alpha * (r_v / c.dt - self.slip_accel)
