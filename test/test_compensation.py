@@ -29,6 +29,7 @@ import pytest
 from mip_control.config import load_config
 from mip_control.control.balance import BalanceController, balance_config
 from mip_control.control.compensation import Compensation, integral_loop
+from mip_control.control.design import DesignError
 from mip_control.control.law_choice import make_law
 from mip_control.control.reference import Reference
 from mip_control.scenario import DEFAULT_SCENARIO, Scenario
@@ -440,3 +441,25 @@ def test_robot_k_of_a_batch_with_every_compensation_is_its_single_robot_loop(con
         for key in ('v', 'phi', 'X'):
             assert np.array_equal(truth[key][:, k], one[key]), (k, key)
         assert batch.balance.compensation.trim[k] == loop.balance.compensation.trim
+
+
+# --------------------------------------------------------------------------- settings
+
+def test_an_integral_time_that_destabilises_the_loop_is_refused():
+    cfg = load_config('mip.yaml')
+    model = cfg.model('balance_controller')
+    p = {**cfg.node_params('balance_controller'), 'compensation.integral': True,
+         'compensation.integral_time': 0.5}
+    with pytest.raises(DesignError, match=r'compensation.integral_time 0.5 s does not leave a '
+                                          r'stable balance loop \(spectral radius 1\.\d+'):
+        balance_config(model, p)
+
+
+def test_the_compensations_diagnostics_keys_are_the_interface_tables():
+    from mip_control.conventions import interface
+    ctrl, _ = controller('mip.yaml', **{**ALL_ON, 'compensation.battery_nominal': 12.0})
+    keys = [d.key for d in interface.DIAGNOSTICS['balance_controller']
+            if d.condition in interface.COMPENSATIONS]
+    assert list(ctrl.compensation.diagnostics()) == keys
+    off, _ = controller('mip.yaml')
+    assert off.compensation.diagnostics() == {}

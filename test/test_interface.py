@@ -108,7 +108,7 @@ def test_every_node_publishes_subscribes_serves_and_calls_what_the_table_says(ev
         for what in expected[n]:
             assert seen[n][what] == expected[n][what], (n, what)
     assert ('/tf', 'tf2_msgs/msg/TFMessage') in expected['plant_sim']['publishes'] or not HAVE_TF
-    assert len(expected['balance_controller']['subscribes']) == 4      # not a vacuous check
+    assert len(expected['balance_controller']['subscribes']) == 5      # not a vacuous check
 
 
 def _reliability(name: str) -> str:
