@@ -222,9 +222,10 @@ class ClosedLoop:
         if self.metrics is not None:
             self.metrics.command_at(t, float(linear))
 
-    def set_battery(self, voltage: float) -> bool:
-        """A ``battery_state`` voltage (V) to the balance controller (every robot), as
-        plant_sim publishes it with ``battery.capacity > 0``."""
+    def set_battery(self, voltage) -> bool:
+        """A ``battery_state`` voltage (V) to the balance controller, as plant_sim
+        publishes it with ``battery.capacity > 0`` (``N`` robots: one for all or an
+        ``(N,)`` array)."""
         return self.balance.set_battery(voltage)
 
     def request_arm(self, arm: bool = True, robots=None) -> tuple[bool, str]:

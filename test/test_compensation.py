@@ -299,6 +299,9 @@ def test_battery_compensation_delivers_the_designed_volts_and_its_limit_follows(
     assert np.array_equal(comp.wheels(u, u, 12.0)[0], u)
     assert comp.set_battery(battery) and not comp.set_battery(math.nan)
     assert not comp.set_battery(-1.0)
+    each = Compensation(bc.compensation, robots=3)       # a batch: one voltage each
+    assert not each.set_battery([9.0, math.nan, 6.0])
+    assert np.array_equal(each.limit(12.0, 12.0), [9.0, 12.0, 6.0])
     limit = comp.limit(12.0, 12.0)
     assert np.allclose(limit, battery)                # duty 1 on 9 V
     requested, _ = comp.wheels(np.clip(u, -limit, limit), u, 12.0)

@@ -221,9 +221,9 @@ class BalanceController:
             self.compensation.reset(ok & xp.not_(was))
         return ok, message
 
-    def set_battery(self, voltage: float) -> bool:
-        """A ``battery_state`` voltage (V) for ``compensation.battery_nominal``; False
-        (ignored) unless finite and positive."""
+    def set_battery(self, voltage) -> bool:
+        """A ``battery_state`` voltage (V) for ``compensation.battery_nominal`` (a batch:
+        one for all or an ``(N,)`` array); False (ignored) unless finite and positive."""
         return self.compensation.set_battery(voltage)
 
     def mark_stale(self, now: float) -> None:

@@ -242,12 +242,18 @@ class Compensation:
                        _valid=False)
 
     # -- the law's inputs ----------------------------------------------------------------
-    def set_battery(self, voltage: float) -> bool:
-        """A ``battery_state`` voltage (V); False (ignored) unless finite and positive."""
-        if not (math.isfinite(voltage) and voltage > 0.0):
-            return False
-        self.voltage = full(self.robots, float(voltage))
-        return True
+    def set_battery(self, voltage) -> bool:
+        """A ``battery_state`` voltage (V; a batch: one for all or an ``(N,)`` array, one
+        each); False where it is not finite and positive (that robot's is then kept)."""
+        if not self.xp.batch:
+            if not (math.isfinite(voltage) and voltage > 0.0):
+                return False
+            self.voltage = float(voltage)
+            return True
+        v = np.broadcast_to(np.asarray(voltage, float), (self.robots,))
+        good = np.isfinite(v) & (v > 0.0)
+        self.voltage = np.where(good, v, self.voltage)
+        return bool(good.all())
 
     def _battery_ratio(self):
         """``V / V_nom`` (1 without a reading)."""
