@@ -201,12 +201,14 @@ _LAWS = (
 #: The compensations of a real robot's non-idealities (:mod:`mip_control.control.compensation`).
 _COMPENSATION = (
     P('compensation.trim', False, 'balance-point trim: the pitch the law balances on is the '
-      'estimate less a trim that integrates the position error (a crooked IMU or an '
+      "estimate less a trim, an observer of a constant pitch offset from the design model's "
+      'one-period prediction of the speed and the pitch rate (a crooked IMU or an '
       'off-centre mass then leaves no position offset, and no run-away at the '
-      'max_position_error clamp); its time constant is compensation.trim_slowdown times '
-      "that of the design's slowest closed-loop pole"),
-    P('compensation.trim_slowdown', 10.0, 'time constant of the trim over that of the '
-      "balance design's slowest closed-loop pole", '', 1.0, 1e6),
+      'max_position_error clamp); it learns while the reference stands and the robot is '
+      'within 0.05 rad of upright'),
+    P('compensation.trim_slowdown', 10.0, "the trim's forgetting time over 1 / p, p the "
+      "model's unstable open-loop pole (its memory starts at 1 / (slowdown p))", '', 1.0,
+      1e6),
     P('compensation.trim_limit', 0.15, 'largest |trim|', 'rad', 0.0, math.pi / 2,
       low_open=True),
     P('compensation.integral', False, 'integral action on the position error: u_i = '
