@@ -466,3 +466,24 @@ def test_the_compensations_diagnostics_keys_are_the_interface_tables():
     assert list(ctrl.compensation.diagnostics()) == keys
     off, _ = controller('mip.yaml')
     assert off.compensation.diagnostics() == {}
+
+
+def test_the_balance_node_refuses_a_destabilising_integral_time_in_one_line(domain_id,
+                                                                           repo_root):
+    import os
+    import shutil
+    import subprocess
+    import sys
+    exe = shutil.which('balance_controller', path=os.path.dirname(sys.executable))
+    assert exe
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id))
+    proc = subprocess.run([exe, '--ros-args', '--params-file',
+                           str(repo_root / 'config' / 'mip.yaml'), '-p',
+                           'compensation.integral:=true', '-p',
+                           'compensation.integral_time:=0.5'],
+                          env=env, capture_output=True, text=True, timeout=60)
+    lines = [ln for ln in proc.stderr.splitlines() if ln.startswith('error:')]
+    assert proc.returncode == 2, proc.stderr
+    assert len(lines) == 1 and 'compensation.integral_time 0.5 s does not leave a stable' \
+        in lines[0], proc.stderr
+    assert 'Traceback' not in proc.stderr
