@@ -390,7 +390,7 @@ def test_a_synthetic_slip_is_detected_and_backs_the_command_off():
     ctrl, bc = controller('mip.yaml', **{'compensation.slip_threshold': 3.0,
                                          'compensation.slip_filter': 0.0,
                                          'compensation.slip_hold': 0.1})
-    ref, _ = controller('mip.yaml')
+    ref, _ = controller('mip.yaml', **{'compensation.slip_threshold': 0.0})
     d, dt = bc.design, bc.dt
     x = np.array([0.0, 0.0, 0.01, 0.0])
     for c in (ctrl, ref):
@@ -417,12 +417,21 @@ def test_a_synthetic_slip_is_detected_and_backs_the_command_off():
     assert diag['slip'] is False and diag['slips'] == 2
 
 
-@pytest.mark.parametrize('config', CONFIGS)
-def test_the_ideal_demo_never_trips_the_slip_detector(config):
-    loop = make(config, balance={'compensation.slip_threshold': 3.0})
-    loop.run(9.0, Scenario(DEFAULT_SCENARIO))
-    assert loop.balance.compensation.slips == 0
-    assert loop.balance.safety.armed
+@pytest.mark.parametrize('config,force', [('mip.yaml', 200.0), ('twsbt.yaml', 2000.0)])
+def test_slip_detection_changes_nothing_on_the_ideal_robot(config, force):
+    """A threshold of 5 m/s^2 is never reached by the ideal robot, in the demo or after
+    the largest push it recovers from (``docs/running.md``), and then every command is the
+    one without detection, bit for bit."""
+    for steps, duration in ((DEFAULT_SCENARIO, 9.0), ([{'arm': True}, {'duration': 2.0},
+                                                       {'push': [force, 0.0, 0.0]},
+                                                       {'duration': 4.0}], 6.0)):
+        runs = []
+        for threshold in (5.0, 0.0):
+            loop = make(config, balance={'compensation.slip_threshold': threshold})
+            runs.append(loop.run(duration, Scenario(steps)).arrays())
+            assert loop.balance.safety.armed
+        assert np.array_equal(runs[0][3]['left'], runs[1][3]['left'])
+        assert np.array_equal(runs[0][0]['phi'], runs[1][0]['phi'])
 
 
 # --------------------------------------------------------------------------- a batch
