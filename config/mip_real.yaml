@@ -128,6 +128,17 @@
 
 /**/balance_controller:
   ros__parameters:
+    compensation:              # the compensations of a real robot (docs/running.md); all off
+                               #   in mip.yaml (each changes the ideal robot's runs)
+      trim: true               # override: balance-point trim: the 1 deg crooked IMU above
+                               #   (and any off-centre mass) would make it creep away
+      integral: true           # override: integral action: holds position on a slope
+      deadzone: 0.18           # override: V: the drive's Coulomb torque 0.15 N m over the
+                               #   0.84 N m per volt at the wheel (break-away is 0.26 V)
+      battery_nominal: 12.0    # override: V: the driver delivers the requested volts at 12 V
+                               #   (actuator.limit); the 3S pack sags to 9.9 V when empty
+      slip_threshold: 5.0      # override: m/s^2: above the largest residual of the ideal robot
+                               #   (1.4 m/s^2, a fall after a 240 N push)
     balance:
       law: lqr                   # 'lqr', 'pid' (balance.pid.*) or 'mpc' (balance.mpc.*); another
                                  #   law at run time only while disarmed

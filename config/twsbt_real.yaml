@@ -102,6 +102,14 @@
 
 /**/balance_controller:
   ros__parameters:
+    compensation:              # the compensations of a real robot (docs/running.md); all off
+                               #   in twsbt.yaml (each changes the ideal robot's runs)
+      trim: true               # override: balance-point trim: the 1 deg crooked IMU above
+                               #   (and the rider's off-centre mass) would make it creep away
+      integral: true           # override: integral action: holds position on a slope
+      deadzone: 0.36           # override: N m of motor torque: the drive's Coulomb torque
+                               #   2.0 N m over the 5.57 N m at the wheel per N m of input
+      slip_threshold: 5.0      # override: m/s^2: above the largest residual of the ideal robot
     balance:
       law: lqr                   # 'lqr', 'pid' (balance.pid.*) or 'mpc' (balance.mpc.*); another
                                  #   law at run time only while disarmed

@@ -177,6 +177,7 @@ class ClosedLoop:
         self._previous: int | None = None           # stamp of the last control step
         self._stalled = 0                           # periods the estimator still misses
         self._drive = None                          # the scripted run (drive)
+        self._battery_ns = self.plant.period_ns * max(1, round(0.05e9 / self.plant.period_ns))
         self.measurement = self._sample()           # the first sample, t = 0
 
     @classmethod
@@ -227,6 +228,12 @@ class ClosedLoop:
         if self.metrics is not None:
             self.metrics.command_at(t, float(linear))
 
+    def set_battery(self, voltage) -> bool:
+        """A ``battery_state`` voltage (V) to the balance controller, as plant_sim
+        publishes it with ``battery.capacity > 0`` (``N`` robots: one for all or an
+        ``(N,)`` array)."""
+        return self.balance.set_battery(voltage)
+
     def request_arm(self, arm: bool = True, robots=None) -> tuple[bool, str]:
         """The ``balance_controller/arm`` service; ``robots``: which of ``N`` ask (a mask;
         default all), success then a mask."""
@@ -274,6 +281,9 @@ class ClosedLoop:
         m = self.measurement
         stamp = m.t_ns
         t = stamp * 1e-9
+        drive = self.plant.drive                # battery_state, 20 a sim second, as plant_sim
+        if drive is not None and drive.battery and stamp % self._battery_ns == 0:
+            self.balance.set_battery(drive.voltage)
         if self._stalled > 0 or (self.robots is None and m.imu_lost):
             # the estimator is stalled (a frozen process, a busy CPU), or the IMU sample is
             # lost (sensors.drop_rate: no imu + joint_states pair): no odom this period;

@@ -40,7 +40,9 @@ from mip_control.scenario import DEFAULT_SCENARIO, Scenario
 __all__ = ['Trial', 'TRIALS', 'COMPENSATIONS_OFF', 'run_trial', 'trials_table']
 
 #: ``--set`` items that turn every compensation of the balance controller off.
-COMPENSATIONS_OFF: tuple[str, ...] = ()
+COMPENSATIONS_OFF: tuple[str, ...] = (
+    'compensation.trim=false', 'compensation.integral=false', 'compensation.deadzone=0',
+    'compensation.battery_nominal=0', 'compensation.slip_threshold=0')
 
 SLOPE = math.radians(5.0)
 CROOKED = math.radians(3.0)
