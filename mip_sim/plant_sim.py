@@ -52,6 +52,7 @@ from mip_control.ros.lifecycle import node_usage, run_node
 from mip_control.ros.parameters import ParameterTable
 from mip_control.ros.qos import CLOCK_QOS, COMMAND_QOS, DIAGNOSTICS_DEPTH, SENSOR_QOS
 from mip_control.ros.taps import Tap
+from mip_sim.driver_faults import DriverFaults, check_faults
 from mip_sim.simulator import Simulator, initial_state
 
 __all__ = ['PlantSimNode', 'main']
@@ -72,6 +73,7 @@ def _latency_values(latencies) -> dict[str, str]:
 
 
 def _check(snapshot):
+    check_faults(snapshot['driver_faults'])
     ratio = snapshot['physics_rate'] / snapshot['sensor_rate']
     if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
         raise ParameterError(f"parameter 'physics_rate' ({snapshot['physics_rate']:g} Hz) must "
@@ -315,8 +317,11 @@ class PlantSimNode(Node):
     # --- output -------------------------------------------------------------------
     def _make_messages(self) -> None:
         """The sample topics' writers (:mod:`mip_control.ros.cdr`: bytes, no objects)."""
+        self.faults = DriverFaults(self.settings['driver_faults'], self.plant.period_ns,
+                                   time.time_ns())
         self._w_clock = ClockWriter()
-        self._w_imu = ImuWriter(self.sim.sensors.g_std ** 2, self.sim.sensors.a_std ** 2)
+        self._w_imu = ImuWriter(self.sim.sensors.g_std ** 2, self.sim.sensors.a_std ** 2,
+                                frame_id=self.faults.imu_frame)
         self._w_joints = JointStateWriter(WHEEL_JOINTS)
         tiny = [1e-12 if i % 7 == 0 else 0.0 for i in range(36)]   # ground truth: exact
         self._w_truth = OdometryWriter(tiny, tiny)
@@ -330,16 +335,21 @@ class PlantSimNode(Node):
             m = self.sim.sample()
             t = p.t_ns
             x, x_dot, phi, phi_dot, delta, delta_dot, X, Y = p.state.tolist()
-            self._sample = (
-                self._w_clock.write(t), self._w_imu.write(t, m.gyro, m.accel),
-                self._w_joints.write(t, position=m.wheel_pos, velocity=m.wheel_vel,
-                                     effort=p.u_applied.tolist()),
-                self._w_truth.write(t, X, Y, quaternion_yaw_pitch(delta, phi), x_dot,
-                                    phi_dot, delta_dot))
+            truth = self._w_truth.write(t, X, Y, quaternion_yaw_pitch(delta, phi), x_dot,
+                                        phi_dot, delta_dot)
+            if self.faults:
+                imu, joints = self._faulty_sample(t, m)
+            else:
+                imu = self._w_imu.write(t, m.gyro, m.accel)
+                joints = self._w_joints.write(t, position=m.wheel_pos, velocity=m.wheel_vel,
+                                              effort=p.u_applied.tolist())
+            self._sample = (self._w_clock.write(t), imu, joints, truth)
         clock, imu, joints, truth = self._sample
         self.pub_clock.publish(clock)
-        self.pub_imu.publish(imu)
-        self.pub_joints.publish(joints)
+        if imu is not None:
+            self.pub_imu.publish(imu)
+        if joints is not None:
+            self.pub_joints.publish(joints)
         self.pub_truth.publish(truth)
         diagnostics = self.steps % self._diag_every == 0 or resend
         if diagnostics or self.markers is not None:
@@ -349,6 +359,20 @@ class PlantSimNode(Node):
             if self.markers is not None:
                 x, _, phi, _, delta, _, X, Y = p.state.tolist()
                 self.markers.publish(stamp, p.t_ns, X, Y, delta, phi, x)
+
+    def _faulty_sample(self, t: int, m) -> tuple[bytes | None, bytes | None]:
+        """The ``imu`` and ``joint_states`` bytes of the sample as the faulty driver sends
+        them (:mod:`mip_sim.driver_faults`; ``None``: nothing goes out)."""
+        f = self.faults
+        if not f.publishes(t):
+            return None, None
+        stamp = f.stamp(t)
+        gyro, accel = f.imu(m.gyro, m.accel)
+        position, velocity = f.wheels(m.wheel_pos, m.wheel_vel)
+        imu = self._w_imu.write(stamp, gyro, accel)
+        joints = self._w_joints.write(stamp, position=position, velocity=velocity,
+                                      effort=self.plant.u_applied.tolist())
+        return imu, f.late(joints)
 
     def _publish_diagnostics(self, stamp) -> None:
         wall = self._wall()

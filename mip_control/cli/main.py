@@ -126,6 +126,16 @@ def _identify(args: argparse.Namespace) -> int:
     return identify_main(args)
 
 
+def _doctor_arguments(parser: argparse.ArgumentParser) -> None:
+    from mip_control.cli.doctor import add_doctor_arguments
+    add_doctor_arguments(parser)
+
+
+def _doctor(args: argparse.Namespace) -> int:
+    from mip_control.cli.doctor import doctor_main
+    return doctor_main(args)
+
+
 def _bench(args: argparse.Namespace) -> int:
     if args.config or args.set:
         print(f'{PROG} bench: error: it measures the packaged mip.yaml and twsbt.yaml as '
@@ -150,6 +160,9 @@ SUBCOMMANDS: dict[str, tuple[str, Callable[[argparse.ArgumentParser], None],
     'identify': ("identify the motor model theta'' = a theta' + b V (document 000 section "
                  '4.2) from a PRBS bag, or record one with --experiment',
                  add_identify_arguments, _identify),
+    'doctor': ("check a live robot driver against the package's conventions (topics, "
+               'rates, stamps, IMU axes and units; --active: the wheels), one line per '
+               'check with the fix', _doctor_arguments, _doctor),
     'teleop': ('keyboard teleop of cmd_vel in the terminal, or a scripted drive (--script)',
                _teleop_arguments, _teleop),
     'view': ('Foxglove live view of a running graph (3D scene, plots, teleop) on its domain '

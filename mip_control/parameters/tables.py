@@ -99,6 +99,15 @@ PLANT_SIM = (
     P('publish_markers', False, 'publish robot_markers (visualization_msgs/MarkerArray, '
       'frame odom, 30 per sim second) for RViz, and tf odom -> base_link where tf2_msgs '
       'is installed', read_only=True),
+    P('driver_faults', [], 'mistakes the simulated driver makes on imu and joint_states, '
+      'for testing mip doctor (mip_sim.driver_faults): imu_z_flipped (accelerometer and '
+      'gyro z negated), imu_x_flipped (accelerometer and gyro x negated), gyro_deg_per_s '
+      '(gyro in deg/s), wheels_swapped (left and right encoders swapped), '
+      'left_encoder_reversed (left encoder counts backwards), wall_clock_stamps (stamps on '
+      'the wall clock under sim time), half_rate (imu and joint_states at half '
+      'sensor_rate), joint_states_late (joint_states 20 ms after the imu of its stamp), '
+      'wrong_frame_id (imu frame_id imu_link); [] = the correct driver', kind='string_array',
+      read_only=True),
 )
 
 _FILTER = (
