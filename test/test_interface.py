@@ -19,6 +19,7 @@ from rclpy.qos import ReliabilityPolicy
 
 from mip_control.conventions import interface
 from mip_control.ros.director import Director
+from mip_control.ros.doctor_probe import DoctorNode
 from mip_control.ros.graph import build_nodes, run_loop
 from mip_control.ros.lifecycle import RosSession
 from mip_control.ros.prbs_node import PrbsNode
@@ -84,6 +85,7 @@ def every_node(ros_context, repo_root, tmp_path):
                 Teleop(scenario=scenario, context=ros_context),
                 PrbsNode(context=ros_context,
                          parameter_overrides=[Parameter('lockstep', value=True)]),
+                DoctorNode(context=ros_context),
                 _view_node(ros_context))
         yield ros                          # the session destroys them (the bag closed)
 

@@ -14,7 +14,7 @@ Nodes are named as ROS names them: the four of the loop (``plant_sim``,
 ``state_estimator``, ``steering_controller``, ``balance_controller``) and the ``mip``
 commands' own (``mip_run``: the scripted teleop and log of ``mip run``; ``mip_record``;
 ``mip_teleop``; ``mip_view``; ``mip_prbs``: the PRBS input of ``mip identify
---experiment``).
+--experiment``; ``mip_doctor``: the probe of ``mip doctor``).
 """
 from __future__ import annotations
 
@@ -114,12 +114,13 @@ TOPICS: tuple[Topic, ...] = (
           ('state_estimator', 'steering_controller', 'balance_controller', 'mip_view'),
           'the simulated time, once per sample; every node of the loop but plant_sim runs on '
           'it (`use_sim_time`)', hot=True, subscriber_qos='time_source'),
-    Topic('imu', 'sensor_msgs/msg/Imu', 'sensor', ('plant_sim',), ('state_estimator',),
+    Topic('imu', 'sensor_msgs/msg/Imu', 'sensor', ('plant_sim',),
+          ('state_estimator', 'mip_doctor'),
           'angular velocity (rad/s) and specific force (m/s²) in the body frame, with the '
           "sensor model's noise, gyro bias and latency; no orientation "
           '(`orientation_covariance[0]` = -1)', frame='base_link', hot=True),
     Topic('joint_states', 'sensor_msgs/msg/JointState', 'sensor', ('plant_sim',),
-          ('state_estimator', 'mip_prbs (lockstep)'),
+          ('state_estimator', 'mip_prbs (lockstep)', 'mip_doctor'),
           '`position`: encoder angles of the wheels relative to the chassis (rad, quantised '
           'to the encoder resolution), `velocity` (rad/s), `effort`: the input applied; '
           + _JOINT_ORDER, hot=True),
@@ -138,7 +139,8 @@ TOPICS: tuple[Topic, ...] = (
           "the yaw loop's differential effort, [-u/2, +u/2] per wheel, stamped with the "
           '`odom` it answers; ' + _PER_WHEEL, frame='base_link', hot=True),
     Topic('wheel_cmd', 'sensor_msgs/msg/JointState', 'command',
-          ('balance_controller', 'mip_prbs'), ('plant_sim', 'mip_run', 'mip_view'),
+          ('balance_controller', 'mip_prbs', 'mip_doctor (--active pulses)'),
+          ('plant_sim', 'mip_run', 'mip_view'),
           'balance plus steering, saturated with balance priority, stamped with the `odom` '
           'it answers (lockstep: the plant steps when it arrives); ' + _PER_WHEEL,
           frame='base_link', hot=True),
