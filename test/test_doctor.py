@@ -1,0 +1,273 @@
+"""``mip doctor`` and plant_sim's ``driver_faults``: the checks on synthetic samples (closed
+forms), the faulty driver's transforms, and the probe on a simulated graph -- each fault
+failed by exactly the check that names it, the correct driver by none."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+from mip_control.analysis.doctor_checks import (
+    Graph,
+    Stream,
+    rest_checks,
+    stream_checks,
+    tilt_checks,
+    topic_checks,
+)
+from mip_control.analysis.doctor_wheels import Pulse, fit_pulse, step_response, wheel_checks
+from mip_control.parameters.spec import ParameterError, by_name
+from mip_control.parameters.tables import PLANT_SIM
+from mip_sim.driver_faults import FAULTS, DriverFaults, check_faults
+
+G = 9.81
+PERIOD_NS = 5_000_000
+
+
+def _by(checks):
+    return {c.name: c for c in checks}
+
+
+def _imu(n, accel=(0.0, 0.0, G), gyro=(0.0, 0.0, 0.0), t0=0, step=PERIOD_NS, seq0=0,
+         frame='base_link'):
+    rows = [(t0 + k * step, seq0 + 2 * k, t0 + k * step, *gyro, *accel) for k in range(n)]
+    return Stream.of(rows, {frame})
+
+
+def _joints(n, t0=0, step=PERIOD_NS, late=0, seq0=1):
+    # joint_states of stamp t arrive after the imu of t + late samples
+    rows = [(t0 + k * step, seq0 + 2 * (k + late), t0 + (k + late) * step, 0.0, 0.0)
+            for k in range(n)]
+    return Stream.of(rows, names=('left_wheel_joint', 'right_wheel_joint'))
+
+
+# --------------------------------------------------------------------------- faulty driver
+
+def test_the_table_describes_every_fault_and_defaults_to_none():
+    spec = by_name(PLANT_SIM)['driver_faults']
+    assert spec.default == [] and spec.kind == 'string_array' and spec.read_only
+    for name in FAULTS:
+        assert name in spec.description, name
+    assert len(FAULTS) == 9
+
+
+def test_an_unknown_fault_is_refused_with_the_nearest_names():
+    with pytest.raises(ParameterError, match=r"unknown fault 'imu_z_flip'; did you mean "
+                                             r'imu_z_flipped'):
+        check_faults(['imu_z_flip'])
+    assert check_faults(['half_rate']) == ['half_rate']
+
+
+def test_each_fault_transforms_the_fields_it_names():
+    gyro, accel = (0.1, 0.2, 0.3), (1.0, 2.0, 9.8)
+    pos, vel = (1.5, -2.5), (0.5, 0.7)
+    assert DriverFaults([], PERIOD_NS).imu(gyro, accel) == (gyro, accel)
+    assert DriverFaults(['imu_z_flipped'], PERIOD_NS).imu(gyro, accel) == (
+        (0.1, 0.2, -0.3), (1.0, 2.0, -9.8))
+    assert DriverFaults(['imu_x_flipped'], PERIOD_NS).imu(gyro, accel) == (
+        (-0.1, 0.2, 0.3), (-1.0, 2.0, 9.8))
+    g, a = DriverFaults(['gyro_deg_per_s'], PERIOD_NS).imu(gyro, accel)
+    assert g == pytest.approx(np.degrees(gyro), rel=1e-15) and a == accel
+    assert DriverFaults(['wheels_swapped'], PERIOD_NS).wheels(pos, vel) == (
+        (-2.5, 1.5), (0.7, 0.5))
+    assert DriverFaults(['left_encoder_reversed'], PERIOD_NS).wheels(pos, vel) == (
+        (-1.5, -2.5), (-0.5, 0.7))
+    f = DriverFaults(['wall_clock_stamps'], PERIOD_NS, wall_offset_ns=1_700_000_000 * 10 ** 9)
+    assert f.stamp(15 * PERIOD_NS) == 1_700_000_000 * 10 ** 9 + 15 * PERIOD_NS
+    f = DriverFaults(['half_rate'], PERIOD_NS)
+    assert [f.publishes(k * PERIOD_NS) for k in range(4)] == [True, False, True, False]
+    assert DriverFaults(['wrong_frame_id'], PERIOD_NS).imu_frame == 'imu_link'
+    assert DriverFaults([], PERIOD_NS).imu_frame == 'base_link'
+
+
+def test_joint_states_late_holds_back_20_ms_of_samples():
+    f = DriverFaults(['joint_states_late'], PERIOD_NS)
+    assert f.joint_delay == 4                          # 20 ms / 5 ms
+    out = [f.late(k) for k in range(10)]
+    assert out == [None] * 4 + list(range(6))
+    assert DriverFaults(['joint_states_late'], 50_000_000).joint_delay == 1   # at least one
+    assert DriverFaults([], PERIOD_NS).late('x') == 'x'
+
+
+# --------------------------------------------------------------------------- pure checks
+
+def test_rest_at_upright_passes_and_a_flipped_z_fails_once():
+    c = _by(rest_checks(_imu(100), G))
+    assert c['gravity'].ok and c['gravity'].value == pytest.approx(G)
+    assert c['mount_pitch'].ok and c['mount_pitch'].value == pytest.approx(0.0, abs=1e-12)
+    c = _by(rest_checks(_imu(100, accel=(0.0, 0.0, -G)), G))
+    assert c['gravity'].ok is False and 'z axis is flipped' in c['gravity'].message
+    assert c['mount_pitch'].ok is None                    # skipped, not failed twice
+    c = _by(rest_checks(_imu(100, accel=(0.0, 0.0, 1.0)), G))
+    assert c['gravity'].ok is False and 'in g' in c['gravity'].message
+
+
+@pytest.mark.parametrize('deg, ok, trim', [(1.5, True, False), (5.0, True, True),
+                                           (-8.0, True, True), (12.0, False, False)])
+def test_a_crooked_mount_is_the_angle_to_trim_under_the_bound(deg, ok, trim):
+    phi = math.radians(deg)                 # at rest pitched by phi: f = (-g sin, 0, g cos)
+    c = _by(rest_checks(_imu(50, accel=(-G * math.sin(phi), 0.0, G * math.cos(phi))), G))
+    assert c['gravity'].ok is (abs(G * math.cos(phi) / G - 1) <= 0.03)
+    m = c['mount_pitch']
+    assert m.value == pytest.approx(deg, abs=1e-9) and m.ok is ok
+    assert ('trim' in m.message) is trim
+    if trim:
+        assert f'{-deg:+.2f} deg' in m.message
+
+
+def test_a_robot_far_from_upright_fails_gravity_not_the_mount():
+    phi = math.radians(20.0)              # f_z = g cos 20 deg, 6 % short; |f| = g
+    c = _by(rest_checks(_imu(50, accel=(-G * math.sin(phi), 0.0, G * math.cos(phi))), G))
+    assert c['gravity'].ok is False and c['gravity'].value == pytest.approx(G * math.cos(phi))
+    assert 'another axis' in c['gravity'].message and c['mount_pitch'].ok is None
+
+
+def test_rates_jitter_stamps_and_skew_of_synthetic_streams():
+    imu, joints = _imu(400), _joints(400)
+    c = _by(stream_checks(imu, joints, 200.0, True, 1.0))
+    assert all(x.ok for x in c.values()), [x.line() for x in c.values() if not x.ok]
+    assert c['rate'].value == pytest.approx(200.0) and c['skew'].value == 0.0
+    # half rate: 100 Hz on both topics, one FAIL line naming it
+    c = _by(stream_checks(_imu(200, step=2 * PERIOD_NS), _joints(200, step=2 * PERIOD_NS),
+                          200.0, True, 1.0))
+    assert [x.name for x in c.values() if x.ok is False] == ['rate']
+    assert c['rate'].value == pytest.approx(100.0) and 'half the rate' in c['rate'].message
+    # 4 samples late: 20 ms skew
+    c = _by(stream_checks(imu, _joints(400, late=4), 200.0, True, 1.0))
+    assert [x.name for x in c.values() if x.ok is False] == ['skew']
+    assert c['skew'].value == pytest.approx(20.0)
+    # one sample late (the order of two topics of one instant) is within one period
+    assert _by(stream_checks(imu, _joints(400, late=1), 200.0, True, 1.0))['skew'].ok
+    # a lost sample is not jitter; a stamp repeated is a step back
+    rows = [(k * PERIOD_NS, 2 * k, k * PERIOD_NS, 0, 0, 0, 0, 0, G) for k in range(400)
+            if k != 100]
+    c = _by(stream_checks(Stream.of(rows, {'base_link'}), joints, 200.0, True, 1.0))
+    assert c['jitter'].ok and c['jitter'].value == pytest.approx(0.0) and c['rate'].ok
+    rows[50] = (rows[49][0],) + rows[50][1:]
+    c = _by(stream_checks(Stream.of(rows, {'base_link'}), joints, 200.0, True, 1.0))
+    assert c['stamp_order'].ok is False and c['stamp_order'].value == 1.0
+    # a sampling jitter of +-1.2 ms (intervals 2.6 to 7.4 ms) against the 1.25 ms bound
+    rng = np.random.default_rng(3)
+    t = np.arange(400) * PERIOD_NS + rng.uniform(-1.2e6, 1.2e6, 400).astype(np.int64)
+    rows = [(int(s), 2 * k, int(s), 0, 0, 0, 0, 0, G) for k, s in enumerate(t)]
+    c = _by(stream_checks(Stream.of(rows, {'base_link'}), joints, 200.0, True, 1.0))
+    dt = np.diff(t) * 1e-9
+    step = np.median(dt)
+    assert c['jitter'].value == pytest.approx(1e3 * np.percentile(np.abs(dt - step), 99))
+    assert c['jitter'].ok is False
+
+
+def test_wall_clock_stamps_under_sim_time_fail_the_time_base_only():
+    wall = 1_798_000_000 * 10 ** 9
+    imu = _imu(400, t0=0)
+    rows = [(wall + s, q, r, *d) for s, q, r, d in zip(imu.stamp, imu.seq, imu.recv, imu.data)]
+    j = _joints(400)
+    jrows = [(wall + s, q, r, *d) for s, q, r, d in zip(j.stamp, j.seq, j.recv, j.data)]
+    c = _by(stream_checks(Stream.of(rows, {'base_link'}), Stream.of(jrows, names=j.names),
+                          200.0, True, 1.0))
+    assert [x.name for x in c.values() if x.ok is False] == ['stamp_clock']
+    assert c['stamp_clock'].value == pytest.approx(-wall * 1e-9)
+    assert 'wall clock under sim time' in c['stamp_clock'].message
+    # 0.5 s behind: within stamp_tolerance 1 s
+    late = [(s - 500_000_000, q, r, *d) for s, q, r, d in
+            zip(imu.stamp, imu.seq, imu.recv, imu.data)]
+    c = _by(stream_checks(Stream.of(late, {'base_link'}), _joints(400), 200.0, False, 1.0))
+    assert c['stamp_clock'].ok and c['stamp_clock'].value == pytest.approx(0.5)
+
+
+def test_topics_types_frame_and_joint_names():
+    imu, joints = _imu(10), _joints(10)
+    good = Graph(['sensor_msgs/msg/Imu'], ['sensor_msgs/msg/JointState'],
+                 ['sensor_msgs/msg/JointState'])
+    assert all(c.ok for c in topic_checks(good, imu, joints, 1.0))
+    bad = Graph([], ['std_msgs/msg/String'], [])
+    c = _by(topic_checks(bad, Stream.of([]), joints, 1.0))
+    assert not c['imu_topic'].ok and not c['joint_states_topic'].ok
+    assert not c['wheel_cmd_topic'].ok
+    named = Stream.of([(0, 1, 0, 0.0, 0.0)], names=('wheel_l', 'wheel_r'))
+    assert not _by(topic_checks(good, imu, named, 1.0))['joint_names'].ok
+    c = _by(stream_checks(_imu(10, frame='imu_link'), joints, 200.0, True, 1.0))
+    assert c['imu_frame'].ok is False and 'imu_link' in c['imu_frame'].message
+
+
+def _tilt(turn: float, gyro_scale: float = 1.0, x_sign: float = 1.0, n: int = 600):
+    """At rest for 0.5 s, a smooth tilt to ``turn`` rad over 1 s, held 1.5 s (200 Hz)."""
+    t = np.arange(n) * 5e-3
+    s = np.clip(t - 0.5, 0.0, 1.0)
+    phi = turn * (10 * s**3 - 15 * s**4 + 6 * s**5)              # quintic: rest to rest
+    rate = turn * (30 * s**2 - 60 * s**3 + 30 * s**4) * ((t > 0.5) & (t < 1.5))
+    rows = [(int(round(k * PERIOD_NS)), 2 * k, int(round(k * PERIOD_NS)), 0.0,
+             gyro_scale * (w + 0.005), 0.0, -x_sign * G * math.sin(p), 0.0, G * math.cos(p))
+            for k, (p, w) in enumerate(zip(phi, rate))]
+    return Stream.of(rows, {'base_link'})
+
+
+def test_gyro_units_from_a_tilt_by_hand():
+    rest = _imu(100, gyro=(0.0, 0.005, 0.0))
+    c = _by(tilt_checks(rest, _tilt(0.5)))
+    assert c['tilt_sign'].ok and c['gyro_units'].ok
+    assert c['gyro_units'].value == pytest.approx(1.0, abs=2e-3)    # trapezoid on 5 ms
+    deg = _by(tilt_checks(_imu(100, gyro=(0.0, math.degrees(0.005), 0.0)),
+                          _tilt(0.5, gyro_scale=math.degrees(1.0))))
+    assert deg['tilt_sign'].ok and deg['gyro_units'].ok is False
+    assert deg['gyro_units'].value == pytest.approx(57.2958, rel=2e-3)
+    assert 'deg/s' in deg['gyro_units'].message
+    flipped = _by(tilt_checks(rest, _tilt(0.5, x_sign=-1.0)))
+    assert flipped['tilt_sign'].ok is False and flipped['gyro_units'].ok
+    assert flipped['tilt_sign'].value == pytest.approx(-1.0, abs=2e-3)
+    assert 'x axis is flipped' in flipped['tilt_sign'].message
+    none = _by(tilt_checks(rest, _tilt(0.05)))
+    assert none['tilt_sign'].ok is False and 'no tilt' in none['tilt_sign'].message
+    assert none['gyro_units'].ok is None
+
+
+def test_the_step_response_is_the_held_wheel_model():
+    a, b, volts = -2.299, 3.002, 3.0
+    t = np.linspace(0.0, 0.5, 51)
+    ref = solve_ivp(lambda _, y: [y[1], a * y[1] + b * volts], (0, 0.5), [0.0, 0.0],
+                    t_eval=t, rtol=1e-11, atol=1e-13).y[0]
+    np.testing.assert_allclose(step_response(t, a, b, volts), ref, atol=1e-9)
+    np.testing.assert_allclose(step_response(t, 0.0, b, volts), 0.5 * b * volts * t**2)
+
+
+def test_the_pulse_fit_recovers_the_motor_and_the_dead_time():
+    a, b, d, volts = -2.299, 3.002, 0.0123, 3.0
+    t = np.arange(0, 0.5, 5e-3)
+    a_, b_, d_ = fit_pulse(t, step_response(t - d, a, b, volts), volts, -1.5, 2.0)
+    assert (a_, b_, d_) == pytest.approx((a, b, d), rel=1e-5)
+
+
+def _pulse(wheel, a=-2.299, b=3.002, d=0.004, volts=3.0, swap=False, reverse=False):
+    t = np.arange(-40, 100) * PERIOD_NS
+    theta = step_response(t * 1e-9 - d, a, b, volts)
+    pos = np.zeros((len(t), 2))
+    pos[:, wheel] = theta
+    if reverse:
+        pos[:, 0] *= -1
+    if swap:
+        pos = pos[:, ::-1]
+    return Pulse(wheel, volts, 0, int(t[-1]), t, pos)
+
+
+def test_wheel_checks_name_the_wheel_the_sign_the_dead_time_and_the_gain():
+    ab, margin, tick = (-2.299, 3.002), 47.3, 3 * 2 * math.pi / 4096
+    c = _by(wheel_checks([_pulse(0), _pulse(1)], ab, margin, tick))
+    assert all(x.ok for x in c.values())
+    assert c['dead_time'].value == pytest.approx(4.0, rel=1e-4)
+    assert c['speed_per_volt'].value == pytest.approx(1.0, rel=1e-5)
+    swapped = _by(wheel_checks([_pulse(0, swap=True), _pulse(1, swap=True)], ab, margin, tick))
+    assert list(swapped) == ['wheel_mapping'] and 'swapped' in swapped['wheel_mapping'].message
+    rev = _by(wheel_checks([_pulse(0, reverse=True), _pulse(1, reverse=True)], ab, margin,
+                           tick))
+    assert [n for n, x in rev.items() if x.ok is False] == ['encoder_sign']
+    assert 'left_wheel_joint' in rev['encoder_sign'].message
+    slow = _by(wheel_checks([_pulse(0, d=0.06), _pulse(1, d=0.06)], ab, margin, tick))
+    assert [n for n, x in slow.items() if x.ok is False] == ['dead_time']
+    weak = _by(wheel_checks([_pulse(0, b=2.0), _pulse(1, b=2.0)], ab, margin, tick))
+    assert [n for n, x in weak.items() if x.ok is False] == ['speed_per_volt']
+    assert weak['speed_per_volt'].value == pytest.approx(2.0 / 3.002, rel=1e-4)
+    dead = _by(wheel_checks([_pulse(0, volts=0.0), _pulse(1)], ab, margin, tick))
+    assert dead['wheel_mapping'].ok is False and 'no wheel moved' in dead[
+        'wheel_mapping'].message
