@@ -271,3 +271,116 @@ def test_wheel_checks_name_the_wheel_the_sign_the_dead_time_and_the_gain():
     dead = _by(wheel_checks([_pulse(0, volts=0.0), _pulse(1)], ab, margin, tick))
     assert dead['wheel_mapping'].ok is False and 'no wheel moved' in dead[
         'wheel_mapping'].message
+
+
+# --------------------------------------------------------------------------- the graph
+
+#: Each fault, the one check that must fail, a phrase of its line, and whether it takes the
+#: active run (wheels off the ground: plant_sim held).
+FAULT_CHECKS = {
+    'imu_z_flipped': ('gravity', 'z axis is flipped', False),
+    'imu_x_flipped': ('tilt_sign', 'x axis is flipped', False),
+    'gyro_deg_per_s': ('gyro_units', 'gyro is in deg/s', False),
+    'wheels_swapped': ('wheel_mapping', 'wheels are swapped', True),
+    'left_encoder_reversed': ('encoder_sign', 'encoder is reversed', True),
+    'wall_clock_stamps': ('stamp_clock', 'wall clock under sim time', False),
+    'half_rate': ('rate', 'half the rate', False),
+    'joint_states_late': ('skew', 'joint_states are late', False),
+    'wrong_frame_id': ('imu_frame', 'wrong frame id', False),
+}
+
+
+def doctor_on_sim(context, repo_root, faults=(), active=False, seed=0, rtf=2.0,
+                  config='mip.yaml', duration=1.0, lockstep=False):
+    """``mip doctor``'s probe against plant_sim in this process. Passive: the robot
+    upright (at rest: an equilibrium without input), pushed over when the probe asks for
+    the tilt (it falls onto the ground and lies still, as a tilt held by hand); active:
+    plant_sim ``held`` (wheels off the ground); ``lockstep``: the plant steps on the
+    probe's answer to each sample (the active run answers every one), so the dead time is
+    the plant's own, whatever the machine's load."""
+    from geometry_msgs.msg import WrenchStamped
+    from rclpy.parameter import Parameter
+
+    from mip_control.config import load_config
+    from mip_control.ros.doctor_probe import DoctorNode, doctor_settings, run_doctor
+    from mip_control.ros.lifecycle import RosSession
+    from mip_sim.plant_sim import PlantSimNode
+
+    cfg = load_config(repo_root / 'config' / config)
+    with RosSession(context=context, signals=False) as ros:
+        ros.add(PlantSimNode(context=context, cli_args=[
+            '--ros-args', '--params-file', str(cfg.path)], parameter_overrides=[
+            Parameter('held', value=active), Parameter('seed', value=seed),
+            Parameter('real_time_factor', value=rtf), Parameter('lockstep', value=lockstep),
+            *([Parameter('driver_faults', value=list(faults))] if faults else [])]))
+        node = DoctorNode(context=context)
+        ros.add(node)
+        push = node.create_publisher(WrenchStamped, 'disturbance', 10)
+        asked = []
+
+        def prompt(phase, text):
+            asked.append(phase)
+            msg = WrenchStamped()
+            msg.wrench.torque.y = 3.0           # N m for 0.1 s: it falls forward
+            push.publish(msg)
+        report = run_doctor(ros, node, doctor_settings(cfg, duration, active), prompt)
+    report['asked'] = asked
+    return report
+
+
+def _failed(report):
+    return [c for c in report['checks'] if c.ok is False]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize('fault', sorted(FAULT_CHECKS))
+def test_each_fault_fails_exactly_the_check_that_names_it(ros_context, repo_root, fault):
+    check, phrase, active = FAULT_CHECKS[fault]
+    report = doctor_on_sim(ros_context, repo_root, [fault], active=active, lockstep=active,
+                           rtf=0.0 if active else 2.0)
+    failed = _failed(report)
+    assert [c.name for c in failed] == [check], [c.line() for c in failed]
+    assert phrase in failed[0].line()
+    assert report['use_sim_time'] and report['asked'] == ([] if active else ['tilt'])
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize('seed', [1, 2, 3])
+def test_the_correct_driver_passes_every_check(ros_context, repo_root, seed):
+    report = doctor_on_sim(ros_context, repo_root, seed=seed)
+    assert not _failed(report), [c.line() for c in _failed(report)]
+    c = _by(report['checks'])
+    assert {'rate', 'jitter', 'stamp_clock', 'skew', 'gravity', 'mount_pitch', 'tilt_sign',
+            'gyro_units', 'imu_frame', 'wheel_cmd_topic'} <= set(c)
+    assert all(x.ok for x in c.values())                    # nothing skipped either
+    assert c['rate'].value == pytest.approx(200.0, rel=1e-6)
+    # the fall from upright onto the ground (1.55 rad): gyro and accelerometer agree
+    assert c['gyro_units'].value == pytest.approx(1.0, abs=0.03)
+    assert c['gravity'].value == pytest.approx(9.81, abs=0.02)   # noise 0.04 / sqrt(200)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize('config', ['mip.yaml', 'twsbt.yaml'])
+def test_the_correct_driver_passes_the_active_checks(ros_context, repo_root, config):
+    report = doctor_on_sim(ros_context, repo_root, active=True, config=config, lockstep=True,
+                           rtf=0.0)
+    assert not _failed(report), [c.line() for c in _failed(report)]
+    c = _by(report['checks'])
+    # held wheels of the params' motor: the fitted static speed per input is the model's
+    assert c['speed_per_volt'].value == pytest.approx(1.0, abs=0.05), c['speed_per_volt'].line()
+    # lockstep: the answer to the sample of t is the input from t on, the encoder moves by
+    # the next sample; the fit puts the start of the motion within a period of t
+    assert 0.0 <= c['dead_time'].value <= 5.0
+    assert 'gyro_units' not in c                # the tilt belongs to the passive run
+
+
+@pytest.mark.slow
+def test_an_unknown_fault_stops_plant_sim_at_start_up(ros_context, repo_root):
+    from rclpy.parameter import Parameter
+
+    from mip_sim.plant_sim import PlantSimNode
+    with pytest.raises(ParameterError, match="unknown fault 'half_rat'; did you mean "
+                                             'half_rate'):
+        PlantSimNode(context=ros_context, cli_args=[
+            '--ros-args', '--params-file', str(repo_root / 'config' / 'mip.yaml')],
+            parameter_overrides=[Parameter('driver_faults', value=['half_rat'])])

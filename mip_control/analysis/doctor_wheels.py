@@ -9,8 +9,11 @@ motor model ``theta'' = a theta' + b u`` (document 000 section 4.2, eq. 4.14)::
 
 fitted by least squares (scipy) for ``a``, ``b`` and ``d``. The checks: the named wheel is
 the one that moved (``wheel_mapping``), it counted forward (``encoder_sign``), the dead
-time against the design's delay margin (``dead_time``), the static speed per volt
-``-b/a`` against the model's within :data:`GAIN_TOLERANCE` (``speed_per_volt``).
+time against the design's delay margin (``dead_time``), the wheel speed per volt against
+the model's within :data:`GAIN_TOLERANCE` (``speed_per_volt``): at the end of the pulse,
+where the fit pins it down whatever the motor's time constant; the static ``-b/a``
+(reached only after a few time constants, seconds for document 003's drive) is shown
+beside it.
 """
 from __future__ import annotations
 
@@ -70,6 +73,21 @@ def fit_pulse(t: np.ndarray, theta: np.ndarray, volts: float, a0: float, b0: flo
     return tuple(float(v) for v in sol.x)
 
 
+def _speed(a: float, b: float, s: float) -> float:
+    """Wheel speed per input ``s`` seconds into a step (the derivative of
+    :func:`step_response`)."""
+    return b * s if abs(a) < 1e-9 else -b / a * -math.expm1(a * s)
+
+
+def _trend(t: np.ndarray, position: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(position at t = 0, rate)`` of each joint, a straight line through the samples
+    before the pulse (the mean alone when they span no time)."""
+    if len(t) < 3 or np.ptp(t) <= 0:
+        return position.mean(axis=0), np.zeros(position.shape[1])
+    rate, at0 = np.polyfit(t, position, 1)
+    return at0, rate
+
+
 def wheel_checks(pulses: Sequence[Pulse], model_ab: tuple[float, float],
                  delay_margin_ms: float | None, threshold: float) -> list:
     """The four wheel checks of the pulses (module docstring); ``model_ab`` the model's
@@ -84,8 +102,12 @@ def wheel_checks(pulses: Sequence[Pulse], model_ab: tuple[float, float],
         if not before.any() or len(p.stamp) < 8:
             mapping.append((named, None, f'{named}: too few joint_states samples'))
             continue
-        base = p.position[before].mean(axis=0)
-        moved = p.position[-1] - base
+        # each joint's motion against its own trend before the pulse (a wheel still
+        # coasting from the other pulse keeps turning: that is not this pulse's doing)
+        t = (p.stamp - p.start_ns) * 1e-9
+        trend = _trend(t[before], p.position[before])
+        drift = p.position - (trend[0] + np.outer(t, trend[1]))
+        moved = drift[-1]
         j = int(np.argmax(np.abs(moved)))
         if abs(moved[j]) < threshold:
             mapping.append((named, None, f'{named}: no wheel moved ({abs(moved[j]):.4f} rad)'))
@@ -94,11 +116,10 @@ def wheel_checks(pulses: Sequence[Pulse], model_ab: tuple[float, float],
         sign = 1.0 if moved[j] > 0 else -1.0
         signs.append((named, WHEEL_JOINTS[j], sign))
         after = ~before
-        t = (p.stamp[after] - p.start_ns) * 1e-9
-        theta = sign * (p.position[after, j] - base[j])
-        a, b, d = fit_pulse(t, theta, p.volts, a_m, b_m)
+        a, b, d = fit_pulse(t[after], sign * drift[after, j], p.volts, a_m, b_m)
         dead.append((named, 1e3 * d))
-        gains.append((named, -b / a))
+        length = (p.end_ns - p.start_ns) * 1e-9 - d
+        gains.append((named, -b / a, _speed(a, b, length) / _speed(a_m, b_m, length)))
     out = []
     wrong = [(n, m, why) for n, m, why in mapping if m != n]
     if not mapping:
@@ -132,12 +153,12 @@ def wheel_checks(pulses: Sequence[Pulse], model_ab: tuple[float, float],
                          'cut the driver latency (publish on arrival, no queues), or '
                          'detune the design (balance.max_deviation) for a larger margin',
                          'ms'))
-    ratios = [(n, g / k_model) for n, g in gains]
-    far = max((r for _, r in ratios), key=lambda r: abs(r - 1))
-    text = ', '.join(f'{n.split("_")[0]} {g:.3g}' for n, g in gains)
+    far = max((r for *_, r in gains), key=lambda r: abs(r - 1))
+    text = ', '.join(f'{n.split("_")[0]} {g:.3g}' for n, g, _ in gains)
     good = abs(far - 1) <= GAIN_TOLERANCE
-    out.append(Check('speed_per_volt', good, far, f'static wheel speed per input {text} '
-                     f'rad/s against the model {k_model:.3g} ({100 * (far - 1):+.0f} %)' +
+    out.append(Check('speed_per_volt', good, far, f'wheel speed per input at the end of the '
+                     f'pulse {100 * (far - 1):+.0f} % against the model (static: {text} '
+                     f'rad/s per input, the model {k_model:.3g})' +
                      ('' if good else ': the motor or gearbox differs from the params'),
                      'identify the motor (mip identify) and use its motor.* values, or '
                      'check the gear ratio and the supply voltage', 'ratio'))

@@ -4,7 +4,9 @@
 the active checks, publishes ``wheel_cmd`` (one command per ``joint_states`` sample, so a
 driver's command timeout never fires). :func:`run_doctor` runs the phases on it -- the
 graph, a window at rest held upright, then either the tilt by hand (passive) or one pulse
-per wheel (``active``) -- and hands the samples to the pure checks
+per wheel (``active``: from the start every ``joint_states`` sample is answered, 0 V outside
+the pulses, stamped like the sample as the package's controllers stamp theirs) -- and hands
+the samples to the pure checks
 (:mod:`mip_control.analysis.doctor_checks`, :mod:`mip_control.analysis.doctor_wheels`).
 The node clock follows ``clock`` when someone publishes it (a simulator), else the wall
 clock: the stamps are judged on that time base.
@@ -133,7 +135,8 @@ class DoctorNode(Node):
         if self.command is not None:
             if self.command_start is None:
                 self.command_start = now
-            self.pub_cmd.publish(wheel_message(self.get_clock().now().to_msg(), *self.command))
+            # answering the sample, stamped like it (a lockstep simulator steps on it)
+            self.pub_cmd.publish(wheel_message(msg.header.stamp, *self.command))
 
     def streams(self) -> tuple[Stream, Stream]:
         """``(imu, joint_states)`` as collected so far."""
@@ -212,6 +215,8 @@ def run_doctor(ros, node: DoctorNode, s: DoctorSettings,
     ``prompt(phase, text)`` is called when the user must act: ``'tilt'`` at the start of
     the tilt by hand (passive runs). The active run's confirmation is the caller's, before.
     """
+    if s.active:                  # wheels off the ground, confirmed: 0 V until the pulses
+        node.command = (0.0, 0.0)
     sim = _discover(ros, node)
     wall = 3 * s.duration + 5.0
     start = node.now()
