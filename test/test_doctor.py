@@ -384,3 +384,86 @@ def test_an_unknown_fault_stops_plant_sim_at_start_up(ros_context, repo_root):
         PlantSimNode(context=ros_context, cli_args=[
             '--ros-args', '--params-file', str(repo_root / 'config' / 'mip.yaml')],
             parameter_overrides=[Parameter('driver_faults', value=['half_rat'])])
+
+
+# --------------------------------------------------------------------------- the command
+
+def test_active_without_confirmation_sends_nothing(monkeypatch, capsys):
+    from mip_control.cli.main import main
+
+    def no_answer(prompt=''):
+        raise EOFError
+    monkeypatch.setattr('builtins.input', no_answer)
+    assert main(['doctor', '--active']) == 2
+    out, err = capsys.readouterr()
+    assert 'wheels must be off the ground' in out and 'not confirmed' in err
+
+
+def test_a_bad_duration_is_one_line_and_status_2(capsys):
+    from mip_control.cli.main import main
+    with pytest.raises(SystemExit) as exc:
+        main(['doctor', '--duration', '0'])
+    assert exc.value.code == 2
+    assert 'greater than 0' in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_mip_doctor_against_a_plant_sim_process(domain_id, repo_root, monkeypatch, capfd):
+    """The command on a driver in another process: passive on a plant nobody tilts (the
+    tilt check names it, status 1), then --active --yes --json on the same plant switched
+    to lockstep (the probe answers every sample): every check passes, status 0."""
+    import json
+    import shutil
+    import subprocess
+    import sys
+    import time
+    from pathlib import Path
+
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+    from rclpy.parameter import Parameter
+    from rclpy.parameter_client import AsyncParameterClient
+
+    from mip_control.cli.main import main
+    from mip_control.ros.graph import stop_processes
+
+    monkeypatch.setenv('ROS_DOMAIN_ID', str(domain_id))
+    exe = shutil.which('plant_sim') or str(Path(sys.executable).parent / 'plant_sim')
+    proc = subprocess.Popen([exe, '--ros-args', '--params-file',
+                             str(repo_root / 'config' / 'mip.yaml'), '-p', 'held:=true'],
+                            start_new_session=True)
+    ctx = Context()
+    rclpy.init(context=ctx, domain_id=domain_id)
+    try:
+        probe = Node('doctor_test', context=ctx)
+        ex = SingleThreadedExecutor(context=ctx)
+        ex.add_node(probe)
+        end = time.monotonic() + 30
+        while probe.count_publishers('imu') == 0 and time.monotonic() < end:
+            ex.spin_once(timeout_sec=0.05)
+        assert probe.count_publishers('imu') == 1
+        assert main(['doctor', '--duration', '1']) == 1
+        out = capfd.readouterr().out
+        fails = [line for line in out.splitlines() if line.startswith('FAIL')]
+        assert len(fails) == 1 and fails[0].startswith('FAIL tilt_sign') and 'no tilt' in fails[0]
+        assert 'ok   gravity' in out and 'time base: sim time' in out
+        client = AsyncParameterClient(probe, 'plant_sim')
+        assert client.wait_for_services(timeout_sec=10.0)
+        fut = client.set_parameters([Parameter('lockstep', value=True)])
+        ex.spin_until_future_complete(fut, timeout_sec=10.0)
+        assert fut.result().results[0].successful
+        assert main(['doctor', '--duration', '1', '--active', '--yes', '--json']) == 0
+        report = json.loads(capfd.readouterr().out)
+        assert report['ok'] and report['use_sim_time'] and report['settings']['volts'] == 3.0
+        checks = {c['name']: c for c in report['checks']}
+        assert {'wheel_mapping', 'encoder_sign', 'dead_time', 'speed_per_volt', 'rate',
+                'gravity'} <= set(checks)
+        assert all(c['verdict'] == 'ok' and c['message'] for c in checks.values())
+        assert checks['rate']['value'] == pytest.approx(200.0) and checks['rate']['unit'] == 'Hz'
+        ex.shutdown()
+        probe.destroy_node()
+    finally:
+        rclpy.try_shutdown(context=ctx)
+        stop_processes([proc])

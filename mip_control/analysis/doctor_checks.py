@@ -58,6 +58,12 @@ class Check:
     fix: str = ''
     unit: str = ''
 
+    def __post_init__(self):
+        if self.ok is not None:
+            self.ok = bool(self.ok)                 # (numpy comparisons give numpy bools)
+        if self.value is not None:
+            self.value = float(self.value)
+
     @property
     def verdict(self) -> str:
         """``'ok'``, ``'FAIL'`` or ``'skip'``."""
