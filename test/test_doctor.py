@@ -467,3 +467,26 @@ def test_mip_doctor_against_a_plant_sim_process(domain_id, repo_root, monkeypatc
     finally:
         rclpy.try_shutdown(context=ctx)
         stop_processes([proc])
+
+
+@pytest.mark.slow
+def test_active_sends_nothing_while_our_balance_controller_runs(ros_context, repo_root):
+    from mip_control.config import load_config
+    from mip_control.ros.doctor_probe import DoctorNode, doctor_settings, run_doctor
+    from mip_control.ros.graph import build_nodes
+    from mip_control.ros.lifecycle import RosSession
+
+    cfg = load_config(repo_root / 'config' / 'mip.yaml')
+    with RosSession(context=ros_context, signals=False) as ros:
+        ros.add(*build_nodes(cfg, context=ros_context, lockstep=False, rtf=2.0,
+                             node_extra={'plant_sim': {'paused': False}}))
+        node = DoctorNode(context=ros_context)
+        ros.add(node)
+        sent = []
+        node.pub_cmd.publish = sent.append                  # what the probe would send
+        report = run_doctor(ros, node, doctor_settings(cfg, 1.0, True))
+    failed = _failed(report)
+    assert [c.name for c in failed] == ['wheel_mapping'], [c.line() for c in failed]
+    assert 'balance_controller is running' in failed[0].message and not sent
+    c = _by(report['checks'])
+    assert 'balance_controller' in c['wheel_cmd_topic'].message

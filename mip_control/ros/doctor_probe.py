@@ -24,6 +24,7 @@ from rclpy.parameter import Parameter
 from sensor_msgs.msg import Imu, JointState
 
 from mip_control.analysis.doctor_checks import (
+    Check,
     Graph,
     Stream,
     rest_checks,
@@ -215,9 +216,10 @@ def run_doctor(ros, node: DoctorNode, s: DoctorSettings,
     ``prompt(phase, text)`` is called when the user must act: ``'tilt'`` at the start of
     the tilt by hand (passive runs). The active run's confirmation is the caller's, before.
     """
-    if s.active:                  # wheels off the ground, confirmed: 0 V until the pulses
-        node.command = (0.0, 0.0)
     sim = _discover(ros, node)
+    fighting = s.active and 'balance_controller' in node.graph().our_nodes
+    if s.active and not fighting:  # wheels off the ground, confirmed: 0 V until the pulses
+        node.command = (0.0, 0.0)
     wall = 3 * s.duration + 5.0
     start = node.now()
     _spin_for(ros, node, s.duration, wall)
@@ -228,7 +230,11 @@ def run_doctor(ros, node: DoctorNode, s: DoctorSettings,
     checks += stream_checks(imu, joints, s.sensor_rate, sim, s.stamp_tolerance)
     rest = imu.window(start, rest_end)
     checks += rest_checks(rest, s.gravity)
-    if s.active:
+    if fighting:
+        checks.append(Check('wheel_mapping', False, None, 'balance_controller is running: '
+                            'its wheel_cmd would fight the pulses; none sent',
+                            'stop the balance_controller (and the loop) for --active'))
+    elif s.active:
         pulses = _pulses(ros, node, s)
         checks += wheel_checks(pulses, s.model_ab, s.delay_margin_ms, s.threshold)
     else:
