@@ -3,6 +3,7 @@ forms), the faulty driver's transforms, and the probe on a simulated graph -- ea
 failed by exactly the check that names it, the correct driver by none."""
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -290,6 +291,14 @@ FAULT_CHECKS = {
 }
 
 
+@functools.lru_cache
+def _settings(repo_root, config, duration, active):
+    """doctor_settings once per case (the design's delay margin takes seconds)."""
+    from mip_control.config import load_config
+    from mip_control.ros.doctor_probe import doctor_settings
+    return doctor_settings(load_config(repo_root / 'config' / config), duration, active)
+
+
 def doctor_on_sim(context, repo_root, faults=(), active=False, seed=0, rtf=2.0,
                   config='mip.yaml', duration=1.0, lockstep=False):
     """``mip doctor``'s probe against plant_sim in this process. Passive: the robot
@@ -302,7 +311,7 @@ def doctor_on_sim(context, repo_root, faults=(), active=False, seed=0, rtf=2.0,
     from rclpy.parameter import Parameter
 
     from mip_control.config import load_config
-    from mip_control.ros.doctor_probe import DoctorNode, doctor_settings, run_doctor
+    from mip_control.ros.doctor_probe import DoctorNode, run_doctor
     from mip_control.ros.lifecycle import RosSession
     from mip_sim.plant_sim import PlantSimNode
 
@@ -323,7 +332,7 @@ def doctor_on_sim(context, repo_root, faults=(), active=False, seed=0, rtf=2.0,
             msg = WrenchStamped()
             msg.wrench.torque.y = 3.0           # N m for 0.1 s: it falls forward
             push.publish(msg)
-        report = run_doctor(ros, node, doctor_settings(cfg, duration, active), prompt)
+        report = run_doctor(ros, node, _settings(repo_root, config, duration, active), prompt)
     report['asked'] = asked
     return report
 

@@ -36,13 +36,12 @@ def add_doctor_arguments(parser: argparse.ArgumentParser) -> None:
                         help='machine-readable output: every check, its number, its verdict')
 
 
-def run_checks(config, args, *, context=None, prompt=None) -> dict:
+def run_checks(settings, *, context=None, prompt=None) -> dict:
     """Run the probe in a session of its own (or on ``context``); the report dict."""
-    from mip_control.ros.doctor_probe import DoctorNode, doctor_settings, run_doctor
+    from mip_control.ros.doctor_probe import DoctorNode, run_doctor
     from mip_control.ros.lifecycle import RosSession
-    settings = doctor_settings(config, args.duration, args.active, args.namespace)
     with RosSession(context=context, signals=context is None) as ros:
-        node = DoctorNode(args.namespace, context=ros.context)
+        node = DoctorNode(settings.namespace, context=ros.context)
         ros.add(node)
         report = run_doctor(ros, node, settings, prompt)
     report['settings'] = {'sensor_rate': settings.sensor_rate, 'volts': settings.volts,
@@ -63,13 +62,13 @@ def _confirm(text: str) -> bool:
 def doctor_main(args: argparse.Namespace) -> int:
     """Handler of ``mip doctor``; returns the exit status."""
     from mip_control.config import load_config
+    from mip_control.ros.doctor_probe import ACTIVE_PROMPT, PULSE_TIME, doctor_settings
     from mip_control.ros.graph import ros_environment
     config = load_config(args.config, args.set)
     ros_environment(private_domain=False)           # the robot's graph, not a new one
+    s = doctor_settings(config, args.duration, args.active, args.namespace)
     if args.active and not args.yes:
-        from mip_control.ros.doctor_probe import ACTIVE_PROMPT, doctor_settings
-        s = doctor_settings(config, args.duration, True, args.namespace)
-        if not _confirm(ACTIVE_PROMPT.format(volts=s.volts, unit=s.unit, time=0.5)):
+        if not _confirm(ACTIVE_PROMPT.format(volts=s.volts, unit=s.unit, time=PULSE_TIME)):
             print('mip doctor: not confirmed; nothing sent', file=sys.stderr)
             return 2
     quiet = args.json
@@ -81,7 +80,7 @@ def doctor_main(args: argparse.Namespace) -> int:
         print(f'mip doctor: listening {args.duration:g} s, robot held upright and still'
               + (f' (namespace {args.namespace})' if args.namespace else ''), flush=True)
     try:
-        report = run_checks(config, args, prompt=prompt)
+        report = run_checks(s, prompt=prompt)
     except KeyboardInterrupt:
         print('mip doctor: interrupted', file=sys.stderr)
         return 130

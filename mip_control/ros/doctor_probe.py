@@ -41,15 +41,15 @@ from mip_control.ros.messages import wheel_message
 from mip_control.ros.qos import COMMAND_QOS, SENSOR_QOS
 
 __all__ = ['DoctorSettings', 'doctor_settings', 'DoctorNode', 'run_doctor', 'TILT_TIME',
-           'TILT_PROMPT', 'ACTIVE_PROMPT']
+           'PULSE_TIME', 'TILT_PROMPT', 'ACTIVE_PROMPT']
 
 #: Sim or wall seconds of the tilt by hand.
-TILT_TIME = 3.0
+TILT_TIME = 2.5
 TILT_PROMPT = ('now tilt the robot forward by 20 to 45 degrees within a second and hold it '
                f'there, still, until the end ({TILT_TIME:g} s)')
 ACTIVE_PROMPT = ('--active: the wheels must be off the ground (robot on a stand or held in '
                  'the air): each wheel gets a pulse of {volts:.3g} {unit} for {time:g} s')
-_PRE, _PULSE, _SETTLE = 0.2, 0.5, 0.8       # s before, of and after each pulse
+_PRE, PULSE_TIME, _SETTLE = 0.2, 0.5, 0.8      # s before, of and after each pulse
 _TARGET_SPEED = 3.0                         # rad/s the model reaches at the pulse's end
 
 
@@ -74,17 +74,18 @@ def doctor_settings(config: Config, duration: float = 2.0, active: bool = False,
                     namespace: str = '') -> DoctorSettings:
     """The settings of ``config`` (the robot's params file with its ``--set`` values): the
     sensor rate and encoder counts of plant_sim's section, the model's gravity and held
-    wheel, the design's delay margin, the pulse amplitude (the model's wheel at
+    wheel, the design's delay margin (``active`` only: the dead time is judged against
+    it), the pulse amplitude (the model's wheel at
     :data:`_TARGET_SPEED` after the pulse, at most a quarter of the input limit)."""
     from mip_control.analysis.runs import design_delay_margins
     plant = config.node_params('plant_sim')
     model = config.model('balance_controller')
     a, b = model.held_wheel_dynamics()
-    per_volt = float(step_response(_PULSE + 1e-3, a, b, 1.0) - step_response(_PULSE, a, b, 1.0)
-                     ) / 1e-3
+    end = PULSE_TIME
+    per_volt = float(step_response(end + 1e-3, a, b, 1.0) - step_response(end, a, b, 1.0)) / 1e-3
     volts = min(0.25 * model.input_limit, _TARGET_SPEED / max(per_volt, 1e-12))
     ticks = plant['sensors.encoder_ticks_per_rev']
-    margins = design_delay_margins(config)
+    margins = design_delay_margins(config) if active else None    # (seconds of design)
     return DoctorSettings(
         duration=float(duration), active=bool(active), sensor_rate=plant['sensor_rate'],
         gravity=model.gravity,
@@ -164,9 +165,12 @@ def _spin_for(ros, node: DoctorNode, seconds: float, wall_limit: float) -> None:
         ros.spin_once(0.01)
 
 
-def _discover(ros, node: DoctorNode, wall_limit: float = 3.0) -> bool:
+def _discover(ros, node: DoctorNode, active: bool, wall_limit: float = 3.0
+              ) -> tuple[bool, bool]:
     """Wait for publishers of imu and joint_states and the first messages; follow
-    ``clock`` when it is published. Returns whether the node clock is sim time."""
+    ``clock`` when it is published; ``active``: answer every sample with 0 V from now on,
+    unless our balance_controller runs. Returns whether the node clock is sim time and
+    whether the balance_controller is in the way."""
     wall_end = time.monotonic() + wall_limit
     while time.monotonic() < wall_end and not (node.count_publishers('imu') and
                                                node.count_publishers('joint_states')):
@@ -174,12 +178,15 @@ def _discover(ros, node: DoctorNode, wall_limit: float = 3.0) -> bool:
     sim = node.count_publishers('clock') > 0
     if sim:
         node.set_parameters([Parameter('use_sim_time', value=True)])
+    fighting = active and 'balance_controller' in node.graph().our_nodes
+    if active and not fighting:   # wheels off the ground, confirmed: 0 V until the pulses
+        node.command = (0.0, 0.0)
     node.imu_rows.clear(), node.joint_rows.clear()
     while time.monotonic() < wall_end and not (node.imu_rows and node.joint_rows and
                                                (not sim or node.now() > 0)):
         ros.spin_once(0.02)
     node.imu_rows.clear(), node.joint_rows.clear()      # start on the node clock's base
-    return sim
+    return sim, fighting
 
 
 def _pulses(ros, node: DoctorNode, s: DoctorSettings) -> list[Pulse]:
@@ -192,7 +199,7 @@ def _pulses(ros, node: DoctorNode, s: DoctorSettings) -> list[Pulse]:
         cmd = [0.0, 0.0]
         cmd[wheel] = s.volts
         node.command, node.command_start = tuple(cmd), None
-        _spin_for(ros, node, _PULSE, wall)
+        _spin_for(ros, node, PULSE_TIME, wall)
         start = node.command_start if node.command_start is not None else node.now()
         end = node.now()
         node.command = (0.0, 0.0)
@@ -216,10 +223,7 @@ def run_doctor(ros, node: DoctorNode, s: DoctorSettings,
     ``prompt(phase, text)`` is called when the user must act: ``'tilt'`` at the start of
     the tilt by hand (passive runs). The active run's confirmation is the caller's, before.
     """
-    sim = _discover(ros, node)
-    fighting = s.active and 'balance_controller' in node.graph().our_nodes
-    if s.active and not fighting:  # wheels off the ground, confirmed: 0 V until the pulses
-        node.command = (0.0, 0.0)
+    sim, fighting = _discover(ros, node, s.active)
     wall = 3 * s.duration + 5.0
     start = node.now()
     _spin_for(ros, node, s.duration, wall)
