@@ -300,7 +300,7 @@ def _settings(repo_root, config, duration, active):
 
 
 def doctor_on_sim(context, repo_root, faults=(), active=False, seed=0, rtf=2.0,
-                  config='mip.yaml', duration=1.0, lockstep=False):
+                  config='mip.yaml', duration=1.0, lockstep=False, namespace=''):
     """``mip doctor``'s probe against plant_sim in this process. Passive: the robot
     upright (at rest: an equilibrium without input), pushed over when the probe asks for
     the tilt (it falls onto the ground and lies still, as a tilt held by hand); active:
@@ -312,17 +312,19 @@ def doctor_on_sim(context, repo_root, faults=(), active=False, seed=0, rtf=2.0,
 
     from mip_control.config import load_config
     from mip_control.ros.doctor_probe import DoctorNode, run_doctor
+    from mip_control.ros.graph import namespace_args
     from mip_control.ros.lifecycle import RosSession
     from mip_sim.plant_sim import PlantSimNode
 
     cfg = load_config(repo_root / 'config' / config)
     with RosSession(context=context, signals=False) as ros:
         ros.add(PlantSimNode(context=context, cli_args=[
-            '--ros-args', '--params-file', str(cfg.path)], parameter_overrides=[
+            '--ros-args', '--params-file', str(cfg.path), *namespace_args(namespace)],
+            parameter_overrides=[
             Parameter('held', value=active), Parameter('seed', value=seed),
             Parameter('real_time_factor', value=rtf), Parameter('lockstep', value=lockstep),
             *([Parameter('driver_faults', value=list(faults))] if faults else [])]))
-        node = DoctorNode(context=context)
+        node = DoctorNode(namespace, context=context)
         ros.add(node)
         push = node.create_publisher(WrenchStamped, 'disturbance', 10)
         asked = []
@@ -366,6 +368,13 @@ def test_the_correct_driver_passes_every_check(ros_context, repo_root, seed):
     # the fall from upright onto the ground (1.55 rad): gyro and accelerometer agree
     assert c['gyro_units'].value == pytest.approx(1.0, abs=0.03)
     assert c['gravity'].value == pytest.approx(9.81, abs=0.02)   # noise 0.04 / sqrt(200)
+
+
+@pytest.mark.slow
+def test_a_robot_in_a_namespace_is_checked_there(ros_context, repo_root):
+    report = doctor_on_sim(ros_context, repo_root, ['half_rate'], namespace='robot2')
+    assert [c.name for c in _failed(report)] == ['rate']      # its own topics and clock
+    assert report['use_sim_time'] and report['counts']['imu'] > 100
 
 
 @pytest.mark.slow
