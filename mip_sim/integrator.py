@@ -44,10 +44,11 @@ import numpy as np
 from mip_control.control.ops import ARRAY, FLOAT, namespace
 from mip_control.models.base import PlantModel
 from mip_control.parameters.tables import STATE8_NAMES
+from mip_sim.drive import Drive
 
 __all__ = ['STATE8_NAMES', 'MassMatrix', 'Wrench', 'generalized_wrench', 'rates',
-           'rate_inputs', 'derivative8', 'rk4_step', 'rk4_step_floats', 'ground_clamp',
-           'stack_models', 'Plant']
+           'rate_inputs', 'derivative8', 'rk4_step', 'rk4_step_floats', 'stack_models',
+           'Plant']
 
 _MASS_TERMS = ('m11', 'm22', 'a', 'b', 'j0', 'jh')
 
@@ -117,14 +118,18 @@ def generalized_wrench(phi, wrench: Wrench, L: float, xp=np):
 
 
 def rates(xp, model: PlantModel, z, u_l, u_r, wrench: Optional[Wrench], mass: 'MassMatrix',
-          L: float, ground_pitch_limit: Optional[float]):
+          L: float, ground_pitch_limit: Optional[float], ground=None):
     """Derivative of the 8-wide state ``z`` as 8 components (floats, or arrays of a batch).
 
     The model's :meth:`~PlantModel.accelerations`, the world position of document 003
     eq. (4), an external wrench through ``M(phi)^-1 Q`` and the ground contact (module
     docstring); ``xp`` is :data:`~mip_control.control.ops.FLOAT` for one robot on floats
     (five to ten times faster than numpy on 8 elements), ``ARRAY`` (or numpy) for arrays.
+    ``ground``: a slope or a traction limit (:class:`mip_sim.ground.Ground`; with
+    traction ``z`` has 10 components, the wheel's last).
     """
+    if ground is not None:
+        return ground.rates(xp, model, z, u_l, u_r, wrench, mass, L, ground_pitch_limit)
     x_dot, phi, phi_dot, delta, delta_dot = z[1], z[2], z[3], z[4], z[5]
     x_dd, phi_dd, delta_dd = model.accelerations(xp, x_dot, phi, phi_dot, delta_dot,
                                                  u_l, u_r)
@@ -205,17 +210,6 @@ def _clamp(xp, phi, phi_dot, limit: float):
             xp.where(out & (sg * phi_dot > 0), 0.0, phi_dot))
 
 
-def ground_clamp(state, ground_pitch_limit: float):
-    """Clamp ``phi`` to ``+-ground_pitch_limit`` and zero an outward ``phi_dot`` (in place).
-
-    Returns a boolean array: which robots rest on the ground.
-    """
-    phi = state[..., 2]
-    out = np.abs(phi) >= ground_pitch_limit
-    state[..., 2], state[..., 3] = _clamp(ARRAY, phi, state[..., 3], ground_pitch_limit)
-    return out
-
-
 def _rk4(f, z, dt: float) -> list:
     """One classical Runge-Kutta step of ``z' = f(z)`` on a list of components (floats,
     or arrays of a batch: the same sums in the same order either way)."""
@@ -229,15 +223,15 @@ def _rk4(f, z, dt: float) -> list:
 
 def rk4_step_components(xp, model: PlantModel, z, u_l, u_r, dt: float,
                         wrench: Optional[Wrench], mass: 'MassMatrix', L: float,
-                        ground_pitch_limit: Optional[float]) -> list:
+                        ground_pitch_limit: Optional[float], ground=None) -> list:
     """One RK4 step of :func:`rates` on the 8 state components ``z``.
 
     ``xp`` is ``FLOAT`` with 8 floats (one robot) or ``ARRAY`` with 8 arrays of ``N``
     robots (contiguous columns: faster than ``(N, 8)`` rows and their slices): one text of
     the integrator for both paths.
     """
-    new = _rk4(lambda s: rates(xp, model, s, u_l, u_r, wrench, mass, L, ground_pitch_limit),
-               z, dt)
+    new = _rk4(lambda s: rates(xp, model, s, u_l, u_r, wrench, mass, L, ground_pitch_limit,
+                               ground), z, dt)
     if ground_pitch_limit is not None:
         new[2], new[3] = _clamp(xp, new[2], new[3], ground_pitch_limit)
     return new
@@ -333,11 +327,18 @@ class Plant:
         The body is held upright in the air and the wheels spin free (a motor
         identification experiment, document 000 section 4.2); ``x`` and ``delta`` then
         carry the wheel angles (:meth:`PlantModel.held_derivative`).
+
+    A slope or a traction limit is attached by :func:`mip_sim.ground.attach_ground`
+    (``ground``; ``None``: the flat, no-slip ground of the documents).
+    drive : DriveConfig, optional
+        The non-ideal drive (friction, battery, PWM: :mod:`mip_sim.drive`), kept in
+        :attr:`drive` beside the 8-wide state; ``None`` (default) is the ideal drive.
     """
 
     def __init__(self, model, physics_rate: float = 1000.0, sensor_rate: float = 200.0,
                  command_timeout: float = 0.1, ground_pitch_limit: float = 1.55,
-                 disturbance_duration=0.1, initial_state=None, held: bool = False):
+                 disturbance_duration=0.1, initial_state=None, held: bool = False,
+                 drive=None):
         state = np.zeros(8) if initial_state is None else np.asarray(initial_state, float)
         self.robots = None if state.ndim == 1 else len(state)
         self.xp = namespace(self.robots)
@@ -357,6 +358,11 @@ class Plant:
         self.t_ns = 0
         self.command_timeouts = 0       # transitions fresh -> timed out
         self.saturated = False
+        self.ground = None
+        self.drive = None
+        if drive is not None:
+            self.drive = Drive(drive, self.model, self.xp, self.robots,
+                               (rk4_step_components, rates, rk4_step))
         self.reset(state)
 
     @property
@@ -378,6 +384,10 @@ class Plant:
         self.wrench_end_ns = -1 if self.robots is None else np.full(shape, -1, np.int64)
         self._u = (0.0, 0.0)
         self.accel = self.model.derivative(self.state[..., :6], np.zeros(shape + (2,)))
+        if self.ground is not None:
+            self.accel = self.ground.reset(self.xp, self, rates)
+        if self.drive is not None:
+            self.drive.reset(self.xp.unstack(self.state))
 
     def set_command(self, u) -> None:
         """New actuator command ``(left, right)`` (model units), received at the current
@@ -449,24 +459,35 @@ class Plant:
         u_l, u_r = self._u = self.current_input()
         t0 = self.t_ns
         step_ns = self.period_ns // self.substeps
+        if self.drive is not None:          # the driver's volts, held over the period
+            u_l, u_r = self.drive.deliver(self.xp.unstack(self.state), u_l, u_r,
+                                          self.period_ns * 1e-9)
         if self.held:
             u = self.u_applied
             for _ in range(self.substeps):
-                self.state = rk4_step(self.model, self.state, u, self.dt, held=True)
+                self.state = (rk4_step(self.model, self.state, u, self.dt, held=True)
+                              if self.drive is None else self.drive.held_step(self, u_l, u_r))
             self.t_ns = t0 + self.period_ns
             self.accel = np.zeros(self.state.shape[:-1] + (6,))  # the body rests: the IMU too
             return
         xp, model = self.xp, self.model
         args = (self.mass, self.L, self.ground_pitch_limit)
         pushed = xp.any(t0 < self.wrench_end_ns)   # else no wrench in the whole period
-        z = xp.unstack(self.state)
+        g, drive, dt = self.ground, self.drive, self.dt     # mip_sim.ground, mip_sim.drive
+        z = xp.unstack(self.state) if g is None else g.components(xp, self.state)
         for i in range(self.substeps):
             wrench = self.active_wrench(t0 + i * step_ns) if pushed else None
-            z = rk4_step_components(xp, model, z, u_l, u_r, self.dt, wrench, *args)
+            if drive is not None:           # a slope's forces through the drive's steps
+                z = drive.free_step(z, u_l, u_r, dt, wrench, args + (g,))
+            elif g is None:
+                z = rk4_step_components(xp, model, z, u_l, u_r, dt, wrench, *args)
+            else:
+                z = g.step(xp, model, z, u_l, u_r, dt, wrench, *args)
         self.t_ns = t0 + self.period_ns
         wrench = self.active_wrench(self.t_ns) if pushed else None
-        now = rates(xp, model, z, u_l, u_r, wrench, *args)[:6]
-        self.state, self.accel = xp.stack(z), xp.stack(now)
+        ul, ur = (u_l, u_r) if drive is None else drive.applied
+        now = rates(xp, model, z, ul, ur, wrench, *args, g)[:6]
+        self.state, self.accel = xp.stack(z[:8]), xp.stack(now)
 
     def on_ground(self):
         """True where the body rests on the ground."""

@@ -157,6 +157,11 @@ TOPICS: tuple[Topic, ...] = (
           ('state_estimator', 'mip_run', 'mip_view'),
           'one status per node, `mip_balance/<node>`, hardware_id its full name; the keys '
           'are tabled below'),
+    Topic('battery_state', 'sensor_msgs/msg/BatteryState', 'default', ('plant_sim',), (),
+          'the simulated battery, 20 a sim second: terminal `voltage` (V), `current` (A, '
+          'negative discharging), `charge` left and `capacity` (A h), `percentage` (0..1); '
+          'the publisher always exists, messages only with a battery',
+          frame='base_link', condition='`battery.capacity > 0`'),
     Topic('robot_markers', 'visualization_msgs/msg/MarkerArray', 'default', ('plant_sim',),
           ('RViz',), 'body, wheels and spokes placed in `odom`, 30 a sim second',
           frame='odom', recorded=False, condition='`publish_markers: true`'),
@@ -243,6 +248,12 @@ DIAGNOSTICS: dict[str, tuple[DiagnosticKey, ...]] = {
         DiagnosticKey('loop_latency_p99_ms', 'ms', 'the same, 99th percentile: what '
                       '`mip run` and `mip analyze` set beside the delay margin'),
         DiagnosticKey('loop_latency_max_ms', 'ms', 'the same, largest (start-up included)'),
+        DiagnosticKey('wheel_slipping', '', 'the wheels slip on the ground (true contact, '
+                      '`ground.grip`; always false with the default no-slip ground)'),
+        DiagnosticKey('wheel_slip_speed', 'm/s', 'travel speed minus the wheel surface speed '
+                      '(true; 0 while the wheels grip)'),
+        DiagnosticKey('imu_samples_lost', 'count', 'IMU samples not published '
+                      '(`sensors.drop_rate`)'),
     ),
     'state_estimator': (
         DiagnosticKey('updates', 'count', 'estimates published'),

@@ -19,7 +19,7 @@ import math
 
 from mip_control.parameters.spec import REQUIRED, ParamSpec, by_name
 
-__all__ = ['MODEL', 'SENSORS', 'CONTROL_RATE', 'STAMP_TOLERANCE', 'CMD_VEL_TIMEOUT',
+__all__ = ['MODEL', 'SENSORS', 'DRIVE', 'CONTROL_RATE', 'STAMP_TOLERANCE', 'CMD_VEL_TIMEOUT',
            'CMD_VEL_STAMPED', 'PLANT_SIM', 'STATE_ESTIMATOR', 'BALANCE_CONTROLLER',
            'STEERING_CONTROLLER', 'PRBS', 'TELEOP', 'NODE_TABLES', 'NODE_NAMES',
            'STATE8_NAMES', 'BALANCE_LAWS', 'HELPER_TABLES', 'PACKAGE_NODES', 'group',
@@ -58,6 +58,20 @@ SENSORS = (
       '(0: no quantisation)', 'counts', 0.0, 1e9, read_only=True),
     P('sensors.latency', 0.0, 'measurement delay, rounded to whole sample periods', 's',
       0.0, 10.0, read_only=True),
+    P('sensors.imu_misalignment', [0.0, 0.0], 'mounting misalignment [roll, pitch] of the '
+      'IMU frame against base_link (Z-Y-X angles); gyro and accelerometer read in the '
+      'rotated frame', 'rad', -0.5, 0.5, read_only=True, length=2),
+    P('sensors.gyro_scale_error', [0.0, 0.0, 0.0], 'gyro scale-factor error per IMU axis '
+      '[x, y, z]: reads (1 + e) times the rate (0: none)', '', -0.5, 0.5, read_only=True,
+      length=3),
+    P('sensors.accel_scale_error', [0.0, 0.0, 0.0], 'accelerometer scale-factor error per '
+      'IMU axis [x, y, z]: reads (1 + e) times the specific force (0: none)', '', -0.5, 0.5,
+      read_only=True, length=3),
+    P('sensors.gyro_range', 0.0, 'gyro full-scale range: each axis reads within +-range '
+      '(saturation; 0: unlimited)', 'rad/s', 0.0, 1e4, read_only=True),
+    P('sensors.drop_rate', 0.0, 'fraction of IMU samples lost (seeded Bernoulli draws, '
+      'independent of the noise): plant_sim does not publish them and the closed loop '
+      'has no estimate that period (0: none)', '', 0.0, 0.5, read_only=True),
 )
 
 #: Plant state components of ``initial_state.*`` (the state order of docs/interface.md
@@ -65,6 +79,30 @@ SENSORS = (
 STATE8_NAMES = ('x', 'x_dot', 'phi', 'phi_dot', 'delta', 'delta_dot', 'X', 'Y')
 _STATE_UNITS = {'x': 'm', 'x_dot': 'm/s', 'phi': 'rad', 'phi_dot': 'rad/s', 'delta': 'rad',
                 'delta_dot': 'rad/s', 'X': 'm', 'Y': 'm'}
+
+#: The non-ideal drive of plant_sim (:mod:`mip_sim.drive`), every entry off by default.
+DRIVE = (
+    P('drive.coulomb_torque', 0.0, 'Coulomb friction torque of each drive, motor/gear side '
+      '(relative wheel-body motion), referred to the wheel; 0 = none', 'N m', 0.0, 1e3,
+      read_only=True),
+    P('drive.breakaway_torque', 0.0, 'static (break-away) friction torque of each drive, '
+      '>= drive.coulomb_torque; 0 = equal to the Coulomb torque', 'N m', 0.0, 1e3,
+      read_only=True),
+    P('drive.backlash', 0.0, 'gear backlash of each drive: total free play between motor '
+      'and wheel, referred to the wheel; 0 = none', 'rad', 0.0, 1.0, read_only=True),
+    P('battery.capacity', 0.0, 'battery capacity (voltage-driven model); 0 = ideal source, '
+      'the requested volts are delivered', 'A h', 0.0, 1e4, read_only=True),
+    P('battery.full_voltage', 12.6, 'open-circuit voltage at full charge', 'V', 0.0, 1e3,
+      low_open=True, read_only=True),
+    P('battery.empty_voltage', 9.9, 'open-circuit voltage at empty (below full_voltage); '
+      'linear in the charge between', 'V', 0.0, 1e3, read_only=True),
+    P('battery.internal_resistance', 0.0, 'battery internal resistance (sag = current x '
+      'resistance)', 'ohm', 0.0, 1e3, read_only=True),
+    P('battery.initial_charge', 1.0, 'state of charge at start-up and on plant_sim/reset',
+      '', 0.0, 1.0, read_only=True),
+    P('driver.pwm_bits', 0, 'PWM resolution of the motor driver (voltage-driven model); '
+      '0 = continuous', 'bits', 0, 24, read_only=True),
+)
 
 PLANT_SIM = (
     MODEL, CONTROL_RATE, *SENSORS,
@@ -84,6 +122,13 @@ PLANT_SIM = (
     P('seed', 0, 'seed of the sensor noise', '', 0, 2 ** 31 - 1, read_only=True),
     *(P(f'initial_state.{n}', 0.0, f'initial {n} (REP-103), at start-up and on '
         'plant_sim/reset', _STATE_UNITS[n]) for n in STATE8_NAMES),
+    P('ground.slope', 0.0, 'constant ground slope along the heading (+ uphill ahead): '
+      'gravity tilted in the sagittal plane, x measured along the slope, pitch against the '
+      'vertical; refused where the robot cannot stand (mip_sim.ground)', 'rad', -1.0, 1.0,
+      read_only=True),
+    P('ground.grip', math.inf, 'friction coefficient mu of the wheel-ground contact: beyond '
+      'mu times the weight the wheels slip (wheel rotation apart from travel); .inf: the '
+      "no-slip model of the documents; 0: ice", '', 0.0, None, read_only=True, infinite=True),
     P('ground_pitch_limit', 1.55, '|pitch| where the body rests on the ground; >= pi: no '
       "ground (a free pendulum, for the document's hanging experiments)", 'rad', 0.01, 10.0,
       read_only=True),
@@ -99,6 +144,7 @@ PLANT_SIM = (
     P('publish_markers', False, 'publish robot_markers (visualization_msgs/MarkerArray, '
       'frame odom, 30 per sim second) for RViz, and tf odom -> base_link where tf2_msgs '
       'is installed', read_only=True),
+    *DRIVE,
     P('driver_faults', [], 'mistakes the simulated driver makes on imu and joint_states, '
       'for testing mip doctor (mip_sim.driver_faults): imu_z_flipped (accelerometer and '
       'gyro z negated), imu_x_flipped (accelerometer and gyro x negated), gyro_deg_per_s '
