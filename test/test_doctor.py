@@ -371,6 +371,18 @@ def test_the_correct_driver_passes_every_check(ros_context, repo_root, seed):
 
 
 @pytest.mark.slow
+@pytest.mark.parametrize('active', [False, True])
+def test_the_real_robot_profile_is_not_a_faulty_driver(ros_context, repo_root, active):
+    """mip_real.yaml's non-idealities (IMU misalignment and scale errors, lost samples,
+    the drive's friction, backlash and battery) are the robot's, not the driver's: no FAIL."""
+    report = doctor_on_sim(ros_context, repo_root, config='mip_real.yaml', active=active,
+                           lockstep=active, rtf=0.0 if active else 2.0)
+    assert not _failed(report), [c.line() for c in _failed(report)]
+    c = _by(report['checks'])
+    assert c['gravity'].value != pytest.approx(9.81, abs=0.02)      # the scale errors show
+
+
+@pytest.mark.slow
 def test_a_robot_in_a_namespace_is_checked_there(ros_context, repo_root):
     report = doctor_on_sim(ros_context, repo_root, ['half_rate'], namespace='robot2')
     assert [c.name for c in _failed(report)] == ['rate']      # its own topics and clock
