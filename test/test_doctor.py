@@ -20,7 +20,7 @@ from mip_control.analysis.doctor_checks import (
 )
 from mip_control.analysis.doctor_wheels import Pulse, fit_pulse, step_response, wheel_checks
 from mip_control.parameters.spec import ParameterError, by_name
-from mip_control.parameters.tables import PLANT_SIM
+from mip_control.parameters.tables import DRIVER_FAULTS, PLANT_SIM
 from mip_sim.driver_faults import FAULTS, DriverFaults, check_faults
 
 G = 9.81
@@ -51,7 +51,14 @@ def test_the_table_describes_every_fault_and_defaults_to_none():
     assert spec.default == [] and spec.kind == 'string_array' and spec.read_only
     for name in FAULTS:
         assert name in spec.description, name
-    assert len(FAULTS) == 9
+    assert len(FAULTS) == 9 and spec.choices == tuple(FAULTS) == DRIVER_FAULTS
+
+
+def test_a_misspelled_fault_is_refused_by_mip_too(capsys):
+    from mip_control.cli.main import main
+    assert main(['params', '--node', 'plant_sim', '--set', 'driver_faults=[half_rat]']) == 2
+    err = capsys.readouterr().err
+    assert "unknown 'half_rat'; did you mean half_rate?" in err and len(err.splitlines()) == 1
 
 
 def test_an_unknown_fault_is_refused_with_the_nearest_names():
@@ -409,8 +416,8 @@ def test_an_unknown_fault_stops_plant_sim_at_start_up(ros_context, repo_root):
     from rclpy.parameter import Parameter
 
     from mip_sim.plant_sim import PlantSimNode
-    with pytest.raises(ParameterError, match="unknown fault 'half_rat'; did you mean "
-                                             'half_rate'):
+    with pytest.raises(ParameterError, match="'driver_faults': unknown 'half_rat'; did you "
+                                             'mean half_rate'):
         PlantSimNode(context=ros_context, cli_args=[
             '--ros-args', '--params-file', str(repo_root / 'config' / 'mip.yaml')],
             parameter_overrides=[Parameter('driver_faults', value=['half_rat'])])

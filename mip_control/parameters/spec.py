@@ -12,6 +12,7 @@ No rclpy here.
 """
 from __future__ import annotations
 
+import difflib
 import math
 from dataclasses import dataclass, field
 from typing import Any, Iterable, Mapping, Sequence
@@ -78,7 +79,7 @@ class ParamSpec:
     low_open : bool
         ``low`` itself is excluded (masses, lengths, periods: ``> 0``).
     choices : tuple of str
-        Admissible values of a string parameter.
+        Admissible values of a string parameter (of each entry of a string array).
     read_only : bool
         Read at start-up only; a run-time change is refused (restart the node).
     kind : str, optional
@@ -204,6 +205,12 @@ def coerce(spec: ParamSpec, value: Any, source: str = 'parameters') -> Any:
     if kind == 'string_array':
         if not all(isinstance(v, str) for v in items):
             raise ParameterError(f'{where} must be a list of strings, got {items!r}')
+        for v in items:                      # choices: what each entry may be
+            if spec.choices and v not in spec.choices:
+                near = difflib.get_close_matches(v, spec.choices, n=3, cutoff=0.5)
+                hint = f"; did you mean {', '.join(near)}?" if near else ''
+                raise ParameterError(f"{where}: unknown {v!r}{hint} (known: "
+                                     f"{', '.join(spec.choices)})")
         return items
     inner = 'integer' if kind == 'integer_array' else 'double'
     element = ParamSpec(spec.name, 0 if inner == 'integer' else 0.0, spec.description,

@@ -21,8 +21,8 @@ from mip_control.parameters.spec import REQUIRED, ParamSpec, by_name
 
 __all__ = ['MODEL', 'SENSORS', 'DRIVE', 'CONTROL_RATE', 'STAMP_TOLERANCE', 'CMD_VEL_TIMEOUT',
            'CMD_VEL_STAMPED', 'PLANT_SIM', 'STATE_ESTIMATOR', 'BALANCE_CONTROLLER',
-           'STEERING_CONTROLLER', 'PRBS', 'TELEOP', 'NODE_TABLES', 'NODE_NAMES',
-           'STATE8_NAMES', 'BALANCE_LAWS', 'HELPER_TABLES', 'PACKAGE_NODES', 'group',
+           'STEERING_CONTROLLER', 'PRBS', 'TELEOP', 'NODE_TABLES', 'NODE_NAMES', 'STATE8_NAMES',
+           'DRIVER_FAULTS', 'BALANCE_LAWS', 'HELPER_TABLES', 'PACKAGE_NODES', 'group',
            'node_table', 'uses_model']
 
 P = ParamSpec
@@ -73,6 +73,12 @@ SENSORS = (
       'independent of the noise): plant_sim does not publish them and the closed loop '
       'has no estimate that period (0: none)', '', 0.0, 0.5, read_only=True),
 )
+
+#: The mistakes plant_sim's simulated driver can make (``driver_faults``; what each does:
+#: :mod:`mip_sim.driver_faults`).
+DRIVER_FAULTS = ('imu_z_flipped', 'imu_x_flipped', 'gyro_deg_per_s', 'wheels_swapped',
+                 'left_encoder_reversed', 'wall_clock_stamps', 'half_rate',
+                 'joint_states_late', 'wrong_frame_id')
 
 #: Plant state components of ``initial_state.*`` (the state order of docs/interface.md
 #: plus world X, Y).
@@ -153,7 +159,7 @@ PLANT_SIM = (
       'the wall clock under sim time), half_rate (imu and joint_states at half '
       'sensor_rate), joint_states_late (joint_states 20 ms after the imu of its stamp), '
       'wrong_frame_id (imu frame_id imu_link); [] = the correct driver', kind='string_array',
-      read_only=True),
+      read_only=True, choices=DRIVER_FAULTS),
 )
 
 _FILTER = (
