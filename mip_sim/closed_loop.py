@@ -155,6 +155,11 @@ class ClosedLoop:
         plant = node_params['plant_sim']
         self.params['plant_sim'] = (dict(plant) if isinstance(plant, Mapping)
                                     else [dict(p) for p in plant])
+        snaps = [plant] if isinstance(plant, Mapping) else list(plant)
+        if any(p.get('driver_faults') for p in snaps):
+            raise ParameterError("plant_sim: driver_faults are mistakes of plant_sim's "
+                                 'messages; the ROS-free loop has no messages (run the graph: '
+                                 'mip run, mip doctor)')
         self.sim = Simulator(self.params['plant_sim'])
         self.plant, self.sensors = self.sim.plant, self.sim.sensors
         self.plant_model = self.plant.model

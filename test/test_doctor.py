@@ -527,3 +527,14 @@ def test_active_sends_nothing_while_our_balance_controller_runs(ros_context, rep
     assert 'balance_controller is running' in failed[0].message and not sent
     c = _by(report['checks'])
     assert 'balance_controller' in c['wheel_cmd_topic'].message
+
+
+def test_the_ros_free_loop_refuses_driver_faults(repo_root):
+    from mip_control.config import load_config
+    from mip_sim.closed_loop import ClosedLoop
+    cfg = load_config(repo_root / 'config' / 'mip.yaml', ['driver_faults=[half_rate]'])
+    with pytest.raises(ParameterError, match="driver_faults are mistakes of plant_sim's "
+                                             'messages'):
+        ClosedLoop.from_config(cfg, record=False)
+    assert ClosedLoop.from_config(load_config(repo_root / 'config' / 'mip.yaml'),
+                                  record=False).robots is None
