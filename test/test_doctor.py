@@ -538,3 +538,17 @@ def test_the_ros_free_loop_refuses_driver_faults(repo_root):
         ClosedLoop.from_config(cfg, record=False)
     assert ClosedLoop.from_config(load_config(repo_root / 'config' / 'mip.yaml'),
                                   record=False).robots is None
+
+
+@pytest.mark.slow
+def test_no_driver_at_all_is_named_not_a_traceback(ros_context, repo_root):
+    from mip_control.ros.doctor_probe import DoctorNode, run_doctor
+    from mip_control.ros.lifecycle import RosSession
+    with RosSession(context=ros_context, signals=False) as ros:
+        node = DoctorNode(context=ros_context)
+        ros.add(node)
+        report = run_doctor(ros, node, _settings(repo_root, 'mip.yaml', 0.5, False))
+    failed = {c.name: c for c in _failed(report)}
+    assert list(failed) == ['imu_topic', 'joint_states_topic', 'wheel_cmd_topic']
+    assert 'nobody publishes imu' in failed['imu_topic'].message
+    assert not report['use_sim_time'] and report['counts'] == {'imu': 0, 'joint_states': 0}
