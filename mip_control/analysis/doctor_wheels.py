@@ -22,7 +22,6 @@ from dataclasses import dataclass
 from typing import Sequence
 
 import numpy as np
-from scipy.optimize import least_squares
 
 from mip_control.analysis.doctor_checks import Check
 from mip_control.conventions import WHEEL_JOINTS
@@ -60,6 +59,7 @@ def fit_pulse(t: np.ndarray, theta: np.ndarray, volts: float, a0: float, b0: flo
               ) -> tuple[float, float, float]:
     """``(a, b, d)`` of :func:`step_response` delayed by ``d`` fitted to ``theta(t)``
     (``t`` from the command, s); ``a0``, ``b0`` the starting guess (the model's)."""
+    from scipy.optimize import least_squares  # (seconds to import: --active only)
     scale = max(float(np.max(np.abs(theta))), 1e-9)
 
     def residual(p):
