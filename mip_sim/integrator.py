@@ -44,6 +44,7 @@ import numpy as np
 from mip_control.control.ops import ARRAY, FLOAT, namespace
 from mip_control.models.base import PlantModel
 from mip_control.parameters.tables import STATE8_NAMES
+from mip_sim.stand import step_stand
 
 __all__ = ['STATE8_NAMES', 'MassMatrix', 'Wrench', 'generalized_wrench', 'rates',
            'rate_inputs', 'derivative8', 'rk4_step', 'rk4_step_floats', 'ground_clamp',
@@ -333,16 +334,21 @@ class Plant:
         The body is held upright in the air and the wheels spin free (a motor
         identification experiment, document 000 section 4.2); ``x`` and ``delta`` then
         carry the wheel angles (:meth:`PlantModel.held_derivative`).
+    stand : str
+        An identification rig holding some coordinates (:mod:`mip_sim.stand`): ``'axle'``
+        or ``'upright'``; ``''`` (default) none.
     """
 
     def __init__(self, model, physics_rate: float = 1000.0, sensor_rate: float = 200.0,
                  command_timeout: float = 0.1, ground_pitch_limit: float = 1.55,
-                 disturbance_duration=0.1, initial_state=None, held: bool = False):
+                 disturbance_duration=0.1, initial_state=None, held: bool = False,
+                 stand: str = ''):
         state = np.zeros(8) if initial_state is None else np.asarray(initial_state, float)
         self.robots = None if state.ndim == 1 else len(state)
         self.xp = namespace(self.robots)
         self.model = model if isinstance(model, PlantModel) else stack_models(model)
         self.held = held
+        self.stand = stand
         self.mass = MassMatrix(model)
         self.L = self.model.center_of_mass_height
         self.period_ns = int(round(1e9 / sensor_rate))
@@ -446,6 +452,8 @@ class Plant:
         One robot on Python floats, ``N`` on numpy columns, both through
         :func:`rk4_step_components` (the same equations, :func:`rates`, and the same sums).
         """
+        if self.stand:
+            return step_stand(self, _rk4)
         u_l, u_r = self._u = self.current_input()
         t0 = self.t_ns
         step_ns = self.period_ns // self.substeps

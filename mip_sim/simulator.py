@@ -22,7 +22,7 @@ __all__ = ['Simulator', 'initial_state', 'COMMON_PLANT_KEYS']
 
 #: plant_sim parameters every robot of a batch shares (the time base and contact model).
 COMMON_PLANT_KEYS = ('model', 'physics_rate', 'sensor_rate', 'command_timeout',
-                     'ground_pitch_limit', 'held')
+                     'ground_pitch_limit', 'held', 'stand')
 
 
 def initial_state(params) -> np.ndarray:
@@ -53,6 +53,8 @@ class Simulator:
                 raise ValueError(f"plant_sim '{key}' must be the same for every robot of a "
                                  'batch')
         p = snaps[0]
+        if p['held'] and p['stand']:
+            raise ValueError(f"plant_sim: held and stand {p['stand']!r} exclude each other")
         if p['held'] and not one:
             raise ValueError('a batch has no held body (plant_sim held: false)')
         models = [make_model(q, 'plant_sim' if one else f'plant_sim (robot {k})')
@@ -62,7 +64,8 @@ class Simulator:
             return p[key] if one else [q[key] for q in snaps]
         self.plant = Plant(models[0] if one else models, p['physics_rate'], p['sensor_rate'],
                            p['command_timeout'], p['ground_pitch_limit'],
-                           each('disturbance_duration'), initial_state(params), held=p['held'])
+                           each('disturbance_duration'), initial_state(params), held=p['held'],
+                           stand=p['stand'])
         model = self.model = self.plant.model
         configs = [SensorConfig.from_params(q) for q in snaps]
         self.sensors = Sensors(configs[0] if one else configs, model.wheel_radius, model.track,

@@ -96,6 +96,10 @@ PLANT_SIM = (
       3600.0, read_only=True),
     P('held', False, 'body held upright in the air, wheels spinning free (motor '
       'identification, document 000 section 4.2)', read_only=True),
+    P('stand', '', "identification rig (mip_sim/stand.py): 'axle' the axle fixed and the "
+      "wheels locked to the stand, the body swinging about the axle (swing and hold "
+      "experiments); 'upright' the body held upright by hand, wheels on the ground (spin "
+      "experiment); '' none", choices=('', 'axle', 'upright'), read_only=True),
     P('publish_markers', False, 'publish robot_markers (visualization_msgs/MarkerArray, '
       'frame odom, 30 per sim second) for RViz, and tf odom -> base_link where tf2_msgs '
       'is installed', read_only=True),
