@@ -1,0 +1,232 @@
+"""The experiments of ``mip identify`` for the whole robot: rig, input program and fit.
+
+No rclpy. Each experiment is one entry of :data:`EXPERIMENTS` (:class:`Experiment`): the
+rig it needs (:data:`~mip_control.analysis.rig.RIG_MODES`), its input program (what a user
+does by hand or a driver script on a real robot), its nominal duration and the fit of a
+record (:class:`~mip_control.analysis.rig.RigRecord`, from the simulator or from a bag).
+The fits are in :mod:`mip_control.identify.fit` (motor), :mod:`~mip_control.identify.body`
+(swing, hold, spin) and :mod:`~mip_control.identify.friction` (friction).
+
+Before fitting, :func:`check_rig` checks from the data that the robot was on the rig the
+experiment needs (the robot "held"): on the ``axle`` stand the wheels do not turn in the
+world (encoder angle plus the integrated pitch rate stays put), ``held`` and ``upright``
+keep the body at rest and upright (gyro pitch rate, accelerometer pitch).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Callable, Optional
+
+import numpy as np
+
+from mip_control.analysis.rig import RigRecord, run_rig
+from mip_control.identify import body
+from mip_control.identify.fit import fit_motor
+from mip_control.identify.prbs import prbs
+
+__all__ = ['Experiment', 'EXPERIMENTS', 'check_rig', 'run_simulated', 'fit_record',
+           'PendingExperiment']
+
+
+class PendingExperiment(RuntimeError):
+    """The experiment needs a plant feature that is not there yet (one line: what)."""
+
+
+@dataclass(frozen=True)
+class Experiment:
+    """One experiment: its ``rig``, ``duration`` (s), input ``program(params, duration)``
+    (a callable for :func:`~mip_control.analysis.rig.run_rig`), ``fit(record, known)``,
+    initial state and what it identifies; ``pending`` names a missing plant feature."""
+
+    name: str
+    rig: str
+    duration: float
+    program: Optional[Callable]
+    fit: Callable
+    identifies: str
+    initial: tuple = ()
+    pending: str = ''
+
+
+# --------------------------------------------------------------------------- programs
+
+def _motor_program(params, duration, *, amplitude=6.0, bit=0.04, seed=0):
+    n = int(round(duration * params['sensor_rate'])) + 2
+    hold = max(1, int(round(bit * params['sensor_rate'])))
+    u = prbs(n, seed=seed, amplitude=amplitude, hold=hold)
+    return lambda k, t, pos, gyro: (u[k], u[k])
+
+
+def _zero_program(params, duration):
+    return lambda k, t, pos, gyro: (0.0, 0.0)
+
+
+def _hold_program(params, duration, *, probe=0.5, target=0.5, min_level=2.0,
+                  window=1.0, steps=1):
+    """Levels of both motors' volts, each held until the angle settles (the last
+    ``window`` s within ``steps`` encoder steps, at least ``min_level`` s): rest, a probe
+    of ``probe`` V, then levels scaled from the probe's tilt to ``sin(tilt)`` of
+    ``+-target`` and ``+-target/2``, and rest again."""
+    rate = params['sensor_rate']
+    ticks = params.get('sensors.encoder_ticks_per_rev', 0.0)
+    tol = steps * (2 * math.pi / ticks if ticks > 0 else 1e-4)
+    state = {'levels': [0.0, probe], 'i': 0, 'start': 0}
+    w = int(round(window * rate))
+
+    def program(k, t, pos, gyro):
+        levels, i = state['levels'], state['i']
+        y = pos[:, 0]
+        age = k - state['start']
+        if age >= min_level * rate and age >= w and np.ptp(y[-w:]) <= tol:
+            if i == 1 and len(levels) == 2:          # probe settled: size the levels
+                rest = float(np.mean(y[state['start'] - w:state['start']]))
+                s = math.sin(abs(float(np.mean(y[-w:])) - rest))
+                v = probe * target / max(s, 1e-3)
+                levels += [v / 2, v, -v / 2, -v, 0.0]
+            state['i'], state['start'] = i + 1, k
+        i = min(state['i'], len(levels) - 1)
+        return levels[i], levels[i]
+    return program
+
+
+def _spin_program(params, duration, *, peak_rate=3.0):
+    """A differential pulse pair: ``+u`` for a third of the record, ``-u``, then 0; ``u``
+    sized from the configured (data-sheet) yaw gain for a ``peak_rate`` rad/s peak."""
+    from mip_control.models.registry import make_model
+    m = make_model(params)
+    _, B = m.linearize('upright')
+    b = abs(float(B[5, 1]))                      # yaw acceleration per volt on the right
+    T = duration / 3.0
+    u = min(peak_rate / (b * T), m.input_limit)
+
+    def program(k, t, pos, gyro):
+        d = u if t < T else (-u if t < 2 * T else 0.0)
+        return -d / 2, d / 2
+    return program
+
+
+# --------------------------------------------------------------------------- fits
+
+def _mean_wheels(rec: RigRecord) -> np.ndarray:
+    return rec.wheel_pos.mean(axis=1)
+
+
+def _fit_motor(rec: RigRecord, known) -> dict:
+    fit = fit_motor(rec.t, rec.u, rec.wheel_pos)
+    from mip_control.identify.estimate import estimate
+    return {'fit': fit, 'a': estimate(fit.a, fit.se_a, (fit.ci_a[1] - fit.a) / fit.se_a
+                                      if fit.se_a > 0 else 0.0, '1/s'),
+            'b': estimate(fit.b, fit.se_b, (fit.ci_b[1] - fit.b) / fit.se_b
+                          if fit.se_b > 0 else 0.0, 'rad/s^2/V')}
+
+
+def _fit_swing(rec: RigRecord, known) -> dict:
+    fit = body.fit_swing(rec.t, _mean_wheels(rec), resolution=rec.encoder_step)
+    return {'fit': fit, 'omega_n2': fit.omega_n2, 'damping': fit.damping}
+
+
+def _fit_hold(rec: RigRecord, known) -> dict:
+    volts, angles = body.hold_levels(rec.t, rec.u.sum(axis=1), _mean_wheels(rec))
+    fit = body.fit_hold(volts, angles, resolution=rec.encoder_step)
+    return {'fit': fit, 'k': fit.k}
+
+
+def _fit_spin(rec: RigRecord, known) -> dict:
+    r, D = known['pendulum.r'], known['pendulum.D']
+    yaw = r * (rec.wheel_pos[:, 1] - rec.wheel_pos[:, 0]) / D
+    fit = body.fit_spin(rec.t, rec.u[:, 1] - rec.u[:, 0], yaw)
+    from mip_control.identify.estimate import estimate
+    q = (fit.ci_b[1] - fit.b) / fit.se_b if fit.se_b > 0 else 0.0
+    return {'fit': fit, 'b': estimate(fit.b, fit.se_b, q, 'rad/s^2/V')}
+
+
+def _fit_friction(rec: RigRecord, known) -> dict:
+    from mip_control.identify.friction import fit_friction_ramp
+    fit = fit_friction_ramp(rec.t, rec.u, rec.wheel_pos, known['torque_per_volt'])
+    return {'fit': fit, 'viscous': fit.viscous, 'coulomb': fit.coulomb,
+            'breakaway': fit.breakaway}
+
+
+def _ramp_program(params, duration, *, peak=3.0):
+    """A slow triangle of both motors' volts: 0 -> +peak -> -peak -> 0."""
+    T = duration
+
+    def program(k, t, pos, gyro):
+        s = t / T
+        v = 4 * s if s < 0.25 else (2 - 4 * s if s < 0.75 else 4 * s - 4)
+        return peak * v, peak * v
+    return program
+
+
+EXPERIMENTS = {e.name: e for e in (
+    Experiment('motor', 'held', 20.0, _motor_program, _fit_motor,
+               'a, b of (4.14): the motor with the wheel as load (section 4.2)'),
+    Experiment('swing', 'axle', 5.0, _zero_program, _fit_swing,
+               'omega_n^2 = M_P g L / (J_P + M_P L^2) and the back-emf damping',
+               initial=(('phi', math.pi + 0.1),)),
+    Experiment('hold', 'axle', 120.0, _hold_program, _fit_hold,
+               'k = kt / (M_P g L): the stall torque that holds the body tilted',
+               initial=(('phi', math.pi),)),
+    Experiment('spin', 'upright', 3.0, _spin_program, _fit_spin,
+               'b = kt D / (2 J_Pdelta r^2): the yaw acceleration per differential volt'),
+    Experiment('friction', 'held', 40.0, _ramp_program, _fit_friction,
+               'viscous, Coulomb and break-away torque of the drive (a slow ramp)',
+               pending='drive.coulomb_torque and drive.breakaway_torque (the non-ideal '
+                       "drive of helper 'drive') are not plant parameters yet"),
+)}
+
+
+# --------------------------------------------------------------------------- checks, runs
+
+def check_rig(name: str, rec: RigRecord) -> None:
+    """Refuse (ValueError, one line) a record not taken on the rig ``name`` needs."""
+    exp = EXPERIMENTS[name]
+    Ts = float(np.median(np.diff(rec.t))) if rec.t.size > 1 else 0.0
+    if exp.rig == 'axle':
+        world = _mean_wheels(rec) + np.concatenate([[0.0], np.cumsum(rec.gyro[:-1, 1]) * Ts])
+        # a constant gyro bias integrates to a ramp: what is left after it is the wheels'
+        world = world - np.polyval(np.polyfit(rec.t, world, 1), rec.t)
+        moved = float(np.ptp(world))
+        swing = float(np.ptp(_mean_wheels(rec)))
+        if moved > 0.05 + 0.1 * swing:
+            raise ValueError(f'{name}: the robot is not on the stand: its wheels turned '
+                             f'{moved:.3g} rad in the world (axle fixed, wheels locked to the '
+                             'stand needed; plant_sim stand: axle)')
+    elif exp.rig in ('held', 'upright'):
+        g = float(np.median(np.linalg.norm(rec.accel, axis=1)))
+        pitch = np.arctan2(-rec.accel[:, 0], rec.accel[:, 2])
+        worst = float(np.max(np.abs(pitch)))
+        rate = float(np.sqrt(np.mean(rec.gyro[:, 1] ** 2)))
+        if worst > 0.2 or rate > 0.1 or g < 5.0:
+            rig = ('held upright in the air, wheels free (plant_sim held: true)'
+                   if exp.rig == 'held' else 'held upright by hand, wheels on the ground '
+                   '(plant_sim stand: upright)')
+            raise ValueError(f'{name}: the robot is not held: the body pitched to '
+                             f'{worst:.2f} rad (pitch rate rms {rate:.2f} rad/s); it must be '
+                             f'{rig}')
+
+
+def run_simulated(name: str, params, *, duration: float | None = None, seed: int = 0,
+                  **options) -> RigRecord:
+    """Run experiment ``name`` on the simulated robot ``params`` (a plant_sim snapshot).
+
+    Raises
+    ------
+    PendingExperiment
+        The experiment's plant feature is missing (friction until the drive lands).
+    """
+    exp = EXPERIMENTS[name]
+    if exp.pending:
+        raise PendingExperiment(f'--experiment {name} is pending: {exp.pending}; fit a '
+                                f'recorded bag with --kind {name}')
+    T = exp.duration if duration is None else float(duration)
+    p = dict(params)
+    p['seed'] = int(seed)
+    return run_rig(p, exp.rig, exp.program(p, T, **options), T, **dict(exp.initial))
+
+
+def fit_record(name: str, rec: RigRecord, known) -> dict:
+    """Check the rig, then fit: ``{'fit': ..., <quantity>: Estimate, ...}``."""
+    check_rig(name, rec)
+    return EXPERIMENTS[name].fit(rec, known)

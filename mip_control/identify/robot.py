@@ -1,0 +1,160 @@
+"""The identified robot: the experiments' estimates turned into model parameters, and the
+params file of the identified robot (no rclpy).
+
+Given (not identified): the masses from a scale (``pendulum.M_P``, ``pendulum.M_W``), the
+geometry from a ruler (``pendulum.r``, ``pendulum.D``), gravity, and the motor's data
+sheet -- its stall torque per volt ``kt = eta_g eta_m K_m K_g / R_a`` of (4.12) and the
+wheel's ``J_W``. The experiments are homogeneous in torque (every torque and every
+inertia scaled alike leaves each record unchanged), so one absolute torque scale must be
+given: ``kt`` (or a current measurement times ``K_m``). From it, document 000:
+
+=========  ============================================================================
+motor      ``b = kt / J_eq``, ``a = -(kb + B_eq) / J_eq`` (4.14): ``J_eq`` hence
+           ``J_m = (J_eq - J_W) / (eta_g K_g^2)`` (4.13), and ``K_e = (-a J_eq - B_eq) /
+           (kt K_g)`` (4.12)
+hold       ``|k| = kt / (M_P g L)``: ``L = kt / (g |k| M_P)``
+swing      ``omega_n^2 = M_P g L / (J_P + M_P L^2)``: ``J_P = M_P g L / omega_n^2 - M_P L^2``;
+           the swing's damping ``2 kb / (J_P + M_P L^2)`` checks the motor's ``kb``
+spin       ``b = kt D / (2 J_Pdelta r^2)`` (4.40): ``J_Pdelta = kt D / (2 r^2 b)``
+friction   ``B_eq = c - kb`` (the ramp's whole viscous term less the back-emf's)
+=========  ============================================================================
+"""
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any, Mapping
+
+import yaml
+
+from mip_control.identify.estimate import Estimate, propagate
+
+__all__ = ['GIVEN', 'torque_per_volt', 'identified_parameters', 'format_params_file',
+           'write_params_file']
+
+#: Parameters a user measures or reads (scale, ruler, data sheet), never identified.
+GIVEN = ('pendulum.g', 'pendulum.r', 'pendulum.M_W', 'pendulum.M_P', 'pendulum.J_W',
+         'pendulum.D', 'motor.K_m', 'motor.R_a', 'motor.eta_m', 'gear.eta_g', 'gear.K_g',
+         'motor.B_eq')
+
+
+def torque_per_volt(p: Mapping[str, Any]) -> float:
+    """``kt = eta_g eta_m K_m K_g / R_a`` (N m/V), (4.12)."""
+    return p['gear.eta_g'] * p['motor.eta_m'] * p['motor.K_m'] * p['gear.K_g'] / p['motor.R_a']
+
+
+def identified_parameters(results: Mapping[str, dict], given: Mapping[str, Any]) -> dict:
+    """``{parameter: Estimate}`` of the model parameters the experiments determine.
+
+    Parameters
+    ----------
+    results : mapping
+        Experiment name -> its fit result (:func:`~mip_control.identify.experiments.fit_record`);
+        any subset of motor, hold, swing, spin.
+    given : mapping
+        The :data:`GIVEN` values (a validated mip parameter set).
+
+    Returns
+    -------
+    dict
+        Parameter name -> Estimate, plus ``'check.swing_damping'``: the swing's damping over
+        the one the motor's ``kb`` predicts (1 when the two agree; needs motor and swing).
+    """
+    g, r, D, M_P = (given[k] for k in ('pendulum.g', 'pendulum.r', 'pendulum.D',
+                                       'pendulum.M_P'))
+    kt = torque_per_volt(given)
+    K_g, eta_g, J_W, B_eq = given['gear.K_g'], given['gear.eta_g'], given['pendulum.J_W'], \
+        given['motor.B_eq']
+    out: dict[str, Estimate] = {}
+    if 'motor' in results:
+        a, b = results['motor']['a'], results['motor']['b']
+        out['motor.J_m'] = propagate(lambda b: (kt / b - J_W) / (eta_g * K_g ** 2), b,
+                                     unit='kg m^2')
+        out['motor.K_e'] = propagate(lambda a, b: (-a * kt / b - B_eq) / (kt * K_g), a, b,
+                                     unit='V s/rad')
+    if 'hold' in results:
+        k = results['hold']['k']
+        out['pendulum.L'] = propagate(lambda k: kt / (g * abs(k) * M_P), k, unit='m')
+        if 'swing' in results:
+            w2 = results['swing']['omega_n2']
+
+            def J_P(k, w2):
+                L = kt / (g * abs(k) * M_P)
+                return M_P * g * L / w2 - M_P * L * L
+            out['pendulum.J_P'] = propagate(J_P, k, w2, unit='kg m^2')
+            if 'motor' in results:
+                a, b = results['motor']['a'], results['motor']['b']
+
+                def ratio(c, k, w2, a, b):
+                    Jt = kt / (abs(k) * w2)
+                    return c / (2 * (-a * kt / b) / Jt)       # 2 sigma = 2 kb / Jt
+                out['check.swing_damping'] = propagate(
+                    ratio, results['swing']['damping'], k, w2, a, b)
+    if 'spin' in results:
+        out['pendulum.J_P_delta'] = propagate(lambda b: kt * D / (2 * r * r * abs(b)),
+                                              results['spin']['b'], unit='kg m^2')
+    if 'friction' in results:
+        fr = results['friction']
+        out['drive.coulomb_torque'] = fr['coulomb']
+        out['drive.breakaway_torque'] = fr['breakaway']
+        if 'motor' in results:
+            a, b = results['motor']['a'], results['motor']['b']
+            out['motor.B_eq'] = propagate(lambda c, a, b: c - (-a * kt / b), fr['viscous'],
+                                          a, b, unit='N m s/rad')
+    return out
+
+
+def _nest(flat: Mapping[str, Any]) -> dict:
+    tree: dict = {}
+    for key, value in flat.items():
+        node = tree
+        parts = key.split('.')
+        for part in parts[:-1]:
+            node = node.setdefault(part, {})
+        node[parts[-1]] = value
+    return tree
+
+
+def _emit(tree: dict, notes: Mapping[str, str], indent: int, prefix: str, lines: list):
+    pad = ' ' * indent
+    for key, value in tree.items():
+        name = f'{prefix}{key}'
+        if isinstance(value, dict):
+            lines.append(f'{pad}{key}:')
+            _emit(value, notes, indent + 2, name + '.', lines)
+            continue
+        text = yaml.safe_dump(value, default_flow_style=True, width=1000).strip()
+        text = text.removesuffix('...').strip()
+        note = notes.get(name)
+        lines.append(f'{pad}{key}: {text}' + (f'  # {note}' if note else ''))
+
+
+def format_params_file(sections: Mapping[str, Mapping[str, Any]], physical: Mapping[str, Any],
+                       estimates: Mapping[str, Estimate], source: str) -> str:
+    """Params file text: ``sections`` (flat, :func:`params_file_sections` layout) with the
+    robot's ``physical`` parameters under ``/**`` (and removed from node sections), each
+    identified one set to its estimate with the interval in a comment."""
+    notes = {k: e.comment() for k, e in estimates.items() if k in physical}
+    phys = {k: (float(estimates[k].value) if k in estimates else v)
+            for k, v in physical.items()}
+    lines = [f'# The robot identified by mip identify (base: {source}).',
+             '# Identified values carry their 95 % interval; the others are the given ones',
+             '# (scale, ruler, data sheet) of the base file.']
+    for section, body in sections.items():
+        flat = dict(body)
+        if section == '/**':
+            flat.update(phys)
+        else:
+            flat = {k: v for k, v in flat.items() if k not in physical}
+        lines.append(f"{section if section == '/**' else '/**/' + section}:")
+        lines.append('  ros__parameters:')
+        _emit(_nest(flat), notes, 4, '', lines)
+    return '\n'.join(lines) + '\n'
+
+
+def write_params_file(path: str | Path, text: str) -> Path:
+    """Write ``text``; the parent directory is created."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(text)
+    return path
+
