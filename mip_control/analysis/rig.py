@@ -70,7 +70,8 @@ def run_rig(params: Mapping[str, Any], rig: str, program: Callable, duration: fl
     rig : str
         :data:`RIG_MODES` key.
     program : callable
-        ``program(k, t, wheel_pos, gyro) -> (left, right)`` at each sample.
+        ``program(k, t, wheel_pos, gyro) -> (left, right)`` at each sample; ``None`` ends
+        the record there (the experiment is done before ``duration``).
     initial : float
         ``initial_state.*`` values (e.g. ``phi=math.pi + 0.1`` for a release).
     """
@@ -85,8 +86,13 @@ def run_rig(params: Mapping[str, Any], rig: str, program: Callable, duration: fl
         m = sim.sample()
         t[k] = m.t_ns * 1e-9
         pos[k], gyro[k], acc[k] = m.wheel_pos, m.gyro, m.accel
-        u[k] = program(k, t[k], pos[:k + 1], gyro[:k + 1])
+        cmd = program(k, t[k], pos[:k + 1], gyro[:k + 1])
+        if cmd is None:
+            n = k
+            break
+        u[k] = cmd
         sim.plant.set_command((float(u[k, 0]), float(u[k, 1])))
         sim.plant.step_control_period()
     ticks = float(params.get('sensors.encoder_ticks_per_rev', 0.0))
+    t, u, pos, gyro, acc = t[:n], u[:n], pos[:n], gyro[:n], acc[:n]
     return RigRecord(t, u, pos, gyro, acc, rig, 2 * math.pi / ticks if ticks > 0 else 0.0)

@@ -73,6 +73,7 @@ def _hold_program(params, duration, *, probe=0.5, target=0.5, min_level=2.0,
     tol = steps * (2 * math.pi / ticks if ticks > 0 else 1e-4)
     state = {'levels': [0.0, probe], 'i': 0, 'start': 0}
     w = int(round(window * rate))
+    limit = float(params.get('actuator.limit', math.inf))
 
     def program(k, t, pos, gyro):
         levels, i = state['levels'], state['i']
@@ -82,11 +83,12 @@ def _hold_program(params, duration, *, probe=0.5, target=0.5, min_level=2.0,
             if i == 1 and len(levels) == 2:          # probe settled: size the levels
                 rest = float(np.mean(y[state['start'] - w:state['start']]))
                 s = math.sin(abs(float(np.mean(y[-w:])) - rest))
-                v = probe * target / max(s, 1e-3)
+                v = min(probe * target / max(s, 1e-3), limit)
                 levels += [v / 2, v, -v / 2, -v, 0.0]
             state['i'], state['start'] = i + 1, k
-        i = min(state['i'], len(levels) - 1)
-        return levels[i], levels[i]
+        if state['i'] >= len(levels):
+            return None                              # the last level settled: done
+        return levels[state['i']], levels[state['i']]
     return program
 
 
@@ -208,8 +210,11 @@ def check_rig(name: str, rec: RigRecord) -> None:
 
 
 def run_simulated(name: str, params, *, duration: float | None = None, seed: int = 0,
-                  **options) -> RigRecord:
+                  sizing=None, **options) -> RigRecord:
     """Run experiment ``name`` on the simulated robot ``params`` (a plant_sim snapshot).
+
+    ``sizing``: the parameters the user knows (the data sheet's robot) that size the input
+    (the spin pulse, the supply limit); default ``params``.
 
     Raises
     ------
@@ -223,7 +228,8 @@ def run_simulated(name: str, params, *, duration: float | None = None, seed: int
     T = exp.duration if duration is None else float(duration)
     p = dict(params)
     p['seed'] = int(seed)
-    return run_rig(p, exp.rig, exp.program(p, T, **options), T, **dict(exp.initial))
+    program = exp.program(dict(p if sizing is None else sizing), T, **options)
+    return run_rig(p, exp.rig, program, T, **dict(exp.initial))
 
 
 def fit_record(name: str, rec: RigRecord, known) -> dict:

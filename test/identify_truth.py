@@ -1,0 +1,61 @@
+"""Hidden-truth robots for the whole-robot identification (test/test_identify_robot.py and
+the coverage script test/coverage_identify.py).
+
+A truth robot draws every physical parameter of config/mip.yaml uniformly within +-30 %
+of its value from a seed (efficiencies kept below 1; gravity, the supply voltage and the
+read-only ``B_eq = 0`` stay). The user knows the given ones (``GIVEN``: scale, ruler, data
+sheet) and nothing else: the identification starts from mip.yaml's values for the rest.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from mip_control.config import load_config
+from mip_control.identify.experiments import fit_record, run_simulated
+from mip_control.identify.robot import GIVEN, identified_parameters
+from mip_control.models.registry import make_model
+
+DRAWN = ('pendulum.r', 'pendulum.M_W', 'pendulum.M_P', 'pendulum.J_W', 'pendulum.J_P',
+         'pendulum.J_P_delta', 'pendulum.L', 'pendulum.D', 'motor.K_m', 'motor.K_e',
+         'motor.R_a', 'motor.eta_m', 'motor.J_m', 'gear.eta_g', 'gear.K_g')
+BODY = ('motor', 'swing', 'hold', 'spin')
+
+
+def truth_values(seed: int, spread: float = 0.3) -> dict:
+    """The hidden robot: ``{parameter: value}`` of every :data:`DRAWN` parameter."""
+    nominal = load_config(None).node_params('plant_sim')
+    rng = np.random.default_rng(seed)
+    out = {}
+    for name in DRAWN:
+        v = float(nominal[name]) * float(rng.uniform(1 - spread, 1 + spread))
+        if name.startswith(('motor.eta', 'gear.eta')):
+            v = min(v, 0.99)
+        out[name] = v
+    return out
+
+
+def sets(values: dict, node: str = '') -> list[str]:
+    """``--set`` items (all nodes, or one ``node``)."""
+    prefix = f'{node}.' if node else ''
+    return [f'{prefix}{k}={v!r}' for k, v in values.items()]
+
+
+def identify_truth(seed: int, *, durations: dict | None = None, plant_extra=None,
+                   noise_seed: int = 0) -> tuple[dict, dict, dict]:
+    """Run the body experiments on the truth robot ``seed``; ``(truth, estimates,
+    results)`` with the user knowing only the :data:`GIVEN` values of the truth."""
+    truth = truth_values(seed)
+    cfg = load_config(None, sets(truth))
+    plant = cfg.node_params('plant_sim')
+    plant.update(plant_extra or {})
+    true_model = make_model(plant)
+    user = dict(load_config(None).node_params('plant_sim'))
+    user.update({k: true_model.params[k] for k in GIVEN})
+    given = make_model(user).params
+    results = {}
+    for name in BODY:
+        rec = run_simulated(name, plant, duration=(durations or {}).get(name),
+                            seed=noise_seed, sizing=user)
+        results[name] = fit_record(name, rec, given)
+    return truth, identified_parameters(results, given), results
+
