@@ -146,7 +146,7 @@ def test_hold_fit_is_the_arcsine_of_the_stall_torque():
     fit = body.fit_hold(v, y0 + np.arcsin(k * v))
     assert fit.k.value == pytest.approx(k, rel=1e-9)
     assert fit.y0 == pytest.approx(y0, abs=1e-12)
-    with pytest.raises(ValueError, match='at least 3 different voltage levels'):
+    with pytest.raises(ValueError, match='at least 3 settled voltage levels'):
         body.fit_hold([1.0, 1.0, 2.0], [0.0, 0.0, 0.1])
 
 

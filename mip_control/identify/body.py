@@ -188,8 +188,9 @@ def fit_hold(volts, angles, *, resolution: float = 0.0) -> HoldFit:
     from scipy.stats import t as student_t
     v, a = np.asarray(volts, float), np.asarray(angles, float)
     if v.size < 3 or np.unique(v).size < 3:
-        raise ValueError(f'hold test needs at least 3 different voltage levels, got '
-                         f'{np.unique(v).size}')
+        raise ValueError(f'hold test needs at least 3 settled voltage levels, got '
+                         f'{np.unique(v).size} (a longer record: each level is held until '
+                         'the body settles)')
     # start: the linear fit angle ~ y0 + k V
     k0, y00 = np.polyfit(v, a, 1)
     vmax = float(np.max(np.abs(v)))

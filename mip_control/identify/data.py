@@ -13,7 +13,7 @@ import numpy as np
 
 from mip_control.bags import reader
 
-__all__ = ['EXPERIMENT_TOPICS', 'load_experiment']
+__all__ = ['EXPERIMENT_TOPICS', 'load_experiment', 'load_rig_record']
 
 EXPERIMENT_TOPICS = ('wheel_cmd', 'joint_states', 'clock')
 
@@ -88,3 +88,37 @@ def load_experiment(bag_path: str | Path, *, namespace: str = '', input: str = '
     else:
         raise ValueError(f"input must be 'command' or 'applied', got {input!r}")
     return t, u[:, 0].copy(), u[:, 1].copy(), pos[:, 0].copy(), pos[:, 1].copy()
+
+
+def load_rig_record(bag_path: str | Path, kind: str, *, namespace: str = '',
+                    encoder_step: float = 0.0):
+    """A whole-robot experiment (:data:`~mip_control.identify.experiments.EXPERIMENTS`
+    ``kind``) from a bag of ``wheel_cmd``, ``joint_states`` and ``imu``, as a
+    :class:`~mip_control.analysis.rig.RigRecord` (the command held at each joint_states
+    stamp, the imu sample of each stamp).
+
+    Raises
+    ------
+    ValueError
+        A topic the experiment needs is missing (one line naming it), or the imu samples do
+        not match the joint_states stamps.
+    """
+    from mip_control.analysis.rig import RigRecord
+    from mip_control.identify.experiments import EXPERIMENTS
+    data = reader.read_topics(bag_path, ('wheel_cmd', 'joint_states', 'imu'), namespace)
+    missing = [k for k in ('wheel_cmd', 'joint_states', 'imu') if not data[k]]
+    if missing:
+        raise ValueError(f"{bag_path}: no {' and no '.join(missing)} messages (the {kind} "
+                         'experiment needs wheel_cmd, joint_states and imu)')
+    t, ul, ur, thl, thr = load_experiment(bag_path, namespace=namespace)
+    imu = reader.imu_arrays(data['imu'])
+    keep = _dedupe(imu['t'])
+    ti = imu['t'][keep]
+    pos = np.searchsorted(ti, t - 1e-9)
+    ok = (pos < ti.size) & (np.abs(ti[np.minimum(pos, ti.size - 1)] - t) < 1e-6)
+    if not np.all(ok):
+        raise ValueError(f'{bag_path}: {int(np.sum(~ok))} joint_states samples without the imu '
+                         'sample of the same stamp')
+    idx = keep[pos]
+    return RigRecord(t, np.column_stack([ul, ur]), np.column_stack([thl, thr]),
+                     imu['gyro'][idx], imu['accel'][idx], EXPERIMENTS[kind].rig, encoder_step)

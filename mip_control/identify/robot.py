@@ -29,7 +29,7 @@ import yaml
 from mip_control.identify.estimate import Estimate, propagate
 
 __all__ = ['GIVEN', 'torque_per_volt', 'identified_parameters', 'format_params_file',
-           'write_params_file']
+           'write_params_file', 'format_robot']
 
 #: Parameters a user measures or reads (scale, ruler, data sheet), never identified.
 GIVEN = ('pendulum.g', 'pendulum.r', 'pendulum.M_W', 'pendulum.M_P', 'pendulum.J_W',
@@ -158,3 +158,24 @@ def write_params_file(path: str | Path, text: str) -> Path:
     path.write_text(text)
     return path
 
+
+
+#: What each experiment's result prints (its estimates, by key).
+_SHOWN = {'motor': ('a', 'b'), 'swing': ('omega_n2', 'damping'), 'hold': ('k',),
+          'spin': ('b',), 'friction': ('viscous', 'coulomb', 'breakaway')}
+
+
+def format_robot(results: Mapping[str, dict], estimates: Mapping[str, Estimate]) -> str:
+    """Text of the experiments' estimates and the identified parameters, each with its
+    95 % interval."""
+    lines = ['mip identify: the whole robot (95 % intervals)']
+    for name, res in results.items():
+        for key in _SHOWN.get(name, ()):
+            e = res[key]
+            lines.append(f'  {name:<9}{key:<10}{e.value:>14.6g}  [{e.ci[0]:.6g}, '
+                         f'{e.ci[1]:.6g}] {e.unit}')
+    if estimates:
+        lines.append('identified parameters:')
+    for key, e in estimates.items():
+        lines.append(f'  {key:<24}{e.value:>14.6g}  [{e.ci[0]:.6g}, {e.ci[1]:.6g}] {e.unit}')
+    return '\n'.join(lines) + '\n'
