@@ -41,7 +41,8 @@ def sets(values: dict, node: str = '') -> list[str]:
 
 
 def identify_truth(seed: int, *, durations: dict | None = None, plant_extra=None,
-                   noise_seed: int = 0) -> tuple[dict, dict, dict]:
+                   noise_seed: int = 0, options: dict | None = None
+                   ) -> tuple[dict, dict, dict]:
     """Run the body experiments on the truth robot ``seed``; ``(truth, estimates,
     results)`` with the user knowing only the :data:`GIVEN` values of the truth."""
     truth = truth_values(seed)
@@ -51,11 +52,12 @@ def identify_truth(seed: int, *, durations: dict | None = None, plant_extra=None
     true_model = make_model(plant)
     user = dict(load_config(None).node_params('plant_sim'))
     user.update({k: true_model.params[k] for k in GIVEN})
+    user.update(plant_extra or {})                 # the user knows the sensors too
     given = make_model(user).params
     results = {}
     for name in BODY:
         rec = run_simulated(name, plant, duration=(durations or {}).get(name),
-                            seed=noise_seed, sizing=user)
+                            seed=noise_seed, sizing=user, **(options or {}).get(name, {}))
         results[name] = fit_record(name, rec, given)
     return truth, identified_parameters(results, given), results
 

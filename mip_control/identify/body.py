@@ -77,7 +77,7 @@ def fit_swing(t, y, *, min_periods: float = 1.5, resolution: float = 0.0) -> Swi
     min_periods : float
         Fewer oscillation periods in the record are refused.
     resolution : float
-        Encoder step (rad); a swing within 20 steps is refused.
+        Encoder step (rad); a swing within 10 steps is refused.
 
     Raises
     ------
@@ -94,9 +94,9 @@ def fit_swing(t, y, *, min_periods: float = 1.5, resolution: float = 0.0) -> Swi
     y0 = float(np.mean(y[-max(5, y.size // 5):]))
     d = y - y0
     amp = float(np.max(np.abs(d)))
-    if amp < max(20 * resolution, 1e-9):
+    if amp < max(10 * resolution, 1e-9):
         raise ValueError(f'swing too small to fit: amplitude {amp:.3g} rad, need at least '
-                         f'{20 * resolution:.3g} rad (20 encoder steps)')
+                         f'{10 * resolution:.3g} rad (10 encoder steps)')
     crossings = np.flatnonzero(np.signbit(d[1:]) != np.signbit(d[:-1]))
     periods = 0.5 * max(crossings.size - 1, 0) + (0.5 if crossings.size else 0.0)
     if crossings.size < 2 or periods < min_periods:
@@ -147,12 +147,14 @@ class HoldFit:
     residual_rms: float
 
 
-def hold_levels(t, u_sum, y, *, tail: float = 1.0, max_drift: float = 0.01):
+def hold_levels(t, u_sum, y, *, tail: float = 0.5, max_drift: float = 0.01,
+                resolution: float = 0.0):
     """The settled angle of each constant-input level of a hold record.
 
     Each run of equal ``u_sum`` is one level; its last ``tail`` s are averaged. A level
-    whose angle still moves more than ``max_drift`` rad over that tail is refused, but for
-    the last one (the record ended before it settled), which is left out.
+    whose angle still moves more than ``max_drift`` rad (or 1.5 encoder steps,
+    ``resolution``) over that tail is refused, but for the last one (the record ended
+    before it settled), which is left out.
 
     Returns
     -------
@@ -162,6 +164,7 @@ def hold_levels(t, u_sum, y, *, tail: float = 1.0, max_drift: float = 0.01):
     edges = np.flatnonzero(np.diff(u_sum) != 0) + 1
     starts, ends = np.r_[0, edges], np.r_[edges, u_sum.size]
     volts, angles = [], []
+    max_drift = max(max_drift, 1.5 * resolution)
     for a, b in zip(starts, ends):
         first = max(a, int(np.searchsorted(t, t[b - 1] - tail)))
         if t[b - 1] - t[a] < tail or b - first < 5:

@@ -129,7 +129,8 @@ def _fit_swing(rec: RigRecord, known) -> dict:
 
 
 def _fit_hold(rec: RigRecord, known) -> dict:
-    volts, angles = body.hold_levels(rec.t, rec.u.sum(axis=1), _mean_wheels(rec))
+    volts, angles = body.hold_levels(rec.t, rec.u.sum(axis=1), _mean_wheels(rec),
+                                     resolution=rec.encoder_step)
     fit = body.fit_hold(volts, angles, resolution=rec.encoder_step)
     return {'fit': fit, 'k': fit.k}
 
