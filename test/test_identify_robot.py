@@ -26,7 +26,7 @@ from mip_control.identify.experiments import (
     run_simulated,
 )
 from mip_control.identify.friction import fit_friction_ramp
-from mip_control.identify.robot import GIVEN, format_params_file, torque_per_volt
+from mip_control.identify.robot import GIVEN, GIVEN_TWSBT, format_params_file, torque_per_volt
 from mip_control.models.registry import make_model
 from mip_sim.simulator import Simulator
 
@@ -68,14 +68,13 @@ def test_axle_stand_is_the_reduced_pitch_equation(nominal):
     kt, kb = m.motor.torque_per_volt, m.motor.damping
     expected = (MgL * math.sin(phi) - kt * 3.0 - 2 * kb * phi_dot) / Jt
     assert sim.plant.accel[3] == pytest.approx(expected, rel=1e-12)
-    # the linearisation about hanging: omega_n^2 = M_P g L / Jt, 2 sigma = 2 kb / Jt, up
-    # to the pendulum's amplitude effect A^2/8 (3e-4 at 0.05 rad); exact encoders
+    # about hanging: omega_n^2 = M_P g L / Jt, 2 sigma = 2 kb / Jt (exact encoders; the
+    # fit is of the pendulum, sin(psi): a linear one would be 0.5 % low at 0.2 rad)
     exact = {**nominal, 'sensors.encoder_ticks_per_rev': 0.0}
-    rec = run_rig(exact, 'axle', lambda *a: (0.0, 0.0), 5.0, phi=math.pi + 0.05)
+    rec = run_rig(exact, 'axle', lambda *a: (0.0, 0.0), 5.0, phi=math.pi + 0.2)
     fit = body.fit_swing(rec.t, rec.wheel_pos.mean(axis=1))
-    assert fit.omega_n2.value == pytest.approx(MgL / Jt, rel=3e-4)
-    assert fit.omega_n2.value < MgL / Jt                  # the large-amplitude slowdown
-    assert fit.damping.value == pytest.approx(2 * kb / Jt, rel=2e-3)
+    assert fit.omega_n2.value == pytest.approx(MgL / Jt, rel=1e-6)
+    assert fit.damping.value == pytest.approx(2 * kb / Jt, rel=1e-6)
 
 
 def test_upright_stand_holds_the_pitch_and_leaves_yaw_and_travel(nominal):
@@ -113,20 +112,26 @@ def test_estimate_propagation_is_first_order():
 
 
 def _damped(t, w2, c, A=0.1, y0=-3.0):
-    sigma = c / 2
-    wd = math.sqrt(w2 - sigma ** 2)
-    return y0 + A * np.exp(-sigma * t) * np.cos(wd * t)
+    """The damped pendulum psi'' = -w2 sin(psi) - c psi' from psi = A at rest (scipy's
+    adaptive integrator as the oracle), read as y0 + psi."""
+    from scipy.integrate import solve_ivp
+    sol = solve_ivp(lambda _, z: [z[1], -w2 * math.sin(z[0]) - c * z[1]], (t[0], t[-1]),
+                    [A, 0.0], t_eval=t, rtol=1e-11, atol=1e-13, method='DOP853')
+    return y0 + sol.y[0]
 
 
 def test_swing_fit_recovers_a_damped_oscillation_and_its_interval():
     rng = np.random.default_rng(4)
     t = np.arange(0, 4.0, 0.005)
+    clean = body.fit_swing(t, _damped(t, 20.0, 1.5))
+    assert clean.omega_n2.value == pytest.approx(20.0, rel=1e-7)      # the pendulum itself
+    assert clean.damping.value == pytest.approx(1.5, rel=1e-7)
     inside = 0
     for k in range(20):
         y = _damped(t, 20.0, 1.5) + 5e-4 * rng.standard_normal(t.size)
         fit = body.fit_swing(t, y)
-        assert fit.omega_n2.value == pytest.approx(20.0, rel=1e-3)
-        assert fit.damping.value == pytest.approx(1.5, rel=1e-2)
+        assert fit.omega_n2.value == pytest.approx(20.0, rel=2e-3)    # se ~ 0.05 %
+        assert fit.damping.value == pytest.approx(1.5, rel=5e-3)
         inside += fit.omega_n2.covers(20.0)
     assert inside >= 16                          # 95 % intervals: ~19 of 20
 
@@ -210,50 +215,56 @@ def test_each_experiment_passes_its_own_rig_check(nominal):
 
 # --------------------------------------------------------------------------- hidden truth
 
-@pytest.fixture(scope='module')
-def hidden():
-    return identify_truth(7)
+IDENTIFIED = {'mip.yaml': ('pendulum.J_P', 'pendulum.L', 'pendulum.J_P_delta'),
+              'twsbt.yaml': ('rider.J_theta_P', 'rider.J_delta_P', 'drive.J_m')}
+
+
+@pytest.fixture(scope='module', params=['mip.yaml', 'twsbt.yaml'])
+def hidden(request):
+    return request.param, identify_truth(7, config=request.param)
 
 
 def test_hidden_truth_robot_identified_within_tolerance(hidden):
-    truth, est, results = hidden
-    true_model = make_model(load_config(None, sets(truth)).node_params('plant_sim'))
+    config, (truth, est, results) = hidden
+    true_model = make_model(load_config(config, sets(truth)).node_params('plant_sim'))
     a, b = true_model.held_wheel_dynamics()
     assert results['motor']['a'].value == pytest.approx(a, rel=0.03)
     assert results['motor']['b'].value == pytest.approx(b, rel=0.03)
-    for name in ('pendulum.J_P', 'pendulum.L', 'pendulum.J_P_delta'):
+    for name in IDENTIFIED[config]:
         assert est[name].value == pytest.approx(truth[name], rel=0.05), name
         assert est[name].covers(truth[name]) or abs(est[name].value / truth[name] - 1) < 1e-3
     # the truth is not the nominal robot: identification had something to find
-    nominal = load_config(None).node_params('plant_sim')
-    assert max(abs(truth[n] / nominal[n] - 1) for n in ('pendulum.J_P', 'pendulum.L')) > 0.05
-    # the swing's damping agrees with the motor's back-emf (two experiments, one kb)
-    assert est['check.swing_damping'].value == pytest.approx(1.0, abs=0.01)
+    nominal = load_config(config).node_params('plant_sim')
+    assert max(abs(truth[n] / nominal[n] - 1) for n in IDENTIFIED[config]) > 0.05
+    if config == 'mip.yaml':
+        # the swing's damping agrees with the motor's back-emf (two experiments, one kb)
+        assert est['check.swing_damping'].value == pytest.approx(1.0, abs=0.01)
 
 
 def test_identified_file_designs_a_loop_that_balances_the_true_robot(hidden, tmp_path):
     from mip_control.analysis.runs import design_delay_margins
     from mip_sim.closed_loop import ClosedLoop
-    truth, est, _ = hidden
-    user = load_config(None, sets({k: v for k, v in truth.items() if k in GIVEN}))
-    physical = {k: v for k, v in user.node_params('balance_controller').items()
-                if k in make_model(user.node_params('balance_controller')).params}
+    config, (truth, est, _) = hidden
+    given = GIVEN_TWSBT if config == 'twsbt.yaml' else GIVEN
+    user = load_config(config, sets({k: v for k, v in truth.items() if k in given}))
+    design = user.node_params('balance_controller')
+    physical = {k: v for k, v in design.items() if k in make_model(design).params}
     path = tmp_path / 'identified.yaml'
-    path.write_text(format_params_file(user.sections, physical, est, 'mip.yaml'))
+    path.write_text(format_params_file(user.sections, physical, est, config))
     text = path.read_text()
-    assert 'J_P: ' in text and '# identified, 95 % interval [' in text
+    assert '# identified, 95 % interval [' in text
     ident = load_config(path)                          # check_sections accepts it
-    for name in ('pendulum.J_P', 'pendulum.L', 'pendulum.J_P_delta', 'pendulum.M_P'):
+    for name in IDENTIFIED[config]:
         value = ident.node_params('balance_controller')[name]
-        assert value == pytest.approx(est[name].value if name in est else truth[name])
+        assert value == pytest.approx(est[name].value)
     dm_ident = design_delay_margins(ident)
-    dm_truth = design_delay_margins(load_config(None, sets(truth)))
+    dm_truth = design_delay_margins(load_config(config, sets(truth)))
     assert dm_ident['balance'] == pytest.approx(dm_truth['balance'], rel=0.10)
     assert dm_ident['loop'] == pytest.approx(dm_truth['loop'], rel=0.10)
     loop = ClosedLoop.from_config(ident, overrides={'plant_sim': truth}, metrics=True,
                                   record=False)
     loop.advance(3.0)
-    loop.push((25.0, 0.0, 0.0))
+    loop.push((25.0, 0.0, 0.0) if config == 'mip.yaml' else (150.0, 0.0, 0.0))
     loop.advance(8.0)
     r = loop.metrics.results()
     assert bool(r['armed']) and not bool(r['lost'])

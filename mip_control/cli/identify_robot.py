@@ -63,12 +63,14 @@ def robot_main(args, config, experiments, bags) -> int:
     )
     from mip_control.models.registry import make_model
     params = config.node_params('plant_sim')
-    if params.get('model') != 'mip':
-        return _error(f"the whole-robot experiments need the voltage-driven model 'mip' "
+    if params.get('model') not in ('mip', 'twsbt'):
+        return _error(f"the whole-robot experiments know the models 'mip' and 'twsbt' "
                       f"(config {config.path} has model {params.get('model')!r})")
     design = config.node_params('balance_controller')
     given = dict(make_model(design, config.source).params)
-    given['torque_per_volt'] = torque_per_volt(given)
+    given['model'] = design['model']
+    given['torque_per_volt'] = (torque_per_volt(given) if given['model'] == 'mip'
+                                else 1.0 / given['drive.rho'])
     log = None if args.json else print
     jobs = list(bags)
     results, sources = {}, {}

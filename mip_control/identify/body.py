@@ -15,8 +15,10 @@ swing (``stand: axle``)
     ``omega_n^2 = M_P g L / (J_P + M_P L^2)`` and ``2 sigma = 2 kb / (J_P + M_P L^2)``.
     :func:`fit_swing` fits ``y = y_0 + e^{-sigma t} (A cos omega_d t + B sin omega_d t)``
     to the encoder angle (the chassis-relative wheel angle reads ``-phi``), ``omega_n^2
-    = omega_d^2 + sigma^2``. The linearisation shortens the period by ``~A^2/16`` at an
-    amplitude ``A`` (0.06 % in ``omega_n^2`` for a release at 0.1 rad).
+    = omega_d^2 + sigma^2``, then, from there, the pendulum equation itself (``sin psi``:
+    the linear fit would read the period lengthened by ``~A^2/16`` at an amplitude ``A``,
+    0.125 % in ``omega_n^2`` at 0.1 rad, which ``J_P = M_P g L / omega_n^2 - M_P L^2``
+    amplifies).
 hold (``stand: axle``)
     A constant voltage on both motors holds the body at a tilt where gravity balances the
     stall torque: ``M_P g L sin(psi) = kt (V_L + V_R)`` (``kt = eta_g eta_m K_m K_g /
@@ -63,6 +65,29 @@ def _swing_model(x, tau):
     y0, A, B, sigma, wd = x
     e = np.exp(-sigma * tau)
     return y0 + e * (A * np.cos(wd * tau) + B * np.sin(wd * tau))
+
+
+def _pendulum(x, tau, sub: int = 2):
+    """``y0 + psi(tau)`` of ``psi'' = -omega_n^2 sin(psi) - 2 sigma psi'`` (RK4 at the
+    samples, ``sub`` steps each), ``x = (y0, psi0, psi0', sigma, omega_n^2)``."""
+    y0, p, v, sigma, w2 = (float(c) for c in x)
+    c = 2.0 * sigma
+    out = np.empty(tau.size)
+    out[0] = p
+    for i in range(1, tau.size):
+        h = (tau[i] - tau[i - 1]) / sub
+        for _ in range(sub):
+            k1p, k1v = v, -w2 * math.sin(p) - c * v
+            p2, v2 = p + 0.5 * h * k1p, v + 0.5 * h * k1v
+            k2p, k2v = v2, -w2 * math.sin(p2) - c * v2
+            p3, v3 = p + 0.5 * h * k2p, v + 0.5 * h * k2v
+            k3p, k3v = v3, -w2 * math.sin(p3) - c * v3
+            p4, v4 = p + h * k3p, v + h * k3v
+            k4p, k4v = v4, -w2 * math.sin(p4) - c * v4
+            p += h / 6.0 * (k1p + 2 * (k2p + k3p) + k4p)
+            v += h / 6.0 * (k1v + 2 * (k2v + k3v) + k4v)
+        out[i] = p
+    return y0 + out
 
 
 def fit_swing(t, y, *, min_periods: float = 1.5, resolution: float = 0.0) -> SwingFit:
@@ -115,24 +140,29 @@ def fit_swing(t, y, *, min_periods: float = 1.5, resolution: float = 0.0) -> Swi
         return _swing_model(x, tau) - y
 
     sol = least_squares(res, x0, x_scale='jac', xtol=1e-12, ftol=1e-12, gtol=1e-12)
-    x = sol.x
-    if x[4] < 0:
-        x[4], x[2] = -x[4], -x[2]
-    r = res(x)
+    y0, A, B, sigma, wd = sol.x
+    # the pendulum itself (no small-angle error), started from the linear fit
+    z0 = np.array([y0, A, -sigma * A + wd * B, sigma, wd * wd + sigma * sigma])
+
+    def res_nl(z):
+        return _pendulum(z, tau) - y
+
+    sol = least_squares(res_nl, z0, x_scale='jac', xtol=1e-12, ftol=1e-12, gtol=1e-12)
+    z = sol.x
+    r = res_nl(z)
     J = sol.jac
-    dof = max(r.size - x.size, 1)
+    dof = max(r.size - z.size, 1)
     s2 = float(r @ r) / dof
     cov = s2 * np.linalg.pinv(J.T @ J)
     q = float(student_t.ppf(0.975, dof))
-    sigma, wd = float(x[3]), float(x[4])
-    g_w = np.array([0, 0, 0, 2 * sigma, 2 * wd])
-    w2 = wd * wd + sigma * sigma
-    se_w2 = math.sqrt(max(float(g_w @ cov @ g_w), 0.0))
+    sigma, w2 = float(z[3]), float(z[4])
+    se_w2 = math.sqrt(max(float(cov[4, 4]), 0.0))
     se_c = 2 * math.sqrt(max(float(cov[3, 3]), 0.0))
+    wd = math.sqrt(max(w2 - sigma * sigma, 0.0))
     return SwingFit(omega_n2=estimate(w2, se_w2, q, '1/s^2'),
                     damping=estimate(2 * sigma, se_c, q, '1/s'), omega_d=wd,
                     zeta=sigma / math.sqrt(w2), residual_rms=math.sqrt(float(r @ r) / r.size),
-                    periods=periods, amplitude=amp, t=t, y=y, y_hat=_swing_model(x, tau))
+                    periods=periods, amplitude=amp, t=t, y=y, y_hat=_pendulum(z, tau))
 
 
 @dataclass

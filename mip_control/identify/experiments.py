@@ -51,7 +51,14 @@ class Experiment:
 
 # --------------------------------------------------------------------------- programs
 
-def _motor_program(params, duration, *, amplitude=6.0, bit=0.04, seed=0):
+def _limit(params) -> float:
+    return float(params.get('actuator.limit', 12.0))
+
+
+def _motor_program(params, duration, *, amplitude=None, bit=0.04, seed=0):
+    """PRBS on both wheels, bit ``bit`` s, levels ``+-amplitude`` (default half the
+    actuator limit: 6 V of the MIP's 12 V)."""
+    amplitude = 0.5 * _limit(params) if amplitude is None else amplitude
     n = int(round(duration * params['sensor_rate'])) + 2
     hold = max(1, int(round(bit * params['sensor_rate'])))
     u = prbs(n, seed=seed, amplitude=amplitude, hold=hold)
@@ -62,18 +69,20 @@ def _zero_program(params, duration):
     return lambda k, t, pos, gyro: (0.0, 0.0)
 
 
-def _hold_program(params, duration, *, probe=0.5, target=0.5, min_level=2.0,
+def _hold_program(params, duration, *, probe=None, target=0.5, min_level=2.0,
                   window=1.0, steps=1):
-    """Levels of both motors' volts, each held until the angle settles (the last
+    """Levels of both motors' inputs, each held until the angle settles (the last
     ``window`` s within ``steps`` encoder steps, at least ``min_level`` s): rest, a probe
-    of ``probe`` V, then levels scaled from the probe's tilt to ``sin(tilt)`` of
-    ``+-target`` and ``+-target/2``, and rest again."""
+    of ``probe`` (default 1/24 of the actuator limit: 0.5 V of 12 V), then levels scaled
+    from the probe's tilt to ``sin(tilt)`` of ``+-target`` and ``+-target/2`` (at most the
+    limit), and rest again."""
+    probe = _limit(params) / 24.0 if probe is None else probe
     rate = params['sensor_rate']
     ticks = params.get('sensors.encoder_ticks_per_rev', 0.0)
     tol = steps * (2 * math.pi / ticks if ticks > 0 else 1e-4)
     state = {'levels': [0.0, probe], 'i': 0, 'start': 0}
     w = int(round(window * rate))
-    limit = float(params.get('actuator.limit', math.inf))
+    limit = _limit(params)
 
     def program(k, t, pos, gyro):
         levels, i = state['levels'], state['i']
@@ -136,7 +145,8 @@ def _fit_hold(rec: RigRecord, known) -> dict:
 
 
 def _fit_spin(rec: RigRecord, known) -> dict:
-    r, D = known['pendulum.r'], known['pendulum.D']
+    r, D = (known['pendulum.r'], known['pendulum.D']) if 'pendulum.r' in known else (
+        known['wheel.r'], known['wheel.D'])
     yaw = r * (rec.wheel_pos[:, 1] - rec.wheel_pos[:, 0]) / D
     fit = body.fit_spin(rec.t, rec.u[:, 1] - rec.u[:, 0], yaw)
     from mip_control.identify.estimate import estimate
@@ -151,8 +161,10 @@ def _fit_friction(rec: RigRecord, known) -> dict:
             'breakaway': fit.breakaway}
 
 
-def _ramp_program(params, duration, *, peak=3.0):
-    """A slow triangle of both motors' volts: 0 -> +peak -> -peak -> 0."""
+def _ramp_program(params, duration, *, peak=None):
+    """A slow triangle of both motors' inputs: 0 -> +peak -> -peak -> 0 (default a
+    quarter of the actuator limit)."""
+    peak = _limit(params) / 4.0 if peak is None else peak
     T = duration
 
     def program(k, t, pos, gyro):

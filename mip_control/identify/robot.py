@@ -28,7 +28,7 @@ import yaml
 
 from mip_control.identify.estimate import Estimate, propagate
 
-__all__ = ['GIVEN', 'torque_per_volt', 'identified_parameters', 'format_params_file',
+__all__ = ['GIVEN', 'GIVEN_TWSBT', 'torque_per_volt', 'identified_parameters', 'format_params_file',
            'write_params_file', 'format_robot']
 
 #: Parameters a user measures or reads (scale, ruler, data sheet), never identified.
@@ -59,6 +59,8 @@ def identified_parameters(results: Mapping[str, dict], given: Mapping[str, Any])
         Parameter name -> Estimate, plus ``'check.swing_damping'``: the swing's damping over
         the one the motor's ``kb`` predicts (1 when the two agree; needs motor and swing).
     """
+    if given.get('model') == 'twsbt':
+        return _twsbt_parameters(results, given)
     g, r, D, M_P = (given[k] for k in ('pendulum.g', 'pendulum.r', 'pendulum.D',
                                        'pendulum.M_P'))
     kt = torque_per_volt(given)
@@ -100,6 +102,47 @@ def identified_parameters(results: Mapping[str, dict], given: Mapping[str, Any])
             a, b = results['motor']['a'], results['motor']['b']
             out['motor.B_eq'] = propagate(lambda c, a, b: c - (-a * kt / b), fr['viscous'],
                                           a, b, unit='N m s/rad')
+    return out
+
+
+#: document 003's given values: the torque input needs no data-sheet scale; the rider's
+#: height (a ruler) sets ``L = height / 2`` (eq. 9).
+GIVEN_TWSBT = ('g', 'rider.m_P', 'rider.height', 'wheel.r', 'wheel.m_w', 'wheel.J_w',
+               'wheel.D', 'drive.rho')
+
+
+def _twsbt_parameters(results, given) -> dict:
+    """Document 003 (torque input ``tau`` at the motor, ``tau / rho`` at the wheel):
+
+    motor ``b = 1 / (rho J)``, ``a = -c / J`` with ``J = J_w + J_m / rho^2``, ``c = psi /
+    rho^2`` (eqs. 6, 12): ``J_m = (1/(rho b) - J_w) rho^2``, ``psi = -a rho / b``; swing
+    ``omega_n^2 = m_P g L / (m_P L^2 + J_thetaP + 2 J_m / rho^2)``; spin ``b = D / (2 r rho
+    J_yaw)`` with ``J_yaw = J_deltaP + J_m D^2 / (2 r^2 rho^2)`` upright; hold ``|k| =
+    1 / (rho m_P g L)`` checks the height.
+    """
+    g, m_P, r, D, rho, J_w = (given[k] for k in ('g', 'rider.m_P', 'wheel.r', 'wheel.D',
+                                                 'drive.rho', 'wheel.J_w'))
+    L = given['rider.height'] / 2
+    out: dict[str, Estimate] = {}
+    if 'motor' not in results:
+        return out
+    a, b = results['motor']['a'], results['motor']['b']
+
+    def J_m(b):
+        return (1.0 / (rho * b) - J_w) * rho ** 2
+    out['drive.J_m'] = propagate(J_m, b, unit='kg m^2')
+    out['drive.psi'] = propagate(lambda a, b: -a * rho / b, a, b, unit='N m s/rad')
+    if 'swing' in results:
+        out['rider.J_theta_P'] = propagate(
+            lambda w2, b: m_P * g * L / w2 - m_P * L * L - 2 * J_m(b) / rho ** 2,
+            results['swing']['omega_n2'], b, unit='kg m^2')
+    if 'spin' in results:
+        out['rider.J_delta_P'] = propagate(
+            lambda by, b: D / (2 * r * rho * abs(by)) - J_m(b) * D * D / (2 * r * r * rho ** 2),
+            results['spin']['b'], b, unit='kg m^2')
+    if 'hold' in results:
+        out['check.height'] = propagate(lambda k: 2.0 / (rho * g * abs(k) * m_P),
+                                        results['hold']['k'], unit='m')
     return out
 
 
