@@ -155,14 +155,15 @@ def test_hold_fit_is_the_arcsine_of_the_stall_torque():
         body.fit_hold([1.0, 1.0, 2.0], [0.0, 0.0, 0.1])
 
 
-def _karnopp(kt=0.84, J=0.28, c=0.64, Tc=0.08, Tb=0.12, T=40.0, peak=3.0, rate=200, sub=50):
+def _karnopp(kt=0.84, J=0.28, c=0.64, Tc=0.08, Tb=0.12, T=40.0, peak=3.0, rate=200, sub=50,
+             th0=0.0):
     """A wheel with Karnopp friction under the ramp 0 -> peak -> -peak -> 0, encoder 4096."""
     n = int(T * rate) + 1
     t = np.arange(n) / rate
     h = 1 / (rate * sub)
     s = t / T
     u = peak * np.where(s < 0.25, 4 * s, np.where(s < 0.75, 2 - 4 * s, 4 * s - 4))
-    w = th = 0.0
+    w, th = 0.0, th0
     y = np.empty(n)
     for k in range(n):
         y[k] = th

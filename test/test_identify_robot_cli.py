@@ -179,3 +179,30 @@ def test_ros_path_records_the_pure_experiment(ros_context, nominal, tmp_path):
     given = make_model(nominal).params
     a, b = fit_record('swing', ros, given), fit_record('swing', pure, given)
     assert a['omega_n2'].value == pytest.approx(b['omega_n2'].value, rel=1e-6)
+
+
+def test_friction_bag_of_a_karnopp_drive(nominal, tmp_path, capsys):
+    """A ramp record of Karnopp's drive (simulated in the test, both wheels), the body held
+    at rest: --kind friction gives the three torques of the drive."""
+    import sys
+    from pathlib import Path
+
+    from mip_control.analysis.rig import RigRecord
+    from mip_control.identify.robot import torque_per_volt
+    sys.path.insert(0, str(Path(__file__).parent))
+    from test_identify_robot import _karnopp
+    kt = torque_per_volt(make_model(nominal).params)
+    t, u, y = _karnopp(kt=kt, c=0.7, Tc=0.1, Tb=0.15)
+    _, _, y2 = _karnopp(kt=kt, c=0.7, Tc=0.1, Tb=0.15, th0=0.3)   # another encoder phase
+    n = t.size
+    rec = RigRecord(t, np.column_stack([u, u]), np.column_stack([y, y2]),
+                    np.zeros((n, 3)), np.tile([0.0, 0.0, 9.81], (n, 1)), 'held', STEP)
+    path = write_rig_bag(tmp_path / 'ramp', rec)
+    assert identify_main(_parser().parse_args([str(path), '--kind', 'friction',
+                                               '--json'])) == 0
+    doc = json.loads(capsys.readouterr().out)
+    got = doc['experiments']['friction']
+    for key, truth in (('viscous', 0.7), ('coulomb', 0.1), ('breakaway', 0.15)):
+        assert got[key]['value'] == pytest.approx(truth, rel=0.15), key
+        assert got[key]['ci95'][0] <= truth <= got[key]['ci95'][1], key
+    assert doc['identified']['drive.coulomb_torque']['value'] == got['coulomb']['value']

@@ -148,7 +148,8 @@ SUBCOMMANDS: dict[str, tuple[str, Callable[[argparse.ArgumentParser], None],
     'analyze': ('metrics and plots of a recorded bag; --validate reproduces document 000 '
                 'section 4.5', add_analyze_arguments, _analyze),
     'identify': ("identify the motor model theta'' = a theta' + b V (document 000 section "
-                 '4.2) from a PRBS bag, or record one with --experiment',
+                 '4.2) from a PRBS bag, or record one with --experiment; the whole robot '
+                 '(--kind/--experiment swing, hold, spin, friction; --write PARAMS.yaml)',
                  add_identify_arguments, _identify),
     'teleop': ('keyboard teleop of cmd_vel in the terminal, or a scripted drive (--script)',
                _teleop_arguments, _teleop),
