@@ -111,6 +111,20 @@ def test_estimate_propagation_is_first_order():
     assert e.ci == pytest.approx((8.0 - 1.959964 * e.se, 8.0 + 1.959964 * e.se), rel=1e-6)
 
 
+def test_long_run_factor_of_white_correlated_and_duplicated_residuals():
+    from mip_control.identify.experiments import long_run_factor
+    rng = np.random.default_rng(0)
+    white = rng.standard_normal(20000)
+    assert long_run_factor(white) == pytest.approx(1.0, abs=0.25)     # 400 blocks: +-7 %
+    ar = np.empty(20000)                            # AR(1), rho 0.8: (1 + rho)/(1 - rho) = 9
+    ar[0] = 0.0
+    for k in range(1, ar.size):
+        ar[k] = 0.8 * ar[k - 1] + rng.standard_normal()
+    assert long_run_factor(ar, block=200) == pytest.approx(9.0, rel=0.2)
+    both = np.column_stack([white, white])          # two wheels erring alike: twice
+    assert long_run_factor(both) == pytest.approx(2.0 * long_run_factor(white), rel=1e-9)
+
+
 def _damped(t, w2, c, A=0.1, y0=-3.0):
     """The damped pendulum psi'' = -w2 sin(psi) - c psi' from psi = A at rest (scipy's
     adaptive integrator as the oracle), read as y0 + psi."""

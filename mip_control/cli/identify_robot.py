@@ -14,9 +14,12 @@ def _error(text: str) -> int:
 
 
 def _motor_estimates(fit) -> dict:
-    from mip_control.identify.estimate import Estimate
-    return {'fit': fit, 'a': Estimate(fit.a, fit.se_a, fit.ci_a, '1/s'),
-            'b': Estimate(fit.b, fit.se_b, fit.ci_b, 'rad/s^2/V')}
+    """The motor's ``a``, ``b`` with the intervals widened for correlated residuals, as the
+    pure path has them (:func:`~mip_control.identify.experiments.long_run_factor`)."""
+    from mip_control.identify.experiments import _inflated, long_run_factor
+    f = long_run_factor(fit.theta - fit.theta_hat)
+    return {'fit': fit, 'a': _inflated(fit.a, fit.se_a, fit.ci_a, f, '1/s'),
+            'b': _inflated(fit.b, fit.se_b, fit.ci_b, f, 'rad/s^2/V')}
 
 
 def _record(args, config, name: str, log, duration):

@@ -26,7 +26,7 @@ from mip_control.identify.fit import fit_motor
 from mip_control.identify.prbs import prbs
 
 __all__ = ['Experiment', 'EXPERIMENTS', 'check_rig', 'run_simulated', 'fit_record',
-           'PendingExperiment']
+           'PendingExperiment', 'long_run_factor']
 
 
 class PendingExperiment(RuntimeError):
@@ -123,13 +123,45 @@ def _mean_wheels(rec: RigRecord) -> np.ndarray:
     return rec.wheel_pos.mean(axis=1)
 
 
+def long_run_factor(residuals, block: int = 50) -> float:
+    """Variance inflation of a least-squares estimate whose residuals are not white.
+
+    The fit's covariance ``s^2 (J^T J)^-1`` assumes independent residuals; an encoder's
+    quantisation error on a smooth trajectory is not (a slow saw-tooth), and two wheels
+    driven alike err alike. The factor is the long-run variance over the sample variance
+    by batch means, ``Var(block sums) / (block Var(r))`` in each record (column), times
+    ``1 + rho`` with ``rho`` the mean correlation between the records; at least 1.
+    """
+    r = np.asarray(residuals, float)
+    r = r[:, None] if r.ndim == 1 else r
+    r = r[np.all(np.isfinite(r), axis=1)]
+    r = r - r.mean(axis=0)
+    n = r.shape[0] // block * block
+    if n < 4 * block:
+        return 1.0
+    sums = r[:n].reshape(-1, block, r.shape[1]).sum(axis=1)
+    var = r.var(axis=0)
+    within = float(np.mean(sums.var(axis=0) / (block * np.where(var > 0, var, 1.0))))
+    rho = 0.0
+    if r.shape[1] > 1:
+        c = np.corrcoef(r.T)
+        rho = float(np.mean(c[np.triu_indices(r.shape[1], 1)]))
+    return max(1.0, within * (1.0 + max(rho, 0.0)))
+
+
+def _inflated(value, se, ci, factor, unit):
+    """An Estimate of ``value`` with ``se`` and the ``t`` quantile of ``ci`` widened by
+    ``sqrt(factor)``."""
+    from mip_control.identify.estimate import estimate
+    q = (ci[1] - value) / se if se > 0 else 0.0
+    return estimate(value, se * math.sqrt(factor), q, unit)
+
+
 def _fit_motor(rec: RigRecord, known) -> dict:
     fit = fit_motor(rec.t, rec.u, rec.wheel_pos)
-    from mip_control.identify.estimate import estimate
-    return {'fit': fit, 'a': estimate(fit.a, fit.se_a, (fit.ci_a[1] - fit.a) / fit.se_a
-                                      if fit.se_a > 0 else 0.0, '1/s'),
-            'b': estimate(fit.b, fit.se_b, (fit.ci_b[1] - fit.b) / fit.se_b
-                          if fit.se_b > 0 else 0.0, 'rad/s^2/V')}
+    f = long_run_factor(fit.theta - fit.theta_hat)
+    return {'fit': fit, 'a': _inflated(fit.a, fit.se_a, fit.ci_a, f, '1/s'),
+            'b': _inflated(fit.b, fit.se_b, fit.ci_b, f, 'rad/s^2/V')}
 
 
 def _fit_swing(rec: RigRecord, known) -> dict:
@@ -149,9 +181,8 @@ def _fit_spin(rec: RigRecord, known) -> dict:
         known['wheel.r'], known['wheel.D'])
     yaw = r * (rec.wheel_pos[:, 1] - rec.wheel_pos[:, 0]) / D
     fit = body.fit_spin(rec.t, rec.u[:, 1] - rec.u[:, 0], yaw)
-    from mip_control.identify.estimate import estimate
-    q = (fit.ci_b[1] - fit.b) / fit.se_b if fit.se_b > 0 else 0.0
-    return {'fit': fit, 'b': estimate(fit.b, fit.se_b, q, 'rad/s^2/V')}
+    f = long_run_factor(fit.theta - fit.theta_hat)
+    return {'fit': fit, 'b': _inflated(fit.b, fit.se_b, fit.ci_b, f, 'rad/s^2/V')}
 
 
 def _fit_friction(rec: RigRecord, known) -> dict:
