@@ -187,7 +187,11 @@ def _fit_spin(rec: RigRecord, known) -> dict:
 
 def _fit_friction(rec: RigRecord, known) -> dict:
     from mip_control.identify.friction import fit_friction_ramp
-    fit = fit_friction_ramp(rec.t, rec.u, rec.wheel_pos, known['torque_per_volt'])
+    from mip_control.identify.robot import torque_per_volt
+    kt = known.get('torque_per_volt')
+    if kt is None:                     # the voltage-driven MIP: its data sheet's (4.12)
+        kt = torque_per_volt(known) if 'motor.K_m' in known else 1.0 / known['drive.rho']
+    fit = fit_friction_ramp(rec.t, rec.u, rec.wheel_pos, kt)
     return {'fit': fit, 'viscous': fit.viscous, 'coulomb': fit.coulomb,
             'breakaway': fit.breakaway}
 
