@@ -15,10 +15,13 @@ import numpy as np
 
 from mip_control.models.registry import make_model
 from mip_control.models.sensors import SensorConfig
+from mip_control.parameters.spec import ParameterError
 from mip_control.parameters.tables import STATE8_NAMES
+from mip_sim.drive import drive_config
 from mip_sim.ground import attach_ground, check_ground
 from mip_sim.integrator import Plant
 from mip_sim.sensors import Measurement, Sensors
+from mip_sim.stand import StandPlant
 
 __all__ = ['Simulator', 'initial_state', 'COMMON_PLANT_KEYS']
 
@@ -66,12 +69,26 @@ class Simulator:
 
         def each(key, default=None):
             return p.get(key, default) if one else [q.get(key, default) for q in snaps]
-        plant = Plant(models[0] if one else models, p['physics_rate'], p['sensor_rate'],
-                      p['command_timeout'], p['ground_pitch_limit'], each('disturbance_duration'),
-                      initial_state(params), held=p['held'], stand=p.get('stand', ''))
+        drive = drive_config(p if one else snaps, models[0])
+        grip = np.asarray(each('ground.grip', math.inf), float)
+        if drive is not None and (drive.friction or drive.gear) and np.any(np.isfinite(grip)):
+            raise ParameterError(
+                'plant_sim: a traction limit (ground.grip) together with drive friction or '
+                'backlash is not modelled; set ground.grip: .inf, or drive.coulomb_torque, '
+                'drive.breakaway_torque and drive.backlash to 0')
+        stand = p.get('stand', '')
+        if stand and drive is not None:
+            raise ParameterError(
+                f"plant_sim: the stand '{stand}' with the non-ideal drive (friction, backlash, "
+                'battery, PWM) is not modelled; set stand: \'\' or the drive.*, battery.* and '
+                'driver.* parameters to their defaults')
+        args = (models[0] if one else models, p['physics_rate'], p['sensor_rate'],
+                p['command_timeout'], p['ground_pitch_limit'], each('disturbance_duration'),
+                initial_state(params))
         # a rig (mip_sim.stand) holds the robot off the slope and its traction limit
-        self.plant = plant if plant.stand else attach_ground(
-            plant, each('ground.slope', 0.0), each('ground.grip', math.inf))
+        self.plant = StandPlant(*args, stand=stand) if stand else attach_ground(
+            Plant(*args, held=p['held'], drive=drive), each('ground.slope', 0.0),
+            each('ground.grip', math.inf))
         model = self.model = self.plant.model
         configs = [SensorConfig.from_params(q) for q in snaps]
         self.sensors = Sensors(configs[0] if one else configs, model.wheel_radius, model.track,

@@ -27,7 +27,9 @@ yaw decoupled), so:
 """
 from __future__ import annotations
 
-__all__ = ['STAND_MODES', 'stand_rates', 'step_stand']
+from mip_sim.integrator import Plant, _rk4
+
+__all__ = ['STAND_MODES', 'stand_rates', 'step_stand', 'StandPlant']
 
 #: Values of the plant_sim parameter ``stand`` ('' = off: the free robot).
 STAND_MODES = ('', 'axle', 'upright')
@@ -64,3 +66,19 @@ def step_stand(plant, rk4) -> None:
     plant.t_ns += plant.period_ns
     now = stand_rates(xp, model, mass, z, u_l, u_r, mode)[:6]
     plant.state, plant.accel = xp.stack(z), xp.stack(now)
+
+
+class StandPlant(Plant):
+    """A :class:`~mip_sim.integrator.Plant` on the rig ``stand`` (:data:`STAND_MODES`):
+    the same robot, stepped by :func:`step_stand` (keyword ``stand``; the rest as
+    :class:`~mip_sim.integrator.Plant`, without ``held`` or a drive)."""
+
+    def __init__(self, *args, stand: str, **kwargs):
+        if stand not in STAND_MODES[1:]:
+            raise ValueError(f"stand must be one of {STAND_MODES[1:]}, got {stand!r}")
+        super().__init__(*args, **kwargs)
+        self.stand = stand
+
+    def step_control_period(self) -> None:
+        """One sensor period on the rig (:func:`step_stand`)."""
+        step_stand(self, _rk4)
