@@ -19,8 +19,6 @@ from mip_control.config import load_config
 from mip_control.identify import body
 from mip_control.identify.estimate import estimate, propagate
 from mip_control.identify.experiments import (
-    EXPERIMENTS,
-    PendingExperiment,
     check_rig,
     fit_record,
     run_simulated,
@@ -203,10 +201,34 @@ def test_friction_fit_recovers_karnopp_viscous_coulomb_breakaway():
     assert fit.breakaway.value == pytest.approx(0.12, rel=0.03)
 
 
-def test_friction_on_the_simulator_is_pending(nominal):
-    assert EXPERIMENTS['friction'].pending
-    with pytest.raises(PendingExperiment, match='friction is pending: drive.coulomb_torque'):
-        run_simulated('friction', nominal)
+def test_friction_experiment_on_the_non_ideal_drive():
+    """The ramp on the simulator's stick-slip drive (mip_sim.drive) of a hidden-truth robot:
+    the three torques within 15 % and inside their intervals."""
+    from mip_control.identify.robot import torque_per_volt
+    truth = truth_values(7)
+    rng = np.random.default_rng(7)
+    coulomb = float(rng.uniform(0.03, 0.1))
+    breakaway = coulomb * float(rng.uniform(1.2, 1.8))
+    cfg = load_config(None, sets(truth) + [f'plant_sim.drive.coulomb_torque={coulomb}',
+                                           f'plant_sim.drive.breakaway_torque={breakaway}'])
+    plant = cfg.node_params('plant_sim')
+    model = make_model(plant)
+    rec = run_simulated('friction', plant)
+    given = {**make_model(plant).params}
+    res = fit_record('friction', rec, given)
+    viscous = model.motor.damping + model.motor.B_eq          # back-emf and B_eq: one term
+    for key, value in (('viscous', viscous), ('coulomb', coulomb), ('breakaway', breakaway)):
+        assert res[key].value == pytest.approx(value, rel=0.15), key
+    assert res['coulomb'].covers(coulomb) and res['breakaway'].covers(breakaway)
+    assert res['viscous'].value == pytest.approx(viscous, rel=0.01)
+    assert res['fit'].inertia.value == pytest.approx(model.motor.J_eq, rel=0.02)
+    assert given and torque_per_volt(given) == pytest.approx(model.motor.torque_per_volt)
+
+
+def test_the_stand_refuses_the_non_ideal_drive(nominal):
+    from mip_control.parameters.spec import ParameterError
+    with pytest.raises(ParameterError, match="the stand 'axle' with the non-ideal drive"):
+        _sim(nominal, stand='axle', **{'drive.coulomb_torque': 0.05})
 
 
 # --------------------------------------------------------------------------- rig checks

@@ -150,11 +150,6 @@ def test_a_swing_too_short_to_fit_is_refused(nominal, tmp_path, capsys):
     _one_line_error(capsys, 'swing too short to fit: ')
 
 
-def test_friction_experiment_is_reported_pending(capsys):
-    assert identify_main(_parser().parse_args(['--experiment', 'friction'])) == 2
-    _one_line_error(capsys, '--experiment friction is pending: drive.coulomb_torque')
-
-
 def test_kinds_must_match_the_bags(bags, capsys):
     _, paths = bags
     args = _parser().parse_args([str(paths['swing']), '--kind', 'swing', '--kind', 'hold'])
@@ -198,11 +193,17 @@ def test_friction_bag_of_a_karnopp_drive(nominal, tmp_path, capsys):
     rec = RigRecord(t, np.column_stack([u, u]), np.column_stack([y, y2]),
                     np.zeros((n, 3)), np.tile([0.0, 0.0, 9.81], (n, 1)), 'held', STEP)
     path = write_rig_bag(tmp_path / 'ramp', rec)
-    assert identify_main(_parser().parse_args([str(path), '--kind', 'friction',
-                                               '--json'])) == 0
+    out = tmp_path / 'identified.yaml'
+    assert identify_main(_parser().parse_args([str(path), '--kind', 'friction', '--json',
+                                               '--write', str(out)])) == 0
     doc = json.loads(capsys.readouterr().out)
     got = doc['experiments']['friction']
     for key, truth in (('viscous', 0.7), ('coulomb', 0.1), ('breakaway', 0.15)):
         assert got[key]['value'] == pytest.approx(truth, rel=0.15), key
         assert got[key]['ci95'][0] <= truth <= got[key]['ci95'][1], key
     assert doc['identified']['drive.coulomb_torque']['value'] == got['coulomb']['value']
+    # the identified drive goes to plant_sim (its parameters), with its interval
+    plant = load_config(out).node_params('plant_sim')
+    assert plant['drive.coulomb_torque'] == pytest.approx(got['coulomb']['value'])
+    assert plant['drive.breakaway_torque'] == pytest.approx(got['breakaway']['value'])
+    assert 'coulomb_torque: ' in out.read_text() and '95 % interval' in out.read_text()

@@ -221,9 +221,7 @@ EXPERIMENTS = {e.name: e for e in (
     Experiment('spin', 'upright', 3.0, _spin_program, _fit_spin,
                'b = kt D / (2 J_Pdelta r^2): the yaw acceleration per differential volt'),
     Experiment('friction', 'held', 40.0, _ramp_program, _fit_friction,
-               'viscous, Coulomb and break-away torque of the drive (a slow ramp)',
-               pending='drive.coulomb_torque and drive.breakaway_torque (the non-ideal '
-                       "drive of helper 'drive') are not plant parameters yet"),
+               'viscous, Coulomb and break-away torque of the drive (a slow ramp)'),
 )}
 
 

@@ -17,7 +17,8 @@ mechanical ``B_eq``: with a voltage input the two are one coefficient). The ramp
 * each start from rest: the time ``t_b`` the wheel broke away, fitted to the angle over
   the next ``settle`` s by the moving dynamics (known ``J``, ``c``, ``T_c``, from ``w = 0``
   at ``t_b``), hence ``T_s = kt |V(t_b)|``; the interval from that fit (the starts pooled:
-  their mean and its standard error with Student's ``t`` over the starts).
+  their mean and its standard error with Student's ``t`` over the starts, the wheels that
+  start within 0.1 s of each other counted as one start).
 """
 from __future__ import annotations
 
@@ -150,7 +151,15 @@ def fit_friction_ramp(t, u, wheel_pos, kt: float, *, window: float = 0.2,
                                 diff_step=1e-4)
         except ValueError:
             continue
-        tbs.append(abs(kt * np.interp(sol.x[0], t, uj)))
+        tbs.append((float(sol.x[0]), abs(kt * np.interp(sol.x[0], t, uj))))
+    # wheels that start together (both driven alike) are one event, not two
+    events: list[list[float]] = []
+    for when, torque in sorted(tbs):
+        if events and when - events[-1][0] < 0.1:
+            events[-1][1].append(torque)
+        else:
+            events.append([when, [torque]])
+    tbs = [float(np.mean(torques)) for _, torques in events]
     if len(tbs) >= 2:
         tb = np.array(tbs)
         qb = float(student_t.ppf(0.975, tb.size - 1))

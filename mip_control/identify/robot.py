@@ -175,10 +175,25 @@ def format_params_file(sections: Mapping[str, Mapping[str, Any]], physical: Mapp
                        estimates: Mapping[str, Estimate], source: str) -> str:
     """Params file text: ``sections`` (flat, :func:`params_file_sections` layout) with the
     robot's ``physical`` parameters under ``/**`` (and removed from node sections), each
-    identified one set to its estimate with the interval in a comment."""
-    notes = {k: e.comment() for k, e in estimates.items() if k in physical}
+    identified one set to its estimate with the interval in a comment; the drive's friction
+    (plant_sim parameters) under ``plant_sim``. ``motor.B_eq`` only when its interval is
+    above 0 (else the back-emf explains the ramp's whole viscous term)."""
+    from mip_control.parameters.tables import PLANT_SIM
+    plant_names = {spec.name for spec in PLANT_SIM}
+    estimates = {k: e for k, e in estimates.items()
+                 if not (k == 'motor.B_eq' and e.ci[0] <= 0.0)}
+    notes = {k: e.comment() for k, e in estimates.items()
+             if k in physical or k in plant_names}
     phys = {k: (float(estimates[k].value) if k in estimates else v)
             for k, v in physical.items()}
+    plant = {k: max(float(e.value), 0.0) for k, e in estimates.items()
+             if k in plant_names and k not in physical}
+    if 'drive.breakaway_torque' in plant:
+        plant['drive.breakaway_torque'] = max(plant['drive.breakaway_torque'],
+                                              plant.get('drive.coulomb_torque', 0.0))
+    sections = {k: dict(v) for k, v in sections.items()}
+    if plant:
+        sections.setdefault('plant_sim', {}).update(plant)
     lines = [f'# The robot identified by mip identify (base: {source}).',
              '# Identified values carry their 95 % interval; the others are the given ones',
              '# (scale, ruler, data sheet) of the base file.']
