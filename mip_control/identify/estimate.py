@@ -10,7 +10,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-__all__ = ['Estimate', 'estimate', 'propagate', 'Z95']
+__all__ = ['Estimate', 'estimate', 'exact', 'propagate', 'Z95']
 
 Z95 = 1.959963984540054
 
@@ -69,5 +69,3 @@ def propagate(f, *args: Estimate, unit: str = '') -> Estimate:
         var += ((f(*xp) - f(*xm)) / (2 * h) * a.se) ** 2
     return estimate(v, math.sqrt(var), unit=unit)
 
-
-__all__.append('exact')
