@@ -59,7 +59,7 @@ class Simulator:
                                  'batch')
         p = snaps[0]
         if p['held'] and p.get('stand'):
-            raise ValueError(f"plant_sim: held and stand {p['stand']!r} exclude each other")
+            raise ParameterError(f"plant_sim: held and stand {p['stand']!r} exclude each other")
         if p['held'] and not one:
             raise ValueError('a batch has no held body (plant_sim held: false)')
         models = [make_model(q, 'plant_sim' if one else f'plant_sim (robot {k})')
