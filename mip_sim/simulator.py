@@ -21,12 +21,13 @@ from mip_sim.drive import drive_config
 from mip_sim.ground import attach_ground, check_ground
 from mip_sim.integrator import Plant
 from mip_sim.sensors import Measurement, Sensors
+from mip_sim.stand import StandPlant
 
 __all__ = ['Simulator', 'initial_state', 'COMMON_PLANT_KEYS']
 
 #: plant_sim parameters every robot of a batch shares (the time base and contact model).
 COMMON_PLANT_KEYS = ('model', 'physics_rate', 'sensor_rate', 'command_timeout',
-                     'ground_pitch_limit', 'held')
+                     'ground_pitch_limit', 'held', 'stand')
 
 
 def initial_state(params) -> np.ndarray:
@@ -57,6 +58,8 @@ class Simulator:
                 raise ValueError(f"plant_sim '{key}' must be the same for every robot of a "
                                  'batch')
         p = snaps[0]
+        if p['held'] and p.get('stand'):
+            raise ParameterError(f"plant_sim: held and stand {p['stand']!r} exclude each other")
         if p['held'] and not one:
             raise ValueError('a batch has no held body (plant_sim held: false)')
         models = [make_model(q, 'plant_sim' if one else f'plant_sim (robot {k})')
@@ -73,16 +76,25 @@ class Simulator:
                 'plant_sim: a traction limit (ground.grip) together with drive friction or '
                 'backlash is not modelled; set ground.grip: .inf, or drive.coulomb_torque, '
                 'drive.breakaway_torque and drive.backlash to 0')
-        self.plant = attach_ground(
-            Plant(models[0] if one else models, p['physics_rate'], p['sensor_rate'],
-                  p['command_timeout'], p['ground_pitch_limit'], each('disturbance_duration'),
-                  initial_state(params), held=p['held'], drive=drive),
-            each('ground.slope', 0.0), each('ground.grip', math.inf))
+        stand = p.get('stand', '')
+        if stand and drive is not None:
+            raise ParameterError(
+                f"plant_sim: the stand '{stand}' with the non-ideal drive (friction, backlash, "
+                'battery, PWM) is not modelled; set stand: \'\' or the drive.*, battery.* and '
+                'driver.* parameters to their defaults')
+        args = (models[0] if one else models, p['physics_rate'], p['sensor_rate'],
+                p['command_timeout'], p['ground_pitch_limit'], each('disturbance_duration'),
+                initial_state(params))
+        # a rig (mip_sim.stand) holds the robot off the slope and its traction limit
+        self.plant = StandPlant(*args, stand=stand) if stand else attach_ground(
+            Plant(*args, held=p['held'], drive=drive), each('ground.slope', 0.0),
+            each('ground.grip', math.inf))
         model = self.model = self.plant.model
         configs = [SensorConfig.from_params(q) for q in snaps]
         self.sensors = Sensors(configs[0] if one else configs, model.wheel_radius, model.track,
                                model.gravity, self.plant.period_ns * 1e-9, each('seed'),
-                               slope=0.0 if p['held'] else each('ground.slope', 0.0))
+                               slope=0.0 if p['held'] or p.get('stand') else
+                               each('ground.slope', 0.0))
 
     def sample(self) -> Measurement:
         """The sensors' sample of the plant now (a held body: the IMU sees it at rest while

@@ -168,7 +168,8 @@ SUBCOMMANDS: dict[str, tuple[str, Callable[[argparse.ArgumentParser], None],
     'analyze': ('metrics and plots of a recorded bag; --validate reproduces document 000 '
                 'section 4.5', add_analyze_arguments, _analyze),
     'identify': ("identify the motor model theta'' = a theta' + b V (document 000 section "
-                 '4.2) from a PRBS bag, or record one with --experiment',
+                 '4.2) from a PRBS bag, or record one with --experiment; the whole robot '
+                 '(--kind/--experiment swing, hold, spin, friction; --write PARAMS.yaml)',
                  add_identify_arguments, _identify),
     'doctor': ("check a live robot driver against the package's conventions (topics, "
                'rates, stamps, IMU axes and units; --active: the wheels), one line per '
