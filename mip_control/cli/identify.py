@@ -54,7 +54,8 @@ def add_identify_arguments(parser: argparse.ArgumentParser) -> None:
                         help='first record an experiment on the simulator, in this process '
                              '(repeatable): motor (alone: the default; plant_sim held in the '
                              'air, a PRBS on both wheels), swing, hold (plant_sim stand: axle), '
-                             'spin (stand: upright), friction (pending the non-ideal drive)')
+                             'spin (stand: upright), friction (held in the air, a slow '
+                             'voltage ramp: plant_sim.drive.* give the friction to find)')
     parser.add_argument('--duration', type=duration_seconds, default=None, metavar='SECONDS',
                         help='--experiment: sim time to record (default 60 for the motor '
                              "alone, else the experiment's own; with several experiments "
