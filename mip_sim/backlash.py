@@ -128,9 +128,10 @@ class Backlash:
         return (dl + til / k, dr + tir / k, a_l + w11 * til + w12 * tir,
                 a_r + w21 * til + w22 * tir)
 
-    def after(self, new, nl, nr, dt: float, resp, r: float, h: float):
+    def after(self, new, nl, nr, dt: float, resp, r: float, h: float, vel=(1, 3, 5)):
         """The motors over the step, the gap, and the impacts: the new state components
-        and relative speeds."""
+        and relative speeds (``vel``: the velocity components of the response, the
+        wheel's first, :attr:`Drive.vel`)."""
         xp, k, J, c = self.xp, self.k, self.J, self.c
         if not xp.any(self.free[0] | self.free[1]):          # all in contact
             ml, mr = self.motor_speed
@@ -169,15 +170,15 @@ class Backlash:
             pulses.append(p / lumped)
         pl, pr = pulses
         if xp.any((pl != 0.0) | (pr != 0.0)):
-            for i, j in ((1, 0), (3, 1), (5, 2)):
+            for j, i in enumerate(vel):
                 out[i] = new[i] + gl[j] * pl + gr[j] * pr
-        x1, p1, d1 = out[1], out[3], out[5]
+        x1, p1, d1 = out[vel[0]], out[3], out[5]
         return out, (x1 - h * d1) / r - p1, (x1 + h * d1) / r - p1
 
-    def sync(self, new, r: float, h: float) -> None:
+    def sync(self, new, r: float, h: float, vel=(1, 3, 5)) -> None:
         """Motors in contact turn with their wheels (after friction's stops)."""
         xp = self.xp
-        x1, p1, d1 = new[1], new[3], new[5]
+        x1, p1, d1 = new[vel[0]], new[3], new[5]
         wl, wr = (x1 - h * d1) / r - p1, (x1 + h * d1) / r - p1
         self.motor_speed = [xp.where(self.free[0], self.motor_speed[0], wl),
                             xp.where(self.free[1], self.motor_speed[1], wr)]

@@ -157,7 +157,7 @@ def wheel_torque_per_input(model) -> Any:
 
 def _rel(xp, a, r, h):
     """Relative wheel-body ``(left, right)`` of generalised ``(x, phi, delta)`` rates."""
-    ax, ap, ad = a
+    ax, ap, ad = a[0], a[1], a[2]
     return (ax - h * ad) / r - ap, (ax + h * ad) / r - ap
 
 
@@ -189,6 +189,8 @@ class Drive:
         self.bk = Backlash(c.backlash, model, xp, robots, self.k) if c.gear else None
         self.battery = c.battery
         self.pwm = c.pwm
+        self.vel = (1, 3, 5)        # the velocity components: wheel, pitch, yaw (, travel)
+        self.ground_slipping = False
         self.on = (c.breakaway > 0) if robots is None else np.asarray(c.breakaway) > 0
         if self.battery or self.pwm:
             p = model.params
@@ -256,7 +258,8 @@ class Drive:
         if not self.battery:
             return (xp.where(self.levels > 0, dl * self.limit, u_l),
                     xp.where(self.levels > 0, dr * self.limit, u_r))
-        tl, tr = _rel(xp, (z[1], self.emf_pitch * z[3], z[5]), self.r, self.h)
+        wheel = z[9] if len(z) > 9 else z[1]    # under traction the wheel's own speed
+        tl, tr = _rel(xp, (wheel, self.emf_pitch * z[3], z[5]), self.r, self.h)
         if self.bk is not None:                 # the back-emf of the motors' own speeds
             tl, tr = self.bk.motor_speed
         el, er = self.emf * tl, self.emf * tr
@@ -277,31 +280,47 @@ class Drive:
     # -- one physics step ---------------------------------------------------------------
     def _response(self, z, ul, ur, accel):
         """``(a_L, a_R, W, gL, gR)``: relative accelerations at ``ul, ur``, the 2x2 ``W``
-        and the generalised accelerations per N m of wheel torque (left, right)."""
+        and the accelerations of the velocity components :attr:`vel` per N m of wheel
+        torque (left, right)."""
         r, h, k = self.r, self.h, self.k
         a0 = accel(z, ul, ur)
         al = accel(z, ul + 1.0 / k, ur)
         gl = [b - a for a, b in zip(a0, al)]
-        gr = [gl[0], gl[1], -gl[2]]          # a symmetric robot (document 003, eq. 24)
+        # a symmetric robot (document 003, eq. 24): the yaw turns, the rest is common
+        gr = [gl[0], gl[1], -gl[2]] + gl[3:]
         a_l, a_r = _rel(self.xp, a0, r, h)
         self.pitch_acc = a0[1]
         w11, w21 = _rel(self.xp, gl, r, h)
         w12, w22 = _rel(self.xp, gr, r, h)
         return a_l, a_r, (w11, w12, w21, w22), gl, gr
 
-    def step(self, z, u_l, u_r, dt: float, advance, accel):
+    def step(self, z, u_l, u_r, dt: float, advance, accel, contact=None):
         """One physics step with the friction: ``advance(z, u_l, u_r)`` (the plant's RK4
         step with those inputs held; ``u_l, u_r`` the volts :meth:`deliver` gave);
-        ``accel(z, u_l, u_r)`` gives the generalised accelerations
-        ``(x'', phi'', delta'')`` at ``z``."""
-        xp, ul, ur = self.xp, u_l, u_r
+        ``accel(z, u_l, u_r)`` gives the accelerations of the velocity components
+        :attr:`vel` at ``z`` (the wheel's, pitch, yaw, and under traction the travel's).
+
+        ``contact``: the ground's traction (:meth:`free_step`), a pair of callables:
+        ``settle(u_l, u_r)`` chooses grip or slip at the step's start with the drive's
+        inputs (True when some robot broke away: the drive decides again in the new
+        contact), ``catch(new)`` restores grip after the step (``(new, changed)``).
+        """
         if not self.mechanical:
-            self.applied = (ul, ur)
-            return advance(z, ul, ur)
-        c, k, on, r, h = self.config, self.k, self.on, self.r, self.h
+            self.applied = (u_l, u_r)
+            return advance(z, u_l, u_r)
+        d = self._decide(z, u_l, u_r, accel)
+        if contact is not None and contact[0](*d['u']):
+            d = self._decide(z, u_l, u_r, accel)
+        new = advance(z, *d['u'])
+        return self._finish(d, z, new, dt, accel, None if contact is None else contact[1])
+
+    def _decide(self, z, ul, ur, accel) -> dict:
+        """Stick or slip of each wheel at the step's start: the inputs of the step."""
+        xp = self.xp
+        c, k, r, h = self.config, self.k, self.r, self.h
         tc, ts = c.coulomb, c.breakaway
         sl, sr = self.stuck
-        x1, p1, d1 = z[1], z[3], z[5]
+        x1, p1, d1 = z[self.vel[0]], z[3], z[5]
         wl, wr = (x1 - h * d1) / r - p1, (x1 + h * d1) / r - p1
         bk = self.bk
         if bk is not None:
@@ -340,22 +359,34 @@ class Drive:
             dirr = xp.where(sr, xp.where(br, -xp.sign(tr), 0.0), dirr)
         ul, ur = ul + fl / k, ur + fr / k
         self.applied = (ul, ur)
-        new = advance(z, ul, ur)
-        x1, p1, d1 = new[1], new[3], new[5]
+        return {'u': (ul, ur), 'f': (fl, fr), 'dir': (dirl, dirr), 'w': (wl, wr),
+                'u0': (u0l, u0r), 'resp': resp}
+
+    def _finish(self, d, z, new, dt: float, accel, catch) -> list:
+        """After the step: the friction work, the gears' impacts, the ground's catch
+        (``catch``, under traction), the stops of the wheels that stick."""
+        xp, on, r, h, vel = self.xp, self.on, self.r, self.h, self.vel
+        (fl, fr), (dirl, dirr), (wl, wr) = d['f'], d['dir'], d['w']
+        resp, bk = d['resp'], self.bk
+        x1, p1, d1 = new[vel[0]], new[3], new[5]
         nl, nr = (x1 - h * d1) / r - p1, (x1 + h * d1) / r - p1
         self.friction_work = self.friction_work + 0.5 * dt * (fl * (wl + nl) + fr * (wr + nr))
         if bk is not None:
-            new, nl, nr = bk.after(new, nl, nr, dt, resp, r, h)
+            new, nl, nr = bk.after(new, nl, nr, dt, resp, r, h, vel)
+        if catch is not None:
+            new, changed = catch(new)
+            if changed:         # grip back: the stops' response is the gripping robot's
+                resp = None
         # stop: held stuck, or reached zero / reversed within the step
         stop_l = on & (dirl * nl <= 0.0)
         stop_r = on & (dirr * nr <= 0.0)
         self.stuck = (stop_l, stop_r)
         if not xp.any(stop_l | stop_r):
             if bk is not None:
-                bk.sync(new, r, h)
+                bk.sync(new, r, h, vel)
             return new
         if resp is None:
-            resp = self._response(z, u0l, u0r, accel)
+            resp = self._response(z, *d['u0'], accel)
         _, _, (w11, w12, w21, w22), gl, gr = resp
         both = stop_l & stop_r
         det = w11 * w22 - w12 * w21
@@ -363,29 +394,69 @@ class Drive:
         pr = xp.where(both, (w21 * nl - w11 * nr) / det, xp.where(stop_r, -nr / w22, 0.0))
         self.friction_work = self.friction_work + 0.5 * (pl * nl + pr * nr)
         out = list(new)
-        for i, j in ((1, 0), (3, 1), (5, 2)):
+        for j, i in enumerate(vel):
             out[i] = new[i] + gl[j] * pl + gr[j] * pr
-        # both wheels stuck: the relative speeds exactly zero (x' = r phi', delta' = 0)
-        out[1] = xp.where(both, r * out[3], out[1])
+        # both wheels stuck: the relative speeds exactly zero (wheel' = r phi', delta' = 0)
+        v = vel[0]
+        out[v] = xp.where(both, r * out[3], out[v])
         out[5] = xp.where(both, 0.0 * out[5], out[5])
+        if len(vel) > 3:        # a gripping tyre rolls with the travel (x' = s')
+            out[1] = xp.where(both & xp.not_(self.ground_slipping), out[v], out[1])
         if bk is not None:
-            bk.sync(out, r, h)
+            bk.sync(out, r, h, vel)
         return out
 
     def free_step(self, z, u_l, u_r, dt: float, wrench, args):
         """:meth:`step` of the free robot: the plant's RK4 step and rates
-        (:func:`~mip_sim.integrator.rk4_step_components`, ``args = (mass, L, ground)``)."""
+        (:func:`~mip_sim.integrator.rk4_step_components`, ``args = (mass, L, limit,
+        ground)``).
+
+        Under traction (:class:`mip_sim.ground.Ground`, a finite ``ground.grip``) the
+        wheel has its own speed ``s'`` (component 9): the friction and the gears act on
+        ``s' / r - phi'``, the wheel relative to the body, while the tyre may slip on the
+        ground. Per step: the ground's slip direction, the drive's stick or slip with the
+        contact as it is, the contact's grip or slip with the drive's torques (the drive
+        decides again if the tyre broke away), the RK4 step, the gears' impacts, the
+        contact's catch (an inelastic impulse, :meth:`Ground.end_step`), then the wheels'
+        stops in the contact as it is then. Each impulse only takes energy.
+        """
         xp, model = self.xp, self.model
         rk4_step_components, rates = self._rk4_components, self._rates
-        return self.step(
-            z, u_l, u_r, dt,
-            lambda s, a, b: rk4_step_components(xp, model, s, a, b, dt, wrench, *args),
-            lambda s, a, b: rates(xp, model, s, a, b, wrench, *args)[1:6:2])
+        g = args[-1]
+
+        def advance(s, a, b):
+            return rk4_step_components(xp, model, s, a, b, dt, wrench, *args)
+        if g is None or not g.traction:
+            self.vel = (1, 3, 5)
+            return self.step(z, u_l, u_r, dt, advance,
+                             lambda s, a, b: rates(xp, model, s, a, b, wrench, *args)[1:6:2])
+        if not self.mechanical:         # a battery or PWM only: the ground's own step
+            self.applied = (u_l, u_r)
+            return g.step(xp, model, z, u_l, u_r, dt, wrench, *args[:-1])
+        self.vel = (9, 3, 5, 1)
+
+        def accel(s, a, b):
+            d = rates(xp, model, s, a, b, wrench, *args)
+            return [d[9], d[3], d[5], d[1]]
+
+        def settle(a, b):
+            return g.settle(xp, model, z, a, b, wrench, *args[:-1])
+
+        def catch(new):
+            new, changed = g.catch(xp, z, new, dt)
+            self.ground_slipping = g.slipping
+            return new, changed
+        g.slip_direction(xp, z)
+        self.ground_slipping = g.slipping
+        new = self.step(z, u_l, u_r, dt, advance, accel, (settle, catch))
+        g.wheel = new[8:]
+        return new
 
     def held_step(self, plant, u_l, u_r):
         """:meth:`step` of the held body (:meth:`PlantModel.held_derivative`): the new
         8-wide state of ``plant``."""
         xp, model, dt, rk4_step = self.xp, self.model, plant.dt, self._rk4_step
+        self.vel = (1, 3, 5)
 
         def inputs(a, b):
             return np.stack(np.broadcast_arrays(a, b), axis=-1)

@@ -184,6 +184,7 @@ class Ground:
         self.direction = 0.0 if one else np.zeros(shape)     # sign of F while slipping
         self.wheel = None                                    # [s, s'] under traction
         self.need = 0.0
+        self.slip_work = 0.0 if one else np.zeros(shape)     # J, <= 0: sliding and catches
 
     # -- the rates ---------------------------------------------------------------------
     def external(self, xp, phi, psi, wrench, L):
@@ -266,6 +267,7 @@ class Ground:
         self.wheel = None
         self.slipping = xp.where(self.slipping, False, self.slipping)
         self.direction = 0.0 * self.direction
+        self.slip_work = 0.0 * self.slip_work
         z = self.components(xp, plant.state)
         return xp.stack(rates(xp, plant.model, z, 0.0, 0.0, None, plant.mass, plant.L,
                               plant.ground_pitch_limit, self)[:6])
@@ -278,14 +280,35 @@ class Ground:
             return rk4_step_components(xp, model, z, u_l, u_r, dt, wrench, mass, L, limit,
                                        self)
         self.slip_direction(xp, z)
+        self.settle(xp, model, z, u_l, u_r, wrench, mass, L, limit)
+        new = rk4_step_components(xp, model, z, u_l, u_r, dt, wrench, mass, L, limit, self)
+        new, _ = self.catch(xp, z, new, dt)
+        self.wheel = new[8:]
+        return new
+
+    def settle(self, xp, model, z, u_l, u_r, wrench, mass, L, limit) -> bool:
+        """Grip or slip for the step from ``z`` with inputs ``u_l, u_r`` (:meth:`begin_step`
+        on the no-slip contact force there); True when some robot broke away."""
         stuck = xp.not_(self.slipping)
-        if xp.any(stuck):
-            self.rates(xp, model, z, u_l, u_r, wrench, mass, L, limit)
-            self.begin_step(xp, stuck, self.need)
-        z = rk4_step_components(xp, model, z, u_l, u_r, dt, wrench, mass, L, limit, self)
-        z = self.end_step(xp, z)
-        self.wheel = z[8:]
-        return z
+        if not xp.any(stuck):
+            return False
+        self.rates(xp, model, z, u_l, u_r, wrench, mass, L, limit)
+        before = self.slipping
+        self.begin_step(xp, stuck, self.need)
+        return bool(xp.any(xp.not_(before) & self.slipping))
+
+    def catch(self, xp, z, new, dt):
+        """After the step from ``z`` to ``new``: the work of the sliding friction
+        (:attr:`slip_work`, trapezoid of ``F (x' - s')``), then :meth:`end_step`;
+        ``(new, changed)``, ``changed`` True when some robot gripped again."""
+        slipping = self.slipping
+        if not xp.any(slipping):
+            return new, False
+        F = self.direction * self.sliding
+        work = 0.5 * dt * F * ((z[1] - z[9]) + (new[1] - new[9]))
+        self.slip_work = self.slip_work + xp.where(slipping, work, 0.0)
+        new = self.end_step(xp, new)
+        return new, bool(xp.any(slipping & xp.not_(self.slipping)))
 
     def begin_step(self, xp, stuck, need) -> None:
         """A sticking robot slips where the no-slip contact force ``need`` (``m_t x'' + a
@@ -318,6 +341,7 @@ class Ground:
         y3 = (b / j_s - ac / m_t) / (self.mass.m22 - ac * ac / m_t - b * b / j_s)
         y1, y2 = (1.0 - ac * y3) / m_t, (-1.0 - b * y3) / j_s
         J = -rel / (y1 - y2)
+        self.slip_work = self.slip_work + xp.where(catch, 0.5 * J * rel, 0.0)
         z = list(z)
         new_x = z[1] + J * y1
         z[1] = xp.where(catch, new_x, z[1])

@@ -459,9 +459,10 @@ class Plant:
         u_l, u_r = self._u = self.current_input()
         t0 = self.t_ns
         step_ns = self.period_ns // self.substeps
-        if self.drive is not None:          # the driver's volts, held over the period
-            u_l, u_r = self.drive.deliver(self.xp.unstack(self.state), u_l, u_r,
-                                          self.period_ns * 1e-9)
+        g, drive, dt = self.ground, self.drive, self.dt     # mip_sim.ground, mip_sim.drive
+        z = self.xp.unstack(self.state) if g is None else g.components(self.xp, self.state)
+        if drive is not None:               # the driver's volts, held over the period
+            u_l, u_r = drive.deliver(z, u_l, u_r, self.period_ns * 1e-9)
         if self.held:
             u = self.u_applied
             for _ in range(self.substeps):
@@ -473,11 +474,9 @@ class Plant:
         xp, model = self.xp, self.model
         args = (self.mass, self.L, self.ground_pitch_limit)
         pushed = xp.any(t0 < self.wrench_end_ns)   # else no wrench in the whole period
-        g, drive, dt = self.ground, self.drive, self.dt     # mip_sim.ground, mip_sim.drive
-        z = xp.unstack(self.state) if g is None else g.components(xp, self.state)
         for i in range(self.substeps):
             wrench = self.active_wrench(t0 + i * step_ns) if pushed else None
-            if drive is not None:           # a slope's forces through the drive's steps
+            if drive is not None:           # the ground through the drive's steps
                 z = drive.free_step(z, u_l, u_r, dt, wrench, args + (g,))
             elif g is None:
                 z = rk4_step_components(xp, model, z, u_l, u_r, dt, wrench, *args)

@@ -15,7 +15,6 @@ import numpy as np
 
 from mip_control.models.registry import make_model
 from mip_control.models.sensors import SensorConfig
-from mip_control.parameters.spec import ParameterError
 from mip_control.parameters.tables import STATE8_NAMES
 from mip_sim.drive import drive_config
 from mip_sim.ground import attach_ground, check_ground
@@ -67,12 +66,6 @@ class Simulator:
         def each(key, default=None):
             return p.get(key, default) if one else [q.get(key, default) for q in snaps]
         drive = drive_config(p if one else snaps, models[0])
-        grip = np.asarray(each('ground.grip', math.inf), float)
-        if drive is not None and (drive.friction or drive.gear) and np.any(np.isfinite(grip)):
-            raise ParameterError(
-                'plant_sim: a traction limit (ground.grip) together with drive friction or '
-                'backlash is not modelled; set ground.grip: .inf, or drive.coulomb_torque, '
-                'drive.breakaway_torque and drive.backlash to 0')
         self.plant = attach_ground(
             Plant(models[0] if one else models, p['physics_rate'], p['sensor_rate'],
                   p['command_timeout'], p['ground_pitch_limit'], each('disturbance_duration'),
