@@ -230,7 +230,8 @@ class Drive:
     # -- helpers ------------------------------------------------------------------------
     def rel_speeds(self, z):
         """Relative wheel-body speeds ``(w_L, w_R)`` (rad/s) of the state components."""
-        return _rel(self.xp, (z[1], z[3], z[5]), self.r, self.h)
+        wheel = z[9] if len(z) > 9 else z[1]    # under traction the wheel's own speed
+        return _rel(self.xp, (wheel, z[3], z[5]), self.r, self.h)
 
     def state_of_charge(self):
         """Fraction of the capacity left (clipped to ``[0, 1]``)."""
@@ -387,6 +388,11 @@ class Drive:
             return new
         if resp is None:
             resp = self._response(z, *d['u0'], accel)
+        slipping = self.ground_slipping if catch is not None else False
+        if xp.any(slipping):
+            # a slipping tyre: the travel turns apart, and the response of the step's start
+            # (its mass matrix at the start's pitch) would not be the stop's inelastic one
+            resp = xp.tree_where(slipping, self._response(new, *d['u0'], accel), resp)
         _, _, (w11, w12, w21, w22), gl, gr = resp
         both = stop_l & stop_r
         det = w11 * w22 - w12 * w21

@@ -331,7 +331,8 @@ class Ground:
         if not xp.any(self.slipping):
             return z
         rel = z[1] - z[9]
-        catch = self.slipping & (self.direction * rel >= 0)
+        # (ice, mu = 0, never grips: it has no friction to hold the tyre)
+        catch = self.slipping & (self.direction * rel >= 0) & (self.friction > 0)
         if not xp.any(catch):
             return z
         psi = z[2] + self.slope if self.sloped else z[2]
