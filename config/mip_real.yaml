@@ -122,9 +122,10 @@
                                #   (analogWrite, 255 steps of 12 V: 47 mV)
     ground:                    # ground and IMU (mip_sim/ground.py, sensors.* above)
       slope: 0.0               # rad: flat; a slope is a condition of a trial (mip trials)
-      grip: .inf               # mu: rubber on an indoor floor is 0.5-0.85, which the demo never
-                               #   reaches (5.3 N needed of 56 N at 0.6); a finite grip together
-                               #   with the drive's friction is not modelled yet, so no limit here
+      grip: 0.6                # override: mu: rubber tyres on an indoor floor (wood, tiles, lino)
+                               #   are 0.5-0.85; the lower part of that range (a dusty floor).
+                               #   The demo's largest contact force is 5.3 N of mu N = 72 N:
+                               #   it grips throughout, a hard push or a slope trial may not
 
 /**/balance_controller:
   ros__parameters:

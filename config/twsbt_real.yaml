@@ -97,8 +97,9 @@
                                #   planetary reduction of this ratio (1:5.6), 0.3-1 deg
     ground:                    # ground and IMU (mip_sim/ground.py, sensors.* above)
       slope: 0.0               # rad: flat; a slope is a condition of a trial (mip trials)
-      grip: .inf               # mu: a pneumatic tyre on dry asphalt is 0.7-0.9; a finite grip
-                               #   together with the drive's friction is not modelled yet
+      grip: 0.7                # override: mu: a pneumatic tyre on dry asphalt is 0.7-0.9; the low
+                               #   end (worn tread, dusty road). The demo's largest contact force
+                               #   is 500 N of mu N = 961 N: it grips throughout
 
 /**/balance_controller:
   ros__parameters:

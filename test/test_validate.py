@@ -9,13 +9,16 @@ import numpy as np
 import pytest
 
 from mip_control.analysis.validate import (
+    FRICTION_KEYS,
     PRINTED_OVERRIDES,
+    friction_release,
     oscillation,
     pendulum_period_ratio,
     validation_report,
     zero_input_response,
 )
 from mip_control.cli.analyze import add_analyze_arguments, analyze_main
+from mip_control.config import load_config
 from mip_control.models.registry import make_model
 from mip_control.parameters.files import config_path, read_params_file
 
@@ -112,4 +115,36 @@ def test_analyze_validate_json_and_plot(tmp_path, capsys):
     printed = out['validation']['sets']['printed']
     assert printed['eigenvalue'][0] == pytest.approx(-0.206, abs=5e-4)
     assert len(printed['curves']) == 4 and 't' not in printed['curves'][0]
+    friction = out['validation']['friction']
+    assert friction['drive']['drive.breakaway_torque'] == 0.22     # config/mip_real.yaml
+    assert len(friction['curves']) == 4 and 't' not in friction['curves'][0]
     assert png.stat().st_size > 20_000
+
+
+@pytest.fixture(scope='module')
+def friction(params):
+    real = load_config('mip_real.yaml').node_params('plant_sim')
+    return friction_release(params, {k: real[k] for k in FRICTION_KEYS})
+
+
+@pytest.mark.parametrize('theta0', [0.5, 0.95])
+def test_with_the_real_friction_the_release_decays_faster_then_the_wheels_stick(
+        params, friction, theta0):
+    """The releases on the plant with the real profile's Coulomb and break-away torques:
+    over the first two cycles they decay faster than without (log decrement 4 % and more
+    above); the wheels then stick to the body at a finite time (the ideal's never do),
+    after which the robot swings as one rigid body rolling without slip, with no loss left:
+    at the closed-form period of ``rolling_period`` (0.5 %) and a constant amplitude
+    (1 %), while the ideal keeps decaying below it. The ideal is the plain RK4 release."""
+    curves = {c['kind']: c for c in friction['curves'] if c['theta0'] == theta0}
+    ideal, real = curves['ideal'], curves['friction']
+    assert real['log_decrement'] > 1.04 * ideal['log_decrement']
+    assert math.isnan(ideal['stuck_at']) and 2.0 < real['stuck_at'] < 10.0
+    assert real['residual_period'] == pytest.approx(friction['rolling_period'], rel=0.005)
+    assert real['final'] == pytest.approx(real['residual'], rel=0.01)
+    assert 0.02 < real['residual'] < 0.1 * theta0 + 0.01
+    assert ideal['final'] < 0.1 * real['final']
+    model = make_model({**params, 'reaction_torque': 'physical'})
+    t, theta, _ = zero_input_response(model, theta0, 15.0)
+    np.testing.assert_allclose(ideal['theta'], theta, rtol=0, atol=1e-9)
+

@@ -13,6 +13,16 @@ inertias that reproduce the printed matrix (4.52) (:data:`PRINTED_OVERRIDES`), w
 linear model has the printed poles ``-0.206 +- 3.90i``. Both on the document's own
 equations (``reaction_torque: document``, the motor reaction as printed in (4.27)),
 whatever the config says, as ``mip model``'s side by side with (4.46)/(4.52).
+
+Friction (:func:`friction_release`): the document says (section 4.5, Figs. 4.7/4.8) that
+its experiments converge faster than its simulations because of friction. The same
+releases on the plant of :mod:`mip_sim` (its :class:`~mip_sim.integrator.Plant`, the
+drive's stick-slip friction of :mod:`mip_sim.drive`) with a real profile's Coulomb and
+break-away torques (``config/mip_real.yaml``), beside the same plant without them. This
+runs on the physical equations (``reaction_torque: physical``, the config's): the printed
+reaction of (4.27) is not an internal torque between wheel and body, so a friction torque
+given through the model's input does work there (a stuck wheel pumps energy into the
+swing) and is not a friction.
 """
 from __future__ import annotations
 
@@ -28,7 +38,10 @@ from mip_control.models.registry import make_model
 
 __all__ = ['PRINTED_OVERRIDES', 'INITIAL_ANGLES', 'rk4_zero_input', 'zero_input_response',
            'peaks', 'oscillation', 'pendulum_period_ratio', 'validation_report',
-           'format_validation']
+           'format_validation', 'FRICTION_KEYS', 'rolling_period', 'friction_release']
+
+#: The drive parameters of the friction release (a real profile's; mip_sim.drive).
+FRICTION_KEYS = ('drive.coulomb_torque', 'drive.breakaway_torque', 'drive.backlash')
 
 PRINTED_OVERRIDES = {'pendulum.J_P': 0.61, 'motor.J_m': 7.195e-6}
 INITIAL_ANGLES = (0.5, 0.95)
@@ -128,7 +141,7 @@ def _balance_pair(model: PlantModel) -> complex:
 
 
 def validation_report(params: Mapping[str, Any], t_end: float = 10.0, dt: float = 1e-3,
-                      angles=INITIAL_ANGLES) -> dict:
+                      angles=INITIAL_ANGLES, drive: Mapping[str, Any] | None = None) -> dict:
     """Section 4.5 for the tables' parameters and for the printed-matrix parameters.
 
     Returns
@@ -140,7 +153,8 @@ def validation_report(params: Mapping[str, Any], t_end: float = 10.0, dt: float 
         ...]}}, 'dt', 't_end'}``. ``first_period`` is the release to
         the first return peak, ``first_amplitude`` the geometric mean of the two peaks
         (the amplitude at which to read the pendulum formula for that cycle); ``t`` and
-        ``theta`` are the response curves (arrays, for plots).
+        ``theta`` are the response curves (arrays, for plots); ``'friction'``: the
+        :func:`friction_release` with ``drive`` (``None`` without).
     """
     base = dict(params)
     base['model'] = 'mip'
@@ -165,7 +179,117 @@ def validation_report(params: Mapping[str, Any], t_end: float = 10.0, dt: float 
                     'cycles': cycles, 'first_period': float(tp[0]),
                     'first_amplitude': math.sqrt(theta0 * yp[0]), 't': t, 'theta': theta})
         out['sets'][name] = entry
+    out['friction'] = None if drive is None else friction_release(params, drive, angles,
+                                                                  dt=dt)
     return out
+
+
+def rolling_period(model: PlantModel) -> float:
+    """Small-oscillation period (s) about the hanging point of the robot with its wheels
+    locked to the body, rolling without slip as one rigid body: ``x' = r phi'`` in the
+    kinetic energy of ``M(phi)`` (:class:`~mip_sim.integrator.MassMatrix`) gives the inertia
+    ``m11 r^2 + 2 r M_12(pi) + m22`` against the pendulum's ``m g L`` of (4.38)-(4.39)."""
+    from mip_sim.ground import ground_masses
+    from mip_sim.integrator import MassMatrix
+    mass, r = MassMatrix(model), model.wheel_radius
+    inertia = mass.m11 * r * r + 2.0 * r * float(mass.m12(math.pi)) + mass.m22
+    return 2.0 * math.pi * math.sqrt(inertia / ground_masses(model)[1])
+
+
+def friction_release(params: Mapping[str, Any], drive: Mapping[str, Any],
+                     angles=INITIAL_ANGLES, t_end: float = 15.0, dt: float = 1e-3,
+                     cycles: int = 2) -> dict:
+    """The releases of section 4.5 on the plant with and without the drive's friction.
+
+    Parameters
+    ----------
+    params : mapping
+        plant_sim parameters of the ``mip`` model (its physical equations are used).
+    drive : mapping
+        The friction, :data:`FRICTION_KEYS` (e.g. ``config/mip_real.yaml``'s).
+    cycles : int
+        The decay is compared over the first ``cycles`` cycles (``2 cycles`` peaks of
+        ``|theta_P|``, one each half cycle).
+
+    Returns
+    -------
+    dict
+        ``{'drive', 'rolling_period', 'curves': [{'theta0', 'kind' ('ideal' or
+        'friction'), 'log_decrement' (per cycle: twice the mean ``ln`` of successive peaks of
+        ``|theta_P|`` over the first ``cycles``), 't10' (first peak below 10 % of
+        ``theta0``, s; NaN if none), 'stuck_at' (the wheels stick to the body from then
+        on, s; NaN if not), 'residual' (mean peak after that, rad), 'residual_period'
+        (s), 'final' (largest ``|theta_P|`` over the last 2 s), 't', 'theta'}, ...]}``.
+    """
+    from mip_control.parameters.spec import defaults
+    from mip_control.parameters.tables import DRIVE
+    from mip_sim.drive import drive_config
+    from mip_sim.integrator import Plant
+    base = {**params, 'model': 'mip', 'reaction_torque': 'physical'}
+    model = make_model(base, 'validation (friction)')
+    friction = {**defaults(DRIVE), **{k: float(drive[k]) for k in FRICTION_KEYS}}
+    n = int(round(t_end / dt))
+    t = np.arange(n + 1) * dt
+    out = {'drive': {k: friction[k] for k in FRICTION_KEYS},
+           'rolling_period': rolling_period(model), 'curves': []}
+    for theta0 in angles:
+        for kind in ('ideal', 'friction'):
+            x0 = np.zeros(8)
+            x0[2] = math.pi - theta0
+            cfg = drive_config(friction, model) if kind == 'friction' else None
+            plant = Plant(model, 1.0 / dt, 1.0 / dt, command_timeout=0.0,
+                          ground_pitch_limit=None, initial_state=x0, drive=cfg)
+            theta, slipping = np.empty(n + 1), np.zeros(n + 1, bool)
+            theta[0] = theta0
+            slipping[0] = cfg is not None
+            for i in range(n):
+                plant.step_control_period()
+                theta[i + 1] = math.pi - plant.state[2]
+                if cfg is not None:
+                    slipping[i + 1] = not (plant.drive.stuck[0] and plant.drive.stuck[1])
+            tp, yp = peaks(t, np.abs(theta), 0.0)
+            k = min(2 * cycles, yp.size - 1)
+            below = np.flatnonzero(yp < 0.1 * theta0)
+            moved = np.flatnonzero(slipping)
+            stuck_at = (t[moved[-1] + 1] if cfg is not None and moved.size
+                        and moved[-1] < n else math.nan)
+            after = tp > stuck_at if math.isfinite(stuck_at) else np.zeros(tp.size, bool)
+            out['curves'].append({
+                'theta0': theta0, 'kind': kind,
+                'log_decrement': float(2.0 * np.mean(np.log(yp[:k] / yp[1:k + 1]))),
+                't10': float(tp[below[0]]) if below.size else math.nan,
+                'stuck_at': float(stuck_at),
+                'residual': float(np.mean(yp[after])) if after.sum() else math.nan,
+                'residual_period': (float(2.0 * np.mean(np.diff(tp[after])))
+                                    if after.sum() > 1 else math.nan),
+                'final': float(np.max(np.abs(theta[t > t_end - 2.0]))),
+                't': t, 'theta': theta})
+    return out
+
+
+def _format_friction(f: dict) -> list[str]:
+    d = f['drive']
+    lines = ['', '  with the drive friction of a real profile (the plant of mip_sim, physical '
+             'equations): Coulomb', f"  {d['drive.coulomb_torque']:g} N m, break-away "
+             f"{d['drive.breakaway_torque']:g} N m at each wheel; rigid rolling period "
+             f"(wheels locked to the body) {f['rolling_period']:.4f} s",
+             f"    {'theta0':>6} {'plant':<9} {'log dec':>7} {'to 10 %':>8} {'stuck at':>8} "
+             f"{'then':>8} {'period':>7} {'last 2 s':>8}"]
+
+    def num(v, fmt):
+        return f'{v:{fmt}}' if math.isfinite(v) else f"{'never' if fmt[-1] != 'f' else '-':>8}"
+    for c in f['curves']:
+        lines.append(f"    {c['theta0']:>6.2f} {c['kind']:<9} {c['log_decrement']:>7.4f} "
+                     f"{num(c['t10'], '>8.2f')} {num(c['stuck_at'], '>8.3f')} "
+                     f"{num(c['residual'], '>8.4f')} {num(c['residual_period'], '>7.4f')} "
+                     f"{c['final']:>8.4f}")
+    lines.append('  log dec: per cycle, from the peaks of |theta_P| (each half cycle) over '
+                 'the first two cycles; to 10 %:')
+    lines.append('  the first such peak below 0.1 theta0; stuck at: the wheels stay stuck to '
+                 'the body from then on; then: the')
+    lines.append('  amplitude and period of the swing after it (one rigid body rolling, '
+                 'no loss left in the model)')
+    return lines
 
 
 def format_validation(report: dict) -> str:
@@ -196,4 +320,6 @@ def format_validation(report: dict) -> str:
                  'to first return;')
     lines.append('  pendulum: simple-pendulum T/T0 = 2K(sin^2(a/2))/pi at that cycle\'s mean '
                  'amplitude a')
+    if report.get('friction') is not None:
+        lines += _format_friction(report['friction'])
     return '\n'.join(lines) + '\n'

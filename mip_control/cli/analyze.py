@@ -105,7 +105,8 @@ def analyze_main(args: argparse.Namespace) -> int:
         from mip_control.analysis.validate import format_validation, validation_report
         if params.get('model') != 'mip':
             params, cfg = _params('mip.yaml')
-        report = validation_report(params)
+        # beside the ideal releases, the drive friction of the packaged real profile
+        report = validation_report(params, drive=_params('mip_real.yaml')[0])
         plot = None
         if args.plot:
             p = Path(args.plot)
@@ -116,7 +117,10 @@ def analyze_main(args: argparse.Namespace) -> int:
             'config': str(cfg.path), 'plot': None if plot is None else str(plot),
             'sets': {k: {kk: vv for kk, vv in s.items() if kk != 'curves'}
                      | {'curves': [{kk: vv for kk, vv in c.items() if kk not in ('t', 'theta')}
-                                   for c in s['curves']]} for k, s in report['sets'].items()}})
+                                   for c in s['curves']]} for k, s in report['sets'].items()},
+            'friction': {k: v for k, v in report['friction'].items() if k != 'curves'}
+            | {'curves': [{k: v for k, v in c.items() if k not in ('t', 'theta')}
+                          for c in report['friction']['curves']]}})
         text_validation = format_validation(report)
     if args.json:
         print(json.dumps(result, indent=2))
