@@ -184,6 +184,7 @@ class Ground:
         self.direction = 0.0 if one else np.zeros(shape)     # sign of F while slipping
         self.wheel = None                                    # [s, s'] under traction
         self.need = 0.0
+        self.want_need = False                               # rates computes need (settle)
         self.slip_work = 0.0 if one else np.zeros(shape)     # J, <= 0: sliding and catches
 
     # -- the rates ---------------------------------------------------------------------
@@ -231,10 +232,13 @@ class Ground:
         if not self.traction:
             return tuple(out)
         s_dd = x_dd
+        slipping = xp.any(self.slipping)
+        if not (slipping or self.want_need):
+            return (*out, v_w, s_dd)
         c_psi, s_psi = mass.a * xp.cos(psi), mass.a * xp.sin(psi) * (phi_dot * phi_dot)
         # the contact force the no-slip accelerations take (for begin_step)
         self.need = self.m_t * x_dd + c_psi * phi_dd - s_psi - qx
-        if xp.any(self.slipping):
+        if slipping:
             f1 = mass.m11 * x_dd0 + m12 * phi_dd0          # the model's forces, no wrench
             f2 = m12 * x_dd0 + mass.m22 * phi_dd0
             F = self.direction * self.sliding
@@ -292,7 +296,9 @@ class Ground:
         stuck = xp.not_(self.slipping)
         if not xp.any(stuck):
             return False
+        self.want_need = True
         self.rates(xp, model, z, u_l, u_r, wrench, mass, L, limit)
+        self.want_need = False
         before = self.slipping
         self.begin_step(xp, stuck, self.need)
         return bool(xp.any(xp.not_(before) & self.slipping))

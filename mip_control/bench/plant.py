@@ -167,9 +167,13 @@ def drive_figures(real, quick: bool = False) -> dict:
     def timed(plant):
         cursor = iter(range(10**9))
 
+        ground = plant.ground if plant.ground is not None and plant.ground.traction else None
+
         def period():
             i = next(cursor) % k
             plant.state = states[i]
+            if ground is not None:      # the tyre of the replayed state (the demo grips)
+                ground.wheel = [float(states[i][0]), float(states[i][1])]
             plant.set_command(inputs[i])
             plant.step_control_period()
         return _best(period, number=k, repeat=3 if quick else 5)
