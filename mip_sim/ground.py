@@ -50,7 +50,10 @@ within ``mu N`` it sticks (``x'' = s''``, the model's, so ``x' = s'`` stays exac
 it slips with ``F = mu N`` in that force's direction; a slipping robot has ``F = -mu N
 sign(x' - s')``. When the relative speed reaches zero within a step, grip is restored by
 the contact impulse along ``(1, -1, 0)`` that makes ``x' = s'`` (an inelastic catch: it
-only takes energy). The normal force is static, ``N = m_t g cos(alpha)``: near upright
+only takes energy; never on ice, ``mu = 0``, which has no friction to hold the tyre). The
+work of the sliding friction and of the catches is :attr:`Ground.slip_work` (J, ``<= 0``).
+The drive's friction and gears compose with it (:meth:`mip_sim.drive.Drive.free_step`).
+The normal force is static, ``N = m_t g cos(alpha)``: near upright
 the body's vertical acceleration is second order in the pitch (``L phi'^2``, ``L phi
 phi''``), and an explicit ``N`` keeps the friction from depending on the accelerations
 it changes (no implicit solve per stage).
