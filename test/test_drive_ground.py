@@ -192,3 +192,22 @@ def test_a_slope_with_friction_and_a_finite_grip_holds():
     late = truth['t'] > 5.0
     assert np.mean(truth['phi'][late]) == pytest.approx(lean, rel=0.15)
     assert np.max(np.abs(truth['phi'])) < 0.3
+
+
+def test_the_closed_loop_batch_of_the_transporter_profile_is_its_one_robot_loops():
+    """``twsbt_real.yaml`` (friction and backlash; its lost IMU samples off, a batch cannot
+    coast) in a ROS-free batch with the profile's grip, ice-like 0.05 and a slope: each
+    robot's state after 2 s driving and turning is its one-robot loop's, bit for bit."""
+    cfg = load_config('twsbt_real.yaml', ['plant_sim.sensors.drop_rate=0'])
+    plants = [{}, {'ground.grip': 0.05}, {'ground.grip': 0.7, 'ground.slope': 0.03}]
+    one = [ClosedLoop.from_config(cfg, overrides={'plant_sim': p}) for p in plants]
+    batch = ClosedLoop.from_config(cfg, plant=plants, seed=[0] * len(plants))
+    for loop in [*one, batch]:
+        loop.request_arm(True)
+        loop.set_cmd_vel(0.3, 0.2)
+        for _ in range(int(2 * RATE)):
+            loop.step()
+    for k, loop in enumerate(one):
+        assert np.array_equal(batch.plant.state[k], loop.plant.state), k
+        assert batch.plant.ground.slip_work[k] == loop.plant.ground.slip_work
+    assert batch.plant.ground.slip_work[1] < 0 and batch.plant.drive.bk is not None
