@@ -210,10 +210,12 @@ class Ground:
         v_w = z[9] if self.traction else x_dot
         x_dd0, phi_dd0, delta_dd = model.accelerations(xp, v_w, psi, phi_dot, delta_dot,
                                                        u_l, u_r)
-        q = self.external(xp, phi, psi, wrench, L)
+        q = (None if wrench is None and not self.sloped
+             else self.external(xp, phi, psi, wrench, L))
         x_dd, phi_dd = x_dd0, phi_dd0
-        m12 = mass.m12(psi, xp)
+        m12 = None                                  # M_12(psi), where it is needed
         if q is not None:
+            m12 = mass.m12(psi, xp)
             qx, qp, qd = q
             det = mass.m11 * mass.m22 - m12 * m12
             x_dd = x_dd + (mass.m22 * qx - m12 * qp) / det
@@ -227,6 +229,7 @@ class Ground:
             sg = xp.sign(phi)
             contact = ((xp.abs(phi) >= limit) & (sg * phi_dd >= 0) & (sg * phi_dot >= 0))
             if xp.any(contact):
+                m12 = mass.m12(psi, xp) if m12 is None else m12
                 x_dd = xp.where(contact, x_dd + m12 / mass.m11 * phi_dd, x_dd)
                 phi_rate = xp.where(contact, 0.0 * phi_dot, phi_dot)
                 phi_dd = xp.where(contact, 0.0 * phi_dd, phi_dd)
@@ -242,6 +245,7 @@ class Ground:
         # the contact force the no-slip accelerations take (for begin_step)
         self.need = self.m_t * x_dd + c_psi * phi_dd - s_psi - qx
         if slipping:
+            m12 = mass.m12(psi, xp) if m12 is None else m12
             f1 = mass.m11 * x_dd0 + m12 * phi_dd0          # the model's forces, no wrench
             f2 = m12 * x_dd0 + mass.m22 * phi_dd0
             F = self.direction * self.sliding
