@@ -188,6 +188,7 @@ class Ground:
         self.wheel = None                                    # [s, s'] under traction
         self.need = 0.0
         self.want_need = False                               # rates computes need (settle)
+        self._first = None                                   # settle's evaluation, reused
         self.slip_work = 0.0 if one else np.zeros(shape)     # J, <= 0: sliding and catches
 
     # -- the rates ---------------------------------------------------------------------
@@ -204,6 +205,9 @@ class Ground:
 
     def rates(self, xp, model, z, u_l, u_r, wrench, mass, L, limit):
         """Derivative of ``z`` (8 components, 10 with traction: the wheel's ``s, s'``)."""
+        first, self._first = self._first, None
+        if first is not None and first[0] is z and first[1] is u_l and first[2] is u_r:
+            return first[3]                 # the same evaluation as settle's (the same z)
         mass = self.mass
         x_dot, phi, phi_dot, delta, delta_dot = z[1], z[2], z[3], z[4], z[5]
         psi = phi + self.slope if self.sloped else phi
@@ -304,11 +308,14 @@ class Ground:
         if not xp.any(stuck):
             return False
         self.want_need = True
-        self.rates(xp, model, z, u_l, u_r, wrench, mass, L, limit)
+        first = self.rates(xp, model, z, u_l, u_r, wrench, mass, L, limit)
         self.want_need = False
         before = self.slipping
         self.begin_step(xp, stuck, self.need)
-        return bool(xp.any(xp.not_(before) & self.slipping))
+        broke = bool(xp.any(xp.not_(before) & self.slipping))
+        # no robot changed its contact: the step's first RK4 stage is this evaluation
+        self._first = None if broke else (z, u_l, u_r, first)
+        return broke
 
     def catch(self, xp, z, new, dt):
         """After the step from ``z`` to ``new``: the work of the sliding friction
