@@ -99,7 +99,9 @@
       slope: 0.0               # rad: flat; a slope is a condition of a trial (mip trials)
       grip: 0.7                # override: mu: a pneumatic tyre on dry asphalt is 0.7-0.9; the low
                                #   end (worn tread, dusty road). The demo's largest contact force
-                               #   is 500 N of mu N = 961 N: it grips throughout
+                               #   is 500 N of mu N = 961 N: it grips throughout. On the 5 deg
+                               #   slope the LQR's saturated arming kick needs 1140 N of 958 N:
+                               #   it spins its tyres and falls (docs/real_robot.md)
 
 /**/balance_controller:
   ros__parameters:
