@@ -125,7 +125,7 @@
       grip: 0.6                # override: mu: rubber tyres on an indoor floor (wood, tiles, lino)
                                #   are 0.5-0.85; the lower part of that range (a dusty floor).
                                #   The demo's largest contact force is 5.3 N of mu N = 72 N:
-                               #   it grips throughout (and on the 5 deg slope trials); a hard
+                               #   it grips throughout (and standing on a 5 deg slope); a hard
                                #   push may not
 
 /**/balance_controller:
