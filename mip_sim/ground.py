@@ -50,7 +50,10 @@ within ``mu N`` it sticks (``x'' = s''``, the model's, so ``x' = s'`` stays exac
 it slips with ``F = mu N`` in that force's direction; a slipping robot has ``F = -mu N
 sign(x' - s')``. When the relative speed reaches zero within a step, grip is restored by
 the contact impulse along ``(1, -1, 0)`` that makes ``x' = s'`` (an inelastic catch: it
-only takes energy). The normal force is static, ``N = m_t g cos(alpha)``: near upright
+only takes energy; never on ice, ``mu = 0``, which has no friction to hold the tyre). The
+work of the sliding friction and of the catches is :attr:`Ground.slip_work` (J, ``<= 0``).
+The drive's friction and gears compose with it (:meth:`mip_sim.drive.Drive.free_step`).
+The normal force is static, ``N = m_t g cos(alpha)``: near upright
 the body's vertical acceleration is second order in the pitch (``L phi'^2``, ``L phi
 phi''``), and an explicit ``N`` keeps the friction from depending on the accelerations
 it changes (no implicit solve per stage).
@@ -184,6 +187,9 @@ class Ground:
         self.direction = 0.0 if one else np.zeros(shape)     # sign of F while slipping
         self.wheel = None                                    # [s, s'] under traction
         self.need = 0.0
+        self.want_need = False                               # rates computes need (settle)
+        self._first = None                                   # settle's evaluation, reused
+        self.slip_work = 0.0 if one else np.zeros(shape)     # J, <= 0: sliding and catches
 
     # -- the rates ---------------------------------------------------------------------
     def external(self, xp, phi, psi, wrench, L):
@@ -199,16 +205,21 @@ class Ground:
 
     def rates(self, xp, model, z, u_l, u_r, wrench, mass, L, limit):
         """Derivative of ``z`` (8 components, 10 with traction: the wheel's ``s, s'``)."""
+        first, self._first = self._first, None
+        if first is not None and first[0] is z and first[1] is u_l and first[2] is u_r:
+            return first[3]                 # the same evaluation as settle's (the same z)
         mass = self.mass
         x_dot, phi, phi_dot, delta, delta_dot = z[1], z[2], z[3], z[4], z[5]
         psi = phi + self.slope if self.sloped else phi
         v_w = z[9] if self.traction else x_dot
         x_dd0, phi_dd0, delta_dd = model.accelerations(xp, v_w, psi, phi_dot, delta_dot,
                                                        u_l, u_r)
-        q = self.external(xp, phi, psi, wrench, L)
+        q = (None if wrench is None and not self.sloped
+             else self.external(xp, phi, psi, wrench, L))
         x_dd, phi_dd = x_dd0, phi_dd0
-        m12 = mass.m12(psi, xp)
+        m12 = None                                  # M_12(psi), where it is needed
         if q is not None:
+            m12 = mass.m12(psi, xp)
             qx, qp, qd = q
             det = mass.m11 * mass.m22 - m12 * m12
             x_dd = x_dd + (mass.m22 * qx - m12 * qp) / det
@@ -222,6 +233,7 @@ class Ground:
             sg = xp.sign(phi)
             contact = ((xp.abs(phi) >= limit) & (sg * phi_dd >= 0) & (sg * phi_dot >= 0))
             if xp.any(contact):
+                m12 = mass.m12(psi, xp) if m12 is None else m12
                 x_dd = xp.where(contact, x_dd + m12 / mass.m11 * phi_dd, x_dd)
                 phi_rate = xp.where(contact, 0.0 * phi_dot, phi_dot)
                 phi_dd = xp.where(contact, 0.0 * phi_dd, phi_dd)
@@ -230,10 +242,14 @@ class Ground:
         if not self.traction:
             return tuple(out)
         s_dd = x_dd
+        slipping = xp.any(self.slipping)
+        if not (slipping or self.want_need):
+            return (*out, v_w, s_dd)
         c_psi, s_psi = mass.a * xp.cos(psi), mass.a * xp.sin(psi) * (phi_dot * phi_dot)
         # the contact force the no-slip accelerations take (for begin_step)
         self.need = self.m_t * x_dd + c_psi * phi_dd - s_psi - qx
-        if xp.any(self.slipping):
+        if slipping:
+            m12 = mass.m12(psi, xp) if m12 is None else m12
             f1 = mass.m11 * x_dd0 + m12 * phi_dd0          # the model's forces, no wrench
             f2 = m12 * x_dd0 + mass.m22 * phi_dd0
             F = self.direction * self.sliding
@@ -266,6 +282,7 @@ class Ground:
         self.wheel = None
         self.slipping = xp.where(self.slipping, False, self.slipping)
         self.direction = 0.0 * self.direction
+        self.slip_work = 0.0 * self.slip_work
         z = self.components(xp, plant.state)
         return xp.stack(rates(xp, plant.model, z, 0.0, 0.0, None, plant.mass, plant.L,
                               plant.ground_pitch_limit, self)[:6])
@@ -278,14 +295,40 @@ class Ground:
             return rk4_step_components(xp, model, z, u_l, u_r, dt, wrench, mass, L, limit,
                                        self)
         self.slip_direction(xp, z)
+        self.settle(xp, model, z, u_l, u_r, wrench, mass, L, limit)
+        new = rk4_step_components(xp, model, z, u_l, u_r, dt, wrench, mass, L, limit, self)
+        new, _ = self.catch(xp, z, new, dt)
+        self.wheel = new[8:]
+        return new
+
+    def settle(self, xp, model, z, u_l, u_r, wrench, mass, L, limit) -> bool:
+        """Grip or slip for the step from ``z`` with inputs ``u_l, u_r`` (:meth:`begin_step`
+        on the no-slip contact force there); True when some robot broke away."""
         stuck = xp.not_(self.slipping)
-        if xp.any(stuck):
-            self.rates(xp, model, z, u_l, u_r, wrench, mass, L, limit)
-            self.begin_step(xp, stuck, self.need)
-        z = rk4_step_components(xp, model, z, u_l, u_r, dt, wrench, mass, L, limit, self)
-        z = self.end_step(xp, z)
-        self.wheel = z[8:]
-        return z
+        if not xp.any(stuck):
+            return False
+        self.want_need = True
+        first = self.rates(xp, model, z, u_l, u_r, wrench, mass, L, limit)
+        self.want_need = False
+        before = self.slipping
+        self.begin_step(xp, stuck, self.need)
+        broke = bool(xp.any(xp.not_(before) & self.slipping))
+        # no robot changed its contact: the step's first RK4 stage is this evaluation
+        self._first = None if broke else (z, u_l, u_r, first)
+        return broke
+
+    def catch(self, xp, z, new, dt):
+        """After the step from ``z`` to ``new``: the work of the sliding friction
+        (:attr:`slip_work`, trapezoid of ``F (x' - s')``), then :meth:`end_step`;
+        ``(new, changed)``, ``changed`` True when some robot gripped again."""
+        slipping = self.slipping
+        if not xp.any(slipping):
+            return new, False
+        F = self.direction * self.sliding
+        work = 0.5 * dt * F * ((z[1] - z[9]) + (new[1] - new[9]))
+        self.slip_work = self.slip_work + xp.where(slipping, work, 0.0)
+        new = self.end_step(xp, new)
+        return new, bool(xp.any(slipping & xp.not_(self.slipping)))
 
     def begin_step(self, xp, stuck, need) -> None:
         """A sticking robot slips where the no-slip contact force ``need`` (``m_t x'' + a
@@ -308,7 +351,8 @@ class Ground:
         if not xp.any(self.slipping):
             return z
         rel = z[1] - z[9]
-        catch = self.slipping & (self.direction * rel >= 0)
+        # (ice, mu = 0, never grips: it has no friction to hold the tyre)
+        catch = self.slipping & (self.direction * rel >= 0) & (self.friction > 0)
         if not xp.any(catch):
             return z
         psi = z[2] + self.slope if self.sloped else z[2]
@@ -318,6 +362,7 @@ class Ground:
         y3 = (b / j_s - ac / m_t) / (self.mass.m22 - ac * ac / m_t - b * b / j_s)
         y1, y2 = (1.0 - ac * y3) / m_t, (-1.0 - b * y3) / j_s
         J = -rel / (y1 - y2)
+        self.slip_work = self.slip_work + xp.where(catch, 0.5 * J * rel, 0.0)
         z = list(z)
         new_x = z[1] + J * y1
         z[1] = xp.where(catch, new_x, z[1])

@@ -70,12 +70,6 @@ class Simulator:
         def each(key, default=None):
             return p.get(key, default) if one else [q.get(key, default) for q in snaps]
         drive = drive_config(p if one else snaps, models[0])
-        grip = np.asarray(each('ground.grip', math.inf), float)
-        if drive is not None and (drive.friction or drive.gear) and np.any(np.isfinite(grip)):
-            raise ParameterError(
-                'plant_sim: a traction limit (ground.grip) together with drive friction or '
-                'backlash is not modelled; set ground.grip: .inf, or drive.coulomb_torque, '
-                'drive.breakaway_torque and drive.backlash to 0')
         stand = p.get('stand', '')
         if stand and drive is not None:
             raise ParameterError(
