@@ -17,7 +17,8 @@ exactly):
 - ``battery``: the 0.5 m/s step's time to within 5 % (:func:`~mip_control.analysis.steps.
   closed_loop_steps`) with the battery at 20 % against full (a robot without a battery
   has none to drain: not applicable);
-- ``low_grip``: the demo at a grip of 0.1: fell or not, and the largest ``|pitch|``;
+- ``low_grip``: the demo at a grip of 0.1: fell or not, the largest ``|pitch|``, the energy
+  the tyres' sliding took and the slips the balance controller detected;
 - ``crooked_imu``: the IMU pitched 3 deg on its mount (plant side only: the estimator is
   not told): the largest distance from the arm point over 30 s.
 
@@ -110,6 +111,23 @@ def demo(cfg: Config) -> dict:
             'fell': bool(out['max_abs_pitch_rad'] > 0.8 or not loop.balance.safety.armed)}
 
 
+def low_grip(cfg: Config) -> dict:
+    """:func:`demo` on a low grip, with what slipped: the energy the tyres' sliding took
+    (the plant's truth, J) and the slips the balance controller detected
+    (``compensation.slip_threshold``; 0 when its detection is off)."""
+    from mip_sim.closed_loop import ClosedLoop
+    scenario = Scenario(DEFAULT_SCENARIO)
+    loop = ClosedLoop.from_config(cfg)
+    truth, estimate, command, wheel = loop.run(scenario.duration, scenario).arrays()
+    out = summary(truth, estimate, command, wheel, loop.plant_model.input_limit)
+    ground = loop.plant.ground
+    return {'speed_rms_mps': out.get('speed_rms_mps', math.nan),
+            'max_pitch_rad': out['max_abs_pitch_rad'],
+            'fell': bool(out['max_abs_pitch_rad'] > 0.8 or not loop.balance.safety.armed),
+            'slip_work_J': abs(float(ground.slip_work)) if ground is not None else 0.0,
+            'slips_detected': int(np.sum(loop.balance.compensation.slips))}
+
+
 def slope_hold(cfg: Config, seconds: float = 5.0) -> dict:
     """Armed at rest on the slope: the distance from the arm point ``seconds`` later."""
     loop, t_arm = _armed_loop(cfg)
@@ -159,7 +177,7 @@ TRIALS: tuple[Trial, ...] = (
           slope_drive),
     Trial('battery', '0.5 m/s step, battery 20 % vs full', (), battery,
           needs=('plant_sim.battery.capacity',)),
-    Trial('low_grip', 'the demo at grip 0.1', ('plant_sim.ground.grip=0.1',), demo),
+    Trial('low_grip', 'the demo at grip 0.1', ('plant_sim.ground.grip=0.1',), low_grip),
     Trial('crooked_imu', 'IMU pitched 3 deg, 30 s', (
         f'plant_sim.sensors.imu_misalignment=[0.0, {CROOKED:.6f}]',), crooked_imu),
 )
