@@ -42,6 +42,14 @@ with the armature currents ``I_k = (d_k V_t - K_e K_g w_k) / R_a``:
 ``V_t = (V_oc + R_i sum d_k e_k / R_a) / (1 + R_i sum d_k^2 / R_a)``; ``q' = I``
 (a regenerating drive charges it back). Evaluated at the start of each control period
 and held over it, as the driver holds its duty.
+
+Deadzone (``driver.deadzone``, voltage-driven model only): a request ``|u| < u_dz``
+delivers 0 V, one at or above it is delivered as asked, not shifted by ``u_dz``. This is
+what an H-bridge does: below its minimum on-time (gate drive, dead time) the bridge puts
+out no pulse, above it the duty it is given; the *shifted* deadzone ``u - u_dz sign(u)``
+is what the motor's own static friction looks like from its terminals, which is the
+drive's friction above (``drive.breakaway_torque``), not the driver. Applied to the
+request before the duty, PWM and battery.
 """
 from __future__ import annotations
 
@@ -59,7 +67,7 @@ __all__ = ['DRIVE_KEYS', 'DriveConfig', 'drive_config', 'wheel_torque_per_input'
 DRIVE_KEYS = ('drive.coulomb_torque', 'drive.breakaway_torque', 'drive.backlash',
               'battery.capacity',
               'battery.full_voltage', 'battery.empty_voltage', 'battery.internal_resistance',
-              'battery.initial_charge', 'driver.pwm_bits')
+              'battery.initial_charge', 'driver.pwm_bits', 'driver.deadzone')
 
 
 @dataclass
@@ -75,6 +83,12 @@ class DriveConfig:
     initial_charge: Any
     pwm_bits: Any
     backlash: Any = 0.0
+    deadzone: Any = 0.0
+
+    @property
+    def dead(self) -> bool:
+        """Some robot's driver has a deadzone."""
+        return bool(np.any(np.asarray(self.deadzone) > 0))
 
     @property
     def gear(self) -> bool:
@@ -116,6 +130,16 @@ def _check_one(p: Mapping[str, Any], model, source: str) -> None:
         raise ParameterError(f"{source}: parameter 'driver.pwm_bits' applies to a "
                              f"voltage-driven model; model {model.name!r} is driven by "
                              f"{model.input_unit} (set driver.pwm_bits: 0)")
+    dz = p.get('driver.deadzone', 0.0)
+    if not (dz >= 0.0 and np.isfinite(dz)):
+        raise ParameterError(f"{source}: parameter 'driver.deadzone' must be >= 0 V, got {dz!r}")
+    if dz > 0 and model.input_unit != 'V':
+        raise ParameterError(f"{source}: parameter 'driver.deadzone' applies to a "
+                             f"voltage-driven model; model {model.name!r} is driven by "
+                             f"{model.input_unit} (set driver.deadzone: 0)")
+    if dz >= model.input_limit:
+        raise ParameterError(f"{source}: parameter 'driver.deadzone' ({dz:g} V) must be "
+                             f"below the actuator limit ({model.input_limit:g} V)")
 
 
 def drive_config(params, model, source: str = 'plant_sim') -> DriveConfig | None:
@@ -141,8 +165,10 @@ def drive_config(params, model, source: str = 'plant_sim') -> DriveConfig | None
                       value('battery.capacity'), value('battery.full_voltage'),
                       value('battery.empty_voltage'), value('battery.internal_resistance'),
                       value('battery.initial_charge'), value('driver.pwm_bits'),
-                      value('drive.backlash'))
-    if not (cfg.friction or cfg.battery or cfg.pwm or cfg.gear):
+                      value('drive.backlash'),
+                      value('driver.deadzone') if all('driver.deadzone' in p for p in snaps)
+                      else 0.0)
+    if not (cfg.friction or cfg.battery or cfg.pwm or cfg.gear or cfg.dead):
         return None
     return cfg
 
@@ -189,6 +215,8 @@ class Drive:
         self.bk = Backlash(c.backlash, model, xp, robots, self.k) if c.gear else None
         self.battery = c.battery
         self.pwm = c.pwm
+        self.dead = c.dead
+        self.deadzone = c.deadzone
         self.on = (c.breakaway > 0) if robots is None else np.asarray(c.breakaway) > 0
         if self.battery or self.pwm:
             p = model.params
@@ -245,6 +273,9 @@ class Drive:
         """The volts the driver puts on each motor for requests ``u_l, u_r`` (and, with a
         battery, the charge drawn over ``dt``)."""
         xp = self.xp
+        if self.dead:                   # below the deadzone: 0 V; at or above: as asked
+            u_l = xp.where(xp.abs(u_l) < self.deadzone, 0.0 * u_l, u_l)
+            u_r = xp.where(xp.abs(u_r) < self.deadzone, 0.0 * u_r, u_r)
         if not (self.battery or self.pwm):
             return u_l, u_r
         dl, dr = (xp.minimum(xp.maximum(u / self.limit, -1.0), 1.0) for u in (u_l, u_r))

@@ -102,6 +102,9 @@ DRIVE = (
       '', 0.0, 1.0, read_only=True),
     P('driver.pwm_bits', 0, 'PWM resolution of the motor driver (voltage-driven model); '
       '0 = continuous', 'bits', 0, 24, read_only=True),
+    P('driver.deadzone', 0.0, 'deadzone of the motor driver (voltage-driven model): a '
+      'request below it in magnitude delivers 0 V, one at or above it is delivered as '
+      'asked (not shifted); 0 = none', 'V', 0.0, 1e3, read_only=True),
 )
 
 PLANT_SIM = (
