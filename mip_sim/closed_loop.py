@@ -86,7 +86,7 @@ class RunMetrics:
     limit), ``armed`` (ever armed), ``lost`` (armed once, then disarmed: tipped,
     saturated), the speed-tracking error against the commanded speed (outside ``grace``
     s after each change of the command), and over the last ``tail`` s of the run the
-    largest ``|pitch|`` and ``|speed|``.
+    largest ``|pitch|`` and ``|speed|`` and the pitch's peak-to-peak.
     """
 
     def __init__(self, robots: int | None, grace: float = 2.5, tail: float = 0.5):
@@ -97,6 +97,7 @@ class RunMetrics:
         self.speed_sq = np.zeros(shape)
         self.speed_count = 0
         self.tail_pitch, self.tail_speed = np.zeros(shape), np.zeros(shape)
+        self.tail_low, self.tail_high = np.full(shape, math.inf), np.full(shape, -math.inf)
         self.command, self.changed_at = 0.0, 0.0
         self.end = math.inf
 
@@ -118,15 +119,20 @@ class RunMetrics:
         if t >= self.end - self.tail:
             np.maximum(self.tail_pitch, pitch, out=self.tail_pitch)
             np.maximum(self.tail_speed, np.abs(state[..., 1]), out=self.tail_speed)
+            np.minimum(self.tail_low, state[..., 2], out=self.tail_low)
+            np.maximum(self.tail_high, state[..., 2], out=self.tail_high)
 
     def results(self) -> dict:
         """Per-robot arrays: ``max_pitch``, ``max_effort``, ``armed``, ``lost``,
-        ``speed_rms`` (NaN without a tracked sample), ``tail_pitch``, ``tail_speed``."""
+        ``speed_rms`` (NaN without a tracked sample), ``tail_pitch``, ``tail_speed``,
+        ``tail_pitch_p2p`` (NaN without a sample in the tail)."""
         rms = np.sqrt(self.speed_sq / self.speed_count) if self.speed_count else \
             np.full(self.max_pitch.shape, math.nan)
         return {'max_pitch': self.max_pitch.copy(), 'max_effort': self.max_effort.copy(),
                 'armed': self.armed.copy(), 'lost': self.lost.copy(), 'speed_rms': rms,
-                'tail_pitch': self.tail_pitch.copy(), 'tail_speed': self.tail_speed.copy()}
+                'tail_pitch': self.tail_pitch.copy(), 'tail_speed': self.tail_speed.copy(),
+                'tail_pitch_p2p': np.where(self.tail_high >= self.tail_low,
+                                           self.tail_high - self.tail_low, math.nan)}
 
 
 class ClosedLoop:

@@ -1,4 +1,4 @@
-"""``mip sweep {montecarlo,roa,push}``: the command line (no rclpy).
+"""``mip sweep {montecarlo,roa,push,grid}``: the command line (no rclpy).
 
 Builds the plan (:mod:`.plan`), runs it on Dask (:mod:`.runner`: in this process by
 default, ``--workers N`` a local cluster on 127.0.0.1, ``--scheduler tcp://HOST:PORT``
@@ -89,7 +89,22 @@ def add_sweep_arguments(parser: argparse.ArgumentParser) -> None:
     push.add_argument('--duration-min', type=float, default=0.02, metavar='SECONDS')
     push.add_argument('--duration-max', type=float, default=0.5, metavar='SECONDS')
     push.add_argument('--durations', type=int, default=25)
-    for p in (mc, roa, push):
+    grid = sub.add_parser('grid', help='two plant parameters on a grid, a standstill per '
+                          'point: the pitch peak-to-peak after transients, balanced or not')
+    grid.add_argument('--x', required=True, metavar='NAME=LOW:HIGH:COUNT',
+                      help='plant_sim parameter of the x axis, e.g. drive.backlash=0:0.04:9 '
+                           '(NAME[i] for entry i of a vector: sensors.imu_misalignment[1])')
+    grid.add_argument('--y', required=True, metavar='NAME=LOW:HIGH:COUNT',
+                      help='the y axis, e.g. driver.deadzone=0:1.0:9')
+    grid.add_argument('--duration', type=float, default=10.0, metavar='SECONDS',
+                      help='standstill after arming at the first tick (default 10 s)')
+    grid.add_argument('--tail', type=float, default=None, metavar='SECONDS',
+                      help='the peak-to-peak over the last SECONDS (default half the run)')
+    grid.add_argument('--limit', type=float, default=0.01, metavar='RAD',
+                      help='steady: peak-to-peak within RAD (default 0.01)')
+    grid.add_argument('--initial-pitch', type=float, default=0.01, metavar='RAD',
+                      help='set down leaning RAD (default 0.01: never exactly upright)')
+    for p in (mc, roa, push, grid):
         _common(p)
 
 
@@ -107,6 +122,11 @@ def build_plan(args, config):
         return plan.montecarlo_plan(config, args.runs, args.spread, args.dist,
                                     args.noise_scale, args.latency_max, steps, args.duration,
                                     args.seed)
+    if args.kind == 'grid':
+        from mip_control.sweep.grid import grid_plan, parse_axis
+        return grid_plan(config, parse_axis(args.x, '--x'), parse_axis(args.y, '--y'),
+                         args.duration, args.tail, args.limit, args.seed,
+                         args.initial_pitch)
     if args.kind == 'roa':
         return plan.roa_plan(config, args.pitch_max, args.rate_max, args.grid, args.duration,
                              args.seed)

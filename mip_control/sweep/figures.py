@@ -4,7 +4,9 @@
   that RMS against the most sensitive input (runs that fell in red);
 - region of attraction: recovered or not over initial pitch x pitch rate, its boundary,
   the largest recoverable pitch at zero rate marked (runs a Ctrl-C left out blank);
-- push map: recovered or not over push force x duration, its boundary.
+- push map: recovered or not over push force x duration, its boundary;
+- grid of two plant parameters: the standstill pitch peak-to-peak, the runs that fell, the
+  steady boundary (:func:`~mip_control.sweep.grid.grid_figure`).
 """
 from __future__ import annotations
 
@@ -21,6 +23,9 @@ def figure(plan, run, verdicts: dict, summary: dict):
     title = f"{plan.config.model_name('plant_sim')}: "
     if plan.kind == 'montecarlo':
         _montecarlo(fig, plan, run, verdicts, summary, title)
+    elif plan.kind == 'grid':
+        from mip_control.sweep.grid import grid_figure
+        grid_figure(fig, plan, run, verdicts, summary, title)
     else:
         _map(fig, plan, np.where(run.done, verdicts['recovered'], np.nan), summary, title)
     return fig

@@ -7,7 +7,8 @@ Verdicts per run (from :class:`~mip_sim.closed_loop.RunMetrics`):
 - *tracks*: balanced and the speed-tracking RMS (outside the grace after each change of
   the command) within ``tolerance`` (10 %) of the largest commanded speed;
 - *recovered* (region of attraction, push): armed, never disarmed, and ``|pitch|`` below
-  ``settle`` over the last half second.
+  ``settle`` over the last half second;
+- *balanced*, *steady* (a grid of two plant parameters): :mod:`.grid`.
 
 The table (CSV: one row per run, its inputs, its metrics, its verdicts) and each figure
 are written to a temporary file beside the target and renamed onto it: a file is there
@@ -32,6 +33,9 @@ def verdicts(plan, run, tolerance: float = 0.1, settle: float = 0.05) -> dict:
     """``{name: (runs,) bool array}`` (module docstring); False for unfinished runs."""
     r, done = run.results, run.done
     held = r['armed'] & ~r['lost'] & done
+    if plan.kind == 'grid':
+        from mip_control.sweep.grid import grid_verdicts
+        return grid_verdicts(plan, run)
     if plan.kind == 'montecarlo':
         fall = plan.config.node_params('plant_sim')['fall_pitch_limit']
         balanced = held & (r['max_pitch'] < fall)
@@ -66,6 +70,9 @@ def summarise(plan, run, tolerance: float = 0.1, settle: float = 0.05) -> dict:
     share = {k: float(a[done].mean()) if n else math.nan for k, a in v.items()}
     if plan.kind == 'montecarlo':
         out.update(_montecarlo(plan, run, v, share, tolerance))
+    elif plan.kind == 'grid':
+        from mip_control.sweep.grid import grid_summary
+        out.update(grid_summary(plan, run, v))
     elif plan.kind == 'roa':
         out.update(_roa(plan, run, v, share, settle))
     else:
@@ -176,6 +183,9 @@ def format_summary(s: dict) -> str:
                      'with how badly it went; of the value itself):')
         for x in s['sensitivity']:
             lines.append(f"    {x['input']}: {x['spearman']:+.2f} ({x['spearman_signed']:+.2f})")
+    elif s['kind'] == 'grid':
+        from mip_control.sweep.grid import format_grid
+        lines.extend(format_grid(s))
     elif s['kind'] == 'roa':
         pitch = s['largest_recoverable_pitch_rad']
         lines.append(f"  recovered: {100 * s['share_recovered']:.1f} % of the grid; largest "
