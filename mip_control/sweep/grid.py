@@ -206,8 +206,11 @@ def grid_figure(fig, plan, run, v, summary, title) -> None:
         ax.scatter(gx[fell], gy[fell], marker='x', color='tab:red', label='fell')
         ax.legend(loc='upper right')
     limit = plan.settings['limit']
-    if np.isfinite(grid).all() and min(grid.shape) > 1 and grid.min() < limit < grid.max():
-        ax.contour(xs, ys, grid, levels=[limit], colors='w', linewidths=1.2)
+    # the boundary of 'steady': a run that fell counts as beyond the limit
+    steady = np.where(fell.T, np.inf, np.nan_to_num(grid, nan=np.inf))
+    line = np.minimum(steady, 2.0 * limit)
+    if run.done.all() and min(grid.shape) > 1 and line.min() < limit < line.max():
+        ax.contour(xs, ys, line, levels=[limit], colors='w', linewidths=1.2)
     ax.set_xlabel(nx)
     ax.set_ylabel(ny)
     ax.set_title(title + f"standstill {plan.duration:g} s; steady (<= {limit:g} rad, white "
