@@ -28,6 +28,7 @@ def test_oscillation_of_a_sampled_sinusoid():
     assert o.crossing_frequency == pytest.approx(1.7, rel=1e-2)
     assert o.amplitude == pytest.approx(0.02, rel=1e-2)
     assert o.half_p2p == pytest.approx(0.02, rel=1e-3)
+    assert o.tone == pytest.approx(0.02, rel=0.05)
 
 
 def _simulate(H, b, steps, kick=1.0):

@@ -36,13 +36,15 @@ __all__ = ['Oscillation', 'oscillation', 'predict', 'encoder_backlash_loop']
 @dataclass(frozen=True)
 class Oscillation:
     """A measured oscillation: ``amplitude`` (``sqrt(2)`` RMS about the mean),
-    ``frequency`` (Hz, the spectral peak), ``half_p2p`` and ``crossing_frequency`` (Hz,
-    upward mean crossings)."""
+    ``frequency`` (Hz, the spectral peak), ``half_p2p``, ``crossing_frequency`` (Hz,
+    upward mean crossings) and ``tone`` (the amplitude of the spectral peak alone: the
+    Hann-windowed bins within one bin of it, summed in power)."""
 
     amplitude: float
     frequency: float
     half_p2p: float
     crossing_frequency: float
+    tone: float
 
 
 def oscillation(t, x, after: float = 0.0) -> Oscillation:
@@ -61,10 +63,14 @@ def oscillation(t, x, after: float = 0.0) -> Oscillation:
         a, b, c = np.log(spectrum[k - 1:k + 2])
         shift = 0.5 * (a - c) / (a - 2.0 * b + c) if a - 2.0 * b + c != 0 else 0.0
     frequency = (k + shift) / (y.size * dt)
+    w = np.hanning(y.size)
+    near = spectrum[max(1, k - 1):k + 2]
+    # the power of a tone spread over the Hann window's main lobe: sum |X|^2 = A^2 N sum(w^2)/4
+    tone = math.sqrt(4.0 * float(np.sum(near ** 2)) / (y.size * float(np.sum(w ** 2))))
     up = np.flatnonzero((y[:-1] < 0.0) & (y[1:] >= 0.0))
     crossing = ((up.size - 1) / (t[up[-1]] - t[up[0]]) if up.size > 2 else math.nan)
     return Oscillation(float(math.sqrt(2.0) * y.std()), float(frequency),
-                       float(0.5 * np.ptp(y)), float(crossing))
+                       float(0.5 * np.ptp(y)), float(crossing), tone)
 
 
 def predict(H, b: float, amplitudes=None, omega=None):
