@@ -33,7 +33,6 @@ import numpy as np
 
 from mip_control.parameters.spec import ParameterError
 from mip_control.sweep.plan import Plan, _check, _duration, _seeds
-from mip_control.sweep.report import largest_contiguous
 
 __all__ = ['Axis', 'parse_axis', 'grid_plan', 'grid_verdicts', 'grid_summary',
            'format_grid', 'grid_figure']
@@ -129,6 +128,14 @@ def grid_plan(config, x: Axis, y: Axis, duration: float = 10.0, tail: float | No
                               limit=limit, seed=seed, initial_pitch=initial_pitch), tail=tail)
 
 
+def _largest(values, ok) -> float:
+    """The largest of ``values`` (ascending) up to which every one is ok (NaN: the first
+    is not); :func:`~mip_control.sweep.report.largest_contiguous` from the grid's start."""
+    bad = np.flatnonzero(~np.asarray(ok, bool))
+    last = (len(values) if bad.size == 0 else bad[0]) - 1
+    return float(values[last]) if last >= 0 else math.nan
+
+
 def grid_verdicts(plan, run) -> dict:
     """``{'balanced', 'steady'}``: (runs,) bool arrays (module docstring)."""
     r, done = run.results, run.done
@@ -153,7 +160,7 @@ def grid_summary(plan, run, v) -> dict:
     complete = bool(run.done.all())
 
     def largest(values, ok):
-        return largest_contiguous(values - values[0], ok) + values[0] if complete else math.nan
+        return _largest(values, ok) if complete else math.nan
     return {'x': nx, 'y': ny, 'limit_rad': plan.settings['limit'],
             'tail_s': plan.settings['tail'],
             'share_balanced': float(v['balanced'][run.done].mean()) if run.done.any()
