@@ -15,7 +15,13 @@ import control as ct
 import numpy as np
 import pytest
 
-from mip_control.analysis.limit_cycle import encoder_backlash_loop, oscillation, predict
+from mip_control.analysis.limit_cycle import (
+    encoder_backlash_loop,
+    encoder_loop_response,
+    fourier_ratio,
+    oscillation,
+    predict,
+)
 from mip_control.config import load_config
 from mip_sim.closed_loop import ClosedLoop
 
@@ -84,3 +90,44 @@ def test_the_encoder_backlash_loop_is_the_controllers_own_law(name):
         np.testing.assert_allclose(s[:4], p, rtol=0, atol=1e-12)
         assert s[4] == pytest.approx(law.position_error, abs=1e-12)
     assert np.max(np.abs(np.linalg.eigvals(A))) <= 1.0 + 1e-9          # it balances
+
+
+def test_fourier_ratio_is_the_frequency_response():
+    H = ct.sample_system(ct.ss(ct.tf([2.0], [1.0, 0.7, 3.0])), 0.005, 'zoh')
+    f = 0.4
+    t = np.arange(0, 40000) * 0.005
+    u = np.sin(2 * math.pi * f * t)
+    y = ct.forced_response(H, t, u).outputs
+    keep = (t >= 40.0) & (t < 40.0 + 60.0 / f)       # whole periods after the transient
+    expected = complex(H(np.exp(2j * math.pi * f * 0.005)))
+    assert fourier_ratio(t[keep], y[keep], u[keep], f) == pytest.approx(expected, rel=1e-3)
+
+
+def test_the_transporters_backlash_cycle_amplitude_as_its_loop_predicts():
+    """The describing function of the loop measured on itself (estimator and all) against
+    the simulated cycle of the motor angle (noise off, 0.02 rad of play): the amplitude
+    within 30 %; the frequency is not met (docs/real_robot.md)."""
+    from scipy.signal import welch
+    quiet = ['sensors.gyro_noise_std=0', 'sensors.accel_noise_std=0',
+             'sensors.gyro_bias=[0,0,0]', 'sensors.encoder_ticks_per_rev=0']
+    freqs = np.geomspace(0.12, 0.5, 10)
+    _, H = encoder_loop_response(load_config('twsbt.yaml', quiet), freqs)
+    b = 0.02
+    cycles = predict(H, b, omega=2 * math.pi * np.geomspace(freqs[0], freqs[-1], 2000))
+    assert cycles
+    amplitude, frequency = cycles[-1]
+    loop = ClosedLoop.from_config(load_config('twsbt.yaml', quiet + [
+        f'plant_sim.drive.backlash={b}', 'plant_sim.initial_state.phi=0.02']), record=False)
+    while not loop.request_arm(True)[0]:
+        loop.advance(loop.t + 0.05)
+    angle = []
+    while loop.t < 80.0:
+        loop.step()
+        angle.append(loop.plant.drive.bk.motor_angle[0])
+    x = np.array(angle[int(20.0 * 200):])
+    f, P = welch(x - x.mean(), fs=200.0, nperseg=4000)
+    band = (f > 0.05) & (f < 1.0)
+    measured = math.sqrt(2.0 * np.sum(P[band]) * (f[1] - f[0]))   # the band's tone amplitude
+    assert amplitude == pytest.approx(measured, rel=0.30)
+    assert 1.0 * b < measured < 3.0 * b
+    assert 0.1 < frequency < 0.5

@@ -22,6 +22,12 @@
   angle the encoders read: the estimator ignored (the controller sees the true pitch and
   pitch rate, the speed from the encoder angle's backward difference plus the pitch rate,
   ``v = r (dtheta_m / dt + phi')``), no delay beyond the control period's hold.
+- :func:`encoder_loop_response`: the same linear part measured on the loop itself (the
+  ROS-free :class:`~mip_sim.closed_loop.ClosedLoop`, estimator and all, no backlash): a
+  small sinusoid ``d`` added to both encoders' angles, one robot of a batch per
+  frequency, and ``G = Theta / Y`` (:func:`fourier_ratio`) of the lumped wheel's relative
+  angle ``theta`` against what the encoders read, ``y = theta + d`` (the loop stays closed,
+  so the robot stays balanced); ``H = -G`` as an interpolating ``control.frd``.
 """
 from __future__ import annotations
 
@@ -30,7 +36,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ['Oscillation', 'oscillation', 'predict', 'encoder_backlash_loop']
+__all__ = ['Oscillation', 'oscillation', 'predict', 'encoder_backlash_loop', 'fourier_ratio',
+           'encoder_loop_response']
 
 
 @dataclass(frozen=True)
@@ -122,3 +129,49 @@ def encoder_backlash_loop(design, wheel_radius: float):
     B[5, 0] = 1.0
     C = np.array([[1.0 / r, 0.0, -1.0, 0.0, 0.0, 0.0]])
     return -ct.ss(A, B, C, np.zeros((1, 1)), dt)
+
+
+def fourier_ratio(t, out, inp, freq: float) -> complex:
+    """``Out(f) / In(f)``: the ratio of the two signals' Fourier coefficients at ``freq``
+    (Hz) over the samples given (whole periods of ``freq`` for an exact tone)."""
+    e = np.exp(-2j * math.pi * freq * np.asarray(t, float))
+    return complex(np.sum(np.asarray(out) * e) / np.sum(np.asarray(inp) * e))
+
+
+def encoder_loop_response(config, freqs, amplitude: float = 1e-3, settle: float = 5.0,
+                          cycles: int = 8):
+    """``(G, H)``: the loop measured from the encoders' angle to the lumped wheel's
+    relative angle (module docstring) at ``freqs`` (Hz), ``G`` complex ``(len(freqs),)``
+    and ``H = control.frd(-G, 2 pi freqs, smooth=True)``. ``config``: a
+    :class:`~mip_control.config.Config` (its sensors as they are: turn the noise off for a
+    clean response); armed at rest, then ``settle`` s, then ``cycles`` periods of each
+    frequency (at least 4 s)."""
+    import dataclasses
+
+    import control as ct
+
+    from mip_sim.closed_loop import ClosedLoop
+    freqs = np.asarray(freqs, float)
+    n = len(freqs)
+    loop = ClosedLoop.from_config(config, robots=n, record=False)
+    while not np.all(loop.request_arm(True)[0]):
+        loop.advance(loop.t + 0.05)
+        if loop.t > 10.0:
+            raise RuntimeError('the robots did not arm within 10 s')
+    t0, r = loop.t, loop.plant_model.wheel_radius
+    end = settle + np.maximum(cycles, np.ceil(4.0 * freqs)) / freqs
+    theta_c, y_c = np.zeros(n, complex), np.zeros(n, complex)
+    while loop.t - t0 < end.max():
+        tau = loop.t - t0
+        d = amplitude * np.sin(2.0 * math.pi * freqs * tau)
+        m = loop.measurement
+        loop.measurement = dataclasses.replace(m, wheel_pos=(m.wheel_pos[0] + d,
+                                                             m.wheel_pos[1] + d))
+        s = loop.plant.state
+        theta = s[:, 0] / r - s[:, 2]
+        e = np.exp(-2j * math.pi * freqs * tau) * ((tau >= settle) & (tau < end))
+        theta_c += theta * e
+        y_c += (theta + d) * e
+        loop.step()
+    G = theta_c / y_c
+    return G, ct.frd(-G, 2.0 * math.pi * freqs, smooth=True)
