@@ -55,13 +55,14 @@ def test_describing_function_predicts_the_simulated_backlash_cycle(gain):
     H = ct.sample_system(ct.ss(ct.tf([gain], [1.0, 2.0, 1.0, 0.0])), dt, 'zoh')
     t, x = _simulate(H, b, 40000)
     measured = oscillation(t, x, after=150.0)
-    cycles = predict(H, b)
+    omega = np.geomspace(0.1, 10.0, 1500)              # rad/s, around the cycle
+    cycles = predict(H, b, omega=omega)
     assert cycles, 'no intersection'
     amplitude, frequency = cycles[-1]            # the larger: the stable cycle
     assert amplitude == pytest.approx(measured.amplitude, rel=0.30)
     assert frequency == pytest.approx(measured.frequency, rel=0.20)
     # the continuous loop gives the same cycle (python-control's frequency units)
-    a_c, f_c = predict(ct.ss(ct.tf([gain], [1.0, 2.0, 1.0, 0.0])), b)[-1]
+    a_c, f_c = predict(ct.ss(ct.tf([gain], [1.0, 2.0, 1.0, 0.0])), b, omega=omega)[-1]
     assert f_c == pytest.approx(frequency, rel=0.05) and a_c == pytest.approx(amplitude, rel=0.1)
 
 
@@ -111,7 +112,7 @@ def test_the_transporters_backlash_cycle_amplitude_as_its_loop_predicts():
     quiet = ['sensors.gyro_noise_std=0', 'sensors.accel_noise_std=0',
              'sensors.gyro_bias=[0,0,0]', 'sensors.encoder_ticks_per_rev=0']
     freqs = np.geomspace(0.12, 0.5, 10)
-    _, H = encoder_loop_response(load_config('twsbt.yaml', quiet), freqs)
+    _, H = encoder_loop_response(load_config('twsbt.yaml', quiet), freqs, cycles=4)
     b = 0.02
     cycles = predict(H, b, omega=2 * math.pi * np.geomspace(freqs[0], freqs[-1], 2000))
     assert cycles
