@@ -86,6 +86,7 @@ def test_the_command_writes_table_summary_figure(tmp_path, capsys):
     (['--x', 'drive.nothing=0:1:2', '--y', 'driver.deadzone=0:1:2'], "no parameter 'drive."),
     (['--x', 'drive.backlash=0:0.04:2', '--y', 'sensors.imu_misalignment[2]=0:1:2'],
      'no entry [2]'),
+    (['--x', 'drive.backlash=0:2:2', '--y', 'driver.deadzone=0:1:2'], "'drive.backlash'"),
     (['--x', 'drive.backlash=0:0.04:2', '--y', 'driver.deadzone=0:1:2', '--config',
       'twsbt.yaml'], 'voltage-driven'),
 ])

@@ -31,7 +31,8 @@ import re
 
 import numpy as np
 
-from mip_control.parameters.spec import ParameterError
+from mip_control.config import node_specs
+from mip_control.parameters.spec import ParameterError, coerce
 from mip_control.sweep.plan import Plan, _check, _duration, _seeds
 
 __all__ = ['Axis', 'parse_axis', 'grid_plan', 'grid_verdicts', 'grid_summary',
@@ -115,9 +116,13 @@ def grid_plan(config, x: Axis, y: Axis, duration: float = 10.0, tail: float | No
     sx, sy = _setter(x, nominal, '--x'), _setter(y, nominal, '--y')
     if x.label == y.label:
         raise ParameterError(f'--x and --y are the same parameter ({x.label})')
-    for vx in (x.low, x.high):                # the corners: the plant's own refusals
-        for vy in (y.low, y.high):
-            Simulator({**nominal, **sy(sx({}, vx), vy)})
+    specs = node_specs('plant_sim', config.model_name('plant_sim'))
+    for vx in (x.low, x.high):                # the corners: the table's ranges, then the
+        for vy in (y.low, y.high):            # plant's own refusals
+            point = sy(sx({}, vx), vy)
+            for key, value in point.items():
+                coerce(specs[key], value, '--x/--y')
+            Simulator({**nominal, **point})
     X, Y = np.meshgrid(x.values, y.values, indexing='ij')
     lean = {'initial_state.phi': float(initial_pitch)}
     plant = [sy(sx(lean, a), b) for a, b in zip(X.ravel(), Y.ravel())]
@@ -218,8 +223,13 @@ def grid_figure(fig, plan, run, v, summary, title) -> None:
     line = np.minimum(steady, 2.0 * limit)
     if run.done.all() and min(grid.shape) > 1 and line.min() < limit < line.max():
         ax.contour(xs, ys, line, levels=[limit], colors='w', linewidths=1.2)
-    ax.set_xlabel(nx)
-    ax.set_ylabel(ny)
+    specs = node_specs('plant_sim', plan.config.model_name('plant_sim'))
+
+    def label(name):
+        unit = specs[name.split('[')[0]].unit
+        return f'{name} ({unit})' if unit else name
+    ax.set_xlabel(label(nx))
+    ax.set_ylabel(label(ny))
     ax.set_title(title + f"standstill {plan.duration:g} s; steady (<= {limit:g} rad, white "
                  f"line) {100 * summary['share_steady']:.0f} %, balanced "
                  f"{100 * summary['share_balanced']:.0f} %", fontsize=9)
