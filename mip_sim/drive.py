@@ -42,109 +42,25 @@ with the armature currents ``I_k = (d_k V_t - K_e K_g w_k) / R_a``:
 ``V_t = (V_oc + R_i sum d_k e_k / R_a) / (1 + R_i sum d_k^2 / R_a)``; ``q' = I``
 (a regenerating drive charges it back). Evaluated at the start of each control period
 and held over it, as the driver holds its duty.
+
+Deadzone (``driver.deadzone``, voltage-driven model only): a request ``|u| < u_dz``
+delivers 0 V, one at or above it is delivered as asked, not shifted by ``u_dz``. This is
+what an H-bridge does: below its minimum on-time (gate drive, dead time) the bridge puts
+out no pulse, above it the duty it is given; the *shifted* deadzone ``u - u_dz sign(u)``
+is what the motor's own static friction looks like from its terminals, which is the
+drive's friction above (``drive.breakaway_torque``), not the driver. Applied to the
+request before the duty, PWM and battery.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import Any, Mapping, Sequence
+from typing import Any
 
 import numpy as np
 
-from mip_control.parameters.spec import ParameterError
 from mip_sim.backlash import Backlash
+from mip_sim.drive_config import DRIVE_KEYS, DriveConfig, drive_config
 
 __all__ = ['DRIVE_KEYS', 'DriveConfig', 'drive_config', 'wheel_torque_per_input', 'Drive']
-
-#: The plant_sim parameters of the non-ideal drive (all off by default).
-DRIVE_KEYS = ('drive.coulomb_torque', 'drive.breakaway_torque', 'drive.backlash',
-              'battery.capacity',
-              'battery.full_voltage', 'battery.empty_voltage', 'battery.internal_resistance',
-              'battery.initial_charge', 'driver.pwm_bits')
-
-
-@dataclass
-class DriveConfig:
-    """The drive's parameters, floats (one robot) or ``(N,)`` arrays (one value a robot)."""
-
-    coulomb: Any
-    breakaway: Any
-    capacity: Any
-    full_voltage: Any
-    empty_voltage: Any
-    internal_resistance: Any
-    initial_charge: Any
-    pwm_bits: Any
-    backlash: Any = 0.0
-
-    @property
-    def gear(self) -> bool:
-        """Some robot has gear backlash."""
-        return bool(np.any(np.asarray(self.backlash) > 0))
-
-    @property
-    def friction(self) -> bool:
-        """Some robot has friction."""
-        return bool(np.any(np.asarray(self.breakaway) > 0))
-
-    @property
-    def battery(self) -> bool:
-        """Some robot has a battery."""
-        return bool(np.any(np.asarray(self.capacity) > 0))
-
-    @property
-    def pwm(self) -> bool:
-        """Some robot has a quantised PWM."""
-        return bool(np.any(np.asarray(self.pwm_bits) > 0))
-
-
-def _check_one(p: Mapping[str, Any], model, source: str) -> None:
-    """Refuse the drive parameters of one snapshot that cannot hold together (one line)."""
-    tc, ts = p['drive.coulomb_torque'], p['drive.breakaway_torque']
-    if 0 < ts < tc:
-        raise ParameterError(f"{source}: parameter 'drive.breakaway_torque' ({ts:g} N m) must "
-                             f"be >= 'drive.coulomb_torque' ({tc:g} N m), or 0 (= Coulomb)")
-    if p['battery.capacity'] > 0:
-        if model.input_unit != 'V':
-            raise ParameterError(f"{source}: parameter 'battery.capacity' applies to a "
-                                 f"voltage-driven model; model {model.name!r} is driven by "
-                                 f"{model.input_unit} (set battery.capacity: 0)")
-        full, empty = p['battery.full_voltage'], p['battery.empty_voltage']
-        if empty >= full:
-            raise ParameterError(f"{source}: parameter 'battery.empty_voltage' ({empty:g} V) "
-                                 f"must be below 'battery.full_voltage' ({full:g} V)")
-    if p['driver.pwm_bits'] > 0 and model.input_unit != 'V':
-        raise ParameterError(f"{source}: parameter 'driver.pwm_bits' applies to a "
-                             f"voltage-driven model; model {model.name!r} is driven by "
-                             f"{model.input_unit} (set driver.pwm_bits: 0)")
-
-
-def drive_config(params, model, source: str = 'plant_sim') -> DriveConfig | None:
-    """The drive of one plant_sim snapshot or of ``N`` (``None`` when all is off).
-
-    Raises :class:`~mip_control.parameters.spec.ParameterError` (one line) for a
-    break-away torque below the Coulomb torque, an empty voltage not below the full one,
-    or a battery or PWM on a model that is not voltage-driven.
-    """
-    one = isinstance(params, Mapping)
-    snaps: Sequence[Mapping[str, Any]] = [params] if one else list(params)
-    for k, p in enumerate(snaps):
-        _check_one(p, model, source if one else f'{source} (robot {k})')
-
-    def value(key, f=float):
-        vals = [f(p[key]) for p in snaps]
-        return vals[0] if one else np.array(vals, float)
-
-    coulomb = value('drive.coulomb_torque')
-    breakaway = [max(float(p['drive.breakaway_torque']), float(p['drive.coulomb_torque']))
-                 for p in snaps]
-    cfg = DriveConfig(coulomb, breakaway[0] if one else np.array(breakaway),
-                      value('battery.capacity'), value('battery.full_voltage'),
-                      value('battery.empty_voltage'), value('battery.internal_resistance'),
-                      value('battery.initial_charge'), value('driver.pwm_bits'),
-                      value('drive.backlash'))
-    if not (cfg.friction or cfg.battery or cfg.pwm or cfg.gear):
-        return None
-    return cfg
 
 
 def wheel_torque_per_input(model) -> Any:
@@ -191,6 +107,8 @@ class Drive:
         self.pwm = c.pwm
         self.vel = (1, 3, 5)        # the velocity components: wheel, pitch, yaw (, travel)
         self.ground_slipping = False
+        self.dead = c.dead
+        self.deadzone = c.deadzone
         self.on = (c.breakaway > 0) if robots is None else np.asarray(c.breakaway) > 0
         if self.battery or self.pwm:
             p = model.params
@@ -248,6 +166,9 @@ class Drive:
         """The volts the driver puts on each motor for requests ``u_l, u_r`` (and, with a
         battery, the charge drawn over ``dt``)."""
         xp = self.xp
+        if self.dead:                   # below the deadzone: 0 V; at or above: as asked
+            u_l = xp.where(xp.abs(u_l) < self.deadzone, 0.0 * u_l, u_l)
+            u_r = xp.where(xp.abs(u_r) < self.deadzone, 0.0 * u_r, u_r)
         if not (self.battery or self.pwm):
             return u_l, u_r
         dl, dr = (xp.minimum(xp.maximum(u / self.limit, -1.0), 1.0) for u in (u_l, u_r))

@@ -1,4 +1,4 @@
-"""``mip sweep {montecarlo,roa,push,compare}``: the command line (no rclpy).
+"""``mip sweep {montecarlo,roa,push,grid,compare}``: the command line (no rclpy).
 
 Builds the plan (:mod:`.plan`), runs it on Dask (:mod:`.runner`: in this process by
 default, ``--workers N`` a local cluster on 127.0.0.1, ``--scheduler tcp://HOST:PORT``
@@ -21,6 +21,7 @@ from mip_control.cli.compare import add_compare_arguments, compare_main
 from mip_control.cli.sweep_common import (
     SWEEP_EXTRA,
     CtrlC,
+    add_grid_parser,
     add_kind_parsers,
     build_plan,
     check_runner_arguments,
@@ -36,6 +37,7 @@ def add_sweep_arguments(parser: argparse.ArgumentParser) -> None:
     sub = parser.add_subparsers(dest='kind', metavar='KIND')
     sub.required = True
     add_kind_parsers(sub)
+    add_grid_parser(sub)
     add_compare_arguments(sub)
 
 

@@ -16,7 +16,7 @@ import threading
 
 from mip_control.parameters.spec import ParameterError
 
-__all__ = ['SWEEP_EXTRA', 'common_arguments', 'add_kind_parsers', 'build_plan',
+__all__ = ['SWEEP_EXTRA', 'common_arguments', 'add_kind_parsers', 'add_grid_parser', 'build_plan',
            'check_runner_arguments', 'missing_extra', 'CtrlC', 'interrupted']
 
 #: What ``pip`` installs for ``mip sweep`` (setup.py's ``sweep`` extra: Dask, tqdm).
@@ -93,6 +93,27 @@ def add_kind_parsers(sub, extra=None) -> dict:
     return parsers
 
 
+def add_grid_parser(sub) -> argparse.ArgumentParser:
+    """The parser of ``grid`` (two plant parameters, a standstill per point) on ``sub``."""
+    grid = sub.add_parser('grid', help='two plant parameters on a grid, a standstill per '
+                          'point: the pitch peak-to-peak after transients, balanced or not')
+    grid.add_argument('--x', required=True, metavar='NAME=LOW:HIGH:COUNT',
+                      help='plant_sim parameter of the x axis, e.g. drive.backlash=0:0.04:9 '
+                           '(NAME[i] for entry i of a vector: sensors.imu_misalignment[1])')
+    grid.add_argument('--y', required=True, metavar='NAME=LOW:HIGH:COUNT',
+                      help='the y axis, e.g. driver.deadzone=0:1.0:9')
+    grid.add_argument('--duration', type=float, default=10.0, metavar='SECONDS',
+                      help='standstill after arming at the first tick (default 10 s)')
+    grid.add_argument('--tail', type=float, default=None, metavar='SECONDS',
+                      help='the peak-to-peak over the last SECONDS (default half the run)')
+    grid.add_argument('--limit', type=float, default=0.01, metavar='RAD',
+                      help='steady: peak-to-peak within RAD (default 0.01)')
+    grid.add_argument('--initial-pitch', type=float, default=0.01, metavar='RAD',
+                      help='set down leaning RAD (default 0.01: never exactly upright)')
+    common_arguments(grid)
+    return grid
+
+
 def build_plan(args, config):
     """The :class:`~mip_control.sweep.plan.Plan` the arguments ask for."""
     from mip_control.sweep import plan
@@ -107,6 +128,11 @@ def build_plan(args, config):
         return plan.montecarlo_plan(config, args.runs, args.spread, args.dist,
                                     args.noise_scale, args.latency_max, steps, args.duration,
                                     args.seed)
+    if args.kind == 'grid':
+        from mip_control.sweep.grid import grid_plan, parse_axis
+        return grid_plan(config, parse_axis(args.x, '--x'), parse_axis(args.y, '--y'),
+                         args.duration, args.tail, args.limit, args.seed,
+                         args.initial_pitch)
     if args.kind == 'roa':
         return plan.roa_plan(config, args.pitch_max, args.rate_max, args.grid, args.duration,
                              args.seed)

@@ -7,6 +7,8 @@
 - push map: recovered or not over push force x duration, its boundary;
 - ``mip sweep compare`` (:func:`compare_figure`): each law's boundary on one map, or
   each law's Monte Carlo shares and speed-tracking RMS.
+- grid of two plant parameters: the standstill pitch peak-to-peak, the runs that fell, the
+  steady boundary (:func:`~mip_control.sweep.grid.grid_figure`).
 """
 from __future__ import annotations
 
@@ -23,6 +25,9 @@ def figure(plan, run, verdicts: dict, summary: dict):
     title = f"{plan.config.model_name('plant_sim')}: "
     if plan.kind == 'montecarlo':
         _montecarlo(fig, plan, run, verdicts, summary, title)
+    elif plan.kind == 'grid':
+        from mip_control.sweep.grid import grid_figure
+        grid_figure(fig, plan, run, verdicts, summary, title)
     else:
         _map(fig, plan, np.where(run.done, verdicts['recovered'], np.nan), summary, title)
     return fig
