@@ -19,14 +19,13 @@ import sys
 from pathlib import Path
 
 from mip_control.cli.sweep_common import (
-    SWEEP_EXTRA,
     CtrlC,
     add_kind_parsers,
     build_plan,
     check_runner_arguments,
     common_arguments,
     interrupted,
-    missing_extra,
+    refuse_without_extra,
 )
 
 __all__ = ['add_compare_arguments', 'compare_main']
@@ -61,10 +60,7 @@ def compare_main(args, config) -> int:
     from mip_control.sweep.compare import check_designs, parse_laws
     laws = parse_laws(args.laws)
     kind = args.compare_kind
-    missing = missing_extra(not args.no_progress)
-    if missing is not None:
-        print(f"mip sweep: error: the sweep runs on Dask, and the 'sweep' extra (Dask, tqdm) "
-              f'is not installed here ({missing}): {SWEEP_EXTRA}', file=sys.stderr)
+    if refuse_without_extra(not args.no_progress):
         return 2
     check_runner_arguments(args)
     if kind == 'tracking':

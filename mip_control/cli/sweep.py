@@ -26,7 +26,7 @@ from mip_control.cli.sweep_common import (
     build_plan,
     check_runner_arguments,
     interrupted,
-    missing_extra,
+    refuse_without_extra,
 )
 
 __all__ = ['SWEEP_EXTRA', 'add_sweep_arguments', 'sweep_main']
@@ -46,10 +46,7 @@ def sweep_main(args, config) -> int:
     the scheduler does not answer or without the ``sweep`` extra (one line naming it)."""
     if args.kind == 'compare':
         return compare_main(args, config)
-    missing = missing_extra(not args.no_progress)
-    if missing is not None:
-        print(f"mip sweep: error: the sweep runs on Dask, and the 'sweep' extra (Dask, tqdm) "
-              f'is not installed here ({missing}): {SWEEP_EXTRA}', file=sys.stderr)
+    if refuse_without_extra(not args.no_progress):
         return 2
     from mip_control.sweep.report import format_summary, summarise, to_json, write_outputs
     from mip_control.sweep.runner import SchedulerUnreachable, open_client, run_plan

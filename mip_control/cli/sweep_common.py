@@ -16,8 +16,9 @@ import threading
 
 from mip_control.parameters.spec import ParameterError
 
-__all__ = ['SWEEP_EXTRA', 'common_arguments', 'add_kind_parsers', 'add_grid_parser', 'build_plan',
-           'check_runner_arguments', 'missing_extra', 'CtrlC', 'interrupted']
+__all__ = ['SWEEP_EXTRA', 'common_arguments', 'add_kind_parsers', 'add_grid_parser',
+           'build_plan', 'check_runner_arguments', 'missing_extra', 'refuse_without_extra',
+           'CtrlC', 'interrupted']
 
 #: What ``pip`` installs for ``mip sweep`` (setup.py's ``sweep`` extra: Dask, tqdm).
 SWEEP_EXTRA = "pip install 'mip_balance[sweep]'"
@@ -153,6 +154,15 @@ def _raw(step) -> dict:
     if step.push is not None:
         out['push'] = list(step.push)
     return out or {'duration': 0.0}
+
+
+def refuse_without_extra(progress: bool) -> bool:
+    """Without the ``sweep`` extra: one line naming it on stderr, and True (exit 2)."""
+    missing = missing_extra(progress)
+    if missing is not None:
+        print(f"mip sweep: error: the sweep runs on Dask, and the 'sweep' extra (Dask, tqdm) "
+              f'is not installed here ({missing}): {SWEEP_EXTRA}', file=sys.stderr)
+    return missing is not None
 
 
 def missing_extra(progress: bool) -> str | None:
