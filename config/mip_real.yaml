@@ -134,6 +134,11 @@
                                #   in mip.yaml (each changes the ideal robot's runs)
       trim: true               # override: balance-point trim: the 1 deg crooked IMU above
                                #   (and any off-centre mass) would make it creep away
+      input_offset: true       # override: the trim's observer also finds the common-mode input
+                               #   offset (the drive's mean friction, a slope's pull) and the
+                               #   command is given less it: a 5 deg slope held within 1.1 cm
+                               #   (0.35 m with the integral alone), standstill pitch p2p
+                               #   0.0041 rad (0.0118 without)
       integral: true           # override: integral action: holds position on a slope
       deadzone: 0.18           # override: V: the drive's Coulomb torque 0.15 N m over the
                                #   0.84 N m per volt at the wheel (break-away is 0.26 V)

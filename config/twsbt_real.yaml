@@ -109,9 +109,20 @@
                                #   in twsbt.yaml (each changes the ideal robot's runs)
       trim: true               # override: balance-point trim: the 1 deg crooked IMU above
                                #   (and the rider's off-centre mass) would make it creep away
+      trim_prior: 0.1          # override: s: the trim's prior memory (20 samples, not the rule's
+                               #   8.6): with stiction at arming one sample's residual reaches
+                               #   0.7 rad, and the rule's prior lets the first ones throw the
+                               #   trim 0.07 rad (the 3 deg crooked IMU trial then falls)
+      input_offset: true       # override: the trim's observer also finds the common-mode input
+                               #   offset (the drive's mean friction, a slope's pull): the pitch
+                               #   offset is then not taken from the friction's residual
+                               #   (standstill pitch RMS 0.0064 -> 0.0022 rad with the
+                               #   deadzone off) and a slope is held at its lean
       integral: true           # override: integral action: holds position on a slope
-      deadzone: 0.36           # override: N m of motor torque: the drive's Coulomb torque
-                               #   2.0 N m over the 5.57 N m at the wheel per N m of input
+      deadzone: 0.0            # N m: off: with the 0.01 rad backlash the compensation (the
+                               #   Coulomb 2.0 N m over 5.57, 0.36 N m) pumps the backlash limit
+                               #   cycle: a straight IMU's standstill pitch RMS 0.0021 rad
+                               #   without, 0.0040 with (mip trials, measured)
       slip_threshold: 5.0      # override: m/s^2: above the largest residual of the ideal robot
     balance:
       law: lqr                   # 'lqr', 'pid' (balance.pid.*) or 'mpc' (balance.mpc.*); another

@@ -39,8 +39,9 @@ from mip_sim.integrator import Wrench, derivative8
 CONFIGS = ['mip.yaml', 'twsbt.yaml']
 G = 9.80665
 ZERO = Reference(0.0, 0.0, 0.0, 0.0)
-ALL_ON = {'compensation.trim': True, 'compensation.integral': True,
-          'compensation.deadzone': 0.3, 'compensation.slip_threshold': 5.0}
+ALL_ON = {'compensation.trim': True, 'compensation.input_offset': True,
+          'compensation.integral': True, 'compensation.deadzone': 0.3,
+          'compensation.slip_threshold': 5.0}
 
 
 def make(config, plant=(), balance=(), **kw):
@@ -101,6 +102,46 @@ def test_trim_follows_the_observer_recursion_on_the_linear_model(config):
     assert np.abs(np.array(trims) - expected).max() < 1e-9 * b
     assert abs(trims[jump - 2] - b) < 1e-2 * b         # found before the jump
     assert abs(held) < 0.01                            # until the jump, the robot stood
+
+
+@pytest.mark.parametrize('config', CONFIGS)
+def test_input_offset_and_trim_follow_the_joint_recursion_on_the_linear_model(config):
+    """A pitch offset ``b`` in the estimate and a constant input disturbance ``e`` on the
+    plant (a slope's pull, in the common-mode input's unit), on the linear ZOH model in
+    closed loop with ``compensation.input_offset``: the two-row residual is ``a (theta -
+    b) + B (e - d)``, solved for both, so to 1e-9 the trim is ``theta -= gamma_n (theta -
+    b)`` and the input offset ``d += gamma_n (e - d)``, whatever the loop does (the pitch
+    offset no longer takes the input error for its own); the command given less ``d``, the
+    robot then stands where it armed (no integral action)."""
+    ctrl, bc = controller(config, **{'compensation.trim': True,
+                                     'compensation.input_offset': True,
+                                     'compensation.trim_prior': 0.1})
+    d, dt, c = bc.design, bc.dt, bc.compensation
+    assert c.trim_prior * dt == pytest.approx(0.1)
+    x = np.zeros(4)
+    b, e, n_steps = 0.02, 0.4, int(round(8 * c.trim_time / dt))
+    ctrl.step(0.0, dt, 0.0, b, 0.0, 0.0)                      # a first estimate, disarmed
+    assert ctrl.request_arm(True, 0.0)[0]
+    trims, offsets = [], []
+    for k in range(1, n_steps):
+        out = ctrl.step(k * dt, dt, x[1], x[2] + b, x[3], 0.0)
+        trims.append(ctrl.compensation.trim)
+        offsets.append(ctrl.compensation.input_offset)
+        x = d.Ad @ x + d.Bd[:, 0] * (out.left + out.right + e)
+    theta, dhat = [0.0], [0.0]             # the first armed sample has no prediction yet
+    for n in range(1, len(trims)):
+        g = max(c.trim_gain, 1.0 / (n + c.trim_prior))
+        theta.append(theta[-1] - g * (theta[-1] - b))
+        dhat.append(dhat[-1] + g * (e - dhat[-1]))
+    assert np.abs(np.array(trims) - theta).max() < 1e-9 * b
+    assert np.abs(np.array(offsets) - dhat).max() < 1e-9 * e
+    assert abs(trims[-1] - b) < 1e-3 * b and abs(offsets[-1] - e) < 1e-3 * e
+    assert abs(x[0]) < 1e-3 and abs(x[2]) < 1e-5      # stands at the arm point, upright
+
+
+def test_input_offset_needs_the_trim():
+    with pytest.raises(DesignError, match='compensation.input_offset'):
+        controller('mip.yaml', **{'compensation.input_offset': True})
 
 
 @pytest.mark.parametrize('config', CONFIGS)
@@ -453,6 +494,8 @@ def test_robot_k_of_a_batch_with_every_compensation_is_its_single_robot_loop(con
         for key in ('v', 'phi', 'X'):
             assert np.array_equal(truth[key][:, k], one[key]), (k, key)
         assert batch.balance.compensation.trim[k] == loop.balance.compensation.trim
+        assert batch.balance.compensation.input_offset[k] == \
+            loop.balance.compensation.input_offset
 
 
 # --------------------------------------------------------------------------- settings

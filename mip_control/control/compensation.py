@@ -21,7 +21,19 @@ Each part is a ``compensation.*`` parameter of the balance_controller table:
   (``test/test_compensation.py``). The trim learns only while the reference stands
   and the robot is near upright (:data:`TRIM_STILL_SPEED`, :data:`TRIM_PITCH_BAND`).
   A crooked IMU (offset ``b``) and an off-centre mass (the robot at rest leans where the
-  body torque is balanced) both look like such an offset. Rule: ``tau_trim =
+  body torque is balanced) both look like such an offset. ``compensation.trim_prior``
+  (s) sets ``k0 dt`` instead of the rule below (a drive with stiction: its first samples'
+  residuals are far from the model's).
+- **input offset** (``compensation.input_offset``, a part of the trim): the same observer
+  also estimates a constant offset ``d`` of the common-mode input, predicting with the
+  command given plus ``d``: the residual is ``r = a (theta - b) + B (e - d)`` (``B``: the
+  input column of the two rows, ``e`` the true offset), and both are solved from its two
+  rows (the 2x2 system ``[a B]``) and follow the same ``gamma_k`` recursion. The command
+  is given less ``d`` (clamped to ``compensation.input_offset_limit``). Without it an
+  input error (the drive's friction or deadzone, a slope's pull along x) leaves the
+  residual along ``B``, and its projection on ``a`` throws the pitch offset; with it a
+  slope is held at its lean (``theta`` its lean, ``d`` its holding torque) with no
+  position error. Rule: ``tau_trim =
   compensation.trim_slowdown`` (10) times the time constant ``1 / p`` of the model's
   unstable open-loop pole ``p`` (the fall the balance loop masters), so the trim is ten
   times slower than the fastest thing the loop must do, and its memory starts at ``k0 dt
@@ -123,6 +135,8 @@ class CompensationConfig:
     slip_hold: float = 0.2
     slip_backoff: float = 0.5
     rows: tuple = ((0.0,) * 4, (0.0,) * 4)
+    input_offset: bool = False
+    input_offset_limit: float = 0.0
 
     @property
     def predicts(self) -> bool:
@@ -147,6 +161,12 @@ def compensation_config(model_poles, design: BalanceDesign,
         tau = trim_time(model_poles, slowdown)
         gamma = dt / tau
         prior = tau / slowdown ** 2 / dt          # k0 dt = 1 / (slowdown p)
+        if params['compensation.trim_prior'] > 0.0:
+            prior = params['compensation.trim_prior'] / dt
+    input_offset = bool(params['compensation.input_offset'])
+    if input_offset and not params['compensation.trim']:
+        raise DesignError('compensation.input_offset is a part of the trim\'s observer: it '
+                          'needs compensation.trim: true')
     integral_gain = 0.0
     if params['compensation.integral']:
         integral_gain = -design.gains[0] / integral_time(design,
@@ -158,7 +178,8 @@ def compensation_config(model_poles, design: BalanceDesign,
         params['compensation.integral_limit'], params['compensation.deadzone'],
         params['compensation.deadzone_band'], params['compensation.battery_nominal'],
         params['compensation.slip_threshold'], params['compensation.slip_filter'],
-        params['compensation.slip_hold'], params['compensation.slip_backoff'], rows)
+        params['compensation.slip_hold'], params['compensation.slip_backoff'], rows,
+        input_offset, params['compensation.input_offset_limit'])
 
 
 def _radius(design: BalanceDesign, ti: float) -> float:
@@ -222,6 +243,7 @@ class Compensation:
         self.xp = namespace(robots)
         self.trim = full(robots, 0.0)              # rad, subtracted from the pitch
         self.trim_samples = full(robots, 0.0)      # samples the trim has seen since a reset
+        self.input_offset = full(robots, 0.0)      # input units, the constant input offset
         self.integral = full(robots, 0.0)          # input units, added to u_theta
         self.voltage = full(robots, math.nan)      # last battery_state voltage (NaN: none)
         self.slip_accel = full(robots, 0.0)        # low-passed speed residual (m/s^2)
@@ -238,8 +260,8 @@ class Compensation:
     def reset(self, mask=None) -> None:
         """Forget the trim, the integral, the slip residual and the last sample (where
         ``mask``); the battery voltage is kept."""
-        self.xp.assign(self, mask, trim=0.0, trim_samples=0.0, integral=0.0, slip_accel=0.0,
-                       _valid=False)
+        self.xp.assign(self, mask, trim=0.0, trim_samples=0.0, input_offset=0.0, integral=0.0,
+                       slip_accel=0.0, _valid=False)
 
     # -- the law's inputs ----------------------------------------------------------------
     def set_battery(self, voltage) -> bool:
@@ -279,6 +301,8 @@ class Compensation:
         if self._previous is not None and xp.any(self._valid):
             (a1, a2, a3, b1), (c1, c2, c3, d1) = c.rows
             pv, pphi, pphi_dot, pu = self._previous
+            if c.input_offset:                  # the plant had the offset besides the command
+                pu = pu + self.input_offset
             r_v = v - (a1 * pv + a2 * (pphi - self.trim) + a3 * pphi_dot + b1 * pu)
             r_w = phi_dot - (c1 * pv + c2 * (pphi - self.trim) + c3 * pphi_dot + d1 * pu)
             if c.trim_gain:
@@ -288,7 +312,16 @@ class Compensation:
                 # a growing-memory mean of the offset seen, then forgetting at tau_trim
                 self.trim_samples = self.trim_samples + learn
                 gain = xp.maximum(c.trim_gain, 1.0 / (self.trim_samples + c.trim_prior))
-                step = gain * (a2 * r_v + c2 * r_w) / (a2 * a2 + c2 * c2)
+                if c.input_offset:
+                    # r = a (theta - b) + B (d - d_hat): both from the two rows
+                    det = a2 * d1 - b1 * c2
+                    step = gain * (d1 * r_v - b1 * r_w) / det
+                    d_lim = c.input_offset_limit
+                    offset = self.input_offset + gain * (a2 * r_w - c2 * r_v) / det
+                    offset = xp.maximum(-d_lim, xp.minimum(d_lim, offset))
+                    self.input_offset = xp.where(learn, offset, self.input_offset)
+                else:
+                    step = gain * (a2 * r_v + c2 * r_w) / (a2 * a2 + c2 * c2)
                 trim = xp.maximum(-lim, xp.minimum(lim, self.trim - step))
                 self.trim = xp.where(learn, trim, self.trim)
             if c.slip_threshold > 0.0:
@@ -309,8 +342,13 @@ class Compensation:
 
     # -- the law's output -------------------------------------------------------------------
     def command(self, u_theta):
-        """The law's common-mode command with the integral action."""
-        return u_theta + self.integral if self.config.integral_gain else u_theta
+        """The law's common-mode command with the integral action, less the input offset
+        the trim's observer found (``compensation.input_offset``)."""
+        if self.config.integral_gain:
+            u_theta = u_theta + self.integral
+        if self.config.input_offset:
+            u_theta = u_theta - self.input_offset
+        return u_theta
 
     def update(self, position_error, saturated, armed, v, phi, phi_dot, u_theta) -> None:
         """After the period's law and mixing: integrate the position error (not while
@@ -353,6 +391,8 @@ class Compensation:
         c, out = self.config, {}
         if c.trim_gain:
             out['pitch_trim'] = f'{float(np.mean(self.trim)):.4f}'
+        if c.input_offset:
+            out['input_offset'] = f'{float(np.mean(self.input_offset)):.3f}'
         if c.integral_gain:
             out['integral_command'] = f'{float(np.mean(self.integral)):.3f}'
         if c.battery_nominal > 0.0:

@@ -95,9 +95,10 @@ MPC = '`balance.law: mpc`'
 #: The conditions of the compensations' diagnostics keys (all off in the packaged configs).
 TRIM = '`compensation.trim: true`'
 INTEGRAL = '`compensation.integral: true`'
+INPUT_OFFSET = '`compensation.input_offset: true`'
 BATTERY = '`compensation.battery_nominal > 0`'
 SLIP = '`compensation.slip_threshold > 0`'
-COMPENSATIONS = (TRIM, INTEGRAL, BATTERY, SLIP)
+COMPENSATIONS = (TRIM, INPUT_OFFSET, INTEGRAL, BATTERY, SLIP)
 
 QOS: dict[str, QosProfile] = {q.name: q for q in (
     QosProfile('sensor', 'best_effort', 5, "rclpy's sensor-data profile: a sample late is "
@@ -321,6 +322,8 @@ DIAGNOSTICS: dict[str, tuple[DiagnosticKey, ...]] = {
         DiagnosticKey('mpc_status', '', "the last solve's OSQP status", condition=MPC),
         DiagnosticKey('pitch_trim', 'rad', 'the balance-point trim: the pitch offset found '
                       'from the motion, subtracted from the estimate', condition=TRIM),
+        DiagnosticKey('input_offset', 'V or N m', "the trim's common-mode input offset, "
+                      'subtracted from u_theta', condition=INPUT_OFFSET),
         DiagnosticKey('integral_command', 'V or N m', "the integral action's share of "
                       'u_theta', condition=INTEGRAL),
         DiagnosticKey('battery_voltage', 'V', 'the last `battery_state` voltage (`none` '

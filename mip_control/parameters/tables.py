@@ -277,8 +277,18 @@ _COMPENSATION = (
     P('compensation.trim_slowdown', 10.0, "the trim's forgetting time over 1 / p, p the "
       "model's unstable open-loop pole (its memory starts at 1 / (slowdown p))", '', 1.0,
       1e6),
+    P('compensation.trim_prior', 0.0, "the trim's prior memory k0 dt (the first samples' "
+      'weight: one sample moves the trim by at most dt / (k0 dt + dt) of its residual); 0: '
+      'the rule 1 / (trim_slowdown p)', 's', 0.0, 1e6),
     P('compensation.trim_limit', 0.15, 'largest |trim|', 'rad', 0.0, math.pi / 2,
       low_open=True),
+    P('compensation.input_offset', False, "the trim's observer also estimates a constant "
+      'offset of the common-mode input (a slope\'s pull, the drive\'s mean friction) from '
+      'the same two rows, and the command is given less it: the pitch offset is then not '
+      'thrown by input-like errors, and a slope is held at its lean with no position '
+      'error; needs compensation.trim'),
+    P('compensation.input_offset_limit', 2.0, 'largest |input offset| (model units: V or '
+      'N m)', '', 0.0, 1e6),
     P('compensation.integral', False, 'integral action on the position error: u_i = '
       '-(K_x / T_i) times its integral, added to the law\'s command (holds position '
       'against a constant force along x, a slope)'),
