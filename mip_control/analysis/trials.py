@@ -36,6 +36,7 @@ import numpy as np
 from mip_control.analysis.metrics import summary
 from mip_control.analysis.steps import closed_loop_steps
 from mip_control.config import Config, ParameterError, load_config
+from mip_control.control.design import DesignError
 from mip_control.scenario import DEFAULT_SCENARIO, Scenario
 
 __all__ = ['Trial', 'TRIALS', 'COMPENSATIONS_OFF', 'run_trial', 'trials_table']
@@ -196,7 +197,7 @@ def run_trial(trial: Trial, cfg: Config) -> dict:
             return {'n/a': f'{key} is 0 or absent (no battery)'}
     try:
         return trial.measure(_with(cfg, trial.sets))
-    except ParameterError as exc:           # a condition this robot cannot take
+    except (ParameterError, DesignError) as exc:    # a condition this robot cannot take
         return {'n/a': ' '.join(str(exc).split())}
 
 
