@@ -245,6 +245,14 @@ class Drive:
         x1, p1, d1 = z[self.vel[0]], z[3], z[5]
         wl, wr = (x1 - h * d1) / r - p1, (x1 + h * d1) / r - p1
         bk = self.bk
+        if bk is None and not xp.batch and not (sl or sr):
+            # one robot, both wheels slipping, no gears: Coulomb alone (the lines below)
+            dirl, dirr = xp.sign(wl), xp.sign(wr)
+            fl, fr = -tc * dirl, -tc * dirr
+            ul, ur = ul + fl / k, ur + fr / k
+            self.applied = (ul, ur)
+            return {'u': (ul, ur), 'f': (fl, fr), 'dir': (dirl, dirr), 'w': (wl, wr),
+                    'u0': (ul, ur), 'resp': None}
         if bk is not None:
             ul, ur = bk.wheel_inputs(ul, ur, wl, wr, p1)
         # slipping: Coulomb against the relative motion (a robot without: 0 N m, u kept)
@@ -303,7 +311,7 @@ class Drive:
         stop_l = on & (dirl * nl <= 0.0)
         stop_r = on & (dirr * nr <= 0.0)
         self.stuck = (stop_l, stop_r)
-        if not xp.any(stop_l | stop_r):
+        if not (xp.any(stop_l | stop_r) if xp.batch else stop_l or stop_r):
             if bk is not None:
                 bk.sync(new, r, h, vel)
             return new
@@ -362,9 +370,10 @@ class Drive:
             return g.step(xp, model, z, u_l, u_r, dt, wrench, *args[:-1])
         self.vel = (9, 3, 5, 1)
 
-        def accel(s, a, b):
-            d = rates(xp, model, s, a, b, wrench, *args)
-            return [d[9], d[3], d[5], d[1]]
+        mass, L, limit = args[:-1]
+
+        def accel(s, a, b):         # [d[9], d[3], d[5], d[1]] of the rates
+            return g.rates(xp, model, s, a, b, wrench, mass, L, limit, accel=True)
 
         def settle(a, b):
             return g.settle(xp, model, z, a, b, wrench, *args[:-1])

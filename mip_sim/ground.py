@@ -203,24 +203,25 @@ class Ground:
             q = (self.gx, gp, 0.0) if q is None else (q[0] + self.gx, q[1] + gp, q[2])
         return q
 
-    def rates(self, xp, model, z, u_l, u_r, wrench, mass, L, limit):
-        """Derivative of ``z`` (8 components, 10 with traction: the wheel's ``s, s'``)."""
+    def rates(self, xp, model, z, u_l, u_r, wrench, mass, L, limit, accel=False):
+        """Derivative of ``z`` (8 components, 10 with traction: the wheel's ``s, s'``);
+        ``accel``: only the accelerations ``[s'', phi'', delta'', x'']`` of a gripping
+        robot (traction, none slipping: the drive's response, :mod:`mip_sim.drive`), the
+        same numbers as those components of the derivative."""
         first, self._first = self._first, None
         if first is not None and first[0] is z and first[1] is u_l and first[2] is u_r:
             return first[3]                 # the same evaluation as settle's (the same z)
-        mass = self.mass
+        mass, sloped = self.mass, self.sloped
         x_dot, phi, phi_dot, delta, delta_dot = z[1], z[2], z[3], z[4], z[5]
-        psi = phi + self.slope if self.sloped else phi
+        psi = phi + self.slope if sloped else phi
         v_w = z[9] if self.traction else x_dot
         x_dd0, phi_dd0, delta_dd = model.accelerations(xp, v_w, psi, phi_dot, delta_dot,
                                                        u_l, u_r)
-        q = (None if wrench is None and not self.sloped
-             else self.external(xp, phi, psi, wrench, L))
         x_dd, phi_dd = x_dd0, phi_dd0
         m12 = None                                  # M_12(psi), where it is needed
-        if q is not None:
+        if wrench is not None or sloped:
+            qx, qp, qd = self.external(xp, phi, psi, wrench, L)
             m12 = mass.m12(psi, xp)
-            qx, qp, qd = q
             det = mass.m11 * mass.m22 - m12 * m12
             x_dd = x_dd + (mass.m22 * qx - m12 * qp) / det
             phi_dd = phi_dd + (mass.m11 * qp - m12 * qx) / det
@@ -229,7 +230,9 @@ class Ground:
             qx, qp = 0.0, 0.0
         phi_rate = phi_dot
         contact = False
-        if limit is not None and xp.any(xp.abs(phi) >= limit):
+        # (one robot: the comparison itself, without the namespace's calls)
+        if limit is not None and (xp.any(xp.abs(phi) >= limit) if xp.batch
+                                  else abs(phi) >= limit):
             sg = xp.sign(phi)
             contact = ((xp.abs(phi) >= limit) & (sg * phi_dd >= 0) & (sg * phi_dot >= 0))
             if xp.any(contact):
@@ -237,14 +240,17 @@ class Ground:
                 x_dd = xp.where(contact, x_dd + m12 / mass.m11 * phi_dd, x_dd)
                 phi_rate = xp.where(contact, 0.0 * phi_dot, phi_dot)
                 phi_dd = xp.where(contact, 0.0 * phi_dd, phi_dd)
-        out = [x_dot, x_dd, phi_rate, phi_dd, delta_dot, delta_dd,
-               x_dot * xp.cos(delta), x_dot * xp.sin(delta)]
+        slipping = self.traction and (xp.any(self.slipping) if xp.batch else self.slipping)
+        if accel and not (slipping or self.want_need):
+            return [x_dd, phi_dd, delta_dd, x_dd]
+        X_dot, Y_dot = x_dot * xp.cos(delta), x_dot * xp.sin(delta)
         if not self.traction:
-            return tuple(out)
+            return (x_dot, x_dd, phi_rate, phi_dd, delta_dot, delta_dd, X_dot, Y_dot)
+        if not (slipping or self.want_need):        # gripping: the wheel rolls with x
+            return (x_dot, x_dd, phi_rate, phi_dd, delta_dot, delta_dd, X_dot, Y_dot, v_w,
+                    x_dd)
         s_dd = x_dd
-        slipping = xp.any(self.slipping)
-        if not (slipping or self.want_need):
-            return (*out, v_w, s_dd)
+        out = [x_dot, x_dd, phi_rate, phi_dd, delta_dot, delta_dd, X_dot, Y_dot]
         c_psi, s_psi = mass.a * xp.cos(psi), mass.a * xp.sin(psi) * (phi_dot * phi_dot)
         # the contact force the no-slip accelerations take (for begin_step)
         self.need = self.m_t * x_dd + c_psi * phi_dd - s_psi - qx
@@ -264,6 +270,8 @@ class Ground:
             out[1] = xp.where(self.slipping, sx_dd, x_dd)
             out[3] = xp.where(self.slipping, p_dd, phi_dd)
             s_dd = xp.where(self.slipping, sw_dd, x_dd)
+        if accel:
+            return [s_dd, out[3], delta_dd, out[1]]
         out += [v_w, s_dd]
         return tuple(out)
 
