@@ -100,9 +100,12 @@ class Backlash:
 
     def before(self, a_l, a_r, W, stuck, pitch_acc):
         """Separation and the gap's inertia: ``(du_l, du_r, a_l, a_r)``, the input changes
-        of the wheels (model units) and their relative accelerations with them."""
+        of the wheels (model units) and their relative accelerations with them.
+
+        ``W``: the drive's 2x2 response, or a callable that gives it (one robot, no wheel
+        stuck: the accelerations returned are then not used where nothing separated and
+        no wheel is in the gap, and ``W`` is not asked for)."""
         xp, k, J, c = self.xp, self.k, self.J, self.c
-        w11, w12, w21, w22 = W
         (ul, ur), (ml, mr) = self.u, self.motor_speed
         # the rotor's acceleration in the model's lumping: relative to the body (document
         # 003), or the wheel's absolute one (document 000: x''/r = w'' + phi'')
@@ -113,15 +116,22 @@ class Backlash:
             force = k * u - c * m - J * (xp.where(stuck[i], 0.0, a) + body)
             apart.append(self.on & xp.not_(self.free[i]) & (s * force < 0.0))
         dl = dr = 0.0
-        if xp.any(apart[0] | apart[1]):            # teeth just apart: the inputs change
+        moved = xp.any(apart[0] | apart[1])
+        if moved:                                   # teeth just apart: the inputs change
             self.free = [self.free[0] | apart[0], self.free[1] | apart[1]]
             nl, nr = self._inputs(*self.free)
             dl, dr = nl - self.wheel_u[0], nr - self.wheel_u[1]
-        a_l, a_r = a_l + k * (w11 * dl + w12 * dr), a_r + k * (w21 * dl + w22 * dr)
         # in the gap (and slipping): the lumped wheel less the motor's inertia
         fl = self.free[0] & xp.not_(stuck[0])
         fr = self.free[1] & xp.not_(stuck[1])
-        if not (self.relative and xp.any(fl | fr)):
+        gap = self.relative and xp.any(fl | fr)
+        if callable(W):
+            if not (moved or gap):
+                return dl, dr, a_l, a_r
+            W = W()
+        w11, w12, w21, w22 = W
+        a_l, a_r = a_l + k * (w11 * dl + w12 * dr), a_r + k * (w21 * dl + w22 * dr)
+        if not gap:
             return dl, dr, a_l, a_r
         til = xp.where(fl, J * a_l / (1.0 - J * w11), 0.0)
         tir = xp.where(fr, J * a_r / (1.0 - J * w22), 0.0)

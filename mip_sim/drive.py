@@ -200,12 +200,13 @@ class Drive:
         return vl, vr
 
     # -- one physics step ---------------------------------------------------------------
-    def _response(self, z, ul, ur, accel):
+    def _response(self, z, ul, ur, accel, a0=None):
         """``(a_L, a_R, W, gL, gR)``: relative accelerations at ``ul, ur``, the 2x2 ``W``
         and the accelerations of the velocity components :attr:`vel` per N m of wheel
-        torque (left, right)."""
+        torque (left, right); ``a0``: ``accel(z, ul, ur)`` when it is known."""
         r, h, k = self.r, self.h, self.k
-        a0 = accel(z, ul, ur)
+        if a0 is None:
+            a0 = accel(z, ul, ur)
         al = accel(z, ul + 1.0 / k, ur)
         gl = [b - a for a, b in zip(a0, al)]
         # a symmetric robot (document 003, eq. 24): the yaw turns, the rest is common
@@ -261,12 +262,26 @@ class Drive:
         fr = xp.where(sr, 0.0, -tc * dirr)
         u0l, u0r = ul + fl / k, ur + fr / k
         resp = None
-        if bk is not None or xp.any(sl | sr):
+        lazy = []                       # the response, computed where the gears need it
+        if bk is not None and not xp.batch and not (sl or sr):
+            # one robot, both wheels slipping: the gears' separation needs only the
+            # accelerations; the response's second evaluation waits until W is needed
+            a0 = accel(z, u0l, u0r)
+            a_l, a_r = _rel(xp, a0, r, h)
+            self.pitch_acc = a0[1]
+
+            def W():
+                lazy.append(self._response(z, u0l, u0r, accel, a0))
+                return lazy[0][2]
+            dl, dr, a_l, a_r = bk.before(a_l, a_r, W, (sl, sr), self.pitch_acc)
+            ul, ur = ul + dl, ur + dr
+            resp = lazy[0] if lazy else None
+        elif bk is not None or xp.any(sl | sr):
             resp = self._response(z, u0l, u0r, accel)
             a_l, a_r, (w11, w12, w21, w22), _, _ = resp
-        if bk is not None:
-            dl, dr, a_l, a_r = bk.before(a_l, a_r, resp[2], (sl, sr), self.pitch_acc)
-            ul, ur = ul + dl, ur + dr
+            if bk is not None:
+                dl, dr, a_l, a_r = bk.before(a_l, a_r, resp[2], (sl, sr), self.pitch_acc)
+                ul, ur = ul + dl, ur + dr
         if xp.any(sl | sr):
             det = w11 * w22 - w12 * w21
             both = sl & sr
@@ -302,6 +317,8 @@ class Drive:
         nl, nr = (x1 - h * d1) / r - p1, (x1 + h * d1) / r - p1
         self.friction_work = self.friction_work + 0.5 * dt * (fl * (wl + nl) + fr * (wr + nr))
         if bk is not None:
+            if resp is None and xp.any(bk.free[0] | bk.free[1]):   # (a lazy response)
+                resp = self._response(z, *d['u0'], accel)
             new, nl, nr = bk.after(new, nl, nr, dt, resp, r, h, vel)
         if catch is not None:
             new, changed = catch(new)

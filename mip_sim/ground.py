@@ -312,6 +312,17 @@ class Ground:
     def settle(self, xp, model, z, u_l, u_r, wrench, mass, L, limit) -> bool:
         """Grip or slip for the step from ``z`` with inputs ``u_l, u_r`` (:meth:`begin_step`
         on the no-slip contact force there); True when some robot broke away."""
+        if not xp.batch:                # one robot: the lines below on its bools
+            if self.slipping:
+                return False
+            self.want_need = True
+            first = self.rates(xp, model, z, u_l, u_r, wrench, mass, L, limit)
+            self.want_need = False
+            if abs(self.need) > self.friction:
+                self.slipping, self.direction = True, xp.sign(self.need)
+                return True
+            self._first = (z, u_l, u_r, first)
+            return False
         stuck = xp.not_(self.slipping)
         if not xp.any(stuck):
             return False
