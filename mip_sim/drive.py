@@ -53,6 +53,7 @@ request before the duty, PWM and battery.
 """
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
@@ -171,6 +172,8 @@ class Drive:
             u_r = xp.where(xp.abs(u_r) < self.deadzone, 0.0 * u_r, u_r)
         if not (self.battery or self.pwm):
             return u_l, u_r
+        if not xp.batch and self.battery:
+            return self._deliver_float(z, u_l, u_r, dt)
         dl, dr = (xp.minimum(xp.maximum(u / self.limit, -1.0), 1.0) for u in (u_l, u_r))
         if self.pwm:
             n = self.levels
@@ -198,6 +201,37 @@ class Drive:
         vl = xp.where(on, dl * vt, xp.where(pwm, dl * self.limit, u_l))
         vr = xp.where(on, dr * vt, xp.where(pwm, dr * self.limit, u_r))
         return vl, vr
+
+    def _deliver_float(self, z, u_l, u_r, dt: float):
+        """:meth:`deliver` with a battery for one robot: its lines on Python floats and
+        bools (the same operations in the same order)."""
+        xp, limit = self.xp, self.limit
+        dl = min(max(u_l / limit, -1.0), 1.0)
+        dr = min(max(u_r / limit, -1.0), 1.0)
+        n = self.levels
+        pwm = n > 0
+        if self.pwm and pwm:
+            q = max(n, 1.0)
+            dl, dr = math.floor(dl * q + 0.5) / q, math.floor(dr * q + 0.5) / q
+        wheel = z[9] if len(z) > 9 else z[1]    # under traction the wheel's own speed
+        if self.bk is not None:                 # the back-emf of the motors' own speeds
+            tl, tr = self.bk.motor_speed
+        else:
+            tl, tr = _rel(xp, (wheel, self.emf_pitch * z[3], z[5]), self.r, self.h)
+        el, er = self.emf * tl, self.emf * tr
+        c, Ra = self.config, self.R_a
+        Ri = c.internal_resistance
+        voc = self._open_circuit()
+        vt = (voc + Ri * (dl * el + dr * er) / Ra) / (1.0 + Ri * (dl * dl + dr * dr) / Ra)
+        current = (dl * (dl * vt - el) + dr * (dr * vt - er)) / Ra
+        if c.capacity > 0:
+            self.voltage, self.current = vt, current
+        else:
+            self.voltage = self.current = 0.0
+        self.charge_drawn = self.charge_drawn + self.current * dt
+        if c.capacity > 0:
+            return dl * vt, dr * vt
+        return (dl * limit, dr * limit) if pwm else (u_l, u_r)
 
     # -- one physics step ---------------------------------------------------------------
     def _response(self, z, ul, ur, accel, a0=None):
