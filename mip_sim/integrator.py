@@ -230,8 +230,12 @@ def rk4_step_components(xp, model: PlantModel, z, u_l, u_r, dt: float,
     robots (contiguous columns: faster than ``(N, 8)`` rows and their slices): one text of
     the integrator for both paths.
     """
-    new = _rk4(lambda s: rates(xp, model, s, u_l, u_r, wrench, mass, L, ground_pitch_limit,
-                               ground), z, dt)
+    if ground is None:
+        new = _rk4(lambda s: rates(xp, model, s, u_l, u_r, wrench, mass, L,
+                                   ground_pitch_limit), z, dt)
+    else:                   # (the ground's rates without the dispatch of :func:`rates`)
+        new = _rk4(lambda s: ground.rates(xp, model, s, u_l, u_r, wrench, mass, L,
+                                          ground_pitch_limit), z, dt)
     if ground_pitch_limit is not None:
         new[2], new[3] = _clamp(xp, new[2], new[3], ground_pitch_limit)
     return new
