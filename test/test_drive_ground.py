@@ -211,3 +211,32 @@ def test_the_closed_loop_batch_of_the_transporter_profile_is_its_one_robot_loops
         assert np.array_equal(batch.plant.state[k], loop.plant.state), k
         assert batch.plant.ground.slip_work[k] == loop.plant.ground.slip_work
     assert batch.plant.ground.slip_work[1] < 0 and batch.plant.drive.bk is not None
+
+
+
+@pytest.mark.parametrize('plants', [
+    [{}, {'ground.grip': 0.005}],                       # the profile's grip, and sliding
+    [{}, {'drive.backlash': 0.02}],                     # without gears and with
+])
+def test_the_closed_loop_batch_of_the_mip_profile_is_its_one_robot_loops(plants):
+    """``mip_real.yaml`` (friction, a battery through an 8-bit driver, the profile's grip)
+    in a ROS-free batch: each robot is its one-robot loop bit for bit, the battery's charge
+    and the friction's work too (the one-robot path has shortcuts of its own: the battery's
+    driver on floats, the gears' response evaluated only where it is used)."""
+    cfg = load_config('mip_real.yaml', ['plant_sim.sensors.drop_rate=0'])
+    one = [ClosedLoop.from_config(cfg, overrides={'plant_sim': p}) for p in plants]
+    batch = ClosedLoop.from_config(cfg, plant=plants, seed=[0] * len(plants))
+    for loop in [*one, batch]:
+        loop.request_arm(True)
+        loop.set_cmd_vel(0.4, 0.5)
+        for _ in range(int(2 * RATE)):
+            loop.step()
+    d = batch.plant.drive
+    for k, loop in enumerate(one):
+        assert np.array_equal(batch.plant.state[k], loop.plant.state), k
+        assert d.charge_drawn[k] == loop.plant.drive.charge_drawn > 0
+        assert d.friction_work[k] == loop.plant.drive.friction_work < 0
+    if 'ground.grip' in plants[1]:
+        assert batch.plant.ground.slip_work[1] < 0 == batch.plant.ground.slip_work[0]
+    else:
+        assert d.bk is not None and d.bk.on.tolist() == [False, True]
