@@ -112,6 +112,9 @@ class Backlash:
         body = 0.0 if self.relative else pitch_acc
         apart = []
         for i, (u, m, a) in enumerate(((ul, ml, a_l), (ur, mr, a_r))):
+            if not (xp.batch or self.on and not self.free[i]):
+                apart.append(False)             # one robot: a gear already apart (or none)
+                continue
             s = xp.sign(self.gap[i])
             force = k * u - c * m - J * (xp.where(stuck[i], 0.0, a) + body)
             apart.append(self.on & xp.not_(self.free[i]) & (s * force < 0.0))
