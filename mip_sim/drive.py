@@ -53,6 +53,7 @@ request before the duty, PWM and battery.
 """
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
@@ -171,6 +172,8 @@ class Drive:
             u_r = xp.where(xp.abs(u_r) < self.deadzone, 0.0 * u_r, u_r)
         if not (self.battery or self.pwm):
             return u_l, u_r
+        if not xp.batch and self.battery:
+            return self._deliver_float(z, u_l, u_r, dt)
         dl, dr = (xp.minimum(xp.maximum(u / self.limit, -1.0), 1.0) for u in (u_l, u_r))
         if self.pwm:
             n = self.levels
@@ -199,13 +202,45 @@ class Drive:
         vr = xp.where(on, dr * vt, xp.where(pwm, dr * self.limit, u_r))
         return vl, vr
 
+    def _deliver_float(self, z, u_l, u_r, dt: float):
+        """:meth:`deliver` with a battery for one robot: its lines on Python floats and
+        bools (the same operations in the same order)."""
+        xp, limit = self.xp, self.limit
+        dl = min(max(u_l / limit, -1.0), 1.0)
+        dr = min(max(u_r / limit, -1.0), 1.0)
+        n = self.levels
+        pwm = n > 0
+        if self.pwm and pwm:
+            q = max(n, 1.0)
+            dl, dr = math.floor(dl * q + 0.5) / q, math.floor(dr * q + 0.5) / q
+        wheel = z[9] if len(z) > 9 else z[1]    # under traction the wheel's own speed
+        if self.bk is not None:                 # the back-emf of the motors' own speeds
+            tl, tr = self.bk.motor_speed
+        else:
+            tl, tr = _rel(xp, (wheel, self.emf_pitch * z[3], z[5]), self.r, self.h)
+        el, er = self.emf * tl, self.emf * tr
+        c, Ra = self.config, self.R_a
+        Ri = c.internal_resistance
+        voc = self._open_circuit()
+        vt = (voc + Ri * (dl * el + dr * er) / Ra) / (1.0 + Ri * (dl * dl + dr * dr) / Ra)
+        current = (dl * (dl * vt - el) + dr * (dr * vt - er)) / Ra
+        if c.capacity > 0:
+            self.voltage, self.current = vt, current
+        else:
+            self.voltage = self.current = 0.0
+        self.charge_drawn = self.charge_drawn + self.current * dt
+        if c.capacity > 0:
+            return dl * vt, dr * vt
+        return (dl * limit, dr * limit) if pwm else (u_l, u_r)
+
     # -- one physics step ---------------------------------------------------------------
-    def _response(self, z, ul, ur, accel):
+    def _response(self, z, ul, ur, accel, a0=None):
         """``(a_L, a_R, W, gL, gR)``: relative accelerations at ``ul, ur``, the 2x2 ``W``
         and the accelerations of the velocity components :attr:`vel` per N m of wheel
-        torque (left, right)."""
+        torque (left, right); ``a0``: ``accel(z, ul, ur)`` when it is known."""
         r, h, k = self.r, self.h, self.k
-        a0 = accel(z, ul, ur)
+        if a0 is None:
+            a0 = accel(z, ul, ur)
         al = accel(z, ul + 1.0 / k, ur)
         gl = [b - a for a, b in zip(a0, al)]
         # a symmetric robot (document 003, eq. 24): the yaw turns, the rest is common
@@ -245,6 +280,14 @@ class Drive:
         x1, p1, d1 = z[self.vel[0]], z[3], z[5]
         wl, wr = (x1 - h * d1) / r - p1, (x1 + h * d1) / r - p1
         bk = self.bk
+        if bk is None and not xp.batch and not (sl or sr):
+            # one robot, both wheels slipping, no gears: Coulomb alone (the lines below)
+            dirl, dirr = xp.sign(wl), xp.sign(wr)
+            fl, fr = -tc * dirl, -tc * dirr
+            ul, ur = ul + fl / k, ur + fr / k
+            self.applied = (ul, ur)
+            return {'u': (ul, ur), 'f': (fl, fr), 'dir': (dirl, dirr), 'w': (wl, wr),
+                    'u0': (ul, ur), 'resp': None}
         if bk is not None:
             ul, ur = bk.wheel_inputs(ul, ur, wl, wr, p1)
         # slipping: Coulomb against the relative motion (a robot without: 0 N m, u kept)
@@ -253,12 +296,26 @@ class Drive:
         fr = xp.where(sr, 0.0, -tc * dirr)
         u0l, u0r = ul + fl / k, ur + fr / k
         resp = None
-        if bk is not None or xp.any(sl | sr):
+        lazy = []                       # the response, computed where the gears need it
+        if bk is not None and not xp.batch and not (sl or sr):
+            # one robot, both wheels slipping: the gears' separation needs only the
+            # accelerations; the response's second evaluation waits until W is needed
+            a0 = accel(z, u0l, u0r)
+            a_l, a_r = _rel(xp, a0, r, h)
+            self.pitch_acc = a0[1]
+
+            def W():
+                lazy.append(self._response(z, u0l, u0r, accel, a0))
+                return lazy[0][2]
+            dl, dr, a_l, a_r = bk.before(a_l, a_r, W, (sl, sr), self.pitch_acc)
+            ul, ur = ul + dl, ur + dr
+            resp = lazy[0] if lazy else None
+        elif bk is not None or xp.any(sl | sr):
             resp = self._response(z, u0l, u0r, accel)
             a_l, a_r, (w11, w12, w21, w22), _, _ = resp
-        if bk is not None:
-            dl, dr, a_l, a_r = bk.before(a_l, a_r, resp[2], (sl, sr), self.pitch_acc)
-            ul, ur = ul + dl, ur + dr
+            if bk is not None:
+                dl, dr, a_l, a_r = bk.before(a_l, a_r, resp[2], (sl, sr), self.pitch_acc)
+                ul, ur = ul + dl, ur + dr
         if xp.any(sl | sr):
             det = w11 * w22 - w12 * w21
             both = sl & sr
@@ -294,6 +351,8 @@ class Drive:
         nl, nr = (x1 - h * d1) / r - p1, (x1 + h * d1) / r - p1
         self.friction_work = self.friction_work + 0.5 * dt * (fl * (wl + nl) + fr * (wr + nr))
         if bk is not None:
+            if resp is None and xp.any(bk.free[0] | bk.free[1]):   # (a lazy response)
+                resp = self._response(z, *d['u0'], accel)
             new, nl, nr = bk.after(new, nl, nr, dt, resp, r, h, vel)
         if catch is not None:
             new, changed = catch(new)
@@ -303,7 +362,7 @@ class Drive:
         stop_l = on & (dirl * nl <= 0.0)
         stop_r = on & (dirr * nr <= 0.0)
         self.stuck = (stop_l, stop_r)
-        if not xp.any(stop_l | stop_r):
+        if not (xp.any(stop_l | stop_r) if xp.batch else stop_l or stop_r):
             if bk is not None:
                 bk.sync(new, r, h, vel)
             return new
@@ -362,9 +421,10 @@ class Drive:
             return g.step(xp, model, z, u_l, u_r, dt, wrench, *args[:-1])
         self.vel = (9, 3, 5, 1)
 
-        def accel(s, a, b):
-            d = rates(xp, model, s, a, b, wrench, *args)
-            return [d[9], d[3], d[5], d[1]]
+        mass, L, limit = args[:-1]
+
+        def accel(s, a, b):         # [d[9], d[3], d[5], d[1]] of the rates
+            return g.rates(xp, model, s, a, b, wrench, mass, L, limit, accel=True)
 
         def settle(a, b):
             return g.settle(xp, model, z, a, b, wrench, *args[:-1])
