@@ -187,12 +187,8 @@ class Drive:
         tl, tr = _rel(xp, (wheel, self.emf_pitch * z[3], z[5]), self.r, self.h)
         if self.bk is not None:                 # the back-emf of the motors' own speeds
             tl, tr = self.bk.motor_speed
-        el, er = self.emf * tl, self.emf * tr
-        c, Ra = self.config, self.R_a
-        Ri = c.internal_resistance
-        voc = self._open_circuit()
-        vt = (voc + Ri * (dl * el + dr * er) / Ra) / (1.0 + Ri * (dl * dl + dr * dr) / Ra)
-        current = (dl * (dl * vt - el) + dr * (dr * vt - er)) / Ra
+        c = self.config
+        vt, current = self._terminal(dl, dr, self.emf * tl, self.emf * tr)
         on = c.capacity > 0
         self.voltage = xp.where(on, vt, 0.0)
         self.current = xp.where(on, current, 0.0)
@@ -201,6 +197,14 @@ class Drive:
         vl = xp.where(on, dl * vt, xp.where(pwm, dl * self.limit, u_l))
         vr = xp.where(on, dr * vt, xp.where(pwm, dr * self.limit, u_r))
         return vl, vr
+
+    def _terminal(self, dl, dr, el, er):
+        """The battery's terminal voltage and current at duties ``dl, dr`` against the
+        motors' back-emfs ``el, er`` (module docstring; floats or arrays)."""
+        Ri, Ra = self.config.internal_resistance, self.R_a
+        voc = self._open_circuit()
+        vt = (voc + Ri * (dl * el + dr * er) / Ra) / (1.0 + Ri * (dl * dl + dr * dr) / Ra)
+        return vt, (dl * (dl * vt - el) + dr * (dr * vt - er)) / Ra
 
     def _deliver_float(self, z, u_l, u_r, dt: float):
         """:meth:`deliver` with a battery for one robot: its lines on Python floats and
@@ -218,12 +222,8 @@ class Drive:
             tl, tr = self.bk.motor_speed
         else:
             tl, tr = _rel(xp, (wheel, self.emf_pitch * z[3], z[5]), self.r, self.h)
-        el, er = self.emf * tl, self.emf * tr
-        c, Ra = self.config, self.R_a
-        Ri = c.internal_resistance
-        voc = self._open_circuit()
-        vt = (voc + Ri * (dl * el + dr * er) / Ra) / (1.0 + Ri * (dl * dl + dr * dr) / Ra)
-        current = (dl * (dl * vt - el) + dr * (dr * vt - er)) / Ra
+        c = self.config
+        vt, current = self._terminal(dl, dr, self.emf * tl, self.emf * tr)
         if c.capacity > 0:
             self.voltage, self.current = vt, current
         else:
