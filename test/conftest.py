@@ -4,9 +4,18 @@ from __future__ import annotations
 
 import itertools
 import os
+import signal
 from pathlib import Path
 
 import pytest
+
+# Ctrl-C as a terminal gives it: a suite started in the background of a non-interactive shell
+# (`./dev.sh test &`, some CI runners) inherits SIGINT ignored, and so would every process
+# the tests start; the tests that send SIGINT to a command (mip sweep, mip record, the nodes)
+# measure what a user's Ctrl-C does. A handler here makes the children start with SIGINT at
+# its default (a caught signal is reset at exec, an ignored one stays ignored).
+if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+    signal.signal(signal.SIGINT, signal.default_int_handler)
 
 # Never talk to other machines, whatever the caller's environment says.
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
