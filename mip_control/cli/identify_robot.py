@@ -56,7 +56,7 @@ def robot_main(args, config, experiments, bags) -> int:
     """The experiments (``--experiment``, on the simulator) and the ``(bag, kind)`` pairs,
     fitted, combined (:func:`~mip_control.identify.robot.identified_parameters`), printed
     and with ``--write`` written as a params file."""
-    from mip_control.identify.experiments import EXPERIMENTS, PendingExperiment
+    from mip_control.identify.experiments import EXPERIMENTS
     from mip_control.identify.robot import (
         format_params_file,
         format_robot,
@@ -79,10 +79,6 @@ def robot_main(args, config, experiments, bags) -> int:
     results, sources = {}, {}
     try:
         for name in experiments:
-            if EXPERIMENTS[name].pending:
-                raise PendingExperiment(f'--experiment {name} is pending: '
-                                        f'{EXPERIMENTS[name].pending}; fit a recorded bag '
-                                        f'with --kind {name}')
             if log:
                 log(f'mip identify: experiment {name} on plant_sim ({EXPERIMENTS[name].rig} '
                     f'rig): {EXPERIMENTS[name].identifies}', flush=True)
@@ -92,7 +88,7 @@ def robot_main(args, config, experiments, bags) -> int:
         for bag, name in jobs:
             results[name] = _fit(name, bag, args, params, given)
             sources[name] = str(bag)
-    except (ValueError, PendingExperiment, RuntimeError) as exc:
+    except (ValueError, RuntimeError) as exc:
         return _error(str(exc))
     except KeyboardInterrupt:
         print('mip identify: interrupted', file=sys.stderr)

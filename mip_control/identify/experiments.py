@@ -26,18 +26,14 @@ from mip_control.identify.fit import fit_motor
 from mip_control.identify.prbs import prbs
 
 __all__ = ['Experiment', 'EXPERIMENTS', 'check_rig', 'run_simulated', 'fit_record',
-           'PendingExperiment', 'long_run_factor']
-
-
-class PendingExperiment(RuntimeError):
-    """The experiment needs a plant feature that is not there yet (one line: what)."""
+           'long_run_factor']
 
 
 @dataclass(frozen=True)
 class Experiment:
     """One experiment: its ``rig``, ``duration`` (s), input ``program(params, duration)``
     (a callable for :func:`~mip_control.analysis.rig.run_rig`), ``fit(record, known)``,
-    initial state and what it identifies; ``pending`` names a missing plant feature."""
+    initial state and what it identifies."""
 
     name: str
     rig: str
@@ -46,7 +42,6 @@ class Experiment:
     fit: Callable
     identifies: str
     initial: tuple = ()
-    pending: str = ''
 
 
 # --------------------------------------------------------------------------- programs
@@ -261,16 +256,8 @@ def run_simulated(name: str, params, *, duration: float | None = None, seed: int
 
     ``sizing``: the parameters the user knows (the data sheet's robot) that size the input
     (the spin pulse, the supply limit); default ``params``.
-
-    Raises
-    ------
-    PendingExperiment
-        The experiment's plant feature is missing (friction until the drive lands).
     """
     exp = EXPERIMENTS[name]
-    if exp.pending:
-        raise PendingExperiment(f'--experiment {name} is pending: {exp.pending}; fit a '
-                                f'recorded bag with --kind {name}')
     T = exp.duration if duration is None else float(duration)
     p = dict(params)
     p['seed'] = int(seed)

@@ -75,15 +75,12 @@ def run_rig_experiment(config: str | Path, name: str, plant_params, *,
 
     from mip_control.analysis.rig import rig_params
     from mip_control.bags.writer import new_bag_path
-    from mip_control.identify.experiments import EXPERIMENTS, PendingExperiment
+    from mip_control.identify.experiments import EXPERIMENTS
     from mip_control.ros.lifecycle import RosSession
     from mip_control.ros.recorder import BagRecorder
     from mip_sim.plant_sim import PlantSimNode
 
     exp = EXPERIMENTS[name]
-    if exp.pending:
-        raise PendingExperiment(f'--experiment {name} is pending: {exp.pending}; fit a '
-                                f'recorded bag with --kind {name}')
     T = exp.duration if duration is None else float(duration)
     rig = rig_params(plant_params, exp.rig, **dict(exp.initial))
     rig_keys = ('held', 'stand', 'command_timeout', 'ground_pitch_limit',
