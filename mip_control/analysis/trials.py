@@ -73,17 +73,27 @@ def _armed_loop(cfg: Config):
     return loop, loop.t
 
 
-def _truth(loop):
-    truth = loop.trace.arrays()[0]
-    return truth
-
-
-def _distance_from(truth, t0: float, t1: float = math.inf) -> float:
+def _distance_from(truth, t0: float) -> float:
+    """The largest distance from where the robot was at ``t0``, from then on."""
     t = truth['t']
     i0 = int(np.searchsorted(t, t0))
-    window = (t >= t0) & (t <= t1)
+    after = t >= t0
     x0, y0 = truth['X'][i0], truth['Y'][i0]
-    return float(np.max(np.hypot(truth['X'][window] - x0, truth['Y'][window] - y0)))
+    return float(np.max(np.hypot(truth['X'][after] - x0, truth['Y'][after] - y0)))
+
+
+def _scripted(cfg: Config, steps) -> tuple:
+    """The loop driven by ``steps`` (a scenario) to its end, and ``mip run``'s summary of
+    it: its speed RMS against the effective command, largest pitch, whether it fell."""
+    from mip_sim.closed_loop import ClosedLoop
+    scenario = Scenario(steps)
+    loop = ClosedLoop.from_config(cfg)
+    truth, estimate, command, wheel = loop.run(scenario.duration, scenario).arrays()
+    out = summary(truth, estimate, command, wheel, loop.plant_model.input_limit)
+    return loop, {'speed_rms_mps': out.get('speed_rms_mps', math.nan),
+                  'max_pitch_rad': out['max_abs_pitch_rad'],
+                  'fell': bool(out['max_abs_pitch_rad'] > 0.8
+                               or not loop.balance.safety.armed)}
 
 
 def standstill(cfg: Config, settle: float = 2.0, seconds: float = 30.0) -> dict:
@@ -91,7 +101,7 @@ def standstill(cfg: Config, settle: float = 2.0, seconds: float = 30.0) -> dict:
     over the window, the largest distance from the arm point (whole run)."""
     loop, t_arm = _armed_loop(cfg)
     loop.advance(t_arm + settle + seconds)
-    truth = _truth(loop)
+    truth = loop.trace.arrays()[0]
     window = truth['t'] >= t_arm + settle
     phi = truth['phi'][window]
     return {'pitch_rms_rad': float(np.sqrt(np.mean(phi * phi))),
@@ -102,30 +112,16 @@ def standstill(cfg: Config, settle: float = 2.0, seconds: float = 30.0) -> dict:
 
 def demo(cfg: Config) -> dict:
     """The default scenario of ``mip run``: its summary's speed RMS and largest pitch."""
-    from mip_sim.closed_loop import ClosedLoop
-    scenario = Scenario(DEFAULT_SCENARIO)
-    loop = ClosedLoop.from_config(cfg)
-    truth, estimate, command, wheel = loop.run(scenario.duration, scenario).arrays()
-    out = summary(truth, estimate, command, wheel, loop.plant_model.input_limit)
-    return {'speed_rms_mps': out.get('speed_rms_mps', math.nan),
-            'max_pitch_rad': out['max_abs_pitch_rad'],
-            'fell': bool(out['max_abs_pitch_rad'] > 0.8 or not loop.balance.safety.armed)}
+    return _scripted(cfg, DEFAULT_SCENARIO)[1]
 
 
 def low_grip(cfg: Config) -> dict:
     """:func:`demo` on a low grip, with what slipped: the energy the tyres' sliding took
     (the plant's truth, J) and the slips the balance controller detected
     (``compensation.slip_threshold``; 0 when its detection is off)."""
-    from mip_sim.closed_loop import ClosedLoop
-    scenario = Scenario(DEFAULT_SCENARIO)
-    loop = ClosedLoop.from_config(cfg)
-    truth, estimate, command, wheel = loop.run(scenario.duration, scenario).arrays()
-    out = summary(truth, estimate, command, wheel, loop.plant_model.input_limit)
+    loop, out = _scripted(cfg, DEFAULT_SCENARIO)
     ground = loop.plant.ground
-    return {'speed_rms_mps': out.get('speed_rms_mps', math.nan),
-            'max_pitch_rad': out['max_abs_pitch_rad'],
-            'fell': bool(out['max_abs_pitch_rad'] > 0.8 or not loop.balance.safety.armed),
-            'slip_work_J': abs(float(ground.slip_work)) if ground is not None else 0.0,
+    return {**out, 'slip_work_J': abs(float(ground.slip_work)) if ground is not None else 0.0,
             'slips_detected': int(np.sum(loop.balance.compensation.slips))}
 
 
@@ -133,7 +129,7 @@ def slope_hold(cfg: Config, seconds: float = 5.0) -> dict:
     """Armed at rest on the slope: the distance from the arm point ``seconds`` later."""
     loop, t_arm = _armed_loop(cfg)
     loop.advance(t_arm + seconds)
-    truth = _truth(loop)
+    truth = loop.trace.arrays()[0]
     t = truth['t']
     i0, i1 = int(np.searchsorted(t, t_arm)), len(t) - 1
     return {'drift_m': float(math.hypot(truth['X'][i1] - truth['X'][i0],
@@ -144,14 +140,9 @@ def slope_hold(cfg: Config, seconds: float = 5.0) -> dict:
 def slope_drive(cfg: Config, speed: float = 0.3, seconds: float = 5.0) -> dict:
     """``speed`` uphill for ``seconds`` after 2 s of hold: speed-tracking RMS, largest
     pitch."""
-    from mip_sim.closed_loop import ClosedLoop
-    scenario = Scenario([{'arm': True}, {'duration': 2.0},
-                         {'duration': seconds, 'linear': speed}, {'duration': 1.0}])
-    loop = ClosedLoop.from_config(cfg)
-    truth, estimate, command, wheel = loop.run(scenario.duration, scenario).arrays()
-    out = summary(truth, estimate, command, wheel, loop.plant_model.input_limit)
-    return {'speed_rms_mps': out.get('speed_rms_mps', math.nan),
-            'max_pitch_rad': out['max_abs_pitch_rad']}
+    out = _scripted(cfg, [{'arm': True}, {'duration': 2.0},
+                          {'duration': seconds, 'linear': speed}, {'duration': 1.0}])[1]
+    return {k: out[k] for k in ('speed_rms_mps', 'max_pitch_rad')}
 
 
 def battery(cfg: Config) -> dict:
