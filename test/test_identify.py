@@ -8,7 +8,6 @@ ticks/rev and white measurement noise, seeded.
 """
 from __future__ import annotations
 
-import argparse
 import json
 import math
 
@@ -17,7 +16,8 @@ import pytest
 from scipy.linalg import expm
 
 from mip_control.bags import writer
-from mip_control.cli.identify import add_identify_arguments, identify_main
+from mip_control.cli.identify import identify_main
+from mip_control.cli.main import build_parser
 from mip_control.conventions import WHEEL_JOINTS, stamp_ns
 from mip_control.identify.data import load_experiment
 from mip_control.identify.fit import (
@@ -284,17 +284,14 @@ def test_bag_round_trip_fit(tmp_path, storage):
     assert ref['identified_4_2']['fit_percent']['both'] < 90.0   # and not section 4.2
 
 
-def _parser():
-    p = argparse.ArgumentParser()
-    p.add_argument('--config', default=None)
-    p.add_argument('--set', action='append', default=[])
-    add_identify_arguments(p)
-    return p
+def _args(argv):
+    """``mip identify ARGV`` as the mip command parses it."""
+    return build_parser().parse_args(['identify', *argv])
 
 
 def test_cli_handler_prints_fit_beside_4_14_and_4_2(tmp_path, capsys):
     _write_experiment_bag(tmp_path / 'bag')
-    args = _parser().parse_args([str(tmp_path / 'bag')])
+    args = _args([str(tmp_path / 'bag')])
     assert identify_main(args) == 0
     out = capsys.readouterr().out
     fit = fit_motor(*_cols(tmp_path / 'bag'))
@@ -312,7 +309,7 @@ def _cols(path):
 def test_cli_json_keys_plot_and_overrides(tmp_path, capsys):
     _write_experiment_bag(tmp_path / 'bag')
     png = tmp_path / 'fig' / 'identify.png'
-    args = _parser().parse_args([str(tmp_path / 'bag'), '--json', '--wheel', 'left',
+    args = _args([str(tmp_path / 'bag'), '--json', '--wheel', 'left',
                                  '--plot', str(png), '--set', 'pendulum.J_W=0.2'])
     assert identify_main(args) == 0
     doc = json.loads(capsys.readouterr().out)
@@ -335,12 +332,12 @@ def test_cli_json_keys_plot_and_overrides(tmp_path, capsys):
 
 
 def test_cli_errors(tmp_path, capsys):
-    assert identify_main(_parser().parse_args([])) == 2
+    assert identify_main(_args([])) == 2
     assert 'give a BAG' in capsys.readouterr().err
     with writer.BagWriter(tmp_path / 'empty') as bag:
         bag.add_topic('/wheel_cmd', 'sensor_msgs/msg/JointState')
         bag.write('/wheel_cmd', 1, writer.serialize(_js(1, effort=(1.0, 1.0))))
-    assert identify_main(_parser().parse_args([str(tmp_path / 'empty')])) == 2
+    assert identify_main(_args([str(tmp_path / 'empty')])) == 2
     assert 'no joint_states' in capsys.readouterr().err
 
 

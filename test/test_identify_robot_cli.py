@@ -7,7 +7,6 @@ pure one sample for sample.
 """
 from __future__ import annotations
 
-import argparse
 import json
 import math
 
@@ -16,7 +15,8 @@ import pytest
 
 from mip_control.analysis.rig import run_rig
 from mip_control.bags import writer
-from mip_control.cli.identify import add_identify_arguments, identify_main
+from mip_control.cli.identify import identify_main
+from mip_control.cli.main import build_parser
 from mip_control.config import load_config
 from mip_control.conventions import WHEEL_JOINTS
 from mip_control.identify.data import load_rig_record
@@ -63,12 +63,9 @@ def write_rig_bag(path, rec, *, imu=True, wheel_cmd=True):
     return path
 
 
-def _parser():
-    p = argparse.ArgumentParser()
-    p.add_argument('--config', default=None)
-    p.add_argument('--set', action='append', default=[])
-    add_identify_arguments(p)
-    return p
+def _args(argv):
+    """``mip identify ARGV`` as the mip command parses it."""
+    return build_parser().parse_args(['identify', *argv])
 
 
 def _one_line_error(capsys, needle):
@@ -78,9 +75,9 @@ def _one_line_error(capsys, needle):
 
 
 def test_experiment_alone_still_means_motor():
-    args = _parser().parse_args(['--experiment'])
+    args = _args(['--experiment'])
     assert args.experiment == ['motor']
-    args = _parser().parse_args(['--experiment', 'swing', '--experiment', 'spin'])
+    args = _args(['--experiment', 'swing', '--experiment', 'spin'])
     assert args.experiment == ['swing', 'spin']
 
 
@@ -99,7 +96,7 @@ def test_bags_of_each_kind_identify_the_robot_and_write_its_params(bags, nominal
     argv = [str(paths[n]) for n in ('motor', 'swing', 'hold', 'spin')]
     for n in ('motor', 'swing', 'hold', 'spin'):
         argv += ['--kind', n]
-    assert identify_main(_parser().parse_args(argv + ['--write', str(out), '--json'])) == 0
+    assert identify_main(_args(argv + ['--write', str(out), '--json'])) == 0
     doc = json.loads(capsys.readouterr().out)
     given = make_model(nominal).params
     # the bag's numbers are the record's (one loader, one fit)
@@ -127,32 +124,32 @@ def test_bags_of_each_kind_identify_the_robot_and_write_its_params(bags, nominal
 def test_a_bag_without_the_experiments_topics_is_refused(bags, tmp_path, capsys):
     records, _ = bags
     path = write_rig_bag(tmp_path / 'noimu', records['swing'], imu=False)
-    assert identify_main(_parser().parse_args([str(path), '--kind', 'swing'])) == 2
+    assert identify_main(_args([str(path), '--kind', 'swing'])) == 2
     _one_line_error(capsys, 'no imu messages (the swing experiment needs wheel_cmd, '
                             'joint_states and imu)')
     path = write_rig_bag(tmp_path / 'nocmd', records['hold'], wheel_cmd=False)
-    assert identify_main(_parser().parse_args([str(path), '--kind', 'hold'])) == 2
+    assert identify_main(_args([str(path), '--kind', 'hold'])) == 2
     _one_line_error(capsys, 'no wheel_cmd messages')
 
 
 def test_an_experiment_on_a_robot_not_held_is_refused(nominal, tmp_path, capsys):
     free = run_rig(nominal, 'free', lambda *a: (0.0, 0.0), 3.0, phi=0.1)
     path = write_rig_bag(tmp_path / 'free', free)
-    assert identify_main(_parser().parse_args([str(path), '--kind', 'swing'])) == 2
+    assert identify_main(_args([str(path), '--kind', 'swing'])) == 2
     _one_line_error(capsys, 'swing: the robot is not on the stand')
-    assert identify_main(_parser().parse_args([str(path), '--kind', 'spin'])) == 2
+    assert identify_main(_args([str(path), '--kind', 'spin'])) == 2
     _one_line_error(capsys, 'spin: the robot is not held')
 
 
 def test_a_swing_too_short_to_fit_is_refused(nominal, tmp_path, capsys):
     path = write_rig_bag(tmp_path / 'short', run_simulated('swing', nominal, duration=0.3))
-    assert identify_main(_parser().parse_args([str(path), '--kind', 'swing'])) == 2
+    assert identify_main(_args([str(path), '--kind', 'swing'])) == 2
     _one_line_error(capsys, 'swing too short to fit: ')
 
 
 def test_kinds_must_match_the_bags(bags, capsys):
     _, paths = bags
-    args = _parser().parse_args([str(paths['swing']), '--kind', 'swing', '--kind', 'hold'])
+    args = _args([str(paths['swing']), '--kind', 'swing', '--kind', 'hold'])
     assert identify_main(args) == 2
     _one_line_error(capsys, 'one --kind for all BAGs or one per BAG')
 
@@ -194,7 +191,7 @@ def test_friction_bag_of_a_karnopp_drive(nominal, tmp_path, capsys):
                     np.zeros((n, 3)), np.tile([0.0, 0.0, 9.81], (n, 1)), 'held', STEP)
     path = write_rig_bag(tmp_path / 'ramp', rec)
     out = tmp_path / 'identified.yaml'
-    assert identify_main(_parser().parse_args([str(path), '--kind', 'friction', '--json',
+    assert identify_main(_args([str(path), '--kind', 'friction', '--json',
                                                '--write', str(out)])) == 0
     doc = json.loads(capsys.readouterr().out)
     got = doc['experiments']['friction']
