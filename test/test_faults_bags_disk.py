@@ -201,7 +201,13 @@ def test_mip_run_on_a_full_disk_goes_on_without_recording(domain_id, tmp_path):
     assert 'the disk is full' in mine[0] and mine[0].endswith('the run goes on without recording')
     bag = re.search(r'bag:  (\S+) \((\d+) messages kept before the disk failed', out)
     assert re.search(r'sim time\s+3\.0\d+ s', out), out               # the whole run
-    data = reader.read_topics(bag.group(1))
+    # closed when the index still fitted, else unclosed (which of the two depends on where
+    # in a flush the disk runs out, so on the load of the machine)
+    if 'the bag is closed and reads as any other' in mine[0]:
+        data = reader.read_topics(bag.group(1))
+    else:
+        assert 'the bag is left unclosed (no room for its index)' in mine[0], mine[0]
+        data, _ = S.read_salvaged(bag.group(1))
     assert sum(len(v) for v in data.values()) == int(bag.group(2)) > 0
     last = max(t for msgs in data.values() for t, _ in msgs) * 1e-9
     assert 0 < last < 2.0                                            # stopped recording
