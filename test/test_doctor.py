@@ -306,7 +306,13 @@ def _settings(repo_root, config, duration, active):
     return doctor_settings(load_config(repo_root / 'config' / config), duration, active)
 
 
-def doctor_on_sim(context, repo_root, faults=(), active=False, seed=0, rtf=2.0,
+#: plant_sim's real-time factor for the passive probe: every check is on sample stamps
+#: (sim time) and the plant and probe share this process, so 4x real time (3.5 s of sim
+#: in under a second) leaves the probe time to take every sample, under load too
+PASSIVE_RTF = 4.0
+
+
+def doctor_on_sim(context, repo_root, faults=(), active=False, seed=0, rtf=PASSIVE_RTF,
                   config='mip.yaml', duration=1.0, lockstep=False, namespace=''):
     """``mip doctor``'s probe against plant_sim in this process. Passive: the robot
     upright (at rest: an equilibrium without input), pushed over when the probe asks for
@@ -355,7 +361,7 @@ def _failed(report):
 def test_each_fault_fails_exactly_the_check_that_names_it(ros_context, repo_root, fault):
     check, phrase, active = FAULT_CHECKS[fault]
     report = doctor_on_sim(ros_context, repo_root, [fault], active=active, lockstep=active,
-                           rtf=0.0 if active else 2.0)
+                           rtf=0.0 if active else PASSIVE_RTF)
     failed = _failed(report)
     assert [c.name for c in failed] == [check], [c.line() for c in failed]
     assert phrase in failed[0].line()
@@ -383,7 +389,7 @@ def test_the_real_robot_profile_is_not_a_faulty_driver(ros_context, repo_root, a
     """mip_real.yaml's non-idealities (IMU misalignment and scale errors, lost samples,
     the drive's friction, backlash and battery) are the robot's, not the driver's: no FAIL."""
     report = doctor_on_sim(ros_context, repo_root, config='mip_real.yaml', active=active,
-                           lockstep=active, rtf=0.0 if active else 2.0)
+                           lockstep=active, rtf=0.0 if active else PASSIVE_RTF)
     assert not _failed(report), [c.line() for c in _failed(report)]
     c = _by(report['checks'])
     assert c['gravity'].value != pytest.approx(9.81, abs=0.02)      # the scale errors show
@@ -469,7 +475,8 @@ def test_mip_doctor_against_a_plant_sim_process(domain_id, repo_root, monkeypatc
     monkeypatch.setenv('ROS_DOMAIN_ID', str(domain_id))
     exe = shutil.which('plant_sim') or str(Path(sys.executable).parent / 'plant_sim')
     proc = subprocess.Popen([exe, '--ros-args', '--params-file',
-                             str(repo_root / 'config' / 'mip.yaml'), '-p', 'held:=true'],
+                             str(repo_root / 'config' / 'mip.yaml'), '-p', 'held:=true',
+                             '-p', f'real_time_factor:={PASSIVE_RTF}'],
                             start_new_session=True)
     ctx = Context()
     rclpy.init(context=ctx, domain_id=domain_id)
@@ -547,8 +554,11 @@ def test_no_driver_at_all_is_named_not_a_traceback(ros_context, repo_root):
     with RosSession(context=ros_context, signals=False) as ros:
         node = DoctorNode(context=ros_context)
         ros.add(node)
-        report = run_doctor(ros, node, _settings(repo_root, 'mip.yaml', 0.5, False))
+        asked = []
+        report = run_doctor(ros, node, _settings(repo_root, 'mip.yaml', 0.5, False),
+                            lambda phase, text: asked.append(phase))
     failed = {c.name: c for c in _failed(report)}
     assert list(failed) == ['imu_topic', 'joint_states_topic', 'wheel_cmd_topic']
+    assert asked == []                          # no imu: nobody is asked to tilt for nothing
     assert 'nobody publishes imu' in failed['imu_topic'].message
     assert not report['use_sim_time'] and report['counts'] == {'imu': 0, 'joint_states': 0}

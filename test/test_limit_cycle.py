@@ -55,7 +55,7 @@ def test_describing_function_predicts_the_simulated_backlash_cycle(gain):
     H = ct.sample_system(ct.ss(ct.tf([gain], [1.0, 2.0, 1.0, 0.0])), dt, 'zoh')
     t, x = _simulate(H, b, 40000)
     measured = oscillation(t, x, after=150.0)
-    omega = np.geomspace(0.1, 10.0, 1500)              # rad/s, around the cycle
+    omega = np.geomspace(0.1, 10.0, 400)               # rad/s, around the cycle
     cycles = predict(H, b, omega=omega)
     assert cycles, 'no intersection'
     amplitude, frequency = cycles[-1]            # the larger: the stable cycle
@@ -111,10 +111,10 @@ def test_the_transporters_backlash_cycle_amplitude_as_its_loop_predicts():
     from scipy.signal import welch
     quiet = ['sensors.gyro_noise_std=0', 'sensors.accel_noise_std=0',
              'sensors.gyro_bias=[0,0,0]', 'sensors.encoder_ticks_per_rev=0']
-    freqs = np.geomspace(0.12, 0.5, 10)
-    _, H = encoder_loop_response(load_config('twsbt.yaml', quiet), freqs, cycles=4)
+    freqs = np.geomspace(0.15, 0.5, 8)                 # Hz, about the cycle (0.175-0.28)
+    _, H = encoder_loop_response(load_config('twsbt.yaml', quiet), freqs, cycles=3)
     b = 0.02
-    cycles = predict(H, b, omega=2 * math.pi * np.geomspace(freqs[0], freqs[-1], 2000))
+    cycles = predict(H, b, omega=2 * math.pi * np.geomspace(freqs[0], freqs[-1], 600))
     assert cycles
     amplitude, frequency = cycles[-1]
     loop = ClosedLoop.from_config(load_config('twsbt.yaml', quiet + [

@@ -34,7 +34,6 @@ from typing import Callable, Sequence
 import numpy as np
 
 from mip_control.analysis.metrics import summary
-from mip_control.analysis.steps import closed_loop_steps
 from mip_control.config import Config, ParameterError, load_config
 from mip_control.control.design import DesignError
 from mip_control.scenario import DEFAULT_SCENARIO, Scenario
@@ -147,6 +146,7 @@ def slope_drive(cfg: Config, speed: float = 0.3, seconds: float = 5.0) -> dict:
 
 def battery(cfg: Config) -> dict:
     """The 0.5 m/s step's time to within 5 % at 20 % charge and at full."""
+    from mip_control.analysis.steps import closed_loop_steps    # python-control: 1 s to import
     full = closed_loop_steps(_with(cfg, ['plant_sim.battery.initial_charge=1.0']))
     low = closed_loop_steps(_with(cfg, ['plant_sim.battery.initial_charge=0.2']))
     a, b = full['speed']['settle_s'], low['speed']['settle_s']

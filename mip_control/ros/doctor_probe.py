@@ -241,7 +241,7 @@ def run_doctor(ros, node: DoctorNode, s: DoctorSettings,
     elif s.active:
         pulses = _pulses(ros, node, s)
         checks += wheel_checks(pulses, s.model_ab, s.delay_margin_ms, s.threshold)
-    else:
+    elif len(rest):                 # no imu at rest: nothing to judge a tilt against
         if prompt is not None:
             prompt('tilt', TILT_PROMPT)
         tilt_start = node.now()
