@@ -146,7 +146,9 @@ def slope_drive(cfg: Config, speed: float = 0.3, seconds: float = 5.0) -> dict:
 
 def battery(cfg: Config) -> dict:
     """The 0.5 m/s step's time to within 5 % at 20 % charge and at full."""
-    from mip_control.analysis.steps import closed_loop_steps    # python-control: 1 s to import
+    # here, not at the top: python-control takes a second to import (mip --help)
+    from mip_control.analysis.steps import closed_loop_steps
+
     full = closed_loop_steps(_with(cfg, ['plant_sim.battery.initial_charge=1.0']))
     low = closed_loop_steps(_with(cfg, ['plant_sim.battery.initial_charge=0.2']))
     a, b = full['speed']['settle_s'], low['speed']['settle_s']
