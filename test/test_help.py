@@ -51,3 +51,15 @@ def test_a_node_executable_prints_its_usage(exe, flag):
            'steering_controller': 'steering_cmd (sensor_msgs/JointState)'}[exe]
     published = out.split('publishes:')[1].split('\n\n')[0]
     assert own in published
+
+
+def test_mip_help_does_not_import_python_control():
+    """Every ``mip`` process builds the whole parser: python-control (with matplotlib)
+    takes about a second to import, so it waits for the subcommand that needs it."""
+    code = ('import sys\nfrom mip_control.cli.main import main\ntry:\n    main(["--help"])\n'
+            'except SystemExit:\n    pass\n'
+            'print(sorted(m for m in ("control", "matplotlib", "rclpy") if m in sys.modules))')
+    result = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
+                            timeout=60)
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.strip().splitlines()[-1] == '[]'
