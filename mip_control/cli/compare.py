@@ -21,10 +21,10 @@ from pathlib import Path
 from mip_control.cli.sweep_common import (
     CtrlC,
     add_kind_parsers,
-    build_plan,
     check_runner_arguments,
     common_arguments,
     interrupted,
+    interruptible_plan,
     refuse_without_extra,
 )
 
@@ -69,10 +69,8 @@ def compare_main(args, config) -> int:
     args.kind = kind
     ctrl_c = CtrlC()
     with ctrl_c.installed():
-        try:
-            with ctrl_c.interruptible():
-                plan = build_plan(args, config)
-        except KeyboardInterrupt:
+        plan = interruptible_plan(args, config, ctrl_c)
+        if plan is None:
             return interrupted(f'compare {kind}')
         check_designs(config, laws, plan.overrides)
         return _maps(args, plan, laws, ctrl_c)

@@ -23,9 +23,9 @@ from mip_control.cli.sweep_common import (
     CtrlC,
     add_grid_parser,
     add_kind_parsers,
-    build_plan,
     check_runner_arguments,
     interrupted,
+    interruptible_plan,
     refuse_without_extra,
 )
 
@@ -53,10 +53,8 @@ def sweep_main(args, config) -> int:
     check_runner_arguments(args)
     ctrl_c = CtrlC()
     with ctrl_c.installed():
-        try:
-            with ctrl_c.interruptible():
-                plan = build_plan(args, config)
-        except KeyboardInterrupt:
+        plan = interruptible_plan(args, config, ctrl_c)
+        if plan is None:
             return interrupted(args.kind)
         run = None
         try:

@@ -17,8 +17,8 @@ import threading
 from mip_control.parameters.spec import ParameterError
 
 __all__ = ['SWEEP_EXTRA', 'common_arguments', 'add_kind_parsers', 'add_grid_parser',
-           'build_plan', 'check_runner_arguments', 'missing_extra', 'refuse_without_extra',
-           'CtrlC', 'interrupted']
+           'build_plan', 'interruptible_plan', 'check_runner_arguments', 'missing_extra',
+           'refuse_without_extra', 'CtrlC', 'interrupted']
 
 #: What ``pip`` installs for ``mip sweep`` (setup.py's ``sweep`` extra: Dask, tqdm).
 SWEEP_EXTRA = "pip install 'mip_balance[sweep]'"
@@ -218,6 +218,15 @@ class CtrlC:
             yield
         finally:
             self.armed = False
+
+
+def interruptible_plan(args, config, ctrl_c: CtrlC):
+    """:func:`build_plan` where a Ctrl-C may cut it: the plan, or ``None`` after Ctrl-C."""
+    try:
+        with ctrl_c.interruptible():
+            return build_plan(args, config)
+    except KeyboardInterrupt:
+        return None
 
 
 def interrupted(kind: str) -> int:
