@@ -250,8 +250,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         message = ' '.join(str(exc).split())          # one line, whatever the message
         print(f'{PROG}: error: {message}', file=sys.stderr)
         return 2
-    except ModuleNotFoundError as exc:                # an optional part not installed
-        hint = extra_hint(exc, f'{PROG} {args.command}')
+    except ImportError as exc:
+        # a Ctrl-C in the middle of a C extension's import comes out as its ImportError
+        if isinstance(exc.__cause__ or exc.__context__, KeyboardInterrupt):
+            print(f'{PROG} {args.command}: interrupted', file=sys.stderr)
+            return 130
+        hint = (extra_hint(exc, f'{PROG} {args.command}')       # an optional part missing
+                if isinstance(exc, ModuleNotFoundError) else None)
         if hint is None:
             raise
         print(f'{PROG} {args.command}: error: {hint}', file=sys.stderr)

@@ -171,6 +171,8 @@ def missing_extra(progress: bool) -> str | None:
         try:
             __import__(module)
         except ImportError as exc:
+            if isinstance(exc.__cause__ or exc.__context__, KeyboardInterrupt):
+                raise KeyboardInterrupt from None      # a Ctrl-C while it initialised
             return str(exc)
     return None
 

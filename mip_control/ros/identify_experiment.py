@@ -9,7 +9,7 @@ from pathlib import Path
 
 from mip_control.identify.data import EXPERIMENT_TOPICS
 
-__all__ = ['run_experiment']
+__all__ = ['record_until', 'run_experiment']
 
 
 def run_experiment(config: str | Path, *, duration: float = 60.0, out: str | Path = 'runs',
@@ -43,10 +43,8 @@ def run_experiment(config: str | Path, *, duration: float = 60.0, out: str | Pat
     """
     from rclpy.parameter import Parameter
 
-    from mip_control.bags.writer import new_bag_path
     from mip_control.ros.lifecycle import RosSession
     from mip_control.ros.prbs_node import PrbsNode
-    from mip_control.ros.recorder import BagRecorder
     from mip_sim.plant_sim import PlantSimNode
 
     with RosSession(context=context, signals=context is None) as ros:
@@ -62,20 +60,34 @@ def run_experiment(config: str | Path, *, duration: float = 60.0, out: str | Pat
             Parameter('amplitude', value=float(amplitude)), Parameter('seed', value=int(seed)),
             Parameter('lockstep', value=bool(lockstep))])
         ros.add(prbs_node)
-        bag_path = new_bag_path(out, 'mip_identify')
-        recorder = BagRecorder(bag_path, storage='mcap', topics=list(EXPERIMENT_TOPICS),
-                               context=ros.context,
-                               parameter_overrides=[Parameter('use_sim_time', value=True)])
-        ros.add(recorder)
-        end_ns = int(round(duration * 1e9))
+        return record_until(ros, plant, out, 'mip_identify', EXPERIMENT_TOPICS, duration,
+                            wall_timeout=wall_timeout, progress=progress)
 
-        def report(elapsed):
-            progress(f'  t = {plant.plant.t:6.2f} s of {duration:g} s, '
-                     f'{recorder.message_count} messages recorded', flush=True)
-        ros.spin_until(lambda: plant.plant.t_ns >= end_ns, wall_timeout=wall_timeout,
-                       progress=report if progress is not None else None)
-        # stop the plant, then take what is still queued for the recorder
-        ros.executor.remove_node(plant)
-        recorder.drain(ros.executor, bound=2.0)
-        recorder.close()
-        return Path(bag_path)
+
+def record_until(ros, plant, out: str | Path, prefix: str, topics, seconds: float, *,
+                 done=lambda: False, wall_timeout: float | None = None,
+                 progress=None) -> Path:
+    """Record ``topics`` into a new MCAP bag in ``out`` (``prefix_<time>``) while the nodes
+    of ``ros`` run, until ``seconds`` of ``plant``'s time (a :class:`~mip_sim.plant_sim.
+    PlantSimNode` of ``ros``) or ``done()``; then stop the plant and take what is still
+    queued for the recorder. Returns the bag's path; ``TimeoutError`` after
+    ``wall_timeout``."""
+    from rclpy.parameter import Parameter
+
+    from mip_control.bags.writer import new_bag_path
+    from mip_control.ros.recorder import BagRecorder
+    bag_path = new_bag_path(out, prefix)
+    recorder = BagRecorder(bag_path, storage='mcap', topics=list(topics), context=ros.context,
+                           parameter_overrides=[Parameter('use_sim_time', value=True)])
+    ros.add(recorder)
+    end_ns = int(round(seconds * 1e9))
+
+    def report(elapsed):
+        progress(f'  t = {plant.plant.t:6.2f} s of {seconds:g} s, '
+                 f'{recorder.message_count} messages recorded', flush=True)
+    ros.spin_until(lambda: plant.plant.t_ns >= end_ns or done(), wall_timeout=wall_timeout,
+                   progress=report if progress is not None else None)
+    ros.executor.remove_node(plant)          # the plant stops, the queue is taken
+    recorder.drain(ros.executor, bound=2.0)
+    recorder.close()
+    return Path(bag_path)

@@ -74,10 +74,9 @@ def run_rig_experiment(config: str | Path, name: str, plant_params, *,
     from rclpy.parameter import Parameter
 
     from mip_control.analysis.rig import rig_params
-    from mip_control.bags.writer import new_bag_path
     from mip_control.identify.experiments import EXPERIMENTS
+    from mip_control.ros.identify_experiment import record_until
     from mip_control.ros.lifecycle import RosSession
-    from mip_control.ros.recorder import BagRecorder
     from mip_sim.plant_sim import PlantSimNode
 
     exp = EXPERIMENTS[name]
@@ -95,20 +94,6 @@ def run_rig_experiment(config: str | Path, name: str, plant_params, *,
         node = _program_node(exp.program({**dict(plant_params), 'seed': int(seed)}, T),
                              ros.context)
         ros.add(node)
-        bag_path = new_bag_path(out, f'mip_identify_{name}')
-        recorder = BagRecorder(bag_path, storage='mcap', topics=list(RIG_TOPICS),
-                               context=ros.context,
-                               parameter_overrides=[Parameter('use_sim_time', value=True)])
-        ros.add(recorder)
-        end_ns = int(round(T * 1e9))
-
-        def report(elapsed):
-            progress(f'  t = {plant.plant.t:6.2f} s of {T:g} s, '
-                     f'{recorder.message_count} messages recorded', flush=True)
-        ros.spin_until(lambda: plant.plant.t_ns >= end_ns or node.done,
-                       wall_timeout=wall_timeout,
-                       progress=report if progress is not None else None)
-        ros.executor.remove_node(plant)
-        recorder.drain(ros.executor, bound=2.0)
-        recorder.close()
-        return Path(bag_path)
+        return record_until(ros, plant, out, f'mip_identify_{name}', RIG_TOPICS, T,
+                            done=lambda: node.done, wall_timeout=wall_timeout,
+                            progress=progress)
