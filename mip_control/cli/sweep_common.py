@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import gc
 import logging
 import signal
 import sys
@@ -208,6 +209,8 @@ class CtrlC:
             yield self
         finally:
             signal.signal(signal.SIGINT, previous)
+            if self.hit:       # what a cut cluster start left unawaited goes while still quiet
+                gc.collect()
             for name, level in self._levels.items():
                 logging.getLogger(name).setLevel(level)
 
