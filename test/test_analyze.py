@@ -134,6 +134,7 @@ def _args(*argv):
     return p.parse_args(argv)
 
 
+@pytest.mark.slow
 def test_json_output_and_limit(synthetic, capsys):
     assert analyze_main(_args(str(synthetic), '--json')) == 0
     out = json.loads(capsys.readouterr().out)
@@ -146,6 +147,7 @@ def test_json_output_and_limit(synthetic, capsys):
     assert json.loads(capsys.readouterr().out)['metrics']['saturation_share'] == 0.0
 
 
+@pytest.mark.slow
 def test_text_and_plot(synthetic, tmp_path, capsys):
     png = tmp_path / 'run.png'
     assert analyze_main(_args(str(synthetic), '--plot', str(png))) == 0
@@ -169,6 +171,7 @@ def _latency(p50, p99, top):
             'loop_latency_max_ms': f'{top:.3f}', 'resets': '0'}
 
 
+@pytest.mark.slow
 def test_the_delay_margin_is_compared_with_the_loops_own_latency(tmp_path, capsys):
     """A bag whose commands reach the recorder 80-83 ms after their stamps (beyond the 47 ms
     margin) from a loop that answers in 1.9 ms (p99, plant_sim's diagnostics)."""
@@ -276,6 +279,7 @@ def test_a_huge_command_is_clipped_as_the_controllers_clip_it():
 
 # -- one loop latency: the summary's and the bag's -------------------------------------------
 
+@pytest.mark.slow
 def test_the_bag_gives_the_loop_latency_the_run_printed(tmp_path, domain_id, monkeypatch):
     """``mip run``'s summary and ``mip analyze`` of its bag report the same loop latency
     (plant_sim's: a sample out to its wheel_cmd back), from the same diagnostics."""

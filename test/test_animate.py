@@ -63,6 +63,7 @@ def test_frame_times_follow_the_run_and_the_speed():
         frame_times(t, 0.0, 20)
 
 
+@pytest.mark.slow
 def test_gif_has_one_frame_per_20th_of_a_second_of_the_bag(short_bag, tmp_path, capsys):
     from PIL import Image
     out = tmp_path / 'run.gif'

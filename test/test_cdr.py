@@ -166,6 +166,7 @@ def test_a_big_endian_payload_is_read_through_rclpy():
 @SETTINGS
 @given(st.lists(st.tuples(stamps, st.lists(doubles, min_size=85, max_size=85)), min_size=1,
                 max_size=6), st.booleans())
+@pytest.mark.slow
 def test_odometry_table_is_read_odometry_row_by_row(messages, mixed_frames):
     raws = []
     for i, (stamp, d) in enumerate(messages):

@@ -58,6 +58,7 @@ def test_json_layout_and_shapes(capsys):
     assert r['motor']['tables']['a'] == pytest.approx(-2.29913, rel=1e-5)
 
 
+@pytest.mark.slow
 def test_gains_follow_weights(capsys):
     base = run_json(capsys)
     g = base['gains']
@@ -119,6 +120,7 @@ def test_text_says_print_parameters_reproduce(capsys):
     assert 'J_eq = 0.01414' in text
 
 
+@pytest.mark.slow
 def test_twsbt_report(capsys):
     cfg = str(config_path('twsbt.yaml'))
     r = run_json(capsys, '--config', cfg)
@@ -284,6 +286,7 @@ def _pole_markers(fig):
 
 
 @pytest.mark.parametrize('config', ['mip.yaml', 'twsbt.yaml'])
+@pytest.mark.slow
 def test_figures_show_the_reported_numbers(config):
     import re
 
@@ -342,6 +345,7 @@ def test_figures_show_the_reported_numbers(config):
             plt.close(fig)
 
 
+@pytest.mark.slow
 def test_plot_writes_pngs_and_text_lists_them(capsys, tmp_path):
     out = tmp_path / 'figs'
     assert main(['model', '--linear-only', '--config', 'twsbt.yaml', '--plot', str(out)]) == 0

@@ -52,6 +52,7 @@ def strip(summary: dict) -> dict:
 
 # --------------------------------------------------------------------------- maps
 
+@pytest.mark.slow
 def test_compare_roa_columns_are_each_laws_own_sweep_and_repeat(capsys, tmp_path):
     """Each column is the plain sweep with that law; the same seed gives the same numbers;
     the recovered area is the recovered share of the grid's rectangle."""
@@ -84,6 +85,7 @@ def test_compare_roa_columns_are_each_laws_own_sweep_and_repeat(capsys, tmp_path
     assert table[0] == 'key,unit,lqr,mpc,mpc/lqr' and len(table) == 1 + len(a['rows'])
 
 
+@pytest.mark.slow
 def test_compare_push_and_montecarlo_tables(capsys):
     """The push table's rows are each law's summary; the largest push *kept balanced* is
     the one-robot loop's: balanced through it, not through the next grid force."""
@@ -175,6 +177,7 @@ def test_a_law_that_cannot_be_designed_is_one_line(capsys):
 
 # --------------------------------------------------------------------------- tracking
 
+@pytest.mark.slow
 def test_least_settle_time_is_where_the_lp_bound_meets_the_lean():
     cfg = load_config('mip.yaml')
     bal = balance_config(cfg.model('balance_controller'), cfg.node_params('balance_controller'))
@@ -189,6 +192,7 @@ def twsbt_lqr_row():
     return tracking_row(load_config('twsbt.yaml'), 'lqr')
 
 
+@pytest.mark.slow
 def test_tracking_row_is_the_one_robot_loops_numbers(twsbt_lqr_row):
     """The LQR's row: the steps of ``mip model``'s nonlinear column (no law override is
     the LQR), the recovery time where the trace enters the 0.01 rad band for good."""
@@ -212,6 +216,7 @@ def test_tracking_row_is_the_one_robot_loops_numbers(twsbt_lqr_row):
     assert phi[t < row['recovery_s'] - 1e-9][-1] >= RECOVERY_BAND
 
 
+@pytest.mark.slow
 def test_compare_tracking_command(capsys, tmp_path, twsbt_lqr_row):
     """The command runs the rows of each law and the bound, with the sensor noise of
     --seed (another seed: another drift); the CSV has a line per row."""
@@ -230,6 +235,7 @@ def test_compare_tracking_command(capsys, tmp_path, twsbt_lqr_row):
 
 # --------------------------------------------------------------------------- mip model
 
+@pytest.mark.slow
 def test_mip_model_prints_the_pid_gains_and_each_loops_margins(capsys):
     """``mip model --set balance.law=pid``: the four gains, the rule, and gain, phase and
     delay margins of each loop as pid_margins computes them."""
@@ -255,6 +261,7 @@ def test_mip_model_prints_the_pid_gains_and_each_loops_margins(capsys):
     assert r['gains']['pid']['plant_input']['phase_margin_deg'] >= 45.0
 
 
+@pytest.mark.slow
 def test_ctrl_c_keeps_the_laws_that_finished(capsys, monkeypatch):
     """A Ctrl-C during the second law's sweep (its runner returns what finished, as
     run_plan does): the table has the first law whole and the second's finished runs, one

@@ -41,6 +41,7 @@ def _hold(plant, u, seconds):
     return _left_speed(plant.model, plant.state)
 
 
+@pytest.mark.slow
 def test_below_the_deadzone_nothing_above_it_as_asked(repo_root):
     model = _model(repo_root)
     dz = 0.1 * model.input_limit

@@ -88,6 +88,7 @@ def test_layout_file_is_the_generated_one(repo_root):
             assert f'"{topic}' in panels, topic
 
 
+@pytest.mark.slow
 def test_the_view_is_not_imported_when_off():
     code = ('import sys; from mip_control.cli.main import build_parser; '
             "build_parser().parse_args(['run']); import mip_control.cli.run; "

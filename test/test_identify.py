@@ -159,6 +159,7 @@ def test_fit_recovers_tables_motor_with_credible_intervals():
     assert fit.gain == pytest.approx(-B_TAB / A_TAB, rel=0.01)
 
 
+@pytest.mark.slow
 def test_fit_recovers_4_2_motor_sampled_at_1ms():
     worst, cov_a, cov_b, fit = _coverage_run(A_42, B_42, 0.001, 10.0)
     assert worst < 0.02
@@ -166,6 +167,7 @@ def test_fit_recovers_4_2_motor_sampled_at_1ms():
     assert fit.corr_ab < -0.9           # a fast motor: mostly the gain -b/a is seen
 
 
+@pytest.mark.slow
 def test_4_2_motor_at_the_documents_0_04s_is_poorly_determined():
     """At Ts = 0.04 s the pole -369 rad/s is beyond Nyquist (78.5 rad/s): a is seen only
     through the first-interval share of the step response, so its interval is far wider
@@ -289,6 +291,7 @@ def _args(argv):
     return build_parser().parse_args(['identify', *argv])
 
 
+@pytest.mark.slow
 def test_cli_handler_prints_fit_beside_4_14_and_4_2(tmp_path, capsys):
     _write_experiment_bag(tmp_path / 'bag')
     args = _args([str(tmp_path / 'bag')])

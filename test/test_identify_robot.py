@@ -132,6 +132,7 @@ def _damped(t, w2, c, A=0.1, y0=-3.0):
     return y0 + sol.y[0]
 
 
+@pytest.mark.slow
 def test_swing_fit_recovers_a_damped_oscillation_and_its_interval():
     rng = np.random.default_rng(4)
     t = np.arange(0, 4.0, 0.005)
@@ -201,6 +202,7 @@ def test_friction_fit_recovers_karnopp_viscous_coulomb_breakaway():
     assert fit.breakaway.value == pytest.approx(0.12, rel=0.03)
 
 
+@pytest.mark.slow
 def test_friction_experiment_on_the_non_ideal_drive():
     """The ramp on the simulator's stick-slip drive (mip_sim.drive) of a hidden-truth robot:
     the three torques within 15 % and inside their intervals."""
@@ -261,6 +263,7 @@ def hidden(request):
     return request.param, identify_truth(7, config=request.param)
 
 
+@pytest.mark.slow
 def test_hidden_truth_robot_identified_within_tolerance(hidden):
     config, (truth, est, results) = hidden
     true_model = make_model(load_config(config, sets(truth)).node_params('plant_sim'))

@@ -89,6 +89,7 @@ def bags(nominal, tmp_path_factory):
     return records, {n: write_rig_bag(root / n, r) for n, r in records.items()}
 
 
+@pytest.mark.slow
 def test_bags_of_each_kind_identify_the_robot_and_write_its_params(bags, nominal, tmp_path,
                                                                    capsys):
     records, paths = bags
@@ -121,6 +122,7 @@ def test_bags_of_each_kind_identify_the_robot_and_write_its_params(bags, nominal
     assert 'Upright' in capsys.readouterr().out
 
 
+@pytest.mark.slow
 def test_a_bag_without_the_experiments_topics_is_refused(bags, tmp_path, capsys):
     records, _ = bags
     path = write_rig_bag(tmp_path / 'noimu', records['swing'], imu=False)
@@ -173,6 +175,7 @@ def test_ros_path_records_the_pure_experiment(ros_context, nominal, tmp_path):
     assert a['omega_n2'].value == pytest.approx(b['omega_n2'].value, rel=1e-6)
 
 
+@pytest.mark.slow
 def test_friction_bag_of_a_karnopp_drive(nominal, tmp_path, capsys):
     """A ramp record of Karnopp's drive (simulated in the test, both wheels), the body held
     at rest: --kind friction gives the three torques of the drive."""

@@ -89,6 +89,7 @@ def test_the_live_view_without_foxglove_names_the_extra(monkeypatch, capsys, tmp
     assert not list(tmp_path.iterdir())                       # nothing written or started
 
 
+@pytest.mark.slow
 def test_a_command_without_rclpy_names_the_ros_install_or_the_extra(tmp_path):
     code = ('import sys; sys.modules["rclpy"] = None; from mip_control.cli.main import main; '
             'sys.exit(main(["run", "--duration", "1", "--no-record"]))')

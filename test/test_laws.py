@@ -286,6 +286,7 @@ def test_each_law_balances_the_demo_scenario(config, law):
     assert abs(truth['v'][-1]) < 0.05 * 0.5 and abs(truth['yaw_rate'][-1]) < 0.05
 
 
+@pytest.mark.slow
 def test_mip_speed_step_against_the_least_peak_lean_bound():
     """The MIP's 0.5 m/s step at 12 V. The LP bound: no controller settles it sooner with a
     peak lean of 0.15 rad (1.80 s). With the reference at that lean (max_lean 0.15, the
@@ -310,6 +311,7 @@ def test_mip_speed_step_against_the_least_peak_lean_bound():
 # --------------------------------------------------------------------------- batches
 
 @pytest.mark.parametrize('law', ['pid', 'mpc'])
+@pytest.mark.slow
 def test_robot_k_of_a_batch_is_its_single_robot_loop_for_every_law(law):
     cfg = load_config('mip.yaml')
     plant = [{'initial_state.phi': phi} for phi in (0.0, 0.1, 0.2)]
@@ -333,6 +335,7 @@ def test_robot_k_of_a_batch_is_its_single_robot_loop_for_every_law(law):
             assert batch.balance.law.solves[k] == loop.balance.law.solves
 
 
+@pytest.mark.slow
 def test_an_mpc_batch_pickled_between_slices_runs_on_identically():
     cfg = load_config('mip.yaml')
     steps = Scenario([{'arm': True}, {'duration': 0.5}, {'push': [0.0, 0.0, 0.0]},
@@ -384,6 +387,7 @@ def _exe(name):
     return found
 
 
+@pytest.mark.slow
 def test_bad_law_parameters_stop_the_controller_with_one_line(tmp_path, repo_root,
                                                              domain_id):
     source = (repo_root / 'config' / 'mip.yaml').read_text()

@@ -50,6 +50,7 @@ def _simulate(H, b, steps, kick=1.0):
 
 
 @pytest.mark.parametrize('gain', [1.2, 1.6])
+@pytest.mark.slow
 def test_describing_function_predicts_the_simulated_backlash_cycle(gain):
     dt, b = 0.01, 0.2
     H = ct.sample_system(ct.ss(ct.tf([gain], [1.0, 2.0, 1.0, 0.0])), dt, 'zoh')
@@ -104,6 +105,7 @@ def test_fourier_ratio_is_the_frequency_response():
     assert fourier_ratio(t[keep], y[keep], u[keep], f) == pytest.approx(expected, rel=1e-3)
 
 
+@pytest.mark.slow
 def test_the_transporters_backlash_cycle_amplitude_as_its_loop_predicts():
     """The describing function of the loop measured on itself (estimator and all) against
     the simulated cycle of the motor angle (noise off, 0.02 rad of play): the amplitude

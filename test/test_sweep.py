@@ -47,6 +47,7 @@ def _same(a, b):
         np.testing.assert_array_equal(a.results[k], b.results[k], err_msg=k)
 
 
+@pytest.mark.slow
 def test_same_seed_same_numbers_other_seed_other_runs(client):
     a, b = _small_mc(), _small_mc()
     for k in a.inputs:
@@ -63,6 +64,7 @@ def test_same_seed_same_numbers_other_seed_other_runs(client):
     assert max(p['motor.eta_m'] for p in a.plant) <= 1.0
 
 
+@pytest.mark.slow
 def test_a_wrong_wheel_radius_scales_the_speed_the_most_sensitive_parameter():
     """The estimator turns encoder angles into travel with the design radius, so a robot
     whose wheels are a factor f larger drives at f times the command: 0.5 m/s commanded,
@@ -78,6 +80,7 @@ def test_a_wrong_wheel_radius_scales_the_speed_the_most_sensitive_parameter():
     assert rms[1] < 0.002
 
 
+@pytest.mark.slow
 def test_montecarlo_summary_names_the_worst_runs_and_the_radius(client):
     plan = montecarlo_plan(load_config('mip.yaml'), 40, 0.2, duration=6.0, seed=1)
     run = run_plan(plan, client, progress=False)
@@ -91,6 +94,7 @@ def test_montecarlo_summary_names_the_worst_runs_and_the_radius(client):
     assert abs(worst['inputs']['pendulum.r'] - 1) > 0.1
 
 
+@pytest.mark.slow
 def test_roa_boundary_is_the_single_robot_loops(client):
     """The largest recoverable pitch at zero rate that the sweep finds: the one-robot loop
     recovers from it and not from the next grid point out."""
@@ -107,6 +111,7 @@ def test_roa_boundary_is_the_single_robot_loops(client):
         assert bool(np.abs(truth['phi'][truth['t'] > 2.0]).max() < 0.05) is recovered, pitch
 
 
+@pytest.mark.slow
 def test_ctrl_c_keeps_what_finished(client):
     plan = _small_mc(runs=12)
     full = run_plan(plan, client, progress=False, batch=4, chunk_seconds=0.1)

@@ -35,6 +35,7 @@ def _run(client, plan):
     return run_plan(plan, client, progress=False, batch=4, chunk_seconds=0.2)
 
 
+@pytest.mark.slow
 def test_each_point_is_its_one_robot_loop_and_same_seed_same_numbers(client):
     plan = _plan()
     assert plan.runs == 4 and plan.plant[3] == {'drive.backlash': 0.04, 'driver.deadzone': 0.5,
@@ -57,6 +58,7 @@ def test_each_point_is_its_one_robot_loop_and_same_seed_same_numbers(client):
     assert s['p2p_rad'][1][1] == a.results['tail_pitch_p2p'][3]
 
 
+@pytest.mark.slow
 def test_a_set_reaches_every_point_and_a_vector_entry_is_an_axis(client):
     plan = _plan(['plant_sim.drive.coulomb_torque=0.15'], x='drive.backlash=0:0:1',
                  y='sensors.imu_misalignment[1]=0:0.05:2')
@@ -68,6 +70,7 @@ def test_a_set_reaches_every_point_and_a_vector_entry_is_an_axis(client):
     assert np.all(with_friction.results['tail_pitch_p2p'] != plain.results['tail_pitch_p2p'])
 
 
+@pytest.mark.slow
 def test_the_command_writes_table_summary_figure(tmp_path, capsys):
     out = tmp_path / 'g'
     assert main(['sweep', 'grid', '--x', 'drive.backlash=0:0.02:2', '--y',

@@ -104,6 +104,7 @@ def test_oscillation_of_a_known_signal():
     assert cycles >= 9
 
 
+@pytest.mark.slow
 def test_analyze_validate_json_and_plot(tmp_path, capsys):
     p = argparse.ArgumentParser()
     p.add_argument('--config', default=None)
@@ -128,6 +129,7 @@ def friction(params):
 
 
 @pytest.mark.parametrize('theta0', [0.5, 0.95])
+@pytest.mark.slow
 def test_with_the_real_friction_the_release_decays_faster_then_the_wheels_stick(
         params, friction, theta0):
     """The releases on the plant with the real profile's Coulomb and break-away torques:
