@@ -174,34 +174,43 @@ def test_without_the_sweep_extra_one_line_names_it(module, argv, monkeypatch, ca
     assert f"No module named '{module}'" in lines[0] and not captured.out
 
 
-def test_ctrl_c_inside_a_c_extensions_import_is_an_interruption(monkeypatch, capsys):
-    """A SIGINT while a C extension initialises surfaces as ``ImportError: initialization
-    failed`` raised from the KeyboardInterrupt: one line and 130, as any Ctrl-C; the same
-    ImportError of its own names the extra."""
+def _failing_import(monkeypatch, module, interrupted):
+    """Importing ``module`` fails as a C extension's initialisation does: from a Ctrl-C
+    (``interrupted``: the ImportError raised from the KeyboardInterrupt) or of its own."""
     import builtins
     real_import = builtins.__import__
 
-    def interrupted_import(name, *args, **kwargs):
-        if name == 'distributed':
-            try:
-                raise KeyboardInterrupt
-            except KeyboardInterrupt as exc:
-                raise ImportError('initialization failed') from exc
-        return real_import(name, *args, **kwargs)
-    monkeypatch.setattr(builtins, '__import__', interrupted_import)
-    monkeypatch.delitem(sys.modules, 'distributed', raising=False)
-    assert main(['sweep', 'roa', '--grid', '3', '--no-progress']) == 130
-    captured = capsys.readouterr()
-    assert captured.err == 'mip sweep: interrupted\n' and not captured.out
-
-    def broken_import(name, *args, **kwargs):
-        if name == 'distributed':
+    def failing(name, *args, **kwargs):
+        if name != module:
+            return real_import(name, *args, **kwargs)
+        if not interrupted:
             raise ImportError('initialization failed')
-        return real_import(name, *args, **kwargs)
-    monkeypatch.setattr(builtins, '__import__', broken_import)
-    assert main(['sweep', 'roa', '--grid', '3', '--no-progress']) == 2
-    err = capsys.readouterr().err
-    assert "the 'sweep' extra" in err and '(initialization failed)' in err
+        try:
+            raise KeyboardInterrupt
+        except KeyboardInterrupt as exc:
+            raise ImportError('initialization failed') from exc
+    monkeypatch.setattr(builtins, '__import__', failing)
+    monkeypatch.delitem(sys.modules, module, raising=False)
+
+
+@pytest.mark.parametrize('module, argv, command', [
+    ('distributed', ['sweep', 'roa', '--grid', '3', '--no-progress'], 'sweep'),
+    ('mip_control.analysis.model_report', ['model', '--linear-only'], 'model')])
+def test_ctrl_c_inside_a_c_extensions_import_is_an_interruption(monkeypatch, capsys, module,
+                                                                 argv, command):
+    """A SIGINT while a C extension initialises surfaces as ``ImportError: initialization
+    failed`` raised from the KeyboardInterrupt: one line and 130, as any Ctrl-C (the sweep
+    extra's check, a command's lazy import); the same ImportError of its own in the extra's
+    check names the extra."""
+    _failing_import(monkeypatch, module, interrupted=True)
+    assert main(argv) == 130
+    captured = capsys.readouterr()
+    assert captured.err == f'mip {command}: interrupted\n' and not captured.out
+    if command == 'sweep':
+        _failing_import(monkeypatch, module, interrupted=False)
+        assert main(argv) == 2
+        err = capsys.readouterr().err
+        assert "the 'sweep' extra" in err and '(initialization failed)' in err
 
 
 @pytest.mark.slow
@@ -325,20 +334,3 @@ def test_ctrl_c_at_any_moment_is_one_line_and_130(tmp_path, after):
     assert proc.returncode == 130, (out, err)
     assert err.count('\n') == 1 and 'interrupted' in err and 'Traceback' not in err, err
 
-
-def test_ctrl_c_inside_any_commands_lazy_import_is_an_interruption(monkeypatch, capsys):
-    import builtins
-    real_import = builtins.__import__
-    lazy = 'mip_control.analysis.model_report'            # mip model imports it when run
-
-    def interrupted_import(name, *args, **kwargs):
-        if name == lazy:
-            try:
-                raise KeyboardInterrupt
-            except KeyboardInterrupt as exc:
-                raise ImportError('initialization failed') from exc
-        return real_import(name, *args, **kwargs)
-    monkeypatch.setattr(builtins, '__import__', interrupted_import)
-    monkeypatch.delitem(sys.modules, lazy, raising=False)
-    assert main(['model', '--linear-only']) == 130
-    assert capsys.readouterr().err == 'mip model: interrupted\n'
