@@ -144,6 +144,11 @@
     reference_smoothing: 0.05  # s: finite snap, so the feed-forward torque stays finite
     cmd_vel_timeout: 0.5       # s (0 disables)
     tip_over_angle: 0.85       # rad: disarm beyond this pitch
+    soft_start_angle: 0.1      # override: rad: the soft start's band (arm_hold_angle's 0.05 by
+                               #   default). Armed on a 5 deg slope, the robot rolling free reads
+                               #   its acceleration down it as 0.08 rad of tilt (measured); beyond
+                               #   the band the LQR's full 15 N m kick needs 1965 N of the
+                               #   tyres' 958 N at grip 0.7: it spins them and falls
 
 /**/steering_controller:
   ros__parameters:

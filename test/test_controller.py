@@ -165,6 +165,10 @@ def test_safety_monitor():
     assert s.limit_scale(1.35) == pytest.approx(0.5)          # soft start 0.7 s
     assert s.limit_scale(2.0) == 1.0
     assert s.limit_scale(1.35, phi=0.2) == 1.0                # falling: no soft start
+    assert s.limit_scale(1.35, phi=0.08) == 1.0               # beyond arm_hold_angle 0.05
+    s.configure({'soft_start_angle': 0.1})                    # its own band
+    assert s.limit_scale(1.35, phi=0.08) == pytest.approx(0.5)
+    assert s.limit_scale(1.35, phi=-0.11) == 1.0
     s.report_saturation(True, 2.0)
     s.report_saturation(True, 2.39)
     assert s.state is SafetyState.ARMED

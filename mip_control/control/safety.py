@@ -22,7 +22,8 @@ __all__ = ['SAFETY_KEYS', 'SafetyState', 'SafetyMonitor', 'STATE_CODES']
 
 #: The balance_controller parameters the safety monitor reads.
 SAFETY_KEYS = ('tip_over_angle', 'arm_max_angle', 'arm_max_pitch_std', 'auto_arm',
-               'arm_hold_angle', 'arm_hold_time', 'saturation_timeout', 'soft_start_time')
+               'arm_hold_angle', 'arm_hold_time', 'saturation_timeout', 'soft_start_time',
+               'soft_start_angle')
 _D = defaults(BALANCE_CONTROLLER)
 
 
@@ -57,8 +58,8 @@ class SafetyMonitor:
     ``|phi| > tip_over_angle`` (state TIPPED), when the balance command stays saturated for
     ``saturation_timeout`` or when the estimate is stale. After arming, the output limit
     ramps from 0 to full over ``soft_start_time`` while the body is within
-    ``arm_hold_angle`` of upright; further out the full limit is given at once (limiting a
-    robot that is already falling would only drop it).
+    ``soft_start_angle`` (0: ``arm_hold_angle``) of upright; further out the full limit is
+    given at once (limiting a robot that is already falling would only drop it).
 
     Every change of state is kept in :attr:`events` as ``(time, state, reason)``, so the
     node logs it once (one robot; a batch keeps no reasons: :attr:`state` is then the
@@ -73,6 +74,7 @@ class SafetyMonitor:
     arm_hold_time: float = _D['arm_hold_time']
     saturation_timeout: float = _D['saturation_timeout']
     soft_start_time: float = _D['soft_start_time']
+    soft_start_angle: float = _D['soft_start_angle']
     robots: int | None = None
     reason: str = 'start-up'
     events: list = field(default_factory=list, repr=False)
@@ -189,7 +191,8 @@ class SafetyMonitor:
         if self.soft_start_time <= 0:
             return xp.where(self.armed, 1.0, 0.0)
         ramp = xp.minimum(1.0, xp.maximum(0.0, (now - self.armed_at) / self.soft_start_time))
-        scale = xp.where(xp.abs(phi) > self.arm_hold_angle, 1.0, ramp)
+        band = self.soft_start_angle if self.soft_start_angle > 0 else self.arm_hold_angle
+        scale = xp.where(xp.abs(phi) > band, 1.0, ramp)
         return xp.where(self.armed, scale, 0.0)
 
     def report_saturation(self, saturated, now: float):

@@ -364,13 +364,16 @@ BALANCE_CONTROLLER = (
       'rest, at filter.reinit_pitch_std after the robot was moved)', 'rad', 0.0, math.pi,
       low_open=True),
     P('auto_arm', True, 'arm when held within arm_hold_angle of upright for arm_hold_time'),
-    P('arm_hold_angle', 0.05, '|pitch| band for automatic arming and for the soft start',
+    P('arm_hold_angle', 0.05, '|pitch| band for automatic arming (and the soft start: '
+      'soft_start_angle)',
       'rad', 0.0, math.pi),
     P('arm_hold_time', 1.0, 'time held upright before automatic arming', 's', 0.0, 3600.0),
     P('saturation_timeout', 0.4, 'disarm after this long of continuous balance saturation',
       's', 0.0, 3600.0),
     P('soft_start_time', 0.7, 'ramp of the output limit after arming (near upright)', 's',
       0.0, 3600.0),
+    P('soft_start_angle', 0.0, '|pitch| band of the soft start: beyond it the full limit at '
+      'once (a robot already falling); 0: arm_hold_angle', 'rad', 0.0, math.pi),
     *_cmd_vel(P('max_speed', 1.0, 'limit of cmd_vel linear.x', 'm/s', 0.0, 1e3),
               P('max_accel', 1.0, 'acceleration limit of the speed reference (max_lean '
                 'may give a lower one)', 'm/s^2', 0.0, 1e3)),
