@@ -123,7 +123,14 @@
                                #   Coulomb 2.0 N m over 5.57, 0.36 N m) pumps the backlash limit
                                #   cycle: a straight IMU's standstill pitch RMS 0.0021 rad
                                #   without, 0.0040 with (mip trials, measured)
-      slip_threshold: 5.0      # override: m/s^2: above the largest residual of the ideal robot
+      slip_threshold: 5.0      # override: m/s^2: above the largest residual of the ideal robot,
+                               #   and 2.9 x the real one's in every trial that does not slip
+                               #   (1.73 m/s^2, crooked IMU; mip trials, measured)
+      slip_backoff: 0.3        # override: grip 0.1 carries some 2.3 N m of the 30 N m common
+                               #   mode; at 0.5 the backed-off 7.5 N m per wheel still spins
+                               #   the tyres while the estimate, lost to the slip, keeps the
+                               #   robot armed: 5800 J slid in the low-grip demo, 36 J at 0.3
+                               #   (mip trials --trial low_grip, measured; it falls either way)
     balance:
       law: lqr                   # 'lqr', 'pid' (balance.pid.*) or 'mpc' (balance.mpc.*); another
                                  #   law at run time only while disarmed

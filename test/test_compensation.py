@@ -458,6 +458,61 @@ def test_a_synthetic_slip_is_detected_and_backs_the_command_off():
     assert diag['slip'] is False and diag['slips'] == 2
 
 
+def _slip_pair(**params):
+    """A controller with slip detection (threshold 3 m/s^2, no filter, hold 0.1 s) and
+    the same without, both armed on the linear model at rest."""
+    ctrl, bc = controller('mip.yaml', **{'compensation.slip_threshold': 3.0,
+                                         'compensation.slip_filter': 0.0,
+                                         'compensation.slip_hold': 0.1, **params})
+    ref, _ = controller('mip.yaml', **{'compensation.slip_threshold': 0.0, **params})
+    for c in (ctrl, ref):
+        c.step(0.0, bc.dt, 0.0, 0.0, 0.0, 0.0, 1e-5)
+        assert c.request_arm(True, 0.0)[0]
+    return ctrl, ref, bc
+
+
+def test_an_estimator_restart_while_armed_is_a_slip_and_while_disarmed_is_not():
+    """The estimate's pitch variance jumping back to its prior (the estimator started over:
+    its encoders left its innovation gate) while armed is a slip: the commands as sent are
+    halved from that period for slip_hold; the same restart of a disarmed robot is not."""
+    ctrl, ref, bc = _slip_pair()
+    dt = bc.dt
+    for k in range(1, 5):
+        ctrl.step(k * dt, dt, 0.0, 0.01, 0.0, 0.2, 1e-5)
+        ref.step(k * dt, dt, 0.0, 0.01, 0.0, 0.2, 1e-5)
+    assert ctrl.compensation.slips == 0
+    out = ctrl.step(5 * dt, dt, 0.0, 0.01, 0.0, 0.2, 1e-4)       # the restart
+    plain = ref.step(5 * dt, dt, 0.0, 0.01, 0.0, 0.2, 1e-4)
+    assert ctrl.restarts == 1 and ctrl.compensation.slips == 1 and ctrl.compensation.slipping
+    assert out.left == pytest.approx(0.5 * plain.left) and plain.left != 0.0
+    assert out.right == pytest.approx(0.5 * plain.right)
+    hold = int(round(0.1 / dt))
+    for k in range(6, 7 + hold):
+        ctrl.step(k * dt, dt, 0.0, 0.01, 0.0, 0.2, 1e-4)
+    assert not ctrl.compensation.slipping
+    idle, _ = controller('mip.yaml', **{'compensation.slip_threshold': 3.0})
+    idle.step(0.0, dt, 0.0, 0.0, 0.0, 0.0, 1e-5)
+    idle.step(dt, dt, 0.0, 0.0, 0.0, 0.0, 1e-4)
+    assert idle.restarts == 1 and idle.compensation.slips == 0
+
+
+@pytest.mark.parametrize('grip,slips', [(0.1, True), (0.7, False)])
+def test_the_real_transporter_detects_its_slip_at_grip_0_1_and_none_at_its_grip(grip, slips):
+    """twsbt_real armed at rest for 1 s: at grip 0.1 its tyres slide (the plant's slip
+    work) and the detector fires; at its real grip 0.7 they do not and it never fires."""
+    loop = ClosedLoop.from_config(load_config('twsbt_real.yaml',
+                                              [f'plant_sim.ground.grip={grip}']))
+    while not loop.request_arm(True)[0]:
+        loop.advance(loop.t + 0.005)
+    loop.advance(loop.t + 1.0)
+    slid = float(loop.plant.ground.slip_work)
+    detected = int(loop.balance.compensation.slips)
+    if slips:
+        assert slid < -1.0 and detected >= 1
+    else:
+        assert slid == 0.0 and detected == 0
+
+
 @pytest.mark.parametrize('config,force', [('mip.yaml', 200.0), ('twsbt.yaml', 2000.0)])
 def test_slip_detection_changes_nothing_on_the_ideal_robot(config, force):
     """A threshold of 5 m/s^2 is never reached by the ideal robot, in the demo or after

@@ -322,6 +322,8 @@ class BalanceController:
             return self._out(0.0, 0.0, False)
         self.law.reset(armed & xp.not_(before))
         comp = self.compensation
+        if xp.any(restart):
+            comp.restarted(stamp, restart & before)
         comp.reset(armed & xp.not_(before))
         ref = self.reference.step(target, dt)
         backoff = comp.observe(stamp, v, phi, phi_dot, ref.x_dot)   # trim, slip
@@ -331,6 +333,7 @@ class BalanceController:
         u_theta = comp.command(self.law.command(v, phi_c, phi_dot, ref, dt))
         if backoff is not None:                 # a slip: back off (compensation.slip_*)
             u_theta, u_delta = u_theta * backoff, u_delta * backoff
+            limit = limit * backoff             # the command as sent: that many times less
         m = mix(u_theta, u_delta, limit, xp)
         full = mix(u_theta, u_delta, comp.limit(self.model.input_limit, self.model.input_limit),
                    xp)

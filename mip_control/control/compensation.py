@@ -61,9 +61,17 @@ Each part is a ``compensation.*`` parameter of the balance_controller table:
   the command given (ZOH, the :class:`~mip_control.control.design.BalanceDesign`'s ``Ad,
   Bd``): the residual over the period, as an acceleration, low-passed with
   ``compensation.slip_filter``, beyond the threshold is a slip (wheels spinning or locked
-  without the body following: no IMU-consistent motion does that). While a slip is
-  detected and for ``compensation.slip_hold`` after it, the commands are scaled by
-  ``compensation.slip_backoff``.
+  without the body following: no IMU-consistent motion does that), from unsaturated
+  armed periods (a push is as unexplained as a slip, and saturates the command at
+  once: from saturated periods the ideal transporter's largest recoverable push trips
+  it). The estimator starting over while the robot is armed is a slip too: it does so
+  when its encoder travel stays outside its innovation gate against its inertial
+  prediction (wheels spinning or locked, or the robot lifted: the encoders against the
+  IMU, which a push does not separate), and its speed follows the body, not the wheels,
+  so the residual alone misses a slip (the transporter's at grip 0.1: never detected).
+  While a slip is detected and for ``compensation.slip_hold`` after it, the commands as
+  sent are scaled by ``compensation.slip_backoff`` (the law's command and the limit both:
+  a saturated command is backed off too).
 
 Every part is off at its zero value and then leaves the command untouched (bit for bit).
 """
@@ -335,6 +343,17 @@ class Compensation:
             return None
         self.slipping = self.slip_until >= t
         return xp.where(self.slipping, c.slip_backoff, 1.0)
+
+    def restarted(self, t: float, mask) -> None:
+        """The estimator started over (where ``mask``) while the robot is armed: with slip
+        detection on, a slip (its encoders disagreed with its inertial prediction for
+        :data:`~mip_control.control.estimator.GATE_REPEATS` samples in a row: wheels
+        spinning or locked, or the robot lifted), backed off for ``slip_hold``."""
+        c, xp = self.config, self.xp
+        if c.slip_threshold <= 0.0:
+            return
+        self.slips = self.slips + (mask & xp.not_(self.slip_until >= t))
+        self.slip_until = xp.where(mask, t + c.slip_hold, self.slip_until)
 
     def pitch(self, phi):
         """The pitch the law balances on: the estimate less the trim."""

@@ -309,13 +309,15 @@ _COMPENSATION = (
       'V', 0.0, 1e4),
     P('compensation.slip_threshold', 0.0, 'slip detection: the wheel speed against the '
       "design model's one-period prediction, as an acceleration (low-passed with "
-      'compensation.slip_filter); beyond this a slip (diagnostics), commands scaled by '
+      'compensation.slip_filter), from unsaturated periods; beyond this, or the estimator '
+      'starting over while armed, a slip (diagnostics), commands scaled by '
       'compensation.slip_backoff; 0: off', 'm/s^2', 0.0, 1e6),
     P('compensation.slip_filter', 0.02, 'time constant of the slip residual\'s low-pass',
       's', 0.0, 10.0),
     P('compensation.slip_hold', 0.2, 'the backoff lasts this long after the last slipping '
       'sample', 's', 0.0, 3600.0),
-    P('compensation.slip_backoff', 0.5, 'factor on the commands while a slip is detected',
+    P('compensation.slip_backoff', 0.5, 'factor on the commands as sent (the law\'s and '
+      'the limit) while a slip is detected',
       '', 0.0, 1.0),
 )
 
