@@ -177,7 +177,8 @@ def test_trim_finds_the_lean_of_an_off_centre_mass(config):
     """A constant body torque ``tau`` (an off-centre mass): at rest the motor gives no
     torque and the body leans where gravity balances it, ``sin(phi) = -tau / (M g L)``
     (``M g L`` the potential energy's amplitude, ``PlantModel.energy``); the trimmed robot
-    stands there with a drift over 30 s of at most 5 cm, the untrimmed one runs away."""
+    stands there with a drift over 30 s of at most 5 cm, the untrimmed one runs away (more
+    than 12 cm in its first 10 s: it creeps at 1.2 cm/s or more)."""
     lean = 0.03
     runs = {}
     for trim in (False, True):
@@ -187,7 +188,7 @@ def test_trim_finds_the_lean_of_an_off_centre_mass(config):
         side[2] = math.pi / 2
         mgl = float(model.energy(up) - model.energy(side))
         tau = -mgl * math.sin(lean)
-        runs[trim] = standstill(loop, 31.0, push=[0.0, tau, 0.0])[0], loop
+        runs[trim] = standstill(loop, 31.0 if trim else 11.0, push=[0.0, tau, 0.0])[0], loop
     truth, loop = runs[True]
     late = truth['t'] > 21.0
     print(f'\n{config}: off-centre mass ({tau:.3f} N m): drift {drift(runs[False][0]):.3f} m '
@@ -195,7 +196,7 @@ def test_trim_finds_the_lean_of_an_off_centre_mass(config):
           f'rad (closed form {math.asin(-tau / mgl):.5f})')
     assert truth['phi'][late].mean() == pytest.approx(math.asin(-tau / mgl), abs=3e-4)
     assert abs(drift(truth)) <= 0.05
-    assert abs(drift(runs[False][0])) > 0.2
+    assert abs(drift(runs[False][0])) > 0.12
 
 
 # --------------------------------------------------------------------------- the integral
@@ -247,7 +248,8 @@ def test_integral_action_holds_position_against_a_constant_force(config):
     """A constant force ``F`` along x at the centre of mass: without the integral the
     loop settles at the position offset of the linear model (``A x + B u + d = 0`` at rest
     with ``u = -K x``), with it the offset goes to 0 (a type-1 loop in position). Each
-    against the same run (seed, noise) without the force: what the force did."""
+    against the same run (seed, noise) without the force: what the force did. Without the
+    integral the offset has settled after 12 s, with it after 20 s (several T_i)."""
     cfg = load_config(config)
     model = cfg.model('balance_controller')
     bc = balance_config(model, cfg.node_params('balance_controller'))
@@ -269,7 +271,7 @@ def test_integral_action_holds_position_against_a_constant_force(config):
         for f in (0.0, force):
             loop = make(config, {'disturbance_duration': 1000.0},
                         {'compensation.integral': on, 'compensation.trim': False})
-            truth = standstill(loop, 25.0, push=[f, 0.0, 0.0])[0]
+            truth = standstill(loop, 20.0 if on else 12.0, push=[f, 0.0, 0.0])[0]
             i = np.searchsorted(truth['t'], 0.05)
             ends[on, f] = truth['X'][-1] - truth['X'][i]
         ends[on] = ends[on, force] - ends[on, 0.0]
