@@ -476,7 +476,8 @@ def _slip_pair(**params):
 def test_an_estimator_restart_while_armed_is_a_slip_and_while_disarmed_is_not():
     """The estimate's pitch variance jumping back to its prior (the estimator started over:
     its encoders left its innovation gate) while armed is a slip: the commands as sent are
-    halved from that period for slip_hold; the same restart of a disarmed robot is not."""
+    halved from that period for slip_hold, a saturated one too (the limit is halved with
+    it); the same restart of a disarmed robot is not."""
     ctrl, ref, bc = _slip_pair()
     dt = bc.dt
     for k in range(1, 5):
@@ -492,6 +493,14 @@ def test_an_estimator_restart_while_armed_is_a_slip_and_while_disarmed_is_not():
     for k in range(6, 7 + hold):
         ctrl.step(k * dt, dt, 0.0, 0.01, 0.0, 0.2, 1e-4)
     assert not ctrl.compensation.slipping
+    # at the limit (a pitch of 0.3 rad asks for more than it): the command as sent is
+    # backed off too, to slip_backoff times the limit
+    ctrl, ref, _ = _slip_pair()
+    limit = ctrl.model.input_limit
+    out = ctrl.step(dt, dt, 0.0, 0.3, 0.0, 0.0, 1e-4)
+    plain = ref.step(dt, dt, 0.0, 0.3, 0.0, 0.0, 1e-4)
+    assert plain.saturated and plain.left == pytest.approx(limit)
+    assert out.left == pytest.approx(0.5 * limit) and out.right == pytest.approx(0.5 * limit)
     idle, _ = controller('mip.yaml', **{'compensation.slip_threshold': 3.0})
     idle.step(0.0, dt, 0.0, 0.0, 0.0, 0.0, 1e-5)
     idle.step(dt, dt, 0.0, 0.0, 0.0, 0.0, 1e-4)
