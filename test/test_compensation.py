@@ -148,18 +148,19 @@ def test_input_offset_needs_the_trim():
 def test_trim_holds_a_robot_with_a_crooked_imu(config):
     """An accelerometer bias of ``g sin 3 deg`` along x (a 3 deg IMU pitch offset): the
     estimate is off by about 3 deg; without the trim the LQR's position offset ``K_phi b /
-    K_x`` is beyond max_position_error and the robot runs away, with it the drift over 30 s
-    is at most 5 cm, the true pitch is upright and the trim is the estimate's offset."""
+    K_x`` is beyond max_position_error and the robot runs away (more than 0.5 m in its first
+    15 s), with it the drift over 30 s is at most 5 cm, the true pitch is upright and the
+    trim is the estimate's offset."""
     offset = math.radians(3.0)
     plant = {'sensors.accel_bias': [G * math.sin(offset), 0.0, 0.0]}
     runs = {}
     for trim in (False, True):
         loop = make(config, plant, {'compensation.trim': trim})
-        truth, est, *_ = standstill(loop, 31.0)
+        truth, est, *_ = standstill(loop, 31.0 if trim else 16.0)
         runs[trim] = (truth, est, loop)
     truth, est, loop = runs[True]
-    print(f'\n{config}: crooked IMU drift over 30 s: {drift(runs[False][0]):.3f} m without '
-          f'the trim, {drift(truth):.4f} m with (trim {loop.balance.compensation.trim:.4f} '
+    print(f'\n{config}: crooked IMU drift: {drift(runs[False][0]):.3f} m in 15 s without '
+          f'the trim, {drift(truth):.4f} m in 30 s with (trim {loop.balance.compensation.trim:.4f} '
           'rad)')
     assert abs(drift(runs[False][0])) > 0.5
     assert abs(drift(truth)) <= 0.05
