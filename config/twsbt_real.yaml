@@ -123,7 +123,14 @@
                                #   Coulomb 2.0 N m over 5.57, 0.36 N m) pumps the backlash limit
                                #   cycle: a straight IMU's standstill pitch RMS 0.0021 rad
                                #   without, 0.0040 with (mip trials, measured)
-      slip_threshold: 5.0      # override: m/s^2: above the largest residual of the ideal robot
+      slip_threshold: 5.0      # override: m/s^2: above the largest residual of the ideal robot,
+                               #   and 2.9 x the real one's in every trial that does not slip
+                               #   (1.73 m/s^2, crooked IMU; mip trials, measured)
+      slip_backoff: 0.3        # override: grip 0.1 carries some 2.3 N m of the 30 N m common
+                               #   mode; at 0.5 the backed-off 7.5 N m per wheel still spins
+                               #   the tyres while the estimate, lost to the slip, keeps the
+                               #   robot armed: 5800 J slid in the low-grip demo, 36 J at 0.3
+                               #   (mip trials --trial low_grip, measured; it falls either way)
     balance:
       law: lqr                   # 'lqr', 'pid' (balance.pid.*) or 'mpc' (balance.mpc.*); another
                                  #   law at run time only while disarmed
@@ -144,6 +151,11 @@
     reference_smoothing: 0.05  # s: finite snap, so the feed-forward torque stays finite
     cmd_vel_timeout: 0.5       # s (0 disables)
     tip_over_angle: 0.85       # rad: disarm beyond this pitch
+    soft_start_angle: 0.1      # override: rad: the soft start's band (arm_hold_angle's 0.05 by
+                               #   default). Armed on a 5 deg slope, the robot rolling free reads
+                               #   its acceleration down it as 0.08 rad of tilt (measured); beyond
+                               #   the band the LQR's full 15 N m kick needs 1965 N of the
+                               #   tyres' 958 N at grip 0.7: it spins them and falls
 
 /**/steering_controller:
   ros__parameters:

@@ -148,18 +148,19 @@ def test_input_offset_needs_the_trim():
 def test_trim_holds_a_robot_with_a_crooked_imu(config):
     """An accelerometer bias of ``g sin 3 deg`` along x (a 3 deg IMU pitch offset): the
     estimate is off by about 3 deg; without the trim the LQR's position offset ``K_phi b /
-    K_x`` is beyond max_position_error and the robot runs away, with it the drift over 30 s
-    is at most 5 cm, the true pitch is upright and the trim is the estimate's offset."""
+    K_x`` is beyond max_position_error and the robot runs away (more than 0.5 m in its first
+    15 s), with it the drift over 30 s is at most 5 cm, the true pitch is upright and the
+    trim is the estimate's offset."""
     offset = math.radians(3.0)
     plant = {'sensors.accel_bias': [G * math.sin(offset), 0.0, 0.0]}
     runs = {}
     for trim in (False, True):
         loop = make(config, plant, {'compensation.trim': trim})
-        truth, est, *_ = standstill(loop, 31.0)
+        truth, est, *_ = standstill(loop, 31.0 if trim else 16.0)
         runs[trim] = (truth, est, loop)
     truth, est, loop = runs[True]
-    print(f'\n{config}: crooked IMU drift over 30 s: {drift(runs[False][0]):.3f} m without '
-          f'the trim, {drift(truth):.4f} m with (trim {loop.balance.compensation.trim:.4f} '
+    print(f'\n{config}: crooked IMU drift: {drift(runs[False][0]):.3f} m in 15 s without '
+          f'the trim, {drift(truth):.4f} m in 30 s with (trim {loop.balance.compensation.trim:.4f} '
           'rad)')
     assert abs(drift(runs[False][0])) > 0.5
     assert abs(drift(truth)) <= 0.05
@@ -177,7 +178,8 @@ def test_trim_finds_the_lean_of_an_off_centre_mass(config):
     """A constant body torque ``tau`` (an off-centre mass): at rest the motor gives no
     torque and the body leans where gravity balances it, ``sin(phi) = -tau / (M g L)``
     (``M g L`` the potential energy's amplitude, ``PlantModel.energy``); the trimmed robot
-    stands there with a drift over 30 s of at most 5 cm, the untrimmed one runs away."""
+    stands there with a drift over 30 s of at most 5 cm, the untrimmed one runs away (more
+    than 12 cm in its first 10 s: it creeps at 1.2 cm/s or more)."""
     lean = 0.03
     runs = {}
     for trim in (False, True):
@@ -187,7 +189,7 @@ def test_trim_finds_the_lean_of_an_off_centre_mass(config):
         side[2] = math.pi / 2
         mgl = float(model.energy(up) - model.energy(side))
         tau = -mgl * math.sin(lean)
-        runs[trim] = standstill(loop, 31.0, push=[0.0, tau, 0.0])[0], loop
+        runs[trim] = standstill(loop, 31.0 if trim else 11.0, push=[0.0, tau, 0.0])[0], loop
     truth, loop = runs[True]
     late = truth['t'] > 21.0
     print(f'\n{config}: off-centre mass ({tau:.3f} N m): drift {drift(runs[False][0]):.3f} m '
@@ -195,7 +197,7 @@ def test_trim_finds_the_lean_of_an_off_centre_mass(config):
           f'rad (closed form {math.asin(-tau / mgl):.5f})')
     assert truth['phi'][late].mean() == pytest.approx(math.asin(-tau / mgl), abs=3e-4)
     assert abs(drift(truth)) <= 0.05
-    assert abs(drift(runs[False][0])) > 0.2
+    assert abs(drift(runs[False][0])) > 0.12
 
 
 # --------------------------------------------------------------------------- the integral
@@ -247,7 +249,8 @@ def test_integral_action_holds_position_against_a_constant_force(config):
     """A constant force ``F`` along x at the centre of mass: without the integral the
     loop settles at the position offset of the linear model (``A x + B u + d = 0`` at rest
     with ``u = -K x``), with it the offset goes to 0 (a type-1 loop in position). Each
-    against the same run (seed, noise) without the force: what the force did."""
+    against the same run (seed, noise) without the force: what the force did. Without the
+    integral the offset has settled after 12 s, with it after 20 s (several T_i)."""
     cfg = load_config(config)
     model = cfg.model('balance_controller')
     bc = balance_config(model, cfg.node_params('balance_controller'))
@@ -269,7 +272,7 @@ def test_integral_action_holds_position_against_a_constant_force(config):
         for f in (0.0, force):
             loop = make(config, {'disturbance_duration': 1000.0},
                         {'compensation.integral': on, 'compensation.trim': False})
-            truth = standstill(loop, 25.0, push=[f, 0.0, 0.0])[0]
+            truth = standstill(loop, 20.0 if on else 12.0, push=[f, 0.0, 0.0])[0]
             i = np.searchsorted(truth['t'], 0.05)
             ends[on, f] = truth['X'][-1] - truth['X'][i]
         ends[on] = ends[on, force] - ends[on, 0.0]
@@ -456,6 +459,70 @@ def test_a_synthetic_slip_is_detected_and_backs_the_command_off():
     assert not slipping[slip_at + 40 + hold:].any()
     diag = ctrl.compensation.diagnostics()
     assert diag['slip'] is False and diag['slips'] == 2
+
+
+def _slip_pair(**params):
+    """A controller with slip detection (threshold 3 m/s^2, no filter, hold 0.1 s) and
+    the same without, both armed on the linear model at rest."""
+    ctrl, bc = controller('mip.yaml', **{'compensation.slip_threshold': 3.0,
+                                         'compensation.slip_filter': 0.0,
+                                         'compensation.slip_hold': 0.1, **params})
+    ref, _ = controller('mip.yaml', **{'compensation.slip_threshold': 0.0, **params})
+    for c in (ctrl, ref):
+        c.step(0.0, bc.dt, 0.0, 0.0, 0.0, 0.0, 1e-5)
+        assert c.request_arm(True, 0.0)[0]
+    return ctrl, ref, bc
+
+
+def test_an_estimator_restart_while_armed_is_a_slip_and_while_disarmed_is_not():
+    """The estimate's pitch variance jumping back to its prior (the estimator started over:
+    its encoders left its innovation gate) while armed is a slip: the commands as sent are
+    halved from that period for slip_hold, a saturated one too (the limit is halved with
+    it); the same restart of a disarmed robot is not."""
+    ctrl, ref, bc = _slip_pair()
+    dt = bc.dt
+    for k in range(1, 5):
+        ctrl.step(k * dt, dt, 0.0, 0.01, 0.0, 0.2, 1e-5)
+        ref.step(k * dt, dt, 0.0, 0.01, 0.0, 0.2, 1e-5)
+    assert ctrl.compensation.slips == 0
+    out = ctrl.step(5 * dt, dt, 0.0, 0.01, 0.0, 0.2, 1e-4)       # the restart
+    plain = ref.step(5 * dt, dt, 0.0, 0.01, 0.0, 0.2, 1e-4)
+    assert ctrl.restarts == 1 and ctrl.compensation.slips == 1 and ctrl.compensation.slipping
+    assert out.left == pytest.approx(0.5 * plain.left) and plain.left != 0.0
+    assert out.right == pytest.approx(0.5 * plain.right)
+    hold = int(round(0.1 / dt))
+    for k in range(6, 7 + hold):
+        ctrl.step(k * dt, dt, 0.0, 0.01, 0.0, 0.2, 1e-4)
+    assert not ctrl.compensation.slipping
+    # at the limit (a pitch of 0.3 rad asks for more than it): the command as sent is
+    # backed off too, to slip_backoff times the limit
+    ctrl, ref, _ = _slip_pair()
+    limit = ctrl.model.input_limit
+    out = ctrl.step(dt, dt, 0.0, 0.3, 0.0, 0.0, 1e-4)
+    plain = ref.step(dt, dt, 0.0, 0.3, 0.0, 0.0, 1e-4)
+    assert plain.saturated and plain.left == pytest.approx(limit)
+    assert out.left == pytest.approx(0.5 * limit) and out.right == pytest.approx(0.5 * limit)
+    idle, _ = controller('mip.yaml', **{'compensation.slip_threshold': 3.0})
+    idle.step(0.0, dt, 0.0, 0.0, 0.0, 0.0, 1e-5)
+    idle.step(dt, dt, 0.0, 0.0, 0.0, 0.0, 1e-4)
+    assert idle.restarts == 1 and idle.compensation.slips == 0
+
+
+@pytest.mark.parametrize('grip,slips', [(0.1, True), (0.7, False)])
+def test_the_real_transporter_detects_its_slip_at_grip_0_1_and_none_at_its_grip(grip, slips):
+    """twsbt_real armed at rest for 1 s: at grip 0.1 its tyres slide (the plant's slip
+    work) and the detector fires; at its real grip 0.7 they do not and it never fires."""
+    loop = ClosedLoop.from_config(load_config('twsbt_real.yaml',
+                                              [f'plant_sim.ground.grip={grip}']))
+    while not loop.request_arm(True)[0]:
+        loop.advance(loop.t + 0.005)
+    loop.advance(loop.t + 1.0)
+    slid = float(loop.plant.ground.slip_work)
+    detected = int(loop.balance.compensation.slips)
+    if slips:
+        assert slid < -1.0 and detected >= 1
+    else:
+        assert slid == 0.0 and detected == 0
 
 
 @pytest.mark.parametrize('config,force', [('mip.yaml', 200.0), ('twsbt.yaml', 2000.0)])

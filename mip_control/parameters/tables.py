@@ -309,13 +309,15 @@ _COMPENSATION = (
       'V', 0.0, 1e4),
     P('compensation.slip_threshold', 0.0, 'slip detection: the wheel speed against the '
       "design model's one-period prediction, as an acceleration (low-passed with "
-      'compensation.slip_filter); beyond this a slip (diagnostics), commands scaled by '
+      'compensation.slip_filter), from unsaturated periods; beyond this, or the estimator '
+      'starting over while armed, a slip (diagnostics), commands scaled by '
       'compensation.slip_backoff; 0: off', 'm/s^2', 0.0, 1e6),
     P('compensation.slip_filter', 0.02, 'time constant of the slip residual\'s low-pass',
       's', 0.0, 10.0),
     P('compensation.slip_hold', 0.2, 'the backoff lasts this long after the last slipping '
       'sample', 's', 0.0, 3600.0),
-    P('compensation.slip_backoff', 0.5, 'factor on the commands while a slip is detected',
+    P('compensation.slip_backoff', 0.5, 'factor on the commands as sent (the law\'s and '
+      'the limit) while a slip is detected',
       '', 0.0, 1.0),
 )
 
@@ -364,13 +366,16 @@ BALANCE_CONTROLLER = (
       'rest, at filter.reinit_pitch_std after the robot was moved)', 'rad', 0.0, math.pi,
       low_open=True),
     P('auto_arm', True, 'arm when held within arm_hold_angle of upright for arm_hold_time'),
-    P('arm_hold_angle', 0.05, '|pitch| band for automatic arming and for the soft start',
+    P('arm_hold_angle', 0.05, '|pitch| band for automatic arming (and the soft start: '
+      'soft_start_angle)',
       'rad', 0.0, math.pi),
     P('arm_hold_time', 1.0, 'time held upright before automatic arming', 's', 0.0, 3600.0),
     P('saturation_timeout', 0.4, 'disarm after this long of continuous balance saturation',
       's', 0.0, 3600.0),
     P('soft_start_time', 0.7, 'ramp of the output limit after arming (near upright)', 's',
       0.0, 3600.0),
+    P('soft_start_angle', 0.0, '|pitch| band of the soft start: beyond it the full limit at '
+      'once (a robot already falling); 0: arm_hold_angle', 'rad', 0.0, math.pi),
     *_cmd_vel(P('max_speed', 1.0, 'limit of cmd_vel linear.x', 'm/s', 0.0, 1e3),
               P('max_accel', 1.0, 'acceleration limit of the speed reference (max_lean '
                 'may give a lower one)', 'm/s^2', 0.0, 1e3)),
