@@ -82,7 +82,6 @@ from dataclasses import dataclass
 from typing import Any, Mapping
 
 import numpy as np
-import scipy.optimize
 
 from mip_control.control.design import BalanceDesign, DesignError
 from mip_control.control.ops import full, namespace
@@ -212,6 +211,8 @@ def integral_time(design: BalanceDesign, ti: float = 0.0) -> float:
         grid = np.linspace(math.log(0.05), math.log(100.0), 200)
         radii = [_radius(design, math.exp(g)) for g in grid]
         i = int(np.clip(np.argmin(radii), 1, grid.size - 2))
+        # imported here, not on top: it is most of a balance_controller's import time
+        import scipy.optimize
         best = scipy.optimize.minimize_scalar(lambda g: _radius(design, math.exp(g)),
                                               bracket=(grid[i - 1], grid[i], grid[i + 1]))
         ti = math.exp(float(best.x))
