@@ -186,3 +186,6 @@
       adaptive_gain: 0.5       # extra accel noise per m/s^2 of | |f| - g | (violent motion)
       yaw_encoder_std: 0.002   # rad, encoder-yaw noise for wheel slip (plus quantisation)
       travel_encoder_std: 1.0e-4   # m, encoder-travel noise for slip (plus quantisation)
+      slip_keeps_pitch: true   # override: a restart by the encoder gate (tyres slipping) keeps the
+                               #   gyro's pitch: the accelerometer read as if at rest is off by a/g
+                               #   mid-slip (0.15 rad against a true -0.008 at grip 0.1)

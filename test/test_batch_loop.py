@@ -94,14 +94,16 @@ def test_robots_of_a_batch_must_share_the_time_base():
         ClosedLoop.from_config(cfg, plant=[{}, {}], seed=[1, 2, 3])
 
 
-def test_a_batch_estimator_restarts_and_gates_each_robot_as_its_own_filter():
+@pytest.mark.parametrize('keeps', [False, True])
+def test_a_batch_estimator_restarts_and_gates_each_robot_as_its_own_filter(keeps):
     """Robot 1's encoders jump by 21 rad at rest (its filter restarts on the second
     inconsistent sample), robot 2 has a one-sample outlier (left out, no restart), robot 0
     nothing: each robot of the batch estimator equals a one-robot estimator fed its
-    samples, every field of every estimate."""
+    samples, every field of every estimate; with and without filter.slip_keeps_pitch."""
     from mip_control.control.estimator import StateEstimator
     from mip_control.control.estimator_config import EstimatorConfig
-    cfg = EstimatorConfig(wheel_radius=0.093, track=0.35, imu_height=0.1)
+    cfg = EstimatorConfig(wheel_radius=0.093, track=0.35, imu_height=0.1,
+                          slip_keeps_pitch=keeps, gyro_range=4.0)
     batch = StateEstimator(cfg, robots=3)
     singles = [StateEstimator(cfg) for _ in range(3)]
     rng = np.random.default_rng(1)

@@ -216,3 +216,54 @@ def test_compensation_formula_matches_the_plants_accelerometer():
     G_k = G - H_IMU * (s * deriv[:, 3] + c * phi_dot ** 2)
     got = [accel_pitch(f[i, 0], f[i, 2], a_f[i], G_k[i]) for i in range(len(phi))]
     np.testing.assert_allclose(got, phi, rtol=0, atol=1e-12)
+
+
+def _slip_run(keeps: bool, gyro_range: float = 0.0, clip_at: int | None = None):
+    """A robot at rest pitched 0.02 rad; at sample 300 its wheels spin 3 rad ahead (a slip)
+    while the base accelerates at 1.5 m/s^2 (what the accelerometer sees mid-slip): the
+    estimate before and at the restart, and the restart's estimate."""
+    cfg = EstimatorConfig(wheel_radius=R_WHEEL, track=TRACK, imu_height=H_IMU,
+                          slip_keeps_pitch=keeps, gyro_range=gyro_range)
+    est = StateEstimator(cfg)
+    phi, dt = 0.02, 1 / RATE
+    still, slipping = _imu(phi).tolist(), _imu(phi, x_ddot=1.5).tolist()
+    before = None
+    for k in range(302):
+        rate = gyro_range if k == clip_at else BIAS[1]
+        gyro = [BIAS[0], rate, BIAS[2]]
+        wheels = [0.0, 0.0] if k < 300 else [3.0, 3.0]
+        e = est.update(gyro, slipping if k >= 300 else still, wheels, None if k == 0 else dt)
+        if e.reinitialised and k >= 300:
+            return before, gyro, e, est
+        before = e
+    raise AssertionError('no restart')
+
+
+def test_a_slip_restart_keeps_the_gyro_pitch_and_restarts_the_travel():
+    """The encoders jump (outside the gate twice) while the IMU is consistent: with
+    filter.slip_keeps_pitch the restart's pitch is the gyro's one-period prediction
+    ``phi + (omega_y - b_y) dt`` to 1e-12 and the travel is the encoders' (``x = r theta +
+    r phi``, document 003 eq. 1), its variance and the IMU's speed kept; without it the
+    accelerometer's pitch, off by about a / g = 0.15 rad."""
+    before, gyro, e, est = _slip_run(True)
+    assert est.reinitialisations == 1 and 'travel' in est.reinit_reason
+    predicted = before.phi + (gyro[1] - before.gyro_bias[0]) / RATE
+    assert e.phi == pytest.approx(predicted, abs=1e-12)
+    assert abs(e.phi - 0.02) < 2e-3
+    assert e.gyro_bias[0] == before.gyro_bias[0]
+    assert e.x == pytest.approx(R_WHEEL * 3.0 + R_WHEEL * e.phi, abs=1e-12)
+    assert e.x_dot == pytest.approx(before.x_dot + 1.5 / RATE, abs=2e-3)   # the IMU's speed
+    # the pitch's variance is its prediction's: no jump to a prior (ReinitWatch's 2x)
+    assert before.pitch_variance <= e.pitch_variance < 1.01 * before.pitch_variance
+    _, _, old, _ = _slip_run(False)
+    assert old.phi == pytest.approx(0.02 - math.atan(1.5 / G), abs=2e-3)
+
+
+def test_a_slip_restart_after_a_clipped_gyro_takes_the_accelerometer_pitch():
+    """One sample at the gyro's range since the start (a range of 0.05 rad/s: one such
+    sample does not trip the gate itself): the gyro has lost pitch, the restart takes the
+    accelerometer's as before."""
+    _, _, e, _ = _slip_run(True, gyro_range=0.05, clip_at=100)
+    _, _, old, _ = _slip_run(False, gyro_range=0.05, clip_at=100)
+    assert e.phi == old.phi
+    assert abs(e.phi - (0.02 - math.atan(1.5 / G))) < 2e-3

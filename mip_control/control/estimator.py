@@ -37,10 +37,10 @@ forward; positive ``delta`` is counter-clockwise. Body angular velocity
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
 
 import numpy as np
 
+from mip_control.control.estimate import Estimate
 from mip_control.control.estimator_config import EstimatorConfig
 from mip_control.control.filter_algebra import diag as _diag
 from mip_control.control.filter_algebra import kf_update as _kf_update
@@ -54,53 +54,6 @@ __all__ = ['Estimate', 'StateEstimator', 'accel_pitch', 'GATE_REPEATS']
 #: alone is an outlier and is only left out).
 GATE_REPEATS = 2
 
-
-
-@dataclass
-class Estimate:
-    """One estimate at sample ``k`` (SI units; the state and ``odom`` layout of
-    ``docs/interface.md``).
-
-    ``pose_cov`` and ``twist_cov`` are 6x6 row-major in the ``nav_msgs/Odometry`` order
-    ``(x, y, z, rot_x, rot_y, rot_z)`` and ``(v_x, v_y, v_z, w_x, w_y, w_z)``
-    (:attr:`pose_covariance` and :attr:`twist_covariance` as arrays).
-    """
-
-    x: float
-    X: float
-    Y: float
-    phi: float
-    delta: float
-    x_dot: float
-    phi_dot: float
-    delta_dot: float
-    x_ddot: float
-    gyro_bias: tuple[float, float]          # (b_y, b_z) rad/s
-    travel_innovation: float                # encoder minus predicted wheel travel (m)
-    pose_cov: list = field(repr=False)     # 36 floats, row-major 6x6 (the message's layout)
-    twist_cov: list = field(repr=False)
-    reinitialised: bool = False             # the filters started over at this sample
-
-    @property
-    def pose_covariance(self) -> np.ndarray:
-        """6x6 pose covariance (a new array)."""
-        return np.array(self.pose_cov).reshape(6, 6)
-
-    @property
-    def twist_covariance(self) -> np.ndarray:
-        """6x6 twist covariance (a new array)."""
-        return np.array(self.twist_cov).reshape(6, 6)
-
-    @property
-    def pitch_variance(self) -> float:
-        """Variance of ``phi`` (rad^2), the pose covariance's ``rot_y`` entry."""
-        return self.pose_cov[28]
-
-    @property
-    def state(self) -> np.ndarray:
-        """``[x, x_dot, phi, phi_dot, delta, delta_dot]``."""
-        return np.array([self.x, self.x_dot, self.phi, self.phi_dot, self.delta,
-                         self.delta_dot])
 
 
 def accel_pitch(f_x: float, f_z: float, a_f: float = 0.0, G: float = 9.81, xp=FLOAT):
@@ -168,6 +121,7 @@ class StateEstimator:
         self._last: Estimate | None = None
         self.last_stamp: int | None = None
         self._violations = 0
+        self._gyro_lost = False                 # the gyro reached its range since the start
         self._pending_reason: str | None = None
         self._pending_from: int | None = None
         self.reinitialisations = 0              # re-initialisations after the first one
@@ -253,7 +207,7 @@ class StateEstimator:
         return est
 
     def _initialise(self, gyro, accel, wheels, pitch_std: float | None = None,
-                    biases=None) -> Estimate:
+                    biases=None, pitch=None) -> Estimate:
         xp, cfg = self.xp, self.config
         r, D, h = cfg.wheel_radius, cfg.track, cfg.imu_height
         sd = cfg.initial_pitch_std if pitch_std is None else pitch_std
@@ -270,6 +224,10 @@ class StateEstimator:
         sp = (r + h) * sd
         self._P = _diag([sd ** 2, var_by, cfg.initial_speed_std ** 2, sp * sp])
         self._P[0][3] = self._P[3][0] = (r + h * c) * sd ** 2
+        if pitch is not None:                  # a slip: the gyro's pitch (_slip_pitch)
+            self._keep_pitch(*pitch, s0)
+            c, s = xp.cos(self._z[0]), xp.sin(self._z[0])
+            phi0 = self._z[0]
         self._x = s0 + r * phi0
         self._yaw = [r * (wheels[1] - wheels[0]) / D, b_z]
         self._yaw_P = _diag([self._yaw_R(), var_bz])
@@ -279,6 +237,7 @@ class StateEstimator:
         self._prev_af = c * accel[0] + s * accel[2]
         self.initialised = True
         self._violations = 0
+        self._gyro_lost = False
         self._pending_reason = None
         est = self._estimate(gyro, 0.0, 0.0)
         est.reinitialised = True
@@ -288,10 +247,50 @@ class StateEstimator:
         """``(b_y, var b_y, b_z, var b_z)``: what a re-initialisation keeps."""
         return self._z[1], self._P[1][1], self._yaw[1], self._yaw_P[1][1]
 
-    def _reinitialise(self, gyro, accel, wheels, reason: str) -> Estimate:
+    def _reinitialise(self, gyro, accel, wheels, reason: str, pitch=None) -> Estimate:
         self.reinitialisations += 1
         self.reinit_reason = reason
-        return self._initialise(gyro, accel, wheels, self.config.reinit_pitch_std)
+        return self._initialise(gyro, accel, wheels, self.config.reinit_pitch_std,
+                                pitch=pitch)
+
+    def _keep_pitch(self, inertial, P, use, s0) -> None:
+        """Where ``use``: the inertial part ``[phi, b_y, w]`` and its covariance ``P``
+        (this sample's prediction) instead of a fresh start; the travel ``p`` from the
+        encoders ``s0``: ``p = s0 + r phi + h sin(phi)``, so ``cov(p, .) = (r + h
+        cos(phi)) cov(phi, .)`` (document 003, eq. 1).
+        """
+        xp, cfg = self.xp, self.config
+        r, h = cfg.wheel_radius, cfg.imu_height
+        phi, b_y, w = inertial
+        j = r + h * xp.cos(phi)
+        z = [phi, b_y, w, s0 + r * phi + h * xp.sin(phi)]
+        kept = [[P[i][k] for k in range(3)] + [j * P[i][0]] for i in range(3)]
+        kept.append([j * P[0][0], j * P[0][1], j * P[0][2], j * j * P[0][0]])
+        self._z, self._P = xp.tree_where(use, (z, kept), (self._z, self._P))
+
+    def _slip_pitch(self, phi, P):
+        """What a restart by the encoder gate keeps: ``((phi, b_y, w), P, use)``, this
+        sample's inertial prediction and its covariance, kept where ``use``; ``None``: a
+        fresh start.
+
+        The gate trips when the wheels' travel leaves the inertial prediction: the tyres
+        slipped, or the robot was lifted or pushed. That says nothing against the gyro's
+        integral ``phi = integral(omega_y - b_y)``: the IMU is fixed to the body and did
+        not slip. The accelerometer, read as if at rest, is what a slip fools (a tyre
+        spinning on ice accelerates the base: the pitch is off by about ``a / g``). With
+        ``filter.slip_keeps_pitch`` the restart keeps the pitch, the gyro bias, the IMU's
+        forward velocity (the accelerometer's integral) and their covariance (the pitch
+        rate is the gyro's less that bias) and starts over only the travel and the yaw,
+        which the encoders define (:meth:`_keep_pitch`); unless
+        the gyro has reached ``sensors.gyro_range`` (98 %) since the filters started: a
+        clipped rate has lost pitch, and the accelerometer starts it as before. The pitch
+        variance then does not jump back to a prior: a controller watching it
+        (:class:`~mip_control.control.laws.ReinitWatch`) carries on.
+        """
+        cfg = self.config
+        if not cfg.slip_keeps_pitch:
+            return None
+        return (_wrap(phi), self._z[1], self._z[2]), P, self.xp.not_(self._gyro_lost)
 
     def _outside_gate(self, innovation, S):
         gate = self.config.innovation_gate
@@ -311,6 +310,8 @@ class StateEstimator:
         # trapezoidal rate over (t_{k-1}, t_k]
         gm1, gm2 = 0.5 * (gyro[1] + pg[1]), 0.5 * (gyro[2] + pg[2])
         phi0, b_y, w0, p0 = self._z
+        if cfg.gyro_range > 0:                      # a clipped gyro loses pitch
+            self._gyro_lost = self._gyro_lost | (xp.abs(gyro[1]) >= 0.98 * cfg.gyro_range)
 
         # --- pitch/travel predict. phi' = omega_y - b_y;
         # w' = a_f + h sin(phi) delta'^2 with (a_f, a_v + g) = R(-phi) (f_x, f_z)
@@ -380,8 +381,10 @@ class StateEstimator:
         restart = self._violations >= GATE_REPEATS
         if not xp.batch and restart:
             which = ' and '.join(n for n, o in (('yaw', yaw_out), ('travel', travel_out)) if o)
-            return self._reinitialise(gyro, accel, wheels, self._gate_reason(which))
+            return self._reinitialise(gyro, accel, wheels, self._gate_reason(which),
+                                      self._slip_pitch(phi, P))
         biases = self._biases() if xp.batch else None   # what a restart keeps (a batch)
+        slip_pitch = self._slip_pitch(phi, P) if xp.batch else None
         self._z, self._P = xp.tree_where(travel_out, (self._z, P),
                                          _kf_update(self._z, P, PH, S_s, innov_s))
         self._z[0] = _wrap(self._z[0])
@@ -410,7 +413,8 @@ class StateEstimator:
         est = self._estimate(gyro, innov_s, dt)
         self._prev_phi_dot = est.phi_dot
         if xp.batch and xp.any(restart):
-            est = self._restart_some(restart, gyro, accel, wheels, biases, world, est)
+            est = self._restart_some(restart, gyro, accel, wheels, biases, world, est,
+                                     slip_pitch)
         return est
 
     def _gate_reason(self, which: str) -> str:
@@ -418,10 +422,10 @@ class StateEstimator:
                 f'innovation gate for {GATE_REPEATS} samples')
 
     _FILTER = ('_z', '_P', '_x', '_yaw', '_yaw_P', '_prev_gyro', '_prev_phi_dot', '_prev_af',
-               '_violations')
+               '_violations', '_gyro_lost')
 
-    def _restart_some(self, restart, gyro, accel, wheels, biases, world, stepped: Estimate
-                      ) -> Estimate:
+    def _restart_some(self, restart, gyro, accel, wheels, biases, world, stepped: Estimate,
+                      pitch=None) -> Estimate:
         """A batch: the robots of ``restart`` start over from this sample, as one robot's
         filter does (:meth:`_reinitialise`, the biases of before the travel update, the
         world position of before this sample); the others keep their step."""
@@ -429,7 +433,8 @@ class StateEstimator:
         kept = [getattr(self, name) for name in self._FILTER]
         moved = (self._XY, self._XY_P)
         self._XY, self._XY_P = world
-        fresh = self._initialise(gyro, accel, wheels, self.config.reinit_pitch_std, biases)
+        fresh = self._initialise(gyro, accel, wheels, self.config.reinit_pitch_std, biases,
+                                 pitch)
         for name, old in zip(self._FILTER, kept):
             setattr(self, name, where(restart, getattr(self, name), old))
         self._XY, self._XY_P = where(restart, world, moved)

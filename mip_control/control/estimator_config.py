@@ -65,6 +65,13 @@ class EstimatorConfig:
         Prior standard deviation of the pitch at a re-initialisation (rad): the pitch is
         taken from the accelerometer as if at rest, but a robot moved or reset while
         driving may be accelerating (an error of about ``a / g``).
+    slip_keeps_pitch : bool
+        A restart by the encoder gate keeps the gyro's pitch instead of the
+        accelerometer's (:meth:`StateEstimator._slip_pitch
+        <mip_control.control.estimator.StateEstimator._slip_pitch>`).
+    gyro_range : float
+        The gyro's full-scale range (rad/s; 0: unlimited): a rate within 2 % of it counts
+        as clipped.
     """
 
     wheel_radius: float
@@ -85,6 +92,8 @@ class EstimatorConfig:
     travel_encoder_std: float = _D['filter.travel_encoder_std']
     innovation_gate: float = _D['filter.innovation_gate']
     reinit_pitch_std: float = _D['filter.reinit_pitch_std']
+    slip_keeps_pitch: bool = _D['filter.slip_keeps_pitch']
+    gyro_range: float = _D['sensors.gyro_range']
 
     def __post_init__(self):
         for name in ('wheel_radius', 'track', 'gravity'):
@@ -95,7 +104,7 @@ class EstimatorConfig:
                      'pitch_process_noise', 'bias_random_walk', 'initial_bias_std',
                      'initial_pitch_std', 'initial_speed_std', 'accel_floor',
                      'adaptive_gain', 'yaw_encoder_std', 'travel_encoder_std',
-                     'innovation_gate', 'reinit_pitch_std'):
+                     'innovation_gate', 'reinit_pitch_std', 'gyro_range'):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0):
                 raise ValueError(f'{name} must be >= 0 and finite, got {value!r}')
@@ -111,5 +120,5 @@ def estimator_config(model, params) -> EstimatorConfig:
     return EstimatorConfig(
         wheel_radius=model.wheel_radius, track=model.track, imu_height=sensors.imu_height,
         gravity=model.gravity, gyro_noise_std=sensors.gyro_noise_std,
-        accel_noise_std=sensors.accel_noise_std,
+        accel_noise_std=sensors.accel_noise_std, gyro_range=sensors.gyro_range,
         encoder_resolution=2 * math.pi / ticks if ticks > 0 else 0.0, **tuning)
