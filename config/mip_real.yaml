@@ -197,3 +197,7 @@
       adaptive_gain: 0.5       # extra accel noise per m/s^2 of | |f| - g | (violent motion)
       yaw_encoder_std: 0.002   # rad, encoder-yaw noise for wheel slip (plus quantisation)
       travel_encoder_std: 1.0e-4   # m, encoder-travel noise for slip (plus quantisation)
+      slip_keeps_pitch: true   # override: a restart by the encoder gate (wheels slipping) keeps the
+                               #   inertial pitch, bias and speed (the accelerometer read as if at
+                               #   rest is off by a/g mid-slip); the MIP's trials never restart
+                               #   (mip trials: every number as with it off)

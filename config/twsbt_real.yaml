@@ -186,6 +186,12 @@
       adaptive_gain: 0.5       # extra accel noise per m/s^2 of | |f| - g | (violent motion)
       yaw_encoder_std: 0.002   # rad, encoder-yaw noise for wheel slip (plus quantisation)
       travel_encoder_std: 1.0e-4   # m, encoder-travel noise for slip (plus quantisation)
+      innovation_gate: 3.0     # override: sigma (10 by default): with slip_keeps_pitch a restart
+                               #   costs nothing inertial, so the gate can trip early in a slip,
+                               #   before the spinning wheels' travel (inside a 10-sigma gate)
+                               #   pulls the pitch: demo at grip 0.1, pitch error before the fall
+                               #   RMS 0.05-0.08 rad (0.18-0.25 at 10), seeds 0-5, measured
       slip_keeps_pitch: true   # override: a restart by the encoder gate (tyres slipping) keeps the
-                               #   gyro's pitch: the accelerometer read as if at rest is off by a/g
-                               #   mid-slip (0.15 rad against a true -0.008 at grip 0.1)
+                               #   inertial pitch, bias and speed: the accelerometer read as if at
+                               #   rest is off by a/g mid-slip (0.15 rad against a true -0.008 at
+                               #   grip 0.1)

@@ -525,6 +525,27 @@ def test_the_real_transporter_detects_its_slip_at_grip_0_1_and_none_at_its_grip(
         assert slid == 0.0 and detected == 0
 
 
+@pytest.mark.parametrize('sets,largest', [
+    ((), 0.06),                                   # the profile: gate 3, slip_keeps_pitch
+    (('state_estimator.filter.innovation_gate=10',
+      'state_estimator.filter.slip_keeps_pitch=false'), 0.5)])   # the accelerometer restart
+def test_the_real_transporter_keeps_its_pitch_through_a_slip(sets, largest):
+    """twsbt_real armed at rest at grip 0.1 for 1 s, its tyres sliding: the estimated
+    pitch stays within 0.06 rad of the truth (the 0.0175 rad crooked mount included)
+    with the profile's estimator; restarting from an accelerometer that reads the
+    slide's acceleration as tilt, it is more than 0.5 rad off."""
+    loop = ClosedLoop.from_config(load_config('twsbt_real.yaml',
+                                              ['plant_sim.ground.grip=0.1', *sets]))
+    while not loop.request_arm(True)[0]:
+        loop.advance(loop.t + 0.005)
+    loop.advance(loop.t + 1.0)
+    truth, estimate = loop.trace.arrays()[:2]
+    error = np.max(np.abs(np.interp(truth['t'], estimate['t'], estimate['phi'])
+                          - truth['phi']))
+    assert loop.estimator.reinitialisations >= 1 and float(loop.plant.ground.slip_work) < -1.0
+    assert (error < largest) if not sets else (error > largest)
+
+
 @pytest.mark.parametrize('config,force', [('mip.yaml', 200.0), ('twsbt.yaml', 2000.0)])
 def test_slip_detection_changes_nothing_on_the_ideal_robot(config, force):
     """A threshold of 5 m/s^2 is never reached by the ideal robot, in the demo or after

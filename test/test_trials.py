@@ -66,10 +66,12 @@ def test_the_real_transporter_holds_the_slope_with_the_soft_start_band():
     """twsbt_real on the 5 deg slope at its grip 0.7: armed while rolling free, its estimate
     reads 0.08 rad; with soft_start_angle 0.1 the soft start still limits the arming kick
     (below the tyres' grip) and the robot is held within 5 cm of its arm point after 5 s; with
-    the soft start's band at arm_hold_angle (0.05) the full kick spins the tyres and it falls."""
+    the soft start's band at arm_hold_angle (0.05) the full kick spins the tyres and it slides
+    away (its estimator, keeping its pitch through the slip, keeps it up: metres down the
+    slope, not a fall)."""
     cfg = load_config('twsbt_real.yaml')
     held = run_trial(BY_NAME['slope_hold'], cfg)
     assert held['armed_at_end'] and held['drift_m'] < 0.05
     kicked = run_trial(BY_NAME['slope_hold'], load_config('twsbt_real.yaml',
                                                           ['soft_start_angle=0.0']))
-    assert not kicked['armed_at_end'] and kicked['drift_m'] > 0.5
+    assert kicked['drift_m'] > 0.5
