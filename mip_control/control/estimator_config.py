@@ -66,8 +66,8 @@ class EstimatorConfig:
         taken from the accelerometer as if at rest, but a robot moved or reset while
         driving may be accelerating (an error of about ``a / g``).
     slip_keeps_pitch : bool
-        A restart by the encoder gate keeps the gyro's pitch instead of the
-        accelerometer's (:meth:`StateEstimator._slip_pitch
+        A restart by the encoder gate keeps the inertial pitch, gyro bias and IMU speed
+        instead of starting from the accelerometer (:meth:`StateEstimator._slip_pitch
         <mip_control.control.estimator.StateEstimator._slip_pitch>`).
     gyro_range : float
         The gyro's full-scale range (rad/s; 0: unlimited): a rate within 2 % of it counts

@@ -196,10 +196,10 @@ _FILTER = (
       '(the robot was moved or reset); 0 turns the gate off', 'sigma', 0.0, 1e6,
       read_only=True),
     P('filter.slip_keeps_pitch', False, 'a restart by the innovation gate (the wheels '
-      'slipped or were moved) keeps the gyro\'s pitch and starts over only travel, speed '
-      'and yaw; the accelerometer\'s pitch, read as if at rest, is off by a/g while the base '
-      'accelerates (unless the gyro reached sensors.gyro_range since the filters started)',
-      read_only=True),
+      'slipped or were moved) keeps the inertial pitch, gyro bias and IMU speed with their '
+      'covariance and re-bases only travel and yaw on the encoders; the accelerometer\'s '
+      'pitch, read as if at rest, is off by a/g while the base accelerates (unless the gyro '
+      'reached sensors.gyro_range since the filters started)', read_only=True),
 )
 
 STATE_ESTIMATOR = (
