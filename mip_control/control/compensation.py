@@ -69,6 +69,8 @@ Each part is a ``compensation.*`` parameter of the balance_controller table:
   prediction (wheels spinning or locked, or the robot lifted: the encoders against the
   IMU, which a push does not separate), and its speed follows the body, not the wheels,
   so the residual alone misses a slip (the transporter's at grip 0.1: never detected).
+  A restart that keeps the pitch (``filter.slip_keeps_pitch``) keeps its variance: the
+  controller does not see it, and the residual is then the only detector.
   While a slip is detected and for ``compensation.slip_hold`` after it, the commands as
   sent are scaled by ``compensation.slip_backoff`` (the law's command and the limit both:
   a saturated command is backed off too).
