@@ -265,8 +265,15 @@ class Drive:
         if not self.mechanical:
             self.applied = (u_l, u_r)
             return advance(z, u_l, u_r)
+        bk = self.bk
+        start = None if bk is None else bk.free     # the gears as the step found them
         d = self._decide(z, u_l, u_r, accel)
         if contact is not None and contact[0](*d['u']):
+            # again from the step's start: the gears' separation of the decision in the
+            # old contact is not this one's (and a robot whose contact did not change
+            # decides what it decided, as its one-robot run does once)
+            if bk is not None:
+                bk.free = start
             d = self._decide(z, u_l, u_r, accel)
         new = advance(z, *d['u'])
         return self._finish(d, z, new, dt, accel, None if contact is None else contact[1])

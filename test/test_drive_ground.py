@@ -14,6 +14,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from mip_control.config import load_config
 from mip_control.models.mip import MipModel
@@ -93,6 +95,69 @@ def test_robot_k_of_n_is_its_one_robot_run_with_friction_and_traction():
             assert np.array_equal(batch.state[i], p.state), i
             assert batch.drive.friction_work[i] == p.drive.friction_work
     assert list(slipped) == [False, True, True, True] and stuck.all()
+
+
+def _robot(model):
+    """A strategy of one robot's non-idealities on ``model``: the drive's (friction, gears,
+    and for the voltage-driven model a battery, PWM and a deadzone) and the ground's (a
+    grip, a slope), each on or off."""
+    k, volts = wheel_torque_per_input(model), model.input_unit == 'V'
+    lim = model.input_limit
+    drive = {'drive.coulomb_torque': st.sampled_from([0.0, 0.02 * k * lim]),
+             'drive.breakaway_torque': st.sampled_from([0.0, 0.04 * k * lim]),
+             'drive.backlash': st.sampled_from([0.0, 0.01, 0.03])}
+    if volts:
+        drive.update({'battery.capacity': st.sampled_from([0.0, 0.01]),
+                      'battery.internal_resistance': st.sampled_from([0.0, 0.5]),
+                      'driver.pwm_bits': st.sampled_from([0, 6]),
+                      'driver.deadzone': st.sampled_from([0.0, 0.1 * lim])})
+    ground = st.tuples(st.sampled_from([0.0, 0.03]),
+                       st.sampled_from([math.inf, 0.3, 0.05, 0.0]))
+    return st.tuples(st.fixed_dictionaries(drive), ground).filter(
+        lambda r: r[0]['drive.breakaway_torque'] >= r[0]['drive.coulomb_torque']
+        and math.tan(r[1][0]) <= r[1][1])
+
+
+@st.composite
+def _mixed_batch(draw):
+    name = draw(st.sampled_from(MODELS))
+    model = _model(name)
+    robots = draw(st.lists(_robot(model), min_size=2, max_size=4))
+    return name, robots, draw(st.integers(0, 2 ** 16))
+
+
+@settings(max_examples=12, deadline=None, derandomize=True)
+@given(_mixed_batch())
+def test_robot_k_of_a_generated_mix_of_every_feature_is_its_one_robot_plant(case):
+    """Generated batches of 2-4 robots, each with its own mix of friction, gears, battery,
+    PWM, deadzone, slope and grip (off or on), driven by the same seeded random inputs per
+    wheel (a period's command held, the timeout off) from a lean of 0.05 rad: each robot's
+    state, friction work and slip work are its one-robot plant's bit for bit every
+    period."""
+    name, robots, seed = case
+    model = _model(name)
+    lim = model.input_limit
+    x0 = np.array([0.0, 0.0, 0.05, 0.0, 0.0, 0.0, 0.0, 0.0])
+    snaps = [{**defaults(DRIVE), **d} for d, _ in robots]
+    slope = [g[0] for _, g in robots]
+    grip = [g[1] for _, g in robots]
+    batch = attach_ground(Plant([model] * len(robots), PHYSICS, RATE, 0.0, 1.55,
+                                initial_state=np.tile(x0, (len(robots), 1)),
+                                drive=drive_config(snaps, model)), slope, grip)
+    singles = [attach_ground(Plant(model, PHYSICS, RATE, 0.0, 1.55, initial_state=x0,
+                                   drive=drive_config(s, model)), a, g)
+               for s, a, g in zip(snaps, slope, grip)]
+    rng = np.random.default_rng(seed)
+    for u in rng.uniform(-lim, lim, size=(60, 2)):
+        for p in [batch, *singles]:
+            p.set_command(tuple(u))
+            p.step_control_period()
+        for i, p in enumerate(singles):
+            assert np.array_equal(batch.state[i], p.state), i
+            if p.drive is not None:
+                assert batch.drive.friction_work[i] == p.drive.friction_work, i
+            if p.ground is not None and batch.ground is not None:
+                assert batch.ground.slip_work[i] == p.ground.slip_work, i
 
 
 @pytest.mark.parametrize('name', MODELS)
@@ -214,19 +279,26 @@ def test_the_closed_loop_batch_of_the_transporter_profile_is_its_one_robot_loops
 
 
 
-@pytest.mark.parametrize('plants', [
-    [{}, {'ground.grip': 0.005}],                       # the profile's grip, and sliding
-    [{}, {'drive.backlash': 0.02}],                     # without gears and with
+@pytest.mark.parametrize('plants, demo', [
+    ([{}, {'ground.grip': 0.005}], False),              # the profile's grip, and sliding
+    # without gears, with, and with gears on a tyre that slips: the one that slips makes
+    # the batch's drive decide again in the new contact, the others must decide as once
+    ([{}, {'drive.backlash': 0.02}, {'drive.backlash': 0.02, 'ground.grip': 0.02}], True),
 ])
-def test_the_closed_loop_batch_of_the_mip_profile_is_its_one_robot_loops(plants):
+def test_the_closed_loop_batch_of_the_mip_profile_is_its_one_robot_loops(plants, demo):
     """``mip_real.yaml`` (friction, a battery through an 8-bit driver, the profile's grip)
     in a ROS-free batch: each robot is its one-robot loop bit for bit, the battery's charge
     and the friction's work too (the one-robot path has shortcuts of its own: the battery's
-    driver on floats, the gears' response evaluated only where it is used)."""
+    driver on floats, the gears' response evaluated only where it is used). Driving 2 s
+    at 0.4 m/s turning, or the demo scenario to 2.5 s (past the sliding tyre's break-aways
+    while the gears of the others separate)."""
     cfg = load_config('mip_real.yaml', ['plant_sim.sensors.drop_rate=0'])
     one = [ClosedLoop.from_config(cfg, overrides={'plant_sim': p}) for p in plants]
     batch = ClosedLoop.from_config(cfg, plant=plants, seed=[0] * len(plants))
     for loop in [*one, batch]:
+        if demo:
+            loop.run(2.5, Scenario(DEFAULT_SCENARIO))
+            continue
         loop.request_arm(True)
         loop.set_cmd_vel(0.4, 0.5)
         for _ in range(int(2 * RATE)):
@@ -236,7 +308,8 @@ def test_the_closed_loop_batch_of_the_mip_profile_is_its_one_robot_loops(plants)
         assert np.array_equal(batch.plant.state[k], loop.plant.state), k
         assert d.charge_drawn[k] == loop.plant.drive.charge_drawn > 0
         assert d.friction_work[k] == loop.plant.drive.friction_work < 0
-    if 'ground.grip' in plants[1]:
-        assert batch.plant.ground.slip_work[1] < 0 == batch.plant.ground.slip_work[0]
+    slip = batch.plant.ground.slip_work
+    if demo:
+        assert slip[2] < 0 == slip[0] == slip[1] and d.bk.on.tolist() == [False, True, True]
     else:
-        assert d.bk is not None and d.bk.on.tolist() == [False, True]
+        assert slip[1] < 0 == slip[0]
