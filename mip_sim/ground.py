@@ -192,6 +192,21 @@ class Ground:
         self.slip_work = 0.0 if one else np.zeros(shape)     # J, <= 0: sliding and catches
 
     # -- the rates ---------------------------------------------------------------------
+    @property
+    def grips_flat(self) -> bool:
+        """One robot on flat ground whose tyre grips (traction on), its rates the model's
+        at the wheel's speed (:func:`mip_sim.rk4_floats.rk4_floats` steps it)."""
+        return (not self.sloped and self.traction and not self.slipping
+                and not self.want_need)
+
+    def first_rates(self, z, u_l, u_r):
+        """:meth:`settle`'s evaluation when it was at ``z`` with these inputs (else
+        ``None``), used once, as :meth:`rates` uses it."""
+        first, self._first = self._first, None
+        if first is not None and first[0] is z and first[1] is u_l and first[2] is u_r:
+            return first[3]
+        return None
+
     def external(self, xp, phi, psi, wrench, L):
         """Generalised forces beyond the model's, ``(Q_x, Q_phi, Q_delta)`` or ``None``: a
         wrench (its body frame pitched by ``psi`` to the slope) and the slope's gravity."""

@@ -45,6 +45,7 @@ from mip_control.control.ops import ARRAY, FLOAT, namespace
 from mip_control.models.base import PlantModel
 from mip_control.parameters.tables import STATE8_NAMES
 from mip_sim.drive import Drive
+from mip_sim.rk4_floats import rk4_floats
 
 __all__ = ['STATE8_NAMES', 'MassMatrix', 'Wrench', 'generalized_wrench', 'rates',
            'rate_inputs', 'derivative8', 'rk4_step', 'rk4_step_floats', 'stack_models',
@@ -224,13 +225,15 @@ def _rk4(f, z, dt: float) -> list:
 def rk4_step_components(xp, model: PlantModel, z, u_l, u_r, dt: float,
                         wrench: Optional[Wrench], mass: 'MassMatrix', L: float,
                         ground_pitch_limit: Optional[float], ground=None) -> list:
-    """One RK4 step of :func:`rates` on the 8 state components ``z``.
-
-    ``xp`` is ``FLOAT`` with 8 floats (one robot) or ``ARRAY`` with 8 arrays of ``N``
-    robots (contiguous columns: faster than ``(N, 8)`` rows and their slices): one text of
-    the integrator for both paths.
-    """
-    if ground is None:
+    """One RK4 step of :func:`rates` on the state components ``z``: ``xp = FLOAT`` on
+    floats (one robot; without a wrench, a slope or a slip the same step written out,
+    :mod:`mip_sim.rk4_floats`), ``ARRAY`` on ``(N,)`` arrays (contiguous columns: faster
+    than ``(N, 8)`` rows and their slices)."""
+    if not xp.batch and wrench is None and (ground is None or ground.grips_flat):
+        first = None if ground is None else ground.first_rates(z, u_l, u_r)
+        new = rk4_floats(model, mass if ground is None else ground.mass, z, u_l, u_r, dt,
+                         ground_pitch_limit, first)
+    elif ground is None:
         new = _rk4(lambda s: rates(xp, model, s, u_l, u_r, wrench, mass, L,
                                    ground_pitch_limit), z, dt)
     else:                   # (the ground's rates without the dispatch of :func:`rates`)
@@ -275,12 +278,10 @@ def rk4_step(model: PlantModel, state, u, dt: float, wrench: Optional[Wrench] = 
     return np.stack(np.broadcast_arrays(*new), axis=-1)
 
 
-def rk4_step_floats(model: PlantModel, z, u_l: float, u_r: float, dt: float,
-                    wrench: Optional[Wrench], mass: 'MassMatrix', L: float,
-                    ground_pitch_limit: Optional[float]) -> list[float]:
+def rk4_step_floats(model: PlantModel, z, u_l: float, u_r: float, dt: float, wrench,
+                    mass: 'MassMatrix', L: float, ground_pitch_limit) -> list[float]:
     """:func:`rk4_step_components` for one robot on Python floats (``z``: 8 floats)."""
-    return rk4_step_components(FLOAT, model, z, u_l, u_r, dt, wrench, mass, L,
-                               ground_pitch_limit)
+    return rk4_step_components(FLOAT, model, z, u_l, u_r, dt, wrench, mass, L, ground_pitch_limit)
 
 
 def stack_models(models) -> PlantModel:

@@ -1,0 +1,76 @@
+"""The plant's RK4 step for one robot on Python floats, written out (no rclpy).
+
+:func:`mip_sim.integrator.rk4_step_components` on the components of one robot with no
+wrench, on the documents' flat ground or a flat one whose tyre grips
+(:class:`mip_sim.ground.Ground`, traction on, not slipping): the same derivative
+(:func:`mip_sim.integrator.rates`, the model's own accelerations and the ground contact)
+and the same sums in the same order as the classical step of
+:func:`mip_sim.integrator._rk4`, so the result is that step's bit for bit. What it saves
+is Python's overhead: the stages are locals, not lists built per stage, and a stage
+value that no derivative reads (the travel ``x`` and the world position ``X, Y``, the
+wheel's distance ``s``) is not formed; only the step's final sums use their rates.
+"""
+from __future__ import annotations
+
+import math
+
+from mip_control.control.ops import FLOAT
+
+__all__ = ['rk4_floats']
+
+
+def _stage(accelerations, mass, limit, v_w, phi, phi_dot, delta_dot, u_l, u_r):
+    """``(x'', phi', phi'', delta'')`` of one stage: the model's accelerations at the
+    wheel speed ``v_w``, and the ground contact of :func:`mip_sim.integrator.rates`."""
+    x_dd, phi_dd, delta_dd = accelerations(FLOAT, v_w, phi, phi_dot, delta_dot, u_l, u_r)
+    if limit is not None and abs(phi) >= limit:
+        sg = 1.0 if phi > 0 else -1.0 if phi < 0 else 0.0 if phi == 0 else phi
+        if sg * phi_dd >= 0 and sg * phi_dot >= 0:      # resting on the ground
+            return (x_dd + mass.m12(phi, FLOAT) / mass.m11 * phi_dd, 0.0 * phi_dot,
+                    0.0 * phi_dd, delta_dd)
+    return x_dd, phi_dot, phi_dd, delta_dd
+
+
+def rk4_floats(model, mass, z, u_l: float, u_r: float, dt: float, limit, k1=None) -> list:
+    """One RK4 step of one robot (module docstring): 8 components, or 10 with a gripping
+    tyre's ``s, s'`` (the model's accelerations at ``s'``, ``s'' = x''``).
+
+    ``k1``: the derivative at ``z`` when it is known (the ground's contact decision
+    evaluated it, :meth:`mip_sim.ground.Ground.settle`). The ground contact's clamp after
+    the step is the caller's.
+    """
+    acc = model.accelerations
+    cos, sin = math.cos, math.sin
+    x, v, p, w, d, r, X, Y = z[:8]
+    wheel = len(z) > 8
+    sv = z[9] if wheel else v
+    h2, h6 = 0.5 * dt, dt / 6.0
+    if k1 is None:
+        a1, q1, b1, c1 = _stage(acc, mass, limit, sv, p, w, r, u_l, u_r)
+        xv1, yv1 = v * cos(d), v * sin(d)
+    else:
+        a1, q1, b1, c1, xv1, yv1 = k1[1], k1[2], k1[3], k1[5], k1[6], k1[7]
+    # stage 2: z + h/2 k1 (the wheel's s'' is x'' while it grips)
+    v2, p2, w2, d2, r2 = v + h2 * a1, p + h2 * q1, w + h2 * b1, d + h2 * r, r + h2 * c1
+    sv2 = sv + h2 * a1 if wheel else v2
+    a2, q2, b2, c2 = _stage(acc, mass, limit, sv2, p2, w2, r2, u_l, u_r)
+    # stage 3: z + h/2 k2
+    v3, p3, w3, d3, r3 = v + h2 * a2, p + h2 * q2, w + h2 * b2, d + h2 * r2, r + h2 * c2
+    sv3 = sv + h2 * a2 if wheel else v3
+    a3, q3, b3, c3 = _stage(acc, mass, limit, sv3, p3, w3, r3, u_l, u_r)
+    # stage 4: z + h k3
+    v4, p4, w4, d4, r4 = v + dt * a3, p + dt * q3, w + dt * b3, d + dt * r3, r + dt * c3
+    sv4 = sv + dt * a3 if wheel else v4
+    a4, q4, b4, c4 = _stage(acc, mass, limit, sv4, p4, w4, r4, u_l, u_r)
+    dv = a1 + 2.0 * (a2 + a3) + a4
+    new = [x + h6 * (v + 2.0 * (v2 + v3) + v4),
+           v + h6 * dv,
+           p + h6 * (q1 + 2.0 * (q2 + q3) + q4),
+           w + h6 * (b1 + 2.0 * (b2 + b3) + b4),
+           d + h6 * (r + 2.0 * (r2 + r3) + r4),
+           r + h6 * (c1 + 2.0 * (c2 + c3) + c4),
+           X + h6 * (xv1 + 2.0 * (v2 * cos(d2) + v3 * cos(d3)) + v4 * cos(d4)),
+           Y + h6 * (yv1 + 2.0 * (v2 * sin(d2) + v3 * sin(d3)) + v4 * sin(d4))]
+    if wheel:
+        new += [z[8] + h6 * (sv + 2.0 * (sv2 + sv3) + sv4), sv + h6 * dv]
+    return new

@@ -1,0 +1,74 @@
+"""The one-robot RK4 written out on floats (:mod:`mip_sim.rk4_floats`) is the classical
+step of :func:`mip_sim.integrator.rates` bit for bit (ROS-free).
+
+Oracle: the generic step (:func:`mip_sim.integrator._rk4` on the components, the
+derivative :func:`~mip_sim.integrator.rates`, or the ground's :meth:`Ground.rates` for a
+gripping tyre), from random states including ones resting on the ground (the contact
+branch) and pressing into it, for both models: every component equal.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from mip_control.config import load_config
+from mip_control.control.ops import FLOAT
+from mip_sim.ground import Ground
+from mip_sim.integrator import MassMatrix, _clamp, _rk4, rates, rk4_step_components
+from mip_sim.rk4_floats import rk4_floats
+
+LIMIT, DT = 1.55, 1e-3
+
+
+def _states(model, n=40, seed=1):
+    rng = np.random.default_rng(seed)
+    lim = model.input_limit
+    S = rng.normal(0.0, [0.5, 1.0, 0.4, 2.0, 3.0, 2.0, 1.0, 1.0], (n, 8))
+    S[: n // 4, 2] = LIMIT * np.sign(rng.normal(size=n // 4))     # on the ground ...
+    S[n // 4: n // 2, 2] = 1.6                                    # ... and beyond it
+    U = rng.uniform(-lim, lim, (n, 2))
+    return S.tolist(), U.tolist()
+
+
+@pytest.mark.parametrize('name', ['mip.yaml', 'twsbt.yaml'])
+def test_the_written_out_step_is_the_generic_one_bit_for_bit(name):
+    """The documents' ground: 8 components, with and without the ground contact."""
+    model = load_config(name).model('plant_sim')
+    mass = MassMatrix(model)
+    contact = 0
+    for z, (ul, ur) in zip(*_states(model)):
+        for limit in (LIMIT, None):
+            ref = _rk4(lambda s: rates(FLOAT, model, s, ul, ur, None, mass, 0.0, limit), z, DT)
+            assert rk4_floats(model, mass, z, ul, ur, DT, limit) == ref
+        contact += abs(z[2]) >= LIMIT
+        # the integrator's own step takes the written-out one (and clamps after it)
+        ref = _rk4(lambda s: rates(FLOAT, model, s, ul, ur, None, mass, 0.0, LIMIT), z, DT)
+        ref[2], ref[3] = _clamp(FLOAT, ref[2], ref[3], LIMIT)
+        assert rk4_step_components(FLOAT, model, z, ul, ur, DT, None, mass, 0.0, LIMIT) == ref
+    assert contact >= 10
+
+
+@pytest.mark.parametrize('name', ['mip.yaml', 'twsbt.yaml'])
+def test_the_written_out_step_of_a_gripping_tyre_is_the_grounds_one_bit_for_bit(name):
+    """A finite grip, the tyre gripping: 10 components (the wheel's ``s, s'`` apart from
+    the travel, ``s'`` not equal to ``x'``), with the first stage computed or the one the
+    contact decision evaluated (:meth:`Ground.settle`)."""
+    model = load_config(name).model('plant_sim')
+    mass = MassMatrix(model)
+    g = Ground(model, mass, 0.0, 0.5)
+    rng = np.random.default_rng(2)
+    for z, (ul, ur) in zip(*_states(model)):
+        z = z + [float(rng.normal()), z[1] + float(rng.normal(0.0, 0.1))]
+        assert g.grips_flat
+
+        def f(s):
+            return g.rates(FLOAT, model, s, ul, ur, None, mass, 0.0, LIMIT)
+        ref = _rk4(f, z, DT)
+        assert rk4_floats(model, g.mass, z, ul, ur, DT, LIMIT) == ref
+        g.want_need = True
+        first = f(z)
+        g.want_need = False
+        assert rk4_floats(model, g.mass, z, ul, ur, DT, LIMIT, first) == ref
+        assert math.isfinite(ref[9]) and ref[9] != ref[1]
