@@ -71,6 +71,7 @@ import numpy as np
 
 from mip_control.parameters.spec import ParameterError
 from mip_sim.integrator import generalized_wrench, rk4_step_components
+from mip_sim.rk4_floats import rates_floats
 
 __all__ = ['ground_masses', 'stall_torque', 'standing_lean', 'check_ground', 'Ground',
            'attach_ground']
@@ -330,9 +331,15 @@ class Ground:
         if not xp.batch:                # one robot: the lines below on its bools
             if self.slipping:
                 return False
-            self.want_need = True
-            first = self.rates(xp, model, z, u_l, u_r, wrench, mass, L, limit)
-            self.want_need = False
+            if wrench is None and not self.sloped:     # the lines of rates, written out
+                first = rates_floats(model, self.mass, z, u_l, u_r, limit)
+                m = self.mass
+                self.need = (self.m_t * first[1] + m.a * math.cos(z[2]) * first[3]
+                             - m.a * math.sin(z[2]) * (z[3] * z[3]) - 0.0)
+            else:
+                self.want_need = True
+                first = self.rates(xp, model, z, u_l, u_r, wrench, mass, L, limit)
+                self.want_need = False
             if abs(self.need) > self.friction:
                 self.slipping, self.direction = True, xp.sign(self.need)
                 return True

@@ -16,7 +16,7 @@ import math
 
 from mip_control.control.ops import FLOAT
 
-__all__ = ['rk4_floats']
+__all__ = ['rk4_floats', 'rates_floats']
 
 
 def _stage(accelerations, mass, limit, v_w, phi, phi_dot, delta_dot, u_l, u_r):
@@ -29,6 +29,18 @@ def _stage(accelerations, mass, limit, v_w, phi, phi_dot, delta_dot, u_l, u_r):
             return (x_dd + mass.m12(phi, FLOAT) / mass.m11 * phi_dd, 0.0 * phi_dot,
                     0.0 * phi_dd, delta_dd)
     return x_dd, phi_dot, phi_dd, delta_dd
+
+
+def rates_floats(model, mass, z, u_l: float, u_r: float, limit) -> list:
+    """The derivative of :func:`rk4_floats`'s step at ``z`` (8 or 10 components), that of
+    :func:`mip_sim.integrator.rates` and :meth:`mip_sim.ground.Ground.rates` there."""
+    v, d = z[1], z[4]
+    sv = z[9] if len(z) > 8 else v
+    a, q, b, c = _stage(model.accelerations, mass, limit, sv, z[2], z[3], z[5], u_l, u_r)
+    out = [v, a, q, b, z[5], c, v * math.cos(d), v * math.sin(d)]
+    if len(z) > 8:
+        out += [sv, a]
+    return out
 
 
 def rk4_floats(model, mass, z, u_l: float, u_r: float, dt: float, limit, k1=None) -> list:
