@@ -60,6 +60,7 @@ import numpy as np
 
 from mip_sim.backlash import Backlash
 from mip_sim.drive_config import DRIVE_KEYS, DriveConfig, drive_config
+from mip_sim.drive_floats import coulomb_step
 
 __all__ = ['DRIVE_KEYS', 'DriveConfig', 'drive_config', 'wheel_torque_per_input', 'Drive']
 
@@ -373,9 +374,17 @@ class Drive:
             if bk is not None:
                 bk.sync(new, r, h, vel)
             return new
+        slipping = self.ground_slipping if catch is not None else False
+        return self._stop(d, z, new, (nl, nr), resp, accel, slipping, (stop_l, stop_r))
+
+    def _stop(self, d, z, new, speeds, resp, accel, slipping, stops) -> list:
+        """The stops of :meth:`_finish`: the impulses that stop the wheels ``stops``
+        (left, right) after the step from ``z`` to ``new`` (``speeds``: their relative
+        speeds then; ``slipping``: the tyres')."""
+        xp, r, h, vel, bk = self.xp, self.r, self.h, self.vel, self.bk
+        (nl, nr), (stop_l, stop_r) = speeds, stops
         if resp is None:
             resp = self._response(z, *d['u0'], accel)
-        slipping = self.ground_slipping if catch is not None else False
         if xp.any(slipping):
             # a slipping tyre: the travel turns apart, and the response of the step's start
             # (its mass matrix at the start's pitch) would not be the stop's inelastic one
@@ -416,6 +425,10 @@ class Drive:
         xp, model = self.xp, self.model
         rk4_step_components, rates = self._rk4_components, self._rates
         g = args[-1]
+        if (not xp.batch and wrench is None and self.bk is None and self.friction
+                and not (self.stuck[0] or self.stuck[1])
+                and (g is None or g.traction and g.grips_flat)):
+            return coulomb_step(self, z, u_l, u_r, dt, args)
 
         def advance(s, a, b):
             return rk4_step_components(xp, model, s, a, b, dt, wrench, *args)
