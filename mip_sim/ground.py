@@ -71,7 +71,7 @@ import numpy as np
 
 from mip_control.parameters.spec import ParameterError
 from mip_sim.integrator import generalized_wrench, rk4_step_components
-from mip_sim.rk4_floats import rates_floats
+from mip_sim.rk4_floats import rates_floats, stage
 
 __all__ = ['ground_masses', 'stall_torque', 'standing_lean', 'check_ground', 'Ground',
            'attach_ground']
@@ -227,6 +227,11 @@ class Ground:
         first, self._first = self._first, None
         if first is not None and first[0] is z and first[1] is u_l and first[2] is u_r:
             return first[3]                 # the same evaluation as settle's (the same z)
+        if accel and not xp.batch and wrench is None and self.grips_flat:
+            # one robot gripping on flat ground: the lines below, written out
+            x_dd, _, phi_dd, delta_dd = stage(model.accelerations, self.mass, limit, z[9],
+                                              z[2], z[3], z[5], u_l, u_r)
+            return [x_dd, phi_dd, delta_dd, x_dd]
         mass, sloped = self.mass, self.sloped
         x_dot, phi, phi_dot, delta, delta_dot = z[1], z[2], z[3], z[4], z[5]
         psi = phi + self.slope if sloped else phi

@@ -54,7 +54,8 @@ def test_the_written_out_step_is_the_generic_one_bit_for_bit(name):
 def test_the_written_out_step_of_a_gripping_tyre_is_the_grounds_one_bit_for_bit(name):
     """A finite grip, the tyre gripping: 10 components (the wheel's ``s, s'`` apart from
     the travel, ``s'`` not equal to ``x'``), with the first stage computed or the one the
-    contact decision evaluated (:meth:`Ground.settle`)."""
+    contact decision evaluated (:meth:`Ground.settle`); and the drive's accelerations
+    (``accel=True``) those components of the derivative."""
     model = load_config(name).model('plant_sim')
     mass = MassMatrix(model)
     g = Ground(model, mass, 0.0, 0.5)
@@ -72,3 +73,7 @@ def test_the_written_out_step_of_a_gripping_tyre_is_the_grounds_one_bit_for_bit(
         g.want_need = False
         assert rk4_floats(model, g.mass, z, ul, ur, DT, LIMIT, first) == ref
         assert math.isfinite(ref[9]) and ref[9] != ref[1]
+        # the drive's accelerations of a gripping robot: those components of the derivative
+        d = f(z)
+        assert g.rates(FLOAT, model, z, ul, ur, None, mass, 0.0, LIMIT, accel=True) == [
+            d[9], d[3], d[5], d[1]]
