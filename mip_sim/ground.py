@@ -190,6 +190,7 @@ class Ground:
         self.need = 0.0
         self.want_need = False                               # rates computes need (settle)
         self._first = None                                   # settle's evaluation, reused
+        self._staged = None                                  # the drive's, in settle
         self.slip_work = 0.0 if one else np.zeros(shape)     # J, <= 0: sliding and catches
 
     # -- the rates ---------------------------------------------------------------------
@@ -229,8 +230,11 @@ class Ground:
             return first[3]                 # the same evaluation as settle's (the same z)
         if accel and not xp.batch and wrench is None and self.grips_flat:
             # one robot gripping on flat ground: the lines below, written out
-            x_dd, _, phi_dd, delta_dd = stage(model.accelerations, self.mass, limit, z[9],
-                                              z[2], z[3], z[5], u_l, u_r)
+            staged = stage(model.accelerations, self.mass, limit, z[9], z[2], z[3], z[5],
+                           u_l, u_r)
+            if self._staged is None or self._staged[0] is not z:   # the first at this z
+                self._staged = (z, u_l, u_r, staged)
+            x_dd, _, phi_dd, delta_dd = staged
             return [x_dd, phi_dd, delta_dd, x_dd]
         mass, sloped = self.mass, self.sloped
         x_dot, phi, phi_dot, delta, delta_dot = z[1], z[2], z[3], z[4], z[5]
@@ -337,7 +341,12 @@ class Ground:
             if self.slipping:
                 return False
             if wrench is None and not self.sloped:     # the lines of rates, written out
-                first = rates_floats(model, self.mass, z, u_l, u_r, limit)
+                # (the drive's accelerations at these inputs, when it evaluated them: a
+                # zero input may be a signed zero, so not then)
+                at, self._staged = self._staged, None
+                staged = (at[3] if at is not None and at[0] is z and u_l == at[1] != 0.0
+                          and u_r == at[2] != 0.0 else None)
+                first = rates_floats(model, self.mass, z, u_l, u_r, limit, staged)
                 m = self.mass
                 self.need = (self.m_t * first[1] + m.a * math.cos(z[2]) * first[3]
                              - m.a * math.sin(z[2]) * (z[3] * z[3]) - 0.0)

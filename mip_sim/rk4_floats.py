@@ -31,12 +31,14 @@ def stage(accelerations, mass, limit, v_w, phi, phi_dot, delta_dot, u_l, u_r):
     return x_dd, phi_dot, phi_dd, delta_dd
 
 
-def rates_floats(model, mass, z, u_l: float, u_r: float, limit) -> list:
+def rates_floats(model, mass, z, u_l: float, u_r: float, limit, staged=None) -> list:
     """The derivative of :func:`rk4_floats`'s step at ``z`` (8 or 10 components), that of
-    :func:`mip_sim.integrator.rates` and :meth:`mip_sim.ground.Ground.rates` there."""
+    :func:`mip_sim.integrator.rates` and :meth:`mip_sim.ground.Ground.rates` there;
+    ``staged``: :func:`stage` at ``z`` with these inputs when it is known."""
     v, d = z[1], z[4]
     sv = z[9] if len(z) > 8 else v
-    a, q, b, c = stage(model.accelerations, mass, limit, sv, z[2], z[3], z[5], u_l, u_r)
+    a, q, b, c = staged or stage(model.accelerations, mass, limit, sv, z[2], z[3], z[5],
+                                 u_l, u_r)
     out = [v, a, q, b, z[5], c, v * math.cos(d), v * math.sin(d)]
     if len(z) > 8:
         out += [sv, a]
