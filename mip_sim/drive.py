@@ -426,7 +426,6 @@ class Drive:
         rk4_step_components, rates = self._rk4_components, self._rates
         g = args[-1]
         if (not xp.batch and wrench is None and self.bk is None and self.friction
-                and not (self.stuck[0] or self.stuck[1])
                 and (g is None or g.traction and g.grips_flat)):
             return coulomb_step(self, z, u_l, u_r, dt, args)
 

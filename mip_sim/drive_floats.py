@@ -1,15 +1,15 @@
 """The drive's physics step in its common case for one robot, written out (no rclpy).
 
 :meth:`mip_sim.drive.Drive.free_step` for one robot on floats whose drive has friction
-and no gears, with neither wheel stuck at the step's start, no wrench, on the documents'
-ground or a flat one whose tyre grips: both wheels slip against the body, so each gets
-the Coulomb torque against its relative motion (no response of the model is needed to
-decide), the ground decides grip or slip with those torques, the plant takes its RK4
-step, then the friction's work, the ground's catch and the wheels' stops. The same
-operations in the same order as :meth:`Drive.step`'s (``_decide``, ``_finish``), so the
-same numbers; what it saves is their generality's overhead (the callables of the step,
-the decision's dictionary), and the stops, when a wheel stops, are
-:meth:`Drive._stop` itself.
+and no gears, with no wrench, on the documents' ground or a flat one whose tyre grips at
+the step's start: each wheel's stick or slip (a slipping wheel gets the Coulomb torque
+against its relative motion, a stuck one the torque that holds it, from the model's
+response, :meth:`Drive._response`), the ground's grip or slip with those torques (the
+drive decides again when the tyre breaks away), the plant's RK4 step, then the friction's
+work, the ground's catch and the wheels' stops (:meth:`Drive._stop` itself). The same
+operations in the same order as :meth:`Drive.step`'s (``_decide``, ``_finish``) on
+Python's bools and conditionals instead of ``xp.where``, so the same numbers; what it
+saves is their generality's overhead.
 """
 from __future__ import annotations
 
@@ -22,28 +22,78 @@ def _sign(x):
     return 1.0 if x > 0 else -1.0 if x < 0 else 0.0 if x == 0 else x    # FLOAT.sign
 
 
+def _decide(drive, z, u_l, u_r, accel, v):
+    """:meth:`Drive._decide` of one robot without gears on floats: ``(u, f, dir, w, u0,
+    resp)`` (``v``: the wheel's velocity component)."""
+    k, r, h = drive.k, drive.r, drive.h
+    c = drive.config
+    tc, ts = c.coulomb, c.breakaway
+    sl, sr = drive.stuck
+    x1, p1, d1 = z[v], z[3], z[5]
+    wl, wr = (x1 - h * d1) / r - p1, (x1 + h * d1) / r - p1
+    dirl, dirr = _sign(wl), _sign(wr)
+    if not (sl or sr):              # both slipping: Coulomb against the relative motion
+        fl, fr = -tc * dirl, -tc * dirr
+        ul, ur = u_l + fl / k, u_r + fr / k
+        drive.applied = (ul, ur)
+        return (ul, ur), (fl, fr), (dirl, dirr), (wl, wr), (ul, ur), None
+    fl = 0.0 if sl else -tc * dirl
+    fr = 0.0 if sr else -tc * dirr
+    u0l, u0r = u_l + fl / k, u_r + fr / k
+    resp = drive._response(z, u0l, u0r, accel)
+    a_l, a_r, (w11, w12, w21, w22), _, _ = resp
+    both = sl and sr
+    # the constraint torques: both stuck (2x2), or one (the other's torque in a_0)
+    if both:
+        det = w11 * w22 - w12 * w21
+        tl, tr = (w12 * a_r - w22 * a_l) / det, (w21 * a_l - w11 * a_r) / det
+    else:
+        tl, tr = -a_l / w11, -a_r / w22
+    bl, br = sl and abs(tl) > ts, sr and abs(tr) > ts
+    kl, kr = tc * _sign(tl), tc * _sign(tr)
+    # one of a stuck pair breaks away: the other holds against its kinetic torque
+    only_l, only_r = both and bl and not br, both and br and not bl
+    if only_l or only_r:
+        if only_l:
+            tr = -(a_r + w21 * kl) / w22
+            br = abs(tr) > ts
+        else:
+            tl = -(a_l + w12 * kr) / w11
+            bl = abs(tl) > ts
+        kl, kr = tc * _sign(tl), tc * _sign(tr)
+    if sl:
+        fl, dirl = (kl, -_sign(tl)) if bl else (tl, 0.0)
+    if sr:
+        fr, dirr = (kr, -_sign(tr)) if br else (tr, 0.0)
+    ul, ur = u_l + fl / k, u_r + fr / k
+    drive.applied = (ul, ur)
+    return (ul, ur), (fl, fr), (dirl, dirr), (wl, wr), (u0l, u0r), resp
+
+
 def coulomb_step(drive, z, u_l: float, u_r: float, dt: float, args) -> list:
     """One physics step of ``drive`` (:class:`~mip_sim.drive.Drive`) in the case of the
     module docstring: the new components (``args = (mass, L, limit, ground)``, those of
     :meth:`Drive.free_step`)."""
     mass, L, limit, g = args
-    model, k, r, h = drive.model, drive.k, drive.r, drive.h
-    tc = drive.config.coulomb
+    model, r, h = drive.model, drive.r, drive.h
     traction = g is not None
     v = 9 if traction else 1
     drive.vel = (9, 3, 5, 1) if traction else (1, 3, 5)
+    rates = drive._rates
     if traction:            # (its slip direction: nothing to do while it grips)
         drive.ground_slipping = g.slipping
-    x1, p1, d1 = z[v], z[3], z[5]
-    wl, wr = (x1 - h * d1) / r - p1, (x1 + h * d1) / r - p1
-    dirl, dirr = _sign(wl), _sign(wr)
-    fl, fr = -tc * dirl, -tc * dirr
-    ul, ur = u_l + fl / k, u_r + fr / k
-    drive.applied = (ul, ur)
-    if traction:
-        # grip or slip with the drive's torques; a tyre that broke away would have the
-        # drive decide again: without gears or a stuck wheel, these same inputs
-        g.settle(FLOAT, model, z, ul, ur, None, mass, L, limit)
+
+        def accel(s, a, b):
+            return g.rates(FLOAT, model, s, a, b, None, mass, L, limit, accel=True)
+    else:
+        def accel(s, a, b):
+            return rates(FLOAT, model, s, a, b, None, mass, L, limit, g)[1:6:2]
+    (ul, ur), (fl, fr), (dirl, dirr), (wl, wr), u0, resp = _decide(drive, z, u_l, u_r,
+                                                                   accel, v)
+    if traction and g.settle(FLOAT, model, z, ul, ur, None, mass, L, limit):
+        # the tyre broke away: the drive decides again in the slipping contact
+        (ul, ur), (fl, fr), (dirl, dirr), (wl, wr), u0, resp = _decide(drive, z, u_l, u_r,
+                                                                       accel, v)
     new = drive._rk4_components(FLOAT, model, z, ul, ur, dt, None, mass, L, limit, g)
     x1, p1, d1 = new[v], new[3], new[5]
     nl, nr = (x1 - h * d1) / r - p1, (x1 + h * d1) / r - p1
@@ -51,24 +101,15 @@ def coulomb_step(drive, z, u_l: float, u_r: float, dt: float, args) -> list:
     if traction:
         new, changed = g.catch(FLOAT, z, new, dt)
         drive.ground_slipping = g.slipping
+        if changed:         # grip back: the stops' response is the gripping robot's
+            resp = None
     on = drive.on
     stop_l = on & (dirl * nl <= 0.0)
     stop_r = on & (dirr * nr <= 0.0)
     drive.stuck = (stop_l, stop_r)
-    if not (stop_l or stop_r):
-        if traction:
-            g.wheel = new[8:]
-        return new
-    rates = drive._rates
-    if traction:
-        def accel(s, a, b):
-            return g.rates(FLOAT, model, s, a, b, None, mass, L, limit, accel=True)
-    else:
-        def accel(s, a, b):
-            return rates(FLOAT, model, s, a, b, None, mass, L, limit, g)[1:6:2]
-    d = {'u0': (ul, ur)}
-    new = drive._stop(d, z, new, (nl, nr), None, accel,
-                      drive.ground_slipping if traction else False, (stop_l, stop_r))
+    if stop_l or stop_r:
+        new = drive._stop({'u0': u0}, z, new, (nl, nr), resp, accel,
+                          drive.ground_slipping if traction else False, (stop_l, stop_r))
     if traction:
         g.wheel = new[8:]
     return new
