@@ -61,6 +61,7 @@ import numpy as np
 from mip_sim.backlash import Backlash
 from mip_sim.drive_config import DRIVE_KEYS, DriveConfig, drive_config
 from mip_sim.drive_floats import coulomb_step
+from mip_sim.rk4_floats import held_rk4_floats
 
 __all__ = ['DRIVE_KEYS', 'DriveConfig', 'drive_config', 'wheel_torque_per_input', 'Drive']
 
@@ -463,6 +464,17 @@ class Drive:
         8-wide state of ``plant``."""
         xp, model, dt, rk4_step = self.xp, self.model, plant.dt, self._rk4_step
         self.vel = (1, 3, 5)
+        if not xp.batch:            # one robot: the same lines on floats
+            dyn = model.held_wheel_dynamics()
+
+            def advance_floats(s, a, b):
+                return held_rk4_floats(model, dyn, s, a, b, dt)
+
+            def accel_floats(s, a, b):
+                x_dd, delta_dd = model.held_accelerations(s[1], s[5], a, b, dyn)
+                return [x_dd, 0.0, delta_dd]
+            return xp.stack(self.step(xp.unstack(plant.state), u_l, u_r, dt, advance_floats,
+                                      accel_floats))
 
         def inputs(a, b):
             return np.stack(np.broadcast_arrays(a, b), axis=-1)

@@ -16,7 +16,7 @@ import math
 
 from mip_control.control.ops import FLOAT
 
-__all__ = ['rk4_floats', 'rates_floats', 'stage']
+__all__ = ['rk4_floats', 'rates_floats', 'stage', 'held_rk4_floats']
 
 
 def stage(accelerations, mass, limit, v_w, phi, phi_dot, delta_dot, u_l, u_r):
@@ -88,3 +88,24 @@ def rk4_floats(model, mass, z, u_l: float, u_r: float, dt: float, limit, k1=None
     if wheel:
         new += [z[8] + h6 * (sv + 2.0 * (sv2 + sv3) + sv4), sv + h6 * dv]
     return new
+
+
+def held_rk4_floats(model, dynamics, z, u_l: float, u_r: float, dt: float) -> list:
+    """One RK4 step of the held body (:meth:`PlantModel.held_derivative`, the wheels
+    spinning free, ``dynamics`` its :meth:`~PlantModel.held_wheel_dynamics`) on the 8
+    floats ``z``: :func:`mip_sim.integrator.rk4_step` with ``held=True`` bit for bit (its
+    derivative's zero components add ``0.0``)."""
+    acc = model.held_accelerations
+    x, v, p, w, d, r, X, Y = z
+    h2, h6 = 0.5 * dt, dt / 6.0
+    a1, c1 = acc(v, r, u_l, u_r, dynamics)
+    v2, r2 = v + h2 * a1, r + h2 * c1
+    a2, c2 = acc(v2, r2, u_l, u_r, dynamics)
+    v3, r3 = v + h2 * a2, r + h2 * c2
+    a3, c3 = acc(v3, r3, u_l, u_r, dynamics)
+    v4, r4 = v + dt * a3, r + dt * c3
+    a4, c4 = acc(v4, r4, u_l, u_r, dynamics)
+    still = h6 * (0.0 + 2.0 * (0.0 + 0.0) + 0.0)
+    return [x + h6 * (v + 2.0 * (v2 + v3) + v4), v + h6 * (a1 + 2.0 * (a2 + a3) + a4),
+            p + still, w + still, d + h6 * (r + 2.0 * (r2 + r3) + r4),
+            r + h6 * (c1 + 2.0 * (c2 + c3) + c4), X + still, Y + still]

@@ -16,8 +16,8 @@ import pytest
 from mip_control.config import load_config
 from mip_control.control.ops import FLOAT
 from mip_sim.ground import Ground
-from mip_sim.integrator import MassMatrix, _clamp, _rk4, rates, rk4_step_components
-from mip_sim.rk4_floats import rk4_floats
+from mip_sim.integrator import MassMatrix, _clamp, _rk4, rates, rk4_step, rk4_step_components
+from mip_sim.rk4_floats import held_rk4_floats, rk4_floats
 
 LIMIT, DT = 1.55, 1e-3
 
@@ -77,3 +77,17 @@ def test_the_written_out_step_of_a_gripping_tyre_is_the_grounds_one_bit_for_bit(
         d = f(z)
         assert g.rates(FLOAT, model, z, ul, ur, None, mass, 0.0, LIMIT, accel=True) == [
             d[9], d[3], d[5], d[1]]
+
+
+@pytest.mark.parametrize('name', ['mip.yaml', 'twsbt.yaml'])
+def test_the_written_out_step_of_the_held_body_is_the_generic_one_bit_for_bit(name):
+    """The body held in the air, the wheels free (:meth:`PlantModel.held_derivative`):
+    :func:`held_rk4_floats` against :func:`rk4_step` with ``held=True``, every component
+    equal; the drive's held accelerations those components of the held derivative."""
+    model = load_config(name).model('plant_sim')
+    dyn = model.held_wheel_dynamics()
+    for z, (ul, ur) in zip(*_states(model)):
+        ref = rk4_step(model, np.array(z), np.array([ul, ur]), DT, held=True).tolist()
+        assert held_rk4_floats(model, dyn, z, ul, ur, DT) == ref
+        d = model.held_derivative(np.array(z[:6]), np.array([ul, ur]))
+        assert list(model.held_accelerations(z[1], z[5], ul, ur, dyn)) == [d[1], d[5]]

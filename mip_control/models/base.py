@@ -204,15 +204,19 @@ class PlantModel(abc.ABC):
         ``delta = r (theta_R - theta_L)/D``), each wheel following
         :meth:`held_wheel_dynamics`; the pitch stays at rest. Shape ``(..., 6)``.
         """
-        a, b = self.held_wheel_dynamics()
         state = np.asarray(state, float)
         u = np.asarray(u, float)
-        r, D = self.wheel_radius, self.track
         x_dot, delta_dot = state[..., 1], state[..., 5]
         zero = np.zeros_like(x_dot)
-        x_dd = a * x_dot + b * r * (u[..., 0] + u[..., 1]) / 2
-        delta_dd = a * delta_dot + b * r * (u[..., 1] - u[..., 0]) / D
+        x_dd, delta_dd = self.held_accelerations(x_dot, delta_dot, u[..., 0], u[..., 1])
         return np.stack([x_dot, x_dd, zero, zero, delta_dot, delta_dd], axis=-1)
+
+    def held_accelerations(self, x_dot, delta_dot, u_l, u_r, dynamics=None):
+        """``(x'', delta'')`` of :meth:`held_derivative` (floats or arrays); ``dynamics``:
+        :meth:`held_wheel_dynamics` when it is known."""
+        a, b = dynamics or self.held_wheel_dynamics()
+        r, D = self.wheel_radius, self.track
+        return a * x_dot + b * r * (u_l + u_r) / 2, a * delta_dot + b * r * (u_r - u_l) / D
 
     def linearize(self, point: str | float = 'upright') -> tuple[np.ndarray, np.ndarray]:
         """Analytic linearisation at rest, ``point`` = 'upright', 'hanging' or a pitch.
