@@ -61,7 +61,7 @@ import numpy as np
 from mip_sim.backlash import Backlash
 from mip_sim.drive_config import DRIVE_KEYS, DriveConfig, drive_config
 from mip_sim.drive_floats import coulomb_step
-from mip_sim.rk4_floats import held_rk4_floats
+from mip_sim.rk4_floats import held_rk4_floats, stage_accel
 
 __all__ = ['DRIVE_KEYS', 'DriveConfig', 'drive_config', 'wheel_torque_per_input', 'Drive']
 
@@ -434,6 +434,8 @@ class Drive:
             return rk4_step_components(xp, model, s, a, b, dt, wrench, *args)
         if g is None or not g.traction:
             self.vel = (1, 3, 5)
+            if g is None and wrench is None and not xp.batch:   # rates' lines, on floats
+                return self.step(z, u_l, u_r, dt, advance, stage_accel(model, *args[:3]))
             return self.step(z, u_l, u_r, dt, advance,
                              lambda s, a, b: rates(xp, model, s, a, b, wrench, *args)[1:6:2])
         if not self.mechanical:         # a battery or PWM only: the ground's own step

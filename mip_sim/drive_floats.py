@@ -14,6 +14,7 @@ saves is their generality's overhead.
 from __future__ import annotations
 
 from mip_control.control.ops import FLOAT
+from mip_sim.rk4_floats import stage_accel
 
 __all__ = ['coulomb_step']
 
@@ -79,15 +80,13 @@ def coulomb_step(drive, z, u_l: float, u_r: float, dt: float, args) -> list:
     traction = g is not None
     v = 9 if traction else 1
     drive.vel = (9, 3, 5, 1) if traction else (1, 3, 5)
-    rates = drive._rates
     if traction:            # (its slip direction: nothing to do while it grips)
         drive.ground_slipping = g.slipping
 
         def accel(s, a, b):
             return g.rates(FLOAT, model, s, a, b, None, mass, L, limit, accel=True)
     else:
-        def accel(s, a, b):
-            return rates(FLOAT, model, s, a, b, None, mass, L, limit, g)[1:6:2]
+        accel = stage_accel(model, mass, L, limit)
     (ul, ur), (fl, fr), (dirl, dirr), (wl, wr), u0, resp = _decide(drive, z, u_l, u_r,
                                                                    accel, v)
     if traction and g.settle(FLOAT, model, z, ul, ur, None, mass, L, limit):

@@ -16,7 +16,7 @@ import math
 
 from mip_control.control.ops import FLOAT
 
-__all__ = ['rk4_floats', 'rates_floats', 'stage', 'held_rk4_floats']
+__all__ = ['rk4_floats', 'rates_floats', 'stage', 'stage_accel', 'held_rk4_floats']
 
 
 def stage(accelerations, mass, limit, v_w, phi, phi_dot, delta_dot, u_l, u_r):
@@ -29,6 +29,18 @@ def stage(accelerations, mass, limit, v_w, phi, phi_dot, delta_dot, u_l, u_r):
             return (x_dd + mass.m12(phi, FLOAT) / mass.m11 * phi_dd, 0.0 * phi_dot,
                     0.0 * phi_dd, delta_dd)
     return x_dd, phi_dot, phi_dd, delta_dd
+
+
+def stage_accel(model, mass, L, limit):
+    """The drive's ``accel(z, u_l, u_r)`` of one robot on the documents' ground without a
+    wrench: ``[x'', phi'', delta'']``, components 1, 3, 5 of
+    :func:`mip_sim.integrator.rates` (``L`` unused: no wrench)."""
+    acc = model.accelerations
+
+    def accel(z, u_l, u_r):
+        x_dd, _, phi_dd, delta_dd = stage(acc, mass, limit, z[1], z[2], z[3], z[5], u_l, u_r)
+        return [x_dd, phi_dd, delta_dd]
+    return accel
 
 
 def rates_floats(model, mass, z, u_l: float, u_r: float, limit, staged=None) -> list:

@@ -17,7 +17,7 @@ from mip_control.config import load_config
 from mip_control.control.ops import FLOAT
 from mip_sim.ground import Ground
 from mip_sim.integrator import MassMatrix, _clamp, _rk4, rates, rk4_step, rk4_step_components
-from mip_sim.rk4_floats import held_rk4_floats, rk4_floats
+from mip_sim.rk4_floats import held_rk4_floats, rk4_floats, stage_accel
 
 LIMIT, DT = 1.55, 1e-3
 
@@ -34,7 +34,8 @@ def _states(model, n=40, seed=1):
 
 @pytest.mark.parametrize('name', ['mip.yaml', 'twsbt.yaml'])
 def test_the_written_out_step_is_the_generic_one_bit_for_bit(name):
-    """The documents' ground: 8 components, with and without the ground contact."""
+    """The documents' ground: 8 components, with and without the ground contact; the
+    drive's accelerations (:func:`stage_accel`) those components of the derivative."""
     model = load_config(name).model('plant_sim')
     mass = MassMatrix(model)
     contact = 0
@@ -47,6 +48,9 @@ def test_the_written_out_step_is_the_generic_one_bit_for_bit(name):
         ref = _rk4(lambda s: rates(FLOAT, model, s, ul, ur, None, mass, 0.0, LIMIT), z, DT)
         ref[2], ref[3] = _clamp(FLOAT, ref[2], ref[3], LIMIT)
         assert rk4_step_components(FLOAT, model, z, ul, ur, DT, None, mass, 0.0, LIMIT) == ref
+        # the drive's accelerations: those components of the derivative
+        d = rates(FLOAT, model, z, ul, ur, None, mass, 0.0, LIMIT)
+        assert stage_accel(model, mass, 0.0, LIMIT)(z, ul, ur) == [d[1], d[3], d[5]]
     assert contact >= 10
 
 
