@@ -52,6 +52,7 @@ __all__ = ['STATE8_NAMES', 'MassMatrix', 'Wrench', 'generalized_wrench', 'rates'
            'Plant']
 
 _MASS_TERMS = ('m11', 'm22', 'a', 'b', 'j0', 'jh')
+_READ, _READ_WHEEL = (1, 2, 3, 4, 5), (1, 2, 3, 4, 5, 9)    # what the rates read of z
 
 
 class MassMatrix:
@@ -211,14 +212,26 @@ def _clamp(xp, phi, phi_dot, limit: float):
             xp.where(out & (sg * phi_dot > 0), 0.0, phi_dot))
 
 
-def _rk4(f, z, dt: float) -> list:
+def _stage(z, k, h: float, read) -> list:
+    """``z + h k``, formed only for the components ``read`` (``None``: all), ``z``'s
+    standing in for the others (a derivative that does not read them)."""
+    if read is None:
+        return [a + h * b for a, b in zip(z, k)]
+    s = list(z)
+    for i in read:
+        s[i] = z[i] + h * k[i]
+    return s
+
+
+def _rk4(f, z, dt: float, read=None) -> list:
     """One classical Runge-Kutta step of ``z' = f(z)`` on a list of components (floats,
-    or arrays of a batch: the same sums in the same order either way)."""
+    or arrays of a batch: the same sums in the same order either way); ``read``: the
+    components ``f`` reads (:func:`_stage`)."""
     h2, h6 = 0.5 * dt, dt / 6.0
     k1 = f(z)
-    k2 = f([a + h2 * b for a, b in zip(z, k1)])
-    k3 = f([a + h2 * b for a, b in zip(z, k2)])
-    k4 = f([a + dt * b for a, b in zip(z, k3)])
+    k2 = f(_stage(z, k1, h2, read))
+    k3 = f(_stage(z, k2, h2, read))
+    k4 = f(_stage(z, k3, dt, read))
     return [a + h6 * (b + 2.0 * (c + d) + e) for a, b, c, d, e in zip(z, k1, k2, k3, k4)]
 
 
@@ -233,12 +246,13 @@ def rk4_step_components(xp, model: PlantModel, z, u_l, u_r, dt: float,
         first = None if ground is None else ground.first_rates(z, u_l, u_r)
         new = rk4_floats(model, mass if ground is None else ground.mass, z, u_l, u_r, dt,
                          ground_pitch_limit, first)
-    elif ground is None:
+    elif ground is None:    # (rates reads x', phi, phi', delta, delta')
         new = _rk4(lambda s: rates(xp, model, s, u_l, u_r, wrench, mass, L,
-                                   ground_pitch_limit), z, dt)
+                                   ground_pitch_limit), z, dt, _READ)
     else:                   # (the ground's rates without the dispatch of :func:`rates`)
         new = _rk4(lambda s: ground.rates(xp, model, s, u_l, u_r, wrench, mass, L,
-                                          ground_pitch_limit), z, dt)
+                                          ground_pitch_limit), z, dt,
+                   _READ_WHEEL if len(z) > 8 else _READ)
     if ground_pitch_limit is not None:
         new[2], new[3] = _clamp(xp, new[2], new[3], ground_pitch_limit)
     return new
@@ -247,26 +261,10 @@ def rk4_step_components(xp, model: PlantModel, z, u_l, u_r, dt: float,
 def rk4_step(model: PlantModel, state, u, dt: float, wrench: Optional[Wrench] = None,
              ground_pitch_limit: Optional[float] = None, mass: Optional[MassMatrix] = None,
              L: Optional[float] = None, held: bool = False):
-    """One classical fixed-step Runge-Kutta (RK4) step of :func:`derivative8`.
-
-    Parameters
-    ----------
-    model : PlantModel
-    state : (..., 8) array
-    u : (..., 2) array
-        Held constant over the step (zero-order hold).
-    dt : float
-        Step (s).
-    wrench : Wrench, optional
-        Held constant over the step.
-    ground_pitch_limit : float, optional
-        Ground contact (rad); ``None`` integrates the equations without it.
-
-    Returns
-    -------
-    (..., 8) array
-        The new state (a new array; ``state`` is not modified).
-    """
+    """One classical fixed-step Runge-Kutta (RK4) step of :func:`derivative8`: ``state``
+    ``(..., 8)``, ``u`` ``(..., 2)`` and ``wrench`` held over the step ``dt`` (s), the ground
+    contact at ``ground_pitch_limit`` (rad; ``None``: none); the new ``(..., 8)`` state (a
+    new array)."""
     state = np.asarray(state, float)
     u = np.asarray(u, float)
     if held:
