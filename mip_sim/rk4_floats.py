@@ -9,6 +9,10 @@ and the same sums in the same order as the classical step of
 is Python's overhead: the stages are locals, not lists built per stage, and a stage
 value that no derivative reads (the travel ``x`` and the world position ``X, Y``, the
 wheel's distance ``s``) is not formed; only the step's final sums use their rates.
+Beside it, on the same lines: the derivative alone (:func:`rates_floats`, the ground's
+contact decision), the accelerations the drive's decisions read (:func:`stage`,
+:func:`stage_accel`), and the held body's step (:func:`held_rk4_floats`, the wheels
+spinning free, :meth:`PlantModel.held_derivative`).
 """
 from __future__ import annotations
 
