@@ -60,6 +60,8 @@ import numpy as np
 
 from mip_sim.backlash import Backlash
 from mip_sim.drive_config import DRIVE_KEYS, DriveConfig, drive_config
+from mip_sim.drive_floats import coulomb_step
+from mip_sim.rk4_floats import held_rk4_floats, stage_accel
 
 __all__ = ['DRIVE_KEYS', 'DriveConfig', 'drive_config', 'wheel_torque_per_input', 'Drive']
 
@@ -265,8 +267,15 @@ class Drive:
         if not self.mechanical:
             self.applied = (u_l, u_r)
             return advance(z, u_l, u_r)
+        bk = self.bk
+        start = None if bk is None else bk.free     # the gears as the step found them
         d = self._decide(z, u_l, u_r, accel)
         if contact is not None and contact[0](*d['u']):
+            # again from the step's start: the gears' separation of the decision in the
+            # old contact is not this one's (and a robot whose contact did not change
+            # decides what it decided, as its one-robot run does once)
+            if bk is not None:
+                bk.free = start
             d = self._decide(z, u_l, u_r, accel)
         new = advance(z, *d['u'])
         return self._finish(d, z, new, dt, accel, None if contact is None else contact[1])
@@ -366,9 +375,17 @@ class Drive:
             if bk is not None:
                 bk.sync(new, r, h, vel)
             return new
+        slipping = self.ground_slipping if catch is not None else False
+        return self._stop(d, z, new, (nl, nr), resp, accel, slipping, (stop_l, stop_r))
+
+    def _stop(self, d, z, new, speeds, resp, accel, slipping, stops) -> list:
+        """The stops of :meth:`_finish`: the impulses that stop the wheels ``stops``
+        (left, right) after the step from ``z`` to ``new`` (``speeds``: their relative
+        speeds then; ``slipping``: the tyres')."""
+        xp, r, h, vel, bk = self.xp, self.r, self.h, self.vel, self.bk
+        (nl, nr), (stop_l, stop_r) = speeds, stops
         if resp is None:
             resp = self._response(z, *d['u0'], accel)
-        slipping = self.ground_slipping if catch is not None else False
         if xp.any(slipping):
             # a slipping tyre: the travel turns apart, and the response of the step's start
             # (its mass matrix at the start's pitch) would not be the stop's inelastic one
@@ -409,11 +426,16 @@ class Drive:
         xp, model = self.xp, self.model
         rk4_step_components, rates = self._rk4_components, self._rates
         g = args[-1]
+        if (not xp.batch and wrench is None and self.bk is None and self.friction
+                and (g is None or g.traction and g.grips_flat)):
+            return coulomb_step(self, z, u_l, u_r, dt, args)
 
         def advance(s, a, b):
             return rk4_step_components(xp, model, s, a, b, dt, wrench, *args)
         if g is None or not g.traction:
             self.vel = (1, 3, 5)
+            if g is None and wrench is None and not xp.batch:   # rates' lines, on floats
+                return self.step(z, u_l, u_r, dt, advance, stage_accel(model, *args[:3]))
             return self.step(z, u_l, u_r, dt, advance,
                              lambda s, a, b: rates(xp, model, s, a, b, wrench, *args)[1:6:2])
         if not self.mechanical:         # a battery or PWM only: the ground's own step
@@ -444,6 +466,17 @@ class Drive:
         8-wide state of ``plant``."""
         xp, model, dt, rk4_step = self.xp, self.model, plant.dt, self._rk4_step
         self.vel = (1, 3, 5)
+        if not xp.batch:            # one robot: the same lines on floats
+            dyn = model.held_wheel_dynamics()
+
+            def advance_floats(s, a, b):
+                return held_rk4_floats(model, dyn, s, a, b, dt)
+
+            def accel_floats(s, a, b):
+                x_dd, delta_dd = model.held_accelerations(s[1], s[5], a, b, dyn)
+                return [x_dd, 0.0, delta_dd]
+            return xp.stack(self.step(xp.unstack(plant.state), u_l, u_r, dt, advance_floats,
+                                      accel_floats))
 
         def inputs(a, b):
             return np.stack(np.broadcast_arrays(a, b), axis=-1)

@@ -71,6 +71,7 @@ import numpy as np
 
 from mip_control.parameters.spec import ParameterError
 from mip_sim.integrator import generalized_wrench, rk4_step_components
+from mip_sim.rk4_floats import rates_floats, stage
 
 __all__ = ['ground_masses', 'stall_torque', 'standing_lean', 'check_ground', 'Ground',
            'attach_ground']
@@ -189,9 +190,25 @@ class Ground:
         self.need = 0.0
         self.want_need = False                               # rates computes need (settle)
         self._first = None                                   # settle's evaluation, reused
+        self._staged = None                                  # the drive's, in settle
         self.slip_work = 0.0 if one else np.zeros(shape)     # J, <= 0: sliding and catches
 
     # -- the rates ---------------------------------------------------------------------
+    @property
+    def grips_flat(self) -> bool:
+        """One robot on flat ground whose tyre grips (traction on), its rates the model's
+        at the wheel's speed (:func:`mip_sim.rk4_floats.rk4_floats` steps it)."""
+        return (not self.sloped and self.traction and not self.slipping
+                and not self.want_need)
+
+    def first_rates(self, z, u_l, u_r):
+        """:meth:`settle`'s evaluation when it was at ``z`` with these inputs (else
+        ``None``), used once, as :meth:`rates` uses it."""
+        first, self._first = self._first, None
+        if first is not None and first[0] is z and first[1] is u_l and first[2] is u_r:
+            return first[3]
+        return None
+
     def external(self, xp, phi, psi, wrench, L):
         """Generalised forces beyond the model's, ``(Q_x, Q_phi, Q_delta)`` or ``None``: a
         wrench (its body frame pitched by ``psi`` to the slope) and the slope's gravity."""
@@ -211,6 +228,14 @@ class Ground:
         first, self._first = self._first, None
         if first is not None and first[0] is z and first[1] is u_l and first[2] is u_r:
             return first[3]                 # the same evaluation as settle's (the same z)
+        if accel and not xp.batch and wrench is None and self.grips_flat:
+            # one robot gripping on flat ground: the lines below, written out
+            staged = stage(model.accelerations, self.mass, limit, z[9], z[2], z[3], z[5],
+                           u_l, u_r)
+            if self._staged is None or self._staged[0] is not z:   # the first at this z
+                self._staged = (z, u_l, u_r, staged)
+            x_dd, _, phi_dd, delta_dd = staged
+            return [x_dd, phi_dd, delta_dd, x_dd]
         mass, sloped = self.mass, self.sloped
         x_dot, phi, phi_dot, delta, delta_dot = z[1], z[2], z[3], z[4], z[5]
         psi = phi + self.slope if sloped else phi
@@ -315,9 +340,20 @@ class Ground:
         if not xp.batch:                # one robot: the lines below on its bools
             if self.slipping:
                 return False
-            self.want_need = True
-            first = self.rates(xp, model, z, u_l, u_r, wrench, mass, L, limit)
-            self.want_need = False
+            if wrench is None and not self.sloped:     # the lines of rates, written out
+                # (the drive's accelerations at these inputs, when it evaluated them: a
+                # zero input may be a signed zero, so not then)
+                at, self._staged = self._staged, None
+                staged = (at[3] if at is not None and at[0] is z and u_l == at[1] != 0.0
+                          and u_r == at[2] != 0.0 else None)
+                first = rates_floats(model, self.mass, z, u_l, u_r, limit, staged)
+                m = self.mass
+                self.need = (self.m_t * first[1] + m.a * math.cos(z[2]) * first[3]
+                             - m.a * math.sin(z[2]) * (z[3] * z[3]) - 0.0)
+            else:
+                self.want_need = True
+                first = self.rates(xp, model, z, u_l, u_r, wrench, mass, L, limit)
+                self.want_need = False
             if abs(self.need) > self.friction:
                 self.slipping, self.direction = True, xp.sign(self.need)
                 return True
