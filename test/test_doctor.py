@@ -476,7 +476,7 @@ def test_mip_doctor_against_a_plant_sim_process(domain_id, repo_root, monkeypatc
     exe = shutil.which('plant_sim') or str(Path(sys.executable).parent / 'plant_sim')
     proc = subprocess.Popen([exe, '--ros-args', '--params-file',
                              str(repo_root / 'config' / 'mip.yaml'), '-p', 'held:=true',
-                             '-p', f'real_time_factor:={PASSIVE_RTF}'],
+                             '-p', f'plant_sim:real_time_factor:={PASSIVE_RTF}'],
                             start_new_session=True)
     ctx = Context()
     rclpy.init(context=ctx, domain_id=domain_id)
