@@ -49,6 +49,7 @@ def _robots(config):
 
 
 @pytest.mark.parametrize('config', ['mip.yaml', 'twsbt.yaml'])
+@pytest.mark.slow
 def test_robot_k_of_a_batch_is_its_single_robot_loop(config):
     cfg, plant, pushes, seeds = _robots(config)
     batch = ClosedLoop.from_config(cfg, plant=plant, seed=seeds, metrics=True)
@@ -72,6 +73,7 @@ def test_robot_k_of_a_batch_is_its_single_robot_loop(config):
     assert metrics['armed'].all()
 
 
+@pytest.mark.slow
 def test_a_batch_pickled_between_slices_runs_on_identically():
     cfg, plant, pushes, seeds = _robots('mip.yaml')
     whole = ClosedLoop.from_config(cfg, plant=plant, seed=seeds, record=False, metrics=True)

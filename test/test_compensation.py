@@ -145,6 +145,7 @@ def test_input_offset_needs_the_trim():
 
 
 @pytest.mark.parametrize('config', CONFIGS)
+@pytest.mark.slow
 def test_trim_holds_a_robot_with_a_crooked_imu(config):
     """An accelerometer bias of ``g sin 3 deg`` along x (a 3 deg IMU pitch offset): the
     estimate is off by about 3 deg; without the trim the LQR's position offset ``K_phi b /
@@ -174,6 +175,7 @@ def test_trim_holds_a_robot_with_a_crooked_imu(config):
 
 
 @pytest.mark.parametrize('config', CONFIGS)
+@pytest.mark.slow
 def test_trim_finds_the_lean_of_an_off_centre_mass(config):
     """A constant body torque ``tau`` (an off-centre mass): at rest the motor gives no
     torque and the body leans where gravity balances it, ``sin(phi) = -tau / (M g L)``
@@ -245,6 +247,7 @@ def test_integral_loop_poles_are_python_controls(config):
 
 
 @pytest.mark.parametrize('config', CONFIGS)
+@pytest.mark.slow
 def test_integral_action_holds_position_against_a_constant_force(config):
     """A constant force ``F`` along x at the centre of mass: without the integral the
     loop settles at the position offset of the linear model (``A x + B u + d = 0`` at rest
@@ -317,6 +320,7 @@ def deadzone_plant(loop, u0):
 
 
 @pytest.mark.parametrize('config,u0', [('mip.yaml', 1.0), ('twsbt.yaml', 2.0)])
+@pytest.mark.slow
 def test_deadzone_compensation_shrinks_the_standstill_limit_cycle(config, u0):
     rms = {}
     for comp in (0.0, u0):
@@ -566,6 +570,7 @@ def test_slip_detection_changes_nothing_on_the_ideal_robot(config, force):
 # --------------------------------------------------------------------------- a batch
 
 @pytest.mark.parametrize('config', CONFIGS)
+@pytest.mark.slow
 def test_robot_k_of_a_batch_with_every_compensation_is_its_single_robot_loop(config):
     cfg = load_config(config)
     steps = [{'arm': True}, {'duration': 1.0}, {'duration': 1.5, 'linear': 0.5},

@@ -128,6 +128,7 @@ def _mixed_batch(draw):
 
 @settings(max_examples=12, deadline=None, derandomize=True)
 @given(_mixed_batch())
+@pytest.mark.slow
 def test_robot_k_of_a_generated_mix_of_every_feature_is_its_one_robot_plant(case):
     """Generated batches of 2-4 robots, each with its own mix of friction, gears, battery,
     PWM, deadzone, slope and grip (off or on), driven by the same seeded random inputs per
@@ -259,6 +260,7 @@ def test_a_slope_with_friction_and_a_finite_grip_holds():
     assert np.max(np.abs(truth['phi'])) < 0.3
 
 
+@pytest.mark.slow
 def test_the_closed_loop_batch_of_the_transporter_profile_is_its_one_robot_loops():
     """``twsbt_real.yaml`` (friction and backlash; its lost IMU samples off, a batch cannot
     coast) in a ROS-free batch with the profile's grip, ice-like 0.05 and a slope: each
@@ -285,6 +287,7 @@ def test_the_closed_loop_batch_of_the_transporter_profile_is_its_one_robot_loops
     # the batch's drive decide again in the new contact, the others must decide as once
     ([{}, {'drive.backlash': 0.02}, {'drive.backlash': 0.02, 'ground.grip': 0.02}], True),
 ])
+@pytest.mark.slow
 def test_the_closed_loop_batch_of_the_mip_profile_is_its_one_robot_loops(plants, demo):
     """``mip_real.yaml`` (friction, a battery through an 8-bit driver, the profile's grip)
     in a ROS-free batch: each robot is its one-robot loop bit for bit, the battery's charge

@@ -263,6 +263,7 @@ def test_scale_errors_multiply_and_the_gyro_saturates_at_its_range():
         assert read == (truth if abs(truth) <= limit else math.copysign(limit, truth))
 
 
+@pytest.mark.slow
 def test_lost_imu_samples_follow_the_binomial_law_of_their_seed():
     """Over 20000 samples at drop rate 0.1 the lost count is within 4 standard deviations
     of ``n p``; the same seed loses the same samples; the noise is the same with or

@@ -51,6 +51,7 @@ def test_a_condition_the_robot_cannot_take_is_not_applicable_with_the_reason():
     assert table == {}
 
 
+@pytest.mark.slow
 def test_mip_trials_json_has_every_robot_of_each_trial(capsys):
     assert main(['trials', '--trial', 'battery', '--json']) == 0
     out = json.loads(capsys.readouterr().out)
