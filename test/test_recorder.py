@@ -166,12 +166,20 @@ def test_signal_keeps_every_message(ros_context, domain_id, tmp_path, sig, stora
 
     with recording(ros_context, domain_id, tmp_path, storage,
                    ('imu', 'odom', 'wheel_cmd')) as (proc, sel, bag_path, pub, ex):
-        # phase 1: K rounds on all three topics, until the recorder's log says it has them
+        # phase 1: K rounds on all three topics, until the recorder's log says it has the
+        # reliable ones and some imu (best effort: samples sent before the recorder's reader
+        # knows the writer may be dropped, under load; then another round of imu)
         k1 = 20
         for k in range(k1):
             for t in ('imu', 'odom', 'wheel_cmd'):
                 pub.publish(t, k)
-        _read_until(proc, sel, rf'recorded {3 * k1} messages', 20)
+        imu_sent = k1
+        deadline = time.monotonic() + 20
+        while int(_read_until(proc, sel, r'recorded (\d+) messages', 20).group(1)) <= 2 * k1:
+            assert time.monotonic() < deadline, 'the recorder never got an imu sample'
+            for k in range(imu_sent, imu_sent + k1):
+                pub.publish('imu', k)
+            imu_sent += k1
         # phase 2: reliable topics, acknowledged by the recorder's readers, then the signal
         # at once: these are received but (mostly) not yet taken by the callbacks.
         k2 = 400
@@ -186,11 +194,12 @@ def test_signal_keeps_every_message(ros_context, domain_id, tmp_path, sig, stora
         assert f'stopped by {sig.name}' in out
 
     data = reader.read_topics(bag_path)
-    assert len(data['imu']) == k1
+    imu = [m.angular_velocity.y for _, m in data['imu']]
+    assert imu and imu == sorted(set(imu)) and set(imu) <= set(map(float, range(imu_sent)))
     for t, field in (('odom', 'v'), ('wheel_cmd', 'left')):
         arr = (reader.odometry_arrays if t == 'odom' else reader.wheel_command_arrays)(data[t])
         assert list(arr[field]) == [float(k) for k in range(k1 + k2)], t
-    assert reader.read_metadata(bag_path)['message_count'] == k1 + 2 * (k1 + k2)
+    assert reader.read_metadata(bag_path)['message_count'] == len(imu) + 2 * (k1 + k2)
 
 
 @pytest.mark.parametrize('kind', ['events', 'single'])
