@@ -107,8 +107,10 @@ case "$cmd" in
         # one at a time, alone on the machine (they load it, kill nodes, time recoveries)
         rc1=0
         rc2=0
-        "$VENV/bin/python" -m pytest "${paths[@]}" -m 'not faults' -n "$workers" "$@" \
-            || rc1=$?
+        # worksteal: a worker that runs out takes queued tests from the other (the
+        # suite's durations are uneven: a few take seconds, most a fraction)
+        "$VENV/bin/python" -m pytest "${paths[@]}" -m 'not faults' -n "$workers" \
+            --dist worksteal "$@" || rc1=$?
         if [[ $rc1 -eq 0 || $rc1 -eq 5 ]]; then
             "$VENV/bin/python" -m pytest "${paths[@]}" -m faults "$@" || rc2=$?
         fi

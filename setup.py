@@ -53,7 +53,7 @@ setup(
         'sweep': SWEEP,
         'test': [
             'pytest',
-            'pytest-xdist',     # ./dev.sh test: the suite on 2 workers
+            'pytest-xdist>=3.2',    # ./dev.sh test: the suite on 2 workers (worksteal)
             'colcon-core',
             'colcon-ros',
             'ros-jazzy-ament-package',
