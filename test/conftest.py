@@ -44,7 +44,8 @@ if _WORKER.startswith('gw'):
 def pytest_configure(config):
     config.addinivalue_line(
         'markers',
-        'slow: takes seconds (builds or runs whole nodes); still in the default run')
+        'slow: a second or more (whole node processes, long closed loops, figures); still in '
+        "the default run, not in the quick tier (-m 'not slow and not faults')")
     config.addinivalue_line(
         'markers',
         'faults: fault injection (kills, signals, stalls, truncation); CI runs them, the 60 s '
