@@ -25,7 +25,10 @@ inertia into the wheel, which is exact while the gear is in contact (``w_m = w``
   ``(w_m - w)^2 / (2 (W'_ii + 1/J))`` of kinetic energy and adds none. The other wheel's
   freedom is not taken into the impact's effective inertia (its response is the model's).
 
-Document 000 lumps the rotor inertia on the wheel's absolute angle (``J_eq`` of eq. 4.13 in
+With document 000's yaw equation as printed (4.40: the body's ``J_Pdelta`` alone) the
+impacts' momentum goes into a yaw without the wheels' or rotors' inertia;
+``yaw_equation: physical`` (:mod:`mip_control.models.mip`) has both and the back-emf, and
+the gap's inputs cancel that back-emf too. Document 000 lumps the rotor inertia on the wheel's absolute angle (``J_eq`` of eq. 4.13 in
 ``beta`` of 4.44), not on its motion relative to the body, so for ``mip`` the wheel keeps
 the lumped inertia in the gap (``W'_ii = W_ii``) and the motor side's own inertia only
 times the motor's free motion and the impact.
@@ -59,7 +62,11 @@ class Backlash:
         self.half = 0.5 * (width if robots is None else np.asarray(width, float))
         self.on = self.half > 0
         self.J, self.c = motor_side(model)
-        self.c_yaw = 0.0 if model.input_unit == 'V' else self.c
+        # the yaw equation's speed term: document 000's (4.40) has none, its
+        # ``yaw_equation: physical`` (and document 003) the back-emf on w_R - w_L
+        printed = model.input_unit == 'V' and getattr(model, 'yaw_equation',
+                                                      'document') != 'physical'
+        self.c_yaw = 0.0 if printed else self.c
         # document 003 lumps the rotor on the wheel's motion relative to the body (eq. 13),
         # which the gap can take off again; document 000 lumps it on the wheel's absolute
         # angle (J_eq of eq. 4.13 in beta of 4.44): there the wheel keeps it in the gap
@@ -78,7 +85,8 @@ class Backlash:
     def _inputs(self, fl, fr):
         """The inputs that give the wheels in contact their motor's torque and the free
         ones none, in the model's common mode (with the motor's speed term) and in its
-        yaw equation (document 000's (4.40) has no back-emf: ``c_yaw = 0``)."""
+        yaw equation (document 000's (4.40) has no back-emf: ``c_yaw = 0``; with
+        ``yaw_equation: physical`` it has, ``c_yaw = c_m``)."""
         xp, k, c, cy = self.xp, self.k, self.c, self.c_yaw
         (ul, ur), (wl, wr) = self.u, self.w
         if not xp.any(fl | fr):

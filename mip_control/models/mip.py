@@ -25,7 +25,22 @@ The equations are implemented as printed, including two features a reader should
   ``x'/r - phi'`` (document 003, eqs. 6 and 16, does both) and is the default;
   ``document`` keeps the equations as printed (back-emf on ``x'/r``, section 4.3);
 * the yaw equation (4.40) divides by ``r^2`` where (4.31) implies ``r`` (a force times
-  ``D/2`` is a torque). The printed ``B6 = 30.19`` needs the ``r^2``.
+  ``D/2`` is a torque). The printed ``B6 = 30.19`` needs the ``r^2``. It also has no
+  wheel or rotor inertia and no back-emf in yaw. Parameter ``yaw_equation: physical``
+  (default ``document``, as printed) derives the differential mode by the route of
+  (4.29)-(4.33): each wheel ``J_eq theta_w'' = C_w - F_w r`` (``J_eq`` the wheel plus the
+  reflected rotor, eq. 4.13, as in ``beta`` of 4.44), the body and the wheels' masses
+  ``(J_Pdelta + 2 M_W (D/2)^2) delta'' = (D/2) (F_R - F_L)`` and rolling
+  ``theta_R - theta_L = D delta / r`` (REP-103 yaw), ``C_w`` the motor torque of (4.12)
+  with its back-emf. Eliminating ``F_R - F_L``::
+
+      J_y delta'' = D / (2 r) (kt (V_R - V_L) - kb D delta' / r),
+      J_y = J_Pdelta + M_W D^2 / 2 + J_eq D^2 / (2 r^2).
+
+  The back-emf difference is the same on ``x'/r`` or on ``x'/r - phi'`` (the pitch rate
+  cancels), so it holds for either ``reaction_torque``. Assumed, as in the document: the
+  wheels' own inertia about a vertical axis, the rotors' gyroscopic torques and any
+  yaw-pitch coupling (centripetal terms) are left out, and the wheels roll without slip.
 """
 from __future__ import annotations
 
@@ -77,6 +92,12 @@ PARAMETERS = (
               "'physical' opposite to the torque on the wheels, as a stator fixed to the body "
               "requires (document 003, Fig. 2 and eq. 16); 'document' -(C_WL + C_WR) in the "
               "document's angle as printed in (4.27)", choices=('document', 'physical'),
+              read_only=True),
+    ParamSpec('yaw_equation', 'document', "the yaw equation: 'document' (4.40) as printed "
+              "(the body's J_Pdelta alone, no back-emf, the r^2); 'physical' with the wheels' "
+              "masses, the wheels' and rotors' inertia J_eq and the back-emf: J_y delta'' = "
+              "D/(2 r) (kt (V_R - V_L) - kb D delta'/r), J_y = J_Pdelta + M_W D^2/2 + J_eq "
+              "D^2/(2 r^2) (the Newtonian route of 4.29-4.33)", choices=('document', 'physical'),
               read_only=True),
 )
 
@@ -179,8 +200,19 @@ class MipModel(PlantModel):
         physical = p.get('reaction_torque', 'physical') == 'physical'
         self._reaction = -1.0 if physical else 1.0
         self._emf_pitch = 1.0 if physical else 0.0    # back-emf on x'/r - phi' if physical
-        # (4.40): delta_doc'' = kt D / (2 J_Pdelta r^2) (V_L - V_R)
-        self._kyaw = self._kt * p['pendulum.D'] / (2 * p['pendulum.J_P_delta'] * r ** 2)
+        D, J_Pd = p['pendulum.D'], p['pendulum.J_P_delta']
+        self.yaw_equation = p.get('yaw_equation', 'document')
+        if self.yaw_equation == 'physical':
+            # J_y delta'' = D / (2 r) (kt (V_R - V_L) - kb D delta' / r)  (module docstring)
+            self.yaw_inertia = (J_Pd + p['pendulum.M_W'] * D ** 2 / 2
+                                + self.motor.J_eq * D ** 2 / (2 * r ** 2))
+            self._kyaw = self._kt * D / (2 * r * self.yaw_inertia)
+            self._dyaw = self._kb * D ** 2 / (2 * r ** 2 * self.yaw_inertia)
+        else:
+            # (4.40): delta_doc'' = kt D / (2 J_Pdelta r^2) (V_L - V_R)
+            self.yaw_inertia = J_Pd
+            self._kyaw = self._kt * D / (2 * J_Pd * r ** 2)
+            self._dyaw = None
 
     def wheel_torque_sum(self, x_dot, phi_dot, u_sum):
         """``C_WL + C_WR`` of eq. (4.33): ``kt (V_L + V_R) - 2 kb x' / r`` (N m).
@@ -207,6 +239,8 @@ class MipModel(PlantModel):
         x_dd = (self._Jp * f1 - m12 * f2) / det
         phi_dd = (self._Mx * f2 - m12 * f1) / det
         delta_dd = self._kyaw * (u_r - u_l)           # (4.40) with delta = -delta_doc
+        if self._dyaw is not None:                    # yaw_equation: physical
+            delta_dd = delta_dd - self._dyaw * delta_dot
         return x_dd, phi_dd, delta_dd
 
     def mechanical_linearization(self, phi0: float):
@@ -219,14 +253,17 @@ class MipModel(PlantModel):
         dC = np.array([-2 * self._kb / self._r, 2 * self._kb * self._emf_pitch])  # dC/d[x', phi']
         dfdv[0, :2] = dC / self._r
         dfdv[1, :2] = self._reaction * dC
+        if self._dyaw is not None:
+            dfdv[2, 2] = -self._dyaw
         G = np.array([[self._kt / self._r] * 2, [self._reaction * self._kt] * 2,
                       [-self._kyaw, self._kyaw]])
         return M, dfdq, dfdv, G
 
     def generalized_mass(self, phi0: float) -> np.ndarray:
-        """``M(phi)`` in physical units: (4.40) is written divided by ``J_Pdelta``."""
+        """``M(phi)`` in physical units: the yaw equation is written divided by its inertia
+        (``J_Pdelta`` of (4.40), or ``J_y`` with ``yaw_equation: physical``)."""
         M = self.mechanical_linearization(phi0)[0].copy()
-        M[2, 2] = self.params['pendulum.J_P_delta']
+        M[2, 2] = self.yaw_inertia
         return M
 
     def energy(self, state):
@@ -235,7 +272,7 @@ class MipModel(PlantModel):
                                           state[..., 5])
         T = (0.5 * self._Mx * x_dot ** 2 + self._ML * np.cos(phi) * x_dot * phi_dot
              + 0.5 * self._Jp * phi_dot ** 2
-             + 0.5 * self.params['pendulum.J_P_delta'] * delta_dot ** 2)
+             + 0.5 * self.yaw_inertia * delta_dot ** 2)
         return T + self._MgL * np.cos(phi)
 
     def held_wheel_dynamics(self):
