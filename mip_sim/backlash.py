@@ -28,10 +28,12 @@ inertia into the wheel, which is exact while the gear is in contact (``w_m = w``
 With document 000's yaw equation as printed (4.40: the body's ``J_Pdelta`` alone) the
 impacts' momentum goes into a yaw without the wheels' or rotors' inertia;
 ``yaw_equation: physical`` (:mod:`mip_control.models.mip`) has both and the back-emf, and
-the gap's inputs cancel that back-emf too. Document 000 lumps the rotor inertia on the wheel's absolute angle (``J_eq`` of eq. 4.13 in
-``beta`` of 4.44), not on its motion relative to the body, so for ``mip`` the wheel keeps
-the lumped inertia in the gap (``W'_ii = W_ii``) and the motor side's own inertia only
-times the motor's free motion and the impact.
+the gap's inputs cancel that back-emf too.
+
+Document 000 lumps the rotor inertia on the wheel's absolute angle (``J_eq`` of eq. 4.13
+in ``beta`` of 4.44, and in ``J_y`` of the physical yaw), not on its motion relative to
+the body, so for ``mip`` the wheel keeps the lumped inertia in the gap (``W'_ii = W_ii``)
+and the motor side's own inertia only times the motor's free motion and the impact.
 
 The wheels start in the middle of the gap with the motor at the wheel's speed. One text
 for one robot (floats) and ``N`` (arrays).
