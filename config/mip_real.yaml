@@ -21,6 +21,12 @@
                                #   theta_P, which leans the robot back to accelerate. `mip model`
                                #   compares with (4.46)/(4.52) on the document's own equations
                                #   either way. Not a table value.
+    yaw_equation: physical     # override: the yaw with the wheels' masses, the wheels' and rotors'
+                               #   inertia J_eq and the back-emf (J_y delta'' = D/(2 r) (kt (V_R -
+                               #   V_L) - kb D delta'/r), the route of (4.29)-(4.33)); 'document':
+                               #   (4.40) as printed, the body's J_Pdelta alone, which the
+                               #   backlash's impacts kick (docs/real_robot.md). Every node: the
+                               #   steering controller designs on it. Not a table value.
     pendulum:                  # Table 4.1: pendulum's variables
       g: 9.81                  # g, gravity constant, m/s^2
       r: 0.093                 # r, radius of the wheels, m
@@ -104,11 +110,10 @@
                                #   (0.25 x 0.0333 x 23 x 0.80 = 0.15); about 0.18 V of deadzone
       breakaway_torque: 0.22   # override: N m: static ~1.5 x Coulomb, the usual stiction ratio of a
                                #   brushed motor with a spur gearbox (grease, brush friction)
-      backlash: 0.0            # rad at the wheel: a hobby spur gearbox of this size has 1-2 deg
-                               #   (0.02-0.035 rad) of output free play, but document 000's yaw
-                               #   equation (4.40) has no wheel/rotor inertia or back-emf, so the
-                               #   gap's impacts kick the yaw (up to 3.3 rad/s in the demo):
-                               #   left off here (docs/real_robot.md)
+      backlash: 0.02           # override: rad at the wheel: a hobby spur gearbox of this size has
+                               #   1-2 deg (0.02-0.035 rad) of output free play; the low end, about
+                               #   1 deg. Needs yaw_equation: physical above: with the printed
+                               #   (4.40) the gap's impacts kick the yaw (3.4 rad/s in the demo)
     battery:
       capacity: 2.2            # override: A h: a common 3S 2200 mAh LiPo pack
       full_voltage: 12.6       # V: 3 cells x 4.2 V at full charge
