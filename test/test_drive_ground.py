@@ -285,7 +285,8 @@ def test_the_closed_loop_batch_of_the_transporter_profile_is_its_one_robot_loops
     ([{}, {'ground.grip': 0.005}], False),              # the profile's grip, and sliding
     # without gears, with, and with gears on a tyre that slips: the one that slips makes
     # the batch's drive decide again in the new contact, the others must decide as once
-    ([{}, {'drive.backlash': 0.02}, {'drive.backlash': 0.02, 'ground.grip': 0.02}], True),
+    ([{'drive.backlash': 0.0}, {'drive.backlash': 0.02},
+      {'drive.backlash': 0.02, 'ground.grip': 0.02}], True),
 ])
 @pytest.mark.slow
 def test_the_closed_loop_batch_of_the_mip_profile_is_its_one_robot_loops(plants, demo):

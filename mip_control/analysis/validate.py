@@ -40,8 +40,9 @@ __all__ = ['PRINTED_OVERRIDES', 'INITIAL_ANGLES', 'rk4_zero_input', 'zero_input_
            'peaks', 'oscillation', 'pendulum_period_ratio', 'validation_report',
            'format_validation', 'FRICTION_KEYS', 'rolling_period', 'friction_release']
 
-#: The drive parameters of the friction release (a real profile's; mip_sim.drive).
-FRICTION_KEYS = ('drive.coulomb_torque', 'drive.breakaway_torque', 'drive.backlash')
+#: The drive parameters of the friction release (a real profile's; mip_sim.drive): the
+#: wheel-body friction alone, not the gears' free play.
+FRICTION_KEYS = ('drive.coulomb_torque', 'drive.breakaway_torque')
 
 PRINTED_OVERRIDES = {'pendulum.J_P': 0.61, 'motor.J_m': 7.195e-6}
 INITIAL_ANGLES = (0.5, 0.95)
