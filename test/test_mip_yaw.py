@@ -209,3 +209,15 @@ def test_backlash_does_not_kick_the_physical_yaw(repo_root):
                                         - yaw_rate(sets + ['plant_sim.drive.backlash=0']))))
     assert kick['document'] > 2.0
     assert kick['physical'] < 0.3
+
+
+def test_the_model_report_names_the_yaw_equation(physical, params):
+    """``mip model``'s r^2 finding: the printed B6 whatever the setting, and the physical
+    yaw's B6 and A66 when it is used."""
+    from mip_control.models.mip_document import report
+    phys = report(MipModel(physical))['findings'][1]
+    assert phys['printed_B6'] == pytest.approx(30.1893, rel=1e-5)
+    assert phys['yaw_equation'] == 'physical'
+    assert 'B6 = 0.6026, A66 = -1.737' in phys['text']
+    doc = report(MipModel(params))['findings'][1]
+    assert doc['printed_B6'] == phys['printed_B6'] and '--set yaw_equation=physical' in doc['text']

@@ -146,8 +146,11 @@ def _findings(model) -> list[dict]:
     kt, r = model.motor.torque_per_volt, p['pendulum.r']
     B_doc = Minv @ np.array([kt / r, kt])            # per wheel, ours [x'', phi'']: +C (4.27)
     B_phys = Minv @ np.array([kt / r, -kt])          # the stator's reaction -C on the body
-    b6 = float(model.linearize('upright')[1][5, 1])
+    b6 = float(document_linearization(p)[1][5, 0])           # (4.40) as printed
     setting = p.get('reaction_torque', 'physical')
+    yaw = p.get('yaw_equation', 'document')
+    A_t, B_t = model.linearize('upright')
+    A_yaw, B_yaw = float(A_t[5, 5]), float(B_t[5, 1])
     return [
         {'name': 'reaction torque sign',
          'where': '(4.27) -> (4.38)',
@@ -169,9 +172,15 @@ def _findings(model) -> list[dict]:
          'where': '(4.31) -> (4.32)/(4.40)',
          'text': ('(4.31) with (4.12) gives delta\'\' = eta_g eta_m K_m K_g D / (2 J_Pdelta R_a '
                   'r) (V_aL - V_aR) (a force C/r times D/2 is a torque); (4.32)/(4.40) divide '
-                  'by r^2. Implemented as printed (the printed B6 = 30.19 needs the r^2): '
-                  f'B6 = {abs(b6):.4g} per volt here, {abs(b6) * r:.4g} with r.'),
-         'printed_B6': abs(b6), 'physical_B6': abs(b6) * r},
+                  'by r^2. yaw_equation: document implements it as printed (the printed B6 = 30.19 '
+                  'needs the r^2): '
+                  f'B6 = {abs(b6):.4g} per volt here, {abs(b6) * r:.4g} with r. '
+                  + (f'This model uses yaw_equation: physical (with the wheels\' and rotors\' '
+                     f'inertia and the back-emf): B6 = {abs(B_yaw):.4g}, A66 = {A_yaw:.4g}.'
+                     if yaw == 'physical' else
+                     '--set yaw_equation=physical adds the wheels\' and rotors\' inertia and '
+                     'the back-emf.')),
+         'printed_B6': abs(b6), 'physical_B6': abs(b6) * r, 'yaw_equation': yaw},
     ]
 
 
