@@ -221,3 +221,23 @@ def test_the_model_report_names_the_yaw_equation(physical, params):
     assert 'B6 = 0.6026, A66 = -1.737' in phys['text']
     doc = report(MipModel(params))['findings'][1]
     assert doc['printed_B6'] == phys['printed_B6'] and '--set yaw_equation=physical' in doc['text']
+
+
+@pytest.mark.slow
+def test_the_spin_identifies_j_p_delta_on_the_physical_yaw():
+    """``mip identify``'s spin and motor experiments on a simulated robot whose yaw is the
+    physical one: ``J_Pdelta`` from ``b = kt D / (2 r J_y)`` less the wheels' and rotors'
+    share (the printed (4.40)'s ``kt D / (2 r^2 b)`` would read ``J_y r``)."""
+    from mip_control.identify.experiments import fit_record, run_simulated
+    from mip_control.identify.robot import identified_parameters
+    plant = dict(load_config(None, ['yaw_equation=physical']).node_params('plant_sim'))
+    plant['pendulum.J_P_delta'] = 0.7                    # not the nominal 0.563
+    given = {**MipModel(plant).params, 'model': 'mip'}
+    results = {name: fit_record(name, run_simulated(name, plant), given)
+               for name in ('motor', 'spin')}
+    assert results['spin']['b'].value == pytest.approx(
+        KT * D / (2 * R * (J_Y - J_PD + 0.7)), rel=0.02)
+    est = identified_parameters(results, given)['pendulum.J_P_delta']
+    assert est.value == pytest.approx(0.7, rel=0.05)
+    printed = identified_parameters(results, dict(given, yaw_equation='document'))
+    assert printed['pendulum.J_P_delta'].value > 10 * 0.7

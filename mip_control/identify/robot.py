@@ -15,7 +15,10 @@ motor      ``b = kt / J_eq``, ``a = -(kb + B_eq) / J_eq`` (4.14): ``J_eq`` hence
 hold       ``|k| = kt / (M_P g L)``: ``L = kt / (g |k| M_P)``
 swing      ``omega_n^2 = M_P g L / (J_P + M_P L^2)``: ``J_P = M_P g L / omega_n^2 - M_P L^2``;
            the swing's damping ``2 kb / (J_P + M_P L^2)`` checks the motor's ``kb``
-spin       ``b = kt D / (2 J_Pdelta r^2)`` (4.40): ``J_Pdelta = kt D / (2 r^2 b)``
+spin       ``b = kt D / (2 J_Pdelta r^2)`` (4.40): ``J_Pdelta = kt D / (2 r^2 b)``; with
+           ``yaw_equation: physical`` ``b = kt D / (2 r J_y)``: ``J_Pdelta = kt D / (2 r b)
+           - M_W D^2 / 2 - J_eq D^2 / (2 r^2)`` (``J_eq = kt / b`` of the motor, or of the
+           given ``J_m``)
 friction   ``B_eq = c - kb`` (the ramp's whole viscous term less the back-emf's)
 =========  ============================================================================
 """
@@ -91,7 +94,19 @@ def identified_parameters(results: Mapping[str, dict], given: Mapping[str, Any])
                     return c / (2 * (-a * kt / b) / Jt)       # 2 sigma = 2 kb / Jt
                 out['check.swing_damping'] = propagate(
                     ratio, results['swing']['damping'], k, w2, a, b)
-    if 'spin' in results:
+    if 'spin' in results and given.get('yaw_equation', 'document') == 'physical':
+        M_W = given['pendulum.M_W']
+        if 'motor' in results:
+            def J_Pd(b, bm):
+                return kt * D / (2 * r * abs(b)) - M_W * D * D / 2 - kt / bm * D * D / (2 * r * r)
+            out['pendulum.J_P_delta'] = propagate(J_Pd, results['spin']['b'],
+                                                  results['motor']['b'], unit='kg m^2')
+        else:
+            J_eq = J_W + eta_g * K_g ** 2 * given['motor.J_m']
+            out['pendulum.J_P_delta'] = propagate(
+                lambda b: kt * D / (2 * r * abs(b)) - M_W * D * D / 2 - J_eq * D * D / (2 * r * r),
+                results['spin']['b'], unit='kg m^2')
+    elif 'spin' in results:
         out['pendulum.J_P_delta'] = propagate(lambda b: kt * D / (2 * r * r * abs(b)),
                                               results['spin']['b'], unit='kg m^2')
     if 'friction' in results:
