@@ -238,6 +238,6 @@ def test_the_spin_identifies_j_p_delta_on_the_physical_yaw():
     assert results['spin']['b'].value == pytest.approx(
         KT * D / (2 * R * (J_Y - J_PD + 0.7)), rel=0.02)
     est = identified_parameters(results, given)['pendulum.J_P_delta']
-    assert est.value == pytest.approx(0.7, rel=0.05)
+    assert est.value == pytest.approx(0.7, rel=1e-3)
     printed = identified_parameters(results, dict(given, yaw_equation='document'))
     assert printed['pendulum.J_P_delta'].value > 10 * 0.7
