@@ -241,3 +241,25 @@ def test_the_spin_identifies_j_p_delta_on_the_physical_yaw():
     assert est.value == pytest.approx(0.7, rel=1e-3)
     printed = identified_parameters(results, dict(given, yaw_equation='document'))
     assert printed['pendulum.J_P_delta'].value > 10 * 0.7
+
+
+@pytest.mark.slow
+def test_the_real_mip_profile_with_free_play_meets_the_goals(repo_root):
+    """``config/mip_real.yaml`` as packaged (0.02 rad of free play, the physical yaw, the
+    compensations on), ``mip trials``'s measurements, seed 0: every goal of the issue."""
+    from mip_control.analysis.trials import TRIALS, run_trial
+    real = load_config(repo_root / 'config' / 'mip_real.yaml')
+    assert real.node_params('plant_sim')['drive.backlash'] == 0.02
+    assert {real.node_params(n)['yaw_equation'] for n in
+            ('plant_sim', 'state_estimator', 'steering_controller', 'balance_controller')} == {
+                'physical'}
+    by = {t.name: t for t in TRIALS}
+    still = run_trial(by['standstill'], real)
+    assert still['pitch_rms_rad'] <= 0.005 and still['pitch_p2p_rad'] <= 0.01
+    assert still['drift_m'] <= 0.03 and still['armed_at_end']
+    demo = run_trial(by['demo'], real)
+    ideal = run_trial(by['demo'], load_config(repo_root / 'config' / 'mip.yaml'))
+    assert not demo['fell'] and demo['speed_rms_mps'] <= 1.2 * ideal['speed_rms_mps']
+    assert run_trial(by['slope_hold'], real)['drift_m'] <= 0.05
+    assert run_trial(by['crooked_imu'], real)['drift_m'] <= 0.05
+    assert run_trial(by['battery'], real)['ratio'] == pytest.approx(1.0, abs=0.05)
