@@ -391,14 +391,41 @@ def test_the_real_robot_profile_is_not_a_faulty_driver(ros_context, repo_root, a
     """mip_real.yaml's non-idealities (IMU misalignment and scale errors, lost samples,
     the drive's friction, backlash and battery) are the robot's, not the driver's: no FAIL.
     The active run without the gears' free play: a wheel pulse cannot tell the motor's
-    crossing of the 0.02 rad gap from a driver's delay (it reads 47.6 ms of dead time
-    against the design's 47.3 ms margin)."""
+    crossing of the gap from a driver's delay (the next test)."""
     report = doctor_on_sim(ros_context, repo_root, config='mip_real.yaml', active=active,
                            lockstep=active, rtf=0.0 if active else PASSIVE_RTF,
                            plant=[('drive.backlash', 0.0)] if active else ())
     assert not _failed(report), [c.line() for c in _failed(report)]
     c = _by(report['checks'])
     assert c['gravity'].value != pytest.approx(9.81, abs=0.02)      # the scale errors show
+
+
+@pytest.mark.slow
+def test_a_gears_free_play_reads_as_the_rotors_crossing_of_half_the_gap(ros_context,
+                                                                         repo_root):
+    """The wheels start mid-gap: the pulse's dead time grows by the time the free rotor
+    (``J w' = k V - c w`` from rest, :func:`mip_sim.backlash.motor_side`) takes to turn
+    through half the play; the check fails and its fix names the gear."""
+    from scipy.optimize import brentq
+
+    from mip_control.config import load_config
+    from mip_control.ros.doctor_probe import doctor_settings
+    from mip_sim.backlash import motor_side
+    cfg = load_config(repo_root / 'config' / 'mip_real.yaml')
+    b = cfg.node_params('plant_sim')['drive.backlash']
+    assert b > 0
+    model = cfg.model('plant_sim')
+    J, c = motor_side(model)
+    w, tau = model.motor.torque_per_volt * doctor_settings(cfg, 1.0, False).volts / c, J / c
+    crossing = brentq(lambda t: w * (t - tau * (1 - math.exp(-t / tau))) - b / 2, 1e-6, 1.0)
+    free = _by(doctor_on_sim(ros_context, repo_root, config='mip_real.yaml', active=True,
+                             lockstep=True, rtf=0.0, plant=[('drive.backlash', 0.0)])[
+        'checks'])['dead_time']
+    gap = _by(doctor_on_sim(ros_context, repo_root, config='mip_real.yaml', active=True,
+                            lockstep=True, rtf=0.0)['checks'])['dead_time']
+    assert free.ok and free.value < 5.0
+    assert gap.value - free.value == pytest.approx(1e3 * crossing, rel=0.05)
+    assert gap.ok is False and 'free play' in gap.fix
 
 
 @pytest.mark.slow

@@ -151,7 +151,9 @@ def wheel_checks(pulses: Sequence[Pulse], model_ab: tuple[float, float],
                          f"design's delay margin {delay_margin_ms:.1f} ms" + (
                              '' if good else ': the loop would go unstable'),
                          'cut the driver latency (publish on arrival, no queues), or '
-                         'detune the design (balance.max_deviation) for a larger margin',
+                         'detune the design (balance.max_deviation) for a larger margin; '
+                         'wheel encoders behind a gear with free play also read the '
+                         "motor's crossing of the gap as dead time",
                          'ms'))
     far = max((r for *_, r in gains), key=lambda r: abs(r - 1))
     text = ', '.join(f'{n.split("_")[0]} {g:.3g}' for n, g, _ in gains)
