@@ -45,6 +45,7 @@ from mip_control.control.ops import ARRAY, FLOAT, namespace
 from mip_control.models.base import PlantModel
 from mip_control.parameters.tables import STATE8_NAMES
 from mip_sim.drive import Drive
+from mip_sim.rk4_arrays import rk4_stacked
 from mip_sim.rk4_floats import rk4_floats
 
 __all__ = ['STATE8_NAMES', 'MassMatrix', 'Wrench', 'generalized_wrench', 'rates',
@@ -240,19 +241,17 @@ def rk4_step_components(xp, model: PlantModel, z, u_l, u_r, dt: float,
                         ground_pitch_limit: Optional[float], ground=None) -> list:
     """One RK4 step of :func:`rates` on the state components ``z``: ``xp = FLOAT`` on
     floats (one robot; without a wrench, a slope or a slip the same step written out,
-    :mod:`mip_sim.rk4_floats`), ``ARRAY`` on ``(N,)`` arrays (contiguous columns: faster
-    than ``(N, 8)`` rows and their slices)."""
+    :mod:`mip_sim.rk4_floats`), ``ARRAY`` on ``(N,)`` arrays (one stacked array,
+    :func:`mip_sim.rk4_arrays.rk4_stacked`)."""
     if not xp.batch and wrench is None and (ground is None or ground.grips_flat):
         first = None if ground is None else ground.first_rates(z, u_l, u_r)
         new = rk4_floats(model, mass if ground is None else ground.mass, z, u_l, u_r, dt,
                          ground_pitch_limit, first)
-    elif ground is None:    # (rates reads x', phi, phi', delta, delta')
-        new = _rk4(lambda s: rates(xp, model, s, u_l, u_r, wrench, mass, L,
-                                   ground_pitch_limit), z, dt, _READ)
-    else:                   # (the ground's rates without the dispatch of :func:`rates`)
-        new = _rk4(lambda s: ground.rates(xp, model, s, u_l, u_r, wrench, mass, L,
-                                          ground_pitch_limit), z, dt,
-                   _READ_WHEEL if len(z) > 8 else _READ)
+    else:   # (rates reads x', phi, phi', delta, delta'; the ground's: without the dispatch)
+        f = rates if ground is None else ground.rates
+        new = (rk4_stacked if xp.batch else _rk4)(   # a batch: mip_sim.rk4_arrays
+            lambda s: f(xp, model, s, u_l, u_r, wrench, mass, L, ground_pitch_limit), z, dt,
+            _READ_WHEEL if len(z) > 8 else _READ)
     if ground_pitch_limit is not None:
         new[2], new[3] = _clamp(xp, new[2], new[3], ground_pitch_limit)
     return new
