@@ -40,6 +40,7 @@ import math
 
 import numpy as np
 
+from mip_control.control import filter_arrays as _arrays
 from mip_control.control.estimate import Estimate
 from mip_control.control.estimator_config import EstimatorConfig
 from mip_control.control.filter_algebra import diag as _diag
@@ -351,7 +352,9 @@ class StateEstimator:
                         - g)
         var_a = (cfg.accel_noise_std ** 2 + cfg.accel_floor ** 2
                  + (cfg.adaptive_gain * excess) * (cfg.adaptive_gain * excess))
-        P = _pitch_covariance_predict(self._P, dt, F20, F21)
+        # (a batch: on stacked arrays, mip_control.control.filter_arrays)
+        P = (_arrays.pitch_covariance_predict if xp.batch else _pitch_covariance_predict)(
+            self._P, dt, F20, F21)
         # Q = 0.5 sg2 g g^T + var_a a a^T + diag(pitch, bias random walks), with the gyro
         # column g = [dt, 0, 0, 0] and the accelerometer column a = [0, 0, dt, dt^2 / 2]
         a2, a3 = dt, 0.5 * dt * dt
@@ -370,7 +373,7 @@ class StateEstimator:
         q = cfg.encoder_resolution
         R_s = r * r * q * q / 24 + cfg.travel_encoder_std ** 2
         innov_s = s_meas - s_pred
-        PH = [row[0] * h0 + row[3] for row in P]
+        PH = P[:, 0] * h0 + P[:, 3] if xp.batch else [row[0] * h0 + row[3] for row in P]
         S_s = h0 * PH[0] + PH[3] + R_s
         travel_out = self._outside_gate(innov_s, S_s)
         # the encoders disagree with the inertial prediction: an outlier is left out,
@@ -386,7 +389,8 @@ class StateEstimator:
         biases = self._biases() if xp.batch else None   # what a restart keeps (a batch)
         slip_pitch = self._slip_pitch(phi, P) if xp.batch else None
         self._z, self._P = xp.tree_where(travel_out, (self._z, P),
-                                         _kf_update(self._z, P, PH, S_s, innov_s))
+                                         (_arrays.kf_update if xp.batch else _kf_update)(
+                                             self._z, P, PH, S_s, innov_s))
         self._z[0] = _wrap(self._z[0])
         phi = self._z[0]
         c, s = xp.cos(phi), xp.sin(phi)
