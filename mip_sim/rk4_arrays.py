@@ -20,6 +20,12 @@ __all__ = ['rk4_stacked']
 def _rows(components, like: np.ndarray) -> np.ndarray:
     """``components`` (``(N,)`` arrays or floats, broadcast) as the rows of an array
     shaped as ``like``."""
+    try:                    # all (N,) arrays: one call (else numpy refuses the ragged list)
+        out = np.array(components, float)
+        if out.shape == like.shape:
+            return out
+    except ValueError:
+        pass
     out = np.empty_like(like)
     for i, c in enumerate(components):
         out[i] = c

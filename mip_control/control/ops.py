@@ -58,19 +58,28 @@ def _unstack_float(a):
 
 
 def _unstack_array(a):
-    return list(np.moveaxis(np.asarray(a, float), -1, 0).copy())
+    a = np.asarray(a, float)
+    return list((a.T if a.ndim == 2 else np.moveaxis(a, -1, 0)).copy())   # (C order: rows)
 
 
 def _stack_array(components):
+    try:                    # equal shapes, one or two axes: one call, then C order
+        out = np.array(components)
+        if out.ndim <= 2 and out.dtype != object:
+            return out.T.copy()
+    except ValueError:      # (floats among arrays: numpy refuses the ragged list)
+        pass
     return np.stack(np.broadcast_arrays(*components), axis=-1)
 
 
 def _any_array(mask):
-    return np.asarray(mask).any()         # (half the cost of np.any, a guard of every step)
+    # a guard of every step: count_nonzero is a quarter of the cost of ndarray.any (whose
+    # reduction's set-up is most of it on a small array); True as any() is (NaN counts)
+    return np.count_nonzero(mask) > 0
 
 
 def _all_array(mask):
-    return np.asarray(mask).all()
+    return np.count_nonzero(mask) == np.size(mask)
 
 
 def _tree_where(mask, a, b):
