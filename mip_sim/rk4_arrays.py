@@ -40,7 +40,10 @@ def rk4_stacked(f, z, dt: float, read=None) -> list:
     :func:`mip_sim.integrator._rk4` on the same ``z`` and ``read`` (module docstring:
     ``read`` is not needed, every component is formed)."""
     h2, h6 = 0.5 * dt, dt / 6.0
-    Z = np.array(z, float)
+    try:
+        Z = np.array(z, float)
+    except ValueError:      # (a float among the components: every robot's value)
+        Z = np.array(np.broadcast_arrays(*z), float)
     k1 = _rows(f(z), Z)
     k2 = _rows(f(Z + h2 * k1), Z)
     k3 = _rows(f(Z + h2 * k2), Z)

@@ -43,12 +43,13 @@ def test_the_stacked_rk4_step_is_the_column_step(config):
         for w in (None, wrench):
             def f(s):
                 return rates(ARRAY, model, s, u_l, u_r, w, mass, L, 1.55)
-            stacked = rk4_stacked(f, z, 1e-3, _READ)
-            columns = integrator._rk4(f, z, 1e-3, _READ)
-            assert len(stacked) == 8
-            for k, (a, b) in enumerate(zip(stacked, columns)):
-                assert np.array_equal(a, b), f'component {k}'
-            assert not np.array_equal(stacked[2], z[2])      # it did step
+            for start in (z, [0.0] + z[1:]):    # (a float component: every robot's)
+                stacked = rk4_stacked(f, start, 1e-3, _READ)
+                columns = integrator._rk4(f, start, 1e-3, _READ)
+                assert len(stacked) == 8
+                for k, (a, b) in enumerate(zip(stacked, columns)):
+                    assert np.array_equal(a, b), f'component {k}'
+                assert not np.array_equal(stacked[2], z[2])      # it did step
 
 
 def _run(config, plants, monkeypatch=None):
