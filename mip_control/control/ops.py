@@ -83,8 +83,8 @@ def _all_array(mask):
 
 
 def _tree_where(mask, a, b):
-    if isinstance(a, (list, tuple)):
-        return type(a)(_tree_where(mask, u, v) for u, v in zip(a, b))
+    if isinstance(a, (list, tuple)):        # (a list comprehension: no generator per node)
+        return type(a)([_tree_where(mask, u, v) for u, v in zip(a, b)])
     return np.where(mask, a, b)
 
 
