@@ -25,6 +25,7 @@ from mip_control.cli.sweep_common import (
     common_arguments,
     interrupted,
     interruptible_plan,
+    print_report,
     refuse_without_extra,
 )
 
@@ -78,7 +79,7 @@ def compare_main(args, config) -> int:
 
 def _maps(args, plan, laws, ctrl_c) -> int:
     from mip_control.sweep.compare import compare_summary, format_compare, law_plan, write_compare
-    from mip_control.sweep.report import summarise, to_json
+    from mip_control.sweep.report import summarise
     from mip_control.sweep.runner import SchedulerUnreachable, open_client, run_plan
     kind = plan.kind
     plans, runs = {}, {}
@@ -108,12 +109,7 @@ def _maps(args, plan, laws, ctrl_c) -> int:
     c = compare_summary(kind, plan, summaries, stopped, plans, runs)
     if args.out:
         c['files'] = [str(p) for p in write_compare(kind, plans, runs, c, args.out)]
-    if args.json:
-        print(to_json(c))
-    else:
-        sys.stdout.write(format_compare(c))
-        for path in c.get('files', ()):
-            print(f'wrote {path}')
+    print_report(c, args.json, format_compare)
     if stopped:
         print(f"mip sweep compare {kind}: interrupted; kept {', '.join(runs)}", file=sys.stderr)
         return 130
@@ -158,12 +154,7 @@ def _tracking(args, config, laws) -> int:
         t['files'] = [str(atomic_write(out / 'compare_tracking.csv', table)),
                       str(atomic_write(out / 'compare_tracking_summary.json',
                                        lambda f: f.write(to_json(t))))]
-    if args.json:
-        print(to_json(t))
-    else:
-        sys.stdout.write(format_tracking(t))
-        for path in t.get('files', ()):
-            print(f'wrote {path}')
+    print_report(t, args.json, format_tracking)
     return 0
 
 

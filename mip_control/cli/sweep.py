@@ -26,6 +26,7 @@ from mip_control.cli.sweep_common import (
     check_runner_arguments,
     interrupted,
     interruptible_plan,
+    print_report,
     refuse_without_extra,
 )
 
@@ -48,7 +49,7 @@ def sweep_main(args, config) -> int:
         return compare_main(args, config)
     if refuse_without_extra(not args.no_progress):
         return 2
-    from mip_control.sweep.report import format_summary, summarise, to_json, write_outputs
+    from mip_control.sweep.report import format_summary, summarise, write_outputs
     from mip_control.sweep.runner import SchedulerUnreachable, open_client, run_plan
     check_runner_arguments(args)
     ctrl_c = CtrlC()
@@ -74,12 +75,7 @@ def sweep_main(args, config) -> int:
         summary = summarise(plan, run)
         if args.out:
             summary['files'] = [str(p) for p in write_outputs(plan, run, summary, args.out)]
-        if args.json:
-            print(to_json(summary))
-        else:
-            sys.stdout.write(format_summary(summary))
-            for path in summary.get('files', ()):
-                print(f'wrote {path}')
+        print_report(summary, args.json, format_summary)
         if run.interrupted:
             print(f'mip sweep {args.kind}: interrupted; {int(run.done.sum())} of {plan.runs} '
                   'runs finished and kept', file=sys.stderr)

@@ -19,7 +19,7 @@ from mip_control.parameters.spec import ParameterError
 
 __all__ = ['SWEEP_EXTRA', 'common_arguments', 'add_kind_parsers', 'add_grid_parser',
            'build_plan', 'interruptible_plan', 'check_runner_arguments', 'missing_extra',
-           'refuse_without_extra', 'CtrlC', 'interrupted']
+           'refuse_without_extra', 'CtrlC', 'interrupted', 'print_report']
 
 #: What ``pip`` installs for ``mip sweep`` (setup.py's ``sweep`` extra: Dask, tqdm).
 SWEEP_EXTRA = "pip install 'mip_balance[sweep]'"
@@ -232,6 +232,17 @@ def interruptible_plan(args, config, ctrl_c: CtrlC):
             return build_plan(args, config)
     except KeyboardInterrupt:
         return None
+
+
+def print_report(report: dict, as_json: bool, format_text) -> None:
+    """A sweep's report on stdout: JSON, or ``format_text(report)`` and the files written."""
+    if as_json:
+        from mip_control.sweep.report import to_json
+        print(to_json(report))
+        return
+    sys.stdout.write(format_text(report))
+    for path in report.get('files', ()):
+        print(f'wrote {path}')
 
 
 def interrupted(kind: str) -> int:
