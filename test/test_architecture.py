@@ -4,6 +4,7 @@ lines). Read from the source with ``ast``; nothing is imported."""
 from __future__ import annotations
 
 import ast
+from functools import lru_cache
 from pathlib import Path
 
 import pytest
@@ -66,9 +67,17 @@ def _modules() -> dict[str, Path]:
 MODULES = _modules()
 
 
-def _imports(path: Path, name: str) -> set[str]:
-    """Every module ``path`` imports, wherever in the file (lazy imports count)."""
-    tree = ast.parse(path.read_text(), str(path))
+@lru_cache(maxsize=None)
+def _tree(path: Path) -> ast.Module:
+    """The parsed module, once per worker (parsed when a test first asks, not at collection)."""
+    return ast.parse(path.read_text(), str(path))
+
+
+@lru_cache(maxsize=None)
+def imports(name: str) -> frozenset[str]:
+    """Every module ``name`` imports, wherever in the file (lazy imports count)."""
+    path = MODULES[name]
+    tree = _tree(path)
     package = name if path.name == '__init__.py' else name.rpartition('.')[0]
     found = set()
     for node in ast.walk(tree):
@@ -81,16 +90,13 @@ def _imports(path: Path, name: str) -> set[str]:
                 base = '.'.join(up[:len(up) - node.level + 1] + ([base] if base else []))
             found.add(base)
             found.update(f'{base}.{a.name}' for a in node.names)
-    return found
-
-
-IMPORTS = {name: _imports(path, name) for name, path in MODULES.items()}
+    return frozenset(found)
 
 
 def test_the_scan_sees_the_project():
     assert 'mip_control.control.balance' in MODULES and 'mip_sim.closed_loop' in MODULES
-    assert 'rclpy' in {m.split('.')[0] for m in IMPORTS['mip_control.ros.lifecycle']}
-    assert 'mip_control.bags.reader' in IMPORTS['mip_control.analysis.runs']
+    assert 'rclpy' in {m.split('.')[0] for m in imports('mip_control.ros.lifecycle')}
+    assert 'mip_control.bags.reader' in imports('mip_control.analysis.runs')
     assert len(MODULES) > 40
 
 
@@ -103,19 +109,19 @@ def test_every_module_has_a_room():
 @pytest.mark.parametrize('name', sorted(n for n in MODULES if n not in PACKAGES))
 def test_each_room_imports_only_the_rooms_below_it(name):
     mine = room(name)
-    project = {m for m in IMPORTS[name] if m.split('.')[0] in PACKAGES and m not in PACKAGES}
+    project = {m for m in imports(name) if m.split('.')[0] in PACKAGES and m not in PACKAGES}
     upward = sorted(m for m in project if room(m) != mine and room(m) not in LAYERS[mine])
     assert not upward, f'{name} ({mine}) imports {upward}; {mine} may import {sorted(LAYERS[mine])}'
 
 
 @pytest.mark.parametrize('name', sorted(n for n in MODULES if n not in PACKAGES))
 def test_ros_only_in_the_nodes_the_bench_and_the_commands(name):
-    ros = sorted(m for m in IMPORTS[name] if m.split('.')[0] in ROS_MODULES)
+    ros = sorted(m for m in imports(name) if m.split('.')[0] in ROS_MODULES)
     assert room(name) in ROS_ROOMS or not ros, (name, ros)
 
 
 def _prints(path: Path) -> list[int]:
-    tree = ast.parse(path.read_text(), str(path))
+    tree = _tree(path)
     return [n.lineno for n in ast.walk(tree) if isinstance(n, ast.Call)
             and isinstance(n.func, ast.Name) and n.func.id == 'print']
 
@@ -135,7 +141,7 @@ def test_only_the_commands_print(name):
 
 def test_no_import_cycles():
     graph = {name: {m for m in deps if m in MODULES and m != name}
-             for name, deps in IMPORTS.items()}
+             for name, deps in ((n, imports(n)) for n in MODULES)}
     # a package's __init__ is not an edge of its own: importing a.b.c imports a.b
     state: dict[str, int] = {}
     stack: list[str] = []

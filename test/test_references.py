@@ -55,14 +55,13 @@ def _python_text(path: Path) -> list[tuple[int, str]]:
     return out
 
 
-def _texts() -> list[tuple[Path, int, str]]:
+@lru_cache(maxsize=None)
+def texts() -> tuple[tuple[Path, int, str], ...]:
+    """Every comment, string and Markdown line, read when a test first asks (not at collection)."""
     out = [(p, line, text) for p in PY_FILES for line, text in _python_text(p)]
     for p in MD_FILES:
         out += [(p, k + 1, line) for k, line in enumerate(p.read_text().splitlines())]
-    return out
-
-
-TEXTS = _texts()
+    return tuple(out)
 
 
 @lru_cache(maxsize=None)
@@ -91,7 +90,7 @@ def _exists(relative: str, base: Path = ROOT) -> bool:
 
 def _found(pattern, check) -> list[str]:
     bad = []
-    for path, line, text in TEXTS:
+    for path, line, text in texts():
         for m in pattern.finditer(text):
             if not check(m.group(0), path):
                 at = line + text.count('\n', 0, m.start())
@@ -100,7 +99,7 @@ def _found(pattern, check) -> list[str]:
 
 
 def test_the_scan_sees_the_prose():
-    joined = '\n'.join(t for _, _, t in TEXTS)
+    joined = '\n'.join(t for _, _, t in texts())
     assert 'mip_control.conventions.interface' in joined and 'docs/interface.md' in joined
     assert len(DOTTED.findall(joined)) > 100 and len(REPO_PATH.findall(joined)) > 100
     assert 'mip_control' in TOP and 'docs' in TOP
