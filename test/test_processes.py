@@ -133,6 +133,7 @@ def test_bad_gain_stops_controller_with_one_message(tmp_path, repo_root, domain_
     _assert_one_line(_run_all(cases, dict(os.environ, ROS_DOMAIN_ID=str(domain_id))))
 
 
+@pytest.mark.faults
 def test_mip_run_interrupted_keeps_its_bag(tmp_path, domain_id):
     """Ctrl-C during ``mip run``: exit 130, one line, and a readable bag."""
     from mip_control.bags.reader import read_topics

@@ -160,6 +160,7 @@ def recording(ros_context, domain_id, out, storage, topics):
             pub.node.destroy_node()
 
 
+@pytest.mark.faults
 @pytest.mark.parametrize('sig, storage', [(signal.SIGINT, 'mcap'), (signal.SIGTERM, 'sqlite3')])
 def test_signal_keeps_every_message(ros_context, domain_id, tmp_path, sig, storage):
     from rclpy.duration import Duration
