@@ -99,6 +99,21 @@ def ros_context(domain_id):
 
 
 @pytest.fixture
+def loop(ros_context, repo_root):
+    """``make(config, steps, **kw)``: a lockstep :class:`ros_loop.Loop` of the four nodes on
+    this test's context (``config`` a file of ``config/``), closed after the test."""
+    from ros_loop import Loop
+    made = []
+
+    def make(config, steps, **kw):
+        made.append(Loop(ros_context, repo_root / 'config' / config, steps, **kw))
+        return made[-1]
+    yield make
+    for lp in made:
+        lp.close()
+
+
+@pytest.fixture
 def repo_root() -> Path:
     """Return the root of the source tree (where setup.py is)."""
     return Path(__file__).resolve().parents[1]

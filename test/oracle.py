@@ -25,3 +25,16 @@ def reference(f, x, t_end, u, samples=2001):
                     atol=1e-12, t_eval=t)
     assert sol.success, sol.message
     return sol.y.T
+
+
+def energy_rates(model, scale, seed, count=20, h=1e-6):
+    """``(x, dE/dt)`` at ``count`` random states ``x ~ N(0, diag(scale)^2)`` at zero input:
+    the energy's rate along the flow by a central difference of ``model.energy`` over
+    ``x +- h x'`` (independent of any power formula the model may have)."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for _ in range(count):
+        x = rng.normal(size=len(scale)) * np.asarray(scale, float)
+        f = model.derivative(x, np.zeros(2))
+        out.append((x, (model.energy(x + h * f) - model.energy(x - h * f)) / (2 * h)))
+    return out

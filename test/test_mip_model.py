@@ -5,7 +5,7 @@ import math
 
 import numpy as np
 import pytest
-from oracle import reference, rk4
+from oracle import energy_rates, reference, rk4
 
 from mip_control.models.base import numerical_jacobian
 from mip_control.models.mip import PRINTED, REP103_FROM_DOC, MipModel, document_linearization
@@ -148,12 +148,7 @@ def test_power_of_the_document_generalised_forces(tables):
     document's model is not passive (energy rises briefly when x' (x'/r + phi') < 0)."""
     model = MipModel(tables)
     kb, r = 0.643371, 0.093                       # eta_g eta_m K_m K_g^2 K_e / R_a; Table 4.1
-    rng = np.random.default_rng(3)
-    for _ in range(20):
-        x = rng.normal(size=6) * [1, 1, 1.5, 2, 1, 1]
-        f = model.derivative(x, np.zeros(2))
-        h = 1e-6
-        dE = (model.energy(x + h * f) - model.energy(x - h * f)) / (2 * h)
+    for x, dE in energy_rates(model, [1, 1, 1.5, 2, 1, 1], seed=3):
         C = -2 * kb * x[1] / r
         assert dE == pytest.approx(C * (x[1] / r + x[3]), rel=1e-6, abs=1e-8)
 
@@ -162,12 +157,7 @@ def test_physical_reaction_is_passive_and_pitches_back(tables):
     """reaction_torque: physical: Q_phi = -C, back-emf on x'/r - phi' (document 003 eq. 6)."""
     model = MipModel(dict(tables, reaction_torque='physical'))
     kb, r = 0.643371, 0.093
-    rng = np.random.default_rng(4)
-    for _ in range(20):
-        x = rng.normal(size=6) * [1, 1, 1.5, 2, 1, 1]
-        f = model.derivative(x, np.zeros(2))
-        h = 1e-6
-        dE = (model.energy(x + h * f) - model.energy(x - h * f)) / (2 * h)
+    for x, dE in energy_rates(model, [1, 1, 1.5, 2, 1, 1], seed=4):
         assert dE == pytest.approx(-2 * kb * (x[1] / r - x[3]) ** 2, rel=1e-6, abs=1e-8)
     fwd = model.derivative(np.zeros(6), np.array([1.0, 1.0]))
     assert fwd[1] > 0 and fwd[3] < 0

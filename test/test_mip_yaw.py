@@ -11,7 +11,7 @@ import math
 
 import numpy as np
 import pytest
-from oracle import reference, rk4
+from oracle import energy_rates, reference, rk4
 
 from mip_control.config import load_config
 from mip_control.control.design import design_steering
@@ -124,12 +124,7 @@ def test_physical_yaw_energy_falls_by_the_motors_dissipation(physical):
     """With back-emf and zero input: ``dE/dt = -kb (w_L^2 + w_R^2)`` (each motor's speed
     relative to the body), so the energy never increases; RK4 from a turning swing."""
     model = MipModel(physical)
-    rng = np.random.default_rng(9)
-    for _ in range(20):
-        x = rng.normal(size=6) * [1, 1, 1.5, 2, 1, 2]
-        f = model.derivative(x, np.zeros(2))
-        h = 1e-6
-        dE = (model.energy(x + h * f) - model.energy(x - h * f)) / (2 * h)
+    for x, dE in energy_rates(model, [1, 1, 1.5, 2, 1, 2], seed=9):
         w_l = (x[1] - D / 2 * x[5]) / R - x[3]
         w_r = (x[1] + D / 2 * x[5]) / R - x[3]
         assert dE == pytest.approx(-KB * (w_l ** 2 + w_r ** 2), rel=1e-6, abs=1e-8)

@@ -1,7 +1,7 @@
 """What the nodes take from outside, and what they refuse: stamped commands, parameters
 that cannot change, a second commander on wheel_cmd, log lines per cause.
 
-The four nodes in one process, lockstep on sim time (the ``Loop`` of test_ros_graph.py):
+The four nodes in one process, lockstep on sim time (the ``loop`` fixture of conftest):
 every number below is the same on every run.
 """
 from __future__ import annotations
@@ -13,25 +13,12 @@ from geometry_msgs.msg import TwistStamped
 from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
 from sensor_msgs.msg import JointState
-from test_ros_graph import Loop
 
 from mip_control.parameters.tables import NODE_NAMES
 from mip_control.ros.diagnostics import ThrottledWarning
 from mip_control.ros.qos import COMMAND_QOS
 
 pytestmark = pytest.mark.slow
-
-
-@pytest.fixture
-def loop(ros_context, repo_root):
-    made = []
-
-    def make(config, steps, **kw):
-        made.append(Loop(ros_context, repo_root / 'config' / config, steps, **kw))
-        return made[-1]
-    yield make
-    for lp in made:
-        lp.close()
 
 
 class StampedTeleop:

@@ -6,55 +6,15 @@ through the parameter services (validate, rebuild, refuse with the reason). Clos
 behaviour is tested on the ROS-free loop (``test_closed_loop.py``), which reproduces this
 graph to 1e-9 (``test_closed_loop_pure.py``).
 """
-import math
 
 import numpy as np
 import pytest
 from rclpy.parameter import Parameter
 
 from mip_control.control.design import design_balance
-from mip_control.ros.director import Director
-from mip_control.ros.graph import build_nodes, run_loop
-from mip_control.ros.lifecycle import RosSession
 from mip_control.scenario import Scenario
 
 pytestmark = pytest.mark.slow
-
-
-class Loop:
-    """The closed loop of one test, stepped by :meth:`run`."""
-
-    def __init__(self, ctx, config, steps, plant=(), node_extra=None, cmd_until=math.inf):
-        extra = {k: dict(v) for k, v in (node_extra or {}).items()}
-        extra.setdefault('plant_sim', {}).update(
-            {f'initial_state.{k}': float(v) for k, v in plant})
-        self.ros = RosSession(context=ctx, signals=False).__enter__()
-        self.nodes = build_nodes(config, context=ctx, lockstep=True, rtf=0.0, seed=0,
-                                 node_extra=extra)
-        self.director = Director(Scenario(steps), context=ctx, cmd_until=cmd_until,
-                                 start_plant=True)
-        self.ros.add(*self.nodes, self.director)
-        self.executor = self.ros.executor
-        self.plant, self.estimator, self.steering, self.balance = self.nodes
-
-    def run(self, duration):
-        run_loop(self.ros, self.director, duration, wall_timeout=120)
-        return self.director.arrays()
-
-    def close(self):
-        self.ros.__exit__(None, None, None)
-
-
-@pytest.fixture
-def loop(ros_context, repo_root):
-    made = []
-
-    def make(config, steps, **kw):
-        made.append(Loop(ros_context, repo_root / 'config' / config, steps, **kw))
-        return made[-1]
-    yield make
-    for lp in made:
-        lp.close()
 
 
 def window(a, t0, t1):
