@@ -47,6 +47,14 @@ def _refused(capsys, *argv) -> str:
     return err
 
 
+def test_a_file_that_is_not_yaml_is_one_line_naming_where(tmp_path, capsys):
+    bad = _file(tmp_path, MIP.replace('      r: 0.093', '      r: [0.093', 1), 'broken.yaml')
+    err = _refused(capsys, 'params', '--config', str(bad))
+    assert f'{bad}: cannot read params file:' in err
+    line = 1 + next(k for k, x in enumerate(MIP.splitlines()) if x.startswith('      r: '))
+    assert f'line {line}' in err          # where the unclosed sequence begins
+
+
 def test_a_misspelled_section_is_refused_with_the_nodes_name(tmp_path, capsys):
     bad = _misspelled_section(tmp_path)
     err = _refused(capsys, 'params', '--config', str(bad))

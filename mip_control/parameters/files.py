@@ -103,9 +103,15 @@ def flatten(tree: Mapping, prefix: str = '') -> dict[str, Any]:
     return flat
 
 
+#: libyaml's parser where PyYAML has it (its wheels do): the same safe documents, parsed
+#: about ten times faster than by the pure-Python parser (every ``mip`` command and test
+#: reads the packaged files)
+_SAFE_LOADER = getattr(yaml, 'CSafeLoader', yaml.SafeLoader)
+
+
 def _load(path: Path) -> Mapping:
     try:
-        doc = yaml.safe_load(path.read_text())
+        doc = yaml.load(path.read_text(), Loader=_SAFE_LOADER)
     except (OSError, yaml.YAMLError) as exc:
         message = ' '.join(str(exc).split())
         raise ParameterError(f'{path}: cannot read params file: {message}') from None
