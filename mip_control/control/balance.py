@@ -215,11 +215,24 @@ class BalanceController:
             return False, (f'odom is late (bridging a gap since t = {self.time:.3f} s); arm '
                            'again once it flows')
         was = self.safety.armed
-        ok, message = self.safety.request_arm(arm, self.phi, now, self.pitch_std, robots)
+        ok, message = self.safety.request_arm(arm, self.phi, now, self.pitch_std, robots,
+                                              *self._trim_ready())
         if arm:
             self.law.reset(ok & xp.not_(was))
-            self.compensation.reset(ok & xp.not_(was))
+            self.compensation.arm(ok & xp.not_(was))
         return ok, message
+
+    def _trim_ready(self):
+        """``(ready, why not)``: with ``compensation.trim_at_rest`` a robot at rest arms once
+        its trim has learnt from ``arm_hold_time`` of rest (the hold automatic arming asks
+        for)."""
+        comp, hold = self.compensation, self.config.params['arm_hold_time']
+        samples = hold / self.dt
+        ready = comp.ready(samples)
+        if self.xp.batch or ready is True or ready:
+            return ready, ''
+        return ready, (f'the trim is learning the balance point at rest ({comp.trim_samples:.0f}'
+                       f' of {samples:.0f} samples, arm_hold_time {hold:g} s)')
 
     def set_battery(self, voltage) -> bool:
         """A ``battery_state`` voltage (V) for ``compensation.battery_nominal`` (a batch:
@@ -312,21 +325,27 @@ class BalanceController:
             self.reference.reset(v, restart)
         before = self.safety.armed
         fresh = clock is None or clock - stamp <= self.config.params['stale_timeout']
-        self.safety.update(phi, stamp, stale=False, pitch_std=self.pitch_std, fresh=fresh)
+        self.safety.update(phi, stamp, stale=False, pitch_std=self.pitch_std, fresh=fresh,
+                           ready=self._trim_ready()[0])
         armed = self.safety.armed & valid
         target = self.speed.step(stamp, dt)
+        comp = self.compensation
         if not xp.any(armed):
+            comp.rest(stamp, v, phi, phi_dot)   # compensation.trim_at_rest
             self.speed.reset()
             self.reference.reset()
             self._last = None
             return self._out(0.0, 0.0, False)
         self.law.reset(armed & xp.not_(before))
-        comp = self.compensation
         if xp.any(restart):
             comp.restarted(stamp, restart & before)
-        comp.reset(armed & xp.not_(before))
+        comp.arm(armed & xp.not_(before))
         ref = self.reference.step(target, dt)
-        backoff = comp.observe(stamp, v, phi, phi_dot, ref.x_dot)   # trim, slip
+        if comp.config.trim_at_rest and xp.batch:   # the disarmed robots of a batch: at rest
+            backoff = comp.observe(stamp, v, phi, phi_dot, xp.where(armed, ref.x_dot, 0.0),
+                                   xp.not_(armed))
+        else:
+            backoff = comp.observe(stamp, v, phi, phi_dot, ref.x_dot)   # trim, slip
         phi_c = comp.pitch(phi)                 # the pitch of the trimmed balance point
         limit = comp.limit(self.model.input_limit * self.safety.limit_scale(stamp, phi),
                            self.model.input_limit)

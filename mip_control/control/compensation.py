@@ -100,6 +100,7 @@ TRIM_STILL_SPEED = 0.01
 #: model's prediction holds (at 0.2 rad its sin(phi) is 0.7 % off, a residual the trim would
 #: take for an offset).
 TRIM_PITCH_BAND = 0.05
+REST_BAND = 0.1
 
 
 def trim_time(model_poles, slowdown: float) -> float:
@@ -146,6 +147,8 @@ class CompensationConfig:
     rows: tuple = ((0.0,) * 4, (0.0,) * 4)
     input_offset: bool = False
     input_offset_limit: float = 0.0
+    trim_at_rest: bool = False
+    rest_samples: float = 0.0
 
     @property
     def predicts(self) -> bool:
@@ -176,6 +179,10 @@ def compensation_config(model_poles, design: BalanceDesign,
     if input_offset and not params['compensation.trim']:
         raise DesignError('compensation.input_offset is a part of the trim\'s observer: it '
                           'needs compensation.trim: true')
+    at_rest = bool(params['compensation.trim_at_rest'])
+    if at_rest and not params['compensation.trim']:
+        raise DesignError('compensation.trim_at_rest is a part of the trim\'s observer: it '
+                          'needs compensation.trim: true')
     integral_gain = 0.0
     if params['compensation.integral']:
         integral_gain = -design.gains[0] / integral_time(design,
@@ -188,7 +195,8 @@ def compensation_config(model_poles, design: BalanceDesign,
         params['compensation.deadzone_band'], params['compensation.battery_nominal'],
         params['compensation.slip_threshold'], params['compensation.slip_filter'],
         params['compensation.slip_hold'], params['compensation.slip_backoff'], rows,
-        input_offset, params['compensation.input_offset_limit'])
+        input_offset, params['compensation.input_offset_limit'], at_rest,
+        params['arm_hold_time'] / dt)
 
 
 def _radius(design: BalanceDesign, ti: float) -> float:
@@ -261,6 +269,7 @@ class Compensation:
         self.slip_until = full(robots, -math.inf)  # backing off until this time (s)
         self.slipping = full(robots, 0.0) > 0.0
         self.slips = full(robots, 0.0)             # slips detected (onsets)
+        self.at_rest = full(robots, 0.0) > 0.0     # the last disarmed sample was at rest
         self._previous = None                      # (v, phi, phi_dot, u) of the last period
         self._valid = full(robots, 0.0) > 0.0      # where _previous is this run's
 
@@ -273,6 +282,37 @@ class Compensation:
         ``mask``); the battery voltage is kept."""
         self.xp.assign(self, mask, trim=0.0, trim_samples=0.0, input_offset=0.0, integral=0.0,
                        slip_accel=0.0, _valid=False)
+
+    def arm(self, mask=None) -> None:
+        """The robot arms (where ``mask``): :meth:`reset`, or with
+        ``compensation.trim_at_rest`` only the integral and the slip residual (the trim,
+        the input offset and the last sample, learnt at rest, are kept)."""
+        if not self.config.trim_at_rest:
+            self.reset(mask)
+            return
+        xp = self.xp
+        learnt = self.trim_samples >= self.config.rest_samples
+        self.reset(mask & xp.not_(learnt))
+        xp.assign(self, mask & learnt, integral=0.0, slip_accel=0.0)
+
+    def ready(self, samples: float | None = None):
+        """Where arming need not wait for the trim: ``compensation.trim_at_rest`` off, the
+        robot not at rest (moving: nothing to learn by waiting), or the trim has learnt
+        from ``samples`` of them (a mask, or True)."""
+        if not self.config.trim_at_rest:
+            return True
+        samples = self.config.rest_samples if samples is None else samples
+        return self.xp.not_(self.at_rest) | (self.trim_samples >= samples)
+
+    def rest(self, t: float, v, phi, phi_dot) -> None:
+        """A disarmed sample (no command given): with ``compensation.trim_at_rest`` the
+        trim's observer learns from it where the robot is at rest (:meth:`observe`), and
+        keeps it for the next prediction with a zero command."""
+        if not self.config.trim_at_rest:
+            return
+        self.observe(t, v, phi, phi_dot, 0.0, disarmed=True)
+        self._previous = (v, phi, phi_dot, 0.0 * v)
+        self._valid = full(self.robots, 1.0) > 0.0
 
     # -- the law's inputs ----------------------------------------------------------------
     def set_battery(self, voltage) -> bool:
@@ -300,12 +340,14 @@ class Compensation:
             return limit
         return self.xp.minimum(limit, full_scale * self._battery_ratio())
 
-    def observe(self, t: float, v, phi, phi_dot, ref_speed=0.0):
+    def observe(self, t: float, v, phi, phi_dot, ref_speed=0.0, disarmed=False):
         """This sample against the prediction from the last: update the trim and the slip
         detection; returns the factor on the commands (``None`` with slip detection off;
         else 1, or ``slip_backoff`` while a slip is detected and ``slip_hold`` after).
         ``ref_speed``: the reference's speed; the trim learns only where it is below
-        :data:`TRIM_STILL_SPEED` and the trimmed pitch within :data:`TRIM_PITCH_BAND`."""
+        :data:`TRIM_STILL_SPEED` and the trimmed pitch within :data:`TRIM_PITCH_BAND`;
+        where ``disarmed`` (a mask) only at rest, the speed ``v`` below
+        :data:`TRIM_STILL_SPEED` too."""
         c, xp = self.config, self.xp
         if not c.predicts:
             return None
@@ -317,8 +359,13 @@ class Compensation:
             r_v = v - (a1 * pv + a2 * (pphi - self.trim) + a3 * pphi_dot + b1 * pu)
             r_w = phi_dot - (c1 * pv + c2 * (pphi - self.trim) + c3 * pphi_dot + d1 * pu)
             if c.trim_gain:
+                band = xp.abs(pphi - self.trim)
                 learn = self._valid & (xp.abs(ref_speed) < TRIM_STILL_SPEED) & (
-                    xp.abs(pphi - self.trim) < TRIM_PITCH_BAND)
+                    band < TRIM_PITCH_BAND)
+                if c.trim_at_rest:
+                    rest = disarmed & (xp.abs(v) < TRIM_STILL_SPEED) & (band < REST_BAND)
+                    self.at_rest = rest
+                    learn = xp.where(disarmed, self._valid & rest, learn)
                 lim = c.trim_limit
                 # a growing-memory mean of the offset seen, then forgetting at tau_trim
                 self.trim_samples = self.trim_samples + learn
@@ -338,8 +385,9 @@ class Compensation:
             if c.slip_threshold > 0.0:
                 alpha = c.dt / (c.dt + c.slip_filter)
                 accel = self.slip_accel + alpha * (r_v / c.dt - self.slip_accel)
-                self.slip_accel = xp.where(self._valid, accel, self.slip_accel)
-                now = self._valid & (xp.abs(self.slip_accel) > c.slip_threshold)
+                armed = self._valid & xp.not_(disarmed) if c.trim_at_rest else self._valid
+                self.slip_accel = xp.where(armed, accel, self.slip_accel)
+                now = armed & (xp.abs(self.slip_accel) > c.slip_threshold)
                 self.slips = self.slips + (now & xp.not_(self.slipping))
                 self.slip_until = xp.where(now, t + c.slip_hold, self.slip_until)
         if c.slip_threshold <= 0.0:
@@ -385,6 +433,9 @@ class Compensation:
                                                    + c.integral_gain * position_error * c.dt))
             self.integral = xp.where(run, integral, self.integral)
         if c.predicts:
+            if c.trim_at_rest:                  # a disarmed robot of a batch: at rest
+                u_theta = xp.where(armed, u_theta, 0.0)
+                run = run | xp.not_(armed)
             self._previous = (v, phi, phi_dot, u_theta)
             self._valid = run
 

@@ -108,11 +108,14 @@ class SafetyMonitor:
     def _converged(self, pitch_std):
         return True if pitch_std is None else pitch_std <= self.arm_max_pitch_std
 
-    def request_arm(self, arm: bool, phi, now: float, pitch_std=None, robots=None):
+    def request_arm(self, arm: bool, phi, now: float, pitch_std=None, robots=None,
+                    ready=True, waiting: str = ''):
         """Service request; returns ``(success, message)``.
 
         ``robots``: which robots of a batch ask (a mask; default all); their success is
-        a mask and the message empty.
+        a mask and the message empty. ``ready``: False (where) the controller still waits
+        at rest (the trim learning, ``compensation.trim_at_rest``), ``waiting`` then says
+        why.
         """
         xp = self.xp
         asking = True if robots is None else robots
@@ -125,15 +128,17 @@ class SafetyMonitor:
             return xp.where(asking, False, False), 'no state estimate yet'
         beyond = xp.abs(phi) >= self.arm_max_angle
         converged = self._converged(pitch_std)
-        ok = asking & xp.not_(beyond) & converged
+        ok = asking & xp.not_(beyond) & converged & (ready | self.armed)
         self._arm(ok & xp.not_(self.armed), now, 'armed on request')
         if xp.batch or ok:
             return ok, ('' if xp.batch else 'armed')
         if beyond:
             return False, (f'pitch {phi:.3f} rad is beyond arm_max_angle '
                            f'{self.arm_max_angle:.3f} rad')
-        return False, (f'state estimate not converged (pitch std {pitch_std:.4f} rad > '
-                       f'arm_max_pitch_std {self.arm_max_pitch_std:.4f} rad)')
+        if not converged:
+            return False, (f'state estimate not converged (pitch std {pitch_std:.4f} rad > '
+                           f'arm_max_pitch_std {self.arm_max_pitch_std:.4f} rad)')
+        return False, waiting
 
     def _note(self, state: int, reason, now) -> None:
         if self.xp.batch:
@@ -161,9 +166,11 @@ class SafetyMonitor:
         """The time base started over (a restarted plant): disarm, forget the timers."""
         self._disarm(True, _DISARMED, reason, now)
 
-    def update(self, phi, now: float, stale: bool, pitch_std=None, fresh: bool = True):
+    def update(self, phi, now: float, stale: bool, pitch_std=None, fresh: bool = True,
+               ready=True):
         """Supervise one period given the pitch estimate (and its std, for arming);
-        ``fresh``: the estimate is recent on the node clock (else no automatic arming)."""
+        ``fresh``: the estimate is recent on the node clock (else no automatic arming);
+        ``ready``: as for :meth:`request_arm` (automatic arming waits for it too)."""
         xp = self.xp
         armed = self.armed
         tipped = armed & (xp.abs(phi) > self.tip_over_angle)
@@ -179,7 +186,7 @@ class SafetyMonitor:
                     & self._converged(pitch_std)
                 since = self._upright_since
                 new = upright & xp.isnan(since)
-                due = upright & (now - since >= self.arm_hold_time)
+                due = upright & (now - since >= self.arm_hold_time) & ready
                 self._upright_since = xp.where(new, now, xp.where(
                     waiting & xp.not_(upright), _NONE, since))
                 self._arm(due, now, f'armed: held upright for {self.arm_hold_time:g} s')
