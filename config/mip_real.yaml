@@ -139,6 +139,10 @@
                                #   in mip.yaml (each changes the ideal robot's runs)
       trim: true               # override: balance-point trim: the 1 deg crooked IMU above
                                #   (and any off-centre mass) would make it creep away
+      trim_at_rest: true       # override: the trim learns while disarmed at rest, and an arm
+                               #   request waits for arm_hold_time of it (armed on its balance
+                               #   point: standstill drift 0.27 cm, was 0.42; 3 deg crooked IMU
+                               #   0.28 cm, was 0.98; mip trials, measured)
       input_offset: true       # override: the trim's observer also finds the common-mode input
                                #   offset (the drive's mean friction, a slope's pull) and the
                                #   command is given less it: a 5 deg slope held within 1.1 cm

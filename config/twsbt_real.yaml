@@ -113,6 +113,12 @@
                                #   8.6): with stiction at arming one sample's residual reaches
                                #   0.7 rad, and the rule's prior lets the first ones throw the
                                #   trim 0.07 rad (the 3 deg crooked IMU trial then falls)
+      trim_at_rest: true       # override: the trim learns while disarmed at rest, and an arm
+                               #   request waits for arm_hold_time of it: armed on its balance
+                               #   point, the robot has no arming kick to drift by (largest
+                               #   distance from the arm point, seeds 0-5: standstill 2.2 cm,
+                               #   mean 2.3, was 3.8 / 3.1; 3 deg crooked IMU 2.2 cm, mean 2.8,
+                               #   was 13.1 / 12.8; mip trials, measured)
       input_offset: true       # override: the trim's observer also finds the common-mode input
                                #   offset (the drive's mean friction, a slope's pull): the pitch
                                #   offset is then not taken from the friction's residual

@@ -288,9 +288,11 @@ _COMPENSATION = (
     P('compensation.trim_limit', 0.15, 'largest |trim|', 'rad', 0.0, math.pi / 2,
       low_open=True),
     P('compensation.trim_at_rest', False, "the trim's observer learns while disarmed "
-      'too, from the robot at rest (no command, |speed| below 0.01 m/s), and arming keeps '
-      'what it found: a robot released where it balances (held there, or standing still) '
-      'arms on its own balance point; needs compensation.trim'),
+      'too, from the robot at rest (no command, |speed| below 0.01 m/s, trimmed pitch '
+      'within 0.1 rad), and arming a robot at rest (on request or automatically) waits '
+      'until it has learnt from arm_hold_time of rest, then keeps it: a robot released '
+      'where it balances (held there, or standing still) arms on its own balance point; '
+      'a robot in motion arms at once and its trim starts afresh; needs compensation.trim'),
     P('compensation.input_offset', False, "the trim's observer also estimates a constant "
       'offset of the common-mode input (a slope\'s pull, the drive\'s mean friction) from '
       'the same two rows, and the command is given less it: the pitch offset is then not '
