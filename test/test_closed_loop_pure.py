@@ -86,9 +86,16 @@ def _replay(config, log) -> ClosedLoop:
     return loop
 
 
-@pytest.mark.parametrize('config', ['mip.yaml', 'twsbt.yaml'])
+#: the configs, and one with the trim learnt at rest (its arm requests refused at first)
+CASES = {'mip.yaml': ('mip.yaml', []), 'twsbt.yaml': ('twsbt.yaml', []),
+         'twsbt.yaml, trim at rest': ('twsbt.yaml', [
+             'compensation.trim=true', 'compensation.input_offset=true',
+             'compensation.trim_at_rest=true'])}
+
+
+@pytest.mark.parametrize('config', list(CASES))
 def test_pure_loop_reproduces_the_ros_lockstep_run(ros_context, monkeypatch, config):
-    cfg = load_config(config)
+    cfg = load_config(*CASES[config])
     log = _record_inputs(monkeypatch)
     truth, state = _ros_run(ros_context, cfg)
     monkeypatch.undo()
@@ -106,4 +113,7 @@ def test_pure_loop_reproduces_the_ros_lockstep_run(ros_context, monkeypatch, con
     # and the run did something: it drove, turned and was pushed while armed
     assert pure['X'][-1] > 0.4 and pure['delta'][-1] > 0.5
     assert loop.balance.safety.state is state
+    if loop.balance.compensation.config.trim_at_rest:      # armed after the trim's hold
+        armed = [t for t, st, _ in loop.balance.safety.events if st.value == 'armed']
+        assert 1.0 <= armed[0] < 1.1, armed
     assert math.isfinite(pure['phi'].max())

@@ -226,13 +226,13 @@ class BalanceController:
         """``(ready, why not)``: with ``compensation.trim_at_rest`` a robot at rest arms once
         its trim has learnt from ``arm_hold_time`` of rest (the hold automatic arming asks
         for)."""
-        comp, hold = self.compensation, self.config.params['arm_hold_time']
-        samples = hold / self.dt
-        ready = comp.ready(samples)
-        if self.xp.batch or ready is True or ready:
+        comp = self.compensation
+        ready = comp.ready()
+        if self.xp.batch or ready:
             return ready, ''
         return ready, (f'the trim is learning the balance point at rest ({comp.trim_samples:.0f}'
-                       f' of {samples:.0f} samples, arm_hold_time {hold:g} s)')
+                       f' of {comp.config.rest_samples:.0f} samples: arm_hold_time '
+                       f"{self.config.params['arm_hold_time']:g} s)")
 
     def set_battery(self, voltage) -> bool:
         """A ``battery_state`` voltage (V) for ``compensation.battery_nominal`` (a batch:

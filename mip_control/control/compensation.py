@@ -41,6 +41,23 @@ Each part is a ``compensation.*`` parameter of the balance_controller table:
   rate's noise over ``|a|``, some 0.07 rad for the transporter), and the prior keeps
   the first ones from throwing the trim, while a large offset is still found before the
   position error it causes reaches ``max_position_error``.
+- **trim at rest** (``compensation.trim_at_rest``, a part of the trim): the observer also
+  learns while the robot is disarmed and at rest (its speed below
+  :data:`TRIM_STILL_SPEED`, the trimmed pitch within :data:`TRIM_REST_BAND`), predicting
+  with the zero command given. A free robot that stands still stands at its balance point
+  (as one held there by hand or on a stand), so the residual is ``a (theta - b)`` with
+  ``b`` the estimate's offset at rest, the input's part zero, and after ``n`` samples at
+  rest the trim is ``b n / (n + k0)``: the prior's pull ``k0 / (n + k0)`` is all that is
+  left of the offset (``test/test_trim_at_rest.py``). Armed on request or automatically,
+  a robot at rest waits until ``n`` reaches ``arm_hold_time`` of samples (the hold
+  automatic arming asks for; with the transporter's prior of 20 samples the pull is then
+  9 %, 0.27 deg of a 3 deg crooked IMU) and keeps the trim, the input offset and the last
+  sample. Without it the trim starts at 0 at arming, the law answers the whole offset at
+  once (the first commands saturate, the trim learns nothing from them) and the reference
+  slides at the ``max_position_error`` clamp while the trim catches up: that arming
+  transient is the drift. A robot in motion (rolling down a slope) is armed at once (there
+  is nothing to learn by waiting), and its trim, learnt from too little rest, starts
+  afresh as without.
 - **integral action** (``compensation.integral``): a command ``u_i' = -(K_x / T_i) e_x``
   in the input's unit, clamped to ``compensation.integral_limit``: a constant force along
   x (a slope) is then held with no position error (a type-1 loop in position). ``T_i``:
@@ -88,7 +105,7 @@ import numpy as np
 from mip_control.control.design import BalanceDesign, DesignError
 from mip_control.control.ops import full, namespace
 
-__all__ = ['TRIM_STILL_SPEED', 'TRIM_PITCH_BAND', 'CompensationConfig', 'compensation_config',
+__all__ = ['TRIM_STILL_SPEED', 'TRIM_PITCH_BAND', 'TRIM_REST_BAND', 'CompensationConfig', 'compensation_config',
            'trim_time', 'integral_time', 'integral_loop', 'Compensation']
 
 
@@ -100,7 +117,10 @@ TRIM_STILL_SPEED = 0.01
 #: model's prediction holds (at 0.2 rad its sin(phi) is 0.7 % off, a residual the trim would
 #: take for an offset).
 TRIM_PITCH_BAND = 0.05
-REST_BAND = 0.1
+#: ... at rest (``compensation.trim_at_rest``) within this (rad): a crooked IMU of up to
+#: 5.7 deg is learnt at rest (the 3 deg of ``mip trials``' crooked IMU reads 0.052 rad,
+#: outside :data:`TRIM_PITCH_BAND`); the linear model's sin(phi) is 0.17 % off there.
+TRIM_REST_BAND = 0.1
 
 
 def trim_time(model_poles, slowdown: float) -> float:
@@ -127,7 +147,8 @@ class CompensationConfig:
     ``trim_prior`` ``k0`` (samples);
     ``integral_gain``: input units per (m s) of integrated position error (0: none);
     ``rows``: rows ``x_dot`` and ``phi_dot`` of ``[Ad | Bd]`` of the design, columns
-    ``x_dot, phi, phi_dot, u``.
+    ``x_dot, phi, phi_dot, u``; ``rest_samples``: the samples at rest arming waits for
+    (``arm_hold_time / dt``) with ``trim_at_rest``.
     """
 
     dt: float
@@ -269,7 +290,7 @@ class Compensation:
         self.slip_until = full(robots, -math.inf)  # backing off until this time (s)
         self.slipping = full(robots, 0.0) > 0.0
         self.slips = full(robots, 0.0)             # slips detected (onsets)
-        self.at_rest = full(robots, 0.0) > 0.0     # the last disarmed sample was at rest
+        self.at_rest = full(robots, 1.0) > 0.0     # the last disarmed sample was at rest
         self._previous = None                      # (v, phi, phi_dot, u) of the last period
         self._valid = full(robots, 0.0) > 0.0      # where _previous is this run's
 
@@ -281,7 +302,7 @@ class Compensation:
         """Forget the trim, the integral, the slip residual and the last sample (where
         ``mask``); the battery voltage is kept."""
         self.xp.assign(self, mask, trim=0.0, trim_samples=0.0, input_offset=0.0, integral=0.0,
-                       slip_accel=0.0, _valid=False)
+                       slip_accel=0.0, _valid=False, at_rest=True)
 
     def arm(self, mask=None) -> None:
         """The robot arms (where ``mask``): :meth:`reset`, or with
@@ -295,14 +316,13 @@ class Compensation:
         self.reset(mask & xp.not_(learnt))
         xp.assign(self, mask & learnt, integral=0.0, slip_accel=0.0)
 
-    def ready(self, samples: float | None = None):
+    def ready(self):
         """Where arming need not wait for the trim: ``compensation.trim_at_rest`` off, the
         robot not at rest (moving: nothing to learn by waiting), or the trim has learnt
-        from ``samples`` of them (a mask, or True)."""
+        from ``rest_samples`` of rest (a mask, or True)."""
         if not self.config.trim_at_rest:
             return True
-        samples = self.config.rest_samples if samples is None else samples
-        return self.xp.not_(self.at_rest) | (self.trim_samples >= samples)
+        return self.xp.not_(self.at_rest) | (self.trim_samples >= self.config.rest_samples)
 
     def rest(self, t: float, v, phi, phi_dot) -> None:
         """A disarmed sample (no command given): with ``compensation.trim_at_rest`` the
@@ -363,7 +383,7 @@ class Compensation:
                 learn = self._valid & (xp.abs(ref_speed) < TRIM_STILL_SPEED) & (
                     band < TRIM_PITCH_BAND)
                 if c.trim_at_rest:
-                    rest = disarmed & (xp.abs(v) < TRIM_STILL_SPEED) & (band < REST_BAND)
+                    rest = disarmed & (xp.abs(v) < TRIM_STILL_SPEED) & (band < TRIM_REST_BAND)
                     self.at_rest = rest
                     learn = xp.where(disarmed, self._valid & rest, learn)
                 lim = c.trim_limit
