@@ -128,9 +128,9 @@ def test_automatic_arming_waits_for_the_trim_too():
 
 @pytest.mark.slow
 def test_robot_k_of_a_batch_is_its_one_robot_loop_with_the_trim_at_rest():
-    """twsbt_real (no sample drops), three robots asking to arm every 0.05 s: a straight one and a 3 deg
-    crooked IMU learn at rest and arm after the hold, one on a 5 deg slope rolls and arms
-    at once: each robot's truth is its one-robot run's, bit for bit."""
+    """twsbt_real (no sample drops), three robots asking to arm every 0.05 s: a straight one
+    and a 3 deg crooked IMU learn at rest and arm after the hold, one on a 5 deg slope rolls
+    and arms at once: each robot's truth is its one-robot run's, bit for bit."""
     cfg = load_config('twsbt_real.yaml', ['plant_sim.sensors.drop_rate=0'])   # (a batch)
     plants = [{}, {'sensors.imu_misalignment': [0.0, np.radians(3.0)]},
               {'ground.slope': np.radians(5.0)}]

@@ -42,7 +42,8 @@ __all__ = ['Trial', 'TRIALS', 'COMPENSATIONS_OFF', 'run_trial', 'trials_table']
 
 #: ``--set`` items that turn every compensation of the balance controller off.
 COMPENSATIONS_OFF: tuple[str, ...] = (
-    'compensation.trim=false', 'compensation.input_offset=false', 'compensation.integral=false',
+    'compensation.trim=false', 'compensation.input_offset=false',
+    'compensation.trim_at_rest=false', 'compensation.integral=false',
     'compensation.deadzone=0', 'compensation.battery_nominal=0', 'compensation.slip_threshold=0')
 
 SLOPE = math.radians(5.0)

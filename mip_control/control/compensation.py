@@ -105,8 +105,8 @@ import numpy as np
 from mip_control.control.design import BalanceDesign, DesignError
 from mip_control.control.ops import full, namespace
 
-__all__ = ['TRIM_STILL_SPEED', 'TRIM_PITCH_BAND', 'TRIM_REST_BAND', 'CompensationConfig', 'compensation_config',
-           'trim_time', 'integral_time', 'integral_loop', 'Compensation']
+__all__ = ['TRIM_STILL_SPEED', 'TRIM_PITCH_BAND', 'TRIM_REST_BAND', 'CompensationConfig',
+           'compensation_config', 'trim_time', 'integral_time', 'integral_loop', 'Compensation']
 
 
 #: The trim learns only while the reference speed is below this (m/s): driving, the
