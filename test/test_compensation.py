@@ -512,12 +512,16 @@ def test_an_estimator_restart_while_armed_is_a_slip_and_while_disarmed_is_not():
     assert idle.restarts == 1 and idle.compensation.slips == 0
 
 
-@pytest.mark.parametrize('grip,slips', [(0.1, True), (0.7, False)])
-def test_the_real_transporter_detects_its_slip_at_grip_0_1_and_none_at_its_grip(grip, slips):
-    """twsbt_real armed at rest for 1 s: at grip 0.1 its tyres slide (the plant's slip
-    work) and the detector fires; at its real grip 0.7 they do not and it never fires."""
-    loop = ClosedLoop.from_config(load_config('twsbt_real.yaml',
-                                              [f'plant_sim.ground.grip={grip}']))
+@pytest.mark.parametrize('grip,slips,at_rest', [(0.1, True, False), (0.7, False, False),
+                                                (0.1, False, True)])
+def test_the_real_transporter_detects_its_slip_at_grip_0_1_and_none_at_its_grip(grip, slips,
+                                                                                at_rest):
+    """twsbt_real armed at rest for 1 s with the trim from 0 at arming (its arming
+    transient): at grip 0.1 its tyres slide (the plant's slip work) and the detector fires;
+    at its real grip 0.7 they do not and it never fires. Armed on the trim learnt at rest
+    (the profile as packaged) there is no transient, and no slip even at grip 0.1."""
+    loop = ClosedLoop.from_config(load_config('twsbt_real.yaml', [
+        f'plant_sim.ground.grip={grip}', f'compensation.trim_at_rest={str(at_rest).lower()}']))
     while not loop.request_arm(True)[0]:
         loop.advance(loop.t + 0.005)
     loop.advance(loop.t + 1.0)
@@ -534,12 +538,14 @@ def test_the_real_transporter_detects_its_slip_at_grip_0_1_and_none_at_its_grip(
     (('state_estimator.filter.innovation_gate=10',
       'state_estimator.filter.slip_keeps_pitch=false'), 0.5)])   # the accelerometer restart
 def test_the_real_transporter_keeps_its_pitch_through_a_slip(sets, largest):
-    """twsbt_real armed at rest at grip 0.1 for 1 s, its tyres sliding: the estimated
+    """twsbt_real armed at rest at grip 0.1 for 1 s, its tyres sliding in the arming
+    transient of the trim from 0 (``compensation.trim_at_rest`` off): the estimated
     pitch stays within 0.06 rad of the truth (the 0.0175 rad crooked mount included)
     with the profile's estimator; restarting from an accelerometer that reads the
     slide's acceleration as tilt, it is more than 0.5 rad off."""
     loop = ClosedLoop.from_config(load_config('twsbt_real.yaml',
-                                              ['plant_sim.ground.grip=0.1', *sets]))
+                                              ['plant_sim.ground.grip=0.1',
+                                               'compensation.trim_at_rest=false', *sets]))
     while not loop.request_arm(True)[0]:
         loop.advance(loop.t + 0.005)
     loop.advance(loop.t + 1.0)

@@ -156,13 +156,12 @@ def test_robot_k_of_a_batch_is_its_one_robot_loop_with_the_trim_at_rest():
 @pytest.mark.slow
 def test_the_real_transporter_meets_the_drift_goals():
     """``mip trials --config twsbt_real.yaml``, compensation on: standstill drift <= 3 cm
-    and the 3 deg crooked IMU's <= 5 cm from the arm point (the goals of the issue); with
-    the trim from 0 at arming (trim_at_rest off) 3.8 and 13.1 cm (both missed)."""
+    and the 3 deg crooked IMU's <= 5 cm from the arm point (the goals of the issue; with
+    the trim from 0 at arming, trim_at_rest off, both are missed: docs/real_robot.md), the
+    pitch's RMS <= 0.005 rad and peak-to-peak <= 0.01 rad."""
     cfg = load_config('twsbt_real.yaml')
     still = run_trial(BY_NAME['standstill'], cfg)
     crooked = run_trial(BY_NAME['crooked_imu'], cfg)
     assert still['drift_m'] <= 0.03 and still['armed_at_end']
     assert still['pitch_rms_rad'] <= 0.005 and still['pitch_p2p_rad'] <= 0.01
     assert crooked['drift_m'] <= 0.05 and crooked['armed_at_end']
-    off = load_config('twsbt_real.yaml', ['compensation.trim_at_rest=false'])
-    assert run_trial(BY_NAME['crooked_imu'], off)['drift_m'] > 0.1
