@@ -296,7 +296,10 @@ def test_the_closed_loop_batch_of_the_mip_profile_is_its_one_robot_loops(plants,
     driver on floats, the gears' response evaluated only where it is used). Driving 2 s
     at 0.4 m/s turning, or the demo scenario to 2.5 s (past the sliding tyre's break-aways
     while the gears of the others separate)."""
-    cfg = load_config('mip_real.yaml', ['plant_sim.sensors.drop_rate=0'])
+    # (the trim from 0 at arming, not learnt at rest: its arming kick slides the tyre of grip
+    # 0.005, which armed on the trim learnt at rest stays put for these 2 s)
+    cfg = load_config('mip_real.yaml', ['plant_sim.sensors.drop_rate=0',
+                                        'compensation.trim_at_rest=false'])
     one = [ClosedLoop.from_config(cfg, overrides={'plant_sim': p}) for p in plants]
     batch = ClosedLoop.from_config(cfg, plant=plants, seed=[0] * len(plants))
     for loop in [*one, batch]:

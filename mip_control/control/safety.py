@@ -49,7 +49,9 @@ class SafetyMonitor:
     automatically when held within ``arm_hold_angle`` of upright for ``arm_hold_time``
     (``auto_arm``) -- either only on a converged estimate, pitch std at most
     ``arm_max_pitch_std`` (a (re-)initialised estimator starts at its prior std and comes
-    below it after a few tenths of a second of consistent samples). An explicit disarm
+    below it after a few tenths of a second of consistent samples), and where the balance
+    controller says it is ``ready`` (a trim still learning at rest is not:
+    ``compensation.trim_at_rest``). An explicit disarm
     holds: automatic arming resumes only after an explicit arm. Automatic arming needs a
     fresh estimate too (``fresh``: recent on the node clock): while the cause of a
     staleness disarm persists, the hold does not even start, so after a fault the robot
