@@ -183,8 +183,9 @@ SERVICES: tuple[Service, ...] = (
     Service('balance_controller/arm', 'std_srvs/srv/SetBool', 'balance_controller',
             ('mip_run', 'mip_teleop', 'mip_view'),
             '`true` arms (refused with the reason unless |pitch| < `arm_max_angle`, the '
-            'estimate has converged and `odom` is on time); `false` disarms until the next '
-            'arm request'),
+            'estimate has converged, `odom` is on time and, with '
+            '`compensation.trim_at_rest`, a robot at rest has taught its trim for '
+            '`arm_hold_time`); `false` disarms until the next arm request'),
     Service('plant_sim/reset', 'std_srvs/srv/Trigger', 'plant_sim', ('mip_view',),
             'puts the robot back to `initial_state.*` (announced on diagnostics: `resets`, '
             '`reset_first_stamp`)'),
