@@ -32,6 +32,21 @@ def test_standstill_is_the_truth_of_the_loop_after_arming():
     assert out['armed_at_end']
 
 
+def test_a_trial_runs_the_profiles_own_plant_seed():
+    """``--set plant_sim.seed=K`` draws the sensor noise ``K``: the standstill of seed 3 is
+    the loop of ``ClosedLoop.from_config(..., seed=3)`` by hand, and not seed 0's."""
+    from mip_sim.closed_loop import ClosedLoop
+    out = {k: standstill(load_config('mip.yaml', [f'plant_sim.seed={k}']), settle=0.0,
+                         seconds=1.0) for k in (0, 3)}
+    loop = ClosedLoop.from_config(load_config('mip.yaml'), seed=3)
+    while not loop.request_arm(True)[0]:
+        loop.advance(loop.t + 0.05)
+    loop.advance(loop.t + 1.0)
+    phi = loop.trace.arrays()[0]['phi']
+    assert out[3]['pitch_p2p_rad'] != out[0]['pitch_p2p_rad']
+    assert out[3]['pitch_p2p_rad'] == pytest.approx(np.ptp(phi[phi.size - 201:]), rel=1e-12)
+
+
 def test_each_condition_reaches_the_plant():
     """A slope and a crooked IMU move the ideal robot away from where it armed far more than
     standing still does: the condition's --set reaches plant_sim (a setting lost on the way,

@@ -4,8 +4,9 @@
 ``config/mip_real.yaml``) with its compensations off, and with them on, and prints one
 table side by side. Each trial is a condition (``--set`` items applied to all three
 robots: a slope, a low grip, a crooked IMU, a half-empty battery) and a drive, measured on
-the plant's truth of :class:`mip_sim.closed_loop.ClosedLoop` (seed 0, so a trial repeats
-exactly):
+the plant's truth of :class:`mip_sim.closed_loop.ClosedLoop` (the profile's
+``plant_sim.seed``, 0 in the packaged files, so a trial repeats exactly; ``--set
+plant_sim.seed=K`` draws the real robot's sensor noise ``K``):
 
 - ``standstill``: armed at rest, then 30 s untouched after 2 s of settling: RMS and
   peak-to-peak pitch over the 30 s, and the largest distance from where it armed;
@@ -61,11 +62,16 @@ class Trial:
     needs: tuple[str, ...] = field(default=())
 
 
+def _loop(cfg: Config):
+    """The ROS-free loop of ``cfg`` with its own ``plant_sim.seed``."""
+    from mip_sim.closed_loop import ClosedLoop
+    return ClosedLoop.from_config(cfg, seed=int(cfg.node_params('plant_sim')['seed']))
+
+
 def _armed_loop(cfg: Config):
     """A loop armed at rest (the arm requested every 0.05 s until taken); it and the arm
     time."""
-    from mip_sim.closed_loop import ClosedLoop
-    loop = ClosedLoop.from_config(cfg)
+    loop = _loop(cfg)
     while not loop.request_arm(True)[0]:
         loop.advance(loop.t + 0.05)
         if loop.t > 10.0:
@@ -85,9 +91,8 @@ def _distance_from(truth, t0: float) -> float:
 def _scripted(cfg: Config, steps) -> tuple:
     """The loop driven by ``steps`` (a scenario) to its end, and ``mip run``'s summary of
     it: its speed RMS against the effective command, largest pitch, whether it fell."""
-    from mip_sim.closed_loop import ClosedLoop
     scenario = Scenario(steps)
-    loop = ClosedLoop.from_config(cfg)
+    loop = _loop(cfg)
     truth, estimate, command, wheel = loop.run(scenario.duration, scenario).arrays()
     out = summary(truth, estimate, command, wheel, loop.plant_model.input_limit)
     return loop, {'speed_rms_mps': out.get('speed_rms_mps', math.nan),
@@ -150,8 +155,9 @@ def battery(cfg: Config) -> dict:
     # here, not at the top: python-control takes a second to import (mip --help)
     from mip_control.analysis.steps import closed_loop_steps
 
-    full = closed_loop_steps(_with(cfg, ['plant_sim.battery.initial_charge=1.0']))
-    low = closed_loop_steps(_with(cfg, ['plant_sim.battery.initial_charge=0.2']))
+    seed = {'plant_sim': {'seed': int(cfg.node_params('plant_sim')['seed'])}}
+    full = closed_loop_steps(_with(cfg, ['plant_sim.battery.initial_charge=1.0']), seed)
+    low = closed_loop_steps(_with(cfg, ['plant_sim.battery.initial_charge=0.2']), seed)
     a, b = full['speed']['settle_s'], low['speed']['settle_s']
     return {'settle_full_s': a, 'settle_20pct_s': b,
             'ratio': b / a if a and math.isfinite(a) else math.nan}
