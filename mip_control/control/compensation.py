@@ -41,6 +41,23 @@ Each part is a ``compensation.*`` parameter of the balance_controller table:
   rate's noise over ``|a|``, some 0.07 rad for the transporter), and the prior keeps
   the first ones from throwing the trim, while a large offset is still found before the
   position error it causes reaches ``max_position_error``.
+- **trim at rest** (``compensation.trim_at_rest``, a part of the trim): the observer also
+  learns while the robot is disarmed and at rest (its speed below
+  :data:`TRIM_STILL_SPEED`, the trimmed pitch within :data:`TRIM_REST_BAND`), predicting
+  with the zero command given. A free robot that stands still stands at its balance point
+  (as one held there by hand or on a stand), so the residual is ``a (theta - b)`` with
+  ``b`` the estimate's offset at rest, the input's part zero, and after ``n`` samples at
+  rest the trim is ``b n / (n + k0)``: the prior's pull ``k0 / (n + k0)`` is all that is
+  left of the offset (``test/test_trim_at_rest.py``). Armed on request or automatically,
+  a robot at rest waits until ``n`` reaches ``arm_hold_time`` of samples (the hold
+  automatic arming asks for; with the transporter's prior of 20 samples the pull is then
+  9 %, 0.27 deg of a 3 deg crooked IMU) and keeps the trim, the input offset and the last
+  sample. Without it the trim starts at 0 at arming, the law answers the whole offset at
+  once (the first commands saturate, the trim learns nothing from them) and the reference
+  slides at the ``max_position_error`` clamp while the trim catches up: that arming
+  transient is the drift. A robot in motion (rolling down a slope) is armed at once (there
+  is nothing to learn by waiting), and its trim, learnt from too little rest, starts
+  afresh as without.
 - **integral action** (``compensation.integral``): a command ``u_i' = -(K_x / T_i) e_x``
   in the input's unit, clamped to ``compensation.integral_limit``: a constant force along
   x (a slope) is then held with no position error (a type-1 loop in position). ``T_i``:
@@ -88,8 +105,8 @@ import numpy as np
 from mip_control.control.design import BalanceDesign, DesignError
 from mip_control.control.ops import full, namespace
 
-__all__ = ['TRIM_STILL_SPEED', 'TRIM_PITCH_BAND', 'CompensationConfig', 'compensation_config',
-           'trim_time', 'integral_time', 'integral_loop', 'Compensation']
+__all__ = ['TRIM_STILL_SPEED', 'TRIM_PITCH_BAND', 'TRIM_REST_BAND', 'CompensationConfig',
+           'compensation_config', 'trim_time', 'integral_time', 'integral_loop', 'Compensation']
 
 
 #: The trim learns only while the reference speed is below this (m/s): driving, the
@@ -100,6 +117,10 @@ TRIM_STILL_SPEED = 0.01
 #: model's prediction holds (at 0.2 rad its sin(phi) is 0.7 % off, a residual the trim would
 #: take for an offset).
 TRIM_PITCH_BAND = 0.05
+#: ... at rest (``compensation.trim_at_rest``) within this (rad): a crooked IMU of up to
+#: 5.7 deg is learnt at rest (the 3 deg of ``mip trials``' crooked IMU reads 0.052 rad,
+#: outside :data:`TRIM_PITCH_BAND`); the linear model's sin(phi) is 0.17 % off there.
+TRIM_REST_BAND = 0.1
 
 
 def trim_time(model_poles, slowdown: float) -> float:
@@ -126,7 +147,8 @@ class CompensationConfig:
     ``trim_prior`` ``k0`` (samples);
     ``integral_gain``: input units per (m s) of integrated position error (0: none);
     ``rows``: rows ``x_dot`` and ``phi_dot`` of ``[Ad | Bd]`` of the design, columns
-    ``x_dot, phi, phi_dot, u``.
+    ``x_dot, phi, phi_dot, u``; ``rest_samples``: the samples at rest arming waits for
+    (``arm_hold_time / dt``) with ``trim_at_rest``.
     """
 
     dt: float
@@ -146,6 +168,8 @@ class CompensationConfig:
     rows: tuple = ((0.0,) * 4, (0.0,) * 4)
     input_offset: bool = False
     input_offset_limit: float = 0.0
+    trim_at_rest: bool = False
+    rest_samples: float = 0.0
 
     @property
     def predicts(self) -> bool:
@@ -176,6 +200,10 @@ def compensation_config(model_poles, design: BalanceDesign,
     if input_offset and not params['compensation.trim']:
         raise DesignError('compensation.input_offset is a part of the trim\'s observer: it '
                           'needs compensation.trim: true')
+    at_rest = bool(params['compensation.trim_at_rest'])
+    if at_rest and not params['compensation.trim']:
+        raise DesignError('compensation.trim_at_rest is a part of the trim\'s observer: it '
+                          'needs compensation.trim: true')
     integral_gain = 0.0
     if params['compensation.integral']:
         integral_gain = -design.gains[0] / integral_time(design,
@@ -188,7 +216,8 @@ def compensation_config(model_poles, design: BalanceDesign,
         params['compensation.deadzone_band'], params['compensation.battery_nominal'],
         params['compensation.slip_threshold'], params['compensation.slip_filter'],
         params['compensation.slip_hold'], params['compensation.slip_backoff'], rows,
-        input_offset, params['compensation.input_offset_limit'])
+        input_offset, params['compensation.input_offset_limit'], at_rest,
+        params['arm_hold_time'] / dt)
 
 
 def _radius(design: BalanceDesign, ti: float) -> float:
@@ -261,6 +290,7 @@ class Compensation:
         self.slip_until = full(robots, -math.inf)  # backing off until this time (s)
         self.slipping = full(robots, 0.0) > 0.0
         self.slips = full(robots, 0.0)             # slips detected (onsets)
+        self.at_rest = full(robots, 1.0) > 0.0     # the last disarmed sample was at rest
         self._previous = None                      # (v, phi, phi_dot, u) of the last period
         self._valid = full(robots, 0.0) > 0.0      # where _previous is this run's
 
@@ -272,7 +302,37 @@ class Compensation:
         """Forget the trim, the integral, the slip residual and the last sample (where
         ``mask``); the battery voltage is kept."""
         self.xp.assign(self, mask, trim=0.0, trim_samples=0.0, input_offset=0.0, integral=0.0,
-                       slip_accel=0.0, _valid=False)
+                       slip_accel=0.0, _valid=False, at_rest=True)
+
+    def arm(self, mask=None) -> None:
+        """The robot arms (where ``mask``): :meth:`reset`, or with
+        ``compensation.trim_at_rest`` only the integral and the slip residual (the trim,
+        the input offset and the last sample, learnt at rest, are kept)."""
+        if not self.config.trim_at_rest:
+            self.reset(mask)
+            return
+        xp = self.xp
+        learnt = self.trim_samples >= self.config.rest_samples
+        self.reset(mask & xp.not_(learnt))
+        xp.assign(self, mask & learnt, integral=0.0, slip_accel=0.0)
+
+    def ready(self):
+        """Where arming need not wait for the trim: ``compensation.trim_at_rest`` off, the
+        robot not at rest (moving: nothing to learn by waiting), or the trim has learnt
+        from ``rest_samples`` of rest (a mask, or True)."""
+        if not self.config.trim_at_rest:
+            return True
+        return self.xp.not_(self.at_rest) | (self.trim_samples >= self.config.rest_samples)
+
+    def rest(self, t: float, v, phi, phi_dot) -> None:
+        """A disarmed sample (no command given): with ``compensation.trim_at_rest`` the
+        trim's observer learns from it where the robot is at rest (:meth:`observe`), and
+        keeps it for the next prediction with a zero command."""
+        if not self.config.trim_at_rest:
+            return
+        self.observe(t, v, phi, phi_dot, 0.0, disarmed=True)
+        self._previous = (v, phi, phi_dot, 0.0 * v)
+        self._valid = full(self.robots, 1.0) > 0.0
 
     # -- the law's inputs ----------------------------------------------------------------
     def set_battery(self, voltage) -> bool:
@@ -300,12 +360,14 @@ class Compensation:
             return limit
         return self.xp.minimum(limit, full_scale * self._battery_ratio())
 
-    def observe(self, t: float, v, phi, phi_dot, ref_speed=0.0):
+    def observe(self, t: float, v, phi, phi_dot, ref_speed=0.0, disarmed=False):
         """This sample against the prediction from the last: update the trim and the slip
         detection; returns the factor on the commands (``None`` with slip detection off;
         else 1, or ``slip_backoff`` while a slip is detected and ``slip_hold`` after).
         ``ref_speed``: the reference's speed; the trim learns only where it is below
-        :data:`TRIM_STILL_SPEED` and the trimmed pitch within :data:`TRIM_PITCH_BAND`."""
+        :data:`TRIM_STILL_SPEED` and the trimmed pitch within :data:`TRIM_PITCH_BAND`;
+        where ``disarmed`` (a mask) only at rest, the speed ``v`` below
+        :data:`TRIM_STILL_SPEED` too."""
         c, xp = self.config, self.xp
         if not c.predicts:
             return None
@@ -317,8 +379,13 @@ class Compensation:
             r_v = v - (a1 * pv + a2 * (pphi - self.trim) + a3 * pphi_dot + b1 * pu)
             r_w = phi_dot - (c1 * pv + c2 * (pphi - self.trim) + c3 * pphi_dot + d1 * pu)
             if c.trim_gain:
+                band = xp.abs(pphi - self.trim)
                 learn = self._valid & (xp.abs(ref_speed) < TRIM_STILL_SPEED) & (
-                    xp.abs(pphi - self.trim) < TRIM_PITCH_BAND)
+                    band < TRIM_PITCH_BAND)
+                if c.trim_at_rest:
+                    rest = disarmed & (xp.abs(v) < TRIM_STILL_SPEED) & (band < TRIM_REST_BAND)
+                    self.at_rest = rest
+                    learn = xp.where(disarmed, self._valid & rest, learn)
                 lim = c.trim_limit
                 # a growing-memory mean of the offset seen, then forgetting at tau_trim
                 self.trim_samples = self.trim_samples + learn
@@ -338,8 +405,9 @@ class Compensation:
             if c.slip_threshold > 0.0:
                 alpha = c.dt / (c.dt + c.slip_filter)
                 accel = self.slip_accel + alpha * (r_v / c.dt - self.slip_accel)
-                self.slip_accel = xp.where(self._valid, accel, self.slip_accel)
-                now = self._valid & (xp.abs(self.slip_accel) > c.slip_threshold)
+                armed = self._valid & xp.not_(disarmed) if c.trim_at_rest else self._valid
+                self.slip_accel = xp.where(armed, accel, self.slip_accel)
+                now = armed & (xp.abs(self.slip_accel) > c.slip_threshold)
                 self.slips = self.slips + (now & xp.not_(self.slipping))
                 self.slip_until = xp.where(now, t + c.slip_hold, self.slip_until)
         if c.slip_threshold <= 0.0:
@@ -385,6 +453,9 @@ class Compensation:
                                                    + c.integral_gain * position_error * c.dt))
             self.integral = xp.where(run, integral, self.integral)
         if c.predicts:
+            if c.trim_at_rest:                  # a disarmed robot of a batch: at rest
+                u_theta = xp.where(armed, u_theta, 0.0)
+                run = run | xp.not_(armed)
             self._previous = (v, phi, phi_dot, u_theta)
             self._valid = run
 
