@@ -71,6 +71,10 @@ ros_env() {
     export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
     export ROS_DOMAIN_ID="${ROS_DOMAIN_ID:-$((20 + $$ % 71))}"
     export MPLBACKEND=Agg
+    # OpenBLAS on one thread: the project's matrices are small, and on the tests' two busy
+    # workers a BLAS thread woken per call cost more than the call (the design and
+    # identification tests: 10-20 % less CPU with it)
+    export OPENBLAS_NUM_THREADS="${OPENBLAS_NUM_THREADS:-1}"
 }
 
 cmd="${1:-}"

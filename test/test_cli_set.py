@@ -12,7 +12,7 @@ from mip_control.analysis.metrics import format_summary, summary
 from mip_control.cli.main import main, version_text
 from mip_control.config import load_config
 from mip_control.parameters.spec import ParameterError
-from mip_control.ros.graph import node_command
+from mip_control.ros.graph import node_command, node_environment
 from mip_control.scenario import Scenario
 from mip_sim.closed_loop import ClosedLoop
 
@@ -74,6 +74,11 @@ def test_plant_only_override_reaches_the_plant_process_only():
                 ('plant_sim', 'balance_controller')}
     assert 'plant_sim:pendulum.M_P:=12.0' in commands['plant_sim']
     assert not any('M_P' in a for a in commands['balance_controller'])
+
+
+def test_node_processes_run_blas_on_one_thread_unless_told_otherwise():
+    assert node_environment({'PATH': '/bin'}) == {'PATH': '/bin', 'OPENBLAS_NUM_THREADS': '1'}
+    assert node_environment({'OPENBLAS_NUM_THREADS': '4'})['OPENBLAS_NUM_THREADS'] == '4'
 
 
 def test_a_heavier_plant_than_designed_is_simulated_as_heavier():

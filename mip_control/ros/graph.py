@@ -121,11 +121,6 @@ def node_command(config: Config, node: str, lockstep: bool, rtf: float, seed: in
     return cmd
 
 
-def _spawn_processes(config: Config, lockstep, rtf, seed, namespace):
-    return [subprocess.Popen(node_command(config, n, lockstep, rtf, seed, namespace),
-                             start_new_session=True) for n in NODE_NAMES]
-
-
 def stop_processes(procs, grace: float = 5.0) -> None:
     """End processes started with ``start_new_session=True``: SIGINT to each one's process
     group, then SIGKILL to the groups still there after ``grace`` s; waits for them all."""
@@ -232,10 +227,18 @@ class RunInterrupted(Exception):
         self.bag = bag
 
 
+def node_environment(environ: Mapping[str, str] = os.environ) -> dict[str, str]:
+    """The environment of a node process: ``environ`` with OpenBLAS on one thread unless
+    it says otherwise. The nodes' matrices are 2x2 to 8x8, too small for BLAS threads to
+    pay, and waking a BLAS thread per call costs milliseconds on a loaded core."""
+    return {'OPENBLAS_NUM_THREADS': '1', **environ}
+
+
 def _spawn_processes(config: Config, options: RunOptions):
+    env = node_environment()
     return [subprocess.Popen(node_command(config, n, options.lockstep, options.rtf,
                                           options.seed, options.namespace),
-                             start_new_session=True) for n in NODE_NAMES]
+                             env=env, start_new_session=True) for n in NODE_NAMES]
 
 
 def run_graph(config: Config, scenario, options: RunOptions, *,
