@@ -219,8 +219,9 @@ def gear_loop_response(config, freqs, torque: float = 0.02, accel: float = 0.02,
     - ``a = accel sin(2 pi f t)`` (m/s^2) added to the accelerometer's forward reading:
       ``F = tau = G F + k C_a A``, so ``k C_a = T (1 - G) / A``, ``G_a = -k C_a d_a``;
 
-    ``T = k U e^{-j w dt/2} + (J w^2 - j w c) Theta`` from the commands ``u`` (held over a
-    period: the half-period delay) and the wheel's relative angle."""
+    ``T = k U H + (J w^2 - j w c) Theta`` from the commands ``u`` and the wheel's relative
+    angle, ``H = sinc(f dt) e^{-j pi f dt}`` what holding a sampled sinusoid over the
+    control period ``dt`` does to it (the same for ``D``)."""
     from mip_sim.backlash import motor_side
     from mip_sim.closed_loop import ClosedLoop
     from mip_sim.drive import wheel_torque_per_input
@@ -267,13 +268,20 @@ def gear_loop_response(config, freqs, torque: float = 0.02, accel: float = 0.02,
         TH += theta * e
         D += np.where(torqued, torque, accel) * wave * e
     w = 2.0 * math.pi * both
-    hold = np.exp(-0.5j * w * loop.balance.dt)
+    hold = _hold(both, loop.balance.dt)
     T = k * U * hold + (J * w * w - 1j * w * c) * TH
     F = T[:n] + k * D[:n] * hold[:n]
     G = T[:n] / F
     kC_a = T[n:] * (1.0 - G) / D[n:]
     return GearLoop(freqs, G, -kC_a * d_a, TH[:n] / F, float(J), float(c), k,
                     float(loop.balance.dt))
+
+
+def _hold(f, dt):
+    """The first harmonic of a sinusoid of frequency ``f`` sampled every ``dt`` and held:
+    ``sinc(f dt) e^{-j pi f dt}`` times the sinusoid's."""
+    f = np.asarray(f, float)
+    return np.sinc(f * dt) * np.exp(-1j * math.pi * f * dt)
 
 
 @dataclass(frozen=True)
@@ -342,7 +350,7 @@ def _norm(x, K, loop, b, steps) -> float:
         return math.inf
 
 
-def gear_balance(loop: GearLoop, backlash: float, harmonics: int = 20, levels=None,
+def gear_balance(loop: GearLoop, backlash: float, harmonics: int = 12, levels=None,
                  frequency: float | None = None, steps: int = 256,
                  tol: float = 1e-5, iterations: int = 30) -> list[GearCycle]:
     """The cycles of the harmonic balance (module docstring), one for each number of odd
@@ -397,7 +405,7 @@ def gear_balance(loop: GearLoop, backlash: float, harmonics: int = 20, levels=No
         _, _, wheel = loop.at(wn / (2.0 * math.pi))
         theta = wheel * gear.F[0]
         u = (tau[0] - (J * wn * wn - 1j * wn * c) * theta) / (
-            loop.gain * np.exp(-0.5j * wn * loop.dt))
+            loop.gain * _hold(wn / (2.0 * math.pi), loop.dt))
         out.append(GearCycle(f, K, tau[0], gear.F[0], gear.P[0], gear.gap[0], theta,
                              theta + gear.gap[0], u, float(gear.free[0]), norm))
     return out
