@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 
 from mip_control.analysis.gear_balance import (
+    GearLoop,
     band_amplitude,
     gear_balance,
     gear_loop_response,
@@ -157,6 +158,27 @@ def test_the_transporters_slow_wander_amplitude_as_its_encoder_loop_predicts(tra
     assert amplitude == pytest.approx(measured, rel=0.30)
     assert 1.0 * PLAY < measured < 3.0 * PLAY
     assert 0.1 < frequency < 0.5
+
+
+def test_band_amplitude_of_a_tone_beside_others():
+    t = np.arange(0.0, 60.0, 0.005)
+    x = (0.3 * np.sin(2 * math.pi * 1.95 * t + 0.2) + 0.5 * np.sin(2 * math.pi * 0.17 * t)
+         + 0.1 * np.sin(2 * math.pi * 6.0 * t) + 0.2)
+    assert band_amplitude(t, x, 1.95) == pytest.approx(0.3, rel=0.02)
+    assert band_amplitude(t, x, 0.17, width=0.5, segment=40.0) == pytest.approx(0.5, rel=0.02)
+
+
+def test_the_gear_balance_refuses_bad_input():
+    loop = GearLoop(np.array([1.0, 10.0]), np.ones(2, complex), np.zeros(2, complex),
+                    np.ones(2, complex), 0.025, 0.013, 5.6, 0.005)
+    with pytest.raises(ValueError, match='backlash'):
+        gear_balance(loop, 0.0)
+    with pytest.raises(ValueError, match='levels'):
+        gear_balance(loop, 0.02, levels=[2, 4])
+    with pytest.raises(ValueError, match='outside the measured'):
+        loop.at([0.5])
+    with pytest.raises(ValueError, match='inertia'):
+        rotor_in_gap([0.1], 1.0, 0.0, 0.01, 0.02)
 
 
 def test_the_rotor_in_the_gap_against_its_closed_form():

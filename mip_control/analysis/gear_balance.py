@@ -11,9 +11,9 @@ the play ``b`` the rotor flies on its own, ``J g'' + c g' = tau`` for the gap
 wheel's angle relative to the body, what the encoders read); at a wall it stops in an
 inelastic impact, an impulse ``P = J g'`` into the wheel, and stays while ``tau`` pushes
 it there, transmitting ``F = tau``. The rest of the loop is linear and is measured on the
-loop itself (:func:`gear_loop_response`): the torque ``F`` the gear puts on the wheel
-moves wheel and body and, through the sensors, estimator and balance law, makes ``u``;
-so ``tau = G F + G_a P`` with
+loop itself (:func:`gear_loop_response`), broken at the gear: the torque ``F`` the gear
+puts on the wheel moves wheel and body and, through the sensors, estimator and balance
+law, makes ``u``, which acts on the rotor alone; so ``tau = G F + G_a P`` with
 
 - ``G(jw)``: from the gear's torque to ``tau`` (estimator and all);
 - ``G_a(jw)``: what the impacts' impulses do *besides*: the sampled accelerometer of
@@ -40,8 +40,8 @@ symmetric periodic cycle; the harmonics used within the measured frequencies (we
 the control rate's Nyquist frequency: the hold and the sampling make the loop's response
 to a continuous signal ambiguous near it); both wheels alike (common mode); the wheel's
 inertia seen by the impact infinite against the rotor's (the impulse ``J g'``; the wheel
-side has about 25 times it); the rotor's free flight without the pitch acceleration's
-share ``J phi''`` (about 0.3 % of ``tau / J``); ``tau`` constant over each of ``steps``
+side has about 23 times it); the rotor's free flight without the pitch acceleration's
+share ``J phi''`` (under 1 % of ``tau / J``); ``tau`` constant over each of ``steps``
 intervals of a period, the impacts located exactly within them.
 """
 from __future__ import annotations
@@ -99,7 +99,8 @@ def rotor_in_gap(tau, omega, inertia: float, damping: float, backlash: float,
     steps, periods : int
         ``tau`` is held at its mid-interval value over ``steps`` intervals a period;
         ``periods`` periods from the rotor at rest on the rear wall, the last one
-        analysed (each contact forgets the past: one period reaches the cycle).
+        analysed (each contact forgets the past: when the rotor meets a wall every
+        period, one period reaches the cycle).
     """
     tau = np.atleast_2d(np.asarray(tau, complex))
     B, K = tau.shape
