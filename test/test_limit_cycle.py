@@ -18,6 +18,7 @@ import pytest
 from mip_control.analysis.gear_balance import (
     GearLoop,
     band_amplitude,
+    describing_function_cycle,
     gear_balance,
     gear_loop_response,
     impact_specific_force,
@@ -303,3 +304,14 @@ def test_the_harmonic_balance_predicts_the_transporters_backlash_cycle(transport
     double = gear_balance(gear_loop, 2 * PLAY, levels=[1, 2, 4, 7, 10, 12])[-1]
     assert double.frequency == pytest.approx(cycle.frequency, rel=1e-6)
     assert double.amplitude('theta') == pytest.approx(2 * cycle.amplitude('theta'), rel=1e-6)
+
+
+@pytest.mark.slow
+def test_python_controls_describing_function_finds_the_same_cycle(gear_loop):
+    """``K = 1`` two ways: Newton's method on the harmonic balance, and
+    ``control.describing_function_response`` with the gear's ``N`` taken at one frequency
+    at a time (python-control's ``N`` is static) until the crossing's frequency is it."""
+    A, f = describing_function_cycle(gear_loop, PLAY)
+    df = gear_balance(gear_loop, PLAY, harmonics=1)[0]
+    assert f == pytest.approx(df.frequency, rel=1e-3)
+    assert A == pytest.approx(abs(df.tau[0]), rel=1e-2)

@@ -53,7 +53,8 @@ from dataclasses import dataclass
 import numpy as np
 
 __all__ = ['GapHarmonics', 'rotor_in_gap', 'impact_specific_force', 'GearLoop',
-           'gear_loop_response', 'GearCycle', 'gear_balance', 'band_amplitude']
+           'gear_loop_response', 'GearCycle', 'gear_balance', 'describing_function_cycle',
+           'band_amplitude']
 
 
 @dataclass(frozen=True)
@@ -410,6 +411,62 @@ def gear_balance(loop: GearLoop, backlash: float, harmonics: int = 12, levels=No
         out.append(GearCycle(f, K, tau[0], gear.F[0], gear.P[0], gear.gap[0], theta,
                              theta + gear.gap[0], u, float(gear.free[0]), norm))
     return out
+
+
+def describing_function_cycle(loop: GearLoop, backlash: float, frequency: float | None = None,
+                              iterations: int = 20, tol: float = 1e-4):
+    """``(A, f)``: the ``K = 1`` cycle found by python-control's describing-function
+    machinery (``control.describing_function_response``, its intersections of
+    ``H(jw) = -G(jw)`` with ``-1 / N(A)``), which takes ``N`` static: so ``N`` is the gear's
+    at one frequency, ``N(A) = (F_1 + P_1 G_a / G) / tau_1`` (:func:`rotor_in_gap`,
+    tabulated over the amplitudes in one batch), the crossing's frequency becomes the next
+    one, until it moves by less than ``tol`` (relative). ``A`` is ``|tau_1|`` (N m), ``f`` Hz;
+    the start as :func:`gear_balance`'s."""
+    import control as ct
+    if not backlash > 0:
+        raise ValueError(f'the backlash must be > 0, got {backlash!r}')
+    J, c = loop.inertia, loop.damping
+    if frequency is None:
+        frequency = float(_start(loop, backlash, 256, loop.freqs[-1])[1]) / (2.0 * math.pi)
+
+    class _GearAt(ct.DescribingFunctionNonlinearity):
+        def __init__(self, w, amplitudes):
+            super().__init__()
+            gear = rotor_in_gap((-1j * amplitudes)[:, None], w, J, c, backlash)
+            G, G_a, _ = loop.at(w / (2.0 * math.pi))
+            self.log_a = np.log(amplitudes)
+            self.N = (gear.F[:, 0] + G_a / G * gear.P[:, 0]) / (-1j * amplitudes)
+
+        def describing_function(self, A):
+            x = math.log(A)
+            return complex(np.interp(x, self.log_a, self.N.real),
+                           np.interp(x, self.log_a, self.N.imag))
+
+    band = np.geomspace(loop.freqs[0], loop.freqs[-1], 400)
+    H = ct.frd(-loop.at(band)[0], 2.0 * math.pi * band, smooth=True)
+
+    def crossing(f):                    # python-control's crossing with N taken at f
+        w = 2.0 * math.pi * f
+        amplitudes = np.geomspace(0.3, 50.0, 150) * J * w * w * backlash
+        found = ct.describing_function_response(H, _GearAt(w, amplitudes), amplitudes,
+                                                2.0 * math.pi * band, refine=False,
+                                                warn_nyquist=False).intersections
+        if not found:
+            raise RuntimeError(f'no describing-function crossing with N at {f:.3g} Hz')
+        A, w_cross = min(found, key=lambda aw: abs(aw[1] - w))
+        return float(A), float(w_cross) / (2.0 * math.pi) - f
+
+    # the crossing's frequency moves about twice as far as N's, the other way: the
+    # secant method on (crossing - f) instead of the bare iteration
+    f0 = float(frequency)
+    A, h0 = crossing(f0)
+    f1 = f0 + 0.5 * h0
+    for _ in range(iterations):
+        A, h1 = crossing(f1)
+        if abs(h1) < tol * f1:
+            return A, f1
+        f0, f1, h0 = f1, f1 - h1 * (f1 - f0) / (h1 - h0) if h1 != h0 else f1 + 0.5 * h1, h1
+    raise RuntimeError(f'the describing function\'s crossing did not settle ({f1:.4g} Hz)')
 
 
 def band_amplitude(t, x, frequency: float, width: float = 0.2, segment: float = 20.0) -> float:
