@@ -262,7 +262,8 @@ def test_the_gear_loop_moves_the_wheel_as_the_model_without_its_rotor(gear_loop)
     """The measured ``Theta / F`` (what the loop's split into ``tau`` and ``F`` rests on)
     against the model's ``[x, phi]`` without the rotors driven by ``F`` on each wheel,
     ``(-w^2 M' - diag(0, m g L)) q = [2/r, -2] F``, ``theta = x / r - phi``: within 2 %
-    to 45 Hz (beyond, the hold and the sampling part it from a continuous response)."""
+    to 40 Hz, 5 % to 50 Hz (towards the Nyquist frequency, 100 Hz, the hold and the
+    sampling part it from a continuous response)."""
     from mip_control.models.twsbt import TwsbtModel
     model = ClosedLoop.from_config(load_config('twsbt.yaml')).plant_model
     bare = TwsbtModel(dict(model.params, **{'drive.J_m': 0.0}))
@@ -271,7 +272,7 @@ def test_the_gear_loop_moves_the_wheel_as_the_model_without_its_rotor(gear_loop)
     for f, wheel in zip(gear_loop.freqs, gear_loop.wheel):
         w = 2 * math.pi * f
         q = np.linalg.solve(-w * w * M[:2, :2] - np.diag([0.0, dfdq[1, 1]]), [2 / r, -2.0])
-        assert wheel == pytest.approx(q[0] / r - q[1], rel=0.02 if f <= 45 else 0.1)
+        assert wheel == pytest.approx(q[0] / r - q[1], rel=0.02 if f <= 40 else 0.05)
     assert gear_loop.inertia == pytest.approx(
         model.params['drive.J_m'] / model.params['drive.rho'] ** 2, rel=1e-12)
 
