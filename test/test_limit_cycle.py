@@ -1,11 +1,15 @@
-"""Limit cycles from backlash (mip_control/analysis/limit_cycle.py).
+"""Limit cycles from backlash (mip_control/analysis/limit_cycle.py, gear_balance.py).
 
 Oracles: a sampled sinusoid's amplitude and frequency; python-control's describing
 function of a friction-dominated backlash (``control.friction_backlash_nonlinearity``)
 against the limit cycle of the same loop simulated step by step with that very
 nonlinearity (the describing function's own hypothesis: a low-pass linear part,
 ``K / (s (s + 1)^2)``); the backlash loop of the balance controller closes, without
-backlash, on the design's closed-loop poles.
+backlash, on the design's closed-loop poles. The rotor in the gap against its closed form
+(undamped, a sinusoidal drive) and a fine stepping; the loop's linear part, measured on
+the ClosedLoop, against the model without its rotors; the harmonic balance against the
+transporter's simulated cycle (one run, and one measured loop, per module), and its
+``K = 1`` against python-control's describing-function crossing.
 """
 from __future__ import annotations
 
@@ -119,48 +123,6 @@ QUIET = ['sensors.gyro_noise_std=0', 'sensors.accel_noise_std=0', 'sensors.gyro_
 PLAY = 0.02                                     # rad of free play at the wheel
 
 
-@pytest.fixture(scope='module')
-def transporter_cycle():
-    """The transporter's backlash cycle, simulated once: noise off, ``PLAY`` of free play,
-    set down at 0.02 rad, armed, 80 s; from 20 s on, per control period: the command,
-    the wheel's angle relative to the body (the encoders), the motor's, the gap, free."""
-    loop = ClosedLoop.from_config(load_config('twsbt.yaml', QUIET + [
-        f'plant_sim.drive.backlash={PLAY}', 'plant_sim.initial_state.phi=0.02']), record=False)
-    while not loop.request_arm(True)[0]:
-        loop.advance(loop.t + 0.05)
-    bk, r = loop.plant.drive.bk, loop.plant_model.wheel_radius
-    rows = []
-    while loop.t < 80.0:
-        loop.step()
-        s = loop.plant.state
-        rows.append((loop.t, bk.u[0], s[0] / r - s[2], bk.motor_angle[0], bk.gap[0],
-                     float(bk.free[0])))
-    rows = np.array(rows)
-    rows = rows[rows[:, 0] >= 20.0]
-    return dict(zip(('t', 'u', 'theta', 'motor', 'gap', 'free'), rows.T))
-
-
-@pytest.mark.slow
-def test_the_transporters_slow_wander_amplitude_as_its_encoder_loop_predicts(transporter_cycle):
-    """The friction backlash (python-control) between the wheel and the encoders, on the
-    loop measured on itself (estimator and all), against the motor angle's 0.05-1 Hz band:
-    the amplitude within 30 %. That band is the cycle's slow, broadband wander (no line:
-    docs/real_robot.md); its frequency is not predicted (0.28 Hz)."""
-    from scipy.signal import welch
-    freqs = np.geomspace(0.15, 0.5, 8)                 # Hz, about the wander (0.175-0.28)
-    _, H = encoder_loop_response(load_config('twsbt.yaml', QUIET), freqs, cycles=3)
-    cycles = predict(H, PLAY, omega=2 * math.pi * np.geomspace(freqs[0], freqs[-1], 600))
-    assert cycles
-    amplitude, frequency = cycles[-1]
-    x = transporter_cycle['motor']
-    f, P = welch(x - x.mean(), fs=200.0, nperseg=4000)
-    band = (f > 0.05) & (f < 1.0)
-    measured = math.sqrt(2.0 * np.sum(P[band]) * (f[1] - f[0]))   # the band's tone amplitude
-    assert amplitude == pytest.approx(measured, rel=0.30)
-    assert 1.0 * PLAY < measured < 3.0 * PLAY
-    assert 0.1 < frequency < 0.5
-
-
 def test_band_amplitude_of_a_tone_beside_others():
     t = np.arange(0.0, 60.0, 0.005)
     x = (0.3 * np.sin(2 * math.pi * 1.95 * t + 0.2) + 0.5 * np.sin(2 * math.pi * 0.17 * t)
@@ -252,9 +214,51 @@ def test_the_impacts_specific_force_is_the_models_own():
 
 
 @pytest.fixture(scope='module')
+def transporter_cycle():
+    """The transporter's backlash cycle, simulated once: noise off, ``PLAY`` of free play,
+    set down at 0.02 rad, armed, 80 s; from 20 s on, per control period: the command,
+    the wheel's angle relative to the body (the encoders), the motor's, the gap, free."""
+    loop = ClosedLoop.from_config(load_config('twsbt.yaml', QUIET + [
+        f'plant_sim.drive.backlash={PLAY}', 'plant_sim.initial_state.phi=0.02']), record=False)
+    while not loop.request_arm(True)[0]:
+        loop.advance(loop.t + 0.05)
+    bk, r = loop.plant.drive.bk, loop.plant_model.wheel_radius
+    rows = []
+    while loop.t < 80.0:
+        loop.step()
+        s = loop.plant.state
+        rows.append((loop.t, bk.u[0], s[0] / r - s[2], bk.motor_angle[0], bk.gap[0],
+                     float(bk.free[0])))
+    rows = np.array(rows)
+    rows = rows[rows[:, 0] >= 20.0]
+    return dict(zip(('t', 'u', 'theta', 'motor', 'gap', 'free'), rows.T))
+
+
+@pytest.fixture(scope='module')
 def gear_loop():
     """The gear's linear part measured on the transporter's loop (noise off), 1-50 Hz."""
     return gear_loop_response(load_config('twsbt.yaml', QUIET), np.geomspace(1.0, 50.0, 32))
+
+
+@pytest.mark.slow
+def test_the_transporters_slow_wander_amplitude_as_its_encoder_loop_predicts(transporter_cycle):
+    """The friction backlash (python-control) between the wheel and the encoders, on the
+    loop measured on itself (estimator and all), against the motor angle's 0.05-1 Hz band:
+    the amplitude within 30 %. That band is the cycle's slow, broadband wander (no line:
+    docs/real_robot.md); its frequency is not predicted (0.28 Hz)."""
+    from scipy.signal import welch
+    freqs = np.geomspace(0.15, 0.5, 8)                 # Hz, about the wander (0.175-0.28)
+    _, H = encoder_loop_response(load_config('twsbt.yaml', QUIET), freqs, cycles=3)
+    cycles = predict(H, PLAY, omega=2 * math.pi * np.geomspace(freqs[0], freqs[-1], 600))
+    assert cycles
+    amplitude, frequency = cycles[-1]
+    x = transporter_cycle['motor']
+    f, P = welch(x - x.mean(), fs=200.0, nperseg=4000)
+    band = (f > 0.05) & (f < 1.0)
+    measured = math.sqrt(2.0 * np.sum(P[band]) * (f[1] - f[0]))   # the band's tone amplitude
+    assert amplitude == pytest.approx(measured, rel=0.30)
+    assert 1.0 * PLAY < measured < 3.0 * PLAY
+    assert 0.1 < frequency < 0.5
 
 
 @pytest.mark.slow
