@@ -234,12 +234,6 @@ def transporter_cycle():
     return dict(zip(('t', 'u', 'theta', 'motor', 'gap', 'free'), rows.T))
 
 
-@pytest.fixture(scope='module')
-def gear_loop():
-    """The gear's linear part measured on the transporter's loop (noise off), 1-50 Hz."""
-    return gear_loop_response(load_config('twsbt.yaml', QUIET), np.geomspace(1.0, 50.0, 32))
-
-
 @pytest.mark.slow
 def test_the_transporters_slow_wander_amplitude_as_its_encoder_loop_predicts(transporter_cycle):
     """The friction backlash (python-control) between the wheel and the encoders, on the
@@ -261,8 +255,7 @@ def test_the_transporters_slow_wander_amplitude_as_its_encoder_loop_predicts(tra
     assert 0.1 < frequency < 0.5
 
 
-@pytest.mark.slow
-def test_the_gear_loop_moves_the_wheel_as_the_model_without_its_rotor(gear_loop):
+def _check_the_wheel_against_the_model_without_its_rotor(gear_loop):
     """The measured ``Theta / F`` (what the loop's split into ``tau`` and ``F`` rests on)
     against the model's ``[x, phi]`` without the rotors driven by ``F`` on each wheel,
     ``(-w^2 M' - diag(0, m g L)) q = [2/r, -2] F``, ``theta = x / r - phi``: within 2 %
@@ -276,21 +269,26 @@ def test_the_gear_loop_moves_the_wheel_as_the_model_without_its_rotor(gear_loop)
     for f, wheel in zip(gear_loop.freqs, gear_loop.wheel):
         w = 2 * math.pi * f
         q = np.linalg.solve(-w * w * M[:2, :2] - np.diag([0.0, dfdq[1, 1]]), [2 / r, -2.0])
-        assert wheel == pytest.approx(q[0] / r - q[1], rel=0.02 if f <= 40 else 0.05)
+        assert wheel == pytest.approx(q[0] / r - q[1], rel=0.02 if f <= 40 else 0.05), f
     assert gear_loop.inertia == pytest.approx(
         model.params['drive.J_m'] / model.params['drive.rho'] ** 2, rel=1e-12)
 
 
 @pytest.mark.slow
-def test_the_harmonic_balance_predicts_the_transporters_backlash_cycle(transporter_cycle,
-                                                                       gear_loop):
+def test_the_harmonic_balance_predicts_the_transporters_backlash_cycle(transporter_cycle):
     """The cycle (the line of the command's spectrum, 1.95 Hz, which every signal shares)
-    against the harmonic balance of the rotor in the gap on the loop measured on itself:
-    with the odd harmonics to 50 Hz, the frequency within 20 % and the first harmonics of
-    the command, the wheel's and the motor's angles and the gap within 30 % of the
-    measured line's (its band, +-20 %); the describing function (one harmonic) has the
-    frequency but not the amplitudes: the command's jumps after each impact, which only
-    the harmonics carry, push the rotor off its wall again."""
+    against the harmonic balance of the rotor in the gap on the loop measured on itself
+    (1-50 Hz; one measurement for every check here, the first: the loop moves the wheel
+    as the model without its rotors): with the odd harmonics to 50 Hz, the frequency
+    within 20 % and the first harmonics of the command, the wheel's and the motor's angles
+    and the gap within 30 % of the measured line's (its band, +-20 %); the describing
+    function (one harmonic) has the frequency but not the amplitudes: the command's jumps
+    after each impact, which only the harmonics carry, push the rotor off its wall again.
+    Its ``K = 1`` two ways: Newton's method, and ``control.describing_function_response``
+    with the gear's ``N`` taken at one frequency at a time (python-control's ``N`` is
+    static) until the crossing's frequency is it."""
+    gear_loop = gear_loop_response(load_config('twsbt.yaml', QUIET), np.geomspace(1.0, 50.0, 32))
+    _check_the_wheel_against_the_model_without_its_rotor(gear_loop)
     run = transporter_cycle
     measured = oscillation(run['t'], run['u']).frequency
     assert 1.5 < measured < 2.5
@@ -305,18 +303,10 @@ def test_the_harmonic_balance_predicts_the_transporters_backlash_cycle(transport
         assert cycle.amplitude(name) == pytest.approx(value, rel=0.30), name
     assert cycle.free == pytest.approx(float(np.mean(run['free'])), abs=0.1)
     assert df.amplitude('theta') < 0.5 * band['theta']
+    A, f = describing_function_cycle(gear_loop, PLAY)
+    assert f == pytest.approx(df.frequency, rel=1e-3)
+    assert A == pytest.approx(abs(df.tau[0]), rel=1e-2)
     # homogeneous in the play: twice the play, the same frequency, twice every amplitude
     double = gear_balance(gear_loop, 2 * PLAY, levels=[1, 2, 4, 7, 10, 12])[-1]
     assert double.frequency == pytest.approx(cycle.frequency, rel=1e-6)
     assert double.amplitude('theta') == pytest.approx(2 * cycle.amplitude('theta'), rel=1e-6)
-
-
-@pytest.mark.slow
-def test_python_controls_describing_function_finds_the_same_cycle(gear_loop):
-    """``K = 1`` two ways: Newton's method on the harmonic balance, and
-    ``control.describing_function_response`` with the gear's ``N`` taken at one frequency
-    at a time (python-control's ``N`` is static) until the crossing's frequency is it."""
-    A, f = describing_function_cycle(gear_loop, PLAY)
-    df = gear_balance(gear_loop, PLAY, harmonics=1)[0]
-    assert f == pytest.approx(df.frequency, rel=1e-3)
-    assert A == pytest.approx(abs(df.tau[0]), rel=1e-2)
