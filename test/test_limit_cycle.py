@@ -286,7 +286,8 @@ def test_the_harmonic_balance_predicts_the_transporters_backlash_cycle(transport
     after each impact, which only the harmonics carry, push the rotor off its wall again.
     Its ``K = 1`` two ways: Newton's method, and ``control.describing_function_response``
     with the gear's ``N`` taken at one frequency at a time (python-control's ``N`` is
-    static) until the crossing's frequency is it."""
+    static) until the crossing's frequency is it. Without ``G_a`` (the accelerometer's
+    blindness to the impacts) the describing function's cycle is another (about 4 Hz)."""
     gear_loop = gear_loop_response(load_config('twsbt.yaml', QUIET), np.geomspace(1.0, 50.0, 32))
     _check_the_wheel_against_the_model_without_its_rotor(gear_loop)
     run = transporter_cycle
@@ -306,6 +307,11 @@ def test_the_harmonic_balance_predicts_the_transporters_backlash_cycle(transport
     A, f = describing_function_cycle(gear_loop, PLAY)
     assert f == pytest.approx(df.frequency, rel=1e-3)
     assert A == pytest.approx(abs(df.tau[0]), rel=1e-2)
+    # the accelerometer's blindness to the impacts is part of the loop: without it (an
+    # accelerometer that saw each impulse) the describing function has another cycle
+    import dataclasses
+    seeing = dataclasses.replace(gear_loop, G_a=np.zeros_like(gear_loop.G_a))
+    assert gear_balance(seeing, PLAY, harmonics=1)[0].frequency > 1.5 * measured
     # homogeneous in the play: twice the play, the same frequency, twice every amplitude
     double = gear_balance(gear_loop, 2 * PLAY, levels=[1, 2, 4, 7, 10, 12])[-1]
     assert double.frequency == pytest.approx(cycle.frequency, rel=1e-6)
