@@ -61,6 +61,7 @@ import numpy as np
 from mip_sim.backlash import Backlash
 from mip_sim.drive_config import DRIVE_KEYS, DriveConfig, drive_config
 from mip_sim.drive_floats import coulomb_step
+from mip_sim.gears_floats import gear_step
 from mip_sim.rk4_floats import held_rk4_floats, stage_accel
 
 __all__ = ['DRIVE_KEYS', 'DriveConfig', 'drive_config', 'wheel_torque_per_input', 'Drive']
@@ -113,6 +114,9 @@ class Drive:
         self.dead = c.dead
         self.deadzone = c.deadzone
         self.on = (c.breakaway > 0) if robots is None else np.asarray(c.breakaway) > 0
+        #: one robot's common steps written out (:mod:`mip_sim.drive_floats`,
+        #: :mod:`mip_sim.gears_floats`); False: :meth:`step` itself (the tests' oracle)
+        self.written_out = True
         if self.battery or self.pwm:
             p = model.params
             self.R_a = p['motor.R_a']
@@ -426,9 +430,14 @@ class Drive:
         xp, model = self.xp, self.model
         rk4_step_components, rates = self._rk4_components, self._rates
         g = args[-1]
-        if (not xp.batch and wrench is None and self.bk is None and self.friction
+        if (self.written_out and not xp.batch and wrench is None
                 and (g is None or g.traction and g.grips_flat)):
-            return coulomb_step(self, z, u_l, u_r, dt, args)
+            if self.bk is None and self.friction:
+                return coulomb_step(self, z, u_l, u_r, dt, args)
+            if self.bk is not None:         # (None: the tyre broke away, the steps below)
+                new = gear_step(self, z, u_l, u_r, dt, args)
+                if new is not None:
+                    return new
 
         def advance(s, a, b):
             return rk4_step_components(xp, model, s, a, b, dt, wrench, *args)

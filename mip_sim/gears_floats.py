@@ -1,0 +1,261 @@
+"""The drive's physics step with gear backlash for one robot, written out (no rclpy).
+
+:meth:`mip_sim.drive.Drive.free_step` for one robot on floats whose drive has gears
+(:mod:`mip_sim.backlash`; friction or not), with no wrench, on the documents' ground or
+a flat one whose tyre grips at the step's start (:class:`mip_sim.ground.Ground`): the
+gears' inputs (:meth:`Backlash.wheel_inputs`), each wheel's stick or slip and the gears'
+separation (:meth:`Drive._decide`, :meth:`Backlash.before`), the ground's contact
+decision (:meth:`Ground.settle`), the plant's RK4 step (:func:`mip_sim.rk4_floats.rk4_floats`
+with the decision's first stage), the friction's work, the rotors over the step and the
+gears' impacts (:meth:`Backlash.after`), then the wheels' stops (:meth:`Drive._stop`
+itself). The same operations in the same order as those methods' on Python's floats,
+bools and conditionals instead of ``xp.where``, so the same numbers; what it saves is
+their generality's overhead, the per-stage lists and dictionaries, and evaluations of the
+model whose inputs are those of one already made (the same numbers again: the model's
+accelerations are a function of their arguments). Nothing of the drive, the gears or the
+ground changes until the step is known to be this case's: a tyre that breaks away at the
+step's start returns ``None`` and the caller takes the generic step from the same state.
+"""
+from __future__ import annotations
+
+import math
+
+from mip_sim.rk4_floats import rk4_floats, stage, stage_accel
+
+__all__ = ['gear_step']
+
+
+def _sign(x):
+    return 1.0 if x > 0 else -1.0 if x < 0 else 0.0 if x == 0 else x    # FLOAT.sign
+
+
+def _inputs(ul, ur, wl, wr, fl, fr, k, c, cy):
+    """:meth:`Backlash._inputs` on floats (``fl, fr``: the gears apart)."""
+    if not (fl or fr):
+        return ul, ur
+    cl = 0.0 if fl else k * ul - c * wl
+    cr = 0.0 if fr else k * ur - c * wr
+    yl = 0.0 if fl else k * ul - cy * wl
+    yr = 0.0 if fr else k * ur - cy * wr
+    total = (cl + cr + c * (wl + wr)) / k
+    diff = (yr - yl + cy * (wr - wl)) / k
+    return 0.5 * (total - diff), 0.5 * (total + diff)
+
+
+def _accel(model, mass, limit, traction):
+    """The drive's ``accel(z, u_l, u_r)`` of the case: :func:`stage_accel`, or a gripping
+    tyre's ``[s'', phi'', delta'', x'']`` (:meth:`Ground.rates` with ``accel=True``)."""
+    if not traction:
+        return stage_accel(model, mass, None, limit)
+    acc = model.accelerations
+
+    def accel(z, u_l, u_r):
+        x_dd, _, phi_dd, delta_dd = stage(acc, mass, limit, z[9], z[2], z[3], z[5], u_l, u_r)
+        return [x_dd, phi_dd, delta_dd, x_dd]
+    return accel
+
+
+def _after(bk, new, nl, nr, dt, resp, r, h, v, u_l, u_r, wl, wr, p0, free):
+    """:meth:`Backlash.after` on floats, a gear apart (``free``): the rotors over the step,
+    the gaps, the impacts; ``(new, nl, nr)``."""
+    k, J, c = bk.k, bk.J, bk.c
+    _, _, (w11, _, _, w22), gl, gr = resp
+    if getattr(bk, '_dt', None) != dt:
+        xp = bk.xp
+        bk._dt = dt
+        bk._decay = xp.exp(-c * dt / J)
+        bk._gain = xp.where(c > 0, (1.0 - bk._decay) / xp.maximum(c, 1e-300), dt / J)
+    decay, gain = bk._decay, bk._gain
+    q1 = new[3]
+    q = 0.5 * (p0 + q1)
+    half, relative = bk.half, bk.relative
+    speed, angle, gaps = bk.motor_speed, bk.motor_angle, bk.gap
+    free = list(free)
+    pulses = [0.0, 0.0]
+    for i, u, w0, n, wii in ((0, u_l, wl, nl, w11), (1, u_r, wr, nr, w22)):
+        m0 = speed[i]
+        if free[i]:
+            m1 = (m0 + p0) * decay + (k * u + c * q) * gain - q1
+            gap = gaps[i] + 0.5 * dt * (m0 + m1 - w0 - n)
+            hit = abs(gap) >= half
+        else:
+            m1, gap, hit = n, gaps[i] + 0.0, False
+        wall = _sign(gap) * half if hit else gap
+        angle[i] = angle[i] + 0.5 * dt * (m0 + m1) + (wall - gap)
+        gaps[i] = wall
+        lumped = 1.0 - J * wii if relative else 1.0
+        if hit:
+            p = (m1 - n) / (wii / lumped + 1.0 / J)
+            speed[i] = m1 - p / J
+            free[i] = False
+        else:
+            p = 0.0
+            speed[i] = m1
+        pulses[i] = p / lumped
+    bk.free = free
+    pl, pr = pulses
+    if pl != 0.0 or pr != 0.0:
+        new = list(new)
+        for j, i in enumerate((v, 3, 5, 1) if v == 9 else (1, 3, 5)):
+            new[i] = new[i] + gl[j] * pl + gr[j] * pr
+    x1, p1, d1 = new[v], new[3], new[5]
+    return new, (x1 - h * d1) / r - p1, (x1 + h * d1) / r - p1
+
+
+def gear_step(drive, z, u_l: float, u_r: float, dt: float, args):
+    """One physics step of ``drive`` (:class:`~mip_sim.drive.Drive`) in the case of the
+    module docstring: the new components (``args = (mass, L, limit, ground)``, those of
+    :meth:`Drive.free_step`), or ``None`` when the tyre breaks away at the step's start
+    (nothing changed: the caller's generic step decides in the slipping contact)."""
+    mass, _, limit, g = args
+    model, bk = drive.model, drive.bk
+    traction = g is not None
+    if traction:
+        v, mass = 9, g.mass
+    else:
+        v = 1
+    acc = model.accelerations
+    k, r, h = drive.k, drive.r, drive.h
+    c = drive.config
+    tc, ts = c.coulomb, c.breakaway
+    sl, sr = drive.stuck
+    x1, p1, d1 = z[v], z[3], z[5]
+    wl, wr = (x1 - h * d1) / r - p1, (x1 + h * d1) / r - p1
+    # Backlash.wheel_inputs: the inputs the wheels' equations see
+    J, cm, cy = bk.J, bk.c, bk.c_yaw
+    free_l, free_r = bk.free
+    wul, wur = _inputs(u_l, u_r, wl, wr, free_l, free_r, k, cm, cy)
+    # Drive._decide: slipping, Coulomb against the relative motion
+    dirl, dirr = _sign(wl), _sign(wr)
+    fl = 0.0 if sl else -tc * dirl
+    fr = 0.0 if sr else -tc * dirr
+    u0l, u0r = wul + fl / k, wur + fr / k
+    accel = None
+    resp = None
+    st = None                   # stage() at (u0l, u0r)
+    if not (sl or sr):
+        st = stage(acc, mass, limit, z[v], z[2], z[3], z[5], u0l, u0r)
+        a0 = [st[0], st[2], st[3], st[0]] if traction else [st[0], st[2], st[3]]
+        a_l, a_r = (a0[0] - h * a0[2]) / r - a0[1], (a0[0] + h * a0[2]) / r - a0[1]
+        pitch_acc = a0[1]
+    else:                       # (the response's own first evaluation, the same numbers)
+        st = stage(acc, mass, limit, z[v], z[2], z[3], z[5], u0l, u0r)
+        a0 = [st[0], st[2], st[3], st[0]] if traction else [st[0], st[2], st[3]]
+        accel = _accel(model, mass, limit, traction)
+        resp = drive._response(z, u0l, u0r, accel, a0)
+        a_l, a_r = resp[0], resp[1]
+        pitch_acc = drive.pitch_acc
+    # Backlash.before: the gears' separation and the gap's inertia
+    ml, mr = bk.motor_speed
+    body = 0.0 if bk.relative else pitch_acc
+    on = bk.on
+    apart_l = apart_r = False
+    if on and not free_l:
+        force = k * u_l - cm * ml - J * ((0.0 if sl else a_l) + body)
+        apart_l = _sign(bk.gap[0]) * force < 0.0
+    if on and not free_r:
+        force = k * u_r - cm * mr - J * ((0.0 if sr else a_r) + body)
+        apart_r = _sign(bk.gap[1]) * force < 0.0
+    dl = dr = 0.0
+    moved = apart_l or apart_r
+    nfl, nfr = free_l, free_r
+    if moved:
+        nfl, nfr = free_l | apart_l, free_r | apart_r
+        nl, nr = _inputs(u_l, u_r, wl, wr, nfl, nfr, k, cm, cy)
+        dl, dr = nl - wul, nr - wur
+    gfl, gfr = nfl and not sl, nfr and not sr
+    gap = bk.relative and (gfl or gfr)
+    if resp is None and (moved or gap):
+        accel = _accel(model, mass, limit, traction)
+        resp = drive._response(z, u0l, u0r, accel, a0)
+    if resp is not None:
+        w11, w12, w21, w22 = resp[2]
+        a_l, a_r = a_l + k * (w11 * dl + w12 * dr), a_r + k * (w21 * dl + w22 * dr)
+        if gap:
+            til = J * a_l / (1.0 - J * w11) if gfl else 0.0
+            tir = J * a_r / (1.0 - J * w22) if gfr else 0.0
+            dl, dr = dl + til / k, dr + tir / k
+            a_l, a_r = a_l + w11 * til + w12 * tir, a_r + w21 * til + w22 * tir
+    ul, ur = wul + dl, wur + dr
+    # Drive._decide: the stuck wheels' constraint torques
+    if sl or sr:
+        both = sl and sr
+        if both:
+            det = w11 * w22 - w12 * w21
+            tl, tr = (w12 * a_r - w22 * a_l) / det, (w21 * a_l - w11 * a_r) / det
+        else:
+            tl, tr = -a_l / w11, -a_r / w22
+        bl, br = sl and abs(tl) > ts, sr and abs(tr) > ts
+        kl, kr = tc * _sign(tl), tc * _sign(tr)
+        only_l, only_r = both and bl and not br, both and br and not bl
+        if only_l or only_r:
+            if only_l:
+                tr = -(a_r + w21 * kl) / w22
+                br = abs(tr) > ts
+            else:
+                tl = -(a_l + w12 * kr) / w11
+                bl = abs(tl) > ts
+            kl, kr = tc * _sign(tl), tc * _sign(tr)
+        if sl:
+            fl, dirl = (kl, -_sign(tl)) if bl else (tl, 0.0)
+        if sr:
+            fr, dirr = (kr, -_sign(tr)) if br else (tr, 0.0)
+    ul, ur = ul + fl / k, ur + fr / k
+    # the first stage at the step's inputs: the one at (u0l, u0r) when they are those
+    if st is None or not (ul == u0l != 0.0 and ur == u0r != 0.0):
+        st = stage(acc, mass, limit, z[v], z[2], z[3], z[5], ul, ur)
+    if traction:                # Ground.settle: grip or slip with these inputs
+        m = mass
+        need = (g.m_t * st[0] + m.a * math.cos(z[2]) * st[2]
+                - m.a * math.sin(z[2]) * (z[3] * z[3]) - 0.0)
+        if abs(need) > g.friction:
+            return None         # the tyre breaks away: the generic step, from z
+        g.need = need
+    # nothing changes before here: the step is this case's
+    bk.u, bk.w, bk.pitch_rate, bk.wheel_u = (u_l, u_r), (wl, wr), p1, (wul, wur)
+    bk.free = [nfl, nfr]
+    drive.applied = (ul, ur)
+    drive.pitch_acc = pitch_acc
+    drive.vel = (9, 3, 5, 1) if traction else (1, 3, 5)
+    if traction:
+        drive.ground_slipping = g.slipping
+    zv, zd = z[1], z[4]
+    k1 = (None, st[0], st[1], st[2], None, st[3], zv * math.cos(zd), zv * math.sin(zd))
+    new = rk4_floats(model, mass, z, ul, ur, dt, limit, k1)
+    if limit is not None and abs(new[2]) >= limit:         # integrator._clamp
+        sg = _sign(new[2])
+        new[2], new[3] = sg * limit, (0.0 if sg * new[3] > 0 else new[3])
+    # Drive._finish: the friction's work, the gears, the stops
+    x1, p1n, d1 = new[v], new[3], new[5]
+    nl, nr = (x1 - h * d1) / r - p1n, (x1 + h * d1) / r - p1n
+    drive.friction_work = drive.friction_work + 0.5 * dt * (fl * (wl + nl) + fr * (wr + nr))
+    if nfl or nfr:
+        if resp is None:
+            accel = _accel(model, mass, limit, traction)
+            resp = drive._response(z, u0l, u0r, accel, a0)
+        new, nl, nr = _after(bk, new, nl, nr, dt, resp, r, h, v, u_l, u_r, wl, wr, p1,
+                             (nfl, nfr))
+    else:                       # all in contact
+        ml, mr = bk.motor_speed
+        ma = bk.motor_angle
+        bk.motor_angle = [ma[0] + 0.5 * dt * (ml + nl), ma[1] + 0.5 * dt * (mr + nr)]
+        bk.motor_speed = [nl, nr]
+    on = drive.on
+    stop_l = on & (dirl * nl <= 0.0)
+    stop_r = on & (dirr * nr <= 0.0)
+    drive.stuck = (stop_l, stop_r)
+    if stop_l or stop_r:
+        if resp is None:
+            accel = _accel(model, mass, limit, traction)
+            resp = drive._response(z, u0l, u0r, accel, a0)
+        new = drive._stop({'u0': (u0l, u0r)}, z, new, (nl, nr), resp, accel, False,
+                          (stop_l, stop_r))
+    else:                       # Backlash.sync
+        x1, p1n, d1 = new[v], new[3], new[5]
+        fl_, fr_ = bk.free
+        speed = bk.motor_speed
+        bk.motor_speed = [speed[0] if fl_ else (x1 - h * d1) / r - p1n,
+                          speed[1] if fr_ else (x1 + h * d1) / r - p1n]
+    if traction:
+        g.wheel = new[8:]
+    return new
