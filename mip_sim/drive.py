@@ -117,6 +117,7 @@ class Drive:
         #: one robot's common steps written out (:mod:`mip_sim.drive_floats`,
         #: :mod:`mip_sim.gears_floats`); False: :meth:`step` itself (the tests' oracle)
         self.written_out = True
+        self.gear_stepper = None        # the written-out gears' step (gears_floats)
         if self.battery or self.pwm:
             p = model.params
             self.R_a = p['motor.R_a']

@@ -20,7 +20,8 @@ from __future__ import annotations
 
 import math
 
-from mip_sim.rk4_floats import rk4_floats, stage, stage_accel
+from mip_control.control.ops import FLOAT
+from mip_sim.rk4_floats import rk4_floats, stage
 
 __all__ = ['gear_step']
 
@@ -42,20 +43,23 @@ def _inputs(ul, ur, wl, wr, fl, fr, k, c, cy):
     return 0.5 * (total - diff), 0.5 * (total + diff)
 
 
-def _accel(model, mass, limit, traction):
-    """The drive's ``accel(z, u_l, u_r)`` of the case: :func:`stage_accel`, or a gripping
-    tyre's ``[s'', phi'', delta'', x'']`` (:meth:`Ground.rates` with ``accel=True``)."""
-    if not traction:
-        return stage_accel(model, mass, None, limit)
-    acc = model.accelerations
+def _response(acc, mass, limit, z, v, u0l, u0r, a0, k, r, h):
+    """:meth:`Drive._response` at ``(u0l, u0r)`` from its first evaluation ``a0`` (the
+    velocity components' accelerations there): ``(a_L, a_R, W, gL, gR)``."""
+    st = stage(acc, mass, limit, z[v], z[2], z[3], z[5], u0l + 1.0 / k, u0r)
+    g0, g1, g2 = st[0] - a0[0], st[2] - a0[1], st[3] - a0[2]
+    if len(a0) > 3:
+        gl, gr = (g0, g1, g2, st[0] - a0[3]), (g0, g1, -g2, st[0] - a0[3])
+    else:
+        gl, gr = (g0, g1, g2), (g0, g1, -g2)
+    n2 = -g2
+    x, p, d = a0[0], a0[1], a0[2]
+    return ((x - h * d) / r - p, (x + h * d) / r - p,
+            ((g0 - h * g2) / r - g1, (g0 - h * n2) / r - g1,
+             (g0 + h * g2) / r - g1, (g0 + h * n2) / r - g1), gl, gr)
 
-    def accel(z, u_l, u_r):
-        x_dd, _, phi_dd, delta_dd = stage(acc, mass, limit, z[9], z[2], z[3], z[5], u_l, u_r)
-        return [x_dd, phi_dd, delta_dd, x_dd]
-    return accel
 
-
-def _after(bk, new, nl, nr, dt, resp, r, h, v, u_l, u_r, wl, wr, p0, free):
+def _after(bk, new, nl, nr, dt, resp, r, h, vel, u_l, u_r, wl, wr, p0, free):
     """:meth:`Backlash.after` on floats, a gear apart (``free``): the rotors over the step,
     the gaps, the impacts; ``(new, nl, nr)``."""
     k, J, c = bk.k, bk.J, bk.c
@@ -96,10 +100,34 @@ def _after(bk, new, nl, nr, dt, resp, r, h, v, u_l, u_r, wl, wr, p0, free):
     pl, pr = pulses
     if pl != 0.0 or pr != 0.0:
         new = list(new)
-        for j, i in enumerate((v, 3, 5, 1) if v == 9 else (1, 3, 5)):
+        for j, i in enumerate(vel):
             new[i] = new[i] + gl[j] * pl + gr[j] * pr
-    x1, p1, d1 = new[v], new[3], new[5]
+    x1, p1, d1 = new[vel[0]], new[3], new[5]
     return new, (x1 - h * d1) / r - p1, (x1 + h * d1) / r - p1
+
+
+def _stop(drive, new, nl, nr, resp, stop_l, stop_r, r, vel):
+    """:meth:`Drive._stop` on floats with the tyre gripping: the impulses that stop the
+    wheels ``stop_l, stop_r``, then :meth:`Backlash.sync`."""
+    _, _, (w11, w12, w21, w22), gl, gr = resp
+    both = stop_l & stop_r
+    det = w11 * w22 - w12 * w21
+    if both:
+        pl, pr = (w12 * nr - w22 * nl) / det, (w21 * nl - w11 * nr) / det
+    else:
+        pl = -nl / w11 if stop_l else 0.0
+        pr = -nr / w22 if stop_r else 0.0
+    drive.friction_work = drive.friction_work + 0.5 * (pl * nl + pr * nr)
+    out = list(new)
+    for j, i in enumerate(vel):
+        out[i] = new[i] + gl[j] * pl + gr[j] * pr
+    v = vel[0]
+    if both:                # the relative speeds exactly zero (wheel' = r phi', delta' = 0)
+        out[v] = r * out[3]
+        out[5] = 0.0 * out[5]
+        if v == 9:          # a gripping tyre rolls with the travel (x' = s')
+            out[1] = out[v]
+    return out
 
 
 def gear_step(drive, z, u_l: float, u_r: float, dt: float, args):
@@ -108,154 +136,175 @@ def gear_step(drive, z, u_l: float, u_r: float, dt: float, args):
     :meth:`Drive.free_step`), or ``None`` when the tyre breaks away at the step's start
     (nothing changed: the caller's generic step decides in the slipping contact)."""
     mass, _, limit, g = args
-    model, bk = drive.model, drive.bk
+    mass = mass if g is None else g.mass
+    cached = drive.gear_stepper
+    if cached is None or cached[0] is not g or cached[1] is not mass or cached[2] != limit:
+        cached = drive.gear_stepper = (g, mass, limit, _stepper(drive, g, mass, limit))
+    return cached[3](z, u_l, u_r, dt)
+
+
+def _stepper(drive, g, mass, limit):
+    """:func:`gear_step` for this drive, ground, mass matrix and ground contact: what it
+    reads of them read once (the same values), the step a closure over them. The
+    generic step's scratch (``Backlash.u``, ``w``, ``pitch_rate``, ``wheel_u``,
+    ``Drive.pitch_acc``: set at each of its own steps' start) is left to it."""
+    bk, c, model = drive.bk, drive.config, drive.model
     traction = g is not None
-    if traction:
-        v, mass = 9, g.mass
-    else:
-        v = 1
-    acc = model.accelerations
-    k, r, h = drive.k, drive.r, drive.h
-    c = drive.config
+    v = 9 if traction else 1
+    vel = (9, 3, 5, 1) if traction else (1, 3, 5)
+    acc, k, r, h = model.accelerations, drive.k, drive.r, drive.h
     tc, ts = c.coulomb, c.breakaway
-    sl, sr = drive.stuck
-    x1, p1, d1 = z[v], z[3], z[5]
-    wl, wr = (x1 - h * d1) / r - p1, (x1 + h * d1) / r - p1
-    # Backlash.wheel_inputs: the inputs the wheels' equations see
-    J, cm, cy = bk.J, bk.c, bk.c_yaw
-    free_l, free_r = bk.free
-    wul, wur = _inputs(u_l, u_r, wl, wr, free_l, free_r, k, cm, cy)
-    # Drive._decide: slipping, Coulomb against the relative motion
-    dirl, dirr = _sign(wl), _sign(wr)
-    fl = 0.0 if sl else -tc * dirl
-    fr = 0.0 if sr else -tc * dirr
-    u0l, u0r = wul + fl / k, wur + fr / k
-    accel = None
-    resp = None
-    st = None                   # stage() at (u0l, u0r)
-    if not (sl or sr):
-        st = stage(acc, mass, limit, z[v], z[2], z[3], z[5], u0l, u0r)
-        a0 = [st[0], st[2], st[3], st[0]] if traction else [st[0], st[2], st[3]]
-        a_l, a_r = (a0[0] - h * a0[2]) / r - a0[1], (a0[0] + h * a0[2]) / r - a0[1]
-        pitch_acc = a0[1]
-    else:                       # (the response's own first evaluation, the same numbers)
-        st = stage(acc, mass, limit, z[v], z[2], z[3], z[5], u0l, u0r)
-        a0 = [st[0], st[2], st[3], st[0]] if traction else [st[0], st[2], st[3]]
-        accel = _accel(model, mass, limit, traction)
-        resp = drive._response(z, u0l, u0r, accel, a0)
-        a_l, a_r = resp[0], resp[1]
-        pitch_acc = drive.pitch_acc
-    # Backlash.before: the gears' separation and the gap's inertia
-    ml, mr = bk.motor_speed
-    body = 0.0 if bk.relative else pitch_acc
-    on = bk.on
-    apart_l = apart_r = False
-    if on and not free_l:
-        force = k * u_l - cm * ml - J * ((0.0 if sl else a_l) + body)
-        apart_l = _sign(bk.gap[0]) * force < 0.0
-    if on and not free_r:
-        force = k * u_r - cm * mr - J * ((0.0 if sr else a_r) + body)
-        apart_r = _sign(bk.gap[1]) * force < 0.0
-    dl = dr = 0.0
-    moved = apart_l or apart_r
-    nfl, nfr = free_l, free_r
-    if moved:
-        nfl, nfr = free_l | apart_l, free_r | apart_r
-        nl, nr = _inputs(u_l, u_r, wl, wr, nfl, nfr, k, cm, cy)
-        dl, dr = nl - wul, nr - wur
-    gfl, gfr = nfl and not sl, nfr and not sr
-    gap = bk.relative and (gfl or gfr)
-    if resp is None and (moved or gap):
-        accel = _accel(model, mass, limit, traction)
-        resp = drive._response(z, u0l, u0r, accel, a0)
-    if resp is not None:
-        w11, w12, w21, w22 = resp[2]
-        a_l, a_r = a_l + k * (w11 * dl + w12 * dr), a_r + k * (w21 * dl + w22 * dr)
-        if gap:
-            til = J * a_l / (1.0 - J * w11) if gfl else 0.0
-            tir = J * a_r / (1.0 - J * w22) if gfr else 0.0
-            dl, dr = dl + til / k, dr + tir / k
-            a_l, a_r = a_l + w11 * til + w12 * tir, a_r + w21 * til + w22 * tir
-    ul, ur = wul + dl, wur + dr
-    # Drive._decide: the stuck wheels' constraint torques
-    if sl or sr:
-        both = sl and sr
-        if both:
-            det = w11 * w22 - w12 * w21
-            tl, tr = (w12 * a_r - w22 * a_l) / det, (w21 * a_l - w11 * a_r) / det
+    J, cm, cy, bk_on, relative, on = bk.J, bk.c, bk.c_yaw, bk.on, bk.relative, drive.on
+    m_t, friction = (g.m_t, g.friction) if traction else (0.0, 0.0)
+    ma = mass.a
+    near = math.inf if limit is None else limit     # |phi| from which stage() has contact
+    cos, sin = math.cos, math.sin
+
+    def step(z, u_l, u_r, dt):
+        sl, sr = drive.stuck
+        x1, p1, d1 = z[v], z[3], z[5]
+        wl, wr = (x1 - h * d1) / r - p1, (x1 + h * d1) / r - p1
+        # Backlash.wheel_inputs: the inputs the wheels' equations see
+        free_l, free_r = bk.free
+        if free_l or free_r:
+            wul, wur = _inputs(u_l, u_r, wl, wr, free_l, free_r, k, cm, cy)
         else:
-            tl, tr = -a_l / w11, -a_r / w22
-        bl, br = sl and abs(tl) > ts, sr and abs(tr) > ts
-        kl, kr = tc * _sign(tl), tc * _sign(tr)
-        only_l, only_r = both and bl and not br, both and br and not bl
-        if only_l or only_r:
-            if only_l:
-                tr = -(a_r + w21 * kl) / w22
-                br = abs(tr) > ts
+            wul, wur = u_l, u_r
+        # Drive._decide: slipping, Coulomb against the relative motion
+        dirl = 1.0 if wl > 0 else -1.0 if wl < 0 else 0.0 if wl == 0 else wl
+        dirr = 1.0 if wr > 0 else -1.0 if wr < 0 else 0.0 if wr == 0 else wr
+        fl = 0.0 if sl else -tc * dirl
+        fr = 0.0 if sr else -tc * dirr
+        u0l, u0r = wul + fl / k, wur + fr / k
+        phi, w, y = z[2], z[3], z[5]
+        if abs(phi) >= near:        # a_0 of the response: stage(), the contact's branch
+            st = stage(acc, mass, limit, x1, phi, w, y, u0l, u0r)
+        else:
+            a, b, e = acc(FLOAT, x1, phi, w, y, u0l, u0r)
+            st = (a, w, b, e)
+        a0 = (st[0], st[2], st[3], st[0]) if traction else (st[0], st[2], st[3])
+        pitch_acc = st[2]
+        a_l = (st[0] - h * st[3]) / r - pitch_acc
+        a_r = (st[0] + h * st[3]) / r - pitch_acc
+        resp = None
+        stuck = sl or sr
+        if stuck:
+            resp = _response(acc, mass, limit, z, v, u0l, u0r, a0, k, r, h)
+        # Backlash.before: the gears' separation and the gap's inertia
+        dl = dr = 0.0
+        apart_l = apart_r = False
+        if bk_on and not (free_l and free_r):
+            ml, mr = bk.motor_speed
+            body = 0.0 if relative else pitch_acc
+            if not free_l:
+                force = k * u_l - cm * ml - J * ((0.0 if sl else a_l) + body)
+                s = bk.gap[0]
+                apart_l = (1.0 if s > 0 else -1.0 if s < 0 else 0.0 if s == 0 else s
+                           ) * force < 0.0
+            if not free_r:
+                force = k * u_r - cm * mr - J * ((0.0 if sr else a_r) + body)
+                s = bk.gap[1]
+                apart_r = (1.0 if s > 0 else -1.0 if s < 0 else 0.0 if s == 0 else s
+                           ) * force < 0.0
+        moved = apart_l or apart_r
+        nfl, nfr = free_l, free_r
+        if moved:
+            nfl, nfr = free_l | apart_l, free_r | apart_r
+            nl, nr = _inputs(u_l, u_r, wl, wr, nfl, nfr, k, cm, cy)
+            dl, dr = nl - wul, nr - wur
+        gfl, gfr = nfl and not sl, nfr and not sr
+        gap = relative and (gfl or gfr)
+        if resp is None and (moved or gap):
+            resp = _response(acc, mass, limit, z, v, u0l, u0r, a0, k, r, h)
+        if resp is not None:
+            w11, w12, w21, w22 = resp[2]
+            a_l, a_r = a_l + k * (w11 * dl + w12 * dr), a_r + k * (w21 * dl + w22 * dr)
+            if gap:
+                til = J * a_l / (1.0 - J * w11) if gfl else 0.0
+                tir = J * a_r / (1.0 - J * w22) if gfr else 0.0
+                dl, dr = dl + til / k, dr + tir / k
+                a_l, a_r = a_l + w11 * til + w12 * tir, a_r + w21 * til + w22 * tir
+            ul, ur = wul + dl, wur + dr
+        else:
+            ul, ur = wul + 0.0, wur + 0.0
+        # Drive._decide: the stuck wheels' constraint torques
+        if stuck:
+            both = sl and sr
+            if both:
+                det = w11 * w22 - w12 * w21
+                tl, tr = (w12 * a_r - w22 * a_l) / det, (w21 * a_l - w11 * a_r) / det
             else:
-                tl = -(a_l + w12 * kr) / w11
-                bl = abs(tl) > ts
+                tl, tr = -a_l / w11, -a_r / w22
+            bl, br = sl and abs(tl) > ts, sr and abs(tr) > ts
             kl, kr = tc * _sign(tl), tc * _sign(tr)
-        if sl:
-            fl, dirl = (kl, -_sign(tl)) if bl else (tl, 0.0)
-        if sr:
-            fr, dirr = (kr, -_sign(tr)) if br else (tr, 0.0)
-    ul, ur = ul + fl / k, ur + fr / k
-    # the first stage at the step's inputs: the one at (u0l, u0r) when they are those
-    if st is None or not (ul == u0l != 0.0 and ur == u0r != 0.0):
-        st = stage(acc, mass, limit, z[v], z[2], z[3], z[5], ul, ur)
-    if traction:                # Ground.settle: grip or slip with these inputs
-        m = mass
-        need = (g.m_t * st[0] + m.a * math.cos(z[2]) * st[2]
-                - m.a * math.sin(z[2]) * (z[3] * z[3]) - 0.0)
-        if abs(need) > g.friction:
-            return None         # the tyre breaks away: the generic step, from z
-        g.need = need
-    # nothing changes before here: the step is this case's
-    bk.u, bk.w, bk.pitch_rate, bk.wheel_u = (u_l, u_r), (wl, wr), p1, (wul, wur)
-    bk.free = [nfl, nfr]
-    drive.applied = (ul, ur)
-    drive.pitch_acc = pitch_acc
-    drive.vel = (9, 3, 5, 1) if traction else (1, 3, 5)
-    if traction:
-        drive.ground_slipping = g.slipping
-    zv, zd = z[1], z[4]
-    k1 = (None, st[0], st[1], st[2], None, st[3], zv * math.cos(zd), zv * math.sin(zd))
-    new = rk4_floats(model, mass, z, ul, ur, dt, limit, k1)
-    if limit is not None and abs(new[2]) >= limit:         # integrator._clamp
-        sg = _sign(new[2])
-        new[2], new[3] = sg * limit, (0.0 if sg * new[3] > 0 else new[3])
-    # Drive._finish: the friction's work, the gears, the stops
-    x1, p1n, d1 = new[v], new[3], new[5]
-    nl, nr = (x1 - h * d1) / r - p1n, (x1 + h * d1) / r - p1n
-    drive.friction_work = drive.friction_work + 0.5 * dt * (fl * (wl + nl) + fr * (wr + nr))
-    if nfl or nfr:
-        if resp is None:
-            accel = _accel(model, mass, limit, traction)
-            resp = drive._response(z, u0l, u0r, accel, a0)
-        new, nl, nr = _after(bk, new, nl, nr, dt, resp, r, h, v, u_l, u_r, wl, wr, p1,
-                             (nfl, nfr))
-    else:                       # all in contact
-        ml, mr = bk.motor_speed
-        ma = bk.motor_angle
-        bk.motor_angle = [ma[0] + 0.5 * dt * (ml + nl), ma[1] + 0.5 * dt * (mr + nr)]
-        bk.motor_speed = [nl, nr]
-    on = drive.on
-    stop_l = on & (dirl * nl <= 0.0)
-    stop_r = on & (dirr * nr <= 0.0)
-    drive.stuck = (stop_l, stop_r)
-    if stop_l or stop_r:
-        if resp is None:
-            accel = _accel(model, mass, limit, traction)
-            resp = drive._response(z, u0l, u0r, accel, a0)
-        new = drive._stop({'u0': (u0l, u0r)}, z, new, (nl, nr), resp, accel, False,
-                          (stop_l, stop_r))
-    else:                       # Backlash.sync
+            only_l, only_r = both and bl and not br, both and br and not bl
+            if only_l or only_r:
+                if only_l:
+                    tr = -(a_r + w21 * kl) / w22
+                    br = abs(tr) > ts
+                else:
+                    tl = -(a_l + w12 * kr) / w11
+                    bl = abs(tl) > ts
+                kl, kr = tc * _sign(tl), tc * _sign(tr)
+            if sl:
+                fl, dirl = (kl, -_sign(tl)) if bl else (tl, 0.0)
+            if sr:
+                fr, dirr = (kr, -_sign(tr)) if br else (tr, 0.0)
+        ul, ur = ul + fl / k, ur + fr / k
+        # the first stage at the step's inputs: the one at (u0l, u0r) when they are those
+        if not (ul == u0l != 0.0 and ur == u0r != 0.0):
+            st = stage(acc, mass, limit, x1, phi, w, y, ul, ur)
+        if traction:                # Ground.settle: grip or slip with these inputs
+            need = m_t * st[0] + ma * cos(phi) * st[2] - ma * sin(phi) * (w * w) - 0.0
+            if abs(need) > friction:
+                return None         # the tyre breaks away: the generic step, from z
+            g.need = need
+        # nothing changes before here: the step is this case's
+        if moved:
+            bk.free = [nfl, nfr]
+        drive.applied = (ul, ur)
+        drive.vel = vel
+        zv, zd = z[1], z[4]
+        new = rk4_floats(model, mass, z, ul, ur, dt, limit,
+                         (None, st[0], st[1], st[2], None, st[3], zv * cos(zd), zv * sin(zd)))
+        if limit is not None and abs(new[2]) >= limit:      # integrator._clamp
+            sg = _sign(new[2])
+            new[2], new[3] = sg * limit, (0.0 if sg * new[3] > 0 else new[3])
+        # Drive._finish: the friction's work, the gears, the stops
         x1, p1n, d1 = new[v], new[3], new[5]
+        nl, nr = (x1 - h * d1) / r - p1n, (x1 + h * d1) / r - p1n
+        drive.friction_work = drive.friction_work + 0.5 * dt * (fl * (wl + nl)
+                                                                + fr * (wr + nr))
+        contact = not (nfl or nfr)
+        if contact:                 # all in contact
+            ml, mr = bk.motor_speed
+            ma0, ma1 = bk.motor_angle
+            bk.motor_angle = [ma0 + 0.5 * dt * (ml + nl), ma1 + 0.5 * dt * (mr + nr)]
+            bk.motor_speed = [nl, nr]
+        else:
+            if resp is None:
+                resp = _response(acc, mass, limit, z, v, u0l, u0r, a0, k, r, h)
+            new, nl, nr = _after(bk, new, nl, nr, dt, resp, r, h, vel, u_l, u_r, wl, wr,
+                                 p1, (nfl, nfr))
+        stop_l = on & (dirl * nl <= 0.0)
+        stop_r = on & (dirr * nr <= 0.0)
+        drive.stuck = (stop_l, stop_r)
+        if stop_l or stop_r:
+            if resp is None:
+                resp = _response(acc, mass, limit, z, v, u0l, u0r, a0, k, r, h)
+            new = _stop(drive, new, nl, nr, resp, stop_l, stop_r, r, vel)
+        elif contact:               # Backlash.sync: the motors turn with the wheels (as set)
+            if traction:
+                g.wheel = new[8:]
+            return new
+        # Backlash.sync: the motors in contact turn with their wheels
         fl_, fr_ = bk.free
-        speed = bk.motor_speed
-        bk.motor_speed = [speed[0] if fl_ else (x1 - h * d1) / r - p1n,
-                          speed[1] if fr_ else (x1 + h * d1) / r - p1n]
-    if traction:
-        g.wheel = new[8:]
-    return new
+        if not (fl_ and fr_):
+            x1, p1n, d1 = new[v], new[3], new[5]
+            speed = bk.motor_speed
+            bk.motor_speed = [speed[0] if fl_ else (x1 - h * d1) / r - p1n,
+                              speed[1] if fr_ else (x1 + h * d1) / r - p1n]
+        if traction:
+            g.wheel = new[8:]
+        return new
+    return step
