@@ -431,14 +431,14 @@ class Drive:
         xp, model = self.xp, self.model
         rk4_step_components, rates = self._rk4_components, self._rates
         g = args[-1]
-        if (self.written_out and not xp.batch and wrench is None
-                and (g is None or g.traction and g.grips_flat)):
-            if self.bk is None and self.friction:
-                return coulomb_step(self, z, u_l, u_r, dt, args)
+        if (self.written_out and wrench is None and not xp.batch
+                and (g is None or g.grips_flat)):
             if self.bk is not None:         # (None: the tyre broke away, the steps below)
                 new = gear_step(self, z, u_l, u_r, dt, args)
                 if new is not None:
                     return new
+            elif self.friction:
+                return coulomb_step(self, z, u_l, u_r, dt, args)
 
         def advance(s, a, b):
             return rk4_step_components(xp, model, s, a, b, dt, wrench, *args)

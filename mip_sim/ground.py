@@ -228,8 +228,9 @@ class Ground:
         first, self._first = self._first, None
         if first is not None and first[0] is z and first[1] is u_l and first[2] is u_r:
             return first[3]                 # the same evaluation as settle's (the same z)
-        if accel and not xp.batch and wrench is None and self.grips_flat:
-            # one robot gripping on flat ground: the lines below, written out
+        if not xp.batch and wrench is None and self.grips_flat:
+            if not accel:       # one robot gripping on flat ground: the lines below, written
+                return rates_floats(model, self.mass, z, u_l, u_r, limit)   # out
             staged = stage(model.accelerations, self.mass, limit, z[9], z[2], z[3], z[5],
                            u_l, u_r)
             if self._staged is None or self._staged[0] is not z:   # the first at this z

@@ -68,17 +68,20 @@ def test_the_written_out_step_of_a_gripping_tyre_is_the_grounds_one_bit_for_bit(
         z = z + [float(rng.normal()), z[1] + float(rng.normal(0.0, 0.1))]
         assert g.grips_flat
 
-        def f(s):
-            return g.rates(FLOAT, model, s, ul, ur, None, mass, 0.0, LIMIT)
+        def f(s):       # the general lines (want_need: not the written-out gripping path)
+            g.want_need = True
+            out = g.rates(FLOAT, model, s, ul, ur, None, mass, 0.0, LIMIT)
+            g.want_need = False
+            return out
         ref = _rk4(f, z, DT)
         assert rk4_floats(model, g.mass, z, ul, ur, DT, LIMIT) == ref
-        g.want_need = True
         first = f(z)
-        g.want_need = False
         assert rk4_floats(model, g.mass, z, ul, ur, DT, LIMIT, first) == ref
         assert math.isfinite(ref[9]) and ref[9] != ref[1]
-        # the drive's accelerations of a gripping robot: those components of the derivative
+        # the derivative and the drive's accelerations of a gripping robot (written out):
+        # the general lines' and those components of them
         d = f(z)
+        assert list(g.rates(FLOAT, model, z, ul, ur, None, mass, 0.0, LIMIT)) == list(d)
         assert g.rates(FLOAT, model, z, ul, ur, None, mass, 0.0, LIMIT, accel=True) == [
             d[9], d[3], d[5], d[1]]
 
