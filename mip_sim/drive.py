@@ -30,35 +30,16 @@ Friction therefore never adds energy: its work (:attr:`Drive.friction_work`, J, 
 is accumulated as the held torque times the mean relative speed of the step plus each
 impulse times half the speed it removes.
 
-Battery and driver (voltage-driven model only): open-circuit voltage linear in the state
-of charge, ``V_oc = V_empty + (V_full - V_empty) s``, ``s = s_0 - q / (3600 C)`` with
-``q`` the charge drawn (A s); duty ``d = u / u_max`` clipped to ``[-1, 1]`` (the driver
-maps the request onto its nominal supply ``actuator.limit``, so a sagging battery
-delivers less than asked), quantised to ``pwm_bits`` (``round(d n) / n``,
-``n = 2^bits - 1``); each motor gets ``d V_t`` with the terminal voltage ``V_t`` solved
-with the armature currents ``I_k = (d_k V_t - K_e K_g w_k) / R_a``:
-``V_t = V_oc - R_i I``, ``I = sum d_k I_k`` the battery current (the averaged H-bridge:
-``V_t I = sum d_k V_t I_k``; at full duty the sum of the motor currents), hence
-``V_t = (V_oc + R_i sum d_k e_k / R_a) / (1 + R_i sum d_k^2 / R_a)``; ``q' = I``
-(a regenerating drive charges it back). Evaluated at the start of each control period
-and held over it, as the driver holds its duty.
-
-Deadzone (``driver.deadzone``, voltage-driven model only): a request ``|u| < u_dz``
-delivers 0 V, one at or above it is delivered as asked, not shifted by ``u_dz``. This is
-what an H-bridge does: below its minimum on-time (gate drive, dead time) the bridge puts
-out no pulse, above it the duty it is given; the *shifted* deadzone ``u - u_dz sign(u)``
-is what the motor's own static friction looks like from its terminals, which is the
-drive's friction above (``drive.breakaway_torque``), not the driver. Applied to the
-request before the duty, PWM and battery.
+Battery, driver and deadzone: :mod:`mip_sim.drive_battery`.
 """
 from __future__ import annotations
 
-import math
 from typing import Any
 
 import numpy as np
 
 from mip_sim.backlash import Backlash
+from mip_sim.drive_battery import BatteryDriver, _rel
 from mip_sim.drive_config import DRIVE_KEYS, DriveConfig, drive_config
 from mip_sim.drive_floats import coulomb_step
 from mip_sim.gears_floats import gear_step
@@ -75,13 +56,7 @@ def wheel_torque_per_input(model) -> Any:
     return 1.0 / model.params['drive.rho']
 
 
-def _rel(xp, a, r, h):
-    """Relative wheel-body ``(left, right)`` of generalised ``(x, phi, delta)`` rates."""
-    ax, ap, ad = a[0], a[1], a[2]
-    return (ax - h * ad) / r - ap, (ax + h * ad) / r - ap
-
-
-class Drive:
+class Drive(BatteryDriver):
     """State and step of the non-ideal drive of a :class:`~mip_sim.integrator.Plant`.
 
     Parameters
@@ -115,8 +90,9 @@ class Drive:
         self.deadzone = c.deadzone
         self.on = (c.breakaway > 0) if robots is None else np.asarray(c.breakaway) > 0
         #: one robot's common steps written out (:mod:`mip_sim.drive_floats`,
-        #: :mod:`mip_sim.gears_floats`); False: :meth:`step` itself (the tests' oracle)
-        self.written_out = True
+        #: :mod:`mip_sim.gears_floats`); False: :meth:`step` itself (the tests' oracle,
+        #: and a batch's)
+        self.written_out = robots is None
         self.gear_stepper = None        # the written-out gears' step (gears_floats)
         if self.battery or self.pwm:
             p = model.params
@@ -158,87 +134,6 @@ class Drive:
         """Relative wheel-body speeds ``(w_L, w_R)`` (rad/s) of the state components."""
         wheel = z[9] if len(z) > 9 else z[1]    # under traction the wheel's own speed
         return _rel(self.xp, (wheel, z[3], z[5]), self.r, self.h)
-
-    def state_of_charge(self):
-        """Fraction of the capacity left (clipped to ``[0, 1]``)."""
-        xp, c = self.xp, self.config
-        s = c.initial_charge - self.charge_drawn / xp.maximum(self.charge_full, 1e-300)
-        return xp.minimum(xp.maximum(s, 0.0), 1.0)
-
-    def _open_circuit(self):
-        c = self.config
-        return c.empty_voltage + (c.full_voltage - c.empty_voltage) * self.state_of_charge()
-
-    # -- driver -------------------------------------------------------------------------
-    def deliver(self, z, u_l, u_r, dt: float):
-        """The volts the driver puts on each motor for requests ``u_l, u_r`` (and, with a
-        battery, the charge drawn over ``dt``)."""
-        xp = self.xp
-        if self.dead:                   # below the deadzone: 0 V; at or above: as asked
-            u_l = xp.where(xp.abs(u_l) < self.deadzone, 0.0 * u_l, u_l)
-            u_r = xp.where(xp.abs(u_r) < self.deadzone, 0.0 * u_r, u_r)
-        if not (self.battery or self.pwm):
-            return u_l, u_r
-        if not xp.batch and self.battery:
-            return self._deliver_float(z, u_l, u_r, dt)
-        dl, dr = (xp.minimum(xp.maximum(u / self.limit, -1.0), 1.0) for u in (u_l, u_r))
-        if self.pwm:
-            n = self.levels
-            q = xp.maximum(n, 1.0)
-            dl = xp.where(n > 0, xp.floor(dl * q + 0.5) / q, dl)
-            dr = xp.where(n > 0, xp.floor(dr * q + 0.5) / q, dr)
-        if not self.battery:
-            return (xp.where(self.levels > 0, dl * self.limit, u_l),
-                    xp.where(self.levels > 0, dr * self.limit, u_r))
-        wheel = z[9] if len(z) > 9 else z[1]    # under traction the wheel's own speed
-        tl, tr = _rel(xp, (wheel, self.emf_pitch * z[3], z[5]), self.r, self.h)
-        if self.bk is not None:                 # the back-emf of the motors' own speeds
-            tl, tr = self.bk.motor_speed
-        c = self.config
-        vt, current = self._terminal(dl, dr, self.emf * tl, self.emf * tr)
-        on = c.capacity > 0
-        self.voltage = xp.where(on, vt, 0.0)
-        self.current = xp.where(on, current, 0.0)
-        self.charge_drawn = self.charge_drawn + self.current * dt
-        pwm = self.levels > 0
-        vl = xp.where(on, dl * vt, xp.where(pwm, dl * self.limit, u_l))
-        vr = xp.where(on, dr * vt, xp.where(pwm, dr * self.limit, u_r))
-        return vl, vr
-
-    def _terminal(self, dl, dr, el, er):
-        """The battery's terminal voltage and current at duties ``dl, dr`` against the
-        motors' back-emfs ``el, er`` (module docstring; floats or arrays)."""
-        Ri, Ra = self.config.internal_resistance, self.R_a
-        voc = self._open_circuit()
-        vt = (voc + Ri * (dl * el + dr * er) / Ra) / (1.0 + Ri * (dl * dl + dr * dr) / Ra)
-        return vt, (dl * (dl * vt - el) + dr * (dr * vt - er)) / Ra
-
-    def _deliver_float(self, z, u_l, u_r, dt: float):
-        """:meth:`deliver` with a battery for one robot: its lines on Python floats and
-        bools (the same operations in the same order)."""
-        xp, limit = self.xp, self.limit
-        dl = min(max(u_l / limit, -1.0), 1.0)
-        dr = min(max(u_r / limit, -1.0), 1.0)
-        n = self.levels
-        pwm = n > 0
-        if self.pwm and pwm:
-            q = max(n, 1.0)
-            dl, dr = math.floor(dl * q + 0.5) / q, math.floor(dr * q + 0.5) / q
-        wheel = z[9] if len(z) > 9 else z[1]    # under traction the wheel's own speed
-        if self.bk is not None:                 # the back-emf of the motors' own speeds
-            tl, tr = self.bk.motor_speed
-        else:
-            tl, tr = _rel(xp, (wheel, self.emf_pitch * z[3], z[5]), self.r, self.h)
-        c = self.config
-        vt, current = self._terminal(dl, dr, self.emf * tl, self.emf * tr)
-        if c.capacity > 0:
-            self.voltage, self.current = vt, current
-        else:
-            self.voltage = self.current = 0.0
-        self.charge_drawn = self.charge_drawn + self.current * dt
-        if c.capacity > 0:
-            return dl * vt, dr * vt
-        return (dl * limit, dr * limit) if pwm else (u_l, u_r)
 
     # -- one physics step ---------------------------------------------------------------
     def _response(self, z, ul, ur, accel, a0=None):
@@ -428,17 +323,19 @@ class Drive:
         contact's catch (an inelastic impulse, :meth:`Ground.end_step`), then the wheels'
         stops in the contact as it is then. Each impulse only takes energy.
         """
-        xp, model = self.xp, self.model
-        rk4_step_components, rates = self._rk4_components, self._rates
         g = args[-1]
-        if (self.written_out and wrench is None and not xp.batch
-                and (g is None or g.grips_flat)):
+        if self.written_out and wrench is None and (g is None or g.grips_flat):
             if self.bk is not None:         # (None: the tyre broke away, the steps below)
-                new = gear_step(self, z, u_l, u_r, dt, args)
+                c = self.gear_stepper           # (gear_step's, for these args)
+                new = (c[3](z, u_l, u_r, dt) if c is not None and c[0] is g
+                       and c[1] is args[0] and c[2] == args[2]
+                       else gear_step(self, z, u_l, u_r, dt, args))
                 if new is not None:
                     return new
             elif self.friction:
                 return coulomb_step(self, z, u_l, u_r, dt, args)
+        xp, model = self.xp, self.model
+        rk4_step_components, rates = self._rk4_components, self._rates
 
         def advance(s, a, b):
             return rk4_step_components(xp, model, s, a, b, dt, wrench, *args)

@@ -43,17 +43,18 @@ def _inputs(ul, ur, wl, wr, fl, fr, k, c, cy):
     return 0.5 * (total - diff), 0.5 * (total + diff)
 
 
-def _response(acc, mass, limit, z, v, u0l, u0r, a0, k, r, h):
-    """:meth:`Drive._response` at ``(u0l, u0r)`` from its first evaluation ``a0`` (the
-    velocity components' accelerations there): ``(a_L, a_R, W, gL, gR)``."""
-    st = stage(acc, mass, limit, z[v], z[2], z[3], z[5], u0l + 1.0 / k, u0r)
-    g0, g1, g2 = st[0] - a0[0], st[2] - a0[1], st[3] - a0[2]
-    if len(a0) > 3:
-        gl, gr = (g0, g1, g2, st[0] - a0[3]), (g0, g1, -g2, st[0] - a0[3])
-    else:
-        gl, gr = (g0, g1, g2), (g0, g1, -g2)
+def _response(acc, mass, limit, z, v, u0l, u0r, st, k, r, h):
+    """:meth:`Drive._response` at ``(u0l, u0r)`` from its first evaluation ``st``
+    (:func:`stage` there): ``(a_L, a_R, W, gL, gR)``, the accelerations of the velocity
+    components (a gripping tyre's four, else three) per N m of each wheel's torque."""
+    at = stage(acc, mass, limit, z[v], z[2], z[3], z[5], u0l + 1.0 / k, u0r)
+    x, p, d = st[0], st[2], st[3]
+    g0, g1, g2 = at[0] - x, at[2] - p, at[3] - d
     n2 = -g2
-    x, p, d = a0[0], a0[1], a0[2]
+    if v == 9:              # (the travel's x'' is the wheel's s'' while it grips)
+        gl, gr = (g0, g1, g2, at[0] - x), (g0, g1, n2, at[0] - x)
+    else:
+        gl, gr = (g0, g1, g2), (g0, g1, n2)
     return ((x - h * d) / r - p, (x + h * d) / r - p,
             ((g0 - h * g2) / r - g1, (g0 - h * n2) / r - g1,
              (g0 + h * g2) / r - g1, (g0 + h * n2) / r - g1), gl, gr)
@@ -61,7 +62,7 @@ def _response(acc, mass, limit, z, v, u0l, u0r, a0, k, r, h):
 
 def _after(bk, new, nl, nr, dt, resp, r, h, vel, u_l, u_r, wl, wr, p0, free):
     """:meth:`Backlash.after` on floats, a gear apart (``free``): the rotors over the step,
-    the gaps, the impacts; ``(new, nl, nr)``."""
+    the gaps, the impacts; ``(new, nl, nr)`` (its loop over the two wheels unrolled)."""
     k, J, c = bk.k, bk.J, bk.c
     _, _, (w11, _, _, w22), gl, gr = resp
     if getattr(bk, '_dt', None) != dt:
@@ -74,30 +75,48 @@ def _after(bk, new, nl, nr, dt, resp, r, h, vel, u_l, u_r, wl, wr, p0, free):
     q = 0.5 * (p0 + q1)
     half, relative = bk.half, bk.relative
     speed, angle, gaps = bk.motor_speed, bk.motor_angle, bk.gap
-    free = list(free)
-    pulses = [0.0, 0.0]
-    for i, u, w0, n, wii in ((0, u_l, wl, nl, w11), (1, u_r, wr, nr, w22)):
-        m0 = speed[i]
-        if free[i]:
-            m1 = (m0 + p0) * decay + (k * u + c * q) * gain - q1
-            gap = gaps[i] + 0.5 * dt * (m0 + m1 - w0 - n)
-            hit = abs(gap) >= half
-        else:
-            m1, gap, hit = n, gaps[i] + 0.0, False
-        wall = _sign(gap) * half if hit else gap
-        angle[i] = angle[i] + 0.5 * dt * (m0 + m1) + (wall - gap)
-        gaps[i] = wall
-        lumped = 1.0 - J * wii if relative else 1.0
-        if hit:
-            p = (m1 - n) / (wii / lumped + 1.0 / J)
-            speed[i] = m1 - p / J
-            free[i] = False
-        else:
-            p = 0.0
-            speed[i] = m1
-        pulses[i] = p / lumped
-    bk.free = free
-    pl, pr = pulses
+    free_l, free_r = free
+    # the left wheel
+    m0 = speed[0]
+    if free_l:
+        m1 = (m0 + p0) * decay + (k * u_l + c * q) * gain - q1
+        gap = gaps[0] + 0.5 * dt * (m0 + m1 - wl - nl)
+        hit = abs(gap) >= half
+    else:
+        m1, gap, hit = nl, gaps[0] + 0.0, False
+    wall = _sign(gap) * half if hit else gap
+    angle[0] = angle[0] + 0.5 * dt * (m0 + m1) + (wall - gap)
+    gaps[0] = wall
+    lumped = 1.0 - J * w11 if relative else 1.0
+    if hit:
+        p = (m1 - nl) / (w11 / lumped + 1.0 / J)
+        speed[0] = m1 - p / J
+        free_l = False
+        pl = p / lumped
+    else:
+        speed[0] = m1
+        pl = 0.0 / lumped
+    # the right wheel
+    m0 = speed[1]
+    if free_r:
+        m1 = (m0 + p0) * decay + (k * u_r + c * q) * gain - q1
+        gap = gaps[1] + 0.5 * dt * (m0 + m1 - wr - nr)
+        hit = abs(gap) >= half
+    else:
+        m1, gap, hit = nr, gaps[1] + 0.0, False
+    wall = _sign(gap) * half if hit else gap
+    angle[1] = angle[1] + 0.5 * dt * (m0 + m1) + (wall - gap)
+    gaps[1] = wall
+    lumped = 1.0 - J * w22 if relative else 1.0
+    if hit:
+        p = (m1 - nr) / (w22 / lumped + 1.0 / J)
+        speed[1] = m1 - p / J
+        free_r = False
+        pr = p / lumped
+    else:
+        speed[1] = m1
+        pr = 0.0 / lumped
+    bk.free = [free_l, free_r]
     if pl != 0.0 or pr != 0.0:
         new = list(new)
         for j, i in enumerate(vel):
@@ -136,10 +155,10 @@ def gear_step(drive, z, u_l: float, u_r: float, dt: float, args):
     :meth:`Drive.free_step`), or ``None`` when the tyre breaks away at the step's start
     (nothing changed: the caller's generic step decides in the slipping contact)."""
     mass, _, limit, g = args
-    mass = mass if g is None else g.mass
     cached = drive.gear_stepper
     if cached is None or cached[0] is not g or cached[1] is not mass or cached[2] != limit:
-        cached = drive.gear_stepper = (g, mass, limit, _stepper(drive, g, mass, limit))
+        step = _stepper(drive, g, mass if g is None else g.mass, limit)
+        cached = drive.gear_stepper = (g, mass, limit, step)
     return cached[3](z, u_l, u_r, dt)
 
 
@@ -182,14 +201,14 @@ def _stepper(drive, g, mass, limit):
         else:
             a, b, e = acc(FLOAT, x1, phi, w, y, u0l, u0r)
             st = (a, w, b, e)
-        a0 = (st[0], st[2], st[3], st[0]) if traction else (st[0], st[2], st[3])
+        s0 = st                 # the response's first evaluation
         pitch_acc = st[2]
         a_l = (st[0] - h * st[3]) / r - pitch_acc
         a_r = (st[0] + h * st[3]) / r - pitch_acc
         resp = None
         stuck = sl or sr
         if stuck:
-            resp = _response(acc, mass, limit, z, v, u0l, u0r, a0, k, r, h)
+            resp = _response(acc, mass, limit, z, v, u0l, u0r, s0, k, r, h)
         # Backlash.before: the gears' separation and the gap's inertia
         dl = dr = 0.0
         apart_l = apart_r = False
@@ -215,7 +234,7 @@ def _stepper(drive, g, mass, limit):
         gfl, gfr = nfl and not sl, nfr and not sr
         gap = relative and (gfl or gfr)
         if resp is None and (moved or gap):
-            resp = _response(acc, mass, limit, z, v, u0l, u0r, a0, k, r, h)
+            resp = _response(acc, mass, limit, z, v, u0l, u0r, s0, k, r, h)
         if resp is not None:
             w11, w12, w21, w22 = resp[2]
             a_l, a_r = a_l + k * (w11 * dl + w12 * dr), a_r + k * (w21 * dl + w22 * dr)
@@ -283,7 +302,7 @@ def _stepper(drive, g, mass, limit):
             bk.motor_speed = [nl, nr]
         else:
             if resp is None:
-                resp = _response(acc, mass, limit, z, v, u0l, u0r, a0, k, r, h)
+                resp = _response(acc, mass, limit, z, v, u0l, u0r, s0, k, r, h)
             new, nl, nr = _after(bk, new, nl, nr, dt, resp, r, h, vel, u_l, u_r, wl, wr,
                                  p1, (nfl, nfr))
         stop_l = on & (dirl * nl <= 0.0)
@@ -291,7 +310,7 @@ def _stepper(drive, g, mass, limit):
         drive.stuck = (stop_l, stop_r)
         if stop_l or stop_r:
             if resp is None:
-                resp = _response(acc, mass, limit, z, v, u0l, u0r, a0, k, r, h)
+                resp = _response(acc, mass, limit, z, v, u0l, u0r, s0, k, r, h)
             new = _stop(drive, new, nl, nr, resp, stop_l, stop_r, r, vel)
         elif contact:               # Backlash.sync: the motors turn with the wheels (as set)
             if traction:

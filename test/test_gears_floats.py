@@ -35,16 +35,20 @@ def _run(name, plant, written_out, monkeypatch=None, counts=None):
     drive = loop.plant.drive
     drive.written_out = written_out
     if counts is not None:
-        step = gears_floats.gear_step
+        stepper = gears_floats._stepper
 
-        def counted(*args):
-            out = step(*args)
-            counts['written'] += out is not None
-            counts['handed back'] += out is None
-            counts['apart'] += bool(drive.bk.free[0] or drive.bk.free[1])
-            counts['stuck'] += bool(drive.stuck[0] or drive.stuck[1])
-            return out
-        monkeypatch.setattr('mip_sim.drive.gear_step', counted)
+        def counting(*args):
+            step = stepper(*args)
+
+            def counted(*args):
+                out = step(*args)
+                counts['written'] += out is not None
+                counts['handed back'] += out is None
+                counts['apart'] += bool(drive.bk.free[0] or drive.bk.free[1])
+                counts['stuck'] += bool(drive.stuck[0] or drive.stuck[1])
+                return out
+            return counted
+        monkeypatch.setattr(gears_floats, '_stepper', counting)
     trace = loop.run(SECONDS, Scenario(DEFAULT_SCENARIO))
     bk, g = drive.bk, loop.plant.ground
     ends = [loop.plant.state, bk.gap, bk.motor_speed, bk.motor_angle, bk.free, drive.stuck,
