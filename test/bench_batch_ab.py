@@ -9,6 +9,7 @@ trace, the metrics and the final state (bit for bit). ``0`` robots is one robot 
 floats::
 
     .venv/bin/python test/bench_batch_ab.py /tmp/main_tree . [--rounds 5] [--robots 0,1,10,64]
+        [--configs mip_real.yaml,twsbt_real.yaml]
 
 (``git archive main | tar -x -C /tmp/main_tree`` gives the other checkout.)
 """
@@ -31,7 +32,8 @@ STEPS = [{'arm': True}, {'duration': 1.0}, {'duration': 0.8, 'linear': 0.5},
          {'push': [0.0, 0.0, 0.0]}, {'duration': 0.7, 'angular': 1.0}]
 cfg = load_config(name)
 p = cfg.node_params('plant_sim')
-mass, force = {'mip.yaml': ('pendulum.M_P', 60.0), 'twsbt.yaml': ('rider.m_P', 600.0)}[name]
+model = cfg.model_name('plant_sim')
+mass, force = {'mip': ('pendulum.M_P', 60.0), 'twsbt': ('rider.m_P', 600.0)}[model]
 if n == 0:
     loop, pushes = ClosedLoop.from_config(cfg, seed=3, metrics=True), None
 else:
@@ -68,8 +70,10 @@ def main() -> None:
     parser.add_argument('--rounds', type=int, default=5)
     parser.add_argument('--seconds', type=float, default=3.5)
     parser.add_argument('--robots', default='0,1,10,64')
+    parser.add_argument('--configs', default='twsbt.yaml,mip.yaml',
+                        help='packaged configs, comma-separated (e.g. mip_real.yaml)')
     args = parser.parse_args()
-    for config in ('twsbt.yaml', 'mip.yaml'):
+    for config in args.configs.split(','):
         for robots in (int(r) for r in args.robots.split(',')):
             times = {args.a: [], args.b: []}
             digests = {args.a: set(), args.b: set()}

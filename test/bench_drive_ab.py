@@ -1,0 +1,90 @@
+"""Benchmark (not a test): the non-ideal plant's cost per control period against the
+ideal one's, two checkouts A/B.
+
+The figures of ``mip bench``'s non-ideal rows (:func:`mip_control.bench.plant.drive_figures`:
+one period of the ``*_real.yaml`` profile's plant and of the same robot's ideal plant,
+from the same states and held inputs of the profile's demo run, replayed in order), each
+a child process (``PYTHONPATH`` the checkout) timing the replays in process CPU time
+(the best of 5 replays within the child); rounds alternate the order of A and B, each
+figure is the median of the rounds::
+
+    .venv/bin/python test/bench_drive_ab.py /tmp/main_tree . [--rounds 5]
+
+(``git archive main | tar -x -C /tmp/main_tree`` gives the other checkout.)
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+
+CHILD = r'''
+import json, sys, time
+from mip_control.bench.plant import closed_loop_samples
+from mip_control.config import load_config
+from mip_sim.integrator import Plant
+from mip_sim.simulator import Simulator
+real = load_config(sys.argv[1])
+loop, states, inputs = closed_loop_samples(real, 2.0)
+k = len(states)
+ideal = loop.plant
+nonideal = Simulator({**real.node_params('plant_sim'), 'command_timeout': 0.0}).plant
+plain = Plant(ideal.model, 1.0 / ideal.dt, 1e9 / ideal.period_ns, 0.0,
+              ideal.ground_pitch_limit, 0.1, states[0])
+
+
+def replay(plant):
+    ground = plant.ground if plant.ground is not None and plant.ground.traction else None
+    start = time.process_time()
+    for i in range(k):
+        plant.state = states[i]
+        if ground is not None:
+            ground.wheel = [float(states[i][0]), float(states[i][1])]
+        plant.set_command(inputs[i])
+        plant.step_control_period()
+    return (time.process_time() - start) / k * 1e6
+
+
+a, b = [], []
+for _ in range(5):
+    a.append(replay(plain))
+    b.append(replay(nonideal))
+print(json.dumps({'ideal_us': min(a), 'nonideal_us': min(b)}))
+'''
+
+
+def _one(tree: str, config: str) -> dict:
+    env = dict(os.environ, PYTHONPATH=os.path.abspath(tree))
+    out = subprocess.run([sys.executable, '-c', CHILD, config], env=env,
+                         capture_output=True, text=True, check=True, cwd='/')
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument('a')
+    parser.add_argument('b')
+    parser.add_argument('--rounds', type=int, default=5)
+    parser.add_argument('--configs', default='mip_real.yaml,twsbt_real.yaml')
+    args = parser.parse_args()
+    for config in args.configs.split(','):
+        runs = {args.a: [], args.b: []}
+        for r in range(args.rounds):
+            for tree in (args.a, args.b) if r % 2 == 0 else (args.b, args.a):
+                runs[tree].append(_one(tree, config))
+        med = {t: {key: sorted(x[key] for x in runs[t])[len(runs[t]) // 2]
+                   for key in ('ideal_us', 'nonideal_us')} for t in runs}
+        for label, t in (('A', args.a), ('B', args.b)):
+            m = med[t]
+            print(f'{config:16s} {label}: ideal {m["ideal_us"]:6.1f} us  non-ideal '
+                  f'{m["nonideal_us"]:6.1f} us  ratio {m["nonideal_us"] / m["ideal_us"]:.2f}',
+                  flush=True)
+        a, b = med[args.a], med[args.b]
+        print(f'{config:16s} non-ideal B/A {b["nonideal_us"] / a["nonideal_us"]:.2f}  '
+              f'ideal B/A {b["ideal_us"] / a["ideal_us"]:.2f}', flush=True)
+
+
+if __name__ == '__main__':
+    main()
