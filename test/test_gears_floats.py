@@ -21,16 +21,24 @@ from mip_sim import gears_floats
 from mip_sim.closed_loop import ClosedLoop
 
 SECONDS = 3.0
+PUSHED = [{'arm': True}, {'duration': 0.5}, {'push': [40.0, 2.0, 1.0]}, {'duration': 0.6},
+          {'push': [-60.0, 0.0, -2.0]}, {'duration': 0.5, 'linear': 0.4}]
+FALLEN = [{'duration': 0.1}]            # not armed: it falls and lies on the ground
 CASES = [
-    ('mip_real.yaml', {}),
-    ('twsbt_real.yaml', {}),
-    ('mip_real.yaml', {'ground.grip': float('inf')}),          # the documents' ground
-    ('twsbt_real.yaml', {'drive.coulomb_torque': 0.0, 'drive.breakaway_torque': 0.0}),
-    ('twsbt_real.yaml', {'ground.grip': 0.4}),                 # the tyre breaks away
+    ('mip_real.yaml', {}, DEFAULT_SCENARIO),
+    ('twsbt_real.yaml', {}, DEFAULT_SCENARIO),
+    ('mip_real.yaml', {'ground.grip': float('inf')}, DEFAULT_SCENARIO),   # documents' ground
+    ('twsbt_real.yaml', {'drive.coulomb_torque': 0.0, 'drive.breakaway_torque': 0.0},
+     DEFAULT_SCENARIO),
+    ('twsbt_real.yaml', {'ground.grip': 0.4}, DEFAULT_SCENARIO),  # the tyre breaks away
+    ('mip_real.yaml', {}, PUSHED),      # wrenches: the generic step, then this one again
+    ('twsbt_real.yaml', {}, PUSHED),
+    ('mip_real.yaml', {'initial_state.phi': 0.3}, FALLEN),        # on the ground
+    ('twsbt_real.yaml', {'initial_state.phi': -0.3, 'ground.grip': float('inf')}, FALLEN),
 ]
 
 
-def _run(name, plant, written_out, monkeypatch=None, counts=None):
+def _run(name, plant, steps, written_out, monkeypatch=None, counts=None):
     loop = ClosedLoop.from_config(load_config(name), seed=2, overrides={'plant_sim': plant})
     drive = loop.plant.drive
     drive.written_out = written_out
@@ -49,30 +57,37 @@ def _run(name, plant, written_out, monkeypatch=None, counts=None):
                 return out
             return counted
         monkeypatch.setattr(gears_floats, '_stepper', counting)
-    trace = loop.run(SECONDS, Scenario(DEFAULT_SCENARIO))
+    trace = loop.run(SECONDS, Scenario(steps))
     bk, g = drive.bk, loop.plant.ground
     ends = [loop.plant.state, bk.gap, bk.motor_speed, bk.motor_angle, bk.free, drive.stuck,
             drive.friction_work, drive.charge_drawn, drive.voltage, drive.applied,
             loop.plant.accel]
     if g is not None:
         ends += [g.slip_work, g.slipping, g.wheel]
+    counts = {} if counts is None else counts
+    counts['ground'] = int(np.sum(loop.plant.on_ground()))
     return trace.arrays(), [np.asarray(e, float) for e in ends]
 
 
-@pytest.mark.parametrize('name, plant', CASES)
-def test_the_written_out_gear_step_is_the_drives_own_bit_for_bit(name, plant, monkeypatch):
+@pytest.mark.parametrize('name, plant, steps', CASES)
+def test_the_written_out_gear_step_is_the_drives_own_bit_for_bit(name, plant, steps,
+                                                                  monkeypatch):
     counts = {'written': 0, 'handed back': 0, 'apart': 0, 'stuck': 0}
-    fast, fast_end = _run(name, plant, True, monkeypatch, counts)
-    ref, ref_end = _run(name, plant, False)
+    fast, fast_end = _run(name, plant, steps, True, monkeypatch, counts)
+    ref, ref_end = _run(name, plant, steps, False)
     for a, b in zip(fast, ref):
         assert a.keys() == b.keys()
         for key in a:
             assert np.array_equal(a[key], b[key], equal_nan=True), key
     for a, b in zip(fast_end, ref_end):
         assert np.array_equal(a, b, equal_nan=True)
-    steps = round(SECONDS * 1000)
-    assert counts['written'] >= 0.5 * steps
+    n = round(SECONDS * 1000)
+    assert counts['written'] >= 0.5 * n
     assert counts['apart'] >= 100 and counts['stuck'] >= (0 if 'drive.breakaway_torque' in plant
                                                           else 50)
     if plant.get('ground.grip') == 0.4:
         assert counts['handed back'] >= 1
+    if steps is PUSHED:                 # the pushes' steps are the generic ones
+        assert counts['written'] <= n - 150
+    if steps is FALLEN:
+        assert counts['ground'] == 1
