@@ -6,9 +6,11 @@ Oracle: the same closed loop with :attr:`Drive.written_out` off (the drive's gen
 the same seed: every trace array, the final state, the gears' state (gaps, rotor speeds and
 angles, which are apart), the wheels' stick, the friction's and the tyre's work and the
 battery equal. The runs cover the packaged real profiles (friction, battery, PWM, a gripping
-tyre), the documents' ground (infinite grip), gears without friction, and a tyre that
-breaks away (the written-out step hands the step back to the generic one), each with the
-gears apart, stuck wheels and impacts many times over.
+tyre), the documents' ground (infinite grip), gears without friction, a tyre that breaks
+away (the written-out step hands the step back to the generic one), pushes (a wrench's
+steps are the generic ones, the written-out step takes over after them) and a robot lying
+on the ground (the ground contact's branch and clamp), each with the gears apart, stuck
+wheels and impacts many times over.
 """
 from __future__ import annotations
 
