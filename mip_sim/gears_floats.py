@@ -7,12 +7,14 @@ gears' inputs (:meth:`Backlash.wheel_inputs`), each wheel's stick or slip and th
 separation (:meth:`Drive._decide`, :meth:`Backlash.before`), the ground's contact
 decision (:meth:`Ground.settle`), the plant's RK4 step (:func:`mip_sim.rk4_floats.rk4_floats`
 with the decision's first stage), the friction's work, the rotors over the step and the
-gears' impacts (:meth:`Backlash.after`), then the wheels' stops (:meth:`Drive._stop`
-itself). The same operations in the same order as those methods' on Python's floats,
-bools and conditionals instead of ``xp.where``, so the same numbers; what it saves is
-their generality's overhead, the per-stage lists and dictionaries, and evaluations of the
-model whose inputs are those of one already made (the same numbers again: the model's
-accelerations are a function of their arguments). Nothing of the drive, the gears or the
+gears' impacts (:meth:`Backlash.after`), then the wheels' stops (:meth:`Drive._stop`)
+and the motors' sync (:meth:`Backlash.sync`). The same operations in the same order as
+those methods' on Python's floats, bools and conditionals instead of ``xp.where``, so the
+same numbers; what it saves is their generality's overhead, the per-stage lists and
+dictionaries, and evaluations of the model whose inputs are those of one already made
+(the same numbers again: the model's accelerations are a function of their arguments).
+The tests' oracle is the generic step itself (:attr:`Drive.written_out` off,
+``test/test_gears_floats.py``). Nothing of the drive, the gears or the
 ground changes until the step is known to be this case's: a tyre that breaks away at the
 step's start returns ``None`` and the caller takes the generic step from the same state.
 """
