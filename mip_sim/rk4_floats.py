@@ -75,23 +75,40 @@ def rk4_floats(model, mass, z, u_l: float, u_r: float, dt: float, limit, k1=None
     wheel = len(z) > 8
     sv = z[9] if wheel else v
     h2, h6 = 0.5 * dt, dt / 6.0
+    near = math.inf if limit is None else limit     # |phi| from which stage() has contact
     if k1 is None:
-        a1, q1, b1, c1 = stage(acc, mass, limit, sv, p, w, r, u_l, u_r)
+        if abs(p) < near:       # stage() off the ground contact: the model's own, pitch rate
+            a1, b1, c1 = acc(FLOAT, sv, p, w, r, u_l, u_r)
+            q1 = w
+        else:
+            a1, q1, b1, c1 = stage(acc, mass, limit, sv, p, w, r, u_l, u_r)
         xv1, yv1 = v * cos(d), v * sin(d)
     else:
         a1, q1, b1, c1, xv1, yv1 = k1[1], k1[2], k1[3], k1[5], k1[6], k1[7]
     # stage 2: z + h/2 k1 (the wheel's s'' is x'' while it grips)
     v2, p2, w2, d2, r2 = v + h2 * a1, p + h2 * q1, w + h2 * b1, d + h2 * r, r + h2 * c1
     sv2 = sv + h2 * a1 if wheel else v2
-    a2, q2, b2, c2 = stage(acc, mass, limit, sv2, p2, w2, r2, u_l, u_r)
+    if abs(p2) < near:
+        a2, b2, c2 = acc(FLOAT, sv2, p2, w2, r2, u_l, u_r)
+        q2 = w2
+    else:
+        a2, q2, b2, c2 = stage(acc, mass, limit, sv2, p2, w2, r2, u_l, u_r)
     # stage 3: z + h/2 k2
     v3, p3, w3, d3, r3 = v + h2 * a2, p + h2 * q2, w + h2 * b2, d + h2 * r2, r + h2 * c2
     sv3 = sv + h2 * a2 if wheel else v3
-    a3, q3, b3, c3 = stage(acc, mass, limit, sv3, p3, w3, r3, u_l, u_r)
+    if abs(p3) < near:
+        a3, b3, c3 = acc(FLOAT, sv3, p3, w3, r3, u_l, u_r)
+        q3 = w3
+    else:
+        a3, q3, b3, c3 = stage(acc, mass, limit, sv3, p3, w3, r3, u_l, u_r)
     # stage 4: z + h k3
     v4, p4, w4, d4, r4 = v + dt * a3, p + dt * q3, w + dt * b3, d + dt * r3, r + dt * c3
     sv4 = sv + dt * a3 if wheel else v4
-    a4, q4, b4, c4 = stage(acc, mass, limit, sv4, p4, w4, r4, u_l, u_r)
+    if abs(p4) < near:
+        a4, b4, c4 = acc(FLOAT, sv4, p4, w4, r4, u_l, u_r)
+        q4 = w4
+    else:
+        a4, q4, b4, c4 = stage(acc, mass, limit, sv4, p4, w4, r4, u_l, u_r)
     dv = a1 + 2.0 * (a2 + a3) + a4
     new = [x + h6 * (v + 2.0 * (v2 + v3) + v4),
            v + h6 * dv,
