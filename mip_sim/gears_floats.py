@@ -49,12 +49,16 @@ def _response(acc, mass, limit, z, v, u0l, u0r, st, k, r, h):
     """:meth:`Drive._response` at ``(u0l, u0r)`` from its first evaluation ``st``
     (:func:`stage` there): ``(a_L, a_R, W, gL, gR)``, the accelerations of the velocity
     components (a gripping tyre's four, else three) per N m of each wheel's torque."""
-    at = stage(acc, mass, limit, z[v], z[2], z[3], z[5], u0l + 1.0 / k, u0r)
+    if limit is not None and abs(z[2]) >= limit:    # stage(), the contact's branch
+        at = stage(acc, mass, limit, z[v], z[2], z[3], z[5], u0l + 1.0 / k, u0r)
+        a, b, e = at[0], at[2], at[3]
+    else:
+        a, b, e = acc(FLOAT, z[v], z[2], z[3], z[5], u0l + 1.0 / k, u0r)
     x, p, d = st[0], st[2], st[3]
-    g0, g1, g2 = at[0] - x, at[2] - p, at[3] - d
+    g0, g1, g2 = a - x, b - p, e - d
     n2 = -g2
     if v == 9:              # (the travel's x'' is the wheel's s'' while it grips)
-        gl, gr = (g0, g1, g2, at[0] - x), (g0, g1, n2, at[0] - x)
+        gl, gr = (g0, g1, g2, a - x), (g0, g1, n2, a - x)
     else:
         gl, gr = (g0, g1, g2), (g0, g1, n2)
     return ((x - h * d) / r - p, (x + h * d) / r - p,
@@ -274,7 +278,11 @@ def _stepper(drive, g, mass, limit):
         ul, ur = ul + fl / k, ur + fr / k
         # the first stage at the step's inputs: the one at (u0l, u0r) when they are those
         if not (ul == u0l != 0.0 and ur == u0r != 0.0):
-            st = stage(acc, mass, limit, x1, phi, w, y, ul, ur)
+            if abs(phi) >= near:
+                st = stage(acc, mass, limit, x1, phi, w, y, ul, ur)
+            else:
+                a, b, e = acc(FLOAT, x1, phi, w, y, ul, ur)
+                st = (a, w, b, e)
         if traction:                # Ground.settle: grip or slip with these inputs
             need = m_t * st[0] + ma * cos(phi) * st[2] - ma * sin(phi) * (w * w) - 0.0
             if abs(need) > friction:
