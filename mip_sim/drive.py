@@ -323,13 +323,15 @@ class Drive(BatteryDriver):
         contact's catch (an inelastic impulse, :meth:`Ground.end_step`), then the wheels'
         stops in the contact as it is then. Each impulse only takes energy.
         """
-        g = args[-1]
-        if self.written_out and wrench is None and (g is None or g.grips_flat):
+        g, c = args[-1], self.gear_stepper     # (gear_step's, for these args)
+        if (c is not None and wrench is None and c[0] is g and c[1] is args[0]
+                and c[2] == args[2] and self.written_out):
+            new = c[3](z, u_l, u_r, dt)     # (None: not gripping, or the tyre broke away)
+            if new is not None:
+                return new
+        elif self.written_out and wrench is None and (g is None or g.grips_flat):
             if self.bk is not None:         # (None: the tyre broke away, the steps below)
-                c = self.gear_stepper           # (gear_step's, for these args)
-                new = (c[3](z, u_l, u_r, dt) if c is not None and c[0] is g
-                       and c[1] is args[0] and c[2] == args[2]
-                       else gear_step(self, z, u_l, u_r, dt, args))
+                new = gear_step(self, z, u_l, u_r, dt, args)
                 if new is not None:
                     return new
             elif self.friction:

@@ -186,6 +186,8 @@ def _stepper(drive, g, mass, limit):
     cos, sin = math.cos, math.sin
 
     def step(z, u_l, u_r, dt):
+        if traction and (g.slipping or g.want_need):    # (not Ground.grips_flat now)
+            return None
         sl, sr = drive.stuck
         x1, p1, d1 = z[v], z[3], z[5]
         wl, wr = (x1 - h * d1) / r - p1, (x1 + h * d1) / r - p1
@@ -292,7 +294,6 @@ def _stepper(drive, g, mass, limit):
         if moved:
             bk.free = [nfl, nfr]
         drive.applied = (ul, ur)
-        drive.vel = vel
         zv, zd = z[1], z[4]
         new = rk4_floats(model, mass, z, ul, ur, dt, limit,
                          (None, st[0], st[1], st[2], None, st[3], zv * cos(zd), zv * sin(zd)))
@@ -307,8 +308,8 @@ def _stepper(drive, g, mass, limit):
         contact = not (nfl or nfr)
         if contact:                 # all in contact
             ml, mr = bk.motor_speed
-            ma0, ma1 = bk.motor_angle
-            bk.motor_angle = [ma0 + 0.5 * dt * (ml + nl), ma1 + 0.5 * dt * (mr + nr)]
+            angle = bk.motor_angle
+            angle[0], angle[1] = angle[0] + 0.5 * dt * (ml + nl), angle[1] + 0.5 * dt * (mr + nr)
             bk.motor_speed = [nl, nr]
         else:
             if resp is None:
