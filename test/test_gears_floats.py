@@ -32,7 +32,9 @@ CASES = [
     ('mip_real.yaml', {'ground.grip': float('inf')}, DEFAULT_SCENARIO),   # documents' ground
     ('twsbt_real.yaml', {'drive.coulomb_torque': 0.0, 'drive.breakaway_torque': 0.0},
      DEFAULT_SCENARIO),
-    ('twsbt_real.yaml', {'ground.grip': 0.4}, DEFAULT_SCENARIO),  # the tyre breaks away
+    # set down leaning, so armed at once (in motion: no trim at rest), its first commands
+    # break the tyre away
+    ('twsbt_real.yaml', {'ground.grip': 0.4, 'initial_state.phi': 0.05}, DEFAULT_SCENARIO),
     ('mip_real.yaml', {}, PUSHED),      # wrenches: the generic step, then this one again
     ('twsbt_real.yaml', {}, PUSHED),
     ('mip_real.yaml', {'initial_state.phi': 0.3}, FALLEN),        # on the ground

@@ -227,7 +227,7 @@ def transporter_cycle():
     while loop.t < 80.0:
         loop.step()
         s = loop.plant.state
-        rows.append((loop.t, bk.u[0], s[0] / r - s[2], bk.motor_angle[0], bk.gap[0],
+        rows.append((loop.t, loop.plant.u_applied[0], s[0] / r - s[2], bk.motor_angle[0], bk.gap[0],
                      float(bk.free[0])))
     rows = np.array(rows)
     rows = rows[rows[:, 0] >= 20.0]
