@@ -16,11 +16,44 @@ from __future__ import annotations
 from mip_control.control.ops import FLOAT
 from mip_sim.rk4_floats import stage_accel
 
-__all__ = ['coulomb_step']
+__all__ = ['coulomb_step', 'stuck_torques']
 
 
 def _sign(x):
     return 1.0 if x > 0 else -1.0 if x < 0 else 0.0 if x == 0 else x    # FLOAT.sign
+
+
+def stuck_torques(sl, sr, a_l, a_r, w, tc, ts, fl, fr, dirl, dirr):
+    """:meth:`Drive._decide`'s torques of the stuck wheels (``sl``, ``sr``) on floats:
+    ``(fl, fr, dirl, dirr)``, the slipping wheels' ``fl``/``dirl`` passed through.
+
+    The constraint torques that hold them (both: the 2x2 system of the response ``w`` to
+    the accelerations ``a``; one: the other's torque already in ``a``); a wheel breaks
+    away above the static torque ``ts`` and then gets the Coulomb torque ``tc``; when one
+    of a stuck pair breaks away the other holds against that kinetic torque."""
+    w11, w12, w21, w22 = w
+    both = sl and sr
+    if both:
+        det = w11 * w22 - w12 * w21
+        tl, tr = (w12 * a_r - w22 * a_l) / det, (w21 * a_l - w11 * a_r) / det
+    else:
+        tl, tr = -a_l / w11, -a_r / w22
+    bl, br = sl and abs(tl) > ts, sr and abs(tr) > ts
+    kl, kr = tc * _sign(tl), tc * _sign(tr)
+    only_l, only_r = both and bl and not br, both and br and not bl
+    if only_l or only_r:
+        if only_l:
+            tr = -(a_r + w21 * kl) / w22
+            br = abs(tr) > ts
+        else:
+            tl = -(a_l + w12 * kr) / w11
+            bl = abs(tl) > ts
+        kl, kr = tc * _sign(tl), tc * _sign(tr)
+    if sl:
+        fl, dirl = (kl, -_sign(tl)) if bl else (tl, 0.0)
+    if sr:
+        fr, dirr = (kr, -_sign(tr)) if br else (tr, 0.0)
+    return fl, fr, dirl, dirr
 
 
 def _decide(drive, z, u_l, u_r, accel, v):
@@ -42,30 +75,8 @@ def _decide(drive, z, u_l, u_r, accel, v):
     fr = 0.0 if sr else -tc * dirr
     u0l, u0r = u_l + fl / k, u_r + fr / k
     resp = drive._response(z, u0l, u0r, accel)
-    a_l, a_r, (w11, w12, w21, w22), _, _ = resp
-    both = sl and sr
-    # the constraint torques: both stuck (2x2), or one (the other's torque in a_0)
-    if both:
-        det = w11 * w22 - w12 * w21
-        tl, tr = (w12 * a_r - w22 * a_l) / det, (w21 * a_l - w11 * a_r) / det
-    else:
-        tl, tr = -a_l / w11, -a_r / w22
-    bl, br = sl and abs(tl) > ts, sr and abs(tr) > ts
-    kl, kr = tc * _sign(tl), tc * _sign(tr)
-    # one of a stuck pair breaks away: the other holds against its kinetic torque
-    only_l, only_r = both and bl and not br, both and br and not bl
-    if only_l or only_r:
-        if only_l:
-            tr = -(a_r + w21 * kl) / w22
-            br = abs(tr) > ts
-        else:
-            tl = -(a_l + w12 * kr) / w11
-            bl = abs(tl) > ts
-        kl, kr = tc * _sign(tl), tc * _sign(tr)
-    if sl:
-        fl, dirl = (kl, -_sign(tl)) if bl else (tl, 0.0)
-    if sr:
-        fr, dirr = (kr, -_sign(tr)) if br else (tr, 0.0)
+    a_l, a_r, w, _, _ = resp
+    fl, fr, dirl, dirr = stuck_torques(sl, sr, a_l, a_r, w, tc, ts, fl, fr, dirl, dirr)
     ul, ur = u_l + fl / k, u_r + fr / k
     drive.applied = (ul, ur)
     return (ul, ur), (fl, fr), (dirl, dirr), (wl, wr), (u0l, u0r), resp

@@ -23,6 +23,7 @@ from __future__ import annotations
 import math
 
 from mip_control.control.ops import FLOAT
+from mip_sim.drive_floats import stuck_torques
 from mip_sim.rk4_floats import rk4_floats, stage
 
 __all__ = ['gear_step']
@@ -256,27 +257,8 @@ def _stepper(drive, g, mass, limit):
             ul, ur = wul + 0.0, wur + 0.0
         # Drive._decide: the stuck wheels' constraint torques
         if stuck:
-            both = sl and sr
-            if both:
-                det = w11 * w22 - w12 * w21
-                tl, tr = (w12 * a_r - w22 * a_l) / det, (w21 * a_l - w11 * a_r) / det
-            else:
-                tl, tr = -a_l / w11, -a_r / w22
-            bl, br = sl and abs(tl) > ts, sr and abs(tr) > ts
-            kl, kr = tc * _sign(tl), tc * _sign(tr)
-            only_l, only_r = both and bl and not br, both and br and not bl
-            if only_l or only_r:
-                if only_l:
-                    tr = -(a_r + w21 * kl) / w22
-                    br = abs(tr) > ts
-                else:
-                    tl = -(a_l + w12 * kr) / w11
-                    bl = abs(tl) > ts
-                kl, kr = tc * _sign(tl), tc * _sign(tr)
-            if sl:
-                fl, dirl = (kl, -_sign(tl)) if bl else (tl, 0.0)
-            if sr:
-                fr, dirr = (kr, -_sign(tr)) if br else (tr, 0.0)
+            fl, fr, dirl, dirr = stuck_torques(sl, sr, a_l, a_r, (w11, w12, w21, w22), tc, ts,
+                                               fl, fr, dirl, dirr)
         ul, ur = ul + fl / k, ur + fr / k
         # the first stage at the step's inputs: the one at (u0l, u0r) when they are those
         if not (ul == u0l != 0.0 and ur == u0r != 0.0):
