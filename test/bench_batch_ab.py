@@ -16,10 +16,8 @@ floats::
 from __future__ import annotations
 
 import argparse
-import json
-import os
-import subprocess
-import sys
+
+from ab_runs import alternating, child_json, median
 
 CHILD = r'''
 import hashlib, json, sys, time
@@ -56,13 +54,6 @@ print(json.dumps({'ms': cpu / periods * 1e3, 'digest': digest.hexdigest()}))
 '''
 
 
-def _one(tree: str, config: str, robots: int, seconds: float) -> dict:
-    env = dict(os.environ, PYTHONPATH=os.path.abspath(tree))
-    out = subprocess.run([sys.executable, '-c', CHILD, config, str(robots), str(seconds)],
-                         env=env, capture_output=True, text=True, check=True, cwd='/')
-    return json.loads(out.stdout.strip().splitlines()[-1])
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('a')
@@ -75,14 +66,10 @@ def main() -> None:
     args = parser.parse_args()
     for config in args.configs.split(','):
         for robots in (int(r) for r in args.robots.split(',')):
-            times = {args.a: [], args.b: []}
-            digests = {args.a: set(), args.b: set()}
-            for r in range(args.rounds):
-                for tree in (args.a, args.b) if r % 2 == 0 else (args.b, args.a):
-                    out = _one(tree, config, robots, args.seconds)
-                    times[tree].append(out['ms'])
-                    digests[tree].add(out['digest'])
-            ma, mb = (sorted(times[t])[len(times[t]) // 2] for t in (args.a, args.b))
+            runs = alternating(args.a, args.b, args.rounds, lambda tree: child_json(
+                tree, CHILD, config, robots, args.seconds))
+            digests = {t: {x['digest'] for x in runs[t]} for t in runs}
+            ma, mb = (median([x['ms'] for x in runs[t]]) for t in (args.a, args.b))
             same = digests[args.a] == digests[args.b] and len(digests[args.a]) == 1
             print(f'{config:11s} robots {robots or "float":>5}: A {ma:.3f} ms  B {mb:.3f} ms '
                   f' A/B {ma / mb:.2f}  same {same}', flush=True)

@@ -15,10 +15,8 @@ figure is the median of the rounds::
 from __future__ import annotations
 
 import argparse
-import json
-import os
-import subprocess
-import sys
+
+from ab_runs import alternating, child_json, median
 
 CHILD = r'''
 import json, sys, time
@@ -55,13 +53,6 @@ print(json.dumps({'ideal_us': min(a), 'nonideal_us': min(b)}))
 '''
 
 
-def _one(tree: str, config: str) -> dict:
-    env = dict(os.environ, PYTHONPATH=os.path.abspath(tree))
-    out = subprocess.run([sys.executable, '-c', CHILD, config], env=env,
-                         capture_output=True, text=True, check=True, cwd='/')
-    return json.loads(out.stdout.strip().splitlines()[-1])
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('a')
@@ -70,12 +61,10 @@ def main() -> None:
     parser.add_argument('--configs', default='mip_real.yaml,twsbt_real.yaml')
     args = parser.parse_args()
     for config in args.configs.split(','):
-        runs = {args.a: [], args.b: []}
-        for r in range(args.rounds):
-            for tree in (args.a, args.b) if r % 2 == 0 else (args.b, args.a):
-                runs[tree].append(_one(tree, config))
-        med = {t: {key: sorted(x[key] for x in runs[t])[len(runs[t]) // 2]
-                   for key in ('ideal_us', 'nonideal_us')} for t in runs}
+        runs = alternating(args.a, args.b, args.rounds,
+                           lambda tree: child_json(tree, CHILD, config))
+        med = {t: {key: median([x[key] for x in runs[t]]) for key in ('ideal_us', 'nonideal_us')}
+               for t in runs}
         for label, t in (('A', args.a), ('B', args.b)):
             m = med[t]
             print(f'{config:16s} {label}: ideal {m["ideal_us"]:6.1f} us  non-ideal '
