@@ -41,6 +41,7 @@ from mip_control.control.ops import namespace
 from mip_control.control.pid import PidDesign
 from mip_control.control.reference import ReferenceLimits, ShapedReference, reference_limits
 from mip_control.control.safety import SafetyMonitor, SafetyState
+from mip_control.control.traction import traction_accel
 from mip_control.models.base import PlantModel
 
 __all__ = ['BalanceConfig', 'balance_config', 'balance_weights', 'BalanceOutput',
@@ -98,13 +99,16 @@ def balance_config(model: PlantModel, params: Mapping[str, Any]) -> BalanceConfi
     if pid is not None:
         design = dataclasses.replace(design, K=pid.K_eq, closed_loop_poles=pid.closed_loop_poles,
                                      spectral_radius=pid.spectral_radius, Q=None, R=None)
-    limits = reference_limits(design, params['max_accel'], params['max_jerk'],
+    max_accel = min(params['max_accel'],
+                    traction_accel(params['compensation.traction_grip'],
+                                   params['compensation.traction_accel_share'], model.gravity))
+    limits = reference_limits(design, max_accel, params['max_jerk'],
                               lean_acceleration(model, params['max_lean']),
                               params['max_rollback'], params['reference_smoothing'])
     return BalanceConfig(design, dt, params['max_position_error'], limits, dict(params),
                          params['balance.law'], pid, mpc,
                          compensation_config(model.subsystems('upright')[0].eigenvalues,
-                                             design, params))
+                                             design, params, model))
 
 
 @dataclass(frozen=True)
@@ -350,6 +354,7 @@ class BalanceController:
         limit = comp.limit(self.model.input_limit * self.safety.limit_scale(stamp, phi),
                            self.model.input_limit)
         u_theta = comp.command(self.law.command(v, phi_c, phi_dot, ref, dt))
+        u_theta, capped = comp.traction(u_theta, v, phi_c, phi_dot)   # traction_grip
         if backoff is not None:                 # a slip: back off (compensation.slip_*)
             u_theta, u_delta = u_theta * backoff, u_delta * backoff
             limit = limit * backoff             # the command as sent: that many times less
@@ -358,7 +363,7 @@ class BalanceController:
                    xp)
         self.safety.report_saturation(full.balance_saturated, stamp)
         comp.update(self.law.position_error, full.balance_saturated, armed, v, phi, phi_dot,
-                    m.left + m.right)
+                    m.left + m.right, capped)
         left, right = comp.wheels(m.left, m.right, self.model.input_limit)
         if not xp.all(armed):               # some robots of a batch are not armed
             idle = xp.not_(armed)

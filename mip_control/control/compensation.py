@@ -73,6 +73,10 @@ Each part is a ``compensation.*`` parameter of the balance_controller table:
   driver's duty cycle referred to ``V_nom`` then delivers the designed volts) and the
   limit the law and the mixing work to is at most ``actuator limit V / V_nom`` (a duty
   above 1 is impossible).
+- **traction control** (``compensation.traction_grip``): the common-mode command clamped
+  so that the contact force it asks of the tyres on the design model stays within ``mu
+  m_t g``, and the reference's acceleration within ``compensation.traction_accel_share``
+  of ``mu g`` (:mod:`mip_control.control.traction`).
 - **slip detection** (``compensation.slip_threshold``, m/s^2): the wheel speed of each
   sample against the one-period prediction of the design model from the last sample and
   the command given (ZOH, the :class:`~mip_control.control.design.BalanceDesign`'s ``Ad,
@@ -275,6 +279,20 @@ class Compensation:
         return phi - self.trim if self.config.trim_gain else phi
 
     # -- the law's output -------------------------------------------------------------------
+    def traction(self, u_theta, v, phi, phi_dot):
+        """``(u_theta, capped)``: the common-mode command clamped to the contact force
+        ``compensation.traction_grip`` carries (:mod:`mip_control.control.traction`; ``phi``
+        the trimmed pitch), and where it was; unchanged (and False) with it off."""
+        c, xp = self.config, self.xp
+        if not c.traction:
+            return u_theta, False
+        f_v, f_phi, f_w, f_u = c.force_map
+        f0 = f_v * v + f_phi * phi + f_w * phi_dot
+        lo, hi = (-c.traction_force - f0) / f_u, (c.traction_force - f0) / f_u
+        lo, hi = xp.minimum(lo, hi), xp.maximum(lo, hi)
+        out = xp.maximum(lo, xp.minimum(hi, u_theta))
+        return out, out != u_theta
+
     def command(self, u_theta):
         """The law's common-mode command with the integral action, less the input offset
         the trim's observer found (``compensation.input_offset``)."""
@@ -284,18 +302,21 @@ class Compensation:
             u_theta = u_theta - self.input_offset
         return u_theta
 
-    def update(self, position_error, saturated, armed, v, phi, phi_dot, u_theta) -> None:
+    def update(self, position_error, saturated, armed, v, phi, phi_dot, u_theta,
+               capped=False) -> None:
         """After the period's law and mixing: integrate the position error (not while
-        saturated or disarmed) and keep the sample for the prediction (``phi``: the
-        estimate; ``u_theta``: the common-mode command given, designed units). The
-        prediction is used only from an unsaturated, armed period."""
+        saturated, held to the traction limit (``capped``) or disarmed) and keep the sample
+        for the prediction (``phi``: the estimate; ``u_theta``: the common-mode command
+        given, designed units). The prediction is used only from an unsaturated, armed
+        period."""
         c, xp = self.config, self.xp
         run = armed & xp.not_(saturated)
         if c.integral_gain and xp.any(run):
             lim = c.integral_limit
             integral = xp.maximum(-lim, xp.minimum(lim, self.integral
                                                    + c.integral_gain * position_error * c.dt))
-            self.integral = xp.where(run, integral, self.integral)
+            grow = run & xp.not_(capped) if c.traction else run
+            self.integral = xp.where(grow, integral, self.integral)
         if c.predicts:
             if c.trim_at_rest:                  # a disarmed robot of a batch: at rest
                 u_theta = xp.where(armed, u_theta, 0.0)

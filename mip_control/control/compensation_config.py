@@ -16,6 +16,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from mip_control.control.design import BalanceDesign, DesignError
+from mip_control.control.traction import contact_force_map, translating_mass
 
 __all__ = ['TRIM_STILL_SPEED', 'TRIM_PITCH_BAND', 'TRIM_REST_BAND', 'CompensationConfig',
            'compensation_config', 'trim_time', 'integral_time', 'integral_loop']
@@ -60,7 +61,9 @@ class CompensationConfig:
     ``integral_gain``: input units per (m s) of integrated position error (0: none);
     ``rows``: rows ``x_dot`` and ``phi_dot`` of ``[Ad | Bd]`` of the design, columns
     ``x_dot, phi, phi_dot, u``; ``rest_samples``: the samples at rest arming waits for
-    (``arm_hold_time / dt``) with ``trim_at_rest``.
+    (``arm_hold_time / dt``) with ``trim_at_rest``; ``traction_force``: the contact force
+    the command may ask for (N, ``mu m_t g``; inf: no traction control) and
+    ``force_map`` the force of a command (:mod:`mip_control.control.traction`).
     """
 
     dt: float
@@ -82,6 +85,13 @@ class CompensationConfig:
     input_offset_limit: float = 0.0
     trim_at_rest: bool = False
     rest_samples: float = 0.0
+    traction_force: float = math.inf
+    force_map: tuple = (0.0,) * 4
+
+    @property
+    def traction(self) -> bool:
+        """Traction control is on (``compensation.traction_grip`` > 0)."""
+        return math.isfinite(self.traction_force)
 
     @property
     def predicts(self) -> bool:
@@ -89,15 +99,17 @@ class CompensationConfig:
         return bool(self.trim_gain) or self.slip_threshold > 0.0
 
 
-def compensation_config(model_poles, design: BalanceDesign,
-                        params: Mapping[str, Any]) -> CompensationConfig:
+def compensation_config(model_poles, design: BalanceDesign, params: Mapping[str, Any],
+                        model=None) -> CompensationConfig:
     """The :class:`CompensationConfig` of a balance_controller snapshot for ``design``
-    (``model_poles``: the open-loop poles of the balance subsystem, 1/s).
+    (``model_poles``: the open-loop poles of the balance subsystem, 1/s; ``model``: the
+    design model, for traction control's masses).
 
     Raises
     ------
     DesignError
-        The trim without an unstable pole, the integral without a position gain.
+        The trim without an unstable pole, the integral without a position gain, traction
+        control without a model that has a translating mass.
     """
     dt = design.dt
     gamma, tau, prior = 0.0, math.inf, 1.0
@@ -122,6 +134,13 @@ def compensation_config(model_poles, design: BalanceDesign,
                                                          params['compensation.integral_time'])
     rows = tuple((*(float(a) for a in design.Ad[i, 1:]), float(design.Bd[i, 0]))
                  for i in (1, 3))
+    force, force_map = math.inf, (0.0,) * 4
+    grip = params['compensation.traction_grip']
+    if grip > 0.0:
+        if model is None:
+            raise DesignError('compensation.traction_grip needs the design model')
+        m_t, a = translating_mass(model)
+        force, force_map = grip * m_t * model.gravity, contact_force_map(design, m_t, a)
     return CompensationConfig(
         dt, gamma, tau, prior, params['compensation.trim_limit'], integral_gain,
         params['compensation.integral_limit'], params['compensation.deadzone'],
@@ -129,7 +148,7 @@ def compensation_config(model_poles, design: BalanceDesign,
         params['compensation.slip_threshold'], params['compensation.slip_filter'],
         params['compensation.slip_hold'], params['compensation.slip_backoff'], rows,
         input_offset, params['compensation.input_offset_limit'], at_rest,
-        params['arm_hold_time'] / dt)
+        params['arm_hold_time'] / dt, force, force_map)
 
 
 def _radius(design: BalanceDesign, ti: float) -> float:

@@ -330,6 +330,15 @@ _COMPENSATION = (
     P('compensation.slip_backoff', 0.5, 'factor on the commands as sent (the law\'s and '
       'the limit) while a slip is detected',
       '', 0.0, 1.0),
+    P('compensation.traction_grip', 0.0, 'traction control for a ground of this grip mu: '
+      'the common-mode command is clamped so that the contact force it asks of the tyres on '
+      'the design model stays within mu m_t g (the tyres keep gripping, the estimate keeps '
+      'the body\'s motion), and the speed reference accelerates at most '
+      'compensation.traction_accel_share times mu g; the position integral holds while '
+      'clamped; 0: off', '', 0.0, 10.0),
+    P('compensation.traction_accel_share', 0.25, 'share of the grip\'s acceleration mu g '
+      'the speed reference may use with compensation.traction_grip (the rest is for the '
+      'lean\'s transients and balancing)', '', 0.0, 1.0),
 )
 
 BALANCE_CONTROLLER = (
