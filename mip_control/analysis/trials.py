@@ -19,7 +19,10 @@ plant_sim.seed=K`` draws the real robot's sensor noise ``K``):
   closed_loop_steps`) with the battery at 20 % against full (a robot without a battery
   has none to drain: not applicable);
 - ``low_grip``: the demo at a grip of 0.1: fell or not, the largest ``|pitch|``, the energy
-  the tyres' sliding took and the slips the balance controller detected;
+  the tyres' sliding took, the slips the balance controller detected and the share of the
+  armed periods its traction control held the command to the grip (the real robot with
+  its compensations is told the grip: ``compensation.traction_grip`` 0.1, the rider's
+  low-grip mode);
 - ``crooked_imu``: the IMU pitched 3 deg on its mount (plant side only: the estimator is
   not told): the largest distance from the arm point over 30 s.
 
@@ -45,7 +48,8 @@ __all__ = ['Trial', 'TRIALS', 'COMPENSATIONS_OFF', 'run_trial', 'trials_table']
 COMPENSATIONS_OFF: tuple[str, ...] = (
     'compensation.trim=false', 'compensation.input_offset=false',
     'compensation.trim_at_rest=false', 'compensation.integral=false',
-    'compensation.deadzone=0', 'compensation.battery_nominal=0', 'compensation.slip_threshold=0')
+    'compensation.deadzone=0', 'compensation.battery_nominal=0', 'compensation.slip_threshold=0',
+    'compensation.traction_grip=0')
 
 SLOPE = math.radians(5.0)
 CROOKED = math.radians(3.0)
@@ -53,13 +57,16 @@ CROOKED = math.radians(3.0)
 
 @dataclass(frozen=True)
 class Trial:
-    """A trial: its name, what it measures, the condition and the measurement."""
+    """A trial: its name, what it measures, the condition and the measurement; ``told``:
+    what the real robot's controller is told of the condition with its compensations on
+    (``--set`` items after the condition's: the rider's low-grip mode)."""
 
     name: str
     what: str
     sets: tuple[str, ...]
     measure: Callable[[Config], dict]
     needs: tuple[str, ...] = field(default=())
+    told: tuple[str, ...] = field(default=())
 
 
 def _loop(cfg: Config):
@@ -126,8 +133,10 @@ def low_grip(cfg: Config) -> dict:
     (``compensation.slip_threshold``; 0 when its detection is off)."""
     loop, out = _scripted(cfg, DEFAULT_SCENARIO)
     ground = loop.plant.ground
+    comp = loop.balance.compensation
     return {**out, 'slip_work_J': abs(float(ground.slip_work)) if ground is not None else 0.0,
-            'slips_detected': int(np.sum(loop.balance.compensation.slips))}
+            'slips_detected': int(np.sum(comp.slips)),
+            'traction_held': float(np.mean(comp.capped / max(comp.armed_periods, 1)))}
 
 
 def slope_hold(cfg: Config, seconds: float = 5.0) -> dict:
@@ -178,7 +187,8 @@ TRIALS: tuple[Trial, ...] = (
           slope_drive),
     Trial('battery', '0.5 m/s step, battery 20 % vs full', (), battery,
           needs=('plant_sim.battery.capacity',)),
-    Trial('low_grip', 'the demo at grip 0.1', ('plant_sim.ground.grip=0.1',), low_grip),
+    Trial('low_grip', 'the demo at grip 0.1', ('plant_sim.ground.grip=0.1',), low_grip,
+          told=('compensation.traction_grip=0.1',)),
     Trial('crooked_imu', 'IMU pitched 3 deg, 30 s', (
         f'plant_sim.sensors.imu_misalignment=[0.0, {CROOKED:.6f}]',), crooked_imu),
 )
@@ -189,14 +199,15 @@ def _with(cfg: Config, sets: Sequence[str]) -> Config:
     return load_config(cfg.path, [*(o.text for o in cfg.overrides), *sets])
 
 
-def run_trial(trial: Trial, cfg: Config) -> dict:
-    """``trial`` on ``cfg`` (its condition applied): its numbers, or ``{'n/a': reason}``."""
+def run_trial(trial: Trial, cfg: Config, told: bool = False) -> dict:
+    """``trial`` on ``cfg`` (its condition applied, and where ``told`` what the controller
+    is told of it): its numbers, or ``{'n/a': reason}``."""
     for key in trial.needs:
         node, _, name = key.partition('.')
         if not cfg.node_params(node).get(name):
             return {'n/a': f'{key} is 0 or absent (no battery)'}
     try:
-        return trial.measure(_with(cfg, trial.sets))
+        return trial.measure(_with(cfg, [*trial.sets, *(trial.told if told else ())]))
     except (ParameterError, DesignError) as exc:    # a condition this robot cannot take
         return {'n/a': ' '.join(str(exc).split())}
 
@@ -208,4 +219,5 @@ def trials_table(ideal: Config, real: Config, names: Sequence[str] | None = None
     robots = {'ideal': ideal, 'real_off': _with(real, compensations_off), 'real_on': real}
     chosen = [t for t in TRIALS if names is None or t.name in names]
     return {t.name: {'what': t.what, 'sets': list(t.sets),
-                     **{k: run_trial(t, cfg) for k, cfg in robots.items()}} for t in chosen}
+                     **{k: run_trial(t, cfg, k == 'real_on') for k, cfg in robots.items()}}
+            for t in chosen}

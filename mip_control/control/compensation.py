@@ -139,6 +139,8 @@ class Compensation:
         self.slipping = full(robots, 0.0) > 0.0
         self.slips = full(robots, 0.0)             # slips detected (onsets)
         self.at_rest = full(robots, 1.0) > 0.0     # the last disarmed sample was at rest
+        self.capped = full(robots, 0.0)            # periods held to the traction limit
+        self.armed_periods = full(robots, 0.0)     # ... of the armed periods
         self._previous = None                      # (v, phi, phi_dot, u) of the last period
         self._valid = full(robots, 0.0) > 0.0      # where _previous is this run's
 
@@ -291,7 +293,10 @@ class Compensation:
         lo, hi = (-c.traction_force - f0) / f_u, (c.traction_force - f0) / f_u
         lo, hi = xp.minimum(lo, hi), xp.maximum(lo, hi)
         out = xp.maximum(lo, xp.minimum(hi, u_theta))
-        return out, out != u_theta
+        held = out != u_theta
+        self.capped = self.capped + held
+        self.armed_periods = self.armed_periods + 1.0
+        return out, held
 
     def command(self, u_theta):
         """The law's common-mode command with the integral action, less the input offset
@@ -356,6 +361,8 @@ class Compensation:
         if c.battery_nominal > 0.0:
             v = float(np.mean(self.voltage))
             out['battery_voltage'] = 'none' if math.isnan(v) else f'{v:.2f}'
+        if c.traction:
+            out['traction_held'] = int(np.sum(self.capped))
         if c.slip_threshold > 0.0:
             out['slip'] = bool(np.any(self.slipping))
             out['slips'] = int(np.sum(self.slips))

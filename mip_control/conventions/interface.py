@@ -98,6 +98,7 @@ INTEGRAL = '`compensation.integral: true`'
 INPUT_OFFSET = '`compensation.input_offset: true`'
 BATTERY = '`compensation.battery_nominal > 0`'
 SLIP = '`compensation.slip_threshold > 0`'
+TRACTION = '`compensation.traction_grip > 0`'
 COMPENSATIONS = (TRIM, INPUT_OFFSET, INTEGRAL, BATTERY, SLIP)
 
 QOS: dict[str, QosProfile] = {q.name: q for q in (
@@ -334,6 +335,9 @@ DIAGNOSTICS: dict[str, tuple[DiagnosticKey, ...]] = {
         DiagnosticKey('slips', 'count', 'slips detected', condition=SLIP),
         DiagnosticKey('slip_accel', 'm/s²', "the speed residual against the model's "
                       'prediction, low-passed', condition=SLIP),
+        DiagnosticKey('traction_held', 'count', 'periods the traction control held the '
+                      'common-mode command to the contact force the grip carries',
+                      condition=TRACTION),
     ),
 }
 
