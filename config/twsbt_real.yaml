@@ -137,6 +137,10 @@
                                #   the tyres while the estimate, lost to the slip, keeps the
                                #   robot armed: 5800 J slid in the low-grip demo, 36 J at 0.3
                                #   (mip trials --trial low_grip, measured; it falls either way)
+      traction_grip: 0.0       # mu the ground is known to have (0: traction control off): the
+                               #   tyre on asphalt (0.7) needs none; on a low grip the rider says
+                               #   so (mip trials' low_grip tells 0.1: the demo completes on
+                               #   seeds 0-5, 1.7 J slid, docs/real_robot.md)
     balance:
       law: lqr                   # 'lqr', 'pid' (balance.pid.*) or 'mpc' (balance.mpc.*); another
                                  #   law at run time only while disarmed

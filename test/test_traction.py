@@ -43,8 +43,9 @@ def test_the_force_of_a_command_is_the_continuous_models(name):
     """At rest a common-mode command ``u`` asks ``F = m_t x'' + a phi''`` of the tyres, with
     ``x''``, ``phi''`` from the continuous linearisation (``B``, half of ``u`` on each
     wheel): the ZOH map's ``f_u`` is its period mean, within 2 % (the MIP's back-emf
-    slows the wheels within the period: 1.3 %; the transporter's 0.01 %); and a lean with no command asks the force the body's weight pulls
-    the wheels with, ``f_phi`` against ``m_t A[1, 2] + a A[3, 2]`` alike."""
+    slows the wheels within the period: 1.3 %; the transporter's 0.01 %); and a lean
+    with no command asks the force the body's weight pulls the wheels with, ``f_phi``
+    against ``m_t A[1, 2] + a A[3, 2]`` alike."""
     model, p = _snapshot(name)
     design = balance_config(model, p).design
     m_t, a = translating_mass(model)

@@ -72,7 +72,7 @@ def test_mip_trials_json_has_every_robot_of_each_trial(capsys):
     out = json.loads(capsys.readouterr().out)
     assert out['real'].endswith('mip_real.yaml') and out['ideal'].endswith('mip.yaml')
     row = out['trials']['battery']
-    assert set(row) == {'what', 'sets', 'ideal', 'real_off', 'real_on'}
+    assert set(row) == {'what', 'sets', 'told', 'ideal', 'real_off', 'real_on'}
     assert 'n/a' in row['ideal']
     real = row['real_on']
     assert real['settle_full_s'] > 0 and math.isfinite(real['ratio'])

@@ -218,6 +218,6 @@ def trials_table(ideal: Config, real: Config, names: Sequence[str] | None = None
     off and with them on: ``{trial: {'ideal': ..., 'real_off': ..., 'real_on': ...}}``."""
     robots = {'ideal': ideal, 'real_off': _with(real, compensations_off), 'real_on': real}
     chosen = [t for t in TRIALS if names is None or t.name in names]
-    return {t.name: {'what': t.what, 'sets': list(t.sets),
+    return {t.name: {'what': t.what, 'sets': list(t.sets), 'told': list(t.told),
                      **{k: run_trial(t, cfg, k == 'real_on') for k, cfg in robots.items()}}
             for t in chosen}

@@ -50,6 +50,8 @@ def format_trials(table: dict, ideal: str, real: str) -> str:
     lines = [f'ideal: {ideal}; real: {real}']
     for name, row in table.items():
         cond = f" (--set {' '.join(row['sets'])})" if row['sets'] else ''
+        if row.get('told'):
+            cond += f"; comp. on told --set {' '.join(row['told'])}"
         lines.append(f"{name}: {row['what']}{cond}")
         for key, label in COLUMNS:
             lines.append(f'  {label:<16} {_cell(row[key])}')

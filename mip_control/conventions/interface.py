@@ -99,7 +99,7 @@ INPUT_OFFSET = '`compensation.input_offset: true`'
 BATTERY = '`compensation.battery_nominal > 0`'
 SLIP = '`compensation.slip_threshold > 0`'
 TRACTION = '`compensation.traction_grip > 0`'
-COMPENSATIONS = (TRIM, INPUT_OFFSET, INTEGRAL, BATTERY, SLIP)
+COMPENSATIONS = (TRIM, INPUT_OFFSET, INTEGRAL, BATTERY, SLIP, TRACTION)
 
 QOS: dict[str, QosProfile] = {q.name: q for q in (
     QosProfile('sensor', 'best_effort', 5, "rclpy's sensor-data profile: a sample late is "
