@@ -611,7 +611,8 @@ def test_an_integral_time_that_destabilises_the_loop_is_refused():
 
 def test_the_compensations_diagnostics_keys_are_the_interface_tables():
     from mip_control.conventions import interface
-    ctrl, _ = controller('mip.yaml', **{**ALL_ON, 'compensation.battery_nominal': 12.0})
+    ctrl, _ = controller('mip.yaml', **{**ALL_ON, 'compensation.battery_nominal': 12.0,
+                                        'compensation.traction_grip': 0.1})
     keys = [d.key for d in interface.DIAGNOSTICS['balance_controller']
             if d.condition in interface.COMPENSATIONS]
     assert list(ctrl.compensation.diagnostics()) == keys

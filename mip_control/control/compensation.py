@@ -361,10 +361,10 @@ class Compensation:
         if c.battery_nominal > 0.0:
             v = float(np.mean(self.voltage))
             out['battery_voltage'] = 'none' if math.isnan(v) else f'{v:.2f}'
-        if c.traction:
-            out['traction_held'] = int(np.sum(self.capped))
         if c.slip_threshold > 0.0:
             out['slip'] = bool(np.any(self.slipping))
             out['slips'] = int(np.sum(self.slips))
             out['slip_accel'] = f'{float(np.max(np.abs(self.slip_accel))):.2f}'
+        if c.traction:
+            out['traction_held'] = int(np.sum(self.capped))
         return out
