@@ -118,3 +118,27 @@ def test_the_transporters_demo_at_grip_0_1_completes_on_six_seeds():
         assert 0.0 < out['traction_held'] < 0.5, seed
     off = run_trial(LOW_GRIP, load_config('twsbt_real.yaml', ['plant_sim.seed=3']))
     assert off['fell'] and off['traction_held'] == 0.0 and math.isfinite(off['slip_work_J'])
+
+
+@pytest.mark.slow
+def test_robot_k_of_a_batch_with_traction_control_is_its_one_robot_loop():
+    """Three transporters told grip 0.1, at grips 0.1, 0.15 and 0.3 and sensor seeds 1-3 (no
+    sample drops: a batch does not coast),
+    the demo's first 5 s: robot k of the batch is its one-robot loop to 1e-9 (pitch, speed,
+    position), its clamped periods counted alike; the clamp binds on each."""
+    from mip_control.scenario import DEFAULT_SCENARIO, Scenario
+    from mip_sim.closed_loop import ClosedLoop
+    cfg = load_config('twsbt_real.yaml', ['compensation.traction_grip=0.1',
+                                          'plant_sim.sensors.drop_rate=0'])   # a batch's
+    plant = [{'ground.grip': g} for g in (0.1, 0.15, 0.3)]
+    seeds = [1, 2, 3]
+    batch = ClosedLoop.from_config(cfg, plant=plant, seed=seeds)
+    truth = batch.run(5.0, Scenario(DEFAULT_SCENARIO)).arrays()[0]
+    held = batch.balance.compensation.capped
+    for k in range(3):
+        loop = ClosedLoop.from_config(cfg, seed=seeds[k], overrides={'plant_sim': plant[k]})
+        single = loop.run(5.0, Scenario(DEFAULT_SCENARIO)).arrays()[0]
+        for name in ('phi', 'v', 'X'):
+            np.testing.assert_allclose(truth[name][:, k], single[name], rtol=0, atol=1e-9,
+                                       err_msg=f'robot {k}: {name}')
+        assert held[k] == loop.balance.compensation.capped > 0
