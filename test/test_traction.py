@@ -123,9 +123,9 @@ def test_the_transporters_demo_at_grip_0_1_completes_on_six_seeds():
 @pytest.mark.slow
 def test_robot_k_of_a_batch_with_traction_control_is_its_one_robot_loop():
     """Three transporters told grip 0.1, at grips 0.1, 0.15 and 0.3 and sensor seeds 1-3 (no
-    sample drops: a batch does not coast),
-    the demo's first 5 s: robot k of the batch is its one-robot loop to 1e-9 (pitch, speed,
-    position), its clamped periods counted alike; the clamp binds on each."""
+    sample drops: a batch does not coast), the demo's first 5 s: robot k of the batch is its
+    one-robot loop to 1e-9 (pitch, speed, position), its clamped periods counted alike; the
+    clamp binds on each."""
     from mip_control.scenario import DEFAULT_SCENARIO, Scenario
     from mip_sim.closed_loop import ClosedLoop
     cfg = load_config('twsbt_real.yaml', ['compensation.traction_grip=0.1',
