@@ -306,16 +306,18 @@ def test_a_reset_while_driving_far_from_the_origin_keeps_the_robot_up(graph, con
     g.drive(0.3, 4.0)
     g.reset()
     worst = g.balanced_for(3.0, band=0.3)
-    late = _reset_after_driving_in_the_loop(config, latency=0.04)
+    late = max(_reset_after_driving_in_the_loop(config, latency=k * 0.005) for k in range(9))
     print(f'\nreset after 4 s at 0.3 m/s ({config}): max |pitch| {worst:.3f} rad '
-          f'(the lockstep loop, samples 40 ms late: {late:.3f})')
+          f'(the lockstep loop, samples 0-40 ms late: up to {late:.3f})')
     # The oracle is the lockstep loop with the reset right after the last cmd_vel (the
     # reference still asks 0.3 m/s of a robot at rest: the catch-up leans to max_lean; a
-    # reset later in the cmd_vel timeout leans less) and every sample 40 ms late: a graph
-    # at real time on a loaded machine answers late, and 40 ms is the largest whole number
-    # of periods within the MIP design's delay margin (47 ms). Samples on time give 0.148
-    # rad (MIP), 40 ms late 0.177; a robot whose reference stayed at the old pose or whose
-    # loop is beyond its margin leans further.
+    # reset later in the cmd_vel timeout leans less) with every sample late by each whole
+    # number of periods up to 40 ms, the largest lean of those: a graph at real time on a
+    # loaded machine answers late by varying amounts, and 40 ms is within both designs'
+    # delay margins (47 and 50 ms). The lean is not monotonic in the lateness (the
+    # transporter: 0.023 rad on time, 0.027 at 20 ms, 0.065 at 35, 0.024 at 40; the MIP
+    # 0.148 on time rising to 0.177 at 40 ms); a robot whose reference stayed at the old
+    # pose or whose loop is beyond its margin leans further.
     assert worst < late
     assert g.op.balance.get('state') == 'armed'
 
