@@ -82,6 +82,7 @@ def test_gif_has_one_frame_per_20th_of_a_second_of_the_bag(short_bag, tmp_path, 
         assert gif.n_frames == int(SPAN * 20 / 2) + 1
 
 
+@pytest.mark.slow
 def test_mp4_with_imageio_ffmpeg(short_bag, tmp_path):
     import imageio_ffmpeg
     out = tmp_path / 'run.mp4'

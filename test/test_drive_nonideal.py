@@ -166,6 +166,7 @@ def _batch_runs(model_names, repo_root, plants):
     return one, batch
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize('name', ['mip.yaml', 'twsbt.yaml'])
 def test_off_is_the_ideal_plant_and_robot_k_is_its_own_run(repo_root, name):
     volts = name == 'mip.yaml'

@@ -281,6 +281,7 @@ def test_hidden_truth_robot_identified_within_tolerance(hidden):
         assert est['check.swing_damping'].value == pytest.approx(1.0, abs=0.01)
 
 
+@pytest.mark.slow
 def test_identified_file_designs_a_loop_that_balances_the_true_robot(hidden, tmp_path):
     from mip_control.analysis.runs import design_delay_margins
     from mip_sim.closed_loop import ClosedLoop

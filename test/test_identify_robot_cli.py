@@ -149,6 +149,7 @@ def test_a_swing_too_short_to_fit_is_refused(nominal, tmp_path, capsys):
     _one_line_error(capsys, 'swing too short to fit: ')
 
 
+@pytest.mark.slow
 def test_kinds_must_match_the_bags(bags, capsys):
     _, paths = bags
     args = _args([str(paths['swing']), '--kind', 'swing', '--kind', 'hold'])

@@ -129,6 +129,7 @@ def test_ctrl_c_keeps_what_finished(client):
     assert np.isnan(part.results['max_pitch'][~part.done]).all()
 
 
+@pytest.mark.slow
 def test_files_are_written_whole_and_once(tmp_path, capsys):
     out = tmp_path / 'out'
     assert main(['sweep', 'roa', '--config', 'twsbt.yaml', '--grid', '3', '--duration',
