@@ -330,7 +330,7 @@ class BalanceController:
         before = self.safety.armed
         fresh = clock is None or clock - stamp <= self.config.params['stale_timeout']
         self.safety.update(phi, stamp, stale=False, pitch_std=self.pitch_std, fresh=fresh,
-                           ready=self._trim_ready()[0])
+                           ready=self.compensation.ready())
         armed = self.safety.armed & valid
         target = self.speed.step(stamp, dt)
         comp = self.compensation
