@@ -20,18 +20,14 @@ import collections
 import sys
 
 
-def _count(plant, states, inputs):
-    """``(bytecodes per period, per function)`` of replaying ``states`` / ``inputs``."""
-    ground = plant.ground if plant.ground is not None and plant.ground.traction else None
+def _count(period, k: int):
+    """``(bytecodes per period, per function)`` of replaying the demo's ``k`` periods
+    (``period``: a replayer of :func:`mip_control.bench.plant.drive_replay`)."""
     total, per = [0], collections.Counter()
 
     def replay():
-        for i in range(len(states)):
-            plant.state = states[i]
-            if ground is not None:
-                ground.wheel = [float(states[i][0]), float(states[i][1])]
-            plant.set_command(inputs[i])
-            plant.step_control_period()
+        for _ in range(k):
+            period()
 
     def local(frame, event, arg):
         if event == 'opcode':
@@ -48,27 +44,21 @@ def _count(plant, states, inputs):
         replay()
     finally:
         sys.settrace(None)
-    return total[0] / len(states), {k: v / len(states) for k, v in per.items()}
+    return total[0] / k, {name: n / k for name, n in per.items()}
 
 
 def main() -> None:
-    from mip_control.bench.plant import closed_loop_samples
+    from mip_control.bench.plant import drive_replay
     from mip_control.config import load_config
-    from mip_sim.integrator import Plant
-    from mip_sim.simulator import Simulator
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--config', default='mip_real.yaml')
     parser.add_argument('--top', type=int, default=20)
     args = parser.parse_args()
     real = load_config(args.config)
-    loop, states, inputs = closed_loop_samples(real, 1.0)
-    ideal = loop.plant
-    nonideal = Simulator({**real.node_params('plant_sim'), 'command_timeout': 0.0}).plant
-    plain = Plant(ideal.model, 1.0 / ideal.dt, 1e9 / ideal.period_ns, 0.0,
-                  ideal.ground_pitch_limit, 0.1, states[0])
-    a, per_a = _count(plain, states, inputs)
-    b, per_b = _count(nonideal, states, inputs)
+    plain, nonideal, replayer, k = drive_replay(real, 1.0)
+    a, per_a = _count(replayer(plain), k)
+    b, per_b = _count(replayer(nonideal), k)
     print(f'{args.config}: bytecodes per period, ideal {a:.0f}, non-ideal {b:.0f}, '
           f'ratio {b / a:.2f}')
     print(f'  {"function":28s} {"non-ideal":>9s} {"ideal":>9s}')

@@ -26,7 +26,8 @@ import timeit
 
 import numpy as np
 
-__all__ = ['plant_figures', 'block_figures', 'closed_loop_samples', 'drive_figures']
+__all__ = ['plant_figures', 'block_figures', 'closed_loop_samples', 'drive_figures',
+           'drive_replay']
 
 
 def closed_loop_samples(config, seconds: float = 2.0):
@@ -150,23 +151,24 @@ def plant_figures(config, quick: bool = False) -> dict:
     }
 
 
-def drive_figures(real, quick: bool = False) -> dict:
-    """One control period of the non-ideal plant of the profile ``real`` (a config with
-    the drive's parameters) against the same robot's ideal plant, from the same states
-    and held inputs of ``real``'s demo run, replayed in order (wheels that stick, stick)."""
+def drive_replay(real, seconds: float):
+    """What :func:`drive_figures` replays: ``(ideal, nonideal, replayer, k)``, the ideal
+    and the non-ideal plant of the profile ``real`` (a config with the drive's parameters),
+    and ``replayer(plant)``: a function that steps ``plant`` through one control period from
+    the next of the ``k`` states and held inputs of ``real``'s demo run (``seconds`` of it),
+    in order and over again."""
     from mip_sim.integrator import Plant
     from mip_sim.simulator import Simulator
 
-    loop, states, inputs = closed_loop_samples(real, 1.0 if quick else 2.0)
+    loop, states, inputs = closed_loop_samples(real, seconds)
     k = len(states)
     ideal = loop.plant
     nonideal = Simulator({**real.node_params('plant_sim'), 'command_timeout': 0.0}).plant
     plain = Plant(ideal.model, 1.0 / ideal.dt, 1e9 / ideal.period_ns, 0.0,
                   ideal.ground_pitch_limit, 0.1, states[0])
 
-    def timed(plant):
+    def replayer(plant):
         cursor = iter(range(10**9))
-
         ground = plant.ground if plant.ground is not None and plant.ground.traction else None
 
         def period():
@@ -176,9 +178,16 @@ def drive_figures(real, quick: bool = False) -> dict:
                 ground.wheel = [float(states[i][0]), float(states[i][1])]
             plant.set_command(inputs[i])
             plant.step_control_period()
-        return _best(period, number=k, repeat=3 if quick else 5)
+        return period
+    return plain, nonideal, replayer, k
 
-    a, b = timed(plain), timed(nonideal)
+
+def drive_figures(real, quick: bool = False) -> dict:
+    """One control period of the non-ideal plant of the profile ``real`` (a config with
+    the drive's parameters) against the same robot's ideal plant, from the same states
+    and held inputs of ``real``'s demo run, replayed in order (wheels that stick, stick)."""
+    plain, nonideal, replayer, k = drive_replay(real, 1.0 if quick else 2.0)
+    a, b = (_best(replayer(p), number=k, repeat=3 if quick else 5) for p in (plain, nonideal))
     return {'ideal_period_us': a * 1e6, 'nonideal_period_us': b * 1e6,
             'nonideal_vs_ideal': b / a}
 
