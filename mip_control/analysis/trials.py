@@ -69,10 +69,15 @@ class Trial:
     told: tuple[str, ...] = field(default=())
 
 
+def _seed(cfg: Config) -> int:
+    """The profile's own ``plant_sim.seed`` (0 in the packaged files)."""
+    return int(cfg.node_params('plant_sim')['seed'])
+
+
 def _loop(cfg: Config):
     """The ROS-free loop of ``cfg`` with its own ``plant_sim.seed``."""
     from mip_sim.closed_loop import ClosedLoop
-    return ClosedLoop.from_config(cfg, seed=int(cfg.node_params('plant_sim')['seed']))
+    return ClosedLoop.from_config(cfg, seed=_seed(cfg))
 
 
 def _armed_loop(cfg: Config):
@@ -164,7 +169,7 @@ def battery(cfg: Config) -> dict:
     # here, not at the top: python-control takes a second to import (mip --help)
     from mip_control.analysis.steps import closed_loop_steps
 
-    seed = {'plant_sim': {'seed': int(cfg.node_params('plant_sim')['seed'])}}
+    seed = {'plant_sim': {'seed': _seed(cfg)}}
     full = closed_loop_steps(_with(cfg, ['plant_sim.battery.initial_charge=1.0']), seed)
     low = closed_loop_steps(_with(cfg, ['plant_sim.battery.initial_charge=0.2']), seed)
     a, b = full['speed']['settle_s'], low['speed']['settle_s']
