@@ -252,6 +252,22 @@ class ClosedLoop:
         ok, message = self.balance.request_arm(arm, self.balance.now(t), t, robots)
         return (ok if robots is None else ok & robots), message
 
+    def arm_at_rest(self, every: float = 0.05, within: float = 10.0) -> float:
+        """Arm every robot as a user at rest would: the arm requested every ``every`` s of
+        sim time until taken (the estimate converging and, with
+        ``compensation.trim_at_rest``, the trim learning first); the time it was taken.
+
+        Raises
+        ------
+        RuntimeError
+            Not every robot armed by ``within`` s of sim time.
+        """
+        while not np.all(self.request_arm(True)[0]):
+            self.advance(self.t + every)
+            if self.t > within:
+                raise RuntimeError(f'the robots did not arm within {within:g} s')
+        return self.t
+
     def push(self, force=(0.0, 0.0, 0.0), torque=(0.0, 0.0, 0.0), robots=None) -> None:
         """A ``disturbance`` wrench (body frame) from now for ``disturbance_duration``
         (``robots``: which of ``N``, a mask; ``force``, ``torque`` ``(3,)`` or ``(N, 3)``)."""

@@ -122,3 +122,17 @@ def test_same_seed_same_run_other_seed_other_noise():
     other = ClosedLoop.from_config(load_config('mip.yaml'), seed=1)
     c = other.run(3.0, Scenario(DEFAULT_SCENARIO[:3])).arrays()[1]
     assert np.abs(c['phi'] - a['phi']).max() > 1e-5
+
+
+def test_arm_at_rest_waits_for_the_estimate_and_names_a_robot_that_never_arms():
+    """Armed at rest: taken at the first request the estimate allows (a converged pitch
+    std, a few tenths of a second), every 0.05 s of sim time; a robot lying beyond
+    ``arm_max_angle`` never arms, and the wait ends in one error after ``within`` s."""
+    loop = ClosedLoop.from_config(load_config('mip.yaml'), record=False)
+    t = loop.arm_at_rest()
+    assert loop.balance.safety.armed and 0.0 < t < 1.0
+    assert round(t / 0.05, 9) == round(t / 0.05)           # on the request grid
+    fallen = ClosedLoop.from_config(load_config('mip.yaml'), robots=2, record=False,
+                                    plant=[{}, {'initial_state.phi': 1.2}])
+    with pytest.raises(RuntimeError, match='did not arm within 0.5 s'):
+        fallen.arm_at_rest(within=0.5)

@@ -236,10 +236,7 @@ def gear_loop_response(config, freqs, torque: float = 0.02, accel: float = 0.02,
     J, c = motor_side(model)
     k = float(wheel_torque_per_input(model))
     d_a = impact_specific_force(model, float(np.ravel(loop.sensors.h)[0]))
-    while not np.all(loop.request_arm(True)[0]):
-        loop.advance(loop.t + 0.05)
-        if loop.t > 10.0:
-            raise RuntimeError('the robots did not arm within 10 s')
+    loop.arm_at_rest()
     plant = loop.plant
     send = plant.set_command
     both = np.concatenate([freqs, freqs])

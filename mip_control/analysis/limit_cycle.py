@@ -154,10 +154,7 @@ def encoder_loop_response(config, freqs, amplitude: float = 1e-3, settle: float 
     freqs = np.asarray(freqs, float)
     n = len(freqs)
     loop = ClosedLoop.from_config(config, robots=n, record=False)
-    while not np.all(loop.request_arm(True)[0]):
-        loop.advance(loop.t + 0.05)
-        if loop.t > 10.0:
-            raise RuntimeError('the robots did not arm within 10 s')
+    loop.arm_at_rest()
     t0, r = loop.t, loop.plant_model.wheel_radius
     end = settle + np.maximum(cycles, np.ceil(4.0 * freqs)) / freqs
     theta_c, y_c = np.zeros(n, complex), np.zeros(n, complex)

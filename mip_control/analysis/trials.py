@@ -84,11 +84,7 @@ def _armed_loop(cfg: Config):
     """A loop armed at rest (the arm requested every 0.05 s until taken); it and the arm
     time."""
     loop = _loop(cfg)
-    while not loop.request_arm(True)[0]:
-        loop.advance(loop.t + 0.05)
-        if loop.t > 10.0:
-            raise RuntimeError('the robot did not arm within 10 s')
-    return loop, loop.t
+    return loop, loop.arm_at_rest()
 
 
 def _distance_from(truth, t0: float) -> float:
