@@ -80,6 +80,52 @@ def test_least_peak_lean_bounds_every_design(config):
     assert least_peak_lean(bal.design, linear['settle_s'] + 0.01) <= linear['peak_pitch_rad']
 
 
+def dense_least_peak_lean(design, settle, speed=0.5, band=0.05, backward=0.05, n=251,
+                          dt=0.02):
+    """The same linear program with ``y'`` eliminated: every row a dense sum over the
+    accelerations' nodes (the trapezoid rule written out as a lower-triangular matrix)."""
+    import scipy.optimize
+    M = design.flat.M
+    V = np.tril(np.full((n, n), dt))
+    V[:, 0] = V[0, 0] = dt / 2
+    V[np.arange(n), np.arange(n)] = dt / 2
+    V[0] = 0.0
+    J = (np.eye(n) - np.eye(n, k=-1)) / dt
+    J[0] = 0.0
+    X = M[1, 1] * V + M[1, 2] * np.eye(n) + M[1, 3] * J
+    P = M[2, 1] * V + M[2, 2] * np.eye(n) + M[2, 3] * J
+    late = np.arange(n) * dt >= settle
+    zero = np.zeros((n, 1))
+    A = np.vstack([np.hstack([-X, zero]), np.hstack([X, zero]),
+                   np.hstack([-X[late], zero[late]]), np.hstack([X[late], zero[late]]),
+                   np.hstack([P, -np.ones((n, 1))]), np.hstack([-P, -np.ones((n, 1))])])
+    b = np.concatenate([np.full(n, backward), np.full(n, (1 + band) * speed),
+                        np.full(late.sum(), -(1 - band) * speed),
+                        np.full(late.sum(), (1 + band) * speed), np.zeros(2 * n)])
+    eq = np.zeros((3, n + 1))
+    eq[0, 0] = eq[1, n - 1] = 1.0
+    eq[2, :n] = V[-1]
+    res = scipy.optimize.linprog(np.r_[np.zeros(n), 1.0], A_ub=A, b_ub=b, A_eq=eq,
+                                 b_eq=[0.0, 0.0, speed], bounds=[(None, None)] * (n + 1),
+                                 method='highs')
+    return res.x[-1] if res.status == 0 else np.nan
+
+
+@pytest.mark.parametrize('config', CONFIGS)
+def test_the_sparse_linear_program_is_the_dense_one(config):
+    """:func:`least_peak_lean` (``y'`` a variable of its own, every row sparse) against the
+    same bound with ``y'`` eliminated (dense rows): the same optimum to the solver's
+    tolerance, at the target settling time, a longer one and an infeasible one."""
+    _, bal, _ = designs(config)
+    for settle in (TARGET_SETTLE, 2.5, 0.3):
+        ours, dense = least_peak_lean(bal.design, settle), dense_least_peak_lean(bal.design,
+                                                                                 settle)
+        assert np.isnan(ours) == np.isnan(dense), settle
+        if not np.isnan(dense):
+            assert ours == pytest.approx(dense, rel=1e-6), settle
+    assert np.isnan(least_peak_lean(bal.design, 0.3))
+
+
 @pytest.mark.parametrize('config', CONFIGS)
 def test_station_keeping_with_noise_and_gyro_bias(config):
     """Auto-armed (held upright 1 s, the default), then 10 s at zero cmd_vel: < 2 cm."""

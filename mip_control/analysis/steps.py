@@ -21,6 +21,7 @@ import math
 import control as ct
 import numpy as np
 import scipy.optimize
+import scipy.sparse as sp
 
 from mip_control.control.balance import balance_config
 from mip_control.control.laws import CommandFilter
@@ -176,39 +177,32 @@ def least_peak_lean(design, settle: float, speed: float = SPEED_STEP, band: floa
     """
     M = design.flat.M
     n = int(round(horizon / dt)) + 1
-    # a = y'' at the nodes; v = y' by the trapezoid rule; j = y''' by backward differences
-    V = np.zeros((n, n))
-    for k in range(1, n):
-        V[k] = V[k - 1]
-        V[k, k - 1] += dt / 2
-        V[k, k] += dt / 2
-    J = (np.eye(n) - np.eye(n, k=-1)) / dt
-    J[0] = 0.0
-    X = M[1, 1] * V + M[1, 2] * np.eye(n) + M[1, 3] * J        # wheel speed
-    P = M[2, 1] * V + M[2, 2] * np.eye(n) + M[2, 3] * J        # pitch
-    t = np.arange(n) * dt
-    rows, rhs = [], []
-
-    def bound(A, b):
-        rows.append(np.hstack([A, np.zeros((A.shape[0], 1))]))
-        rhs.extend(b)
-
-    bound(-X, np.full(n, backward))
-    bound(X, np.full(n, (1 + overshoot) * speed))
-    late = t >= settle
-    bound(-X[late], np.full(late.sum(), -(1 - band) * speed))
-    bound(X[late], np.full(late.sum(), (1 + band) * speed))
-    for sign in (1.0, -1.0):                                   # |phi| <= peak
-        rows.append(np.hstack([sign * P, -np.ones((n, 1))]))
-        rhs.extend(np.zeros(n))
-    eq = np.zeros((3, n + 1))
-    eq[0, 0] = eq[1, n - 1] = 1.0                              # at rest at both ends
-    eq[2, :n] = V[-1]
-    cost = np.zeros(n + 1)
+    # the variables [a, v, peak]: a = y'' at the nodes, v = y' (the trapezoid rule, as
+    # equality rows), y''' = J a by backward differences; every row sparse (v written in
+    # terms of a alone makes every row dense, and the solve six times slower)
+    eye, low = sp.identity(n, format='csr'), sp.eye(n, k=-1, format='csr')
+    first = sp.csr_matrix(([1.0], ([0], [0])), shape=(n, n))
+    J = (eye - low - first) / dt                                # J[0] = 0
+    none = sp.csr_matrix((n, 1))
+    X = sp.hstack([M[1, 2] * eye + M[1, 3] * J, M[1, 1] * eye, none], format='csr')
+    P = sp.hstack([M[2, 2] * eye + M[2, 3] * J, M[2, 1] * eye], format='csr')
+    late = np.flatnonzero(np.arange(n) * dt >= settle)
+    peak = sp.csr_matrix(np.ones((n, 1)))
+    A_ub = sp.vstack([-X, X, -X[late], X[late],                # the wheel speed's band
+                      sp.hstack([P, -peak]), sp.hstack([-P, -peak])], format='csr')
+    b_ub = np.concatenate([np.full(n, backward), np.full(n, (1 + overshoot) * speed),
+                           np.full(late.size, -(1 - band) * speed),
+                           np.full(late.size, (1 + band) * speed), np.zeros(2 * n)])
+    # v_0 = 0, v_k - v_{k-1} - dt/2 (a_{k-1} + a_k) = 0; at rest at both ends, v = speed
+    trapezoid = sp.hstack([-(dt / 2) * (eye + low - first), eye - low, none])
+    ends = sp.csr_matrix(([1.0, 1.0, 1.0], ([0, 1, 2], [0, n - 1, 2 * n - 1])),
+                         shape=(3, 2 * n + 1))
+    cost = np.zeros(2 * n + 1)
     cost[-1] = 1.0
-    res = scipy.optimize.linprog(cost, A_ub=np.vstack(rows), b_ub=rhs, A_eq=eq,
-                                 b_eq=[0.0, 0.0, speed], bounds=[(None, None)] * (n + 1),
-                                 method='highs')
+    res = scipy.optimize.linprog(cost, A_ub=A_ub, b_ub=b_ub,
+                                 A_eq=sp.vstack([trapezoid, ends], format='csr'),
+                                 b_eq=np.concatenate([np.zeros(n), [0.0, 0.0, speed]]),
+                                 bounds=[(None, None)] * (2 * n + 1), method='highs')
     return float(res.x[-1]) if res.status == 0 else math.nan
 
 
