@@ -86,6 +86,11 @@ case "$cmd" in
     test)
         setup
         ros_env
+        # Python's bytecode cache (__pycache__/, ignored by git) even where the environment
+        # sets PYTHONDONTWRITEBYTECODE: without it each pytest worker rewrites and compiles
+        # the ~150 test modules again (its collection 6.5-7.3 s of CPU, 3.7-4.3 s with it)
+        # and each node process the package's modules
+        unset PYTHONDONTWRITEBYTECODE
         # the whole suite unless a test path is given
         paths=(test)
         own_selection=0
