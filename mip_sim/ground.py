@@ -71,7 +71,7 @@ import numpy as np
 
 from mip_control.parameters.spec import ParameterError
 from mip_sim.integrator import generalized_wrench, rk4_step_components
-from mip_sim.rk4_floats import rates_floats, stage
+from mip_sim.rk4_floats import pushed, rates_floats, stage
 
 __all__ = ['ground_masses', 'stall_torque', 'standing_lean', 'check_ground', 'Ground',
            'attach_ground']
@@ -228,11 +228,12 @@ class Ground:
         first, self._first = self._first, None
         if first is not None and first[0] is z and first[1] is u_l and first[2] is u_r:
             return first[3]                 # the same evaluation as settle's (the same z)
-        if not xp.batch and wrench is None and self.grips_flat:
+        acc = None if wrench is None else pushed(xp, model.accelerations, self.mass, L, wrench)
+        if not xp.batch and (wrench is None or acc) and self.grips_flat:
             if not accel:       # one robot gripping on flat ground: the lines below, written
-                return rates_floats(model, self.mass, z, u_l, u_r, limit)   # out
-            staged = stage(model.accelerations, self.mass, limit, z[9], z[2], z[3], z[5],
-                           u_l, u_r)
+                return rates_floats(model, self.mass, z, u_l, u_r, limit, None, acc)   # out
+            staged = stage(acc or model.accelerations, self.mass, limit, z[9], z[2], z[3],
+                           z[5], u_l, u_r)
             if self._staged is None or self._staged[0] is not z:   # the first at this z
                 self._staged = (z, u_l, u_r, staged)
             x_dd, _, phi_dd, delta_dd = staged
@@ -341,16 +342,19 @@ class Ground:
         if not xp.batch:                # one robot: the lines below on its bools
             if self.slipping:
                 return False
-            if wrench is None and not self.sloped:     # the lines of rates, written out
+            acc = None if wrench is None else pushed(xp, model.accelerations, self.mass, L,
+                                                     wrench)
+            if (wrench is None or acc) and not self.sloped:     # rates' lines, written out
                 # (the drive's accelerations at these inputs, when it evaluated them: a
                 # zero input may be a signed zero, so not then)
                 at, self._staged = self._staged, None
                 staged = (at[3] if at is not None and at[0] is z and u_l == at[1] != 0.0
                           and u_r == at[2] != 0.0 else None)
-                first = rates_floats(model, self.mass, z, u_l, u_r, limit, staged)
+                first = rates_floats(model, self.mass, z, u_l, u_r, limit, staged, acc)
                 m = self.mass
                 self.need = (self.m_t * first[1] + m.a * math.cos(z[2]) * first[3]
-                             - m.a * math.sin(z[2]) * (z[3] * z[3]) - 0.0)
+                             - m.a * math.sin(z[2]) * (z[3] * z[3])
+                             - (0.0 if acc is None else acc.qx(z[2])))
             else:
                 self.want_need = True
                 first = self.rates(xp, model, z, u_l, u_r, wrench, mass, L, limit)

@@ -46,7 +46,7 @@ from mip_control.models.base import PlantModel
 from mip_control.parameters.tables import STATE8_NAMES
 from mip_sim.drive import Drive
 from mip_sim.rk4_arrays import rk4_stacked
-from mip_sim.rk4_floats import rk4_floats
+from mip_sim.rk4_floats import pushed, rates_floats, rk4_floats
 
 __all__ = ['STATE8_NAMES', 'MassMatrix', 'Wrench', 'generalized_wrench', 'rates',
            'rate_inputs', 'derivative8', 'rk4_step', 'rk4_step_floats', 'stack_models',
@@ -77,8 +77,8 @@ class MassMatrix:
         Mpi = model.generalized_mass(math.pi)
         self.m11 = float(M0[0, 0])
         self.m22 = float(M0[1, 1])
-        self.a = 0.5 * (M0[0, 1] - Mpi[0, 1])
-        self.b = 0.5 * (M0[0, 1] + Mpi[0, 1])
+        self.a = float(0.5 * (M0[0, 1] - Mpi[0, 1]))
+        self.b = float(0.5 * (M0[0, 1] + Mpi[0, 1]))
         self.j0 = float(M0[2, 2])
         self.jh = float(Mh[2, 2])
         test = 0.7
@@ -109,7 +109,7 @@ class Wrench:
 
     def is_zero(self) -> bool:
         """True when the wrench does nothing."""
-        return not (np.any(self.force) or np.any(self.torque))
+        return not (np.count_nonzero(self.force) or np.count_nonzero(self.torque))
 
 
 def generalized_wrench(phi, wrench: Wrench, L: float, xp=np):
@@ -133,6 +133,8 @@ def rates(xp, model: PlantModel, z, u_l, u_r, wrench: Optional[Wrench], mass: 'M
     """
     if ground is not None:
         return ground.rates(xp, model, z, u_l, u_r, wrench, mass, L, ground_pitch_limit)
+    if (acc := pushed(xp, model.accelerations, mass, L, wrench)) is not None:  # written out
+        return tuple(rates_floats(model, mass, z, u_l, u_r, ground_pitch_limit, None, acc))
     x_dot, phi, phi_dot, delta, delta_dot = z[1], z[2], z[3], z[4], z[5]
     x_dd, phi_dd, delta_dd = model.accelerations(xp, x_dot, phi, phi_dot, delta_dot,
                                                  u_l, u_r)
@@ -240,13 +242,14 @@ def rk4_step_components(xp, model: PlantModel, z, u_l, u_r, dt: float,
                         wrench: Optional[Wrench], mass: 'MassMatrix', L: float,
                         ground_pitch_limit: Optional[float], ground=None) -> list:
     """One RK4 step of :func:`rates` on the state components ``z``: ``xp = FLOAT`` on
-    floats (one robot; without a wrench, a slope or a slip the same step written out,
-    :mod:`mip_sim.rk4_floats`), ``ARRAY`` on ``(N,)`` arrays (one stacked array,
-    :func:`mip_sim.rk4_arrays.rk4_stacked`)."""
-    if not xp.batch and wrench is None and (ground is None or ground.grips_flat):
+    floats (one robot; without a slope or a slip the same step written out,
+    :mod:`mip_sim.rk4_floats`, a wrench's through :func:`~mip_sim.rk4_floats.pushed`),
+    ``ARRAY`` on ``(N,)`` arrays (one stacked array, :func:`mip_sim.rk4_arrays.rk4_stacked`)."""
+    acc = None if wrench is None else pushed(xp, model.accelerations, mass, L, wrench)
+    if not xp.batch and (wrench is None or acc) and (ground is None or ground.grips_flat):
         first = None if ground is None else ground.first_rates(z, u_l, u_r)
         new = rk4_floats(model, mass if ground is None else ground.mass, z, u_l, u_r, dt,
-                         ground_pitch_limit, first)
+                         ground_pitch_limit, first, acc)
     else:   # (rates reads x', phi, phi', delta, delta'; the ground's: without the dispatch)
         f = rates if ground is None else ground.rates
         new = (rk4_stacked if xp.batch else _rk4)(   # a batch: mip_sim.rk4_arrays

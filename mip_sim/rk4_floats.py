@@ -1,10 +1,11 @@
 """The plant's RK4 step for one robot on Python floats, written out (no rclpy).
 
-:func:`mip_sim.integrator.rk4_step_components` on the components of one robot with no
-wrench, on the documents' flat ground or a flat one whose tyre grips
-(:class:`mip_sim.ground.Ground`, traction on, not slipping): the same derivative
-(:func:`mip_sim.integrator.rates`, the model's own accelerations and the ground contact)
-and the same sums in the same order as the classical step of
+:func:`mip_sim.integrator.rk4_step_components` on the components of one robot, on the
+documents' flat ground or a flat one whose tyre grips (:class:`mip_sim.ground.Ground`,
+traction on, not slipping), pushed or not: the same derivative
+(:func:`mip_sim.integrator.rates`, the model's own accelerations, an external wrench's
+through ``M(phi)^-1 Q`` (:func:`pushed`), and the ground contact) and the same sums in
+the same order as the classical step of
 :func:`mip_sim.integrator._rk4`, so the result is that step's bit for bit. What it saves
 is Python's overhead: the stages are locals, not lists built per stage, and a stage
 value that no derivative reads (the travel ``x`` and the world position ``X, Y``, the
@@ -20,7 +21,43 @@ import math
 
 from mip_control.control.ops import FLOAT
 
-__all__ = ['rk4_floats', 'rates_floats', 'stage', 'stage_accel', 'held_rk4_floats']
+__all__ = ['rk4_floats', 'rates_floats', 'stage', 'stage_accel', 'pushed',
+           'held_rk4_floats']
+
+
+def pushed(xp, accelerations, mass, L, wrench):
+    """``accelerations`` (the model's, ``(xp, x', phi, phi', delta', u_l, u_r)``) with an
+    external wrench's through ``M(phi)^-1 Q`` for one robot on floats: the lines of
+    :func:`mip_sim.integrator.rates` (:func:`~mip_sim.integrator.generalized_wrench`,
+    :meth:`MassMatrix.m12`, :meth:`MassMatrix.yaw`), the wrench's six numbers read once
+    (Python floats: numpy's scalars give the same doubles, slower); ``None`` for no
+    wrench, a batch (``xp.batch``) or a wrench that is not one robot's (a force and a
+    torque of 3 each). The ground contact is the caller's, after (:func:`stage`). The
+    function's ``qx(phi)`` is ``Q_x`` alone (what the ground's contact force leaves out,
+    :meth:`mip_sim.ground.Ground.settle`)."""
+    if wrench is None or xp.batch:
+        return None
+    force, torque = wrench.force, wrench.torque
+    if getattr(force, 'shape', None) != (3,) or getattr(torque, 'shape', None) != (3,):
+        return None
+    fx, _, fz = force.tolist()
+    tx, ty, tz = torque.tolist()
+    m11, m22, a, b, j0, jh = mass.m11, mass.m22, mass.a, mass.b, mass.j0, mass.jh
+    cos, sin = math.cos, math.sin
+
+    def push(xp, x_dot, phi, phi_dot, delta_dot, u_l, u_r):
+        x_dd, phi_dd, delta_dd = accelerations(xp, x_dot, phi, phi_dot, delta_dot, u_l, u_r)
+        s, c = sin(phi), cos(phi)
+        qx, qp, qd = fx * c + fz * s, L * fx + ty, tz * c - tx * s
+        m12 = a * c + b
+        det = m11 * m22 - m12 * m12
+        return (x_dd + (m22 * qx - m12 * qp) / det, phi_dd + (m11 * qp - m12 * qx) / det,
+                delta_dd + qd / (j0 * c * c + jh * (1.0 - c * c)))
+
+    def qx(phi):
+        return fx * cos(phi) + fz * sin(phi)
+    push.qx = qx
+    return push
 
 
 def stage(accelerations, mass, limit, v_w, phi, phi_dot, delta_dot, u_l, u_r):
@@ -35,11 +72,12 @@ def stage(accelerations, mass, limit, v_w, phi, phi_dot, delta_dot, u_l, u_r):
     return x_dd, phi_dot, phi_dd, delta_dd
 
 
-def stage_accel(model, mass, L, limit):
-    """The drive's ``accel(z, u_l, u_r)`` of one robot on the documents' ground without a
-    wrench: ``[x'', phi'', delta'']``, components 1, 3, 5 of
-    :func:`mip_sim.integrator.rates` (``L`` unused: no wrench)."""
-    acc = model.accelerations
+def stage_accel(model, mass, L, limit, acc=None):
+    """The drive's ``accel(z, u_l, u_r)`` of one robot on the documents' ground:
+    ``[x'', phi'', delta'']``, components 1, 3, 5 of :func:`mip_sim.integrator.rates`;
+    ``acc``: the accelerations with a wrench (:func:`pushed`; ``None``: none, ``L``
+    unused)."""
+    acc = model.accelerations if acc is None else acc
 
     def accel(z, u_l, u_r):
         x_dd, _, phi_dd, delta_dd = stage(acc, mass, limit, z[1], z[2], z[3], z[5], u_l, u_r)
@@ -47,29 +85,33 @@ def stage_accel(model, mass, L, limit):
     return accel
 
 
-def rates_floats(model, mass, z, u_l: float, u_r: float, limit, staged=None) -> list:
+def rates_floats(model, mass, z, u_l: float, u_r: float, limit, staged=None,
+                 acc=None) -> list:
     """The derivative of :func:`rk4_floats`'s step at ``z`` (8 or 10 components), that of
     :func:`mip_sim.integrator.rates` and :meth:`mip_sim.ground.Ground.rates` there;
-    ``staged``: :func:`stage` at ``z`` with these inputs when it is known."""
+    ``staged``: :func:`stage` at ``z`` with these inputs when it is known; ``acc``: the
+    accelerations with a wrench (:func:`pushed`; ``None``: the model's)."""
     v, d = z[1], z[4]
     sv = z[9] if len(z) > 8 else v
-    a, q, b, c = staged or stage(model.accelerations, mass, limit, sv, z[2], z[3], z[5],
-                                 u_l, u_r)
+    a, q, b, c = staged or stage(model.accelerations if acc is None else acc, mass, limit,
+                                 sv, z[2], z[3], z[5], u_l, u_r)
     out = [v, a, q, b, z[5], c, v * math.cos(d), v * math.sin(d)]
     if len(z) > 8:
         out += [sv, a]
     return out
 
 
-def rk4_floats(model, mass, z, u_l: float, u_r: float, dt: float, limit, k1=None) -> list:
+def rk4_floats(model, mass, z, u_l: float, u_r: float, dt: float, limit, k1=None,
+               acc=None) -> list:
     """One RK4 step of one robot (module docstring): 8 components, or 10 with a gripping
     tyre's ``s, s'`` (the model's accelerations at ``s'``, ``s'' = x''``).
 
     ``k1``: the derivative at ``z`` when it is known (the ground's contact decision
-    evaluated it, :meth:`mip_sim.ground.Ground.settle`). The ground contact's clamp after
-    the step is the caller's.
+    evaluated it, :meth:`mip_sim.ground.Ground.settle`). ``acc``: the accelerations with
+    an external wrench held over the step (:func:`pushed`; ``None``: the model's own). The
+    ground contact's clamp after the step is the caller's.
     """
-    acc = model.accelerations
+    acc = model.accelerations if acc is None else acc
     cos, sin = math.cos, math.sin
     x, v, p, w, d, r, X, Y = z[:8]
     wheel = len(z) > 8
