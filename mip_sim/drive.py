@@ -43,7 +43,7 @@ from mip_sim.drive_battery import BatteryDriver, _rel
 from mip_sim.drive_config import DRIVE_KEYS, DriveConfig, drive_config
 from mip_sim.drive_floats import coulomb_step
 from mip_sim.gears_floats import gear_step
-from mip_sim.rk4_floats import held_rk4_floats, stage_accel
+from mip_sim.rk4_floats import held_rk4_floats, pushed, stage_accel
 
 __all__ = ['DRIVE_KEYS', 'DriveConfig', 'drive_config', 'wheel_torque_per_input', 'Drive']
 
@@ -322,20 +322,26 @@ class Drive(BatteryDriver):
         decides again if the tyre broke away), the RK4 step, the gears' impacts, the
         contact's catch (an inelastic impulse, :meth:`Ground.end_step`), then the wheels'
         stops in the contact as it is then. Each impulse only takes energy.
+
+        One robot's common cases are written out (:attr:`written_out`, pushed or not:
+        :func:`~mip_sim.rk4_floats.pushed` gives the wrench's accelerations).
         """
         g, c = args[-1], self.gear_stepper     # (gear_step's, for these args)
-        if (c is not None and wrench is None and c[0] is g and c[1] is args[0]
-                and c[2] == args[2] and self.written_out):
-            new = c[3](z, u_l, u_r, dt)     # (None: not gripping, or the tyre broke away)
+        acc = None
+        if wrench is not None and self.written_out:
+            acc = pushed(self.xp, self.model.accelerations, args[0], args[1], wrench)
+        written = self.written_out and (wrench is None or acc is not None)
+        if c is not None and written and c[0] is g and c[1] is args[0] and c[2] == args[2]:
+            new = c[3](z, u_l, u_r, dt, acc)    # (None: not gripping, or the tyre broke away)
             if new is not None:
                 return new
-        elif self.written_out and wrench is None and (g is None or g.grips_flat):
+        elif written and (g is None or g.grips_flat):
             if self.bk is not None:         # (None: the tyre broke away, the steps below)
-                new = gear_step(self, z, u_l, u_r, dt, args)
+                new = gear_step(self, z, u_l, u_r, dt, args, acc)
                 if new is not None:
                     return new
             elif self.friction:
-                return coulomb_step(self, z, u_l, u_r, dt, args)
+                return coulomb_step(self, z, u_l, u_r, dt, args, wrench, acc)
         xp, model = self.xp, self.model
         rk4_step_components, rates = self._rk4_components, self._rates
 

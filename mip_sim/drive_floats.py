@@ -1,7 +1,7 @@
 """The drive's physics step in its common case for one robot, written out (no rclpy).
 
 :meth:`mip_sim.drive.Drive.free_step` for one robot on floats whose drive has friction
-and no gears, with no wrench, on the documents' ground or a flat one whose tyre grips at
+and no gears, pushed or not, on the documents' ground or a flat one whose tyre grips at
 the step's start: each wheel's stick or slip (a slipping wheel gets the Coulomb torque
 against its relative motion, a stuck one the torque that holds it, from the model's
 response, :meth:`Drive._response`), the ground's grip or slip with those torques (the
@@ -82,10 +82,12 @@ def _decide(drive, z, u_l, u_r, accel, v):
     return (ul, ur), (fl, fr), (dirl, dirr), (wl, wr), (u0l, u0r), resp
 
 
-def coulomb_step(drive, z, u_l: float, u_r: float, dt: float, args) -> list:
+def coulomb_step(drive, z, u_l: float, u_r: float, dt: float, args, wrench=None,
+                 acc=None) -> list:
     """One physics step of ``drive`` (:class:`~mip_sim.drive.Drive`) in the case of the
     module docstring: the new components (``args = (mass, L, limit, ground)``, those of
-    :meth:`Drive.free_step`)."""
+    :meth:`Drive.free_step`); ``wrench``: an external one held over the step, ``acc`` its
+    accelerations (:func:`mip_sim.rk4_floats.pushed`)."""
     mass, L, limit, g = args
     model, r, h = drive.model, drive.r, drive.h
     traction = g is not None
@@ -95,16 +97,16 @@ def coulomb_step(drive, z, u_l: float, u_r: float, dt: float, args) -> list:
         drive.ground_slipping = g.slipping
 
         def accel(s, a, b):
-            return g.rates(FLOAT, model, s, a, b, None, mass, L, limit, accel=True)
+            return g.rates(FLOAT, model, s, a, b, wrench, mass, L, limit, accel=True)
     else:
-        accel = stage_accel(model, mass, L, limit)
+        accel = stage_accel(model, mass, L, limit, acc)
     (ul, ur), (fl, fr), (dirl, dirr), (wl, wr), u0, resp = _decide(drive, z, u_l, u_r,
                                                                    accel, v)
-    if traction and g.settle(FLOAT, model, z, ul, ur, None, mass, L, limit):
+    if traction and g.settle(FLOAT, model, z, ul, ur, wrench, mass, L, limit):
         # the tyre broke away: the drive decides again in the slipping contact
         (ul, ur), (fl, fr), (dirl, dirr), (wl, wr), u0, resp = _decide(drive, z, u_l, u_r,
                                                                        accel, v)
-    new = drive._rk4_components(FLOAT, model, z, ul, ur, dt, None, mass, L, limit, g)
+    new = drive._rk4_components(FLOAT, model, z, ul, ur, dt, wrench, mass, L, limit, g)
     x1, p1, d1 = new[v], new[3], new[5]
     nl, nr = (x1 - h * d1) / r - p1, (x1 + h * d1) / r - p1
     drive.friction_work = drive.friction_work + 0.5 * dt * (fl * (wl + nl) + fr * (wr + nr))

@@ -1,7 +1,7 @@
 """The drive's physics step with gear backlash for one robot, written out (no rclpy).
 
 :meth:`mip_sim.drive.Drive.free_step` for one robot on floats whose drive has gears
-(:mod:`mip_sim.backlash`; friction or not), with no wrench, on the documents' ground or
+(:mod:`mip_sim.backlash`; friction or not), pushed or not, on the documents' ground or
 a flat one whose tyre grips at the step's start (:class:`mip_sim.ground.Ground`): the
 gears' inputs (:meth:`Backlash.wheel_inputs`), each wheel's stick or slip and the gears'
 separation (:meth:`Drive._decide`, :meth:`Backlash.before`), the ground's contact
@@ -156,17 +156,19 @@ def _stop(drive, new, nl, nr, resp, stop_l, stop_r, r, vel):
     return out
 
 
-def gear_step(drive, z, u_l: float, u_r: float, dt: float, args):
+def gear_step(drive, z, u_l: float, u_r: float, dt: float, args, push=None):
     """One physics step of ``drive`` (:class:`~mip_sim.drive.Drive`) in the case of the
     module docstring: the new components (``args = (mass, L, limit, ground)``, those of
     :meth:`Drive.free_step`), or ``None`` when the tyre breaks away at the step's start
-    (nothing changed: the caller's generic step decides in the slipping contact)."""
+    (nothing changed: the caller's generic step decides in the slipping contact);
+    ``push``: the accelerations with an external wrench held over the step
+    (:func:`mip_sim.rk4_floats.pushed`; ``None``: the model's own)."""
     mass, _, limit, g = args
     cached = drive.gear_stepper
     if cached is None or cached[0] is not g or cached[1] is not mass or cached[2] != limit:
         step = _stepper(drive, g, mass if g is None else g.mass, limit)
         cached = drive.gear_stepper = (g, mass, limit, step)
-    return cached[3](z, u_l, u_r, dt)
+    return cached[3](z, u_l, u_r, dt, push)
 
 
 def _stepper(drive, g, mass, limit):
@@ -178,7 +180,7 @@ def _stepper(drive, g, mass, limit):
     traction = g is not None
     v = 9 if traction else 1
     vel = (9, 3, 5, 1) if traction else (1, 3, 5)
-    acc, k, r, h = model.accelerations, drive.k, drive.r, drive.h
+    own, k, r, h = model.accelerations, drive.k, drive.r, drive.h
     tc, ts = c.coulomb, c.breakaway
     J, cm, cy, bk_on, relative, on = bk.J, bk.c, bk.c_yaw, bk.on, bk.relative, drive.on
     m_t, friction = (g.m_t, g.friction) if traction else (0.0, 0.0)
@@ -186,9 +188,10 @@ def _stepper(drive, g, mass, limit):
     near = math.inf if limit is None else limit     # |phi| from which stage() has contact
     cos, sin = math.cos, math.sin
 
-    def step(z, u_l, u_r, dt):
+    def step(z, u_l, u_r, dt, push=None):
         if traction and (g.slipping or g.want_need):    # (not Ground.grips_flat now)
             return None
+        acc = own if push is None else push         # (a wrench's: rk4_floats.pushed)
         sl, sr = drive.stuck
         x1, p1, d1 = z[v], z[3], z[5]
         wl, wr = (x1 - h * d1) / r - p1, (x1 + h * d1) / r - p1
@@ -268,7 +271,8 @@ def _stepper(drive, g, mass, limit):
                 a, b, e = acc(FLOAT, x1, phi, w, y, ul, ur)
                 st = (a, w, b, e)
         if traction:                # Ground.settle: grip or slip with these inputs
-            need = m_t * st[0] + ma * cos(phi) * st[2] - ma * sin(phi) * (w * w) - 0.0
+            need = (m_t * st[0] + ma * cos(phi) * st[2] - ma * sin(phi) * (w * w)
+                    - (0.0 if push is None else push.qx(phi)))
             if abs(need) > friction:
                 return None         # the tyre breaks away: the generic step, from z
             g.need = need
@@ -278,7 +282,8 @@ def _stepper(drive, g, mass, limit):
         drive.applied = (ul, ur)
         zv, zd = z[1], z[4]
         new = rk4_floats(model, mass, z, ul, ur, dt, limit,
-                         (None, st[0], st[1], st[2], None, st[3], zv * cos(zd), zv * sin(zd)))
+                         (None, st[0], st[1], st[2], None, st[3], zv * cos(zd), zv * sin(zd)),
+                         push)
         if limit is not None and abs(new[2]) >= limit:      # integrator._clamp
             sg = _sign(new[2])
             new[2], new[3] = sg * limit, (0.0 if sg * new[3] > 0 else new[3])

@@ -8,7 +8,7 @@ angles, which are apart), the wheels' stick, the friction's and the tyre's work 
 battery equal. The runs cover the packaged real profiles (friction, battery, PWM, a gripping
 tyre), the documents' ground (infinite grip), gears without friction, a tyre that breaks
 away (the written-out step hands the step back to the generic one), pushes (a wrench's
-steps are the generic ones, the written-out step takes over after them) and a robot lying
+steps written out too, :func:`mip_sim.rk4_floats.pushed`) and a robot lying
 on the ground (the ground contact's branch and clamp), each with the gears apart, stuck
 wheels and impacts many times over.
 """
@@ -91,7 +91,7 @@ def test_the_written_out_gear_step_is_the_drives_own_bit_for_bit(name, plant, st
                                                           else 50)
     if plant.get('ground.grip') == 0.4:
         assert counts['handed back'] >= 1
-    if steps is PUSHED:                 # the pushes' steps are the generic ones
-        assert counts['written'] <= n - 150
+    if steps is PUSHED:                 # the pushes' steps written out too
+        assert counts['written'] == n
     if steps is FALLEN:
         assert counts['ground'] == 1

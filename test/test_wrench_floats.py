@@ -20,7 +20,9 @@ import pytest
 
 from mip_control.config import load_config
 from mip_control.control.ops import FLOAT
+from mip_control.scenario import Scenario
 from mip_sim import drive, drive_floats, gears_floats, ground, integrator
+from mip_sim.closed_loop import ClosedLoop
 from mip_sim.ground import Ground
 from mip_sim.integrator import MassMatrix, Plant, Wrench, _clamp, _rk4, rates, rk4_step_components
 from mip_sim.rk4_floats import pushed, rk4_floats, stage_accel
@@ -177,3 +179,94 @@ def _pushed_run(name):
         p.step_control_period()
         states.append(np.concatenate([p.state, p.accel]))
     return np.array(states)
+
+
+# ------------------------------------------------------------------ the drive's steps, pushed
+
+PUSHES = [{'arm': True}, {'duration': 0.4}, {'push': [40.0, 2.0, 1.0]}, {'duration': 0.6},
+          {'push': [-60.0, 0.0, -2.0]}, {'duration': 0.4, 'linear': 0.4},
+          {'push': [0.0, -3.0, 0.0]}, {'duration': 0.6}]
+LONG = {'disturbance_duration': 0.3}
+DRIVES = [
+    ('mip_real.yaml', LONG, PUSHES),                                    # gears, a tyre
+    ('twsbt_real.yaml', LONG, PUSHES),
+    ('mip_real.yaml', {**LONG, 'ground.grip': math.inf}, PUSHES),       # documents' ground
+    ('mip_real.yaml', {**LONG, 'drive.backlash': 0.0}, PUSHES),         # Coulomb, a tyre
+    ('twsbt_real.yaml', {**LONG, 'drive.backlash': 0.0, 'ground.grip': math.inf}, PUSHES),
+    # pushes that break the tyre away (the written-out step hands back to the generic one)
+    ('twsbt_real.yaml', {**LONG, 'ground.grip': 0.1}, PUSHES),
+    ('mip_real.yaml', {**LONG, 'ground.grip': 0.3}, PUSHES),
+    ('mip_real.yaml', {**LONG, 'ground.grip': 0.3, 'drive.backlash': 0.0}, PUSHES),
+    # lying on the ground, pushed (its contact's branch and clamp)
+    ('mip_real.yaml', {**LONG, 'initial_state.phi': 1.0},
+     [{'duration': 0.5}, {'push': [5.0, 0.05, 0.2]}, {'duration': 0.5}]),
+    ('twsbt_real.yaml', {**LONG, 'initial_state.phi': -1.0, 'drive.backlash': 0.0},
+     [{'duration': 0.5}, {'push': [-20.0, -1.0, 1.0]}, {'duration': 0.5}]),
+]
+
+
+def _drive_run(name, plant, steps, generic, monkeypatch):
+    """The closed loop's trace and end state; ``generic``: the drive's generic step
+    (:attr:`Drive.written_out` off) on the generic lines (:func:`_generic`), else the
+    written-out steps, counted."""
+    counts = {'written': 0, 'pushed': 0, 'wrench': 0}
+    with monkeypatch.context() as m:
+        free_step = drive.Drive.free_step
+
+        def wrenched(self, z, u_l, u_r, dt, wrench, args):
+            counts['wrench'] += wrench is not None
+            return free_step(self, z, u_l, u_r, dt, wrench, args)
+        m.setattr(drive.Drive, 'free_step', wrenched)
+        if generic:
+            _generic(m)
+        else:
+            def counted(step):
+                def counting(*args):
+                    out = step(*args)
+                    counts['written'] += out is not None
+                    counts['pushed'] += out is not None and args[-1] is not None
+                    return out
+                return counting
+            m.setattr(drive, 'coulomb_step', counted(drive.coulomb_step))
+            stepper = gears_floats._stepper
+            m.setattr(gears_floats, '_stepper', lambda *a: counted(stepper(*a)))
+        loop = ClosedLoop.from_config(load_config(name), seed=3,
+                                      overrides={'plant_sim': plant})
+        d = loop.plant.drive
+        d.written_out = not generic
+        trace = loop.run(sum(s.get('duration', 0.0) for s in steps) + 0.05, Scenario(steps))
+        g = loop.plant.ground
+        ends = [loop.plant.state, d.stuck, d.friction_work, d.charge_drawn, d.applied,
+                loop.plant.accel]
+        if d.bk is not None:
+            ends += [d.bk.gap, d.bk.motor_speed, d.bk.motor_angle, d.bk.free]
+        if g is not None:
+            ends += [g.slip_work, g.slipping, g.wheel]
+    counts['ground'] = int(np.sum(np.abs(trace.arrays()[0]['phi']) >= LIMIT - 1e-9))
+    return trace.arrays(), [np.asarray(e, float) for e in ends], counts
+
+
+@pytest.mark.parametrize('name, plant, steps', DRIVES)
+def test_the_drives_written_out_steps_pushed_are_its_generic_step_bit_for_bit(
+        name, plant, steps, monkeypatch):
+    """The non-ideal drive (friction, gears or not, battery, PWM; a gripping tyre or the
+    documents' ground) pushed: the written-out steps (:func:`coulomb_step`,
+    :func:`gear_step` with the wrench's accelerations) against the drive's generic step on
+    the generic lines, from the same seed: every trace array and the drive's, gears' and
+    tyre's end state equal; the written-out steps took the pushed ones."""
+    fast, fast_end, counts = _drive_run(name, plant, steps, False, monkeypatch)
+    ref, ref_end, _ = _drive_run(name, plant, steps, True, monkeypatch)
+    for a, b in zip(fast, ref):
+        assert a.keys() == b.keys()
+        for key in a:
+            assert np.array_equal(a[key], b[key], equal_nan=True), key
+    for a, b in zip(fast_end, ref_end):
+        assert np.array_equal(a, b, equal_nan=True)
+    assert counts['wrench'] >= round(1000 * LONG['disturbance_duration'])
+    if plant.get('ground.grip', 1.0) < 0.5:     # the tyre broke away: handed back
+        assert 0 < counts['pushed'] < counts['wrench']
+        assert float(ref_end[-3]) < 0.0         # (the tyre's work: it slipped)
+    else:
+        assert counts['pushed'] == counts['wrench']
+    if 'initial_state.phi' in plant:
+        assert counts['ground'] >= 50
