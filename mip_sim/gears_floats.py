@@ -24,7 +24,7 @@ import math
 
 from mip_control.control.ops import FLOAT
 from mip_sim.drive_floats import stuck_torques
-from mip_sim.rk4_floats import rk4_floats, stage
+from mip_sim.rk4_floats import pushed_qx, rk4_floats, stage
 
 __all__ = ['gear_step']
 
@@ -272,7 +272,7 @@ def _stepper(drive, g, mass, limit):
                 st = (a, w, b, e)
         if traction:                # Ground.settle: grip or slip with these inputs
             need = (m_t * st[0] + ma * cos(phi) * st[2] - ma * sin(phi) * (w * w)
-                    - (0.0 if push is None else push.qx(phi)))
+                    - pushed_qx(push, phi))
             if abs(need) > friction:
                 return None         # the tyre breaks away: the generic step, from z
             g.need = need

@@ -71,7 +71,7 @@ import numpy as np
 
 from mip_control.parameters.spec import ParameterError
 from mip_sim.integrator import generalized_wrench, rk4_step_components
-from mip_sim.rk4_floats import pushed, rates_floats, stage
+from mip_sim.rk4_floats import pushed, pushed_qx, rates_floats, stage
 
 __all__ = ['ground_masses', 'stall_torque', 'standing_lean', 'check_ground', 'Ground',
            'attach_ground']
@@ -354,7 +354,7 @@ class Ground:
                 m = self.mass
                 self.need = (self.m_t * first[1] + m.a * math.cos(z[2]) * first[3]
                              - m.a * math.sin(z[2]) * (z[3] * z[3])
-                             - (0.0 if acc is None else acc.qx(z[2])))
+                             - pushed_qx(acc, z[2]))
             else:
                 self.want_need = True
                 first = self.rates(xp, model, z, u_l, u_r, wrench, mass, L, limit)

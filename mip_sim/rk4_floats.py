@@ -21,7 +21,7 @@ import math
 
 from mip_control.control.ops import FLOAT
 
-__all__ = ['rk4_floats', 'rates_floats', 'stage', 'stage_accel', 'pushed',
+__all__ = ['rk4_floats', 'rates_floats', 'stage', 'stage_accel', 'pushed', 'pushed_qx',
            'held_rk4_floats']
 
 
@@ -30,11 +30,11 @@ def pushed(xp, accelerations, mass, L, wrench):
     external wrench's through ``M(phi)^-1 Q`` for one robot on floats: the lines of
     :func:`mip_sim.integrator.rates` (:func:`~mip_sim.integrator.generalized_wrench`,
     :meth:`MassMatrix.m12`, :meth:`MassMatrix.yaw`), the wrench's six numbers read once
-    (Python floats: numpy's scalars give the same doubles, slower); ``None`` for no
-    wrench, a batch (``xp.batch``) or a wrench that is not one robot's (a force and a
-    torque of 3 each). The ground contact is the caller's, after (:func:`stage`). The
-    function's ``qx(phi)`` is ``Q_x`` alone (what the ground's contact force leaves out,
-    :meth:`mip_sim.ground.Ground.settle`)."""
+    (Python floats: numpy's scalars give the same doubles, slower) and the products that
+    do not depend on the state formed once (the same doubles); ``None`` for no wrench, a
+    batch (``xp.batch``) or a wrench that is not one robot's (a force and a torque of 3
+    each). The ground contact is the caller's, after (:func:`stage`). The function's
+    ``force`` is ``(F_x, F_z)`` (:func:`pushed_qx`)."""
     if wrench is None or xp.batch:
         return None
     force, torque = wrench.force, wrench.torque
@@ -43,21 +43,29 @@ def pushed(xp, accelerations, mass, L, wrench):
     fx, _, fz = force.tolist()
     tx, ty, tz = torque.tolist()
     m11, m22, a, b, j0, jh = mass.m11, mass.m22, mass.a, mass.b, mass.j0, mass.jh
+    qp, m1122 = L * fx + ty, m11 * m22          # Q_phi, the determinant's constant product
     cos, sin = math.cos, math.sin
 
     def push(xp, x_dot, phi, phi_dot, delta_dot, u_l, u_r):
         x_dd, phi_dd, delta_dd = accelerations(xp, x_dot, phi, phi_dot, delta_dot, u_l, u_r)
         s, c = sin(phi), cos(phi)
-        qx, qp, qd = fx * c + fz * s, L * fx + ty, tz * c - tx * s
+        qx = fx * c + fz * s
         m12 = a * c + b
-        det = m11 * m22 - m12 * m12
+        det = m1122 - m12 * m12
         return (x_dd + (m22 * qx - m12 * qp) / det, phi_dd + (m11 * qp - m12 * qx) / det,
-                delta_dd + qd / (j0 * c * c + jh * (1.0 - c * c)))
-
-    def qx(phi):
-        return fx * cos(phi) + fz * sin(phi)
-    push.qx = qx
+                delta_dd + (tz * c - tx * s) / (j0 * c * c + jh * (1.0 - c * c)))
+    push.force = (fx, fz)
     return push
+
+
+def pushed_qx(push, phi) -> float:
+    """``Q_x`` of the wrench of :func:`pushed`'s ``push`` at the pitch ``phi`` (what the
+    ground's contact force leaves out, :meth:`mip_sim.ground.Ground.settle`); ``0.0``
+    without one (``push`` ``None``)."""
+    if push is None:
+        return 0.0
+    fx, fz = push.force
+    return fx * math.cos(phi) + fz * math.sin(phi)
 
 
 def stage(accelerations, mass, limit, v_w, phi, phi_dot, delta_dot, u_l, u_r):

@@ -1,0 +1,81 @@
+"""Benchmark (not a test): a pushed one-robot plant's cost per control period against the
+same plant's unpushed, two checkouts A/B.
+
+For each profile, the plant of ``plant_sim`` (:class:`mip_sim.simulator.Simulator`: the
+non-ideal drive and the tyre for the ``*_real.yaml`` ones) replays the states and held
+inputs of the profile's demo run in order (:func:`mip_control.bench.plant.closed_loop_samples`),
+one period stepped from each, with no wrench and with a constant one (a force along x
+and a pitch and a yaw torque, applied once, held for the whole replay); each a child
+process (``PYTHONPATH`` the checkout) timing the replays in process CPU time (the best of
+5 within the child); rounds alternate the order of A and B, each figure is the median of
+the rounds::
+
+    .venv/bin/python test/bench_pushed_ab.py /tmp/main_tree . [--rounds 5]
+
+(``git archive main | tar -x -C /tmp/main_tree`` gives the other checkout.)
+"""
+from __future__ import annotations
+
+import argparse
+
+from ab_runs import alternating, child_json, median
+
+CHILD = r'''
+import json, sys, time
+from mip_control.bench.plant import closed_loop_samples
+from mip_control.config import load_config
+from mip_sim.simulator import Simulator
+config = load_config(sys.argv[1])
+loop, states, inputs = closed_loop_samples(config, 2.0)
+k = len(states)
+params = {**config.node_params('plant_sim'), 'command_timeout': 0.0,
+          'disturbance_duration': 1e6}
+
+
+def replay(pushed):
+    plant = Simulator(params).plant
+    if pushed:
+        plant.apply_disturbance([2.0, 0.0, 0.0], [0.0, 0.05, 0.02])
+    ground = plant.ground if plant.ground is not None and plant.ground.traction else None
+    start = time.process_time()
+    for i in range(k):
+        plant.state = states[i]
+        if ground is not None:
+            ground.wheel = [float(states[i][0]), float(states[i][1])]
+        plant.set_command(inputs[i])
+        plant.step_control_period()
+    return (time.process_time() - start) / k * 1e6
+
+
+a, b = [], []
+for _ in range(5):
+    a.append(replay(False))
+    b.append(replay(True))
+print(json.dumps({'free_us': min(a), 'pushed_us': min(b)}))
+'''
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument('a')
+    parser.add_argument('b')
+    parser.add_argument('--rounds', type=int, default=5)
+    parser.add_argument('--configs', default='mip.yaml,twsbt.yaml,mip_real.yaml,twsbt_real.yaml')
+    args = parser.parse_args()
+    for config in args.configs.split(','):
+        runs = alternating(args.a, args.b, args.rounds,
+                           lambda tree: child_json(tree, CHILD, config))
+        med = {t: {key: median([x[key] for x in runs[t]]) for key in ('free_us', 'pushed_us')}
+               for t in runs}
+        for label, t in (('A', args.a), ('B', args.b)):
+            m = med[t]
+            print(f'{config:16s} {label}: free {m["free_us"]:6.1f} us  pushed '
+                  f'{m["pushed_us"]:6.1f} us  ratio {m["pushed_us"] / m["free_us"]:.2f}',
+                  flush=True)
+        a, b = med[args.a], med[args.b]
+        print(f'{config:16s} pushed B/A {b["pushed_us"] / a["pushed_us"]:.2f}  '
+              f'free B/A {b["free_us"] / a["free_us"]:.2f}', flush=True)
+
+
+if __name__ == '__main__':
+    main()
