@@ -133,7 +133,7 @@ def rates(xp, model: PlantModel, z, u_l, u_r, wrench: Optional[Wrench], mass: 'M
     """
     if ground is not None:
         return ground.rates(xp, model, z, u_l, u_r, wrench, mass, L, ground_pitch_limit)
-    if (acc := pushed(xp, model.accelerations, mass, L, wrench)) is not None:  # written out
+    if wrench is not None and (acc := pushed(xp, model.accelerations, mass, L, wrench)):
         return tuple(rates_floats(model, mass, z, u_l, u_r, ground_pitch_limit, None, acc))
     x_dot, phi, phi_dot, delta, delta_dot = z[1], z[2], z[3], z[4], z[5]
     x_dd, phi_dd, delta_dd = model.accelerations(xp, x_dot, phi, phi_dot, delta_dot,

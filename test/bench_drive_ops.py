@@ -21,9 +21,10 @@ import sys
 
 
 def _count(period, k: int):
-    """``(bytecodes per period, per function)`` of replaying the demo's ``k`` periods
-    (``period``: a replayer of :func:`mip_control.bench.plant.drive_replay`)."""
-    total, per = [0], collections.Counter()
+    """``(bytecodes per period, per function, calls per period per function)`` of replaying
+    the demo's ``k`` periods (``period``: a replayer of
+    :func:`mip_control.bench.plant.drive_replay`)."""
+    total, per, calls = [0], collections.Counter(), collections.Counter()
 
     def replay():
         for _ in range(k):
@@ -36,6 +37,7 @@ def _count(period, k: int):
         return local
 
     def tracer(frame, event, arg):
+        calls[frame.f_code.co_name] += 1
         frame.f_trace_opcodes = True
         return local
     replay()                        # (the wheels' stick as the replay leaves it)
@@ -44,7 +46,8 @@ def _count(period, k: int):
         replay()
     finally:
         sys.settrace(None)
-    return total[0] / k, {name: n / k for name, n in per.items()}
+    return (total[0] / k, {name: n / k for name, n in per.items()},
+            {name: n / k for name, n in calls.items()})
 
 
 def main() -> None:
@@ -57,10 +60,13 @@ def main() -> None:
     args = parser.parse_args()
     real = load_config(args.config)
     plain, nonideal, replayer, k = drive_replay(real, 1.0)
-    a, per_a = _count(replayer(plain), k)
-    b, per_b = _count(replayer(nonideal), k)
+    a, per_a, calls_a = _count(replayer(plain), k)
+    b, per_b, calls_b = _count(replayer(nonideal), k)
     print(f'{args.config}: bytecodes per period, ideal {a:.0f}, non-ideal {b:.0f}, '
           f'ratio {b / a:.2f}')
+    ea, eb = calls_a['accelerations'], calls_b['accelerations']
+    print(f'  the model\'s accelerations evaluated per period: ideal {ea:.2f}, '
+          f'non-ideal {eb:.2f}, ratio {eb / ea:.2f}')
     print(f'  {"function":28s} {"non-ideal":>9s} {"ideal":>9s}')
     for name, n in sorted(per_b.items(), key=lambda kv: -kv[1])[:args.top]:
         print(f'  {name:28s} {n:9.0f} {per_a.get(name, 0.0):9.0f}')
