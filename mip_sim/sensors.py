@@ -47,6 +47,23 @@ is clipped at ``+-gyro_range``. A sample is lost with probability ``drop_rate``
 (:attr:`Measurement.imu_lost`), drawn from a generator of its own (seeded from the noise
 seed, so the noise is the same with or without drops).
 
+On-chip low-pass (``sensors.gyro_lowpass_hz``, ``sensors.accel_lowpass_hz``: the digital
+low-pass filter, "DLPF", of MEMS IMUs such as the MPU-6050/6500, ICM-20948, BMI088 and
+LSM6DS3, 5-260 Hz by a register; 0 = off): after the saturation, each axis passes a
+first-order low-pass of corner ``f_c`` discretised at the sample period ``T``, as a chip's
+decimated filter runs at its output rate::
+
+    y_k = y_{k-1} + a (x_k - y_{k-1}),   a = 1 - exp(-2 pi f_c T)
+
+(``H(z) = a / (1 - (1 - a) z^-1)``; a unit step reads ``1 - (1 - a)^k`` after ``k``
+samples). The state starts at the first sample's value (no start transient) and again
+after each plant reset (:meth:`Sensors.reset_history`). The noise enters before the filter,
+as a chip filters its own sensor noise: ``sensors.*_noise_std`` is the standard deviation
+before it, white noise of std ``sigma`` reads ``sigma sqrt(a / (2 - a))`` after it. The
+filter runs on lost samples too (the chip does not know the host missed one); the latency
+delays its output. A corner above the Nyquist frequency ``sensor_rate / 2`` is refused
+(:func:`check_lowpass`).
+
 Latency: measurements are delayed by ``round(latency / period)`` samples (a ring buffer);
 the consumer receives them stamped with the delivery time, unaware of the delay.
 
@@ -64,9 +81,13 @@ import numpy as np
 from mip_control.control.ops import namespace
 from mip_control.conventions import wheel_angles, wheel_rates
 from mip_control.models.sensors import SensorConfig
+from mip_control.parameters.spec import ParameterError
 
 __all__ = ['SensorConfig', 'Measurement', 'body_rates', 'specific_force', 'quantise',
-           'misalignment_matrix', 'Sensors']
+           'misalignment_matrix', 'lowpass_gain', 'check_lowpass', 'Sensors']
+
+#: The on-chip low-pass corners of ``sensors.*`` (Hz; 0 = off).
+LOWPASS_KEYS = ('gyro_lowpass_hz', 'accel_lowpass_hz')
 
 
 @dataclass
@@ -159,6 +180,27 @@ def quantise(angle, ticks_per_rev: float) -> np.ndarray:
     return _quantise(np, np.asarray(angle, float), ticks_per_rev)
 
 
+def lowpass_gain(corner_hz: float, period: float) -> float:
+    """The gain ``a = 1 - exp(-2 pi f_c T)`` of the sampled first-order low-pass (module
+    docstring) of corner ``corner_hz`` at sample period ``period`` (s); 1 (a pass-through)
+    for a corner of 0 (off)."""
+    if corner_hz <= 0:
+        return 1.0
+    return 1.0 - math.exp(-2.0 * math.pi * corner_hz * period)
+
+
+def check_lowpass(params, source: str = 'plant_sim') -> None:
+    """Refuse a low-pass corner below 0 or above the Nyquist frequency ``sensor_rate / 2``
+    of a plant_sim snapshot, in one line (:class:`ParameterError`)."""
+    nyquist = 0.5 * float(params['sensor_rate'])
+    for key in LOWPASS_KEYS:
+        fc = float(params.get(f'sensors.{key}', 0.0))
+        if not 0.0 <= fc <= nyquist:
+            raise ParameterError(f"{source}: parameter 'sensors.{key}' ({fc:g} Hz) must be 0 "
+                                 f"(off) or within (0, {nyquist:g}] Hz, the Nyquist frequency "
+                                 f"of sensor_rate {2 * nyquist:g} Hz")
+
+
 class Sensors:
     """Seeded sensor suite of one robot, or of ``N`` robots.
 
@@ -232,10 +274,24 @@ class Sensors:
         rate = np.array([c.drop_rate for c in configs], float)
         self.drop_rate = None if not rate.any() else each(list(rate))
         self._drop_rngs = [np.random.default_rng([int(s), 0x64726F70]) for s in seeds]
+        self.lowpass = {key: self._lowpass_gains([getattr(c, key) for c in configs], each)
+                        for key in LOWPASS_KEYS}
+
+    def _lowpass_gains(self, corners, each):
+        """``(a, off)`` of one filter: the gains (module docstring) and, in a batch with
+        some robots unfiltered, their mask (they read the input itself); ``None`` where
+        no robot has it."""
+        fc = np.array(corners, float)
+        if not fc.any():
+            return None
+        gains = [lowpass_gain(float(f), self.period) for f in fc]
+        off = None if self.robots is None or fc.all() else fc <= 0
+        return each(gains), off
 
     def reset_history(self) -> None:
         """Forget the encoder history and the latency buffer (after a plant reset)."""
         self._prev_pos = None
+        self._filtered: dict = {}           # the low-pass states (module docstring)
         self._ring: list = []
         self._count = 0
 
@@ -281,6 +337,8 @@ class Sensors:
         if self.gyro_range is not None:
             gyro = [xp.minimum(xp.maximum(w, -self.gyro_range), self.gyro_range) for w in gyro]
         acc = [f + b + self.a_std * n for f, b, n in zip(force, self.accel_bias, noise[3:6])]
+        gyro = self._lowpass('gyro_lowpass_hz', gyro)
+        acc = self._lowpass('accel_lowpass_hz', acc)
         pos = [_quantise(xp, a, self.ticks) for a in
                wheel_angles(x, phi, delta, self.r, self.D)]
         if self._prev_pos is None:
@@ -300,6 +358,19 @@ class Sensors:
         if self.accel_scale is not None:
             force = [k * f for k, f in zip(self.accel_scale, force)]
         return rate, force
+
+    def _lowpass(self, key, x):
+        """The on-chip low-pass of ``x`` (3 axes), its state started at the first sample."""
+        gains = self.lowpass[key]
+        if gains is None:
+            return x
+        a, off = gains
+        y = self._filtered.get(key)
+        y = list(x) if y is None else [p + a * (v - p) for p, v in zip(y, x)]
+        if off is not None:
+            y = [np.where(off, v, w) for v, w in zip(x, y)]
+        self._filtered[key] = y
+        return y
 
     def _lost(self):
         """Whether this sample's IMU part is lost (a bool, or a mask of robots)."""

@@ -20,7 +20,7 @@ from mip_control.parameters.tables import STATE8_NAMES
 from mip_sim.drive import drive_config
 from mip_sim.ground import attach_ground, check_ground
 from mip_sim.integrator import Plant
-from mip_sim.sensors import Measurement, Sensors
+from mip_sim.sensors import Measurement, Sensors, check_lowpass
 from mip_sim.stand import StandPlant
 
 __all__ = ['Simulator', 'initial_state', 'COMMON_PLANT_KEYS']
@@ -66,6 +66,7 @@ class Simulator:
                   for k, q in enumerate(snaps)]
         for k, (q, m) in enumerate(zip(snaps, models)):
             check_ground(q, m, 'plant_sim' if one else f'plant_sim (robot {k})')
+            check_lowpass(q, 'plant_sim' if one else f'plant_sim (robot {k})')
 
         def each(key, default=None):
             return p.get(key, default) if one else [q.get(key, default) for q in snaps]

@@ -43,6 +43,9 @@ class SensorConfig:
         Gyro saturation per axis (rad/s); 0 = unlimited.
     drop_rate : float
         Fraction of IMU samples lost (seeded draws); 0 = none.
+    gyro_lowpass_hz, accel_lowpass_hz : float
+        Corner frequency of the IMU's on-chip first-order low-pass (Hz), the noise
+        entering before it (:mod:`mip_sim.sensors`); 0 = off.
     """
 
     imu_height: float = _D['imu_height']
@@ -58,6 +61,8 @@ class SensorConfig:
     accel_scale_error: Sequence[float] = tuple(_D['accel_scale_error'])
     gyro_range: float = _D['gyro_range']
     drop_rate: float = _D['drop_rate']
+    gyro_lowpass_hz: float = _D['gyro_lowpass_hz']
+    accel_lowpass_hz: float = _D['accel_lowpass_hz']
 
     @classmethod
     def from_params(cls, params: Mapping[str, Any]) -> 'SensorConfig':

@@ -72,6 +72,12 @@ SENSORS = (
     P('sensors.drop_rate', 0.0, 'fraction of IMU samples lost (seeded Bernoulli draws, '
       'independent of the noise): plant_sim does not publish them and the closed loop '
       'has no estimate that period (0: none)', '', 0.0, 0.5, read_only=True),
+    P('sensors.gyro_lowpass_hz', 0.0, "corner frequency of the gyro's on-chip digital "
+      'low-pass (DLPF; first order at the sample rate, the noise std is before it); at most '
+      'sensor_rate / 2 (0: off)', 'Hz', 0.0, 5e3, read_only=True),
+    P('sensors.accel_lowpass_hz', 0.0, "corner frequency of the accelerometer's on-chip "
+      'digital low-pass (DLPF; first order at the sample rate, the noise std is before it); '
+      'at most sensor_rate / 2 (0: off)', 'Hz', 0.0, 5e3, read_only=True),
 )
 
 #: The mistakes plant_sim's simulated driver can make (``driver_faults``; what each does:
