@@ -120,14 +120,17 @@ def _snapshot(*sets):
     return load_config('mip.yaml', list(sets)).node_params('plant_sim')
 
 
-def test_robot_k_of_n_filters_as_its_one_robot_simulator_bit_for_bit():
-    """A batch with the filters off, gyro only, both (different corners): every sample of
-    robot k is its one-robot Simulator's, bit for bit, and a plant reset restarts each
-    filter at the next sample's raw value."""
+@pytest.mark.parametrize('extra', [
+    [{}, {'sensors.gyro_lowpass_hz': 20.0},
+     {'sensors.gyro_lowpass_hz': 42.0, 'sensors.accel_lowpass_hz': 7.5, 'sensors.latency': 0.01}],
+    [{'sensors.gyro_lowpass_hz': 5.0, 'sensors.accel_lowpass_hz': 100.0},
+     {'sensors.gyro_lowpass_hz': 60.0, 'sensors.accel_lowpass_hz': 3.0}],
+], ids=['mixed', 'all-filtered'])
+def test_robot_k_of_n_filters_as_its_one_robot_simulator_bit_for_bit(extra):
+    """A batch with the filters off, gyro only, both (different corners), or every robot
+    filtered: every sample of robot k is its one-robot Simulator's, bit for bit, across a
+    plant reset."""
     base = _snapshot()
-    extra = [{}, {'sensors.gyro_lowpass_hz': 20.0},
-             {'sensors.gyro_lowpass_hz': 42.0, 'sensors.accel_lowpass_hz': 7.5,
-              'sensors.latency': 0.01}]
     snaps = [{**base, **e, 'seed': k} for k, e in enumerate(extra)]
     batch, singles = Simulator(snaps), [Simulator(s) for s in snaps]
     rng = np.random.default_rng(5)
