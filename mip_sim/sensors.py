@@ -289,7 +289,8 @@ class Sensors:
         return each(gains), off
 
     def reset_history(self) -> None:
-        """Forget the encoder history and the latency buffer (after a plant reset)."""
+        """Forget the encoder history, the low-pass states and the latency buffer (after a
+        plant reset)."""
         self._prev_pos = None
         self._filtered: dict = {}           # the low-pass states (module docstring)
         self._ring: list = []
