@@ -74,10 +74,12 @@ SENSORS = (
       'has no estimate that period (0: none)', '', 0.0, 0.5, read_only=True),
     P('sensors.gyro_lowpass_hz', 0.0, "corner frequency of the gyro's on-chip digital "
       'low-pass (DLPF; first order at the sample rate, the noise std is before it); at most '
-      'sensor_rate / 2 (0: off)', 'Hz', 0.0, 5e3, read_only=True),
+      'sensor_rate / 2; simulated by plant_sim, not modelled by the estimator (0: off)', 'Hz',
+      0.0, 5e3, read_only=True),
     P('sensors.accel_lowpass_hz', 0.0, "corner frequency of the accelerometer's on-chip "
       'digital low-pass (DLPF; first order at the sample rate, the noise std is before it); '
-      'at most sensor_rate / 2 (0: off)', 'Hz', 0.0, 5e3, read_only=True),
+      'at most sensor_rate / 2; simulated by plant_sim, not modelled by the estimator (0: '
+      'off)', 'Hz', 0.0, 5e3, read_only=True),
 )
 
 #: The mistakes plant_sim's simulated driver can make (``driver_faults``; what each does:
