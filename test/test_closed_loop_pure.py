@@ -86,11 +86,14 @@ def _replay(config, log) -> ClosedLoop:
     return loop
 
 
-#: the configs, and one with the trim learnt at rest (its arm requests refused at first)
+#: the configs, one with the trim learnt at rest (its arm requests refused at first) and
+#: one whose IMU filters its readings (the filters' state carried from sample to sample)
 CASES = {'mip.yaml': ('mip.yaml', []), 'twsbt.yaml': ('twsbt.yaml', []),
          'twsbt.yaml, trim at rest': ('twsbt.yaml', [
              'compensation.trim=true', 'compensation.input_offset=true',
-             'compensation.trim_at_rest=true'])}
+             'compensation.trim_at_rest=true']),
+         'mip.yaml, IMU low-pass': ('mip.yaml', ['sensors.gyro_lowpass_hz=30',
+                                                 'sensors.accel_lowpass_hz=20'])}
 
 
 @pytest.mark.parametrize('config', list(CASES))
@@ -116,4 +119,6 @@ def test_pure_loop_reproduces_the_ros_lockstep_run(ros_context, monkeypatch, con
     if loop.balance.compensation.config.trim_at_rest:      # armed after the trim's hold
         armed = [t for t, st, _ in loop.balance.safety.events if st.value == 'armed']
         assert 1.0 <= armed[0] < 1.1, armed
+    if CASES[config][1] and CASES[config][1][0].startswith('sensors.'):  # filtering, on
+        assert all(g is not None for g in loop.sensors.lowpass.values())
     assert math.isfinite(pure['phi'].max())
