@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import functools
 import math
+import time
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -306,28 +308,29 @@ def _settings(repo_root, config, duration, active):
     return doctor_settings(load_config(repo_root / 'config' / config), duration, active)
 
 
-#: plant_sim's real-time factor for the passive probe: every check is on sample stamps
-#: (sim time) and the plant and probe share this process, so 4x real time (3.5 s of sim
-#: in under a second) leaves the probe time to take every sample, under load too
-PASSIVE_RTF = 4.0
-
-
-def doctor_on_sim(context, repo_root, faults=(), active=False, seed=0, rtf=PASSIVE_RTF,
-                  config='mip.yaml', duration=1.0, lockstep=False, namespace='', plant=()):
-    """``mip doctor``'s probe against plant_sim in this process. Passive: the robot
-    upright (at rest: an equilibrium without input), pushed over when the probe asks for
-    the tilt (it falls onto the ground and lies still, as a tilt held by hand); active:
-    plant_sim ``held`` (wheels off the ground); ``lockstep``: the plant steps on the
-    probe's answer to each sample (the active run answers every one), so the dead time is
-    the plant's own, whatever the machine's load; ``plant``: more plant_sim parameters
-    ``(name, value)``."""
+def doctor_on_sim(context, repo_root, faults=(), active=False, seed=0, config='mip.yaml',
+                  duration=1.0, namespace='', plant=()):
+    """``mip doctor``'s probe against plant_sim in this process, in lockstep (the plant
+    steps on the answer to each sample, as fast as the machine allows: every sample is
+    taken and the dead time is the plant's own, whatever the machine's load). Passive: the
+    robot upright (at rest: an equilibrium without input), pushed over when the probe asks
+    for the tilt (it falls onto the ground and lies still, as a tilt held by hand); a node
+    of the test answers every ``clock`` with 0 V (the input nobody commands; on the clock,
+    which every step publishes whatever the driver's faults do to its samples). Active:
+    plant_sim ``held`` (wheels off the ground), the probe answers every sample itself;
+    ``plant``: more plant_sim parameters ``(name, value)``."""
     from geometry_msgs.msg import WrenchStamped
+    from rclpy.node import Node
     from rclpy.parameter import Parameter
+    from rosgraph_msgs.msg import Clock
+    from sensor_msgs.msg import JointState
 
     from mip_control.config import load_config
     from mip_control.ros.doctor_probe import DoctorNode, run_doctor
     from mip_control.ros.graph import namespace_args
     from mip_control.ros.lifecycle import RosSession
+    from mip_control.ros.messages import wheel_message
+    from mip_control.ros.qos import CLOCK_QOS, COMMAND_QOS
     from mip_sim.plant_sim import PlantSimNode
 
     cfg = load_config(repo_root / 'config' / config)
@@ -336,9 +339,16 @@ def doctor_on_sim(context, repo_root, faults=(), active=False, seed=0, rtf=PASSI
             '--ros-args', '--params-file', str(cfg.path), *namespace_args(namespace)],
             parameter_overrides=[
             Parameter('held', value=active), Parameter('seed', value=seed),
-            Parameter('real_time_factor', value=rtf), Parameter('lockstep', value=lockstep),
+            Parameter('real_time_factor', value=0.0), Parameter('lockstep', value=True),
             *([Parameter('driver_faults', value=list(faults))] if faults else []),
             *[Parameter(name, value=value) for name, value in plant]]))
+        if not active:
+            zero = Node('zero_input', context=context,
+                        cli_args=['--ros-args', *namespace_args(namespace)])
+            answer = zero.create_publisher(JointState, 'wheel_cmd', COMMAND_QOS)
+            zero.create_subscription(Clock, 'clock', lambda m: answer.publish(
+                wheel_message(m.clock, 0.0, 0.0)), CLOCK_QOS)
+            ros.add(zero)
         node = DoctorNode(namespace, context=context)
         ros.add(node)
         push = node.create_publisher(WrenchStamped, 'disturbance', 10)
@@ -362,8 +372,7 @@ def _failed(report):
 @pytest.mark.parametrize('fault', sorted(FAULT_CHECKS))
 def test_each_fault_fails_exactly_the_check_that_names_it(ros_context, repo_root, fault):
     check, phrase, active = FAULT_CHECKS[fault]
-    report = doctor_on_sim(ros_context, repo_root, [fault], active=active, lockstep=active,
-                           rtf=0.0 if active else PASSIVE_RTF)
+    report = doctor_on_sim(ros_context, repo_root, [fault], active=active)
     failed = _failed(report)
     assert [c.name for c in failed] == [check], [c.line() for c in failed]
     assert phrase in failed[0].line()
@@ -393,7 +402,6 @@ def test_the_real_robot_profile_is_not_a_faulty_driver(ros_context, repo_root, a
     The active run without the gears' free play: a wheel pulse cannot tell the motor's
     crossing of the gap from a driver's delay (the next test)."""
     report = doctor_on_sim(ros_context, repo_root, config='mip_real.yaml', active=active,
-                           lockstep=active, rtf=0.0 if active else PASSIVE_RTF,
                            plant=[('drive.backlash', 0.0)] if active else ())
     assert not _failed(report), [c.line() for c in _failed(report)]
     c = _by(report['checks'])
@@ -419,10 +427,9 @@ def test_a_gears_free_play_reads_as_the_rotors_crossing_of_half_the_gap(ros_cont
     w, tau = model.motor.torque_per_volt * doctor_settings(cfg, 1.0, False).volts / c, J / c
     crossing = brentq(lambda t: w * (t - tau * (1 - math.exp(-t / tau))) - b / 2, 1e-6, 1.0)
     free = _by(doctor_on_sim(ros_context, repo_root, config='mip_real.yaml', active=True,
-                             lockstep=True, rtf=0.0, plant=[('drive.backlash', 0.0)])[
+                             plant=[('drive.backlash', 0.0)])['checks'])['dead_time']
+    gap = _by(doctor_on_sim(ros_context, repo_root, config='mip_real.yaml', active=True)[
         'checks'])['dead_time']
-    gap = _by(doctor_on_sim(ros_context, repo_root, config='mip_real.yaml', active=True,
-                            lockstep=True, rtf=0.0)['checks'])['dead_time']
     assert free.ok and free.value < 5.0
     assert gap.value - free.value == pytest.approx(1e3 * crossing, rel=0.05)
     assert gap.ok is False and 'free play' in gap.fix
@@ -438,8 +445,7 @@ def test_a_robot_in_a_namespace_is_checked_there(ros_context, repo_root):
 @pytest.mark.slow
 @pytest.mark.parametrize('config', ['mip.yaml', 'twsbt.yaml'])
 def test_the_correct_driver_passes_the_active_checks(ros_context, repo_root, config):
-    report = doctor_on_sim(ros_context, repo_root, active=True, config=config, lockstep=True,
-                           rtf=0.0)
+    report = doctor_on_sim(ros_context, repo_root, active=True, config=config)
     assert not _failed(report), [c.line() for c in _failed(report)]
     c = _by(report['checks'])
     # held wheels of the params' motor: the fitted static speed per input is the model's
@@ -492,7 +498,6 @@ def test_mip_doctor_against_a_plant_sim_process(domain_id, repo_root, monkeypatc
     import shutil
     import subprocess
     import sys
-    import time
     from pathlib import Path
 
     import rclpy
@@ -509,7 +514,8 @@ def test_mip_doctor_against_a_plant_sim_process(domain_id, repo_root, monkeypatc
     exe = shutil.which('plant_sim') or str(Path(sys.executable).parent / 'plant_sim')
     proc = subprocess.Popen([exe, '--ros-args', '--params-file',
                              str(repo_root / 'config' / 'mip.yaml'), '-p', 'held:=true',
-                             '-p', f'plant_sim:real_time_factor:={PASSIVE_RTF}'],
+                             # 4x real time: the probe of this process takes every sample
+                             '-p', 'plant_sim:real_time_factor:=4.0'],
                             start_new_session=True)
     ctx = Context()
     rclpy.init(context=ctx, domain_id=domain_id)
@@ -588,8 +594,12 @@ def test_no_driver_at_all_is_named_not_a_traceback(ros_context, repo_root):
         node = DoctorNode(context=ros_context)
         ros.add(node)
         asked = []
-        report = run_doctor(ros, node, _settings(repo_root, 'mip.yaml', 0.5, False),
-                            lambda phase, text: asked.append(phase))
+        # nobody to discover: the wait for a driver (3 s by default) and the window at
+        # rest, short
+        settings = replace(_settings(repo_root, 'mip.yaml', 0.1, False), discovery=0.1)
+        start = time.monotonic()
+        report = run_doctor(ros, node, settings, lambda phase, text: asked.append(phase))
+        assert time.monotonic() - start < 2.5     # the default wait alone is 3 s
     failed = {c.name: c for c in _failed(report)}
     assert list(failed) == ['imu_topic', 'joint_states_topic', 'wheel_cmd_topic']
     assert asked == []                          # no imu: nobody is asked to tilt for nothing

@@ -68,6 +68,10 @@ class DoctorSettings:
     volts: float
     unit: str
     namespace: str = ''
+    #: wall seconds to wait for the publishers of ``imu`` and ``joint_states`` and their
+    #: first samples before the window at rest starts (a driver not found by then fails
+    #: the topic checks)
+    discovery: float = 3.0
 
 
 def doctor_settings(config: Config, duration: float = 2.0, active: bool = False,
@@ -223,7 +227,7 @@ def run_doctor(ros, node: DoctorNode, s: DoctorSettings,
     ``prompt(phase, text)`` is called when the user must act: ``'tilt'`` at the start of
     the tilt by hand (passive runs). The active run's confirmation is the caller's, before.
     """
-    sim, fighting = _discover(ros, node, s.active)
+    sim, fighting = _discover(ros, node, s.active, s.discovery)
     wall = 3 * s.duration + 5.0
     start = node.now()
     _spin_for(ros, node, s.duration, wall)
