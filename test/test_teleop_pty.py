@@ -23,7 +23,9 @@ pytestmark = pytest.mark.slow
 
 REPO = Path(__file__).resolve().parents[1]
 RATE = 20.0
-RELEASE = 0.6
+#: --release-timeout of the keyboard test: the test repeats its key every 30 ms from the
+#: first press (no initial repeat delay to outlast, which the 0.6 s default is for)
+RELEASE = 0.3
 STARTUP = 60.0          # s, a hang bound for the child to come up (rclpy import + discovery:
 #                         about 4 s on a free core, over 30 s at a load average of 15)
 
@@ -122,7 +124,8 @@ def _until(listener, pty, cond, timeout, what):
 def test_keyboard_teleop_in_a_pty(stamped, domain_id):
     domain = domain_id
     listener = Listener(domain, stamped)
-    pty = PtyTeleop(domain, *(['--stamped'] if stamped else []))
+    pty = PtyTeleop(domain, '--release-timeout', str(RELEASE),
+                    *(['--stamped'] if stamped else []))
     try:
         # up: banner printed, zeros arriving at the rate before any key
         _until(listener, pty, lambda: b'Ctrl-C quit' in pty.output and len(listener.msgs) >= 3,
@@ -149,7 +152,7 @@ def test_keyboard_teleop_in_a_pty(stamped, domain_id):
             listener.spin(next_write - time.monotonic())
             pty.drain()
         # release: wait for zeros, then a few more periods of zeros
-        _until(listener, pty, lambda: time.monotonic() > last_write + RELEASE + 0.5,
+        _until(listener, pty, lambda: time.monotonic() > last_write + RELEASE + 0.3,
                RELEASE + 5.0, 'the release')
 
         msgs = listener.msgs[n0:]
@@ -162,14 +165,14 @@ def test_keyboard_teleop_in_a_pty(stamped, domain_id):
         assert all((v, w) == (0.5, 0.0) for _, v, w, _ in held), held
         # the steady rate while held
         span = held[-1][0] - held[0][0]
-        assert span > 0.8
+        assert span > 0.5 + RELEASE - 0.3                 # held 0.5 s, released after RELEASE
         assert (len(held) - 1) / span == pytest.approx(RATE, rel=0.25)
         # released within release_timeout + margin of the last key, and zeros go on
         first_zero = next(m[0] for m in msgs if m[0] > t1 and m[1] == 0.0)
         assert last_write + RELEASE - 0.05 < first_zero < last_write + RELEASE + 0.25
         after = [m for m in msgs if m[0] >= first_zero]
         assert all((v, w) == (0.0, 0.0) for _, v, w, _ in after)
-        assert len(after) >= 0.4 * RATE
+        assert len(after) >= 0.2 * RATE                   # 0.3 s of zeros: 6 expected
         assert b"linear.x +0.500 m/s" in pty.output                # the status line
 
         if stamped:
@@ -182,6 +185,7 @@ def test_keyboard_teleop_in_a_pty(stamped, domain_id):
         os.write(pty.master, b'\x03')
         _until(listener, pty, lambda: pty.proc.poll() is not None, 10.0, 'exit on Ctrl-C')
         assert pty.proc.returncode == 0, pty.stderr()
+        assert 'not acknowledged' not in pty.stderr()      # the last zeros, within 0.5 s
         assert termios.tcgetattr(pty.slave) == pty.before
         assert listener.msgs[-1][1:3] == (0.0, 0.0)
     finally:
@@ -219,6 +223,7 @@ def test_script_arms_drives_and_exits(tmp_path, domain_id):
         _until(listener, None, lambda: proc.poll() is not None, STARTUP, 'the script end')
         out, err = proc.communicate()
         assert proc.returncode == 0, err.decode()
+        assert b'not acknowledged' not in err               # the last zeros, within 0.5 s
         assert [data for _, data in arm.requests] == [True]
         cmds = [(v, w) for _, v, w, _ in listener.msgs]
         forward = cmds.count((0.3, 0.0))

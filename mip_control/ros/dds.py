@@ -2,11 +2,13 @@
 
 A participant that joins a running graph late is sometimes found only at the running
 participants' next periodic announcement, every 3 s by default in Fast DDS (a restarted
-node, ``mip record`` or ``mip view`` beside a run). :func:`apply_dds_defaults` points
-Fast DDS at ``config/fastdds_discovery.xml`` (announce every 0.25 s) before the process
-creates its participant -- unless the user configured DDS already: a profiles file named
-in ``FASTRTPS_DEFAULT_PROFILES_FILE`` or ``FASTDDS_DEFAULT_PROFILES_FILE`` (even empty), or
-an ``RMW_IMPLEMENTATION`` other than Fast DDS. Child processes inherit it.
+node, ``mip record`` or ``mip view`` beside a run); a reliable writer learns that a reader
+of another process has its sample at the writer's next heartbeat, every 3 s by default
+too. :func:`apply_dds_defaults` points Fast DDS at ``config/fastdds_discovery.xml``
+(announce every 0.25 s, heartbeat every 0.1 s) before the process creates its participant
+-- unless the user configured DDS already: a profiles file named in
+``FASTRTPS_DEFAULT_PROFILES_FILE`` or ``FASTDDS_DEFAULT_PROFILES_FILE`` (even empty), or an
+``RMW_IMPLEMENTATION`` other than Fast DDS. Child processes inherit it.
 """
 from __future__ import annotations
 

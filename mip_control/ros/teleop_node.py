@@ -74,11 +74,16 @@ class Teleop(Node):
         self.pub.publish(cmd_vel_message(v, w, stamp, self.frame_id))
         self.published += 1
 
-    def stop(self, wait: float = 0.5):
-        """Publish a few zero commands and wait (bounded) until they are delivered."""
+    def stop(self, wait: float = 0.5) -> bool:
+        """Publish a few zero commands and wait (bounded) until they are delivered; whether
+        every subscriber acknowledged them in ``wait`` s (a warning when not)."""
         for _ in range(STOP_REPEATS):
             self.publish(0.0, 0.0)
-        self.pub.wait_for_all_acked(Duration(seconds=wait))
+        acked = self.pub.wait_for_all_acked(Duration(seconds=wait))
+        if not acked:
+            self.get_logger().warning(f'the last zero cmd_vel were not acknowledged within '
+                                      f'{wait:g} s by every subscriber')
+        return acked
 
     def _write(self, text: str):
         if self.out is not None:
