@@ -13,7 +13,8 @@ The plant is the time source: its own node clock is the wall clock (``use_sim_ti
 forced off), it stamps every message with the simulated time and paces itself on a
 steady wall-clock timer. In lockstep it advances one period only when the ``wheel_cmd``
 stamped with the last sensor stamp arrived (stepping from inside that callback), or after
-``lockstep_timeout`` wall seconds (then it holds the last command and counts a timeout).
+``lockstep_timeout`` wall seconds (then it holds the last command and counts a timeout);
+past a lost ``imu`` (``sensors.drop_rate``: no command answers it) it goes on at once.
 Until the first matching command ever arrives it re-publishes the current sample every
 ``lockstep_timeout`` without advancing, so start-up works in any discovery order.
 """
@@ -196,6 +197,16 @@ class PlantSimNode(Node):
 
     # --- stepping -----------------------------------------------------------------
     def _advance(self) -> None:
+        self._step()
+        # lockstep: the wheel_cmd of a lost imu (sensors.drop_rate) never comes (the
+        # estimator pairs imu and joint_states): on at once on the held command, as far
+        # as the pacing allows (the timer goes on from there)
+        while (self._lockstep and self._sample_lost and self.chain_started
+               and not self._paused and self.plant.t_ns + self.plant.period_ns
+               <= self._allowed_sim(self._wall()) + 1):
+            self._step()
+
+    def _step(self) -> None:
         self.plant.step_control_period()
         self.steps += 1
         self.ready = False

@@ -423,7 +423,8 @@ def test_plant_sim_drops_imu_samples_and_lockstep_runs_on(ros_context, repo_root
     """plant_sim with a drop rate publishes no ``imu`` for a lost sample, counts it on
     diagnostics, and in lockstep advances on the held command (the wheel_cmd of a lost
     sample never comes: here a tester answers each ``imu``, as the estimator pairs them)
-    instead of waiting out ``lockstep_timeout``."""
+    at once: neither ``lockstep_timeout`` nor the pacing timer's next tick is waited out
+    (the timer is gone once the chain of answers started)."""
     import time
 
     from rclpy.node import Node
@@ -456,6 +457,10 @@ def test_plant_sim_drops_imu_samples_and_lockstep_runs_on(ros_context, repo_root
     ex.add_node(tester)
     try:
         end = time.monotonic() + 20.0
+        while not plant.chain_started and time.monotonic() < end:
+            ex.spin_once(timeout_sec=0.05)
+        assert plant.chain_started
+        plant.destroy_timer(plant._timer)             # from here on only the answers
         while plant.steps < 200 and time.monotonic() < end:
             ex.spin_once(timeout_sec=0.05)
         assert plant.steps >= 200 and plant.lockstep_timeouts == 0
