@@ -23,22 +23,23 @@ def test_bare_loop_answers_every_period(raw, domain_id, monkeypatch):
 
 @pytest.mark.slow
 def test_bare_loop_across_processes_counts_every_answered_period(domain_id, monkeypatch):
-    """Four processes, 1 s of real-time pacing after the chain answered: 200 samples
+    """Four processes, 0.5 s of real-time pacing after the chain answered: 100 samples
     measured, each answered one a latency (ms), paced at one sample per 5 ms of wall time."""
     from mip_control.bench.bare_loop import run_bare_realtime
     monkeypatch.setenv('ROS_DOMAIN_ID', str(domain_id))
-    out = run_bare_realtime(1.0, raw=True, wall_timeout=20)
-    assert out['periods'] == 200
-    assert out['count'] + out['lost'] == 200 and out['count'] >= 180   # best effort: a few
+    seconds, n = 0.5, 100
+    out = run_bare_realtime(seconds, raw=True, wall_timeout=20)
+    assert out['periods'] == n
+    assert out['count'] + out['lost'] == n and out['count'] >= 0.9 * n   # best effort: a few
     assert 0 <= out['late'] <= out['count']
     assert 0.02 < out['p50'] <= out['p99'] <= out['max'] < 1000       # ms: not ns, not s
-    # paced, not lockstep: the 200 samples were due 199 periods of the 5 ms steady timer
+    # paced, not lockstep: the n samples were due n - 1 periods of the 5 ms steady timer
     # apart (more if it skipped some), counted on the timer's schedule. The callbacks'
-    # wall times come each its dispatch delay after that, which nothing bounds: a first
-    # callback 1.6 ms later than the last gave a wall window of 0.99838 s < 199 * 5 ms
-    # - 1 ms, which failed here on a quiet machine
-    assert 199 <= out['window_periods'] - 1 < 1.5 / 0.005
-    assert out['window_s'] - 0.005 < 1.5
+    # wall times come each its dispatch delay after that, which nothing bounds (a first
+    # callback 1.6 ms later than the last made a wall window shorter than n - 1 periods
+    # less 1 ms, on a quiet machine)
+    assert n - 1 <= out['window_periods'] - 1 < 1.5 * seconds / 0.005
+    assert out['window_s'] - 0.005 < 1.5 * seconds
     assert out['startup_s'] > 0
 
 

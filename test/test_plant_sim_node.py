@@ -244,14 +244,17 @@ def test_a_plant_started_paused_is_silent_until_unpaused(world, ros_context, rep
 
 
 def test_lockstep_timeout_holds_last_command(world):
+    from rclpy.parameter import Parameter
     w = world
     w.effort = [1.5, 1.5]
     assert w.spin_until(lambda: w.plant.steps >= 10)
     w.answer = False
+    w.plant.set_parameters([Parameter('lockstep_timeout', value=0.05)])
     steps = w.plant.steps
     t0 = time.monotonic()
-    # no answer: after lockstep_timeout (0.2 s wall) the plant advances with the held command
+    # no answer: the sample offered once more after lockstep_timeout (0.05 s wall), then
+    # after another one the plant advances with the held command
     assert w.spin_until(lambda: w.plant.lockstep_timeouts >= 1, 5.0)
-    assert time.monotonic() - t0 >= 0.19
+    assert time.monotonic() - t0 >= 2 * 0.05 - 0.01
     assert w.plant.steps == steps + 1
     np.testing.assert_array_equal(w.plant.plant.u_applied, [1.5, 1.5])

@@ -152,13 +152,14 @@ def test_unpaired_and_bad_messages_produce_nothing(harness):
 
 
 def test_stale_on_diagnostics_and_paused_sim_time_is_not_stale(ros_context):
-    h = Harness(ros_context, [Parameter('stale_timeout', value=0.1)])
+    h = Harness(ros_context, [Parameter('stale_timeout', value=0.05)])
     try:
         t = 5_000_000_000
         h.pair(t)
         assert h.spin_until(lambda: h.diag and h.diag[-1].level == DiagnosticStatus.OK)
         # the simulation pauses (no /clock) for much longer than stale_timeout of wall time
-        h.spin_until(lambda: False, max_iter=25)
+        # (12 rounds of up to 20 ms: 0.24 s, about five stale_timeout)
+        h.spin_until(lambda: False, max_iter=12)
         assert h.diag[-1].level == DiagnosticStatus.OK
         h.clock(t + 200_000_000)                  # 0.2 s of sim time without a pair
         assert h.spin_until(lambda: h.diag[-1].level == DiagnosticStatus.STALE)

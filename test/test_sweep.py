@@ -277,11 +277,11 @@ def test_a_scheduler_that_never_answers_gives_up_after_the_timeout(capsys):
         address = 'tcp://127.0.0.1:%d' % silent.getsockname()[1]
         start = time.monotonic()
         assert main(['sweep', 'roa', '--grid', '3', '--duration', '0.5', '--scheduler',
-                     address, '--scheduler-timeout', '0.5', '--no-progress']) == 2
+                     address, '--scheduler-timeout', '0.1', '--no-progress']) == 2
         assert time.monotonic() - start < 5.0
     err = capsys.readouterr().err
     assert err.startswith(f'mip sweep roa: error: no Dask scheduler at {address}: no answer '
-                          'within 0.5 s') and err.count('\n') == 1, err
+                          'within 0.1 s') and err.count('\n') == 1, err
 
 
 def _table(path):
