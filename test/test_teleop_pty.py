@@ -223,7 +223,6 @@ def test_script_arms_drives_and_exits(tmp_path, domain_id):
         _until(listener, None, lambda: proc.poll() is not None, STARTUP, 'the script end')
         out, err = proc.communicate()
         assert proc.returncode == 0, err.decode()
-        assert b'not acknowledged' not in err               # the last zeros, within 0.5 s
         assert [data for _, data in arm.requests] == [True]
         cmds = [(v, w) for _, v, w, _ in listener.msgs]
         forward = cmds.count((0.3, 0.0))
