@@ -306,11 +306,12 @@ def test_mip_run_foxglove_hands_cmd_vel_to_the_client(tmp_path, domain_id, monke
     monkeypatch.setenv('ROS_DOMAIN_ID', str(domain_id))
     port = _free_port()
     (tmp_path / 'hold.yaml').write_text('steps: [{arm: true}, {duration: 4.0}]\n')
-    # at twice real time: the client (connected in wall time) drives most of the 4 s
+    # at 4x real time: the client (connected in wall time, while the run starts up) drives
+    # most of the 4 s
     args = build_parser().parse_args(['run', '--foxglove', '--foxglove-port', str(port),
                                       '--out', str(tmp_path / 'runs'),
                                       '--scenario', str(tmp_path / 'hold.yaml'),
-                                      '--rtf', '2'])
+                                      '--rtf', '4'])
     stop = threading.Event()
     errors = []
 
