@@ -16,10 +16,12 @@ class Loop:
         extra.setdefault('plant_sim', {}).update(
             {f'initial_state.{k}': float(v) for k, v in plant})
         self.ros = RosSession(context=ctx, signals=False).__enter__()
-        self.nodes = build_nodes(config, context=ctx, lockstep=True, rtf=0.0, seed=0,
-                                 node_extra=extra)
+        # the director first, as run_graph makes it: its discovery grace runs while the
+        # nodes are built
         self.director = Director(Scenario(steps), context=ctx, cmd_until=cmd_until,
                                  start_plant=True)
+        self.nodes = build_nodes(config, context=ctx, lockstep=True, rtf=0.0, seed=0,
+                                 node_extra=extra)
         self.ros.add(*self.nodes, self.director)
         self.executor = self.ros.executor
         self.plant, self.estimator, self.steering, self.balance = self.nodes

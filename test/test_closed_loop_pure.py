@@ -58,8 +58,8 @@ def _record_inputs(monkeypatch):
 
 def _ros_run(ros_context, config):
     with RosSession(context=ros_context, signals=False) as ros:
-        nodes = build_nodes(config, context=ros_context, lockstep=True, rtf=0.0, seed=0)
         director = Director(Scenario(SCENARIO), context=ros_context, start_plant=True)
+        nodes = build_nodes(config, context=ros_context, lockstep=True, rtf=0.0, seed=0)
         ros.add(*nodes, director)
         run_loop(ros, director, DURATION, wall_timeout=120)
         return director.arrays()[0], nodes[3].ctrl.safety.state

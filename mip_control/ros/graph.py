@@ -295,6 +295,13 @@ def run_graph(config: Config, scenario, options: RunOptions, *,
         lock = claim_run(o.namespace, pick_domain=chosen_domain)
         ns_args = ['--ros-args', *namespace_args(o.namespace)]
         with RosSession(executor=o.executor) as ros:
+            # the director first: the wait for another robot's plant_sim to be discovered
+            # (its start_plant grace) runs from here, while the nodes are built or started;
+            # in one process the log taps the nodes' publishers (no DDS round trip)
+            director = Director(scenario, context=ros.context, start_plant=True,
+                                cli_args=ns_args, subscribe=o.processes,
+                                stamped=config.node_params('balance_controller')[
+                                    'cmd_vel_stamped'])
             if o.processes:
                 procs = _spawn_processes(config, o)
                 nodes = []
@@ -302,11 +309,6 @@ def run_graph(config: Config, scenario, options: RunOptions, *,
                 nodes = build_nodes(config, context=ros.context, lockstep=o.lockstep,
                                     rtf=o.rtf, seed=o.seed, namespace=o.namespace)
                 ros.add(*nodes)
-            # in one process the log taps the nodes' publishers (no DDS round trip)
-            director = Director(scenario, context=ros.context, start_plant=True,
-                                cli_args=ns_args, subscribe=not nodes,
-                                stamped=config.node_params('balance_controller')[
-                                    'cmd_vel_stamped'])
             if nodes:
                 director.attach(nodes)
             ros.add(director)
