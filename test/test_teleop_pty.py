@@ -172,7 +172,7 @@ def test_keyboard_teleop_in_a_pty(stamped, domain_id):
         assert last_write + RELEASE - 0.05 < first_zero < last_write + RELEASE + 0.25
         after = [m for m in msgs if m[0] >= first_zero]
         assert all((v, w) == (0.0, 0.0) for _, v, w, _ in after)
-        assert len(after) >= 0.2 * RATE                   # 0.3 s of zeros: 6 expected
+        assert len(after) >= 0.2 * RATE                   # 0.3 s of zeros: 5 or 6
         assert b"linear.x +0.500 m/s" in pty.output                # the status line
 
         if stamped:

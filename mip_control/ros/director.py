@@ -40,10 +40,9 @@ __all__ = ['Director']
 # wall s from the director's creation (run_graph makes it before the run's nodes, so the
 # wait overlaps their construction) before it unpauses its plant, so that a plant_sim of
 # another run on the same domain and namespace is discovered: on loopback within 0.2 s in
-# 16 tries
-# (mip_control.ros.dds; up to 3.4 s with Fast DDS's defaults). Other mip runs on this host
-# are refused at once by the run lock (mip_control.ros.run_lock); this check also finds a
-# plant_sim started by hand
+# 16 tries (mip_control.ros.dds; up to 3.4 s with Fast DDS's defaults). Other mip runs on
+# this host are refused at once by the run lock (mip_control.ros.run_lock); this check also
+# finds a plant_sim started by hand
 _DISCOVERY_GRACE = 0.3
 
 
