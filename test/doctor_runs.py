@@ -8,8 +8,9 @@ Usage::
 Each run starts plant_sim (seed = the run's number; ``held`` with ``--active``) and the
 probe in one process, as test/test_doctor.py does, and times :func:`run_doctor` (wall
 seconds from the probe's start to its report). Passive runs push the robot over when the
-probe asks for the tilt. Prints one line per run and a summary; exit status 1 when any run
-had a FAIL line.
+probe asks for the tilt; with ``--lockstep`` a node answers every ``clock`` with 0 V (the
+active probe answers every sample itself). Prints one line per run and a summary; exit
+status 1 when any run had a FAIL line.
 """
 from __future__ import annotations
 
@@ -18,12 +19,17 @@ import sys
 import time
 
 from geometry_msgs.msg import WrenchStamped
+from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
 
 from mip_control.config import load_config
 from mip_control.ros.doctor_probe import DoctorNode, doctor_settings, run_doctor
 from mip_control.ros.graph import ros_environment
 from mip_control.ros.lifecycle import RosSession
+from mip_control.ros.messages import wheel_message
+from mip_control.ros.qos import CLOCK_QOS, COMMAND_QOS
 from mip_sim.plant_sim import PlantSimNode
 
 
@@ -33,6 +39,12 @@ def one_run(cfg, seed: int, active: bool, rtf: float, lockstep: bool, duration: 
             '--ros-args', '--params-file', str(cfg.path)], parameter_overrides=[
             Parameter('held', value=active), Parameter('seed', value=seed),
             Parameter('real_time_factor', value=rtf), Parameter('lockstep', value=lockstep)]))
+        if lockstep and not active:
+            zero = Node('zero_input', context=ros.context)
+            answer = zero.create_publisher(JointState, 'wheel_cmd', COMMAND_QOS)
+            zero.create_subscription(Clock, 'clock', lambda m: answer.publish(
+                wheel_message(m.clock, 0.0, 0.0)), CLOCK_QOS)
+            ros.add(zero)
         node = DoctorNode(context=ros.context)
         ros.add(node)
         push = node.create_publisher(WrenchStamped, 'disturbance', 10)
