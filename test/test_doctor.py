@@ -335,13 +335,15 @@ def doctor_on_sim(context, repo_root, faults=(), active=False, seed=0, config='m
 
     cfg = load_config(repo_root / 'config' / config)
     with RosSession(context=context, signals=False) as ros:
-        ros.add(PlantSimNode(context=context, cli_args=[
+        sim = PlantSimNode(context=context, cli_args=[
             '--ros-args', '--params-file', str(cfg.path), *namespace_args(namespace)],
             parameter_overrides=[
             Parameter('held', value=active), Parameter('seed', value=seed),
             Parameter('real_time_factor', value=0.0), Parameter('lockstep', value=True),
+            Parameter('paused', value=True),
             *([Parameter('driver_faults', value=list(faults))] if faults else []),
-            *[Parameter(name, value=value) for name, value in plant]]))
+            *[Parameter(name, value=value) for name, value in plant]])
+        ros.add(sim)
         if not active:
             zero = Node('zero_input', context=context,
                         cli_args=['--ros-args', *namespace_args(namespace)])
@@ -353,6 +355,15 @@ def doctor_on_sim(context, repo_root, faults=(), active=False, seed=0, config='m
         ros.add(node)
         push = node.create_publisher(WrenchStamped, 'disturbance', 10)
         asked = []
+        # unpaused once the probe listens and the answers can come (the probe's wheel_cmd
+        # publisher, and the zero input's): its t = 0 sample goes out at once then, not
+        # at the plant's next offer of it
+        end = time.monotonic() + 10.0
+        while not (sim.count_subscribers('imu') and sim.count_subscribers('joint_states')
+                   and sim.count_publishers('wheel_cmd') == (1 if active else 2)):
+            assert time.monotonic() < end
+            ros.spin_once(0.01)
+        sim.set_parameters([Parameter('paused', value=False)])
 
         def prompt(phase, text):
             asked.append(phase)
