@@ -34,7 +34,7 @@ setup(
         # hang on an optional extra; imported only by a controller that runs it (~0.3 s).
         # >= 1: the 1.0 API (SolverStatus, solve(raise_error=), 'polishing').
         'osqp>=1.0',
-        'rosbags~=0.11.9',           # bag.BagWriter.flush uses its storage internals
+        'rosbags~=0.11.9',           # bags.writer.BagWriter.flush uses its storage internals
         'PyYAML',
         'matplotlib',
     ],

@@ -18,7 +18,7 @@ def add_record_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of ``mip record`` (``--config`` comes from the CLI's common options)."""
     parser.add_argument('--out', default=None, metavar='DIR',
                         help='directory for the bag (default: runs/); the bag is a new '
-                             'subdirectory mip_record_<date>_<time>[_N], never overwritten. '
+                             'subdirectory mip_record_<date>_<time>_<pid>[_N], never overwritten. '
                              'With --repair: write the repaired bag as DIR/<name> and leave '
                              'the original as it is (e.g. on another disk)')
     parser.add_argument('--storage', choices=STORAGES, default='mcap',

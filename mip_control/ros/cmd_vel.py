@@ -4,10 +4,10 @@ A controller uses one command per control period, whatever arrives. So ``cmd_vel
 dispatched by the executor: :class:`CmdVelInbox` owns a subscription that no executor
 sees, and the control step takes what is queued for it (at most the queue depth,
 :data:`~mip_control.ros.qos.COMMAND_QOS`) just before it runs. A flood then costs the
-loop nothing but the middleware's receive thread: with the subscription on the executor,
-each message queued an event in front of the next ``odom`` (two publishers at 10-14 kHz
-stretched the 5 ms period to 330 ms gaps and dropped the robot; the queue kept draining
-seconds after the flood ended). Messages beyond the queue depth within one period are
+loop nothing but the middleware's receive thread: a subscription on the executor would
+queue an event per message in front of the next ``odom`` (two publishers at 10-14 kHz
+stretch the 5 ms period to 330 ms gaps and drop the robot, and the queue drains for
+seconds after the flood ends). Messages beyond the queue depth within one period are
 replaced by the middleware unseen; :attr:`CmdVelInbox.counts` says how often the queue was
 found full.
 
