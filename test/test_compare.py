@@ -13,11 +13,11 @@ import math
 import numpy as np
 import pytest
 
+from mip_control.analysis.margins import pid_margins
 from mip_control.analysis.steps import closed_loop_steps, least_peak_lean
 from mip_control.cli.main import main
 from mip_control.config import load_config
 from mip_control.control.balance import balance_config
-from mip_control.control.pid import pid_margins
 from mip_control.parameters.spec import ParameterError
 from mip_control.scenario import Scenario
 from mip_control.sweep.compare import parse_laws, unstable_mode_bound

@@ -18,7 +18,7 @@ import control as ct
 import numpy as np
 import pytest
 
-from mip_control.analysis.margins import loop_margins
+from mip_control.analysis.margins import loop_margins, pid_margins
 from mip_control.analysis.steps import closed_loop_steps, least_peak_lean
 from mip_control.bench.mpc import PUSH, mpc_scenario
 from mip_control.cli.main import main
@@ -26,7 +26,7 @@ from mip_control.config import load_config
 from mip_control.control.balance import balance_config
 from mip_control.control.design import DesignError
 from mip_control.control.law_choice import make_law
-from mip_control.control.pid import pid_loops, pid_margins
+from mip_control.control.pid import pid_loops
 from mip_control.control.reference import Reference
 from mip_control.control.safety import SafetyState
 from mip_control.parameters.spec import ParameterError

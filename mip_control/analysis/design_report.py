@@ -15,11 +15,10 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from mip_control.analysis.margins import design_margins
+from mip_control.analysis.margins import design_margins, pid_margins
 from mip_control.analysis.steps import step_report
 from mip_control.control.balance import balance_config
 from mip_control.control.design import DesignError
-from mip_control.control.pid import pid_margins
 from mip_control.control.steering import steering_config
 from mip_control.models.reporting import eig_line, eig_list, fmt, mat
 

@@ -18,9 +18,10 @@ import math
 import control as ct
 import numpy as np
 
+from mip_control.control.pid import GAIN_NAMES, pid_loops
 from mip_control.models.reporting import eig_list
 
-__all__ = ['loop_transfer', 'frequency_grid', 'loop_margins', 'design_margins']
+__all__ = ['loop_transfer', 'frequency_grid', 'loop_margins', 'design_margins', 'pid_margins']
 
 
 def loop_transfer(Ad, Bd, K, dt: float) -> ct.StateSpace:
@@ -104,4 +105,21 @@ def design_margins(balance, steering) -> dict:
     out = {}
     for name, d in (('balance', balance), ('steering', steering)):
         out[name] = None if d is None else loop_margins(loop_transfer(d.Ad, d.Bd, d.K, d.dt))
+    return out
+
+
+def pid_margins(d) -> dict:
+    """:func:`loop_margins` of each loop of a PID design
+    (:func:`mip_control.control.pid.pid_loops`: the pitch loop, the speed loop with the
+    pitch loop closed, and both closed broken at the plant input), with its gains.
+
+    Returns
+    -------
+    dict
+        ``{'gains': {name: value}, 'rule': d.rule, 'inner': ..., 'outer': ...,
+        'plant_input': ...}``, each loop's entry that of :func:`loop_margins`.
+    """
+    out: dict = {'gains': dict(zip(GAIN_NAMES, d.gains)), 'rule': d.rule}
+    for name, (A, B, C) in pid_loops(d).items():
+        out[name] = loop_margins(ct.ss(A, B, C, np.zeros((1, 1)), d.dt))
     return out

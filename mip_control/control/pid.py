@@ -34,7 +34,8 @@ speed's non-minimum-phase zero ``1/sqrt(c)`` (4.5 rad/s for the MIP, 2.1 for the
 transporter: the defaults put it at 1.2 and 0.7 rad/s). Each condition ``L(e^{j omega dt}) =
 -e^{j PM}`` is linear in the loop's two gains (``kp, kd``; ``kp_v, ki_v``), two real
 equations solved exactly on the ZOH model (numpy: the nodes need no python-control);
-:func:`pid_margins` measures what the loops then have with python-control.
+:func:`mip_control.analysis.margins.pid_margins` measures what the loops then have with
+python-control.
 """
 from __future__ import annotations
 
@@ -49,7 +50,7 @@ from mip_control.control.laws import BalanceLaw
 from mip_control.control.ops import full
 from mip_control.models.base import PlantModel
 
-__all__ = ['PidDesign', 'design_pid', 'manual_pid', 'pid_loops', 'pid_margins', 'PidLaw',
+__all__ = ['PidDesign', 'design_pid', 'manual_pid', 'pid_loops', 'PidLaw',
            'GAIN_NAMES']
 
 #: The gains of ``balance.pid.gains``, in order.
@@ -246,36 +247,6 @@ def manual_pid(design: BalanceDesign, gains, max_pitch_target: float) -> PidDesi
     if not out.spectral_radius < 1.0:
         raise DesignError(f'balance.pid.gains do not stabilise the model (closed-loop '
                           f'spectral radius {out.spectral_radius:.4f} >= 1)')
-    return out
-
-
-def pid_margins(d: PidDesign) -> dict:
-    """Gain, phase and delay margins of each loop of :func:`pid_loops`, with python-control.
-
-    Per loop: ``gain_margin_lower``/``_upper`` (the phase crossovers nearest below and
-    above 1; ``None`` for none), ``phase_margin_deg`` and ``crossover_rad_s`` at the gain
-    crossover with the least delay margin, ``delay_margin_ms`` (``PM / omega_c``), and
-    ``stable`` (of that loop closed). ``'gains'``: the four gains by name.
-    """
-    import control as ct  # python-control: only the report needs it
-
-    out: dict = {'gains': dict(zip(GAIN_NAMES, d.gains)), 'rule': d.rule}
-    for name, (A, B, C) in pid_loops(d).items():
-        L = ct.ss(A, B, C, np.zeros((1, 1)), d.dt)
-        omega = np.logspace(-3, math.log10(math.pi / d.dt), 3000)[:-1]
-        gm, pm, _, _, wgc, _ = ct.stability_margins(ct.frequency_response(L, omega),
-                                                    returnall=True)
-        gm = [float(g) for g in np.atleast_1d(gm) if math.isfinite(g)]
-        delays = [(math.radians(p % 360.0) / w, p, w)
-                  for p, w in zip(np.atleast_1d(pm), np.atleast_1d(wgc)) if w > 0]
-        dm = min(delays) if delays else None
-        out[name] = {
-            'gain_margin_lower': max((g for g in gm if g < 1), default=None),
-            'gain_margin_upper': min((g for g in gm if g > 1), default=None),
-            'phase_margin_deg': None if dm is None else float(dm[1]),
-            'crossover_rad_s': None if dm is None else float(dm[2]),
-            'delay_margin_ms': None if dm is None else 1e3 * float(dm[0]),
-            'stable': bool(np.max(np.abs(np.linalg.eigvals(A - B @ C))) < 1.0)}
     return out
 
 
