@@ -14,9 +14,7 @@ figure is the median of the rounds::
 """
 from __future__ import annotations
 
-import argparse
-
-from ab_runs import alternating, child_json, median
+from ab_runs import pair_main
 
 CHILD = r'''
 import json, sys, time
@@ -54,25 +52,8 @@ print(json.dumps({'ideal_us': min(a), 'nonideal_us': min(b)}))
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument('a')
-    parser.add_argument('b')
-    parser.add_argument('--rounds', type=int, default=5)
-    parser.add_argument('--configs', default='mip_real.yaml,twsbt_real.yaml')
-    args = parser.parse_args()
-    for config in args.configs.split(','):
-        runs = alternating(args.a, args.b, args.rounds,
-                           lambda tree: child_json(tree, CHILD, config))
-        med = {t: {key: median([x[key] for x in runs[t]]) for key in ('ideal_us', 'nonideal_us')}
-               for t in runs}
-        for label, t in (('A', args.a), ('B', args.b)):
-            m = med[t]
-            print(f'{config:16s} {label}: ideal {m["ideal_us"]:6.1f} us  non-ideal '
-                  f'{m["nonideal_us"]:6.1f} us  ratio {m["nonideal_us"] / m["ideal_us"]:.2f}',
-                  flush=True)
-        a, b = med[args.a], med[args.b]
-        print(f'{config:16s} non-ideal B/A {b["nonideal_us"] / a["nonideal_us"]:.2f}  '
-              f'ideal B/A {b["ideal_us"] / a["ideal_us"]:.2f}', flush=True)
+    pair_main(__doc__, CHILD, ('ideal_us', 'nonideal_us'), ('ideal', 'non-ideal'),
+              'mip_real.yaml,twsbt_real.yaml')
 
 
 if __name__ == '__main__':

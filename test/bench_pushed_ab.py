@@ -16,9 +16,7 @@ the rounds::
 """
 from __future__ import annotations
 
-import argparse
-
-from ab_runs import alternating, child_json, median
+from ab_runs import pair_main
 
 CHILD = r'''
 import json, sys, time
@@ -56,25 +54,8 @@ print(json.dumps({'free_us': min(a), 'pushed_us': min(b)}))
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument('a')
-    parser.add_argument('b')
-    parser.add_argument('--rounds', type=int, default=5)
-    parser.add_argument('--configs', default='mip.yaml,twsbt.yaml,mip_real.yaml,twsbt_real.yaml')
-    args = parser.parse_args()
-    for config in args.configs.split(','):
-        runs = alternating(args.a, args.b, args.rounds,
-                           lambda tree: child_json(tree, CHILD, config))
-        med = {t: {key: median([x[key] for x in runs[t]]) for key in ('free_us', 'pushed_us')}
-               for t in runs}
-        for label, t in (('A', args.a), ('B', args.b)):
-            m = med[t]
-            print(f'{config:16s} {label}: free {m["free_us"]:6.1f} us  pushed '
-                  f'{m["pushed_us"]:6.1f} us  ratio {m["pushed_us"] / m["free_us"]:.2f}',
-                  flush=True)
-        a, b = med[args.a], med[args.b]
-        print(f'{config:16s} pushed B/A {b["pushed_us"] / a["pushed_us"]:.2f}  '
-              f'free B/A {b["free_us"] / a["free_us"]:.2f}', flush=True)
+    pair_main(__doc__, CHILD, ('free_us', 'pushed_us'), ('free', 'pushed'),
+              'mip.yaml,twsbt.yaml,mip_real.yaml,twsbt_real.yaml')
 
 
 if __name__ == '__main__':
