@@ -7,6 +7,7 @@ grows through stick-slip, the geometry of a crooked IMU, binomial bounds on lost
 from __future__ import annotations
 
 import math
+import re
 
 import numpy as np
 import pytest
@@ -303,10 +304,15 @@ def test_a_lost_sample_makes_the_loop_coast_one_period():
     (['ground.slope=0.3', 'actuator.limit=0.5'], 'more than the stall torque'),
     (['ground.grip=-0.1'], "'ground.grip' must be >= 0"),
     (['sensors.imu_misalignment=[0.0, 0.6]'], r'outside \[-0.5, 0.5\]'),
+    (['sensors.gyro_lowpass_hz=100.5'], r"'sensors.gyro_lowpass_hz' \(100.5 Hz\) must be 0 "
+                                        r'\(off\) or within \(0, 100\] Hz'),
+    (['sensors.accel_lowpass_hz=60', 'sensor_rate=100', 'physics_rate=1000'],
+     r"'sensors.accel_lowpass_hz' \(60 Hz\).*sensor_rate 100 Hz"),
+    (['sensors.gyro_lowpass_hz=-1'], 'sensors.gyro_lowpass_hz'),
 ])
 def test_bad_ground_and_imu_are_refused_in_one_line(sets, match, capsys):
     """The loop refuses them (ClosedLoop.from_config), and ``mip run --set`` with exit
-    status 2 and one line, before any node starts."""
+    status 2 and one line, the same message, before any node starts."""
     from mip_control.cli.main import main
     with pytest.raises(ParameterError, match=match):
         ClosedLoop.from_config(load_config('mip.yaml', sets))
@@ -315,7 +321,7 @@ def test_bad_ground_and_imu_are_refused_in_one_line(sets, match, capsys):
         argv += ['--set', s]
     assert main(argv) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and 'error' in err[0]
+    assert len(err) == 1 and 'error' in err[0] and re.search(match, err[0]), err
 
 
 def test_the_criteria_of_a_slope_the_robot_can_stand_on():

@@ -14,7 +14,6 @@ import pytest
 
 from mip_control.config import load_config
 from mip_control.parameters.spec import ParameterError
-from mip_sim.closed_loop import ClosedLoop
 from mip_sim.sensors import SensorConfig, Sensors, check_lowpass, lowpass_gain
 from mip_sim.simulator import Simulator
 
@@ -172,25 +171,10 @@ def test_a_plant_reset_restarts_the_filter_at_the_first_sample():
     assert filtered.sample().gyro == raw.sample().gyro
 
 
-@pytest.mark.parametrize('sets,match', [
-    (['sensors.gyro_lowpass_hz=100.5'], r"'sensors.gyro_lowpass_hz' \(100.5 Hz\) must be 0 "
-                                        r'\(off\) or within \(0, 100\] Hz'),
-    (['sensors.accel_lowpass_hz=60', 'sensor_rate=100', 'physics_rate=1000'],
-     r"'sensors.accel_lowpass_hz' \(60 Hz\).*sensor_rate 100 Hz"),
-    (['sensors.gyro_lowpass_hz=-1'], 'sensors.gyro_lowpass_hz'),
-])
-def test_a_corner_below_0_or_above_nyquist_is_refused_in_one_line(sets, match, capsys):
-    """The loop refuses it (ClosedLoop.from_config), and ``mip run --set`` with exit
-    status 2 and one line, before any node starts; the Nyquist corner itself is taken."""
-    from mip_control.cli.main import main
-    with pytest.raises(ParameterError, match=match):
-        ClosedLoop.from_config(load_config('mip.yaml', sets))
-    argv = ['run', '--no-record', '--duration', '0.1']
-    for s in sets:
-        argv += ['--set', s]
-    assert main(argv) == 2
-    err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and 'error' in err[0] and 'lowpass_hz' in err[0]
+def test_the_nyquist_corner_itself_is_taken():
+    """A corner at the Nyquist frequency of the sample rate passes the check (the corners
+    above it, below 0, and the loop's and ``mip run --set``'s refusals of them:
+    test_ground_imu.py's ``test_bad_ground_and_imu_are_refused_in_one_line``)."""
     check_lowpass(_snapshot('sensors.gyro_lowpass_hz=100', 'sensors.accel_lowpass_hz=100'))
 
 
