@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from float_paths import assert_same_run
 
 from mip_control.config import load_config
 from mip_control.scenario import DEFAULT_SCENARIO, Scenario
@@ -79,12 +80,7 @@ def test_the_written_out_gear_step_is_the_drives_own_bit_for_bit(name, plant, st
     counts = {'written': 0, 'handed back': 0, 'apart': 0, 'stuck': 0}
     fast, fast_end = _run(name, plant, steps, True, monkeypatch, counts)
     ref, ref_end = _run(name, plant, steps, False)
-    for a, b in zip(fast, ref):
-        assert a.keys() == b.keys()
-        for key in a:
-            assert np.array_equal(a[key], b[key], equal_nan=True), key
-    for a, b in zip(fast_end, ref_end):
-        assert np.array_equal(a, b, equal_nan=True)
+    assert_same_run(fast, fast_end, ref, ref_end)
     n = round(SECONDS * 1000)
     assert counts['written'] >= 0.5 * n
     assert counts['apart'] >= 100 and counts['stuck'] >= (0 if 'drive.breakaway_torque' in plant

@@ -12,6 +12,7 @@ import math
 
 import numpy as np
 import pytest
+from float_paths import LIMIT, random_states
 
 from mip_control.config import load_config
 from mip_control.control.ops import FLOAT
@@ -19,17 +20,7 @@ from mip_sim.ground import Ground
 from mip_sim.integrator import MassMatrix, _clamp, _rk4, rates, rk4_step, rk4_step_components
 from mip_sim.rk4_floats import held_rk4_floats, rk4_floats, stage_accel
 
-LIMIT, DT = 1.55, 1e-3
-
-
-def _states(model, n=40, seed=1):
-    rng = np.random.default_rng(seed)
-    lim = model.input_limit
-    S = rng.normal(0.0, [0.5, 1.0, 0.4, 2.0, 3.0, 2.0, 1.0, 1.0], (n, 8))
-    S[: n // 4, 2] = LIMIT * np.sign(rng.normal(size=n // 4))     # on the ground ...
-    S[n // 4: n // 2, 2] = 1.6                                    # ... and beyond it
-    U = rng.uniform(-lim, lim, (n, 2))
-    return S.tolist(), U.tolist()
+DT = 1e-3
 
 
 @pytest.mark.parametrize('name', ['mip.yaml', 'twsbt.yaml'])
@@ -39,7 +30,7 @@ def test_the_written_out_step_is_the_generic_one_bit_for_bit(name):
     model = load_config(name).model('plant_sim')
     mass = MassMatrix(model)
     contact = 0
-    for z, (ul, ur) in zip(*_states(model)):
+    for z, (ul, ur) in zip(*random_states(model)):
         for limit in (LIMIT, None):
             ref = _rk4(lambda s: rates(FLOAT, model, s, ul, ur, None, mass, 0.0, limit), z, DT)
             assert rk4_floats(model, mass, z, ul, ur, DT, limit) == ref
@@ -64,7 +55,7 @@ def test_the_written_out_step_of_a_gripping_tyre_is_the_grounds_one_bit_for_bit(
     mass = MassMatrix(model)
     g = Ground(model, mass, 0.0, 0.5)
     rng = np.random.default_rng(2)
-    for z, (ul, ur) in zip(*_states(model)):
+    for z, (ul, ur) in zip(*random_states(model)):
         z = z + [float(rng.normal()), z[1] + float(rng.normal(0.0, 0.1))]
         assert g.grips_flat
 
@@ -93,7 +84,7 @@ def test_the_written_out_step_of_the_held_body_is_the_generic_one_bit_for_bit(na
     equal; the drive's held accelerations those components of the held derivative."""
     model = load_config(name).model('plant_sim')
     dyn = model.held_wheel_dynamics()
-    for z, (ul, ur) in zip(*_states(model)):
+    for z, (ul, ur) in zip(*random_states(model)):
         ref = rk4_step(model, np.array(z), np.array([ul, ur]), DT, held=True).tolist()
         assert held_rk4_floats(model, dyn, z, ul, ur, DT) == ref
         d = model.held_derivative(np.array(z[:6]), np.array([ul, ur]))

@@ -17,6 +17,7 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
+from float_paths import LIMIT, assert_same_run, random_states
 
 from mip_control.config import load_config
 from mip_control.control.ops import FLOAT
@@ -27,22 +28,12 @@ from mip_sim.ground import Ground
 from mip_sim.integrator import MassMatrix, Plant, Wrench, _clamp, _rk4, rates, rk4_step_components
 from mip_sim.rk4_floats import pushed, rk4_floats, stage_accel
 
-LIMIT, DT = 1.55, 1e-3
+DT = 1e-3
 #: the float namespace that takes the generic lines (no written-out dispatch)
 GENERIC = SimpleNamespace(**{**vars(FLOAT), 'batch': True})
 WRENCHES = [Wrench(np.array([7.0, 0.3, -2.0]), np.zeros(3)),          # a force
             Wrench(np.zeros(3), np.array([0.4, -1.5, 0.8])),          # a torque
             Wrench(np.array([-30.0, 0.0, 4.0]), np.array([-0.2, 2.0, -0.6]))]
-
-
-def _states(model, n=40, seed=1):
-    rng = np.random.default_rng(seed)
-    lim = model.input_limit
-    S = rng.normal(0.0, [0.5, 1.0, 0.4, 2.0, 3.0, 2.0, 1.0, 1.0], (n, 8))
-    S[: n // 4, 2] = LIMIT * np.sign(rng.normal(size=n // 4))     # on the ground ...
-    S[n // 4: n // 2, 2] = 1.6                                    # ... and beyond it
-    U = rng.uniform(-lim, lim, (n, 2))
-    return S.tolist(), U.tolist()
 
 
 @pytest.mark.parametrize('name', ['mip.yaml', 'twsbt.yaml'])
@@ -56,7 +47,7 @@ def test_the_pushed_written_out_step_is_the_generic_one_bit_for_bit(name):
     contact = 0
     for w in WRENCHES:
         acc = pushed(FLOAT, model.accelerations, mass, L, w)
-        for z, (ul, ur) in zip(*_states(model)):
+        for z, (ul, ur) in zip(*random_states(model)):
             for limit in (None, LIMIT):     # (the last: the integrator's step's below)
                 ref = _rk4(lambda s: rates(GENERIC, model, s, ul, ur, w, mass, L, limit), z,
                            DT)
@@ -83,7 +74,8 @@ def test_the_pushed_written_out_step_is_the_generic_one_bit_for_bit(name):
     assert rk4_floats(model, mass, z, ul, ur, DT, LIMIT, None, acc) == ref
     assert rates(FLOAT, model, z, ul, ur, lift, mass, L, LIMIT) == d
     # the wrench did something: the pushed step is not the free one
-    z, (ul, ur) = _states(model)[0][-1], _states(model)[1][-1]
+    states, inputs = random_states(model)
+    z, (ul, ur) = states[-1], inputs[-1]
     assert (rk4_floats(model, mass, z, ul, ur, DT, LIMIT, None, acc)
             != rk4_floats(model, mass, z, ul, ur, DT, LIMIT))
 
@@ -100,7 +92,7 @@ def test_the_pushed_step_of_a_gripping_tyre_is_the_grounds_one_bit_for_bit(name)
     rng = np.random.default_rng(2)
     for w in WRENCHES:
         acc = pushed(FLOAT, model.accelerations, g.mass, L, w)
-        for z, (ul, ur) in zip(*_states(model)):
+        for z, (ul, ur) in zip(*random_states(model)):
             z = z + [float(rng.normal()), z[1] + float(rng.normal(0.0, 0.1))]
             assert g.grips_flat
 
@@ -256,12 +248,7 @@ def test_the_drives_written_out_steps_pushed_are_its_generic_step_bit_for_bit(
     tyre's end state equal; the written-out steps took the pushed ones."""
     fast, fast_end, counts = _drive_run(name, plant, steps, False, monkeypatch)
     ref, ref_end, _ = _drive_run(name, plant, steps, True, monkeypatch)
-    for a, b in zip(fast, ref):
-        assert a.keys() == b.keys()
-        for key in a:
-            assert np.array_equal(a[key], b[key], equal_nan=True), key
-    for a, b in zip(fast_end, ref_end):
-        assert np.array_equal(a, b, equal_nan=True)
+    assert_same_run(fast, fast_end, ref, ref_end)
     assert counts['wrench'] >= round(1000 * LONG['disturbance_duration'])
     if plant.get('ground.grip', 1.0) < 0.5:     # the tyre broke away: handed back
         assert 0 < counts['pushed'] < counts['wrench']
