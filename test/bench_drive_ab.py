@@ -18,28 +18,16 @@ from ab_runs import pair_main
 
 CHILD = r'''
 import json, sys, time
-from mip_control.bench.plant import closed_loop_samples
+from mip_control.bench.plant import drive_replay
 from mip_control.config import load_config
-from mip_sim.integrator import Plant
-from mip_sim.simulator import Simulator
-real = load_config(sys.argv[1])
-loop, states, inputs = closed_loop_samples(real, 2.0)
-k = len(states)
-ideal = loop.plant
-nonideal = Simulator({**real.node_params('plant_sim'), 'command_timeout': 0.0}).plant
-plain = Plant(ideal.model, 1.0 / ideal.dt, 1e9 / ideal.period_ns, 0.0,
-              ideal.ground_pitch_limit, 0.1, states[0])
+plain, nonideal, replayer, k = drive_replay(load_config(sys.argv[1]), 2.0)
 
 
 def replay(plant):
-    ground = plant.ground if plant.ground is not None and plant.ground.traction else None
+    period = replayer(plant)
     start = time.process_time()
-    for i in range(k):
-        plant.state = states[i]
-        if ground is not None:
-            ground.wheel = [float(states[i][0]), float(states[i][1])]
-        plant.set_command(inputs[i])
-        plant.step_control_period()
+    for _ in range(k):
+        period()
     return (time.process_time() - start) / k * 1e6
 
 

@@ -3,7 +3,8 @@ same plant's unpushed, two checkouts A/B.
 
 For each profile, the plant of ``plant_sim`` (:class:`mip_sim.simulator.Simulator`: the
 non-ideal drive and the tyre for the ``*_real.yaml`` ones) replays the states and held
-inputs of the profile's demo run in order (:func:`mip_control.bench.plant.closed_loop_samples`),
+inputs of the profile's demo run in order (the replayer of
+:func:`mip_control.bench.plant.drive_replay`, as ``mip bench``'s non-ideal rows replay them),
 one period stepped from each, with no wrench and with a constant one (a force along x
 and a pitch and a yaw torque, applied once, held for the whole replay); each a child
 process (``PYTHONPATH`` the checkout) timing the replays in process CPU time (the best of
@@ -20,12 +21,11 @@ from ab_runs import pair_main
 
 CHILD = r'''
 import json, sys, time
-from mip_control.bench.plant import closed_loop_samples
+from mip_control.bench.plant import drive_replay
 from mip_control.config import load_config
 from mip_sim.simulator import Simulator
 config = load_config(sys.argv[1])
-loop, states, inputs = closed_loop_samples(config, 2.0)
-k = len(states)
+_, _, replayer, k = drive_replay(config, 2.0)
 params = {**config.node_params('plant_sim'), 'command_timeout': 0.0,
           'disturbance_duration': 1e6}
 
@@ -34,14 +34,10 @@ def replay(pushed):
     plant = Simulator(params).plant
     if pushed:
         plant.apply_disturbance([2.0, 0.0, 0.0], [0.0, 0.05, 0.02])
-    ground = plant.ground if plant.ground is not None and plant.ground.traction else None
+    period = replayer(plant)
     start = time.process_time()
-    for i in range(k):
-        plant.state = states[i]
-        if ground is not None:
-            ground.wheel = [float(states[i][0]), float(states[i][1])]
-        plant.set_command(inputs[i])
-        plant.step_control_period()
+    for _ in range(k):
+        period()
     return (time.process_time() - start) / k * 1e6
 
 
