@@ -23,11 +23,20 @@ from mip_sim.integrator import Plant
 from mip_sim.sensors import Measurement, Sensors, check_lowpass
 from mip_sim.stand import StandPlant
 
-__all__ = ['Simulator', 'initial_state', 'COMMON_PLANT_KEYS']
+__all__ = ['Simulator', 'initial_state', 'check_plant', 'COMMON_PLANT_KEYS']
 
 #: plant_sim parameters every robot of a batch shares (the time base and contact model).
 COMMON_PLANT_KEYS = ('model', 'physics_rate', 'sensor_rate', 'command_timeout',
                      'ground_pitch_limit', 'held', 'stand')
+
+
+def check_plant(params, model, source: str = 'plant_sim') -> None:
+    """Refuse, in one line (:class:`ParameterError`), the plant_sim values that no
+    parameter's own range catches: the ground the robot cannot stand on
+    (:func:`~mip_sim.ground.check_ground`) and the IMU's low-pass corners
+    (:func:`~mip_sim.sensors.check_lowpass`); ``model`` the snapshot's plant model."""
+    check_ground(params, model, source)
+    check_lowpass(params, source)
 
 
 def initial_state(params) -> np.ndarray:
@@ -65,8 +74,7 @@ class Simulator:
         models = [make_model(q, 'plant_sim' if one else f'plant_sim (robot {k})')
                   for k, q in enumerate(snaps)]
         for k, (q, m) in enumerate(zip(snaps, models)):
-            check_ground(q, m, 'plant_sim' if one else f'plant_sim (robot {k})')
-            check_lowpass(q, 'plant_sim' if one else f'plant_sim (robot {k})')
+            check_plant(q, m, 'plant_sim' if one else f'plant_sim (robot {k})')
 
         def each(key, default=None):
             return p.get(key, default) if one else [q.get(key, default) for q in snaps]

@@ -77,14 +77,12 @@ def run_main(args, config: Config) -> int:
         return 2
     from mip_control.ros.graph import RunInterrupted, RunOptions, ros_environment, run_graph
     from mip_control.scenario import load_scenario
-    from mip_sim.ground import check_ground
-    from mip_sim.sensors import check_lowpass
+    from mip_sim.simulator import check_plant
     chosen_domain = ros_environment()
     try:
         model = config.model('balance_controller')
         plant = config.node_params('plant_sim')      # refuse a bad plant value here
-        check_ground(plant, config.model('plant_sim'), config.source)
-        check_lowpass(plant, config.source)
+        check_plant(plant, config.model('plant_sim'), config.source)
         scenario = load_scenario(args.scenario)
     except ValueError as exc:
         print(f'mip run: error: {exc}', file=sys.stderr)
